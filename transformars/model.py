@@ -1,0 +1,283 @@
+"""The unit model: unit types, units with their faults, and swarms (plain frozen data).
+
+Conventions: SI units, ENU world frame, grid cell (i, j) centred at
+``origin + (i * spacing, j * spacing)``. Rotor ``k`` of a unit sits at
+``arm_length * (cos theta_k, sin theta_k)`` from the unit centre and spins
+``s_k = +1`` (counter-clockwise) or ``-1``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Union
+
+import numpy as np
+
+__all__ = [
+    "GRAVITY",
+    "UnitType",
+    "MARS_QUAD",
+    "CF21",
+    "BUILTIN_UNIT_TYPES",
+    "Fault",
+    "Unit",
+    "PlannerParams",
+    "FlightParams",
+    "Swarm",
+    "effective_efficiency",
+]
+
+GRAVITY = 9.8
+"""Gravitational acceleration used by the paper's model, m/s^2."""
+
+
+@dataclass(frozen=True)
+class UnitType:
+    """Physical description of one docking drone unit.
+
+    Attributes
+    ----------
+    name : str
+        Key of the type (``mars_quad``, ``cf21`` or a custom key).
+    mass : float
+        Unit mass, kg (faulty units keep their mass).
+    spacing : float
+        Grid spacing w, centre to centre of two docked neighbours, m.
+    arm_length : float
+        Distance d from the unit centre to each rotor, m.
+    rotor_angles_deg : tuple of float
+        Rotor angles theta_k in the unit frame, degrees from +x.
+    rotor_spins : tuple of int
+        Spin s_k of each rotor, +1 counter-clockwise, -1 clockwise.
+    max_rotor_thrust : float
+        Upper thrust bound of one healthy rotor, N (lower bound 0).
+    yaw_torque_coeff : float
+        Yaw torque / thrust ratio k_u, m.
+    gravity : float
+        Gravitational acceleration, m/s^2.
+    """
+
+    name: str
+    mass: float
+    spacing: float
+    arm_length: float
+    rotor_angles_deg: tuple[float, ...]
+    rotor_spins: tuple[int, ...]
+    max_rotor_thrust: float
+    yaw_torque_coeff: float
+    gravity: float = GRAVITY
+
+    @property
+    def n_rotors(self) -> int:
+        """Number of rotors of one unit."""
+        return len(self.rotor_angles_deg)
+
+    def rotor_offsets(self) -> np.ndarray:
+        """Rotor positions relative to the unit centre, shape (n_rotors, 2), m."""
+        th = np.deg2rad(np.asarray(self.rotor_angles_deg, dtype=float))
+        return self.arm_length * np.stack([np.cos(th), np.sin(th)], axis=1)
+
+    @property
+    def weight(self) -> float:
+        """Weight of one unit, N."""
+        return self.mass * self.gravity
+
+
+MARS_QUAD = UnitType(
+    name="mars_quad",
+    mass=0.925,
+    spacing=0.53,
+    arm_length=0.16975,
+    rotor_angles_deg=(45.0, 135.0, 225.0, 315.0),
+    rotor_spins=(1, -1, 1, -1),
+    max_rotor_thrust=5.125,
+    yaw_torque_coeff=0.1,
+)
+"""The paper's simulated module (Huang et al., ICRA 2025 public model)."""
+
+CF21 = UnitType(
+    name="cf21",
+    # Bitcraze Crazyflie 2.1 datasheet: 27 g take-off weight; with the usual Lighthouse/Flow
+    # deck and markers a lab unit weighs about 34 g.
+    mass=0.034,
+    # 0.25 m leaves one propeller diameter (45 mm props on a 92 mm motor-to-motor diagonal)
+    # plus margin for downwash between neighbours; Crazyswarm demos use 0.3 m or more.
+    spacing=0.30,
+    # 92 mm motor-to-motor diagonal (datasheet) -> 46 mm centre to rotor, X layout.
+    arm_length=0.046,
+    rotor_angles_deg=(45.0, 135.0, 225.0, 315.0),
+    # Alternating spins as on every quadrotor; the CM only depends on the alternation.
+    rotor_spins=(1, -1, 1, -1),
+    # Förster, "System identification of the Crazyflie 2.0" (ETH, 2015): about 0.15 N
+    # (roughly 15 g) maximum thrust per motor.
+    max_rotor_thrust=0.15,
+    # Förster (2015): torque/thrust ratio about 0.006 m.
+    yaw_torque_coeff=0.006,
+)
+"""Bitcraze Crazyflie 2.1, the paper's real-world unit (flown without docking)."""
+
+BUILTIN_UNIT_TYPES: dict[str, UnitType] = {MARS_QUAD.name: MARS_QUAD, CF21.name: CF21}
+
+Fault = Union[Literal["none", "unit"], tuple[int, ...]]
+"""``"none"``, ``"unit"`` (the whole unit failed) or the indices of failed rotors."""
+
+
+def effective_efficiency(
+    fault: Fault, efficiency: tuple[float, ...] | None, n_rotors: int
+) -> tuple[float, ...]:
+    """Per-rotor thrust efficiency after the fault, each in [0, 1] (0 = no thrust).
+
+    Parameters
+    ----------
+    fault : Fault
+        ``"none"``, ``"unit"`` or failed rotor indices.
+    efficiency : tuple of float or None
+        Declared per-rotor efficiency (None means all 1).
+    n_rotors : int
+        Rotor count of the unit type.
+    """
+    eff = [1.0] * n_rotors if efficiency is None else [float(e) for e in efficiency]
+    if fault == "unit":
+        return tuple(0.0 for _ in eff)
+    if isinstance(fault, tuple):
+        for k in fault:
+            eff[k] = 0.0
+    return tuple(eff)
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One unit of a swarm.
+
+    Attributes
+    ----------
+    id : str
+        Unique name from the swarm file.
+    cell : tuple of int
+        Grid cell (i, j).
+    fault : Fault
+        The declared fault.
+    efficiency : tuple of float
+        Effective per-rotor thrust efficiency (failed rotors are 0).
+    uri : str or None
+        Transport address (``radio://...``, ``udp://...``, ``udpout:...``), if any.
+    """
+
+    id: str
+    cell: tuple[int, int]
+    fault: Fault = "none"
+    efficiency: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
+    uri: str | None = None
+
+    @property
+    def faulty(self) -> bool:
+        """True when a rotor failed, the whole unit failed, or any efficiency is below 1."""
+        return self.fault != "none" or any(e < 1.0 for e in self.efficiency)
+
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Planner weights of objective (5a) and the safety margin.
+
+    Attributes
+    ----------
+    c1 : float
+        Weight of the squared CM deviation.
+    c2 : float
+        Weight of the A* path length (negative: longer paths cost more).
+    min_cm : float
+        CM that every piece holding a faulty unit must keep above, N (or N m).
+    """
+
+    c1: float = 2.0
+    c2: float = -0.1
+    min_cm: float = 0.0
+
+
+@dataclass(frozen=True)
+class FlightParams:
+    """Flight limits; velocity, acceleration and jerk limits are per axis.
+
+    Attributes
+    ----------
+    altitude : float
+        Hover altitude of the assembly, m.
+    max_velocity : float
+        m/s per axis.
+    max_acceleration : float
+        m/s^2 per axis.
+    max_jerk : float
+        m/s^3 per axis.
+    clearance : float
+        Gap kept between bodies beyond one spacing, m.
+    geofence : tuple or None
+        ``((xmin, ymin, zmin), (xmax, ymax, zmax))`` in m, or None for no fence.
+    """
+
+    altitude: float = 1.0
+    max_velocity: float = 0.5
+    max_acceleration: float = 1.0
+    max_jerk: float = 2.0
+    clearance: float = 0.05
+    geofence: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+
+
+@dataclass(frozen=True)
+class Swarm:
+    """A loaded swarm file.
+
+    Attributes
+    ----------
+    name : str
+        Free text.
+    unit_type : UnitType
+        Type of every unit.
+    units : tuple of Unit
+        In file order.
+    origin : tuple of float
+        World position of cell (0, 0), m.
+    target : str or tuple
+        ``"same_shape"``, ``"free"`` or a tuple of cells.
+    planner : PlannerParams
+    flight : FlightParams
+    mission : dict or None
+        The optional mission section, as plain data.
+    path : str
+        Where it was loaded from.
+    """
+
+    name: str
+    unit_type: UnitType
+    units: tuple[Unit, ...]
+    origin: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    target: str | tuple[tuple[int, int], ...] = "same_shape"
+    planner: PlannerParams = field(default_factory=PlannerParams)
+    flight: FlightParams = field(default_factory=FlightParams)
+    mission: dict | None = None
+    path: str = "<memory>"
+
+    @property
+    def ids(self) -> tuple[str, ...]:
+        """Unit ids in file order."""
+        return tuple(u.id for u in self.units)
+
+    def cells(self) -> np.ndarray:
+        """Grid cells of the units in file order, shape (n, 2), int."""
+        return np.array([u.cell for u in self.units], dtype=int).reshape(-1, 2)
+
+    def efficiencies(self) -> np.ndarray:
+        """Effective rotor efficiencies, shape (n, n_rotors)."""
+        return np.array([u.efficiency for u in self.units], dtype=float).reshape(
+            -1, self.unit_type.n_rotors
+        )
+
+    def faulty_mask(self) -> np.ndarray:
+        """Boolean mask of faulty units in file order, shape (n,)."""
+        return np.array([u.faulty for u in self.units], dtype=bool)
+
+    def unit(self, uid: str) -> Unit:
+        """The unit with this id (KeyError if none)."""
+        for u in self.units:
+            if u.id == uid:
+                return u
+        raise KeyError(uid)
