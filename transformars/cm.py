@@ -42,6 +42,8 @@ __all__ = [
     "allocation_matrix",
     "hover_point",
     "controllability_margin",
+    "margin_and_normal",
+    "facet_minimum",
     "projection_margin",
     "candidate_normals",
     "margins_for_normals",
@@ -148,34 +150,54 @@ def _spin_sums(t: np.ndarray, eta: np.ndarray) -> tuple[np.ndarray, ...]:
     return ts, S, L, eq_next & ~eq_prev
 
 
-def _facet_minimum(
+def _xi(n: np.ndarray, tau_plus: float, tau_minus: float, k: float) -> np.ndarray:
+    """Unit normal with ``xi . col = n . p - tau_s`` for rotors of spin s."""
+    xi = np.array([-0.5 * (tau_plus + tau_minus), -n[1], n[0], -(tau_plus - tau_minus) / (2 * k)])
+    return xi / np.linalg.norm(xi)
+
+
+def facet_minimum(
     points: np.ndarray, spins: np.ndarray, eta: np.ndarray, unit_type: UnitType, weight: float
-) -> float:
-    """min_xi h(xi) over the grid's candidate normals (see the module docstring)."""
+) -> tuple[float, np.ndarray]:
+    """min over the grid's candidate normals of h(xi), and the minimising unit normal.
+
+    Parameters
+    ----------
+    points, spins : ndarray
+        From :func:`rotor_geometry` (all rotors, failed ones included).
+    eta : ndarray, shape (R,)
+        Rotor efficiencies (0 = failed).
+    unit_type : UnitType
+    weight : float
+        Total weight n m g of the assembly, N.
+
+    Returns
+    -------
+    (float, ndarray of shape (4,))
+        The minimum of h, which equals the CM whenever it is positive and Omega is
+        full-dimensional, and the normal attaining it.
+    """
     F2 = 0.5 * unit_type.max_rotor_thrust
     k = unit_type.yaw_torque_coeff
-    best = np.inf
+    best, best_xi = np.inf, np.array([1.0, 0.0, 0.0, 0.0])
     # The two yaw normals (n = 0): xi = (-s k, 0, 0, 1).
     B = np.stack([np.ones(len(points)), -points[:, 1], points[:, 0], spins * k]) * eta
-    G = np.array([weight, 0.0, 0.0, 0.0])
-    Fc = B.sum(axis=1) * F2 - G
+    Fc = B.sum(axis=1) * F2 - np.array([weight, 0.0, 0.0, 0.0])
     for s in (1.0, -1.0):
         xi = np.array([-s * k, 0.0, 0.0, 1.0]) / np.hypot(k, 1.0)
-        best = min(best, F2 * np.abs(xi @ B).sum() - abs(xi @ Fc))
+        v = F2 * np.abs(xi @ B).sum() - abs(xi @ Fc)
+        if v < best:
+            best, best_xi = float(v), xi
     normals = _line_normals(points, spins)
-    if len(normals) == 0:
-        return float(best)
-    T = normals @ points.T  # (D, R)
     plus, minus = spins == 1.0, spins == -1.0
-    if not plus.any() or not minus.any():
-        return float(best)
+    if len(normals) == 0 or not plus.any() or not minus.any():
+        return best, best_xi
+    T = normals @ points.T  # (D, R)
     sides = [_spin_sums(T[:, plus], eta[plus]), _spin_sums(T[:, minus], eta[minus])]
     for line_side, other_side, sign in ((0, 1, 1.0), (1, 0, -1.0)):
         ts_l, S_l, L_l, start = sides[line_side]
         ts_o, S_o, L_o, _ = sides[other_side]
         d_idx, j_idx = np.nonzero(start)
-        if len(d_idx) == 0:
-            continue
         # Process the (line, other rotor) grid in chunks to bound memory.
         chunk = max(1, 2_000_000 // ts_o.shape[1])
         for a in range(0, len(d_idx), chunk):
@@ -188,8 +210,48 @@ def _facet_minimum(
             # tau_plus - tau_minus has the sign of the line's spin
             diff = sign * (tau_l - tau_o)
             norm = np.sqrt(0.25 * (tau_l + tau_o) ** 2 + 1.0 + (diff / (2.0 * k)) ** 2)
-            best = min(best, float((num / norm).min()))
-    return float(best)
+            vals = num / norm
+            flat = int(np.argmin(vals))
+            v = float(vals.flat[flat])
+            if v < best:
+                r, c = divmod(flat, vals.shape[1])
+                tl, to = float(tau_l[r, 0]), float(tau_o[r, c])
+                tp, tm = (tl, to) if sign > 0 else (to, tl)
+                best, best_xi = v, _xi(normals[dd[r]], tp, tm, k)
+    return best, best_xi
+
+
+def margin_and_normal(
+    cells: np.ndarray | Sequence[Cell], efficiency: np.ndarray, unit_type: UnitType
+) -> tuple[float, np.ndarray]:
+    """The CM and the unit normal of the binding facet (or of a separating direction).
+
+    Same contract as :func:`controllability_margin`; the normal ``xi`` satisfies
+    ``h(xi) >= CM`` with equality when the CM is positive.
+    """
+    cells = np.asarray(cells, dtype=int).reshape(-1, 2)
+    eta = np.asarray(efficiency, dtype=float).reshape(-1)
+    if len(cells) == 0:
+        raise ValueError("an assembly needs at least one unit")
+    if len(eta) != len(cells) * unit_type.n_rotors:
+        raise ValueError(
+            f"efficiency has {len(eta)} entries, expected {len(cells)} x {unit_type.n_rotors}"
+        )
+    B = allocation_matrix(cells, eta, unit_type)
+    G = hover_point(len(cells), unit_type)
+    active = B[:, eta > 0]
+    if active.shape[1] < 4 or np.linalg.matrix_rank(active, tol=1e-9) < 4:
+        # Omega is flat: G is at best on its boundary; a normal of the flat separates.
+        if active.shape[1]:
+            xi = np.linalg.svd(active)[0][:, -1]
+        else:
+            xi = np.array([1.0, 0.0, 0.0, 0.0])
+        return projection_margin(B, G, unit_type.max_rotor_thrust), xi
+    points, spins = rotor_geometry(cells, unit_type)
+    m, xi = facet_minimum(points, spins, eta, unit_type, len(cells) * unit_type.weight)
+    if m > _TOL:
+        return m, xi
+    return projection_margin(B, G, unit_type.max_rotor_thrust), xi
 
 
 def controllability_margin(
@@ -218,24 +280,7 @@ def controllability_margin(
     >>> round(controllability_margin([(0, 0)], [[1, 1, 1, 1]], MARS_QUAD), 4)
     0.5854
     """
-    cells = np.asarray(cells, dtype=int).reshape(-1, 2)
-    eta = np.asarray(efficiency, dtype=float).reshape(-1)
-    if len(cells) == 0:
-        raise ValueError("an assembly needs at least one unit")
-    if len(eta) != len(cells) * unit_type.n_rotors:
-        raise ValueError(
-            f"efficiency has {len(eta)} entries, expected {len(cells)} x {unit_type.n_rotors}"
-        )
-    points, spins = rotor_geometry(cells, unit_type)
-    weight = len(cells) * unit_type.weight
-    B = allocation_matrix(cells, eta, unit_type)
-    G = hover_point(len(cells), unit_type)
-    if np.linalg.matrix_rank(B[:, eta > 0], tol=1e-9) < 4 if (eta > 0).any() else True:
-        return projection_margin(B, G, unit_type.max_rotor_thrust)
-    m = _facet_minimum(points, spins, eta, unit_type, weight)
-    if m > _TOL:
-        return m
-    return projection_margin(B, G, unit_type.max_rotor_thrust)
+    return margin_and_normal(cells, efficiency, unit_type)[0]
 
 
 def candidate_normals(cells: np.ndarray | Sequence[Cell], unit_type: UnitType) -> np.ndarray:
@@ -318,5 +363,6 @@ def system_margin(
 
     The minimum CM over the subassemblies that hold a faulty unit; None when no unit is faulty.
     """
-    vals = [m for _, m in subassembly_margins(cells, efficiency, faulty, unit_type) if m is not None]
+    pieces = subassembly_margins(cells, efficiency, faulty, unit_type)
+    vals = [m for _, m in pieces if m is not None]
     return min(vals) if vals else None

@@ -9,7 +9,7 @@ Conventions: SI units, ENU world frame, grid cell (i, j) centred at
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Union
+from typing import Literal
 
 import numpy as np
 
@@ -118,7 +118,7 @@ CF21 = UnitType(
 
 BUILTIN_UNIT_TYPES: dict[str, UnitType] = {MARS_QUAD.name: MARS_QUAD, CF21.name: CF21}
 
-Fault = Union[Literal["none", "unit"], tuple[int, ...]]
+Fault = Literal["none", "unit"] | tuple[int, ...]
 """``"none"``, ``"unit"`` (the whole unit failed) or the indices of failed rotors."""
 
 
