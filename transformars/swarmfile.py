@@ -1,0 +1,743 @@
+"""Swarm files: load and validate the YAML description of a MARS.
+
+A swarm file names the unit type, the units (id, grid cell, fault, transport address) and,
+optionally, custom unit types, the world origin of the grid, the reconfiguration target, the
+planner weights, the flight limits and a mission. See ``docs/swarmfile.md`` for the reference.
+
+The file is parsed with :func:`yaml.compose` (the node API of pyyaml's ``SafeLoader``), so
+every value keeps the line it came from: any problem raises
+:class:`transformars.errors.SwarmFileError` with the file, the 1-based line of the offending
+node and a dotted field path such as ``units[3].cell``, ``flight.max_jerk``,
+``unit_types.big.mass`` or ``target.cells[2]`` (list indices are 0-based).
+
+Examples
+--------
+>>> swarm = loads_swarm('''
+... unit_type: mars_quad
+... units:
+...   - {id: a, cell: [0, 0]}
+...   - {id: b, cell: [1, 0], fault: unit}
+... ''')
+>>> swarm.ids, swarm.unit("b").faulty
+(('a', 'b'), True)
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import yaml
+from yaml.constructor import SafeConstructor
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
+
+from transformars.errors import SwarmFileError
+from transformars.grid import components
+from transformars.model import (
+    BUILTIN_UNIT_TYPES,
+    GRAVITY,
+    FlightParams,
+    PlannerParams,
+    Swarm,
+    Unit,
+    UnitType,
+    effective_efficiency,
+)
+
+__all__ = [
+    "load_swarm",
+    "loads_swarm",
+    "swarm_to_dict",
+    "TOP_LEVEL_KEYS",
+    "UNIT_KEYS",
+    "UNIT_TYPE_KEYS",
+    "PLANNER_KEYS",
+    "FLIGHT_KEYS",
+    "MISSION_KEYS",
+    "MISSION_FAULT_KEYS",
+    "TARGET_MODES",
+]
+
+TOP_LEVEL_KEYS: tuple[str, ...] = (
+    "name", "unit_type", "unit_types", "origin", "units", "target", "planner", "flight",
+    "mission",
+)
+"""Keys allowed at the top level of a swarm file."""
+
+UNIT_KEYS: tuple[str, ...] = ("id", "cell", "uri", "fault", "efficiency")
+"""Keys allowed in one entry of ``units``."""
+
+UNIT_TYPE_KEYS: tuple[str, ...] = (
+    "mass", "spacing", "arm_length", "rotor_angles_deg", "rotor_spins", "max_rotor_thrust",
+    "yaw_torque_coeff", "gravity",
+)
+"""Keys of a custom unit type; all but ``gravity`` are required."""
+
+PLANNER_KEYS: tuple[str, ...] = ("c1", "c2", "min_cm")
+"""Keys of the ``planner`` section."""
+
+FLIGHT_KEYS: tuple[str, ...] = (
+    "altitude", "max_velocity", "max_acceleration", "max_jerk", "clearance", "geofence",
+)
+"""Keys of the ``flight`` section."""
+
+MISSION_KEYS: tuple[str, ...] = ("hover", "waypoints", "speed", "faults")
+"""Keys of the ``mission`` section."""
+
+MISSION_FAULT_KEYS: tuple[str, ...] = ("t", "unit", "fault")
+"""Keys of one entry of ``mission.faults``."""
+
+TARGET_MODES: tuple[str, ...] = ("same_shape", "free")
+"""The scalar forms of ``target`` (the other form is ``{cells: [[i, j], ...]}``)."""
+
+_T_STR = "tag:yaml.org,2002:str"
+_T_INT = "tag:yaml.org,2002:int"
+_T_FLOAT = "tag:yaml.org,2002:float"
+_T_BOOL = "tag:yaml.org,2002:bool"
+_T_NULL = "tag:yaml.org,2002:null"
+
+
+def _line(node: Node | None) -> int | None:
+    return None if node is None else node.start_mark.line + 1
+
+
+def _join(parent: str, key: str) -> str:
+    return f"{parent}.{key}" if parent else key
+
+
+def _describe(node: Node) -> str:
+    """A short phrase naming what a node is, for 'expected X, got Y' messages."""
+    if isinstance(node, MappingNode):
+        return "a mapping"
+    if isinstance(node, SequenceNode):
+        return "a list"
+    tag = node.tag
+    if tag == _T_NULL:
+        return "nothing (null)"
+    if tag == _T_BOOL:
+        return f"a boolean ({node.value})"
+    if tag == _T_INT:
+        return f"an integer ({node.value})"
+    if tag == _T_FLOAT:
+        return f"a number ({node.value})"
+    if tag == _T_STR:
+        return f"the text {node.value!r}"
+    return f"a value tagged {tag}"
+
+
+def _is_null(node: Node | None) -> bool:
+    return node is None or (isinstance(node, ScalarNode) and node.tag == _T_NULL)
+
+
+def _fmt_num(x: float) -> str:
+    return f"{x:g}"
+
+
+class _Reader:
+    """Typed access to composed YAML nodes; every failure names file, line and field."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+        self._ctor = SafeConstructor()
+
+    def fail(self, node: Node | None, field: str, message: str) -> NoReturn:
+        raise SwarmFileError(self.path, _line(node), field, message)
+
+    # -- containers ---------------------------------------------------------------------
+    def mapping(
+        self, node: Node, field: str, keys: Sequence[str], required: Sequence[str] = (),
+        what: str = "a mapping (key: value)",
+    ) -> dict[str, Node]:
+        """The entries of a mapping node, checking for unknown, duplicate and missing keys."""
+        if not isinstance(node, MappingNode):
+            self.fail(node, field or "<document>", f"expected {what}, got {_describe(node)}")
+        try:
+            self._ctor.flatten_mapping(node)  # resolve '<<' merge keys
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            line = mark.line + 1 if mark is not None else _line(node)
+            raise SwarmFileError(self.path, line, field or "<document>", str(exc)) from None
+        out: dict[str, Node] = {}
+        first_line: dict[str, int | None] = {}
+        for key_node, value_node in node.value:
+            if not (isinstance(key_node, ScalarNode) and key_node.tag == _T_STR):
+                self.fail(key_node, field or "<document>",
+                          f"keys must be text, got {_describe(key_node)}")
+            key = key_node.value
+            sub = _join(field, key)
+            if key in out:
+                self.fail(key_node, sub, f"duplicate key {key!r} (first given on line "
+                                         f"{first_line[key]})")
+            if key not in keys:
+                close = difflib.get_close_matches(key, keys, n=1, cutoff=0.6)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                self.fail(key_node, sub, f"unknown key {key!r}{hint} (valid keys: "
+                                         f"{', '.join(keys)})")
+            out[key] = value_node
+            first_line[key] = _line(key_node)
+        for key in required:
+            if key not in out:
+                self.fail(node, _join(field, key), "missing required key")
+            if _is_null(out[key]):
+                self.fail(out[key], _join(field, key), "must not be empty")
+        return out
+
+    def seq(
+        self, node: Node, field: str, *, length: int | None = None, min_length: int = 0,
+        what: str = "a list",
+    ) -> list[Node]:
+        """The items of a sequence node, with an optional exact or minimum length."""
+        if not isinstance(node, SequenceNode):
+            self.fail(node, field, f"expected {what}, got {_describe(node)}")
+        items = list(node.value)
+        if length is not None and len(items) != length:
+            self.fail(node, field, f"expected {what} of {length} entries, got {len(items)}")
+        if len(items) < min_length:
+            self.fail(node, field, f"expected {what} of at least {min_length} entries, "
+                                   f"got {len(items)}")
+        return items
+
+    # -- scalars ------------------------------------------------------------------------
+    def number(
+        self, node: Node, field: str, *, gt: float | None = None, ge: float | None = None,
+        le: float | None = None, unit: str = "",
+    ) -> float:
+        """A finite int or float (a boolean is not a number), with optional bounds."""
+        if not (isinstance(node, ScalarNode) and node.tag in (_T_INT, _T_FLOAT)):
+            hint = ""
+            if isinstance(node, ScalarNode) and node.tag == _T_STR:
+                try:
+                    float(node.value)
+                    hint = (" (YAML 1.1 reads exponents without a decimal point as text: "
+                            "write e.g. 1.0e3, or remove the quotes)")
+                except ValueError:
+                    pass
+            self.fail(node, field, f"expected a number, got {_describe(node)}{hint}")
+        value = float(self._ctor.construct_object(node))
+        suffix = f" {unit}" if unit else ""
+        if not math.isfinite(value):
+            self.fail(node, field, f"must be a finite number, got {node.value}")
+        if gt is not None and not value > gt:
+            self.fail(node, field, f"must be greater than {_fmt_num(gt)}{suffix}, got "
+                                   f"{_fmt_num(value)}")
+        if ge is not None and not value >= ge:
+            self.fail(node, field, f"must be at least {_fmt_num(ge)}{suffix}, got "
+                                   f"{_fmt_num(value)}")
+        if le is not None and not value <= le:
+            self.fail(node, field, f"must be at most {_fmt_num(le)}{suffix}, got "
+                                   f"{_fmt_num(value)}")
+        return value
+
+    def integer(
+        self, node: Node, field: str, *, ge: int | None = None, le: int | None = None,
+        what: str = "an integer",
+    ) -> int:
+        """An int (not a bool, not a float such as 1.0), with optional bounds."""
+        if not (isinstance(node, ScalarNode) and node.tag == _T_INT):
+            self.fail(node, field, f"expected {what}, got {_describe(node)}")
+        value = int(self._ctor.construct_object(node))
+        if ge is not None and value < ge or le is not None and value > le:
+            rng = f"{ge}..{le}" if ge is not None and le is not None else (
+                f">= {ge}" if ge is not None else f"<= {le}")
+            self.fail(node, field, f"{value} is out of range ({rng})")
+        return value
+
+    def string(self, node: Node, field: str) -> str:
+        """A text scalar."""
+        if not (isinstance(node, ScalarNode) and node.tag == _T_STR):
+            self.fail(node, field, f"expected text, got {_describe(node)}")
+        return str(node.value)
+
+    def text_like(self, node: Node, field: str) -> str:
+        """Free text: any non-null scalar, taken as written."""
+        if not isinstance(node, ScalarNode) or node.tag == _T_NULL:
+            self.fail(node, field, f"expected text, got {_describe(node)}")
+        return str(node.value)
+
+    def ident(self, node: Node, field: str) -> str:
+        """A unit id: text or an integer, returned as the text written in the file."""
+        if not (isinstance(node, ScalarNode) and node.tag in (_T_STR, _T_INT)):
+            self.fail(node, field, f"expected a text or integer id, got {_describe(node)}")
+        if node.value == "":
+            self.fail(node, field, "must not be empty")
+        return str(node.value)
+
+    def cell(self, node: Node, field: str) -> tuple[int, int]:
+        """A grid cell ``[i, j]`` of two integers."""
+        items = self.seq(node, field, length=2, what="a grid cell [i, j]")
+        return (self.integer(items[0], f"{field}[0]"), self.integer(items[1], f"{field}[1]"))
+
+    def point(self, node: Node, field: str, what: str = "a point [x, y, z]") -> tuple[
+        float, float, float
+    ]:
+        """Three finite numbers, m."""
+        items = self.seq(node, field, length=3, what=what)
+        x, y, z = (self.number(v, f"{field}[{k}]") for k, v in enumerate(items))
+        return (x, y, z)
+
+    def rotors(self, node: Node, field: str, n_rotors: int, type_name: str) -> tuple[int, ...]:
+        """A list of distinct rotor indices valid for the unit type, sorted."""
+        items = self.seq(node, field, what="a list of rotor indices")
+        seen: dict[int, int] = {}
+        for k, item in enumerate(items):
+            sub = f"{field}[{k}]"
+            if not (isinstance(item, ScalarNode) and item.tag == _T_INT):
+                self.fail(item, sub, f"expected a rotor index, got {_describe(item)}")
+            r = int(self._ctor.construct_object(item))
+            if not 0 <= r < n_rotors:
+                self.fail(item, sub, f"rotor index {r} is out of range for unit type "
+                                     f"{type_name} (rotors 0..{n_rotors - 1})")
+            if r in seen:
+                self.fail(item, sub, f"rotor {r} is listed twice")
+            seen[r] = k
+        return tuple(sorted(seen))
+
+
+# ------------------------------------------------------------------------------------------
+# sections
+# ------------------------------------------------------------------------------------------
+
+
+def _unit_type(rd: _Reader, name: str, node: Node, field: str) -> UnitType:
+    m = rd.mapping(node, field, UNIT_TYPE_KEYS, required=UNIT_TYPE_KEYS[:-1],
+                   what="a unit type (mapping of mass, spacing, ...)")
+    mass = rd.number(m["mass"], _join(field, "mass"), gt=0.0, unit="kg")
+    spacing = rd.number(m["spacing"], _join(field, "spacing"), gt=0.0, unit="m")
+    arm = rd.number(m["arm_length"], _join(field, "arm_length"), gt=0.0, unit="m")
+    if not arm < spacing / 2:
+        rd.fail(m["arm_length"], _join(field, "arm_length"),
+                f"must be less than half the spacing ({_fmt_num(spacing / 2)} m), or the rotors "
+                "of neighbouring units overlap")
+    f_ang = _join(field, "rotor_angles_deg")
+    ang_nodes = rd.seq(m["rotor_angles_deg"], f_ang, min_length=1, what="a list of angles")
+    angles = tuple(rd.number(v, f"{f_ang}[{k}]") for k, v in enumerate(ang_nodes))
+    f_spin = _join(field, "rotor_spins")
+    spin_nodes = rd.seq(m["rotor_spins"], f_spin, what="a list of spins (+1 or -1)")
+    if len(spin_nodes) != len(angles):
+        rd.fail(m["rotor_spins"], f_spin, f"has {len(spin_nodes)} entries but rotor_angles_deg "
+                                         f"has {len(angles)}; give one spin per rotor")
+    spins = []
+    for k, v in enumerate(spin_nodes):
+        s = rd.integer(v, f"{f_spin}[{k}]", what="a spin (+1 or -1)")
+        if s not in (1, -1):
+            rd.fail(v, f"{f_spin}[{k}]", f"a spin is +1 (counter-clockwise) or -1 (clockwise), "
+                                         f"got {s}")
+        spins.append(s)
+    thrust = rd.number(m["max_rotor_thrust"], _join(field, "max_rotor_thrust"), gt=0.0,
+                       unit="N")
+    k_u = rd.number(m["yaw_torque_coeff"], _join(field, "yaw_torque_coeff"), gt=0.0, unit="m")
+    gravity = GRAVITY
+    if not _is_null(m.get("gravity")):
+        gravity = rd.number(m["gravity"], _join(field, "gravity"), gt=0.0, unit="m/s^2")
+    return UnitType(name=name, mass=mass, spacing=spacing, arm_length=arm,
+                    rotor_angles_deg=angles, rotor_spins=tuple(spins), max_rotor_thrust=thrust,
+                    yaw_torque_coeff=k_u, gravity=gravity)
+
+
+def _unit_types(rd: _Reader, node: Node | None) -> dict[str, UnitType]:
+    if _is_null(node):
+        return {}
+    if not isinstance(node, MappingNode):
+        rd.fail(node, "unit_types", f"expected a mapping of type name to unit type, got "
+                                    f"{_describe(node)}")
+    rd._ctor.flatten_mapping(node)
+    out: dict[str, UnitType] = {}
+    for key_node, value_node in node.value:
+        if not (isinstance(key_node, ScalarNode) and key_node.tag == _T_STR):
+            rd.fail(key_node, "unit_types", f"type names must be text, got "
+                                            f"{_describe(key_node)}")
+        name = key_node.value
+        field = _join("unit_types", name)
+        if name in out:
+            rd.fail(key_node, field, f"unit type {name!r} is defined twice")
+        if name in BUILTIN_UNIT_TYPES:
+            rd.fail(key_node, field, f"{name!r} is a built-in unit type; give the custom type "
+                                     "another name")
+        out[name] = _unit_type(rd, name, value_node, field)
+    return out
+
+
+def _resolve_unit_type(rd: _Reader, node: Node, custom: dict[str, UnitType]) -> UnitType:
+    name = rd.string(node, "unit_type")
+    known = {**BUILTIN_UNIT_TYPES, **custom}
+    if name not in known:
+        close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        rd.fail(node, "unit_type", f"unknown unit type {name!r}{hint} (known: "
+                                   f"{', '.join(known)})")
+    return known[name]
+
+
+def _fault(rd: _Reader, node: Node | None, field: str, ut: UnitType, *, allow_none: bool = True
+           ) -> str | tuple[int, ...]:
+    choices = "none, unit or a list of rotor indices" if allow_none else (
+        "unit or a list of rotor indices")
+    if _is_null(node):
+        if allow_none:
+            return "none"
+        rd.fail(node, field, f"expected {choices}")
+    if isinstance(node, SequenceNode):
+        rotors = rd.rotors(node, field, ut.n_rotors, ut.name)
+        if not rotors and not allow_none:
+            rd.fail(node, field, "an injected rotor fault needs at least one rotor index")
+        return rotors if rotors else "none"
+    if isinstance(node, ScalarNode) and node.tag == _T_STR:
+        if node.value == "unit" or (allow_none and node.value == "none"):
+            return node.value
+        rd.fail(node, field, f"unknown fault {node.value!r}; expected {choices}")
+    if isinstance(node, ScalarNode) and node.tag == _T_INT:
+        rd.fail(node, field, f"expected {choices}, got {_describe(node)} (write "
+                             f"[{node.value}] for rotor {node.value})")
+    rd.fail(node, field, f"expected {choices}, got {_describe(node)}")
+
+
+def _connectivity(rd: _Reader, cells: list[tuple[int, int]], names: list[str],
+                  nodes: list[Node], fields: list[str], what: str) -> None:
+    comps = components(cells)
+    if len(comps) <= 1:
+        return
+    main = max(comps, key=len)  # ties: the earliest component (components() order)
+    cut = sorted(k for comp in comps if comp is not main for k in comp)
+    listed = ", ".join(names[k] for k in cut)
+    plural = "s" if len(cut) > 1 else ""
+    rd.fail(nodes[cut[0]], fields[cut[0]],
+            f"{what}{plural} {listed} cut off: the {what}s must form one 4-connected assembly "
+            f"(each cell sharing an edge with another), but {len(comps)} separate pieces "
+            "were found")
+
+
+def _units(rd: _Reader, node: Node, ut: UnitType) -> list[Unit]:
+    items = rd.seq(node, "units", min_length=1, what="a list of units")
+    units: list[Unit] = []
+    cell_nodes: list[Node] = []
+    ids: dict[str, int] = {}
+    cells: dict[tuple[int, int], int] = {}
+    uris: dict[str, int] = {}
+    for k, item in enumerate(items):
+        field = f"units[{k}]"
+        m = rd.mapping(item, field, UNIT_KEYS, required=("id", "cell"),
+                       what="a unit (mapping with id and cell)")
+        uid = rd.ident(m["id"], f"{field}.id")
+        if uid in ids:
+            rd.fail(m["id"], f"{field}.id", f"duplicate id {uid!r} (already used by "
+                                            f"units[{ids[uid]}])")
+        ids[uid] = k
+        cell = rd.cell(m["cell"], f"{field}.cell")
+        if cell in cells:
+            other = cells[cell]
+            rd.fail(m["cell"], f"{field}.cell", f"cell [{cell[0]}, {cell[1]}] is already taken "
+                                                f"by unit {units[other].id!r} (units[{other}])")
+        cells[cell] = k
+        uri = None
+        if not _is_null(m.get("uri")):
+            uri = rd.string(m["uri"], f"{field}.uri")
+            if uri in uris:
+                rd.fail(m["uri"], f"{field}.uri", f"address {uri!r} is already used by unit "
+                                                  f"{units[uris[uri]].id!r} (units[{uris[uri]}])")
+            uris[uri] = k
+        fault = _fault(rd, m.get("fault"), f"{field}.fault", ut)
+        declared = None
+        if not _is_null(m.get("efficiency")):
+            f_eff = f"{field}.efficiency"
+            enodes = rd.seq(m["efficiency"], f_eff, length=ut.n_rotors,
+                            what=f"a list of per-rotor efficiencies (one per rotor of {ut.name})")
+            declared = tuple(rd.number(v, f"{f_eff}[{r}]", ge=0.0, le=1.0)
+                             for r, v in enumerate(enodes))
+        units.append(Unit(id=uid, cell=cell, fault=fault,
+                          efficiency=effective_efficiency(fault, declared, ut.n_rotors), uri=uri))
+        cell_nodes.append(m["cell"])
+    _connectivity(rd, [u.cell for u in units], [u.id for u in units], cell_nodes,
+                  [f"units[{k}].cell" for k in range(len(units))], "unit")
+    return units
+
+
+def _target(rd: _Reader, node: Node | None, n_units: int) -> str | tuple[tuple[int, int], ...]:
+    if _is_null(node):
+        return "same_shape"
+    if isinstance(node, ScalarNode):
+        if node.tag == _T_STR and node.value in TARGET_MODES:
+            return node.value
+        close = (difflib.get_close_matches(node.value, TARGET_MODES, n=1, cutoff=0.6)
+                 if node.tag == _T_STR else [])
+        hint = f"; did you mean {close[0]!r}?" if close else ""
+        rd.fail(node, "target", f"expected same_shape, free or {{cells: [[i, j], ...]}}, got "
+                                f"{_describe(node)}{hint}")
+    m = rd.mapping(node, "target", ("cells",), required=("cells",),
+                   what="same_shape, free or {cells: [[i, j], ...]}")
+    items = rd.seq(m["cells"], "target.cells", what="a list of grid cells")
+    if len(items) != n_units:
+        rd.fail(m["cells"], "target.cells", f"has {len(items)} cells but the swarm has "
+                                            f"{n_units} units; give one cell per unit")
+    cells: list[tuple[int, int]] = []
+    seen: dict[tuple[int, int], int] = {}
+    for k, item in enumerate(items):
+        c = rd.cell(item, f"target.cells[{k}]")
+        if c in seen:
+            rd.fail(item, f"target.cells[{k}]", f"cell [{c[0]}, {c[1]}] is listed twice "
+                                                f"(also target.cells[{seen[c]}])")
+        seen[c] = k
+        cells.append(c)
+    _connectivity(rd, cells, [f"[{i}, {j}]" for i, j in cells], items,
+                  [f"target.cells[{k}]" for k in range(len(cells))], "target cell")
+    return tuple(cells)
+
+
+def _planner(rd: _Reader, node: Node | None) -> PlannerParams:
+    if _is_null(node):
+        return PlannerParams()
+    m = rd.mapping(node, "planner", PLANNER_KEYS)
+    d = PlannerParams()
+    kw: dict[str, float] = {}
+    for key in ("c1", "c2"):
+        if not _is_null(m.get(key)):
+            kw[key] = rd.number(m[key], f"planner.{key}")
+    if not _is_null(m.get("min_cm")):
+        kw["min_cm"] = rd.number(m["min_cm"], "planner.min_cm", ge=0.0)
+    return PlannerParams(**{"c1": d.c1, "c2": d.c2, "min_cm": d.min_cm, **kw})
+
+
+def _flight(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
+            origin: tuple[float, float, float]) -> FlightParams:
+    if _is_null(node):
+        return FlightParams()
+    m = rd.mapping(node, "flight", FLIGHT_KEYS)
+    d = FlightParams()
+    kw: dict[str, Any] = {}
+    for key, unit in (("altitude", "m"), ("max_velocity", "m/s"),
+                      ("max_acceleration", "m/s^2"), ("max_jerk", "m/s^3")):
+        if not _is_null(m.get(key)):
+            kw[key] = rd.number(m[key], f"flight.{key}", gt=0.0, unit=unit)
+    if not _is_null(m.get("clearance")):
+        kw["clearance"] = rd.number(m["clearance"], "flight.clearance", ge=0.0, unit="m")
+    altitude = kw.get("altitude", d.altitude)
+    if not _is_null(m.get("geofence")):
+        gnode = m["geofence"]
+        corners = rd.seq(gnode, "flight.geofence", length=2,
+                         what="a box [[xmin, ymin, zmin], [xmax, ymax, zmax]]")
+        lo = rd.point(corners[0], "flight.geofence[0]", what="a corner [xmin, ymin, zmin]")
+        hi = rd.point(corners[1], "flight.geofence[1]", what="a corner [xmax, ymax, zmax]")
+        for axis, a, b in zip("xyz", lo, hi):
+            if not a < b:
+                rd.fail(gnode, "flight.geofence", f"{axis}min ({_fmt_num(a)} m) must be below "
+                                                  f"{axis}max ({_fmt_num(b)} m)")
+        w = ut.spacing
+        for u in units:
+            x = origin[0] + u.cell[0] * w
+            y = origin[1] + u.cell[1] * w
+            for z in (origin[2], origin[2] + altitude):
+                if not all(a <= v <= b for v, a, b in zip((x, y, z), lo, hi)):
+                    rd.fail(gnode, "flight.geofence",
+                            f"unit {u.id!r} at ({x:g}, {y:g}, {z:g}) m (cell "
+                            f"[{u.cell[0]}, {u.cell[1]}], between the ground and the hover "
+                            "altitude) lies outside the geofence")
+        kw["geofence"] = (lo, hi)
+    return FlightParams(**{**{f: getattr(d, f) for f in FLIGHT_KEYS}, **kw})
+
+
+def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
+             geofence: tuple | None) -> dict | None:
+    if _is_null(node):
+        return None
+    m = rd.mapping(node, "mission", MISSION_KEYS,
+                   what="a mission ({hover: s} or {waypoints: [...], speed: m/s, hover: s})")
+    has_wp = not _is_null(m.get("waypoints"))
+    has_hover = not _is_null(m.get("hover"))
+    if not has_wp and not has_hover:
+        rd.fail(node, "mission", "a mission needs hover (s) or waypoints ([[x, y, z], ...] "
+                                 "with speed)")
+    hover = rd.number(m["hover"], "mission.hover", ge=0.0, unit="s") if has_hover else 0.0
+    waypoints: list[list[float]] = []
+    speed: float | None = None
+    if has_wp:
+        items = rd.seq(m["waypoints"], "mission.waypoints", min_length=1,
+                       what="a list of waypoints [x, y, z]")
+        for k, item in enumerate(items):
+            p = rd.point(item, f"mission.waypoints[{k}]", what="a waypoint [x, y, z]")
+            if geofence is not None and not all(
+                a <= v <= b for v, a, b in zip(p, geofence[0], geofence[1])
+            ):
+                rd.fail(item, f"mission.waypoints[{k}]",
+                        f"waypoint ({p[0]:g}, {p[1]:g}, {p[2]:g}) m lies outside the geofence")
+            waypoints.append(list(p))
+        if _is_null(m.get("speed")):
+            rd.fail(node, "mission.speed", "missing: waypoints need a speed (m/s)")
+        speed = rd.number(m["speed"], "mission.speed", gt=0.0, unit="m/s")
+    elif not _is_null(m.get("speed")):
+        rd.fail(m["speed"], "mission.speed", "speed only applies to waypoints; give waypoints "
+                                             "or remove it")
+    faults: list[dict] = []
+    if not _is_null(m.get("faults")):
+        ids = [u.id for u in units]
+        for k, item in enumerate(rd.seq(m["faults"], "mission.faults",
+                                        what="a list of faults {t, unit, fault}")):
+            field = f"mission.faults[{k}]"
+            fm = rd.mapping(item, field, MISSION_FAULT_KEYS, required=MISSION_FAULT_KEYS,
+                            what="a fault {t: s, unit: id, fault: unit | [rotors]}")
+            t = rd.number(fm["t"], f"{field}.t", ge=0.0, unit="s")
+            uid = rd.ident(fm["unit"], f"{field}.unit")
+            if uid not in ids:
+                close = difflib.get_close_matches(uid, ids, n=1, cutoff=0.6)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                rd.fail(fm["unit"], f"{field}.unit", f"no unit has id {uid!r}{hint}")
+            fault = _fault(rd, fm["fault"], f"{field}.fault", ut, allow_none=False)
+            faults.append({"t": t, "unit": uid, "fault": fault})
+    return {"hover": hover, "waypoints": waypoints, "speed": speed, "faults": faults}
+
+
+# ------------------------------------------------------------------------------------------
+# public API
+# ------------------------------------------------------------------------------------------
+
+
+def loads_swarm(text: str, path: str = "<string>") -> Swarm:
+    """Parse and validate a swarm file given as text.
+
+    Parameters
+    ----------
+    text : str
+        The YAML document.
+    path : str
+        Name used in error messages and stored in :attr:`Swarm.path`; when the file has no
+        ``name``, the stem of a real path names the swarm.
+
+    Returns
+    -------
+    Swarm
+        Units in file order; unit ids as text; ``Unit.efficiency`` is the effective
+        efficiency (failed rotors 0, a failed unit all 0).
+
+    Raises
+    ------
+    SwarmFileError
+        With the file, the 1-based line of the offending node (None for an empty file) and
+        the dotted field (``units[3].cell``; ``<document>`` for the document as a whole), for
+        a YAML syntax error, an unknown or duplicate key, a wrong type, a duplicate unit id,
+        cell or address, units that are not one 4-connected assembly, a rotor index out of
+        range, an unknown unit type, or any value out of its range.
+    """
+    rd = _Reader(path)
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+        line = mark.line + 1 if mark is not None else None
+        problem = getattr(exc, "problem", None) or str(exc)
+        context = getattr(exc, "context", None)
+        msg = f"YAML syntax error: {problem}" + (f" ({context})" if context else "")
+        raise SwarmFileError(path, line, "<document>", msg) from None
+    if root is None:
+        rd.fail(None, "<document>", "the swarm file is empty; it needs at least unit_type "
+                                    "and units")
+    top = rd.mapping(root, "", TOP_LEVEL_KEYS, required=("unit_type", "units"),
+                     what="a mapping with unit_type and units at the top level")
+    custom = _unit_types(rd, top.get("unit_types"))
+    ut = _resolve_unit_type(rd, top["unit_type"], custom)
+    origin = (0.0, 0.0, 0.0)
+    if not _is_null(top.get("origin")):
+        origin = rd.point(top["origin"], "origin", what="an origin [x, y, z]")
+    units = _units(rd, top["units"], ut)
+    target = _target(rd, top.get("target"), len(units))
+    planner = _planner(rd, top.get("planner"))
+    flight = _flight(rd, top.get("flight"), units, ut, origin)
+    mission = _mission(rd, top.get("mission"), units, ut, flight.geofence)
+    if not _is_null(top.get("name")):
+        name = rd.text_like(top["name"], "name")
+    else:
+        name = Path(path).stem if not path.startswith("<") else "unnamed"
+    return Swarm(name=name, unit_type=ut, units=tuple(units), origin=origin, target=target,
+                 planner=planner, flight=flight, mission=mission, path=path)
+
+
+def load_swarm(path: str | os.PathLike) -> Swarm:
+    """Load and validate a swarm file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The YAML file.
+
+    Returns
+    -------
+    Swarm
+
+    Raises
+    ------
+    SwarmFileError
+        For a file that cannot be read (line None, field ``<document>``) or any problem
+        :func:`loads_swarm` reports.
+    """
+    p = os.fspath(path)
+    try:
+        with open(p, encoding="utf-8") as fh:
+            text = fh.read()
+    except (OSError, UnicodeDecodeError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise SwarmFileError(p, None, "<document>", f"cannot read the file: {reason}") from None
+    return loads_swarm(text, path=p)
+
+
+def _fault_to_data(fault: str | tuple[int, ...]) -> str | list[int]:
+    return list(fault) if isinstance(fault, tuple) else fault
+
+
+def swarm_to_dict(swarm: Swarm) -> dict:
+    """Plain data (dicts, lists, str, float, int) of a swarm, in swarm-file form.
+
+    ``loads_swarm(yaml.safe_dump(swarm_to_dict(s)), path=s.path)`` gives a Swarm equal to
+    ``s``. Optional sections equal to their defaults are still written (explicit is safer
+    for files meant for flight); ``mission`` and ``geofence`` are omitted when absent.
+
+    Raises
+    ------
+    ValueError
+        When the unit type carries a built-in name but differs from the built-in type.
+    """
+    ut = swarm.unit_type
+    out: dict[str, Any] = {"name": swarm.name, "unit_type": ut.name}
+    builtin = BUILTIN_UNIT_TYPES.get(ut.name)
+    if builtin is None:
+        spec: dict[str, Any] = {
+            "mass": ut.mass, "spacing": ut.spacing, "arm_length": ut.arm_length,
+            "rotor_angles_deg": list(ut.rotor_angles_deg), "rotor_spins": list(ut.rotor_spins),
+            "max_rotor_thrust": ut.max_rotor_thrust, "yaw_torque_coeff": ut.yaw_torque_coeff,
+        }
+        if ut.gravity != GRAVITY:
+            spec["gravity"] = ut.gravity
+        out["unit_types"] = {ut.name: spec}
+    elif builtin != ut:
+        raise ValueError(f"unit type {ut.name!r} differs from the built-in type of that name; "
+                         "rename it to write it as a custom type")
+    out["origin"] = list(swarm.origin)
+    units = []
+    for u in swarm.units:
+        d: dict[str, Any] = {"id": u.id, "cell": list(u.cell), "fault": _fault_to_data(u.fault)}
+        if u.uri is not None:
+            d["uri"] = u.uri
+        if tuple(u.efficiency) != effective_efficiency(u.fault, None, ut.n_rotors):
+            d["efficiency"] = list(u.efficiency)
+        units.append(d)
+    out["units"] = units
+    out["target"] = (swarm.target if isinstance(swarm.target, str)
+                     else {"cells": [list(c) for c in swarm.target]})
+    out["planner"] = {"c1": swarm.planner.c1, "c2": swarm.planner.c2,
+                      "min_cm": swarm.planner.min_cm}
+    f = swarm.flight
+    flight: dict[str, Any] = {k: getattr(f, k) for k in FLIGHT_KEYS if k != "geofence"}
+    if f.geofence is not None:
+        flight["geofence"] = [list(f.geofence[0]), list(f.geofence[1])]
+    out["flight"] = flight
+    if swarm.mission is not None:
+        ms = swarm.mission
+        mission: dict[str, Any] = {"hover": ms.get("hover", 0.0)}
+        if ms.get("waypoints"):
+            mission["waypoints"] = [list(p) for p in ms["waypoints"]]
+            mission["speed"] = ms["speed"]
+        if ms.get("faults"):
+            mission["faults"] = [{"t": x["t"], "unit": x["unit"],
+                                  "fault": _fault_to_data(x["fault"])} for x in ms["faults"]]
+        out["mission"] = mission
+    return out
