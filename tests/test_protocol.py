@@ -1,0 +1,187 @@
+"""The SITL wire protocol: round trips, keys, and rejection of malformed bytes."""
+
+from __future__ import annotations
+
+import struct
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from sim_backend import protocol as p
+
+PIECE = tuple(float(i) * 0.5 for i in range(32)) + (1.5,)
+
+SAMPLES = [
+    p.Arm(True),
+    p.Arm(False),
+    p.Takeoff(1.0, 2.5),
+    p.Land(2.0, 0.0),
+    p.GoTo(1.0, -2.0, 0.75, 0.5, 3.0, relative=True),
+    p.UploadTrajectory(3, 0, (PIECE,) * 31),
+    p.UploadTrajectory(1, 10, (PIECE,) * 2, total_pieces=20),
+    p.StartTrajectory(3, 2.0, relative=True, start_time=12.5, reverse=True),
+    p.Setpoint((1.0, 2.0, 3.0), (0.5, 0.0, -0.25), (0.0, 1.0, 0.0), 1.5),
+    p.Dock(("u1", "u2", "ü-3")),
+    p.Undock(("u4",)),
+    p.Undock(),
+    p.Stop(),
+    p.EmergencyStop(),
+    p.FlightHeartbeat(1.7e9 + 0.25, 1),
+    p.Tick(10.0, 1234),
+    p.InjectFault("u3", p.FaultKind.ROTORS, 0b0101, 4.0),
+    p.InjectFault("u3", p.FaultKind.UNIT),
+    p.SilenceUnit("u5", 3.0, 2.0),
+    p.Shutdown(),
+    p.State("u1", 3.25, (1.0, 2.0, 0.5), (0.0, -0.5, 0.25), 7,
+            p.StateFlags.ARMED | p.StateFlags.AIRBORNE, 0.5, 1.375, p.Mode.TRAJECTORY),
+    p.StateBatch(3.25, (p.State("a", 3.25, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0),
+                        p.State("b", 3.25, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1,
+                                p.StateFlags.CRASHED, mode=p.Mode.CRASHED))),
+    p.Clock(3.25, 1.7e9, 10.0, False, 325),
+    p.Event(p.EventKind.COLLISION, 2.0, ("u1", "u2"), "footprints overlap by 3 cm"),
+    p.SimHeartbeat(1.7e9, 5.0, 3, 1, 9, True, 0),
+    p.UnitLink("u1", 5.0, 0.25, True, False),
+    p.Ack("u1", 42, int(p.MsgType.DOCK), p.AckStatus.REJECTED, 5.0, "not adjacent"),
+]
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_round_trip(msg):
+    data = p.encode(msg, seq=77)
+    assert p.decode(data) == msg
+    assert p.decode_header(data) == (msg.TYPE, 77)
+    assert data[:2] == b"TM" and data[2] == p.PROTOCOL_VERSION
+
+
+def test_per_type_helpers_round_trip_and_refuse_other_types():
+    data = p.encode_takeoff(1.2, 2.0, seq=5)
+    msg = p.decode_takeoff(data)
+    assert isinstance(msg, p.Takeoff) and msg.duration == 2.0
+    with pytest.raises(p.ProtocolError) as err:
+        p.decode_land(data)
+    assert err.value.reason == "type"
+    assert isinstance(p.decode_command(p.encode_go_to(1, 2, 3, 0, 1.0)), p.GoTo)
+    with pytest.raises(p.ProtocolError):
+        p.decode_command(p.encode(p.Shutdown()))
+    assert isinstance(p.decode_control(p.encode(p.Shutdown())), p.Shutdown)
+
+
+def test_state_is_compact():
+    # a state stream at 100 Hz for 1000 units must stay small
+    assert len(p.encode(SAMPLES[20])) <= 64
+    assert len(p.encode(p.Takeoff(1.0, 2.0))) == 16
+
+
+def test_upload_of_31_pieces_is_132_bytes_each():
+    data = p.encode(p.UploadTrajectory(0, 0, (PIECE,) * 31))
+    assert len(data) == p.HEADER.size + 4 + 31 * 132
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: p.UploadTrajectory(0, 0, (PIECE,) * 32),
+        lambda: p.UploadTrajectory(0, 30, (PIECE,) * 2),
+        lambda: p.UploadTrajectory(p.MAX_TRAJECTORIES, 0, (PIECE,)),
+        lambda: p.UploadTrajectory(0, 0, (PIECE[:-1] + (0.0,),)),
+        lambda: p.UploadTrajectory(0, 0, (PIECE[:10],)),
+        lambda: p.Dock(("bad/id",)),
+        lambda: p.InjectFault("u*"),
+    ],
+)
+def test_encode_refuses_out_of_range(make):
+    with pytest.raises(p.ProtocolError):
+        p.encode(make())
+
+
+def test_wrong_version_magic_and_type_are_typed_errors():
+    good = p.encode(p.Takeoff(1.0, 2.0))
+    bad_version = good[:2] + bytes([p.PROTOCOL_VERSION + 1]) + good[3:]
+    with pytest.raises(p.ProtocolError) as err:
+        p.decode(bad_version)
+    assert err.value.reason == "version"
+    with pytest.raises(p.ProtocolError) as err:
+        p.decode(b"XX" + good[2:])
+    assert err.value.reason == "magic"
+    with pytest.raises(p.ProtocolError) as err:
+        p.decode(good[:3] + b"\xee" + good[4:])
+    assert err.value.reason == "type"
+    with pytest.raises(p.ProtocolError) as err:
+        p.decode(good + b"\x00")
+    assert err.value.reason == "length"
+    with pytest.raises(p.ProtocolError) as err:
+        p.decode(good[:-1])
+    assert err.value.reason == "length"
+
+
+def test_non_finite_and_bad_values_are_rejected_on_decode():
+    hdr = p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, p.MsgType.TAKEOFF, 0)
+    with pytest.raises(p.ProtocolError):
+        p.decode(hdr + struct.pack("<ff", float("nan"), 2.0))
+    with pytest.raises(p.ProtocolError):
+        p.decode(hdr + struct.pack("<ff", 1.0, 0.0))
+    hdr_s = p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, p.MsgType.STATE, 0)
+    state = p.encode(SAMPLES[20])
+    # unknown mode byte
+    with pytest.raises(p.ProtocolError):
+        p.decode(state[:-1] + b"\xff")
+    # a unit id that is not UTF-8
+    with pytest.raises(p.ProtocolError):
+        p.decode(hdr_s + b"\x02\xff\xfe" + state[8 + 3:])
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(max_size=300))
+def test_random_bytes_raise_only_protocol_error(data):
+    try:
+        p.decode(data)
+    except p.ProtocolError:
+        pass
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.sampled_from(SAMPLES), st.data())
+def test_mutated_messages_decode_or_raise_protocol_error(msg, data):
+    raw = bytearray(p.encode(msg))
+    pos = data.draw(st.integers(0, len(raw) - 1))
+    raw[pos] = data.draw(st.integers(0, 255))
+    cut = data.draw(st.integers(0, len(raw)))
+    try:
+        p.decode(bytes(raw[:cut]))
+    except p.ProtocolError:
+        pass
+
+
+def test_keys():
+    assert p.unit_cmd_key("heart", "u1") == "transformars/heart/unit/u1/cmd"
+    assert p.unit_state_key("heart", "*") == "transformars/heart/unit/*/state"
+    assert p.unit_traj_key("s", "u1").endswith("/unit/u1/traj")
+    assert p.states_key("s") == "transformars/s/states"
+    assert p.sim_tick_key("s") == "transformars/s/sim/tick"
+    assert p.flight_heartbeat_key("s") == "transformars/s/flight/heartbeat"
+    assert p.unit_id_from_key("transformars/s/unit/u7/state") == "u7"
+    assert p.unit_id_from_key("transformars/s/clock") is None
+    keys = {
+        p.unit_cmd_key("s", "u"), p.unit_traj_key("s", "u"), p.unit_state_key("s", "u"),
+        p.unit_link_key("s", "u"), p.unit_ack_key("s", "u"), p.all_cmd_key("s"),
+        p.states_key("s"), p.clock_key("s"), p.events_key("s"), p.flight_heartbeat_key("s"),
+        p.sim_heartbeat_key("s"), p.sim_control_key("s"), p.sim_tick_key("s"),
+    }
+    assert len(keys) == 13
+    for bad in ("", "a/b", "a*", "a b", "$x"):
+        with pytest.raises(p.ProtocolError):
+            p.unit_cmd_key("s", bad)
+        with pytest.raises(p.ProtocolError):
+            p.clock_key(bad)
+
+
+def test_module_does_not_import_zenoh():
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-c", "import sys, sim_backend.protocol; print('zenoh' in sys.modules)"],
+        capture_output=True, text=True, check=True,
+    )
+    assert out.stdout.strip() == "False"
