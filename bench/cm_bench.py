@@ -38,12 +38,13 @@ def main() -> None:
         eff = np.ones((n * n, 4))
         eff[(n // 2) * n + n // 2] = 0.0
         eff[0, 1] = 0.0
-        fast_t, fast_v = timed(lambda: controllability_margin(cells, eff, MARS_QUAD),
+        fast_t, fast_v = timed(lambda c=cells, e=eff: controllability_margin(c, e, MARS_QUAD),
                                {3: 200, 5: 50, 10: 5}[n])
         if n == 10 and args.skip_10x10_baseline:
             ref_t, ref_v = float("nan"), fast_v
         else:
-            ref_t, ref_v = timed(lambda: reference_margin(cells, eff, MARS_QUAD), 1 if n > 3 else 5)
+            ref_t, ref_v = timed(lambda c=cells, e=eff: reference_margin(c, e, MARS_QUAD),
+                                 1 if n > 3 else 5)
         assert abs(ref_v - fast_v) < 1e-7, (ref_v, fast_v)
         print(f"{n}x{n:<7} {4 * n * n:>6} {fast_v:>10.4f} {fast_t:>10.5f} {ref_t:>15.3f} "
               f"{ref_t / fast_t:>8.0f}x")
