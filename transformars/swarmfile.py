@@ -143,9 +143,14 @@ class _Reader:
     def __init__(self, path: str) -> None:
         self.path = path
         self._ctor = SafeConstructor()
+        self._key_of: dict[int, Node] = {}  # id(value node) -> its key node
 
     def fail(self, node: Node | None, field: str, message: str) -> NoReturn:
         raise SwarmFileError(self.path, _line(node), field, message)
+
+    def owner(self, node: Node) -> Node:
+        """The key node a value was given under (for 'missing key' errors), else the node."""
+        return self._key_of.get(id(node), node)
 
     # -- containers ---------------------------------------------------------------------
     def mapping(
@@ -153,38 +158,62 @@ class _Reader:
         what: str = "a mapping (key: value)",
     ) -> dict[str, Node]:
         """The entries of a mapping node, checking for unknown, duplicate and missing keys."""
+        entries = self._entries(node, field, what)
+        out: dict[str, Node] = {}
+        for key_node, value_node in entries:
+            key = key_node.value
+            if key not in keys:
+                close = difflib.get_close_matches(key, keys, n=1, cutoff=0.6)
+                hint = f"; did you mean {close[0]!r}?" if close else ""
+                self.fail(key_node, _join(field, key), f"unknown key {key!r}{hint} (valid "
+                                                       f"keys: {', '.join(keys)})")
+            out[key] = value_node
+        for key in required:
+            if key not in out:
+                self.fail(self.owner(node), _join(field, key), "missing required key")
+            if _is_null(out[key]):
+                self.fail(out[key], _join(field, key), "must not be empty")
+        return out
+
+    def _entries(self, node: Node, field: str, what: str) -> list[tuple[ScalarNode, Node]]:
+        """(key, value) nodes of a mapping: text keys, no duplicates, '<<' merges resolved.
+
+        Keys written in the mapping override merged ones, as in YAML's merge-key spec.
+        """
         if not isinstance(node, MappingNode):
             self.fail(node, field or "<document>", f"expected {what}, got {_describe(node)}")
-        try:
-            self._ctor.flatten_mapping(node)  # resolve '<<' merge keys
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            line = mark.line + 1 if mark is not None else _line(node)
-            raise SwarmFileError(self.path, line, field or "<document>", str(exc)) from None
-        out: dict[str, Node] = {}
-        first_line: dict[str, int | None] = {}
+        explicit = [(k, v) for k, v in node.value if k.tag != "tag:yaml.org,2002:merge"]
+        first: dict[str, Node] = {}
+        for key_node, _ in explicit:
+            if not (isinstance(key_node, ScalarNode) and key_node.tag == _T_STR):
+                self.fail(key_node, field or "<document>",
+                          f"keys must be text, got {_describe(key_node)}")
+            if key_node.value in first:
+                self.fail(key_node, _join(field, key_node.value),
+                          f"duplicate key {key_node.value!r} (first given on line "
+                          f"{_line(first[key_node.value])})")
+            first[key_node.value] = key_node
+        if len(explicit) < len(node.value):
+            try:
+                self._ctor.flatten_mapping(node)  # resolve '<<' merge keys, in place
+            except yaml.YAMLError as exc:
+                mark = getattr(exc, "problem_mark", None)
+                line = mark.line + 1 if mark is not None else _line(node)
+                problem = getattr(exc, "problem", None) or str(exc)
+                raise SwarmFileError(self.path, line, field or "<document>",
+                                     f"bad merge key: {problem}") from None
+        entries: dict[str, tuple[ScalarNode, Node]] = {}
+        explicit_ids = {id(k) for k, _ in explicit}
         for key_node, value_node in node.value:
             if not (isinstance(key_node, ScalarNode) and key_node.tag == _T_STR):
                 self.fail(key_node, field or "<document>",
                           f"keys must be text, got {_describe(key_node)}")
             key = key_node.value
-            sub = _join(field, key)
-            if key in out:
-                self.fail(key_node, sub, f"duplicate key {key!r} (first given on line "
-                                         f"{first_line[key]})")
-            if key not in keys:
-                close = difflib.get_close_matches(key, keys, n=1, cutoff=0.6)
-                hint = f"; did you mean {close[0]!r}?" if close else ""
-                self.fail(key_node, sub, f"unknown key {key!r}{hint} (valid keys: "
-                                         f"{', '.join(keys)})")
-            out[key] = value_node
-            first_line[key] = _line(key_node)
-        for key in required:
-            if key not in out:
-                self.fail(node, _join(field, key), "missing required key")
-            if _is_null(out[key]):
-                self.fail(out[key], _join(field, key), "must not be empty")
-        return out
+            if key in entries and id(key_node) not in explicit_ids:
+                continue  # a merged key already given (explicitly or by an earlier merge)
+            entries[key] = (key_node, value_node)
+            self._key_of[id(value_node)] = key_node
+        return list(entries.values())
 
     def seq(
         self, node: Node, field: str, *, length: int | None = None, min_length: int = 0,
@@ -341,19 +370,11 @@ def _unit_type(rd: _Reader, name: str, node: Node, field: str) -> UnitType:
 def _unit_types(rd: _Reader, node: Node | None) -> dict[str, UnitType]:
     if _is_null(node):
         return {}
-    if not isinstance(node, MappingNode):
-        rd.fail(node, "unit_types", f"expected a mapping of type name to unit type, got "
-                                    f"{_describe(node)}")
-    rd._ctor.flatten_mapping(node)
     out: dict[str, UnitType] = {}
-    for key_node, value_node in node.value:
-        if not (isinstance(key_node, ScalarNode) and key_node.tag == _T_STR):
-            rd.fail(key_node, "unit_types", f"type names must be text, got "
-                                            f"{_describe(key_node)}")
+    for key_node, value_node in rd._entries(node, "unit_types",
+                                            "a mapping of type name to unit type"):
         name = key_node.value
         field = _join("unit_types", name)
-        if name in out:
-            rd.fail(key_node, field, f"unit type {name!r} is defined twice")
         if name in BUILTIN_UNIT_TYPES:
             rd.fail(key_node, field, f"{name!r} is a built-in unit type; give the custom type "
                                      "another name")
@@ -547,8 +568,8 @@ def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
     has_wp = not _is_null(m.get("waypoints"))
     has_hover = not _is_null(m.get("hover"))
     if not has_wp and not has_hover:
-        rd.fail(node, "mission", "a mission needs hover (s) or waypoints ([[x, y, z], ...] "
-                                 "with speed)")
+        rd.fail(rd.owner(node), "mission",
+                "a mission needs hover (s) or waypoints ([[x, y, z], ...] with speed)")
     hover = rd.number(m["hover"], "mission.hover", ge=0.0, unit="s") if has_hover else 0.0
     waypoints: list[list[float]] = []
     speed: float | None = None
@@ -564,7 +585,7 @@ def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
                         f"waypoint ({p[0]:g}, {p[1]:g}, {p[2]:g}) m lies outside the geofence")
             waypoints.append(list(p))
         if _is_null(m.get("speed")):
-            rd.fail(node, "mission.speed", "missing: waypoints need a speed (m/s)")
+            rd.fail(rd.owner(node), "mission.speed", "missing: waypoints need a speed (m/s)")
         speed = rd.number(m["speed"], "mission.speed", gt=0.0, unit="m/s")
     elif not _is_null(m.get("speed")):
         rd.fail(m["speed"], "mission.speed", "speed only applies to waypoints; give waypoints "
@@ -627,7 +648,7 @@ def loads_swarm(text: str, path: str = "<string>") -> Swarm:
         line = mark.line + 1 if mark is not None else None
         problem = getattr(exc, "problem", None) or str(exc)
         context = getattr(exc, "context", None)
-        msg = f"YAML syntax error: {problem}" + (f" ({context})" if context else "")
+        msg = "YAML syntax error: " + (f"{context}; {problem}" if context else problem)
         raise SwarmFileError(path, line, "<document>", msg) from None
     if root is None:
         rd.fail(None, "<document>", "the swarm file is empty; it needs at least unit_type "
