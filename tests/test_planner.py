@@ -1,0 +1,101 @@
+"""Planner (Algorithm 2) behaviour on the paper's scenarios and on hand-built swarms."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import pytest
+
+from transformars.errors import InfeasibleError
+from transformars.model import MARS_QUAD, PlannerParams
+from transformars.plan_io import dumps_plan, plan_document
+from transformars.planner import plan, plan_swarm
+from transformars.swarmfile import load_swarm
+from transformars.verify import verify_plan
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CONFIGS = sorted(glob.glob(os.path.join(ROOT, "swarm_configs", "*.yaml")))
+HEALTHY = [1.0, 1.0, 1.0, 1.0]
+DEAD = [0.0, 0.0, 0.0, 0.0]
+
+
+def _grid(w, h):
+    return [(i, j) for j in range(h) for i in range(w)]
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=[os.path.basename(p) for p in CONFIGS])
+def test_every_scenario_plan_verifies(path):
+    swarm = load_swarm(path)
+    p = plan_swarm(swarm)
+    assert p.verified and p.violations == ()
+    rep = verify_plan(plan_document(swarm, p))
+    assert rep.ok, rep.violations
+    assert rep.steps == len(p.steps)
+    assert rep.min_cm == pytest.approx(p.min_cm)
+
+
+def test_3x2_two_whole_unit_faults_min_cm_is_the_line_of_three():
+    swarm = load_swarm(os.path.join(ROOT, "swarm_configs", "3x2_two_faults.yaml"))
+    p = plan_swarm(swarm)
+    assert round(p.min_cm, 4) == 1.3736
+    assert len(p.steps) <= 5
+    kinds = [s.kind for s in p.steps]
+    assert "transfer" in kinds
+    # every transfer carries a faulty unit with two normal units (the line of three)
+    for s in p.steps:
+        if s.kind == "transfer":
+            assert len(s.units) == 3
+
+
+def test_plan_is_deterministic_byte_for_byte():
+    swarm = load_swarm(os.path.join(ROOT, "swarm_configs", "heart_11.yaml"))
+    a = dumps_plan(plan_document(swarm, plan_swarm(swarm)))
+    b = dumps_plan(plan_document(swarm, plan_swarm(swarm)))
+    assert a == b
+
+
+def test_already_at_target_gives_an_empty_verified_plan():
+    cells = _grid(3, 3)
+    eff = [HEALTHY] * 9
+    eff[4] = DEAD
+    faulty = [k == 4 for k in range(9)]
+    p = plan(cells, faulty, eff, MARS_QUAD, cells, PlannerParams(), ids=[f"u{k}" for k in range(9)])
+    assert p.steps == () and p.verified
+    assert p.min_cm == pytest.approx(8.1047, abs=1e-4)
+
+
+def test_split_start_state_is_planned():
+    # two pieces already apart: a 2x2 block with a dead unit next to nothing, and a loose line
+    cells = [(0, 0), (1, 0), (0, 1), (1, 1), (4, 0), (5, 0)]
+    faulty = [True, False, False, False, False, False]
+    eff = [DEAD] + [HEALTHY] * 5
+    target = [(1, 0), (0, 0), (2, 0), (0, 1), (1, 1), (2, 1)]
+    p = plan(cells, faulty, eff, MARS_QUAD, target, PlannerParams(), ids=list("abcdef"))
+    assert p.verified
+    assert p.target[0] == (1, 0)
+    assert set(p.target) == set(target)
+
+
+def test_assembly_that_cannot_hover_is_refused_with_the_reason():
+    cells = [(0, 0), (1, 0)]
+    with pytest.raises(InfeasibleError, match="cannot hover as given"):
+        plan(cells, [True, False], [DEAD, HEALTHY], MARS_QUAD, cells, PlannerParams(),
+             ids=["a", "b"])
+
+
+def test_too_few_normal_units_for_a_vmcs():
+    # a line of five with dead units at both ends hovers, but each dead unit needs two
+    # normal units of its own to be carried and there are only three
+    cells = [(i, 0) for i in range(5)]
+    eff = [DEAD, HEALTHY, HEALTHY, HEALTHY, DEAD]
+    faulty = [True, False, False, False, True]
+    target = [(1, 0), (0, 0), (2, 0), (4, 0), (3, 0)]
+    with pytest.raises(InfeasibleError, match="too few normal units for a VMCS"):
+        plan(cells, faulty, eff, MARS_QUAD, target, PlannerParams(), ids=list("abcde"))
+
+
+def test_min_cm_option_is_honoured():
+    swarm = load_swarm(os.path.join(ROOT, "swarm_configs", "3x3_fault_pos8_unit.yaml"))
+    p = plan_swarm(swarm, min_cm=1.0)
+    assert p.verified and p.min_cm > 1.0

@@ -1,0 +1,652 @@
+"""The reconfiguration engine shared by TransforMARS (Algorithm 2) and the baselines.
+
+The engine keeps a mutable world (the cell of every unit), evaluates candidate moves with a
+cache of controllability margins, and emits a list of :class:`RawStep`. The public, frozen
+result types and the entry points live in :mod:`transformars.planner`; what differs between
+the methods is a :class:`Strategy`.
+
+A *move* translates a connected group of units rigidly along a 4-connected path of free
+cells. While it flies, the pieces are the group and the components of everything else; after
+it lands, the components of the new state (it docks with whatever it touches). With safety
+enforced, a move is admissible only when every one of those pieces that holds a faulty unit
+has a CM above ``min_cm`` (the pieces without a faulty unit need no margin), and a group
+with a faulty unit holds a normal unit too.
+
+The phases of Algorithm 2, with the choices the paper leaves open (see
+:func:`transformars.planner.plan` for the summary):
+
+1. *VMCS construction* (lines 4-13). For each faulty unit, in turn, a member of ``C_k``
+   (Algorithm 1, :func:`transformars.vmcs.vmcs_shapes`) is placed around the faulty unit's
+   current cell. Placements that would cover another faulty unit or a unit already given to
+   another VMCS are skipped; among the rest, a placement whose image at the faulty unit's
+   target lies on target cells is preferred (so that the VMCS lands on its final cells), then
+   the best CM, then the fewest vacant cells. Normal units already on the placement join the
+   VMCS where they are; each vacant cell ``p*`` (in breadth-first order from the faulty unit)
+   is filled by the normal unit minimising (5a), ``c1 * dCM**2 - c2 * L``, where dCM is the
+   system CM after detaching the unit minus the target's CM and L its A* path length. A
+   candidate whose move is not admissible is excluded, not penalised.
+2. *Path clearance and transfer* (lines 14-25). Every VMCS not yet at its target gets a
+   planned path in which the other faulty units and VMCS units are obstacles and the other
+   normal units (blockers) may be crossed at a high cost; the VMCS with the fewest blockers
+   goes next. Its blockers move, one at a time, to the nearest waiting cell of
+   ``W = P* \\ ((P n P*) u T)``, T the cells swept by the planned paths of every VMCS still
+   to go. When W is empty or no cell of it is reachable and admissible (at the start of a
+   same-shape plan every target cell is occupied), the fallback is the free cells next to
+   the assembly or the target outside ``P* u T``, nearest first. The ``same-row`` rule
+   sends blockers to the nearest free cell of their own row outside ``P* u T`` instead (the
+   paper's variant without the relocation rule). Then the VMCS flies its path; after it,
+   its units are fixed.
+3. *Conflict-free assembly* (lines 26-37). The virtual start point ``p_s`` is the free cell
+   next to ``P u P*``, outside both, nearest to the centroid of the units still to place; a
+   vacant target cell on the A* path from ``p_s`` to another vacant target cell is
+   discarded for this round; the rest are assigned to the normal units off the target by
+   (6), scipy's ``linear_sum_assignment`` over A* path lengths (inadmissible pairs
+   excluded), and the moves run shortest first. Repeated until ``P = P*``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from transformars.astar import GroupPath, group_astar, path_cells, swept_cells
+from transformars.cm import controllability_margin
+from transformars.grid import NEIGHBOURS, Cell, components
+from transformars.model import PlannerParams, UnitType
+from transformars.vmcs import VmcsShape, polyominoes_containing_origin, vmcs_shapes
+
+__all__ = [
+    "Strategy", "RawStep", "VmcsRecord", "EngineResult", "Stuck", "World", "run_engine",
+    "required_normals",
+]
+
+SOFT_COST = 60
+"""A* cost per blocker cell covered at a position of a planned VMCS path."""
+
+_BIG = 1e9
+
+
+class Stuck(Exception):
+    """One attempt of the engine found no admissible next move (the reason is the message)."""
+
+
+@dataclass(frozen=True)
+class Strategy:
+    """What distinguishes a method.
+
+    Attributes
+    ----------
+    name : str
+        Method name.
+    vmcs : str
+        ``"virtual"`` (Algorithm 1 from any normal units), ``"attached"`` (the smallest
+        controllable subassembly among the units attached to the faulty unit, ref [10]) or
+        ``"single"`` (one attached functional unit, ref [9]).
+    enforce_safety : bool
+        Whether a move must keep every faulty piece above ``min_cm``.
+    clearance : str
+        ``"relocation"``, ``"same-row"`` or ``"outside"`` (waiting cells next to the assembly).
+    assembly : str
+        ``"conflict-free"`` (assignment (6)) or ``"max-cm"`` (the admissible move with the
+        highest CM after it, ref [10]).
+    fill_objective : str
+        ``"5a"`` or ``"max-cm"``: how a unit is chosen to fill a vacant VMCS cell.
+    """
+
+    name: str
+    vmcs: str = "virtual"
+    enforce_safety: bool = True
+    clearance: str = "relocation"
+    assembly: str = "conflict-free"
+    fill_objective: str = "5a"
+
+
+@dataclass(frozen=True)
+class RawStep:
+    """One move: kind, unit indices (first = reference), reference path, CMs."""
+
+    kind: str
+    units: tuple[int, ...]
+    path: tuple[Cell, ...]
+    transit_cm: float | None
+    cm: float | None
+
+
+@dataclass(frozen=True)
+class VmcsRecord:
+    """The VMCS built for one faulty unit: indices of its units (faulty first) and its CM."""
+
+    faulty: int
+    units: tuple[int, ...]
+    cm: float
+
+
+@dataclass
+class EngineResult:
+    """Steps, VMCS records and final cells of one engine run."""
+
+    steps: list[RawStep]
+    vmcs: list[VmcsRecord]
+    cells: list[Cell]
+
+
+@dataclass
+class World:
+    """Mutable planning state with a CM cache keyed by translation-normalised pieces."""
+
+    cells: list[Cell]
+    faulty: list[bool]
+    eff: np.ndarray
+    unit_type: UnitType
+    min_cm: float
+    enforce: bool = True
+    steps: list[RawStep] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.n = len(self.cells)
+        pats: dict[tuple[float, ...], int] = {}
+        self.pat = [pats.setdefault(tuple(float(v) for v in row), len(pats)) for row in self.eff]
+        self.occ = {c: k for k, c in enumerate(self.cells)}
+        self.cache: dict[tuple, float] = {}
+
+    # ---- margins -------------------------------------------------------------------------
+    def margin(self, idxs: Sequence[int], cells: Sequence[Cell] | None = None) -> float | None:
+        """CM of the piece made of units ``idxs`` (None when none of them is faulty)."""
+        if not any(self.faulty[k] for k in idxs):
+            return None
+        cells = self.cells if cells is None else cells
+        mi = min(cells[k][0] for k in idxs)
+        mj = min(cells[k][1] for k in idxs)
+        items = sorted((cells[k][0] - mi, cells[k][1] - mj, self.pat[k], k) for k in idxs)
+        key = tuple(it[:3] for it in items)
+        v = self.cache.get(key)
+        if v is None:
+            order = [it[3] for it in items]
+            v = float(controllability_margin(
+                np.array([it[:2] for it in items]), self.eff[order], self.unit_type))
+            self.cache[key] = v
+        return v
+
+    def pieces(self, cells: Sequence[Cell] | None = None,
+               among: Sequence[int] | None = None) -> list[list[int]]:
+        """Components (unit indices) of the units ``among`` (all by default)."""
+        cells = self.cells if cells is None else cells
+        idx = list(range(self.n)) if among is None else list(among)
+        comps = components([cells[k] for k in idx])
+        return [[idx[m] for m in comp] for comp in comps]
+
+    def system(self, cells: Sequence[Cell] | None = None) -> float | None:
+        """System CM (eq. 4) of a state."""
+        vals = [self.margin(p, cells) for p in self.pieces(cells)]
+        vals = [v for v in vals if v is not None]
+        return min(vals) if vals else None
+
+    def piece_of(self, k: int) -> list[int]:
+        """The piece holding unit ``k``."""
+        for p in self.pieces():
+            if k in p:
+                return p
+        raise KeyError(k)
+
+    def assess(self, group: Sequence[int], offset: Cell) -> tuple[float | None, float | None]:
+        """(transit CM, CM after) of moving ``group`` by ``offset``."""
+        g = set(group)
+        rest = [k for k in range(self.n) if k not in g]
+        vals = [self.margin(list(group))]
+        if rest:
+            vals += [self.margin(p) for p in self.pieces(among=rest)]
+        vals = [v for v in vals if v is not None]
+        transit = min(vals) if vals else None
+        new = list(self.cells)
+        for k in g:
+            new[k] = (new[k][0] + offset[0], new[k][1] + offset[1])
+        return transit, self.system(new)
+
+    def ok(self, v: float | None) -> bool:
+        """Whether a CM value is admissible (None: no faulty piece involved)."""
+        return v is None or v > self.min_cm
+
+    def admissible(self, group: Sequence[int], offset: Cell) -> tuple[bool, float | None,
+                                                                          float | None]:
+        """(admissible, transit CM, CM after) of a candidate move."""
+        transit, after = self.assess(group, offset)
+        if not self.enforce:
+            return True, transit, after
+        if any(self.faulty[k] for k in group) and all(self.faulty[k] for k in group):
+            return False, transit, after
+        return self.ok(transit) and self.ok(after), transit, after
+
+    # ---- moves ---------------------------------------------------------------------------
+    def obstacles(self, group: Sequence[int]) -> set[Cell]:
+        """Occupied cells other than the group's."""
+        g = set(group)
+        return {c for c, k in self.occ.items() if k not in g}
+
+    def path_for(self, group: Sequence[int], goals: set[Cell]) -> GroupPath | None:
+        """A* path of the group (all other units obstacles) to any goal offset."""
+        return group_astar([self.cells[k] for k in group], self.obstacles(group), goals)
+
+    def apply(self, kind: str, group: Sequence[int], path: GroupPath,
+              transit: float | None, after: float | None) -> None:
+        """Execute a move and log it."""
+        off = path.goal
+        ref = self.cells[group[0]]
+        for k in group:
+            del self.occ[self.cells[k]]
+        for k in group:
+            c = self.cells[k]
+            self.cells[k] = (c[0] + off[0], c[1] + off[1])
+        for k in group:
+            if self.cells[k] in self.occ:
+                raise RuntimeError("engine bug: a move landed on an occupied cell")
+            self.occ[self.cells[k]] = k
+        self.steps.append(RawStep(kind, tuple(group), tuple(path_cells(ref, path)),
+                                  transit, after))
+
+
+# ---- VMCS ----------------------------------------------------------------------------------
+def _all_shapes(eff: tuple[float, ...], unit_type: UnitType, k: int) -> list[VmcsShape]:
+    healthy = (1.0,) * unit_type.n_rotors
+    key = (eff, unit_type, k)
+    if key not in _ALL_SHAPES:
+        out = []
+        for shape in polyominoes_containing_origin(k + 1):
+            e = np.array([eff if c == (0, 0) else healthy for c in shape])
+            out.append(VmcsShape(shape, float(controllability_margin(shape, e, unit_type))))
+        out.sort(key=lambda v: (-round(v.cm, 9), v.cells))
+        _ALL_SHAPES[key] = out
+    return _ALL_SHAPES[key]
+
+
+_ALL_SHAPES: dict[tuple, list[VmcsShape]] = {}
+
+
+def _shift(cells: Sequence[Cell], by: Cell) -> list[Cell]:
+    return [(c[0] + by[0], c[1] + by[1]) for c in cells]
+
+
+@dataclass
+class _Ctx:
+    world: World
+    target: list[Cell]
+    params: PlannerParams
+    strategy: Strategy
+    target_cm: float | None
+    variant: int
+    normal_targets: set[Cell] = field(default_factory=set)
+    target_set: set[Cell] = field(default_factory=set)
+    reserved: dict[int, int] = field(default_factory=dict)  # unit -> faulty owner
+    vmcs: dict[int, list[int]] = field(default_factory=dict)  # faulty -> units (faulty first)
+    vmcs_cm: dict[int, float] = field(default_factory=dict)
+    done: set[int] = field(default_factory=set)  # faulty units whose VMCS reached the target
+
+
+def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
+                  reserved_cells: set[Cell]) -> tuple[VmcsShape, list[Cell]] | None:
+    w = ctx.world
+    cur, tgt = w.cells[f], ctx.target[f]
+    best = None
+    for s in shapes:
+        placed = _shift(s.cells, cur)
+        bad = False
+        fills = 0
+        for c in placed:
+            k = w.occ.get(c)
+            if c in reserved_cells or (k is not None and k != f and (w.faulty[k]
+                                                                     or k in ctx.reserved)):
+                bad = True
+                break
+            if k is None:
+                fills += 1
+        if bad:
+            continue
+        if ctx.strategy.vmcs != "virtual" and fills:
+            continue
+        at_target = _shift(s.cells, tgt)
+        fits = all(c == tgt or c in ctx.normal_targets for c in at_target)
+        if ctx.variant % 2 == 1:
+            key = (not fits, fills, -round(s.cm, 9), s.cells)
+        else:
+            key = (not fits, -round(s.cm, 9), fills, s.cells)
+        if best is None or key < best[0]:
+            best = (key, s, placed)
+    return None if best is None else (best[1], best[2])
+
+
+def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> None:
+    w = ctx.world
+    mu = ctx.params.min_cm
+    reserved_cells: set[Cell] = set()
+    for f in order:
+        eff = tuple(float(v) for v in w.eff[f])
+        choice = None
+        if ctx.strategy.vmcs == "virtual":
+            shapes = list(vmcs_shapes(eff, w.unit_type, min_cm=mu))
+            choice = _choose_shape(ctx, f, shapes, reserved_cells)
+            if choice is None:
+                k = shapes[0].k + 1
+                extra = [s for s in _all_shapes(eff, w.unit_type, k) if s.cm > mu]
+                choice = _choose_shape(ctx, f, extra, reserved_cells)
+        elif ctx.strategy.vmcs == "attached":
+            piece = len(w.piece_of(f))
+            for k in range(1, min(piece - 1, 6) + 1):
+                shapes = [s for s in _all_shapes(eff, w.unit_type, k) if s.cm > mu]
+                choice = _choose_shape(ctx, f, shapes, reserved_cells)
+                if choice is not None:
+                    break
+        else:  # single: one functional unit, attached if possible (CM not checked)
+            shapes = _all_shapes(eff, w.unit_type, 1)
+            choice = _choose_shape(ctx, f, shapes, reserved_cells)
+        if choice is None:
+            raise Stuck(f"no room to build a VMCS around faulty unit #{f} at {w.cells[f]}")
+        shape, placed = choice
+        reserved_cells |= set(placed)
+        members = [f]
+        for c in placed:
+            k = w.occ.get(c)
+            if k is not None and k != f:
+                ctx.reserved[k] = f
+                members.append(k)
+        ctx.reserved[f] = f
+        # fill the vacant cells, breadth-first from the faulty unit
+        cur = w.cells[f]
+        vacant = sorted((c for c in placed if c not in w.occ),
+                        key=lambda c: (abs(c[0] - cur[0]) + abs(c[1] - cur[1]), c))
+        for p in vacant:
+            k = _fill(ctx, p, reserved_cells)
+            ctx.reserved[k] = f
+            members.append(k)
+        ctx.vmcs[f] = members
+        ctx.vmcs_cm[f] = shape.cm
+
+
+def _fill(ctx: _Ctx, p: Cell, reserved_cells: set[Cell]) -> int:
+    """Move the best free normal unit to the vacant VMCS cell ``p`` (objective (5a))."""
+    w = ctx.world
+    c1, c2 = ctx.params.c1, ctx.params.c2
+    ref = ctx.target_cm if ctx.target_cm is not None else 0.0
+    best = None
+    for k in range(w.n):
+        if w.faulty[k] or k in ctx.reserved:
+            continue
+        c = w.cells[k]
+        path = w.path_for([k], {(p[0] - c[0], p[1] - c[1])})
+        if path is None:
+            continue
+        good, transit, after = w.admissible([k], path.goal)
+        if not good:
+            continue
+        if ctx.strategy.fill_objective == "max-cm":
+            score = -(after if after is not None else 0.0)
+        else:
+            d = (transit if transit is not None else ref) - ref
+            score = c1 * d * d - c2 * path.length
+        key = (round(score, 9), path.length, k)
+        if best is None or key < best[0]:
+            best = (key, k, path, transit, after)
+    if best is None:
+        raise Stuck(f"no normal unit can safely fill VMCS cell {p}")
+    _, k, path, transit, after = best
+    w.apply("vmcs", [k], path, transit, after)
+    return k
+
+
+# ---- clearance and transfer ----------------------------------------------------------------
+def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[int]] | None:
+    """Planned path of VMCS f with movable normal units as soft obstacles, and its blockers."""
+    w = ctx.world
+    group = ctx.vmcs[f]
+    gset = set(group)
+    hard, soft = set(), {}
+    for c, k in w.occ.items():
+        if k in gset:
+            continue
+        if w.faulty[k] or k in ctx.reserved:
+            hard.add(c)
+        else:
+            soft[c] = SOFT_COST
+    cur, tgt = w.cells[f], ctx.target[f]
+    goal = (tgt[0] - cur[0], tgt[1] - cur[1])
+    path = group_astar([w.cells[k] for k in group], hard, {goal}, soft=soft)
+    if path is None:
+        return None
+    swept = swept_cells([w.cells[k] for k in group], path)
+    blockers = sorted(w.occ[c] for c in swept if c in w.occ and w.occ[c] not in gset)
+    return path, blockers
+
+
+def _ring(cells: set[Cell]) -> set[Cell]:
+    return {(c[0] + d[0], c[1] + d[1]) for c in cells for d in NEIGHBOURS} - cells
+
+
+def _waiting_cells(ctx: _Ctx, b: int, T: set[Cell]) -> list[list[Cell]]:
+    """Waiting-cell tiers for blocker b, in order of preference."""
+    w = ctx.world
+    occupied = set(w.occ)
+    outside = sorted(_ring(occupied | ctx.target_set) - ctx.target_set - T - occupied)
+    rule = ctx.strategy.clearance
+    # cells next to a planned path are kept for last: a unit parked there can seal the exit
+    # of the blockers still to come
+    near_t = _ring(T)
+    tiers = []
+    if rule == "relocation":
+        tiers.append(sorted(ctx.normal_targets - occupied - T))
+    elif rule == "same-row":
+        row = w.cells[b][1]
+        tiers.append([c for c in outside if c[1] == row and c not in near_t])
+        tiers.append([c for c in outside if c[1] == row])
+    tiers.append([c for c in outside if c not in near_t])
+    tiers.append(outside)
+    return tiers
+
+
+def _clear(ctx: _Ctx, blockers: list[int], T: set[Cell]) -> None:
+    w = ctx.world
+    pending = list(blockers)
+    while pending:
+        best = None
+        for b in pending:
+            c = w.cells[b]
+            for tier, cand in enumerate(_waiting_cells(ctx, b, T)):
+                goals = {(x[0] - c[0], x[1] - c[1]) for x in cand}
+                found = None
+                for _ in range(6):
+                    if not goals:
+                        break
+                    path = w.path_for([b], goals)
+                    if path is None:
+                        break
+                    good, transit, after = w.admissible([b], path.goal)
+                    if good:
+                        found = (path, transit, after)
+                        break
+                    goals.discard(path.goal)
+                if found is not None:
+                    path, transit, after = found
+                    key = (tier, path.cost, b)
+                    if best is None or key < best[0]:
+                        best = (key, b, path, transit, after)
+                    break
+        if best is None:
+            raise Stuck(f"blocker units {[int(b) for b in pending]} cannot be cleared safely")
+        _, b, path, transit, after = best
+        w.apply("clearance", [b], path, transit, after)
+        pending.remove(b)
+
+
+def _transfer_all(ctx: _Ctx) -> None:
+    w = ctx.world
+    for _ in range(4 * len(ctx.vmcs) + 4):
+        todo = [f for f in ctx.vmcs if f not in ctx.done]
+        for f in todo:
+            if w.cells[f] == ctx.target[f]:
+                ctx.done.add(f)
+        todo = [f for f in todo if f not in ctx.done]
+        if not todo:
+            return
+        plans = {}
+        for f in todo:
+            pl = _planned(ctx, f)
+            if pl is not None:
+                plans[f] = pl
+        if not plans:
+            raise Stuck(
+                f"the VMCS of faulty units {todo} are blocked by other faulty units")
+        T: set[Cell] = set()
+        for f, (path, _) in plans.items():
+            T |= swept_cells([w.cells[k] for k in ctx.vmcs[f]], path)
+        order = sorted(plans, key=lambda f: (len(plans[f][1]), plans[f][0].cost, f))
+        f = order[0]
+        _clear(ctx, plans[f][1], T)
+        group = ctx.vmcs[f]
+        cur, tgt = w.cells[f], ctx.target[f]
+        goal = (tgt[0] - cur[0], tgt[1] - cur[1])
+        path = w.path_for(group, {goal})
+        if path is None:
+            continue  # re-plan: something still blocks
+        good, transit, after = w.admissible(group, goal)
+        if not good:
+            raise Stuck(f"moving the VMCS of faulty unit #{f} would leave an unsafe piece")
+        w.apply("transfer", group, path, transit, after)
+        ctx.done.add(f)
+    raise Stuck("the VMCS transfers did not converge")
+
+
+# ---- assembly ------------------------------------------------------------------------------
+def _virtual_start(ctx: _Ctx, movers: list[int]) -> Cell:
+    w = ctx.world
+    occupied = set(w.occ)
+    ring = sorted(_ring(occupied | ctx.target_set) - occupied - ctx.target_set)
+    pts = np.array([w.cells[k] for k in movers], dtype=float)
+    cen = pts.mean(axis=0)
+    return min(ring, key=lambda c: (round((c[0] - cen[0]) ** 2 + (c[1] - cen[1]) ** 2, 9), c))
+
+
+def _conflict_free(ctx: _Ctx, targets: list[Cell], ps: Cell) -> list[Cell]:
+    w = ctx.world
+    tset = set(targets)
+    discarded: set[Cell] = set()
+    reachable = []
+    for t in targets:
+        path = group_astar([ps], set(w.occ), {(t[0] - ps[0], t[1] - ps[1])})
+        if path is None:
+            continue
+        reachable.append(t)
+        for c in path_cells(ps, path)[:-1]:
+            if c in tset and c != t:
+                discarded.add(c)
+    keep = [t for t in reachable if t not in discarded]
+    return keep or reachable
+
+
+def _assemble(ctx: _Ctx) -> None:
+    w = ctx.world
+    for _ in range(4 * w.n + 8):
+        vacant = sorted(ctx.target_set - set(w.occ))
+        if not vacant:
+            return
+        movers = [k for k in range(w.n) if w.cells[k] not in ctx.target_set]
+        movable = [k for k in movers if not w.faulty[k]]
+        if not movable:
+            raise Stuck("faulty units are off their target cells after the transfers")
+        ps = _virtual_start(ctx, movable)
+        cand_t = _conflict_free(ctx, vacant, ps)
+        if not cand_t:
+            raise Stuck(f"the vacant target cells {vacant} cannot be reached")
+        # cost matrix of (6)
+        info: dict[tuple[int, int], tuple] = {}
+        cost = np.full((len(cand_t), len(movable)), _BIG)
+        for i, t in enumerate(cand_t):
+            for j, k in enumerate(movable):
+                c = w.cells[k]
+                path = w.path_for([k], {(t[0] - c[0], t[1] - c[1])})
+                if path is None:
+                    continue
+                good, transit, after = w.admissible([k], path.goal)
+                if not good:
+                    continue
+                info[(i, j)] = (path, transit, after)
+                if ctx.strategy.assembly == "max-cm":
+                    cost[i, j] = path.length - 1000.0 * (after if after is not None else 0.0)
+                else:
+                    cost[i, j] = path.length
+        if ctx.strategy.assembly == "max-cm":
+            if not info:
+                raise Stuck("no admissible assembly move")
+            (i, j) = min(info, key=lambda ij: (cost[ij], ij))
+            path, transit, after = info[(i, j)]
+            w.apply("assembly", [movable[j]], path, transit, after)
+            continue
+        rows, cols = linear_sum_assignment(cost)
+        pairs = sorted(
+            ((cost[i, j], i, j) for i, j in zip(rows, cols) if cost[i, j] < _BIG),
+        )
+        if not pairs:
+            raise Stuck(f"no admissible move fills the vacant target cells {cand_t}")
+        moved = False
+        for _, i, j in pairs:
+            k, t = movable[j], cand_t[i]
+            c = w.cells[k]
+            if t in w.occ or c in ctx.target_set:
+                continue
+            path = w.path_for([k], {(t[0] - c[0], t[1] - c[1])})
+            if path is None:
+                continue
+            good, transit, after = w.admissible([k], path.goal)
+            if not good:
+                continue
+            w.apply("assembly", [k], path, transit, after)
+            moved = True
+        if not moved:
+            raise Stuck("the assembly made no progress")
+    raise Stuck("the assembly did not converge")
+
+
+# ---- driver --------------------------------------------------------------------------------
+def run_engine(
+    cells: Sequence[Cell], faulty: Sequence[bool], efficiency: np.ndarray, unit_type: UnitType,
+    target: Sequence[Cell], params: PlannerParams, strategy: Strategy, *,
+    target_cm: float | None, variant: int = 0,
+) -> EngineResult:
+    """Run one attempt of a method; raises :class:`Stuck` when it finds no next move.
+
+    ``variant`` changes the order in which the faulty units get their VMCS and the
+    preference between CM and construction moves (see :func:`transformars.planner.plan`).
+    """
+    world = World([tuple(int(v) for v in c) for c in cells], [bool(x) for x in faulty],
+                  np.asarray(efficiency, dtype=float), unit_type, params.min_cm,
+                  strategy.enforce_safety)
+    tgt = [tuple(int(v) for v in c) for c in target]
+    ctx = _Ctx(world, tgt, params, strategy, target_cm, variant)
+    ctx.target_set = set(tgt)
+    ctx.normal_targets = {tgt[k] for k in range(world.n) if not world.faulty[k]}
+    fidx = [k for k in range(world.n) if world.faulty[k]]
+    orders = [
+        fidx,
+        sorted(fidx, key=lambda f: (-abs(world.cells[f][0] - tgt[f][0])
+                                    - abs(world.cells[f][1] - tgt[f][1]), f)),
+        list(reversed(fidx)),
+    ]
+    order = orders[(variant // 2) % len(orders)]
+    if fidx:
+        _build_vmcs(ctx, order)
+        _transfer_all(ctx)
+    _assemble(ctx)
+    return EngineResult(world.steps, [
+        VmcsRecord(f, tuple(ctx.vmcs[f]), ctx.vmcs_cm[f]) for f in fidx if f in ctx.vmcs
+    ], list(world.cells))
+
+
+def required_normals(efficiency: np.ndarray, faulty: Sequence[bool], unit_type: UnitType,
+                     min_cm: float) -> list[int]:
+    """k of each faulty unit's VMCS (Algorithm 1), in the order of the faulty units."""
+    out = []
+    for k, f in enumerate(faulty):
+        if f:
+            eff = tuple(float(v) for v in np.asarray(efficiency)[k])
+            out.append(vmcs_shapes(eff, unit_type, min_cm=min_cm)[0].k)
+    return out
+

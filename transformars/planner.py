@@ -1,0 +1,366 @@
+"""The self-reconfiguration planner: Algorithm 2 of the paper and its entry points.
+
+:func:`plan` is a pure function over plain data: the current cell of every unit (the MARS may
+already be split into several pieces), which units are faulty and their rotor efficiencies,
+the target cell of every unit, and the weights. It returns a frozen :class:`Plan`: a sequence
+of moves, each a rigid translation of a connected group of units along a 4-connected grid
+path, tagged with the phase of Algorithm 2 it belongs to (``vmcs``, ``clearance``,
+``transfer``, ``assembly``) and the CMs in transit and after it. :func:`plan_swarm` does the
+same from a loaded swarm file, with the optimal target of :mod:`transformars.target`.
+
+How the paper's open points are settled (the details are in :mod:`transformars.engine`):
+
+- Normal units are interchangeable: the plan's ``target`` holds the final cell of each unit;
+  its cells are the requested target cells and every faulty unit ends on its own target cell.
+- Every faulty unit gets a VMCS (Algorithm 1, :mod:`transformars.vmcs`), even one already on
+  its target cell; the units of a VMCS are never used as blockers or fillers afterwards, so
+  the faulty unit always keeps a controllable subassembly around it.
+- A candidate move is excluded, not penalised, when the moving group or any piece left
+  behind or formed on landing that holds a faulty unit would have a CM at or below
+  ``min_cm``; a faulty unit never moves without a normal unit.
+- Waiting cells: ``W = P* \\ ((P n P*) u T)``; when W is empty or useless (at the start of a
+  same-shape plan every target cell is occupied) blockers go to the nearest free cell next
+  to the assembly or the target, outside ``P* u T``.
+- If one attempt gets stuck (no admissible next move), the planner retries with the faulty
+  units in another order (input order, farthest from the target first, reverse input order)
+  and with the VMCS placement preferring fewer construction moves over CM; the first attempt
+  whose plan passes :func:`transformars.verify.verify_plan` is returned. For the default
+  method a plan that fails verification is never returned: when every attempt fails,
+  :class:`~transformars.errors.InfeasibleError` says why.
+
+The baselines (``gandhi2020``, ``huang2025``) run on the same engine with the strategies of
+:mod:`transformars.baselines`; their plans are returned even when they fail verification
+(``verified`` False, ``violations`` listed), so that the comparison can show it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from transformars.errors import InfeasibleError
+from transformars.grid import Cell, components, is_connected
+from transformars.model import PlannerParams, Swarm, UnitType
+
+__all__ = ["METHODS", "CLEARANCE_RULES", "PlanStep", "VmcsInfo", "Plan", "plan", "plan_swarm"]
+
+METHODS: tuple[str, ...] = ("transformars", "gandhi2020", "huang2025")
+"""Planning methods: the paper's and the two baselines (refs [9] and [10])."""
+
+CLEARANCE_RULES: tuple[str, ...] = ("relocation", "same-row")
+"""Where blockers wait: the path-clearance relocation rule, or the same row outside."""
+
+_ATTEMPTS = 6
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    """One move of a plan.
+
+    Attributes
+    ----------
+    kind : str
+        ``"vmcs"``, ``"clearance"``, ``"transfer"`` or ``"assembly"``.
+    units : tuple of str
+        Ids of the moved units; the first one is the path's reference.
+    path : tuple of (int, int)
+        Cells visited by the first unit, consecutive ones 4-adjacent; the others translate
+        with it.
+    transit_cm : float or None
+        Lowest CM while the group flies, over the group and the pieces left behind that hold
+        a faulty unit; None when no piece holds one.
+    cm : float or None
+        System CM (eq. 4) after the step.
+    """
+
+    kind: str
+    units: tuple[str, ...]
+    path: tuple[Cell, ...]
+    transit_cm: float | None
+    cm: float | None
+
+    @property
+    def path_length(self) -> int:
+        """Grid moves of this step."""
+        return len(self.path) - 1
+
+
+@dataclass(frozen=True)
+class VmcsInfo:
+    """The VMCS of one faulty unit: its id, the ids of the VMCS units and the VMCS's CM."""
+
+    faulty: str
+    units: tuple[str, ...]
+    cm: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A reconfiguration plan (plain frozen data).
+
+    Attributes
+    ----------
+    method : str
+    ids : tuple of str
+        Unit ids; every per-unit tuple below is in this order.
+    initial_cells : tuple of (int, int)
+    faulty : tuple of bool
+    efficiency : tuple of tuple of float
+        Effective rotor efficiencies.
+    unit_type : UnitType
+    params : PlannerParams
+    clearance_rule : str
+    requested_target : tuple of (int, int)
+        The target cell of each unit as requested.
+    target : tuple of (int, int)
+        Final cell of each unit (normal units may swap target cells).
+    initial_cm, target_cm : float or None
+        System CM before the first step and of the target assembly.
+    steps : tuple of PlanStep
+    vmcs : tuple of VmcsInfo
+    verified : bool
+        Whether :func:`transformars.verify.verify_plan` accepted the plan.
+    violations : tuple of str
+        What verification found wrong (empty when verified).
+    attempt : int
+        Which planning attempt produced it (0 = the first).
+    """
+
+    method: str
+    ids: tuple[str, ...]
+    initial_cells: tuple[Cell, ...]
+    faulty: tuple[bool, ...]
+    efficiency: tuple[tuple[float, ...], ...]
+    unit_type: UnitType
+    params: PlannerParams
+    clearance_rule: str
+    requested_target: tuple[Cell, ...]
+    target: tuple[Cell, ...]
+    initial_cm: float | None
+    target_cm: float | None
+    steps: tuple[PlanStep, ...]
+    vmcs: tuple[VmcsInfo, ...] = ()
+    verified: bool = False
+    violations: tuple[str, ...] = ()
+    attempt: int = 0
+
+    @property
+    def path_length(self) -> int:
+        """Sum of the steps' path lengths, grid moves."""
+        return sum(s.path_length for s in self.steps)
+
+    @property
+    def min_cm(self) -> float | None:
+        """Lowest transit or after-step CM (the initial CM when there is no step)."""
+        if not self.steps:
+            return self.initial_cm
+        vals = [v for s in self.steps for v in (s.transit_cm, s.cm) if v is not None]
+        return min(vals) if vals else None
+
+    @property
+    def mean_cm(self) -> float | None:
+        """Mean of the after-step CMs (the initial CM when there is no step)."""
+        if not self.steps:
+            return self.initial_cm
+        vals = [s.cm for s in self.steps if s.cm is not None]
+        return float(np.mean(vals)) if vals else None
+
+    @property
+    def metrics(self) -> dict:
+        """``{"steps", "min_cm", "mean_cm", "path_length"}``."""
+        return {"steps": len(self.steps), "min_cm": self.min_cm, "mean_cm": self.mean_cm,
+                "path_length": self.path_length}
+
+
+def _norm_cells(cells: object, n: int | None, what: str) -> list[Cell]:
+    arr = np.asarray(cells)
+    if arr.size == 0 and n == 0:
+        return []
+    arr = arr.reshape(-1, 2)
+    if not np.all(np.equal(np.mod(arr, 1), 0)):
+        raise InfeasibleError(f"{what} must be integer grid cells")
+    out = [(int(c[0]), int(c[1])) for c in arr]
+    if n is not None and len(out) != n:
+        raise InfeasibleError(f"{what} has {len(out)} cells, expected {n}")
+    return out
+
+
+def _check_inputs(cells: list[Cell], faulty: list[bool], eff: np.ndarray, ut: UnitType,
+                  target: list[Cell], ids: list[str], mu: float) -> tuple[float | None,
+                                                                           float | None]:
+    from transformars.cm import controllability_margin
+
+    n = len(cells)
+    if n == 0:
+        raise InfeasibleError("there are no units to plan for")
+    if len(set(cells)) != n:
+        raise InfeasibleError("two units share a cell")
+    if len(set(target)) != n:
+        raise InfeasibleError("two units share a target cell")
+    if not is_connected(target):
+        raise InfeasibleError("the target is not one 4-connected assembly")
+    initial = []
+    for comp in components(cells):
+        if any(faulty[k] for k in comp):
+            cm = float(controllability_margin([cells[k] for k in comp], eff[comp], ut))
+            if cm <= mu:
+                names = ", ".join(ids[k] for k in comp)
+                raise InfeasibleError(
+                    f"the assembly cannot hover as given: the piece [{names}] has CM "
+                    f"{cm:.4f}, not above min_cm {mu}")
+            initial.append(cm)
+    initial_cm = min(initial) if initial else None
+    target_cm = None
+    if any(faulty):
+        target_cm = float(controllability_margin(target, eff, ut))
+        if target_cm <= mu:
+            raise InfeasibleError(
+                f"the target assembly cannot hover: its CM {target_cm:.4f} is not above "
+                f"min_cm {mu}")
+    return initial_cm, target_cm
+
+
+def _reached(cells: list[Cell], faulty: list[bool], target: list[Cell]) -> bool:
+    return set(cells) == set(target) and all(
+        cells[k] == target[k] for k in range(len(cells)) if faulty[k])
+
+
+def plan(
+    cells: np.ndarray | Sequence[Cell],
+    faulty: Sequence[bool],
+    efficiency: np.ndarray,
+    unit_type: UnitType,
+    target_cells: np.ndarray | Sequence[Cell],
+    params: PlannerParams,
+    *,
+    ids: Sequence[str],
+    method: str = "transformars",
+    clearance_rule: str = "relocation",
+) -> Plan:
+    """Plan the reconfiguration of a MARS (Algorithm 2, or a baseline).
+
+    Parameters
+    ----------
+    cells : array_like, shape (n, 2)
+        Current cell of each unit; the units may form several pieces.
+    faulty : sequence of bool, length n
+    efficiency : array_like, shape (n, n_rotors)
+        Effective rotor efficiencies (0 for a failed rotor).
+    unit_type : UnitType
+    target_cells : array_like, shape (n, 2)
+        Target cell of each unit (faulty units must end there; normal units may swap).
+    params : PlannerParams
+        Weights c1, c2 of (5a) and ``min_cm``, the margin every faulty piece keeps.
+    ids : sequence of str
+        Unit ids, used in the steps.
+    method : str
+        One of :data:`METHODS`.
+    clearance_rule : str
+        One of :data:`CLEARANCE_RULES` (TransforMARS only).
+
+    Returns
+    -------
+    Plan
+        For ``transformars`` always verified. A baseline's plan may have ``verified`` False.
+
+    Raises
+    ------
+    InfeasibleError
+        The assembly cannot hover as given, the target cannot hover, there are too few
+        normal units for the VMCS, or no attempt found a plan that passes verification.
+    UnsupportedError
+        A baseline was asked for input outside its limits (see :mod:`transformars.baselines`).
+    """
+    from transformars.baselines import check_supported, strategy_for
+    from transformars.engine import Stuck, required_normals, run_engine
+    from transformars.verify import verify_plan
+
+    if method not in METHODS:
+        raise InfeasibleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if clearance_rule not in CLEARANCE_RULES:
+        raise InfeasibleError(f"unknown clearance rule {clearance_rule!r}; choose one of "
+                              f"{', '.join(CLEARANCE_RULES)}")
+    ids = [str(i) for i in ids]
+    n = len(ids)
+    cur = _norm_cells(cells, n, "cells")
+    tgt = _norm_cells(target_cells, n, "target_cells")
+    fl = [bool(x) for x in faulty]
+    if len(fl) != n:
+        raise InfeasibleError(f"faulty has {len(fl)} entries, expected {n}")
+    eff = np.asarray(efficiency, dtype=float).reshape(n, unit_type.n_rotors)
+    mu = float(params.min_cm)
+    initial_cm, target_cm = _check_inputs(cur, fl, eff, unit_type, tgt, ids, mu)
+    check_supported(method, cur, fl, tgt)
+    base = Plan(
+        method=method, ids=tuple(ids), initial_cells=tuple(cur), faulty=tuple(fl),
+        efficiency=tuple(tuple(float(v) for v in row) for row in eff), unit_type=unit_type,
+        params=params, clearance_rule=clearance_rule, requested_target=tuple(tgt),
+        target=tuple(cur), initial_cm=initial_cm, target_cm=target_cm, steps=(),
+    )
+    if _reached(cur, fl, tgt):
+        rep = verify_plan(base)
+        return replace(base, verified=rep.ok, violations=rep.violations)
+    strategy = strategy_for(method, clearance_rule)
+    if strategy.enforce_safety and strategy.vmcs == "virtual":
+        need = required_normals(eff, fl, unit_type, mu)
+        n_normal = n - sum(fl)
+        if sum(need) > n_normal:
+            raise InfeasibleError(
+                f"too few normal units for a VMCS: the {sum(fl)} faulty units need "
+                f"{sum(need)} normal units ({'+'.join(map(str, need))}), the MARS has "
+                f"{n_normal}")
+    first_reason = None
+    first_failed: Plan | None = None
+    attempts = _ATTEMPTS if method == "transformars" else 1
+    for attempt in range(attempts):
+        try:
+            res = run_engine(cur, fl, eff, unit_type, tgt, params, strategy,
+                             target_cm=target_cm, variant=attempt)
+        except Stuck as exc:
+            first_reason = first_reason or str(exc)
+            continue
+        steps = tuple(
+            PlanStep(s.kind, tuple(ids[k] for k in s.units), s.path, s.transit_cm, s.cm)
+            for s in res.steps)
+        vm = tuple(VmcsInfo(ids[v.faulty], tuple(ids[k] for k in v.units), v.cm)
+                   for v in res.vmcs)
+        cand = replace(base, target=tuple(res.cells), steps=steps, vmcs=vm, attempt=attempt)
+        rep = verify_plan(cand)
+        cand = replace(cand, verified=rep.ok, violations=rep.violations)
+        if rep.ok or method != "transformars":
+            return cand
+        first_failed = first_failed or cand
+        first_reason = first_reason or "; ".join(rep.violations[:3])
+    if method != "transformars" and first_failed is not None:
+        return first_failed
+    raise InfeasibleError(f"{method}: no safe reconfiguration found: {first_reason}")
+
+
+def plan_swarm(
+    swarm: Swarm,
+    *,
+    method: str = "transformars",
+    c1: float | None = None,
+    c2: float | None = None,
+    min_cm: float | None = None,
+    clearance_rule: str | None = None,
+) -> Plan:
+    """Plan a loaded swarm file to its optimal target (:func:`transformars.target`).
+
+    The keyword arguments override the swarm file's ``planner`` section; ``clearance_rule``
+    defaults to ``"relocation"``.
+    """
+    from transformars.target import target_for_swarm
+
+    params = swarm.planner
+    params = PlannerParams(
+        c1=params.c1 if c1 is None else float(c1),
+        c2=params.c2 if c2 is None else float(c2),
+        min_cm=params.min_cm if min_cm is None else float(min_cm),
+    )
+    target = target_for_swarm(swarm)
+    return plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
+                target.cells, params, ids=swarm.ids, method=method,
+                clearance_rule=clearance_rule or "relocation")
