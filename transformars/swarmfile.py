@@ -427,8 +427,8 @@ def _connectivity(rd: _Reader, cells: list[tuple[int, int]], names: list[str],
     plural = "s" if len(cut) > 1 else ""
     rd.fail(nodes[cut[0]], fields[cut[0]],
             f"{what}{plural} {listed} cut off: the {what}s must form one 4-connected assembly "
-            f"(each cell sharing an edge with another), but {len(comps)} separate pieces "
-            "were found")
+            f"(joined by shared edges, not corners), but {len(comps)} separate pieces were "
+            "found")
 
 
 def _units(rd: _Reader, node: Node, ut: UnitType) -> list[Unit]:
