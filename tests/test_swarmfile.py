@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from transformars.cm import controllability_margin
 from transformars.errors import SwarmFileError, TransforMARSError
@@ -486,3 +488,109 @@ def test_every_error_case_is_a_valid_file_once_fixed():
     # the table's base document is itself valid, so each case fails for its own reason only
     assert loads_swarm(HEAD).ids == ("a", "b", "c")
     assert loads_swarm(head(l2="unit_type: big") + HEXA).unit_type.n_rotors == 3
+
+
+# --- properties ---------------------------------------------------------------------------
+
+
+@st.composite
+def polyomino(draw, max_cells: int = 12) -> list[list[int]]:
+    n = draw(st.integers(1, max_cells))
+    cells = [(0, 0)]
+    while len(cells) < n:
+        i, j = draw(st.sampled_from(cells))
+        di, dj = draw(st.sampled_from([(1, 0), (-1, 0), (0, 1), (0, -1)]))
+        if (i + di, j + dj) not in cells:
+            cells.append((i + di, j + dj))
+    return [list(c) for c in cells]
+
+
+FAULTS = st.one_of(st.just("none"), st.just("unit"),
+                   st.sets(st.integers(0, 3), min_size=1).map(sorted))
+EFFICIENCY = st.lists(st.floats(0.0, 1.0), min_size=4, max_size=4)
+
+
+@st.composite
+def swarm_docs(draw) -> dict:
+    cells = draw(polyomino())
+    units = []
+    for k, c in enumerate(cells):
+        u = {"id": draw(st.sampled_from([f"u{k}", k, f"unit-{k}"])), "cell": c,
+             "fault": draw(FAULTS)}
+        if draw(st.booleans()):
+            u["efficiency"] = draw(EFFICIENCY)
+        if draw(st.booleans()):
+            u["uri"] = f"radio://0/80/2M/E7E7E7E7{k:02X}"
+        units.append(u)
+    doc: dict = {"unit_type": draw(st.sampled_from(["mars_quad", "cf21"])), "units": units}
+    if draw(st.booleans()):
+        doc["target"] = draw(st.sampled_from(["same_shape", "free", "cells"]))
+        if doc["target"] == "cells":
+            doc["target"] = {"cells": [[i + 5, -j] for i, j in cells]}
+    if draw(st.booleans()):
+        doc["planner"] = {"c1": draw(st.floats(-10, 10)), "min_cm": draw(st.floats(0, 5))}
+    if draw(st.booleans()):
+        doc["flight"] = {"max_jerk": draw(st.floats(0.1, 10)),
+                         "geofence": [[-20, -20, 0], [20, 20, 5]]}
+    if draw(st.booleans()):
+        doc["mission"] = {"hover": draw(st.floats(0, 60)),
+                          "faults": [{"t": 1.5, "unit": units[-1]["id"], "fault": "unit"}]}
+    return doc
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(swarm_docs())
+def test_random_valid_swarms_load_as_written_and_round_trip(doc):
+    s = loads_swarm(yaml.safe_dump(doc))
+    assert s.ids == tuple(str(u["id"]) for u in doc["units"])
+    assert [list(u.cell) for u in s.units] == [u["cell"] for u in doc["units"]]
+    for u, d in zip(s.units, doc["units"]):
+        assert u.fault == (d["fault"] if isinstance(d["fault"], str) else tuple(d["fault"]))
+        assert u.faulty == (d["fault"] != "none" or any(e < 1 for e in d.get("efficiency", [])))
+    assert loads_swarm(yaml.safe_dump(swarm_to_dict(s))) == s
+
+
+JUNK = st.one_of(st.none(), st.booleans(), st.integers(-5, 5), st.floats(allow_nan=True),
+                 st.text(max_size=6), st.lists(st.integers(-2, 6), max_size=4),
+                 st.dictionaries(st.text(max_size=4), st.integers(), max_size=2))
+
+
+def _paths(obj, prefix=()):
+    yield prefix
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _paths(v, prefix + (k,))
+    elif isinstance(obj, list):
+        for k, v in enumerate(obj):
+            yield from _paths(v, prefix + (k,))
+
+
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(swarm_docs(), st.data())
+def test_any_mutation_gives_a_swarm_or_a_swarm_file_error(doc, data):
+    path = data.draw(st.sampled_from(list(_paths(doc))[1:]))
+    parent = doc
+    for key in path[:-1]:
+        parent = parent[key]
+    action = data.draw(st.sampled_from(["replace", "delete", "add"]))
+    if action == "replace":
+        parent[path[-1]] = data.draw(JUNK)
+    elif action == "delete":
+        del parent[path[-1]]
+    elif isinstance(parent, dict):
+        parent[data.draw(st.text(min_size=1, max_size=8))] = data.draw(JUNK)
+    else:
+        parent.append(data.draw(JUNK))
+    text = yaml.safe_dump(doc)
+    try:
+        loads_swarm(text, path="m.yaml")
+    except SwarmFileError as err:
+        assert err.path == "m.yaml" and err.field
+        assert err.line is None or 1 <= err.line <= len(text.splitlines())
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.text(max_size=80))
+def test_arbitrary_text_never_raises_anything_but_a_swarm_file_error(text):
+    with pytest.raises(SwarmFileError):
+        loads_swarm(text)
