@@ -158,7 +158,7 @@ class _Reader:
         what: str = "a mapping (key: value)",
     ) -> dict[str, Node]:
         """The entries of a mapping node, checking for unknown, duplicate and missing keys."""
-        entries = self._entries(node, field, what)
+        entries = self.entries(node, field, what)
         out: dict[str, Node] = {}
         for key_node, value_node in entries:
             key = key_node.value
@@ -175,7 +175,7 @@ class _Reader:
                 self.fail(out[key], _join(field, key), "must not be empty")
         return out
 
-    def _entries(self, node: Node, field: str, what: str) -> list[tuple[ScalarNode, Node]]:
+    def entries(self, node: Node, field: str, what: str) -> list[tuple[ScalarNode, Node]]:
         """(key, value) nodes of a mapping: text keys, no duplicates, '<<' merges resolved.
 
         Keys written in the mapping override merged ones, as in YAML's merge-key spec.
@@ -371,7 +371,7 @@ def _unit_types(rd: _Reader, node: Node | None) -> dict[str, UnitType]:
     if _is_null(node):
         return {}
     out: dict[str, UnitType] = {}
-    for key_node, value_node in rd._entries(node, "unit_types",
+    for key_node, value_node in rd.entries(node, "unit_types",
                                             "a mapping of type name to unit type"):
         name = key_node.value
         field = _join("unit_types", name)
