@@ -1,0 +1,836 @@
+"""The SITL backend: a :class:`flight.transport.Transport` over Zenoh (eclipse-zenoh 1.x).
+
+It speaks :mod:`sim_backend.protocol` (the one module both sides import) to a SITL server
+(``python -m sim_backend`` / ``transformars sim``) in its own process. The session is a peer
+with multicast scouting off that connects to explicit endpoints (``tcp/127.0.0.1:<port>`` by
+default), so two runs on one machine never meet; a Zenoh configuration file (TLS, access
+control) can be passed for a lab network.
+
+Quality of service, after docs/reliability: the heartbeat and lock-step ticks go at
+``REAL_TIME`` priority, express; commands at ``INTERACTIVE_HIGH``, express, reliable; trajectory
+uploads at ``DATA`` priority, reliable, with ``BLOCK`` congestion control (never dropped).
+
+Threads: Zenoh's callbacks update the latest states, clock and events under one lock; a
+heartbeat thread publishes :class:`~sim_backend.protocol.FlightHeartbeat` at
+``heartbeat_hz`` and watches the SITL: nothing heard (heartbeat, clock or state) for
+``link_timeout_s`` of wall clock marks the link LOST and queues a ``link_lost`` event with the
+measured silence.
+
+:func:`start_sitl` starts the SITL as a child process on a free loopback port and waits for its
+readiness line; :func:`create_transport` is the entry point of the backend registry.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time as _time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flight.errors import CommandRejectedError, LinkLostError, SitlStartError
+from flight.transport import (
+    EventKind,
+    LinkStatus,
+    StateListener,
+    Transport,
+    TransportEvent,
+    UnitState,
+)
+from sim_backend import protocol as P
+
+__all__ = [
+    "ZenohSimTransport",
+    "SitlProcess",
+    "start_sitl",
+    "free_port",
+    "zenoh_config",
+    "swarm_key_name",
+    "create_transport",
+    "piece_rows",
+]
+
+_PIECE_BYTES = 132
+
+_EVENT_MAP: dict[int, EventKind] = {
+    P.EventKind.COLLISION: EventKind.COLLISION,
+    P.EventKind.CRASH: EventKind.CRASH,
+    P.EventKind.DOCK: EventKind.DOCK,
+    P.EventKind.UNDOCK: EventKind.UNDOCK,
+    P.EventKind.GEOFENCE: EventKind.GEOFENCE,
+    P.EventKind.LINK_LOSS: EventKind.HEARTBEAT_LOST,
+    P.EventKind.FAULT: EventKind.FAULT,
+    P.EventKind.REJECTED: EventKind.REJECTED,
+    P.EventKind.FAILSAFE_LAND: EventKind.HEARTBEAT_LOST,
+    P.EventKind.LANDED: EventKind.LANDED,
+}
+
+
+def swarm_key_name(name: str) -> str:
+    """A key-expression chunk for a swarm name (spaces and ``/*$?#@`` become ``_``)."""
+    out = "".join("_" if (c in "/*$?#@ " or not c.isprintable()) else c for c in name.strip())
+    return out or "swarm"
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def zenoh_config(
+    *,
+    connect: Sequence[str] = (),
+    listen: Sequence[str] = (),
+    config_file: str | None = None,
+) -> Any:
+    """A Zenoh peer configuration: multicast scouting off, explicit endpoints.
+
+    Parameters
+    ----------
+    connect, listen : sequence of str
+        Endpoints such as ``tcp/127.0.0.1:7447``.
+    config_file : str or None
+        A Zenoh JSON5 configuration to start from (TLS, access control, ...); the endpoints
+        given here are set on top of it.
+    """
+    import zenoh
+
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    conf.insert_json5("mode", '"peer"')
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    if connect:
+        conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen or not config_file:
+        conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    return conf
+
+
+def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
+    """Poly4D rows of pieces, shape (n, 33): x0..x7, y0..y7, z0..z7, yaw0..yaw7, duration.
+
+    ``pieces`` are :class:`trajectories.pieces.Piece` (``duration`` s, ``coeffs`` (4, 8)).
+    """
+    rows = np.empty((len(pieces), P.PIECE_FLOATS))
+    for k, p in enumerate(pieces):
+        rows[k, :32] = np.asarray(p.coeffs, dtype=float).reshape(32)
+        rows[k, 32] = float(p.duration)
+    return rows
+
+
+class ZenohSimTransport(Transport):
+    """Transport to a SITL server over Zenoh.
+
+    Parameters
+    ----------
+    swarm_key : str
+        The swarm's chunk in the key expressions (what the SITL serves).
+    unit_ids : sequence of str
+        The units, in swarm-file order.
+    connect : sequence of str
+        Zenoh endpoints to connect to, e.g. ``["tcp/127.0.0.1:7447"]``.
+    listen : sequence of str
+        Endpoints to listen on (none by default).
+    config_file : str or None
+        Zenoh configuration file to start from.
+    link_timeout_s : float
+        Wall-clock silence after which the link counts as lost, s (0.5 by default, so that a
+        dead SITL is reported well within 1 s).
+    heartbeat_hz : float
+        Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
+    lockstep : bool
+        Drive the SITL clock from :meth:`wait_until` (the SITL must run with ``--lockstep``).
+    ack_timeout_s : float
+        Wall-clock wait for the acknowledgement of an upload before a start, s.
+    """
+
+    scheduled_start = True
+    docking = True
+    trajectory_memory_bytes = 4096  # as on a Crazyflie (31 pieces of 132 bytes)
+
+    def __init__(
+        self,
+        swarm_key: str,
+        unit_ids: Sequence[str],
+        *,
+        connect: Sequence[str] = (),
+        listen: Sequence[str] = (),
+        config_file: str | None = None,
+        link_timeout_s: float = 0.5,
+        heartbeat_hz: float = 20.0,
+        lockstep: bool = False,
+        ack_timeout_s: float = 5.0,
+    ) -> None:
+        self._swarm = P.validate_name(swarm_key, "swarm name")
+        self._ids = tuple(P.validate_name(u, "unit id") for u in unit_ids)
+        self._id_set = frozenset(self._ids)
+        self._connect_eps = tuple(connect)
+        self._listen_eps = tuple(listen)
+        self._config_file = config_file
+        self.link_timeout_s = float(link_timeout_s)
+        self._hb_period = 1.0 / float(heartbeat_hz)
+        self.lockstep = bool(lockstep)
+        self.ack_timeout_s = float(ack_timeout_s)
+
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._states: dict[str, UnitState] = {}
+        self._events: list[TransportEvent] = []
+        self._listeners: list[StateListener] = []
+        self._clock_t = -1.0  # latest SITL time heard, s
+        self._clock_wall = 0.0  # monotonic wall time when it was heard
+        self._speed = 1.0
+        self._last_heard = 0.0  # monotonic wall time of the last message from the SITL
+        self._link_lost_at: float | None = None
+        self._status = LinkStatus.DISCONNECTED
+        self._seq = 0
+        self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
+        self._pending: dict[int, tuple[str, int]] = {}  # upload seq -> (unit, trajectory id)
+        self._rejected: list[str] = []
+        self._failsafe_status = 0
+        self._session: Any = None
+        self._pubs: dict[str, Any] = {}
+        self._subs: list[Any] = []
+        self._hb_thread: threading.Thread | None = None
+        self._closing = threading.Event()
+        self.sim_status: P.SimHeartbeat | None = None
+
+    # ------------------------------------------------------------------ life cycle
+    @property
+    def unit_ids(self) -> tuple[str, ...]:
+        """Unit ids in swarm-file order."""
+        return self._ids
+
+    @property
+    def swarm_key(self) -> str:
+        """The swarm's chunk in the key expressions."""
+        return self._swarm
+
+    def connect(self, timeout_s: float = 10.0) -> None:
+        """Open the Zenoh session, start the heartbeat and wait for every unit's state; blocks.
+
+        In lock-step mode the SITL publishes nothing until ticked, so this sends a tick to the
+        SITL's current time first.
+
+        Raises
+        ------
+        LinkLostError
+            Naming the units not heard within ``timeout_s`` of wall clock.
+        """
+        import zenoh
+
+        if self._session is not None:
+            return
+        conf = zenoh_config(
+            connect=self._connect_eps, listen=self._listen_eps, config_file=self._config_file
+        )
+        self._session = zenoh.open(conf)
+        s, sw = self._session, self._swarm
+        cmd_qos = dict(
+            priority=zenoh.Priority.INTERACTIVE_HIGH,
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        for u in self._ids:
+            self._pubs["cmd/" + u] = s.declare_publisher(P.unit_cmd_key(sw, u), **cmd_qos)
+            self._pubs["traj/" + u] = s.declare_publisher(
+                P.unit_traj_key(sw, u),
+                priority=zenoh.Priority.DATA,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+        self._pubs["all"] = s.declare_publisher(P.all_cmd_key(sw), **cmd_qos)
+        self._pubs["control"] = s.declare_publisher(P.sim_control_key(sw), **cmd_qos)
+        self._pubs["hb"] = s.declare_publisher(
+            P.flight_heartbeat_key(sw),
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+            congestion_control=zenoh.CongestionControl.DROP,
+        )
+        self._pubs["tick"] = s.declare_publisher(
+            P.sim_tick_key(sw),
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        for key in (
+            P.states_key(sw),
+            P.unit_state_key(sw, "*"),
+            P.clock_key(sw),
+            P.events_key(sw),
+            P.sim_heartbeat_key(sw),
+            P.unit_ack_key(sw, "*"),
+        ):
+            self._subs.append(s.declare_subscriber(key, self._on_sample))
+        self._last_heard = _time.monotonic()
+        self._status = LinkStatus.UP
+        self._hb_thread = threading.Thread(target=self._heartbeat_loop, daemon=True,
+                                           name="flight-heartbeat")
+        self._hb_thread.start()
+        deadline = _time.monotonic() + timeout_s
+        with self._cond:
+            while len(self._states) < len(self._ids) or self._clock_t < 0:
+                left = deadline - _time.monotonic()
+                if left <= 0:
+                    break
+                self._cond.wait(min(left, 0.1))
+                if self.lockstep and self._clock_t >= 0 and len(self._states) < len(self._ids):
+                    pass
+            missing = [u for u in self._ids if u not in self._states]
+        if self.lockstep and missing and self._clock_t >= 0:
+            # a lock-step SITL publishes states when it steps: ask for one step's worth
+            self._tick(self._clock_t + 0.02)
+            with self._cond:
+                self._cond.wait_for(lambda: len(self._states) == len(self._ids),
+                                    max(0.0, deadline - _time.monotonic()))
+                missing = [u for u in self._ids if u not in self._states]
+        if missing or self._clock_t < 0:
+            self.close()
+            what = f"units {', '.join(missing)}" if missing else "its clock"
+            raise LinkLostError(
+                f"no answer from the SITL for swarm {self._swarm!r} at "
+                f"{', '.join(self._connect_eps) or 'the configured endpoints'} within "
+                f"{timeout_s:g} s: {what} not heard"
+            )
+
+    def close(self) -> None:
+        """Stop the heartbeat and close the session (idempotent)."""
+        self._closing.set()
+        if self._hb_thread is not None and self._hb_thread is not threading.current_thread():
+            self._hb_thread.join(timeout=1.0)
+        session, self._session = self._session, None
+        if session is not None:
+            for sub in self._subs:
+                try:
+                    sub.undeclare()
+                except Exception:  # noqa: BLE001 - closing anyway
+                    pass
+            self._subs.clear()
+            self._pubs.clear()
+            try:
+                session.close()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+        with self._lock:
+            if self._status is not LinkStatus.LOST:
+                self._status = LinkStatus.DISCONNECTED
+
+    # ------------------------------------------------------------------ receiving
+    def _on_sample(self, sample: Any) -> None:
+        try:
+            msg = P.decode(sample.payload.to_bytes())
+        except P.ProtocolError:
+            return  # not ours to count: the SITL counts the garbage on its key space
+        now = _time.monotonic()
+        listeners: list[StateListener] = []
+        new_states: list[UnitState] = []
+        with self._cond:
+            self._last_heard = now
+            if isinstance(msg, P.StateBatch):
+                new_states = [self._convert(s) for s in msg.states if s.unit in self._id_set]
+                self._advance_clock(msg.t, now)
+            elif isinstance(msg, P.State):
+                if msg.unit in self._id_set:
+                    new_states = [self._convert(msg)]
+                self._advance_clock(msg.t, now)
+            elif isinstance(msg, P.Clock):
+                self._speed = float(msg.speed) if msg.speed > 0 else self._speed
+                self._advance_clock(msg.t, now)
+            elif isinstance(msg, P.SimHeartbeat):
+                self.sim_status = msg
+                self._advance_clock(msg.t, now)
+            elif isinstance(msg, P.Event):
+                kind = _EVENT_MAP.get(int(msg.kind), EventKind.OTHER)
+                self._events.append(
+                    TransportEvent(kind, msg.t, tuple(msg.units), msg.text,
+                                   {"sitl_kind": P.EventKind(msg.kind).name.lower()})
+                )
+            elif isinstance(msg, P.Ack):
+                pend = self._pending.pop(msg.seq, None)
+                if msg.status is P.AckStatus.REJECTED:
+                    what = P.MsgType(msg.acked_type).name.lower() if msg.acked_type in set(
+                        int(t) for t in P.MsgType) else str(msg.acked_type)
+                    text = f"unit {msg.unit} rejected {what}: {msg.text}"
+                    self._rejected.append(text)
+                    if pend is not None or what not in ("dock",):
+                        self._events.append(
+                            TransportEvent(EventKind.REJECTED, msg.t, (msg.unit,), text)
+                        )
+            for st in new_states:
+                self._states[st.unit] = st
+            listeners = list(self._listeners)
+            self._cond.notify_all()
+        for st in new_states:
+            for fn in listeners:
+                fn(st)
+
+    def _advance_clock(self, t: float, now: float) -> None:
+        if t > self._clock_t:
+            self._clock_t = float(t)
+            self._clock_wall = now
+
+    @staticmethod
+    def _convert(s: P.State) -> UnitState:
+        f = P.StateFlags(s.flags)
+        return UnitState(
+            unit=s.unit,
+            t=float(s.t),
+            position=np.array(s.pos, dtype=float),
+            velocity=np.array(s.vel, dtype=float),
+            yaw=float(s.yaw),
+            flying=bool(f & P.StateFlags.AIRBORNE),
+            body=int(s.body),
+            faulty=bool(f & P.StateFlags.FAULTY),
+            cm=float(s.cm),
+            mode=P.Mode(s.mode).name.lower(),
+        )
+
+    def _heartbeat_loop(self) -> None:
+        while not self._closing.wait(self._hb_period):
+            pub = self._pubs.get("hb")
+            if pub is not None:
+                try:
+                    pub.put(P.encode(P.FlightHeartbeat(_time.time(), self._failsafe_status)))
+                except Exception:  # noqa: BLE001 - a closing session; the loop ends next turn
+                    pass
+            now = _time.monotonic()
+            with self._cond:
+                silence = now - self._last_heard
+                if self._status is LinkStatus.UP and silence > self.link_timeout_s:
+                    self._status = LinkStatus.LOST
+                    self._link_lost_at = now
+                    self._events.append(
+                        TransportEvent(
+                            EventKind.LINK_LOST,
+                            self._clock_t,
+                            (),
+                            f"nothing heard from the SITL for {silence:.2f} s of wall clock",
+                            {"silence_s": round(silence, 3)},
+                        )
+                    )
+                    self._cond.notify_all()
+
+    # ------------------------------------------------------------------ sending
+    def _check_units(self, units: Sequence[str]) -> list[str]:
+        us = list(units)
+        bad = [u for u in us if u not in self._id_set]
+        if bad:
+            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
+        return us
+
+    def _put(self, key: str, msg: Any, *, counted: bool = True) -> int:
+        if self._session is None:
+            raise LinkLostError("the SITL transport is not connected")
+        if self._status is LinkStatus.LOST:
+            raise LinkLostError(f"link to the SITL for swarm {self._swarm!r} is lost")
+        with self._lock:
+            self._seq += 1
+            seq = self._seq
+            if counted:
+                self._sent += 1
+        try:
+            data = P.encode(msg, seq)
+        except P.ProtocolError as exc:
+            raise CommandRejectedError(f"cannot send {type(msg).__name__}: {exc}") from None
+        self._pubs[key].put(data)
+        return seq
+
+    def _send(self, units: Sequence[str], msg: Any) -> None:
+        us = self._check_units(units)
+        if len(us) == len(self._ids) and set(us) == self._id_set and len(us) > 1:
+            self._put("all", msg)
+        else:
+            for u in us:
+                self._put("cmd/" + u, msg)
+
+    def set_failsafe_status(self, active: bool) -> None:
+        """Report in the heartbeat that the flight side is in fail-safe (status 1)."""
+        self._failsafe_status = 1 if active else 0
+
+    def arm(self, units: Sequence[str], armed: bool = True) -> None:
+        """Arm or disarm ``units``. Returns at once."""
+        self._send(units, P.Arm(armed))
+
+    def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """Take off to ``height_m`` (m, world z) in ``duration_s`` (s). Returns at once."""
+        self._send(units, P.Takeoff(float(height_m), float(duration_s)))
+
+    def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """Land to ``height_m`` (m) in ``duration_s`` (s), then motors off. Returns at once."""
+        self._send(units, P.Land(float(duration_s), float(height_m)))
+
+    def go_to(
+        self,
+        units: Sequence[str],
+        goal: Sequence[float],
+        yaw: float,
+        duration_s: float,
+        *,
+        relative: bool = False,
+    ) -> None:
+        """Go to ``goal`` (m) with ``yaw`` (rad) in ``duration_s`` (s). Returns at once."""
+        x, y, z = (float(v) for v in goal)
+        self._send(units, P.GoTo(x, y, z, float(yaw), float(duration_s), bool(relative)))
+
+    def upload_trajectory(
+        self, unit: str, trajectory_id: int, pieces: Sequence[Any], byte_offset: int = 0
+    ) -> None:
+        """Upload pieces as trajectory ``trajectory_id`` of ``unit``. Returns once sent; the
+        acknowledgement is awaited by the next :meth:`start_trajectory` of that id.
+
+        ``byte_offset`` places the pieces in the unit's 4096-byte memory (as on a Crazyflie);
+        the SITL stores each id separately, so it is only checked against the memory size.
+        """
+        (u,) = self._check_units([unit])
+        n = len(pieces)
+        if n == 0 or n > P.MAX_PIECES:
+            raise CommandRejectedError(
+                f"an upload to {u} holds 1..{P.MAX_PIECES} pieces, got {n}"
+            )
+        if byte_offset < 0 or byte_offset + n * _PIECE_BYTES > self.trajectory_memory_bytes:
+            raise CommandRejectedError(
+                f"{n} pieces at byte {byte_offset} do not fit {u}'s "
+                f"{self.trajectory_memory_bytes}-byte trajectory memory"
+            )
+        msg = P.UploadTrajectory(int(trajectory_id), 0, piece_rows(pieces))
+        with self._lock:
+            seq_next = self._seq + 1
+            self._pending[seq_next] = (u, int(trajectory_id))
+        seq = self._put("traj/" + u, msg)
+        if seq != seq_next:  # another thread sent in between: re-key the pending entry
+            with self._lock:
+                self._pending[seq] = self._pending.pop(seq_next, (u, int(trajectory_id)))
+
+    def _await_uploads(self, units: Sequence[str], trajectory_id: int) -> None:
+        if self.lockstep:
+            return  # Tick.sent makes the SITL apply every upload before it steps
+        want = set(units)
+        deadline = _time.monotonic() + self.ack_timeout_s
+        with self._cond:
+            while any(
+                u in want and tid == trajectory_id for u, tid in self._pending.values()
+            ):
+                left = deadline - _time.monotonic()
+                if left <= 0 or self._status is LinkStatus.LOST:
+                    late = sorted({u for u, tid in self._pending.values()
+                                   if u in want and tid == trajectory_id})
+                    raise LinkLostError(
+                        f"upload of trajectory {trajectory_id} to {', '.join(late)} was not "
+                        f"acknowledged within {self.ack_timeout_s:g} s"
+                    )
+                self._cond.wait(min(left, 0.05))
+
+    def start_trajectory(
+        self,
+        units: Sequence[str],
+        trajectory_id: int,
+        *,
+        start_time: float | None = None,
+        time_scale: float = 1.0,
+        relative: bool = False,
+        reverse: bool = False,
+    ) -> None:
+        """Start trajectory ``trajectory_id`` at SITL time ``start_time`` (s; None: now).
+
+        Blocks only until the uploads of that trajectory are acknowledged (free-running mode).
+        """
+        us = self._check_units(units)
+        self._await_uploads(us, int(trajectory_id))
+        t0 = -1.0 if start_time is None else float(start_time)
+        self._send(us, P.StartTrajectory(int(trajectory_id), float(time_scale), bool(relative),
+                                         t0, bool(reverse)))
+
+    def dock(self, units: Sequence[str]) -> None:
+        """Dock the bodies of ``units`` together (the SITL checks adjacency and relative speed).
+        Returns at once; a DOCK event (or a REJECTED one) follows."""
+        us = self._check_units(units)
+        if len(us) < 2:
+            raise CommandRejectedError("a dock needs at least two units")
+        self._put("cmd/" + us[0], P.Dock(tuple(us[1:])))
+
+    def undock(self, units: Sequence[str]) -> None:
+        """Split ``units`` off the body they belong to. Returns at once; an UNDOCK event follows."""
+        us = self._check_units(units)
+        if not us:
+            raise CommandRejectedError("an undock needs at least one unit")
+        self._put("cmd/" + us[0], P.Undock(tuple(us[1:])))
+
+    def stop(self, units: Sequence[str]) -> None:
+        """Abandon the current motion and hover in place. Returns at once."""
+        self._send(units, P.Stop())
+
+    def emergency_stop(self) -> None:
+        """Motors off for every unit (airborne bodies fall). Returns at once."""
+        self._put("all", P.EmergencyStop())
+
+    def inject_fault(
+        self, unit: str, *, rotors: Sequence[int] | None = None, at_time: float | None = None
+    ) -> None:
+        """Simulation only: fail ``unit`` entirely (``rotors=None``) or the given rotors, at SITL
+        time ``at_time`` (s; None: at once). Returns at once."""
+        (u,) = self._check_units([unit])
+        if rotors is None:
+            msg = P.InjectFault(u, P.FaultKind.UNIT, 0, -1.0 if at_time is None else at_time)
+        else:
+            mask = 0
+            for k in rotors:
+                mask |= 1 << int(k)
+            msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
+        self._put("control", msg, counted=False)
+
+    # ------------------------------------------------------------------ state, link, time
+    def states(self) -> dict[str, UnitState]:
+        """The latest state of every unit heard so far (a copy)."""
+        with self._lock:
+            return dict(self._states)
+
+    def add_state_listener(self, listener: StateListener) -> None:
+        """Call ``listener(state)`` for every state received from now on (Zenoh thread)."""
+        with self._lock:
+            self._listeners.append(listener)
+
+    def poll_events(self) -> list[TransportEvent]:
+        """Events received since the previous call, oldest first."""
+        with self._lock:
+            out, self._events = self._events, []
+        return out
+
+    def link_status(self) -> LinkStatus:
+        """UP, LOST (silent for more than ``link_timeout_s``) or DISCONNECTED."""
+        with self._lock:
+            return self._status
+
+    def silence_s(self) -> float:
+        """Wall seconds since the SITL was last heard."""
+        with self._lock:
+            return _time.monotonic() - self._last_heard
+
+    def time(self) -> float:
+        """The SITL clock now, s: the latest time heard, extrapolated at the SITL's speed in
+        free-running mode (exact in lock-step)."""
+        with self._lock:
+            if self.lockstep:
+                return self._clock_t
+            return self._clock_t + self._speed * (_time.monotonic() - self._clock_wall)
+
+    @property
+    def speed(self) -> float:
+        """SITL seconds per wall second (as the SITL's clock reports it)."""
+        return self._speed
+
+    def _tick(self, until: float) -> None:
+        with self._lock:
+            sent = self._sent
+        self._put("tick", P.Tick(float(until), sent), counted=False)
+
+    def wait_until(self, t: float) -> None:
+        """Block until the SITL clock reaches ``t`` (s).
+
+        Free-running: sleeps in short wall-clock slices. Lock-step: sends a tick to ``t`` and
+        waits for the SITL to report that time. Raises LinkLostError once the link is lost.
+        """
+        if self.lockstep:
+            self._tick(t)
+            with self._cond:
+                ok = self._cond.wait_for(
+                    lambda: self._clock_t >= t - 1e-9 or self._status is LinkStatus.LOST,
+                    timeout=self.link_timeout_s * 4,
+                )
+                if self._status is LinkStatus.LOST or not ok:
+                    raise LinkLostError(
+                        f"the lock-step SITL did not reach t = {t:.3f} s "
+                        f"(last heard {_time.monotonic() - self._last_heard:.2f} s ago)"
+                    )
+            return
+        while True:
+            with self._lock:
+                if self._status is LinkStatus.LOST:
+                    raise LinkLostError(
+                        f"link to the SITL lost (silent for "
+                        f"{_time.monotonic() - self._last_heard:.2f} s)"
+                    )
+                now_t = self._clock_t + self._speed * (_time.monotonic() - self._clock_wall)
+            left = t - now_t
+            if left <= 0:
+                return
+            _time.sleep(min(left / max(self._speed, 1e-6), 0.01))
+
+
+# ---------------------------------------------------------------------- the SITL process
+
+
+@dataclass
+class SitlProcess:
+    """A SITL server running as a child process.
+
+    Attributes
+    ----------
+    proc : subprocess.Popen
+    endpoint : str
+        Where it listens, ``tcp/127.0.0.1:<port>``.
+    swarm_key : str
+        The swarm's chunk in the key expressions.
+    ready_line : str
+        The readiness line it printed.
+    """
+
+    proc: subprocess.Popen
+    endpoint: str
+    swarm_key: str
+    ready_line: str
+
+    def alive(self) -> bool:
+        """True while the process runs."""
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """Terminate the process (SIGTERM, then SIGKILL after ``timeout_s``); its exit status."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        for stream in (self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                try:
+                    stream.close()
+                except OSError:
+                    pass
+        return self.proc.returncode
+
+    def __enter__(self) -> SitlProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def start_sitl(
+    swarm_path: str,
+    *,
+    speed: float = 1.0,
+    lockstep: bool = False,
+    seed: int | None = None,
+    extra_args: Sequence[str] = (),
+    ready_timeout_s: float = 60.0,
+    attempts: int = 3,
+) -> SitlProcess:
+    """Start ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free port>`` and wait until
+    it prints its readiness line; blocks.
+
+    Parameters
+    ----------
+    swarm_path : str
+        The swarm file the SITL loads.
+    speed : float
+        SITL seconds per wall second (ignored in lock-step).
+    lockstep : bool
+        Run the SITL in lock-step (its clock advances only on the flight side's ticks).
+    seed : int or None
+        Noise seed.
+    extra_args : sequence of str
+        More ``sim`` options.
+    ready_timeout_s : float
+        Wall-clock seconds to wait for the readiness line.
+    attempts : int
+        Tries with a new port if the chosen one was taken meanwhile.
+
+    Raises
+    ------
+    SitlStartError
+        If the process exits or stays silent; the message quotes its stderr.
+    """
+    last = ""
+    for _ in range(max(1, attempts)):
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        cmd = [sys.executable, "-m", "sim_backend", str(swarm_path), "--listen", endpoint]
+        if lockstep:
+            cmd.append("--lockstep")
+        else:
+            cmd += ["--speed", repr(float(speed))]
+        if seed is not None:
+            cmd += ["--seed", str(int(seed))]
+        cmd += list(extra_args)
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+        )
+        line = _read_ready_line(proc, ready_timeout_s)
+        if line is not None:
+            key = _ready_field(line, "swarm")
+            if key is None:
+                proc.terminate()
+                raise SitlStartError(f"the SITL's readiness line names no swarm: {line!r}")
+            threading.Thread(target=_drain, args=(proc.stdout,), daemon=True).start()
+            threading.Thread(target=_drain, args=(proc.stderr,), daemon=True).start()
+            return SitlProcess(proc, _ready_field(line, "endpoint") or endpoint, key, line)
+        if proc.poll() is None:
+            proc.kill()
+        try:
+            _, err = proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            err = ""
+        last = (err or "").strip().splitlines()[-1:] or ["(no output)"]
+        last = last[0]
+        if "address" not in last.lower() and "in use" not in last.lower():
+            break
+    raise SitlStartError(f"the SITL did not start for {swarm_path}: {last}")
+
+
+READY_PREFIX = "SITL ready"
+"""The SITL's readiness line starts with this (``SITL ready swarm=<key> endpoint=<ep> ...``)."""
+
+
+def _ready_field(line: str, name: str) -> str | None:
+    for tok in line.split():
+        if tok.startswith(name + "="):
+            return tok[len(name) + 1 :]
+    return None
+
+
+def _read_ready_line(proc: subprocess.Popen, timeout_s: float) -> str | None:
+    box: list[str] = []
+    done = threading.Event()
+
+    def reader() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith(READY_PREFIX):
+                box.append(line.strip())
+                break
+        done.set()
+
+    th = threading.Thread(target=reader, daemon=True)
+    th.start()
+    done.wait(timeout_s)
+    return box[0] if box else None
+
+
+def _drain(stream: Any) -> None:
+    try:
+        for _ in stream:
+            pass
+    except (OSError, ValueError):
+        pass
+
+
+def create_transport(swarm: Any, **options: Any) -> ZenohSimTransport:
+    """Registry entry: a SITL transport for ``swarm`` (a transformars.model.Swarm).
+
+    Options: ``swarm_key`` (default from the swarm's name), ``connect`` (endpoints), and the
+    keyword arguments of :class:`ZenohSimTransport`.
+    """
+    key = options.pop("swarm_key", None) or swarm_key_name(swarm.name)
+    return ZenohSimTransport(key, swarm.ids, **options)

@@ -1,0 +1,94 @@
+"""Plan, generate, validate and fly a swarm file (by default on an embedded SITL).
+
+``transformars fly SWARM`` plans the reconfiguration, generates and validates the trajectories
+(a failed validation refuses to fly and says why), starts the SITL as its own process on a
+free loopback port, flies with the fail-safes, prints progress, and writes REPORT.json and
+LOG.csv. The exit status is 0 only if every unit landed within 2 cm of its target with no
+crash, collision, geofence breach, fault or fail-safe; 1 otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["configure", "run"]
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the ``fly`` options."""
+    parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML)")
+    parser.add_argument("--backend", default="sim", choices=("sim", "cflib", "mavlink"),
+                        help="transport (default sim; cflib and mavlink are not available yet)")
+    parser.add_argument("--speed", type=float, default=1.0,
+                        help="SITL seconds per wall second for the embedded SITL (default 1)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="drive the SITL clock from the flight side (repeatable runs)")
+    parser.add_argument("--seed", type=int, default=None, help="noise seed of the SITL")
+    parser.add_argument("--report", metavar="REPORT.json", default=None,
+                        help="write the flight report (JSON) here")
+    parser.add_argument("--log", metavar="LOG.csv", default=None,
+                        help="write the measured states (t,unit,x,y,z,vx,vy,vz) here")
+    parser.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
+                        help="fly against a SITL already running at ENDPOINT "
+                             "(e.g. tcp/127.0.0.1:7447) instead of starting one")
+    parser.add_argument("--zenoh-config", metavar="FILE", default=None,
+                        help="Zenoh configuration file for the flight side (TLS, access control)")
+    parser.add_argument("--tracking-bound", type=float, default=None, metavar="M",
+                        help="tracking error that triggers the fail-safe, m (default 0.25)")
+    parser.add_argument("--no-recover", action="store_true",
+                        help="on a fault, stop safely (hold, land) instead of recovering; "
+                             "this build always does")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fly; returns the exit status (0: target reached, no event)."""
+    import json
+    import time
+
+    from flight.backends import require_backend
+    from flight.executor import ExecutorParams
+    from flight.log import StateRecorder
+    from flight.pipeline import fly_prepared, prepare
+    from transformars.errors import UnsupportedError
+
+    require_backend(args.backend)
+    if args.speed <= 0:
+        raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    prep = prepare(args.swarm)
+    t = prep.timings
+    say(f"{prep.swarm.name}: {len(prep.swarm.units)} units, {len(prep.plan.steps)} plan steps; "
+        f"planned in {t['plan_s']:.2f} s, generated in {t['generate_s']:.2f} s, "
+        f"validated in {t['validate_s']:.2f} s")
+    params = ExecutorParams()
+    if args.tracking_bound is not None:
+        params = ExecutorParams(tracking_bound_m=args.tracking_bound)
+    state = {"step": -1, "phase": "", "wall": 0.0}
+
+    def progress(p: object) -> None:
+        now = time.monotonic()
+        if p.step != state["step"] or p.phase != state["phase"] or now - state["wall"] > 2.0:
+            state.update(step=p.step, phase=p.phase, wall=now)
+            say(f"  {p.phase:<8} step {p.step} of {p.n_steps}  t = {p.t:7.2f} / "
+                f"{p.duration:.2f} s  worst tracking error {p.worst_tracking_error:.3f} m")
+
+    recorder = StateRecorder() if args.log else None
+    report = fly_prepared(
+        prep, backend=args.backend, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
+        connect=tuple(args.connect), zenoh_config=args.zenoh_config, params=params,
+        on_progress=progress, recorder=recorder,
+    )
+    if args.report:
+        with open(args.report, "w") as fh:
+            json.dump(report.to_dict(), fh, indent=2)
+            fh.write("\n")
+    if recorder is not None:
+        recorder.write_csv(args.log)
+    verdict = "OK" if report.ok else "FAILED"
+    err = "n/a" if report.target_error is None else f"{report.target_error:.4f} m"
+    print(f"{verdict}: {report.reason}; target error {err}, max tracking error "
+          f"{report.max_tracking_error:.3f} m, flight {report.duration:.1f} s in "
+          f"{report.wall_time:.1f} s wall", file=sys.stdout if report.ok else sys.stderr)
+    return 0 if report.ok else 1

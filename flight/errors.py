@@ -1,0 +1,36 @@
+"""Typed exceptions of the flight stack (all are :class:`TransforMARSError`).
+
+The CLI turns each into one line on stderr and exit status 1, never a traceback.
+"""
+
+from __future__ import annotations
+
+from transformars.errors import TransforMARSError, UnsupportedError
+
+__all__ = [
+    "FlightError",
+    "BackendUnavailableError",
+    "LinkLostError",
+    "SitlStartError",
+    "CommandRejectedError",
+]
+
+
+class FlightError(TransforMARSError):
+    """A flight could not be started or carried on (the swarm was made safe where possible)."""
+
+
+class BackendUnavailableError(UnsupportedError):
+    """The transport backend asked for does not exist (yet) in this build."""
+
+
+class LinkLostError(FlightError):
+    """The flight side stopped hearing the vehicles (or the SITL) within the link timeout."""
+
+
+class SitlStartError(FlightError):
+    """The embedded SITL process did not start or did not report ready in time."""
+
+
+class CommandRejectedError(FlightError):
+    """A transport refused a command (unknown unit, bad argument, not connected)."""

@@ -1,0 +1,720 @@
+"""The plan executor: flies a :class:`trajectories.trajectory_set.TrajectorySet` on a transport.
+
+What it does, in order:
+
+1. **Pre-flight**: every unit of the set is on the transport and was heard; each stands within
+   ``start_tolerance_m`` (horizontally) of its trajectory's start, else the flight is refused.
+2. **Take-off**: units whose trajectory starts in the air take off to that height first.
+3. **Uploads within the memory**: each unit's trajectory is cut by
+   :func:`trajectories.uploads.split_uploads` into uploads that fit one half of the unit's
+   trajectory memory; upload ``k`` goes to trajectory id ``k % 2`` (double buffering): the
+   first two before the flight, upload ``k + 2`` as soon as upload ``k + 1`` has started, so
+   the next one is always in memory ahead of its move.
+4. **One clock**: every upload starts at ``T0 + start_time`` on the transport clock, sent
+   ``start_lead_s`` ahead (transports with scheduled starts honour the time exactly).
+5. **Contacts**: undocks and docks are commanded at the manifest's instants and checked
+   (the units share one body after a dock, the group has its own after an undock).
+6. **Watch**: every tick (``tick_s`` of transport clock) it reads the events and the states:
+   a crash, collision, geofence breach, fault, rejected command, the vehicles' heartbeat loss,
+   a tracking error over ``tracking_bound_m`` or a lost link (the transport's watchdog, 1 s
+   of wall clock at most) ends the nominal flight.
+7. **Fail-safe**: hold (stop in place) for ``hold_s``, then land every airborne unit; with a
+   lost link nothing can be commanded, and the vehicles land on their own when they stop
+   hearing the heartbeat.
+8. **Report**: :class:`FlightReport`, with the measured final positions once landed.
+
+The stages are methods of :class:`Executor` (``takeoff``, ``fly``, ``hold_and_land``,
+``land``), so that in-flight recovery can re-plan and fly again from where the swarm is.
+"""
+
+from __future__ import annotations
+
+import enum
+import time as _time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flight.errors import FlightError, LinkLostError
+from flight.transport import (
+    FAILSAFE_EVENTS,
+    EventKind,
+    Transport,
+    TransportEvent,
+    UnitState,
+)
+
+__all__ = [
+    "ExecutorParams",
+    "Outcome",
+    "Progress",
+    "FlightReport",
+    "Executor",
+    "execute",
+    "contact_actions",
+    "ContactAction",
+]
+
+
+@dataclass(frozen=True)
+class ExecutorParams:
+    """Knobs of the executor (transport-clock seconds unless said).
+
+    Attributes
+    ----------
+    tracking_bound_m : float
+        Largest distance between a unit's measured and planned positions before the
+        fail-safe, m.
+    target_tolerance_m : float
+        Largest distance of a landed unit from its target for the flight to count as a
+        success, m.
+    tick_s : float
+        Period of the watch loop, s.
+    start_lead_s : float
+        How far ahead of its start an upload's start command is sent, s.
+    hold_s : float
+        Hover time of the fail-safe before it lands, s.
+    takeoff_speed_mps, land_speed_mps : float
+        Vertical speeds used for take-off and landing durations, m/s.
+    ground_tolerance_m : float
+        A trajectory point within this height of the ground is "on the ground", m.
+    start_tolerance_m : float
+        Largest horizontal distance between a unit and its trajectory's start at pre-flight, m.
+    contact_timeout_s : float
+        Time allowed for a dock or an undock to show in the states, s.
+    settle_timeout_s : float
+        Time allowed for every unit to touch down after a landing command, s.
+    halves : int
+        Parts of the trajectory memory (2: double buffering).
+    """
+
+    tracking_bound_m: float = 0.25
+    target_tolerance_m: float = 0.02
+    tick_s: float = 0.05
+    start_lead_s: float = 0.5
+    hold_s: float = 1.0
+    takeoff_speed_mps: float = 0.3
+    land_speed_mps: float = 0.3
+    ground_tolerance_m: float = 0.05
+    start_tolerance_m: float = 0.10
+    contact_timeout_s: float = 2.0
+    settle_timeout_s: float = 30.0
+    halves: int = 2
+
+
+class Outcome(enum.Enum):
+    """How a flight ended."""
+
+    COMPLETED = "completed"
+    """Flown to the end and landed (``ok`` also needs the target reached, no bad event)."""
+    FAILSAFE = "failsafe"
+    """Stopped safely: held, then landed."""
+    LINK_LOST = "link_lost"
+    """The link was lost; the vehicles land on their own."""
+    REFUSED = "refused"
+    """Not flown: the pre-flight checks failed."""
+
+
+@dataclass(frozen=True)
+class Progress:
+    """A progress snapshot, handed to the ``on_progress`` callback every tick.
+
+    Attributes
+    ----------
+    phase : str
+        ``takeoff``, ``flight``, ``landing``, ``failsafe``.
+    step : int
+        1-based index of the plan step being flown (0 before the first).
+    n_steps : int
+    t : float
+        Mission time (s from the start of the trajectories; negative during take-off).
+    duration : float
+        Mission duration, s.
+    worst_tracking_error : float
+        Largest tracking error seen so far, m.
+    """
+
+    phase: str
+    step: int
+    n_steps: int
+    t: float
+    duration: float
+    worst_tracking_error: float
+
+
+@dataclass(frozen=True)
+class FlightReport:
+    """The result of a flight.
+
+    Attributes
+    ----------
+    ok : bool
+        Flown to the end, every unit landed within ``target_tolerance_m`` of its target, and
+        no crash, collision, geofence, fault or fail-safe.
+    outcome : Outcome
+    reason : str
+        One sentence on why the flight ended as it did.
+    events : tuple of TransportEvent
+        Everything reported, in order (transport events and the executor's own).
+    final : dict
+        Unit id -> measured world position once landed (m), or the last one heard.
+    target : dict
+        Unit id -> planned landing position (m).
+    target_error : float or None
+        Largest distance between ``final`` and ``target``, m.
+    max_tracking_error : float
+        Largest distance between measured and planned positions during the flight, m.
+    duration : float
+        Transport-clock time from the first command to the last unit landed, s.
+    wall_time : float
+        Wall-clock time of the same span, s.
+    steps_total, steps_done : int
+        Plan steps, and steps flown to their end.
+    min_faulty_cm : float or None
+        Smallest CM reported for a body holding a faulty unit while airborne (None: none).
+    """
+
+    ok: bool
+    outcome: Outcome
+    reason: str
+    events: tuple[TransportEvent, ...]
+    final: dict[str, tuple[float, float, float]]
+    target: dict[str, tuple[float, float, float]]
+    target_error: float | None
+    max_tracking_error: float
+    duration: float
+    wall_time: float
+    steps_total: int
+    steps_done: int
+    min_faulty_cm: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON (REPORT.json)."""
+        r6 = lambda v: round(float(v), 6)  # noqa: E731
+        return {
+            "ok": self.ok,
+            "outcome": self.outcome.value,
+            "reason": self.reason,
+            "events": [e.to_dict() for e in self.events],
+            "final": {u: [r6(v) for v in p] for u, p in self.final.items()},
+            "target": {u: [r6(v) for v in p] for u, p in self.target.items()},
+            "target_error": None if self.target_error is None else r6(self.target_error),
+            "max_tracking_error": r6(self.max_tracking_error),
+            "duration": r6(self.duration),
+            "wall_time": r6(self.wall_time),
+            "steps_total": self.steps_total,
+            "steps_done": self.steps_done,
+            "min_faulty_cm": None if self.min_faulty_cm is None else r6(self.min_faulty_cm),
+        }
+
+
+@dataclass(frozen=True)
+class ContactAction:
+    """A dock or an undock at a mission time.
+
+    Attributes
+    ----------
+    t : float
+        Mission time, s.
+    kind : str
+        ``"dock"`` or ``"undock"``.
+    units : tuple of str
+        For an undock, the group that leaves its body; for a dock, one unit of the arriving
+        body, then the units whose bodies it docks with.
+    """
+
+    t: float
+    kind: str
+    units: tuple[str, ...]
+
+
+def contact_actions(
+    manifest: Mapping[str, Any], *, undock_lead_s: float = 0.2, dock_delay_s: float = 0.05
+) -> list[ContactAction]:
+    """The undocks and docks of a trajectory-set manifest, in time order.
+
+    For every step of ``manifest["steps"]`` with an ``undock`` instant, the moving group
+    (``units``) leaves its body ``undock_lead_s`` before that instant (the group is still at
+    rest, so the bodies part before their setpoints do; never before the previous step ends);
+    with a ``dock`` instant, the group docks with the units it ``joins`` ``dock_delay_s``
+    after it (at rest, in contact).
+
+    Parameters
+    ----------
+    manifest : mapping
+        The manifest of :func:`trajectories.generate.generate`.
+    undock_lead_s, dock_delay_s : float
+        s.
+    """
+    out: list[ContactAction] = []
+    prev_end = 0.0
+    for st in manifest.get("steps", ()) or ():
+        group = tuple(st.get("units", ()))
+        if st.get("undock") is not None and group:
+            t = max(float(st["undock"]) - undock_lead_s, prev_end)
+            out.append(ContactAction(t, "undock", group))
+        if st.get("dock") is not None and group and st.get("joins"):
+            out.append(ContactAction(float(st["dock"]) + dock_delay_s, "dock",
+                                     (group[0], *st["joins"])))
+        if st.get("t1") is not None:
+            prev_end = max(prev_end, float(st["t1"]))
+    out.sort(key=lambda a: (a.t, a.kind != "undock"))
+    return out
+
+
+class _Abort(Exception):
+    """Internal: the nominal flight must end (reason in args[0])."""
+
+    def __init__(self, reason: str, outcome: Outcome = Outcome.FAILSAFE) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.outcome = outcome
+
+
+@dataclass
+class _UnitPlan:
+    traj: Any
+    uploads: list[Any]
+    uploaded: set[int] = field(default_factory=set)
+    started: set[int] = field(default_factory=set)
+
+
+class Executor:
+    """Flies one trajectory set on one transport, with the fail-safes.
+
+    Parameters
+    ----------
+    transport : Transport
+        Connected.
+    tset : trajectories.trajectory_set.TrajectorySet
+        Per-unit trajectories from t = 0 and the manifest (steps, docks, undocks).
+    params : ExecutorParams
+    faulty : iterable of str
+        Units declared faulty (for the CM watch).
+    on_progress : callable or None
+        Called with a :class:`Progress` every tick (from the calling thread).
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        tset: Any,
+        params: ExecutorParams | None = None,
+        *,
+        faulty: Iterable[str] = (),
+        on_progress: Callable[[Progress], None] | None = None,
+    ) -> None:
+        self.transport = transport
+        self.tset = tset
+        self.params = params or ExecutorParams()
+        self.faulty = set(faulty)
+        self.on_progress = on_progress
+        self.ids = tuple(tset.trajectories)
+        self.events: list[TransportEvent] = []
+        self.max_tracking_error = 0.0
+        self.min_faulty_cm: float | None = None
+        manifest = dict(getattr(tset, "manifest", {}) or {})
+        self.steps = [(float(s["t0"]), float(s["t1"])) for s in manifest.get("steps", ())]
+        self.contacts = contact_actions(manifest)
+        self.duration = max(float(t.duration) for t in tset.trajectories.values())
+        self.ground: dict[str, float] = {}
+        self.t0 = 0.0  # transport time of mission time 0
+        self.phase = "preflight"
+        self._uncontrollable_reported: set[str] = set()
+
+    # ------------------------------------------------------------------ helpers
+    def _record(self, kind: EventKind, detail: str, units: Sequence[str] = (),
+                **data: object) -> TransportEvent:
+        ev = TransportEvent(kind, self.transport.time(), tuple(units), detail, dict(data))
+        self.events.append(ev)
+        return ev
+
+    def _step_index(self, m: float) -> int:
+        k = 0
+        for i, (a, _) in enumerate(self.steps):
+            if m >= a:
+                k = i + 1
+        return k
+
+    def _progress(self, m: float) -> None:
+        if self.on_progress is not None:
+            self.on_progress(Progress(self.phase, self._step_index(m), len(self.steps), m,
+                                      self.duration, self.max_tracking_error))
+
+    def _watch(self, *, track: bool) -> None:
+        """Read events and states; raise _Abort on anything that ends the nominal flight."""
+        for ev in self.transport.poll_events():
+            self.events.append(ev)
+            if ev.kind is EventKind.LINK_LOST:
+                raise _Abort(ev.detail, Outcome.LINK_LOST)
+            if ev.kind in FAILSAFE_EVENTS:
+                who = f" ({', '.join(ev.units)})" if ev.units else ""
+                raise _Abort(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: {ev.detail}".rstrip(": "))
+        states = self.transport.states()
+        self._watch_cm(states)
+        if track:
+            self._watch_tracking(states)
+
+    def _watch_cm(self, states: Mapping[str, UnitState]) -> None:
+        for u, s in states.items():
+            if not (s.faulty or u in self.faulty) or not s.flying or s.cm is None:
+                continue
+            if self.min_faulty_cm is None or s.cm < self.min_faulty_cm:
+                self.min_faulty_cm = s.cm
+            if s.cm <= 0 and u not in self._uncontrollable_reported:
+                self._uncontrollable_reported.add(u)
+                self._record(EventKind.UNCONTROLLABLE,
+                             f"faulty unit {u} in a body with CM {s.cm:.4f} <= 0", [u],
+                             cm=round(s.cm, 6))
+
+    def _watch_tracking(self, states: Mapping[str, UnitState]) -> None:
+        worst, who = 0.0, ""
+        for u in self.ids:
+            s = states.get(u)
+            if s is None:
+                continue
+            m = s.t - self.t0
+            if m < 0.0 or m > self.duration:
+                continue
+            ref = self.tset.trajectories[u].evaluate(m)[:3]
+            err = float(np.linalg.norm(s.position - ref))
+            if err > worst:
+                worst, who = err, u
+        self.max_tracking_error = max(self.max_tracking_error, worst)
+        if worst > self.params.tracking_bound_m:
+            self._record(EventKind.TRACKING_ERROR,
+                         f"{who} is {worst:.3f} m from its planned position "
+                         f"(bound {self.params.tracking_bound_m:g} m)", [who],
+                         error_m=round(worst, 6))
+            raise _Abort(f"tracking error of {who} {worst:.3f} m over the "
+                         f"{self.params.tracking_bound_m:g} m bound")
+
+    def _wait(self, until: float, *, track: bool, m_offset: float | None = None) -> None:
+        """Let the transport clock run to ``until`` in ticks, watching."""
+        while True:
+            now = self.transport.time()
+            if now >= until:
+                return
+            try:
+                self.transport.wait_until(min(until, now + self.params.tick_s))
+            except LinkLostError as exc:
+                self._watch_link_events()
+                raise _Abort(str(exc), Outcome.LINK_LOST) from None
+            self._watch(track=track)
+            self._progress(self.transport.time() - (self.t0 if m_offset is None else m_offset))
+
+    def _watch_link_events(self) -> None:
+        for ev in self.transport.poll_events():
+            self.events.append(ev)
+
+    def _airborne(self) -> list[str]:
+        st = self.transport.states()
+        return [u for u in self.ids if u in st and st[u].flying]
+
+    def _landed(self, units: Sequence[str]) -> bool:
+        st = self.transport.states()
+        for u in units:
+            s = st.get(u)
+            if s is None or s.flying or float(np.linalg.norm(s.velocity)) > 0.05:
+                return False
+        return True
+
+    # ------------------------------------------------------------------ stages
+    def preflight(self) -> None:
+        """Check units and start positions; raise _Abort(REFUSED) with the reason."""
+        known = set(self.transport.unit_ids)
+        missing = [u for u in self.ids if u not in known]
+        if missing:
+            raise _Abort(f"units {', '.join(missing)} are not on the transport", Outcome.REFUSED)
+        st = self.transport.states()
+        unheard = [u for u in self.ids if u not in st]
+        if unheard:
+            raise _Abort(f"units {', '.join(unheard)} were never heard", Outcome.REFUSED)
+        far = []
+        for u in self.ids:
+            start = self.tset.trajectories[u].evaluate(0.0)[:3]
+            d = float(np.linalg.norm(st[u].position[:2] - start[:2]))
+            if d > self.params.start_tolerance_m:
+                far.append(f"{u} ({d:.2f} m)")
+            self.ground[u] = float(st[u].position[2])
+        if far:
+            raise _Abort(f"units away from their start positions: {', '.join(far)}",
+                         Outcome.REFUSED)
+
+    def _plan_uploads(self) -> dict[str, _UnitPlan]:
+        from trajectories.uploads import split_uploads
+
+        plans = {}
+        for u in self.ids:
+            traj = self.tset.trajectories[u]
+            ups = split_uploads(traj, 0.0, traj.duration,
+                                memory_bytes=self.transport.trajectory_memory_bytes,
+                                halves=self.params.halves)
+            plans[u] = _UnitPlan(traj, ups)
+        return plans
+
+    def _upload(self, plans: Mapping[str, _UnitPlan], u: str, k: int) -> None:
+        p = plans[u]
+        if k >= len(p.uploads) or k in p.uploaded:
+            return
+        up = p.uploads[k]
+        self.transport.upload_trajectory(u, k % self.params.halves, up.pieces, up.byte_offset)
+        p.uploaded.add(k)
+
+    def takeoff(self) -> None:
+        """Arm, and take off the units whose trajectory starts in the air; blocks until up."""
+        self.phase = "takeoff"
+        self.transport.arm(self.ids)
+        heights: dict[float, list[str]] = {}
+        for u in self.ids:
+            z0 = float(self.tset.trajectories[u].evaluate(0.0)[2])
+            if z0 - self.ground[u] > self.params.ground_tolerance_m:
+                heights.setdefault(round(z0, 6), []).append(u)
+        if not heights:
+            return
+        rise = max(z - min(self.ground[u] for u in us) for z, us in heights.items())
+        dur = max(1.0, rise / self.params.takeoff_speed_mps)
+        start = self.transport.time()
+        for z, us in heights.items():
+            self.transport.takeoff(us, z, dur)
+        self._wait(start + dur + 0.5, track=False, m_offset=start + dur + 0.5)
+
+    def fly(self, plans: Mapping[str, _UnitPlan] | None = None) -> None:
+        """Fly the trajectories to their end on one clock, with the contacts; blocks."""
+        plans = dict(plans) if plans is not None else self._plan_uploads()
+        for u in self.ids:
+            self._upload(plans, u, 0)
+            self._upload(plans, u, 1)
+        lead = self.params.start_lead_s
+        self.t0 = self.transport.time() + lead
+        self.phase = "flight"
+        self._start_due(plans, 0.0, first=True)
+        pending_contacts = list(self.contacts)
+        checks: list[tuple[float, ContactAction, dict[str, int]]] = []
+        while True:
+            m = self.transport.time() - self.t0
+            # contacts due now
+            while pending_contacts and pending_contacts[0].t <= m:
+                act = pending_contacts.pop(0)
+                before = {u: s.body for u, s in self.transport.states().items()}
+                (self.transport.undock if act.kind == "undock" else self.transport.dock)(
+                    list(act.units))
+                checks.append((act.t + self.params.contact_timeout_s, act, before))
+            checks = [c for c in checks if not self._contact_done(*c, m)]
+            self._start_due(plans, m)
+            if m >= self.duration:
+                break
+            nxt = [self.duration, m + self.params.tick_s]
+            if pending_contacts:
+                nxt.append(pending_contacts[0].t)
+            self._wait(self.t0 + max(min(nxt), m + 1e-3), track=True)
+        for c in checks:
+            self._contact_done(*c, float("inf"))
+
+    def _contact_done(self, deadline: float, act: ContactAction, before: Mapping[str, int],
+                      m: float) -> bool:
+        st = self.transport.states()
+        bodies = {u: st[u].body for u in st}
+        group = [u for u in act.units if u in bodies]
+        if act.kind == "dock":
+            done = len({bodies[u] for u in group}) == 1
+        else:
+            old = {before.get(u) for u in group}
+            mates = [u for u in bodies if before.get(u) in old and u not in act.units]
+            done = not any(bodies[v] == bodies[u] for u in group for v in mates)
+        if done:
+            return True
+        if m >= deadline:
+            self._record(EventKind.DOCK_FAILED,
+                         f"{act.kind} of {', '.join(act.units)} at t = {act.t:.2f} s did not "
+                         f"happen within {self.params.contact_timeout_s:g} s", act.units)
+            raise _Abort(f"{act.kind} of {', '.join(act.units)} did not happen")
+        return False
+
+    def _start_due(self, plans: Mapping[str, _UnitPlan], m: float, first: bool = False) -> None:
+        """Upload and start what is due at mission time ``m``.
+
+        Upload ``k`` goes into part ``k % halves`` once upload ``k - 1`` has begun (so
+        ``k - 2``, which used that part, is over); its start is sent ``start_lead_s`` ahead of
+        its time, and never before upload ``k - 1`` has begun (one pending start per unit).
+        """
+        lead = self.params.start_lead_s
+        halves = self.params.halves
+        groups: dict[tuple[int, float], list[str]] = {}
+        for u, p in plans.items():
+            ups = p.uploads
+            for k, up in enumerate(ups):
+                if k not in p.uploaded:
+                    if k >= halves and (k - 1) in p.started and m >= ups[k - 1].start_time:
+                        self._upload(plans, u, k)
+                    else:
+                        break
+                if k in p.started:
+                    continue
+                due = up.start_time - lead <= m and (k == 0 or m >= ups[k - 1].start_time)
+                if due or (first and k == 0):
+                    groups.setdefault((k % halves, round(up.start_time, 9)), []).append(u)
+                    p.started.add(k)
+                break
+        for (tid, st), us in sorted(groups.items(), key=lambda kv: kv[0][1]):
+            self.transport.start_trajectory(us, tid, start_time=self.t0 + st)
+
+    def land(self, units: Sequence[str] | None = None) -> None:
+        """Land ``units`` (default: every airborne unit) and wait until they are down."""
+        self.phase = "landing"
+        units = list(units) if units is not None else self._airborne()
+        if units:
+            st = self.transport.states()
+            rise = max(float(st[u].position[2]) - self.ground.get(u, 0.0) for u in units)
+            dur = max(1.0, rise / self.params.land_speed_mps)
+            by_ground: dict[float, list[str]] = {}
+            for u in units:
+                by_ground.setdefault(round(self.ground.get(u, 0.0), 6), []).append(u)
+            for g, us in by_ground.items():
+                self.transport.land(us, g, dur)
+            start = self.transport.time()
+            self._wait(start + dur, track=False, m_offset=self.t0)
+        self._wait_down(list(self.ids))
+
+    def _wait_down(self, units: Sequence[str]) -> None:
+        deadline = self.transport.time() + self.params.settle_timeout_s
+        while not self._landed(units):
+            if self.transport.time() >= deadline:
+                up = [u for u in units if u in self._airborne()]
+                raise _Abort(f"units {', '.join(up) or '?'} did not touch down within "
+                             f"{self.params.settle_timeout_s:g} s")
+            self._wait(self.transport.time() + self.params.tick_s, track=False)
+        # a short settle, so that the final positions are at rest
+        self._wait(self.transport.time() + 0.2, track=False)
+
+    def hold_and_land(self, reason: str) -> None:
+        """The fail-safe: stop in place, hover ``hold_s``, land; blocks until down.
+
+        Raises _Abort(LINK_LOST) if the link goes meanwhile.
+        """
+        self.phase = "failsafe"
+        self._record(EventKind.FAILSAFE, f"hold then land: {reason}")
+        if hasattr(self.transport, "set_failsafe_status"):
+            self.transport.set_failsafe_status(True)
+        up = self._airborne()
+        if up:
+            self.transport.stop(up)
+            self._wait(self.transport.time() + self.params.hold_s, track=False)
+        self._safe_land()
+
+    def _safe_land(self) -> None:
+        """Land what is airborne, ignoring further (non-link) events."""
+        try:
+            self.land()
+        except _Abort as exc:
+            if exc.outcome is Outcome.LINK_LOST:
+                raise
+            # another event during the landing: keep landing what is still up
+            self._wait_down_ignoring()
+
+    def _wait_down_ignoring(self) -> None:
+        deadline = self.transport.time() + self.params.settle_timeout_s
+        up = self._airborne()
+        if up:
+            self.land_only(up)
+        while self._airborne() and self.transport.time() < deadline:
+            try:
+                self.transport.wait_until(self.transport.time() + self.params.tick_s)
+            except LinkLostError as exc:
+                raise _Abort(str(exc), Outcome.LINK_LOST) from None
+            self._watch_link_events()
+
+    def land_only(self, units: Sequence[str]) -> None:
+        """Send the landing command to ``units`` without waiting."""
+        st = self.transport.states()
+        rise = max(float(st[u].position[2]) - self.ground.get(u, 0.0) for u in units)
+        self.transport.land(units, min(self.ground.get(u, 0.0) for u in units),
+                            max(1.0, rise / self.params.land_speed_mps))
+
+    # ------------------------------------------------------------------ the whole flight
+    def run(self) -> FlightReport:
+        """Pre-flight, take-off, fly, land; fail safe on trouble. Returns the report (never
+        raises for a flight problem; a link lost before the start raises LinkLostError)."""
+        wall0 = _time.monotonic()
+        t_start = self.transport.time()
+        outcome, reason = Outcome.COMPLETED, "flown to the end and landed"
+        steps_done = 0
+        try:
+            self.preflight()
+            plans = self._plan_uploads()
+            self.takeoff()
+            self.fly(plans)
+            steps_done = len(self.steps)
+            self.land()
+            self.transport.arm(self.ids, False)
+        except _Abort as exc:
+            outcome, reason = exc.outcome, exc.reason
+            m = self.transport.time() - self.t0
+            steps_done = sum(1 for (_, t1) in self.steps if t1 <= m) if self.phase == \
+                "flight" else steps_done
+            if outcome is Outcome.FAILSAFE:
+                try:
+                    self.hold_and_land(reason)
+                except _Abort as exc2:
+                    outcome = exc2.outcome
+                    reason = f"{reason}; then {exc2.reason}"
+        except FlightError as exc:
+            outcome, reason = Outcome.FAILSAFE, str(exc)
+            self._record(EventKind.FAILSAFE, reason)
+            try:
+                self.hold_and_land(reason)
+            except _Abort as exc2:
+                outcome, reason = exc2.outcome, f"{reason}; then {exc2.reason}"
+        self._watch_link_events()
+        return self._report(outcome, reason, t_start, wall0, steps_done)
+
+    def _report(self, outcome: Outcome, reason: str, t_start: float, wall0: float,
+                steps_done: int) -> FlightReport:
+        st = self.transport.states()
+        final = {u: tuple(float(v) for v in st[u].position) for u in self.ids if u in st}
+        target = {}
+        for u in self.ids:
+            end = self.tset.trajectories[u].evaluate(self.tset.trajectories[u].duration)[:3]
+            target[u] = (float(end[0]), float(end[1]), self.ground.get(u, float(end[2])))
+        errs = [float(np.linalg.norm(np.subtract(final[u], target[u]))) for u in final]
+        target_error = max(errs) if errs and len(final) == len(self.ids) else None
+        bad = {EventKind.CRASH, EventKind.COLLISION, EventKind.GEOFENCE, EventKind.FAILSAFE,
+               EventKind.UNCONTROLLABLE, EventKind.FAULT, EventKind.LINK_LOST,
+               EventKind.HEARTBEAT_LOST, EventKind.REJECTED, EventKind.TRACKING_ERROR,
+               EventKind.DOCK_FAILED}
+        bad_events = [e for e in self.events if e.kind in bad]
+        ok = (outcome is Outcome.COMPLETED and not bad_events and target_error is not None
+              and target_error <= self.params.target_tolerance_m)
+        if outcome is Outcome.COMPLETED and not ok:
+            if bad_events:
+                reason = f"landed, but {bad_events[0].kind.value}: {bad_events[0].detail}"
+            elif target_error is None:
+                reason = "landed, but not every unit reported its final position"
+            else:
+                reason = (f"landed {target_error:.3f} m from the target (tolerance "
+                          f"{self.params.target_tolerance_m:g} m)")
+        return FlightReport(
+            ok=ok, outcome=outcome, reason=reason, events=tuple(self.events), final=final,
+            target=target, target_error=target_error,
+            max_tracking_error=self.max_tracking_error,
+            duration=max(0.0, self.transport.time() - t_start),
+            wall_time=_time.monotonic() - wall0, steps_total=len(self.steps),
+            steps_done=steps_done, min_faulty_cm=self.min_faulty_cm,
+        )
+
+
+def execute(
+    transport: Transport,
+    tset: Any,
+    params: ExecutorParams | None = None,
+    *,
+    faulty: Iterable[str] = (),
+    on_progress: Callable[[Progress], None] | None = None,
+) -> FlightReport:
+    """Fly ``tset`` on a connected ``transport`` with the fail-safes; blocks until landed.
+
+    See :class:`Executor`. Returns the :class:`FlightReport`; ``report.ok`` is the verdict.
+    """
+    return Executor(transport, tset, params, faulty=faulty, on_progress=on_progress).run()

@@ -1,0 +1,66 @@
+"""Recording the measured states of a flight (LOG.csv).
+
+A :class:`StateRecorder` is a transport state listener that keeps every state it is handed
+(the SITL publishes 50 Hz of SITL time by default) and writes them as CSV with the header
+``t,unit,x,y,z,vx,vy,vz``: ``t`` in transport-clock seconds, positions in m (world frame),
+velocities in m/s.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import threading
+
+from flight.transport import UnitState
+
+__all__ = ["LOG_HEADER", "StateRecorder", "read_log"]
+
+LOG_HEADER = ("t", "unit", "x", "y", "z", "vx", "vy", "vz")
+"""Columns of LOG.csv."""
+
+
+class StateRecorder:
+    """Keeps the states handed to it (thread-safe); call it as a state listener."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._rows: list[tuple] = []
+
+    def __call__(self, state: UnitState) -> None:
+        """Record one state."""
+        p, v = state.position, state.velocity
+        row = (float(state.t), state.unit, float(p[0]), float(p[1]), float(p[2]),
+               float(v[0]), float(v[1]), float(v[2]))
+        with self._lock:
+            self._rows.append(row)
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._rows)
+
+    def rows(self) -> list[tuple]:
+        """The recorded rows ``(t, unit, x, y, z, vx, vy, vz)`` sorted by time then unit."""
+        with self._lock:
+            rows = list(self._rows)
+        rows.sort(key=lambda r: (r[0], r[1]))
+        return rows
+
+    def write_csv(self, path: str | os.PathLike) -> int:
+        """Write LOG.csv; returns the number of rows written."""
+        rows = self.rows()
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(LOG_HEADER)
+            for r in rows:
+                w.writerow([f"{r[0]:.4f}", r[1], *(f"{x:.5f}" for x in r[2:])])
+        return len(rows)
+
+
+def read_log(path: str | os.PathLike) -> list[dict]:
+    """Rows of a LOG.csv as dicts (floats for every column but ``unit``)."""
+    with open(path, newline="") as fh:
+        out = []
+        for row in csv.DictReader(fh):
+            out.append({k: (v if k == "unit" else float(v)) for k, v in row.items()})
+        return out

@@ -1,0 +1,354 @@
+"""The transport abstraction: what the flight side needs from a set of vehicles.
+
+A :class:`Transport` connects to the units of one swarm (a SITL over Zenoh today; Crazyflie
+radios through cflib and MAVLink vehicles come in later backends), sends them high-level
+commands shaped after the Crazyflie high-level commander (take-off, land, go-to, upload and
+start a polynomial trajectory, dock, undock, stop (hold in place), emergency stop), and hands
+back their measured states, the events they report, the link status and the transport's clock.
+
+Every command returns at once (it is *sent*, not *completed*): the caller waits on the
+transport's clock with :meth:`Transport.wait_until`, which is also what drives a lock-step SITL.
+Positions are metres in the ENU world frame, yaw radians, times seconds on the transport clock
+(the SITL's simulated clock, or the wall clock for real radios).
+
+A connected transport sends heartbeats by itself; a unit (or the SITL) that stops hearing them
+holds and then lands on its own, so a dead flight process leaves no vehicle in the air.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "LinkStatus",
+    "EventKind",
+    "UnitState",
+    "TransportEvent",
+    "Transport",
+    "StateListener",
+    "FAILSAFE_EVENTS",
+]
+
+
+class LinkStatus(enum.Enum):
+    """State of the link to the vehicles, as seen by the flight side."""
+
+    DISCONNECTED = "disconnected"
+    """Not connected yet, or closed."""
+    UP = "up"
+    """Every unit (or the SITL) was heard within the link timeout."""
+    LOST = "lost"
+    """Silent for longer than the link timeout (wall clock)."""
+
+
+class EventKind(enum.Enum):
+    """Kinds of events a transport reports (values are the stable names used in reports)."""
+
+    COLLISION = "collision"
+    """Two bodies' footprints overlapped."""
+    CRASH = "crash"
+    """A body hit the ground too fast, or fell because it was not airworthy."""
+    GEOFENCE = "geofence"
+    """A body left the geofence."""
+    FAULT = "fault"
+    """A rotor or a whole unit failed (injected in simulation)."""
+    DOCK = "dock"
+    """Bodies merged."""
+    UNDOCK = "undock"
+    """A body split."""
+    HEARTBEAT_LOST = "heartbeat_lost"
+    """The vehicles stopped hearing the flight side and are landing on their own."""
+    LINK_LOST = "link_lost"
+    """The flight side stopped hearing the vehicles (reported by the transport itself)."""
+    LANDED = "landed"
+    """A body touched down gently."""
+    REJECTED = "rejected"
+    """A vehicle refused a command (the detail says why)."""
+    OTHER = "other"
+    """Anything else a backend reports (kept in the report, no action)."""
+    # raised by the flight side itself (flight.executor), never by a transport
+    TRACKING_ERROR = "tracking_error"
+    """A unit strayed from its planned position by more than the bound."""
+    DOCK_FAILED = "dock_failed"
+    """A commanded dock or undock did not happen in time."""
+    FAILSAFE = "failsafe"
+    """The executor started its fail-safe (hold, then land)."""
+    UNCONTROLLABLE = "uncontrollable"
+    """A faulty unit was in a body whose CM was not positive."""
+
+
+FAILSAFE_EVENTS: frozenset[EventKind] = frozenset(
+    {
+        EventKind.COLLISION,
+        EventKind.CRASH,
+        EventKind.GEOFENCE,
+        EventKind.FAULT,
+        EventKind.HEARTBEAT_LOST,
+        EventKind.LINK_LOST,
+        EventKind.REJECTED,
+    }
+)
+"""Events after which a flight without in-flight recovery must stop safely."""
+
+
+@dataclass(frozen=True)
+class UnitState:
+    """One measured state of one unit.
+
+    Attributes
+    ----------
+    unit : str
+        Unit id.
+    t : float
+        Time of the measurement on the transport clock, s.
+    position : ndarray, shape (3,)
+        World position of the unit's centre, m (ENU).
+    velocity : ndarray, shape (3,)
+        World velocity, m/s.
+    yaw : float
+        Yaw, rad.
+    flying : bool
+        True while the unit is off the ground (or its motors run).
+    body : int
+        Id of the rigid body the unit is part of (docked units share it); -1 if unknown.
+    faulty : bool
+        True once the unit has a failed rotor or failed entirely, as the vehicle reports it.
+    cm : float or None
+        Controllability margin of the unit's body as the vehicle computes it (SITL), or None.
+    mode : str
+        What the unit's setpoint source does (``idle``, ``takeoff``, ``trajectory``, ...).
+    """
+
+    unit: str
+    t: float
+    position: np.ndarray
+    velocity: np.ndarray
+    yaw: float = 0.0
+    flying: bool = False
+    body: int = -1
+    faulty: bool = False
+    cm: float | None = None
+    mode: str = ""
+
+
+@dataclass(frozen=True)
+class TransportEvent:
+    """An event reported by the vehicles or the transport.
+
+    Attributes
+    ----------
+    kind : EventKind
+    t : float
+        Transport clock, s.
+    units : tuple of str
+        Units involved (may be empty).
+    detail : str
+        Human-readable sentence.
+    data : dict
+        Extra values (plain JSON types), backend specific.
+    """
+
+    kind: EventKind
+    t: float
+    units: tuple[str, ...] = ()
+    detail: str = ""
+    data: Mapping[str, object] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, object]:
+        """Plain-JSON form used in REPORT.json."""
+        return {
+            "kind": self.kind.value,
+            "t": round(float(self.t), 6),
+            "units": list(self.units),
+            "detail": self.detail,
+            **({"data": dict(self.data)} if self.data else {}),
+        }
+
+
+StateListener = Callable[[UnitState], None]
+"""Called with every state the transport receives (from the transport's own thread)."""
+
+
+class Transport(abc.ABC):
+    """Abstract link to the units of one swarm.
+
+    Units are addressed by their ids from the swarm file. Commands return once sent; use
+    :meth:`wait_until` to let the transport clock run. All methods may raise
+    :class:`flight.errors.LinkLostError` once the link is lost and
+    :class:`flight.errors.CommandRejectedError` for an unknown unit or a bad argument.
+    """
+
+    #: Size of one unit's trajectory memory, bytes (Crazyflie: 4096).
+    trajectory_memory_bytes: int = 4096
+    #: True when :meth:`start_trajectory` honours ``start_time`` exactly (one clock for all).
+    scheduled_start: bool = False
+    #: True when the vehicles can physically dock (Crazyflies only fly in formation).
+    docking: bool = False
+
+    # --- life cycle -------------------------------------------------------------------------
+    @property
+    @abc.abstractmethod
+    def unit_ids(self) -> tuple[str, ...]:
+        """Ids of the units this transport talks to, in swarm-file order."""
+
+    @abc.abstractmethod
+    def connect(self, timeout_s: float = 10.0) -> None:
+        """Open the link and wait until every unit reported a state; blocks.
+
+        Parameters
+        ----------
+        timeout_s : float
+            Wall-clock seconds to wait for every unit.
+
+        Raises
+        ------
+        LinkLostError
+            When a unit was not heard within ``timeout_s`` (the message names it).
+        """
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Stop the heartbeats and close the link (idempotent). Returns at once."""
+
+    def __enter__(self) -> Transport:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- commands (all return once sent) ----------------------------------------------------
+    @abc.abstractmethod
+    def arm(self, units: Sequence[str], armed: bool = True) -> None:
+        """Arm (or with ``armed=False`` disarm) the motors of ``units``; required before any
+        flight command."""
+
+    @abc.abstractmethod
+    def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """Rise vertically to ``height_m`` (m above the ground) in ``duration_s`` (s)."""
+
+    @abc.abstractmethod
+    def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """Descend vertically to ``height_m`` (m, normally 0) in ``duration_s``, then idle."""
+
+    @abc.abstractmethod
+    def go_to(
+        self,
+        units: Sequence[str],
+        goal: Sequence[float],
+        yaw: float,
+        duration_s: float,
+        *,
+        relative: bool = False,
+    ) -> None:
+        """Fly a smooth path to ``goal`` (m, world frame; an offset if ``relative``) and yaw (rad)
+        in ``duration_s`` (s), then hover there."""
+
+    @abc.abstractmethod
+    def upload_trajectory(
+        self, unit: str, trajectory_id: int, pieces: Sequence[object], byte_offset: int = 0
+    ) -> None:
+        """Write polynomial pieces into a unit's trajectory memory.
+
+        Parameters
+        ----------
+        unit : str
+        trajectory_id : int
+            Id under which :meth:`start_trajectory` finds it (1..255).
+        pieces : sequence of trajectories.pieces.Piece
+            Local-time pieces (duration s, coefficients (4, 8) for x, y, z, yaw, ascending).
+        byte_offset : int
+            Where in the memory the pieces start, bytes (Poly4D: 132 bytes a piece).
+
+        Raises
+        ------
+        CommandRejectedError
+            When the pieces do not fit in :attr:`trajectory_memory_bytes` from ``byte_offset``.
+        """
+
+    @abc.abstractmethod
+    def start_trajectory(
+        self,
+        units: Sequence[str],
+        trajectory_id: int,
+        *,
+        start_time: float | None = None,
+        time_scale: float = 1.0,
+        relative: bool = False,
+        reverse: bool = False,
+    ) -> None:
+        """Start flying an uploaded trajectory.
+
+        Parameters
+        ----------
+        units : sequence of str
+        trajectory_id : int
+        start_time : float or None
+            Transport-clock time (s) at which local time 0 of the trajectory is flown; None
+            means now. Backends without :attr:`scheduled_start` start on receipt.
+        time_scale : float
+            Local time runs ``1 / time_scale`` as fast (2 = twice as slow).
+        relative : bool
+            Shift the trajectory so that it starts at the unit's current position.
+        reverse : bool
+            Fly it backwards.
+        """
+
+    @abc.abstractmethod
+    def dock(self, units: Sequence[str]) -> None:
+        """Latch the docking mechanisms of ``units`` (bodies merge if adjacent and slow)."""
+
+    @abc.abstractmethod
+    def undock(self, units: Sequence[str]) -> None:
+        """Release ``units`` from their body (it splits into the released and the rest)."""
+
+    @abc.abstractmethod
+    def stop(self, units: Sequence[str]) -> None:
+        """Abandon the current motion and hover where the unit is now (hold).
+
+        Not the Crazyflie high-level ``stop``, which cuts the motors: a Crazyflie backend
+        implements this as a short go-to to the current position. Motors off is
+        ``arm(units, armed=False)`` on the ground, or :meth:`emergency_stop`.
+        """
+
+    @abc.abstractmethod
+    def emergency_stop(self) -> None:
+        """Cut every motor of every unit now (latched until reconnect). Returns at once."""
+
+    # --- what comes back --------------------------------------------------------------------
+    @abc.abstractmethod
+    def states(self) -> dict[str, UnitState]:
+        """The latest state of every unit heard so far (a copy)."""
+
+    @abc.abstractmethod
+    def add_state_listener(self, listener: StateListener) -> None:
+        """Call ``listener`` with every state received from now on."""
+
+    @abc.abstractmethod
+    def poll_events(self) -> list[TransportEvent]:
+        """Events received since the previous call, oldest first. Returns at once."""
+
+    @abc.abstractmethod
+    def link_status(self) -> LinkStatus:
+        """The link as seen now (LOST once silent for longer than the link timeout)."""
+
+    @abc.abstractmethod
+    def silence_s(self) -> float:
+        """Wall-clock seconds since anything was last heard from the vehicles."""
+
+    # --- time -------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def time(self) -> float:
+        """The transport clock now, s (the SITL clock, or the wall clock for real radios)."""
+
+    @abc.abstractmethod
+    def wait_until(self, t: float) -> None:
+        """Block until the transport clock reaches ``t`` (s).
+
+        In lock-step mode this is what advances the SITL. Raises LinkLostError when the link is
+        lost while waiting (never waits forever).
+        """
