@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from transformars.astar import GroupPath, group_astar, path_cells, swept_cells
+from transformars.astar import STEP_COST, GroupPath, group_astar, path_cells, swept_cells
 from transformars.cm import controllability_margin
 from transformars.grid import NEIGHBOURS, Cell, components
 from transformars.model import PlannerParams, UnitType
@@ -65,6 +65,12 @@ __all__ = [
 
 SOFT_COST = 60
 """A* cost per blocker cell covered at a position of a planned VMCS path."""
+
+VMCS_SOFT_COST = 200
+"""The same for a cell of another VMCS still to transfer (it must move aside as a whole)."""
+
+DONE_SOFT_COST = 1000
+"""The same for a VMCS already at its target (moved aside only when nothing else works)."""
 
 _BIG = 1e9
 
@@ -282,6 +288,8 @@ class _Ctx:
     vmcs: dict[int, list[int]] = field(default_factory=dict)  # faulty -> units (faulty first)
     vmcs_cm: dict[int, float] = field(default_factory=dict)
     done: set[int] = field(default_factory=set)  # faulty units whose VMCS reached the target
+    vmcs_target_cells: set[Cell] = field(default_factory=set)
+    moved_aside: dict[int, int] = field(default_factory=dict)
 
 
 def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
@@ -306,6 +314,8 @@ def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
         if ctx.strategy.vmcs != "virtual" and fills:
             continue
         at_target = _shift(s.cells, tgt)
+        if any(c in ctx.vmcs_target_cells for c in at_target):
+            continue  # two VMCS could never be at their targets together
         fits = all(c == tgt or c in ctx.normal_targets for c in at_target)
         if ctx.variant % 2 == 1:
             key = (not fits, fills, -round(s.cm, 9), s.cells)
@@ -344,6 +354,7 @@ def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> None:
             raise Stuck(f"no room to build a VMCS around faulty unit #{f} at {w.cells[f]}")
         shape, placed = choice
         reserved_cells |= set(placed)
+        ctx.vmcs_target_cells |= set(_shift(shape.cells, ctx.target[f]))
         members = [f]
         for c in placed:
             k = w.occ.get(c)
@@ -395,8 +406,13 @@ def _fill(ctx: _Ctx, p: Cell, reserved_cells: set[Cell]) -> int:
 
 
 # ---- clearance and transfer ----------------------------------------------------------------
-def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[int]] | None:
-    """Planned path of VMCS f with movable normal units as soft obstacles, and its blockers."""
+def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[tuple[int, ...]]] | None:
+    """Planned path of VMCS f, and its blocker groups.
+
+    Movable normal units are soft obstacles (:data:`SOFT_COST`), the VMCS of other faulty units
+    still to transfer are dearer soft obstacles (they are moved aside as a whole), the VMCS
+    already at their targets are hard obstacles.
+    """
     w = ctx.world
     group = ctx.vmcs[f]
     gset = set(group)
@@ -404,18 +420,31 @@ def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[int]] | None:
     for c, k in w.occ.items():
         if k in gset:
             continue
-        if w.faulty[k] or k in ctx.reserved:
-            hard.add(c)
-        else:
+        owner = ctx.reserved.get(k)
+        if owner is None and not w.faulty[k]:
             soft[c] = SOFT_COST
+        elif owner is not None and owner not in ctx.done and owner in ctx.vmcs:
+            soft[c] = VMCS_SOFT_COST
+        elif owner is not None and owner in ctx.vmcs:
+            soft[c] = DONE_SOFT_COST
+        else:
+            hard.add(c)
     cur, tgt = w.cells[f], ctx.target[f]
     goal = (tgt[0] - cur[0], tgt[1] - cur[1])
     path = group_astar([w.cells[k] for k in group], hard, {goal}, soft=soft)
     if path is None:
         return None
     swept = swept_cells([w.cells[k] for k in group], path)
-    blockers = sorted(w.occ[c] for c in swept if c in w.occ and w.occ[c] not in gset)
-    return path, blockers
+    groups: list[tuple[int, ...]] = []
+    for c in sorted(swept):
+        k = w.occ.get(c)
+        if k is None or k in gset:
+            continue
+        owner = ctx.reserved.get(k)
+        g = (k,) if owner is None else tuple(ctx.vmcs[owner])
+        if g not in groups:
+            groups.append(g)
+    return path, groups
 
 
 def _ring(cells: set[Cell]) -> set[Cell]:
@@ -423,7 +452,7 @@ def _ring(cells: set[Cell]) -> set[Cell]:
 
 
 def _waiting_cells(ctx: _Ctx, b: int, T: set[Cell]) -> list[list[Cell]]:
-    """Waiting-cell tiers for blocker b, in order of preference."""
+    """Waiting-cell tiers for the single blocker b, in order of preference."""
     w = ctx.world
     occupied = set(w.occ)
     outside = sorted(_ring(occupied | ctx.target_set) - ctx.target_set - T - occupied)
@@ -443,43 +472,117 @@ def _waiting_cells(ctx: _Ctx, b: int, T: set[Cell]) -> list[list[Cell]]:
     return tiers
 
 
-def _clear(ctx: _Ctx, blockers: list[int], T: set[Cell]) -> None:
+def _group_waiting(ctx: _Ctx, group: Sequence[int], T: set[Cell]) -> list[set[Cell]]:
+    """Waiting offsets of a group (outside ``P* u T``), nearer-to-nothing tiers first."""
+    w = ctx.world
+    gset = set(group)
+    others = {c for c, k in w.occ.items() if k not in gset}
+    banned = others | ctx.target_set | T
+    cells = [w.cells[k] for k in group]
+    pts = list(w.occ) + list(ctx.target_set)
+    span = max(max(c[0] for c in cells) - min(c[0] for c in cells),
+               max(c[1] for c in cells) - min(c[1] for c in cells)) + 2
+    x0 = min(c[0] for c in pts) - span
+    x1 = max(c[0] for c in pts) + span
+    y0 = min(c[1] for c in pts) - span
+    y1 = max(c[1] for c in pts) + span
+    ref = cells[0]
+    near_t = _ring(T) | _ring(others)
+    far, near = set(), set()
+    for i in range(x0, x1 + 1):
+        for j in range(y0, y1 + 1):
+            off = (i - ref[0], j - ref[1])
+            moved = [(c[0] + off[0], c[1] + off[1]) for c in cells]
+            if any(m in banned for m in moved):
+                continue
+            (near if any(m in near_t for m in moved) else far).add(off)
+    return [far, near]
+
+
+def _try_goals(ctx: _Ctx, group: Sequence[int], goals: set[Cell]
+               ) -> tuple[GroupPath, float | None, float | None] | None:
+    """Cheapest admissible move of ``group`` to one of ``goals`` (a few tries)."""
+    w = ctx.world
+    goals = set(goals)
+    for _ in range(8):
+        if not goals:
+            return None
+        path = w.path_for(list(group), goals)
+        if path is None:
+            return None
+        good, transit, after = w.admissible(list(group), path.goal)
+        if good:
+            return path, transit, after
+        goals.discard(path.goal)
+    return None
+
+
+def _movable_cluster(ctx: _Ctx, b: int) -> list[int]:
+    """The connected free normal units around b (b first): moved together when b is stuck."""
+    w = ctx.world
+    free = [k for k in w.piece_of(b) if not w.faulty[k] and k not in ctx.reserved]
+    for comp in w.pieces(among=free):
+        if b in comp:
+            return [b] + [k for k in comp if k != b]
+    return [b]
+
+
+def _clear(ctx: _Ctx, blockers: list[tuple[int, ...]], T: set[Cell]) -> None:
     w = ctx.world
     pending = list(blockers)
     while pending:
         best = None
-        for b in pending:
-            c = w.cells[b]
-            for tier, cand in enumerate(_waiting_cells(ctx, b, T)):
-                goals = {(x[0] - c[0], x[1] - c[1]) for x in cand}
-                found = None
-                for _ in range(6):
-                    if not goals:
-                        break
-                    path = w.path_for([b], goals)
-                    if path is None:
-                        break
-                    good, transit, after = w.admissible([b], path.goal)
-                    if good:
-                        found = (path, transit, after)
-                        break
-                    goals.discard(path.goal)
+        for g in pending:
+            if len(g) == 1:
+                b = g[0]
+                c = w.cells[b]
+                tiers = [{(x[0] - c[0], x[1] - c[1]) for x in cand}
+                         for cand in _waiting_cells(ctx, b, T)]
+            else:
+                tiers = _group_waiting(ctx, g, T)
+            for tier, goals in enumerate(tiers):
+                found = _try_goals(ctx, g, goals)
                 if found is not None:
                     path, transit, after = found
-                    key = (tier, path.cost, b)
+                    key = (tier, path.cost, g)
                     if best is None or key < best[0]:
-                        best = (key, b, path, transit, after)
+                        best = (key, g, path, transit, after)
                     break
         if best is None:
-            raise Stuck(f"blocker units {[int(b) for b in pending]} cannot be cleared safely")
-        _, b, path, transit, after = best
-        w.apply("clearance", [b], path, transit, after)
-        pending.remove(b)
+            # a blocker that cannot leave alone goes out with the free units around it
+            for g in pending:
+                if len(g) != 1:
+                    continue
+                cl = _movable_cluster(ctx, g[0])
+                if len(cl) < 2:
+                    continue
+                for goals in _group_waiting(ctx, cl, T):
+                    found = _try_goals(ctx, cl, goals)
+                    if found is not None:
+                        path, transit, after = found
+                        w.apply("clearance", cl, path, transit, after)
+                        pending = [p for p in pending if not set(p) & set(cl)]
+                        break
+                else:
+                    continue
+                break
+            else:
+                raise Stuck(
+                    f"blocker units {[list(g) for g in pending]} cannot be cleared safely")
+            continue
+        _, g, path, transit, after = best
+        w.apply("clearance", list(g), path, transit, after)
+        pending.remove(g)
+        if len(g) > 1 and g[0] in ctx.done:
+            ctx.done.discard(g[0])  # a VMCS moved aside has to be transferred again
+            ctx.moved_aside[g[0]] = ctx.moved_aside.get(g[0], 0) + 1
+            if ctx.moved_aside[g[0]] > 2:
+                raise Stuck("the VMCS transfers keep displacing each other")
 
 
 def _transfer_all(ctx: _Ctx) -> None:
     w = ctx.world
-    for _ in range(4 * len(ctx.vmcs) + 4):
+    for _ in range(6 * len(ctx.vmcs) + 6):
         todo = [f for f in ctx.vmcs if f not in ctx.done]
         for f in todo:
             if w.cells[f] == ctx.target[f]:
@@ -494,12 +597,13 @@ def _transfer_all(ctx: _Ctx) -> None:
                 plans[f] = pl
         if not plans:
             raise Stuck(
-                f"the VMCS of faulty units {todo} are blocked by other faulty units")
+                f"the VMCS of faulty units {todo} are walled in by VMCS already in place")
         T: set[Cell] = set()
         for f, (path, _) in plans.items():
             T |= swept_cells([w.cells[k] for k in ctx.vmcs[f]], path)
-        order = sorted(plans, key=lambda f: (len(plans[f][1]), plans[f][0].cost, f))
-        f = order[0]
+
+        f = min(plans, key=lambda f, plans=plans: (
+            sum(len(g) > 1 for g in plans[f][1]), len(plans[f][1]), plans[f][0].cost, f))
         _clear(ctx, plans[f][1], T)
         group = ctx.vmcs[f]
         cur, tgt = w.cells[f], ctx.target[f]
@@ -542,9 +646,39 @@ def _conflict_free(ctx: _Ctx, targets: list[Cell], ps: Cell) -> list[Cell]:
     return keep or reachable
 
 
+def _bubble(ctx: _Ctx, vacant: list[Cell], ps: Cell) -> bool:
+    """Move a free normal unit next to an enclosed vacant target cell into it.
+
+    The vacancy moves to the unit's old cell, nearer the virtual start point, until it can be
+    reached from outside. Returns False when no such move is admissible.
+    """
+    w = ctx.world
+    best = None
+    for v in vacant:
+        for d in NEIGHBOURS:
+            c = (v[0] - d[0], v[1] - d[1])
+            k = w.occ.get(c)
+            if k is None or w.faulty[k] or k in ctx.reserved:
+                continue
+            dc = abs(c[0] - ps[0]) + abs(c[1] - ps[1])
+            if dc >= abs(v[0] - ps[0]) + abs(v[1] - ps[1]):
+                continue  # the vacancy must come nearer the outside
+            good, transit, after = w.admissible([k], d)
+            if not good:
+                continue
+            key = (dc, c, v)
+            if best is None or key < best[0]:
+                best = (key, k, d, transit, after)
+    if best is None:
+        return False
+    _, k, d, transit, after = best
+    w.apply("assembly", [k], GroupPath(((0, 0), d), STEP_COST), transit, after)
+    return True
+
+
 def _assemble(ctx: _Ctx) -> None:
     w = ctx.world
-    for _ in range(4 * w.n + 8):
+    for _ in range(6 * w.n + 12):
         vacant = sorted(ctx.target_set - set(w.occ))
         if not vacant:
             return
@@ -555,6 +689,8 @@ def _assemble(ctx: _Ctx) -> None:
         ps = _virtual_start(ctx, movable)
         cand_t = _conflict_free(ctx, vacant, ps)
         if not cand_t:
+            if _bubble(ctx, vacant, ps):
+                continue
             raise Stuck(f"the vacant target cells {vacant} cannot be reached")
         # cost matrix of (6)
         info: dict[tuple[int, int], tuple] = {}
@@ -573,9 +709,11 @@ def _assemble(ctx: _Ctx) -> None:
                     cost[i, j] = path.length - 1000.0 * (after if after is not None else 0.0)
                 else:
                     cost[i, j] = path.length
+        if not info:
+            if _bubble(ctx, vacant, ps):
+                continue
+            raise Stuck(f"no admissible move fills the vacant target cells {cand_t}")
         if ctx.strategy.assembly == "max-cm":
-            if not info:
-                raise Stuck("no admissible assembly move")
             (i, j) = min(info, key=lambda ij: (cost[ij], ij))
             path, transit, after = info[(i, j)]
             w.apply("assembly", [movable[j]], path, transit, after)
@@ -584,8 +722,6 @@ def _assemble(ctx: _Ctx) -> None:
         pairs = sorted(
             ((cost[i, j], i, j) for i, j in zip(rows, cols) if cost[i, j] < _BIG),
         )
-        if not pairs:
-            raise Stuck(f"no admissible move fills the vacant target cells {cand_t}")
         moved = False
         for _, i, j in pairs:
             k, t = movable[j], cand_t[i]
@@ -601,6 +737,8 @@ def _assemble(ctx: _Ctx) -> None:
             w.apply("assembly", [k], path, transit, after)
             moved = True
         if not moved:
+            if _bubble(ctx, vacant, ps):
+                continue
             raise Stuck("the assembly made no progress")
     raise Stuck("the assembly did not converge")
 
