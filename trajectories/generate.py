@@ -97,6 +97,9 @@ def _number(d: Mapping, key: str, source: str, field: str, default: float | None
 
 def _unit_type(doc: Mapping) -> tuple[str, UnitType | None]:
     ut = doc.get("unit_type", "mars_quad")
+    params = doc.get("unit_type_params")
+    if isinstance(params, Mapping):
+        ut = params
     if isinstance(ut, Mapping):
         try:
             t = UnitType(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in ut.items()})

@@ -37,6 +37,7 @@ FIT_TOLERANCE = 0.9e-3
 """Largest deviation (m) of a fitted piece from the ruckig profile: 1 mm less float32 room."""
 
 _MIN_PHASE = 1e-9  # s: shorter ruckig phases are absorbed by their neighbour
+_MERGE_JERK = 0.75  # runs whose jerk exceeds this fraction of the limit are not refitted
 
 
 @dataclass(frozen=True)
@@ -150,14 +151,14 @@ def rest_to_rest(start: Sequence[float], goal: Sequence[float], limits: Limits,
 
 def _samples(pieces: Sequence[Piece], per_piece: int) -> tuple[np.ndarray, np.ndarray]:
     """Times (from the start of the run) and exact poses of a run of pieces."""
-    ts, ps = [], []
-    t0 = 0.0
-    for p in pieces:
-        tau = np.linspace(0.0, p.duration, per_piece)
-        ts.append(t0 + tau)
-        ps.append(p.evaluate(tau))
-        t0 += p.duration
-    return np.concatenate(ts), np.concatenate(ps)
+    durs = np.array([p.duration for p in pieces])
+    starts = np.concatenate([[0.0], np.cumsum(durs)[:-1]])
+    tau = durs[:, None] * np.linspace(0.0, 1.0, per_piece)[None, :]  # (P, k)
+    c = np.stack([p.coeffs for p in pieces])  # (P, 4, 8)
+    out = c[:, None, :, -1]
+    for k in range(c.shape[-1] - 2, -1, -1):
+        out = out * tau[..., None] + c[:, None, :, k]
+    return (starts[:, None] + tau).reshape(-1), out.reshape(-1, 4)
 
 
 def _deriv_row(x: float, d: int) -> np.ndarray:
@@ -221,12 +222,17 @@ def fit_pieces(pieces: Sequence[Piece], limits: Limits, *, tol: float = FIT_TOLE
         Largest position deviation, m.
     """
     pieces = list(pieces)
+    # a 7th-order fit overshoots a jerk profile that touches its limit by about a third, so
+    # runs whose jerk comes near the limit are not tried (it saves the failing fits)
+    jerk = np.array([np.abs(6.0 * p.coeffs[:3, 3]).max() + np.abs(p.coeffs[:3, 4:]).max()
+                     for p in pieces])
+    mergeable = jerk <= _MERGE_JERK * limits.max_jerk
     out: list[Piece] = []
     i = 0
     while i < len(pieces):
         best, end = pieces[i], i + 1
         j = i + 2
-        while j <= len(pieces):
+        while j <= len(pieces) and mergeable[i:j].all():
             cand = _fit_one(pieces[i:j], limits, tol)
             if cand is None:
                 break

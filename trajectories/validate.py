@@ -22,8 +22,9 @@ per check, whether it holds, its worst value and where (unit, time):
   there;
 - ``plan`` (with a plan document): the steps and the target are the plan's.
 
-Positions are sampled at ``rate_hz`` (100 Hz by default: 5 mm between samples at 0.5 m/s; the
-generator keeps 5 mm beyond the separation on its free legs).
+Positions are sampled at ``rate_hz`` (50 Hz by default: 1 cm between samples at 0.5 m/s, so a
+smooth closest approach is missed by less than 0.1 mm; the generator keeps 5 mm beyond the
+separation on its free legs), plus every contact window's ends.
 """
 
 from __future__ import annotations
@@ -181,7 +182,7 @@ def _moving_intervals(m: Mapping, uid: str) -> list[tuple[float, float]]:
     return sorted(iv)
 
 
-def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: float = 100.0,
+def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: float = 50.0,
              memory_bytes: int | None = None, halves: int | None = None) -> ValidationReport:
     """Dry-run a trajectory set.
 
