@@ -34,7 +34,10 @@ def plan_3x2():
             "flight": {"altitude": ALT, "max_velocity": 0.5, "max_acceleration": 1.0,
                        "max_jerk": 2.0, "clearance": 0.05,
                        "geofence": [[-2, -2, 0], [4, 4, 3]]},
-            "planner": {"min_cm": 0.0}, "units": units, "target": target, "steps": steps}
+            "planner": {"min_cm": 0.0}, "units": units, "target": target, "steps": steps,
+            "initial_cm": None, "target_cm": None,
+            "metrics": {"steps": len(steps), "min_cm": None, "mean_cm": None,
+                        "path_length": sum(len(s["path"]) - 1 for s in steps)}}
 
 
 def plan_two_far_groups():
