@@ -10,7 +10,8 @@
     remaining units are assembled as in TransforMARS.
 ``huang2025`` (ref [10], Huang et al., ICRA 2025)
     The minimum controllable subassembly is chosen among the units already attached to the
-    faulty unit (no unit is brought); blockers wait next to the assembly and every assembly
+    faulty unit (no unit is brought); a blocker leaves together with the free units attached
+    to it (a disassembly into subassemblies), waits next to the assembly, and every assembly
     move is the admissible one with the highest CM after it. Supports one faulty unit and a
     full rectangular M x N assembly only; other input raises
     :class:`~transformars.errors.UnsupportedError` naming the limit.
@@ -19,6 +20,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 
 from transformars.engine import Strategy
 from transformars.errors import UnsupportedError
@@ -32,7 +34,8 @@ STRATEGIES: dict[str, Strategy] = {
                            clearance="same-row", assembly="conflict-free",
                            fill_objective="max-cm"),
     "huang2025": Strategy("huang2025", vmcs="attached", enforce_safety=True,
-                          clearance="outside", assembly="max-cm", fill_objective="max-cm"),
+                          clearance="outside", assembly="max-cm", fill_objective="max-cm",
+                          group_blockers=True),
 }
 """The engine strategy of each method."""
 
@@ -41,8 +44,7 @@ def strategy_for(method: str, clearance_rule: str = "relocation") -> Strategy:
     """The strategy of ``method``; the clearance rule applies to TransforMARS only."""
     s = STRATEGIES[method]
     if method == "transformars" and clearance_rule != s.clearance:
-        s = Strategy(s.name, s.vmcs, s.enforce_safety, clearance_rule, s.assembly,
-                     s.fill_objective)
+        s = replace(s, clearance=clearance_rule)
     return s
 
 

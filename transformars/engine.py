@@ -100,6 +100,9 @@ class Strategy:
         highest CM after it, ref [10]).
     fill_objective : str
         ``"5a"`` or ``"max-cm"``: how a unit is chosen to fill a vacant VMCS cell.
+    group_blockers : bool
+        Move a blocker together with the free normal units attached to it (a disassembly
+        into subassemblies, ref [10]) instead of one unit at a time.
     """
 
     name: str
@@ -108,6 +111,7 @@ class Strategy:
     clearance: str = "relocation"
     assembly: str = "conflict-free"
     fill_objective: str = "5a"
+    group_blockers: bool = False
 
 
 @dataclass(frozen=True)
@@ -441,8 +445,13 @@ def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[tuple[int, ...]]] | Non
         if k is None or k in gset:
             continue
         owner = ctx.reserved.get(k)
-        g = (k,) if owner is None else tuple(ctx.vmcs[owner])
-        if g not in groups:
+        if owner is not None:
+            g = tuple(ctx.vmcs[owner])
+        elif ctx.strategy.group_blockers:
+            g = tuple(_movable_cluster(ctx, k))
+        else:
+            g = (k,)
+        if not any(set(g) & set(h) for h in groups):
             groups.append(g)
     return path, groups
 
@@ -676,6 +685,40 @@ def _bubble(ctx: _Ctx, vacant: list[Cell], ps: Cell) -> bool:
     return True
 
 
+def _dock_group(ctx: _Ctx, movable: list[int], vacant: list[Cell]) -> bool:
+    """Fly a whole piece of free normal units off the target onto vacant target cells.
+
+    A piece of two or more such units that fits, translated, on vacant target cells docks in
+    one move instead of one move per unit. Returns whether a move was made.
+    """
+    w = ctx.world
+    free = set(movable) - set(ctx.reserved)
+    vac = set(vacant)
+    best = None
+    for piece in w.pieces():
+        if len(piece) < 2 or not set(piece) <= free:
+            continue
+        cells = [w.cells[k] for k in piece]
+        ref = cells[0]
+        goals = set()
+        for v in vac:
+            off = (v[0] - ref[0], v[1] - ref[1])
+            if all((c[0] + off[0], c[1] + off[1]) in vac for c in cells):
+                goals.add(off)
+        if not goals:
+            continue
+        found = _try_goals(ctx, piece, goals)
+        if found is not None:
+            key = (found[0].cost, piece)
+            if best is None or key < best[0]:
+                best = (key, piece, found)
+    if best is None:
+        return False
+    _, piece, (path, transit, after) = best
+    w.apply("assembly", piece, path, transit, after)
+    return True
+
+
 def _assemble(ctx: _Ctx) -> None:
     w = ctx.world
     for _ in range(6 * w.n + 12):
@@ -686,6 +729,8 @@ def _assemble(ctx: _Ctx) -> None:
         movable = [k for k in movers if not w.faulty[k]]
         if not movable:
             raise Stuck("faulty units are off their target cells after the transfers")
+        if _dock_group(ctx, movable, vacant):
+            continue
         ps = _virtual_start(ctx, movable)
         cand_t = _conflict_free(ctx, vacant, ps)
         if not cand_t:
