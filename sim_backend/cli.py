@@ -1,0 +1,81 @@
+"""Run the SITL point-mass swarm server over Zenoh.
+
+Loads SWARM (a swarm file), puts every 4-connected piece of it on the ground as one rigid
+body, and serves the wire protocol (docs/protocol.md) until a Shutdown message, SIGINT or
+SIGTERM. Prints one line starting with "READY transformars-sim" on stdout once subscribed.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["configure", "run", "options_from_args"]
+
+
+def _positive_or_zero(text: str) -> float:
+    v = float(text)
+    if not v >= 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return v
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the ``sim`` options to ``parser``."""
+    parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML)")
+    parser.add_argument("--speed", type=_positive_or_zero, default=1.0, metavar="X",
+                        help="SITL seconds per wall second (default 1, real time; 0: as fast "
+                             "as possible)")
+    parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                        help="Zenoh endpoint to listen on (repeatable; default "
+                             "tcp/127.0.0.1:7447 unless --connect or --zenoh-config is given)")
+    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                        help="Zenoh endpoint to connect to (repeatable)")
+    parser.add_argument("--zenoh-config", metavar="FILE",
+                        help="Zenoh JSON5 configuration (TLS, access control, ...)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="the flight side's tick messages drive the SITL clock")
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="noise seed")
+    parser.add_argument("--latency", type=_positive_or_zero, default=0.0, metavar="S",
+                        help="one-way link latency, s (commands act and states arrive that "
+                             "much later)")
+    parser.add_argument("--noise", type=_positive_or_zero, default=0.0, metavar="M",
+                        help="position measurement noise (standard deviation), m")
+    parser.add_argument("--dt", type=float, default=0.01, metavar="S",
+                        help="integration step, s (default 0.01)")
+    parser.add_argument("--state-rate", type=float, default=50.0, metavar="HZ",
+                        help="states published per SITL second (default 50)")
+    parser.add_argument("--no-unit-states", action="store_true",
+                        help="publish only the batch state key, not one key per unit")
+    parser.add_argument("--duration", type=float, metavar="S",
+                        help="stop after this much SITL time")
+    parser.add_argument("--exit-on-idle", type=float, metavar="S",
+                        help="exit once the flight side has been silent S wall seconds and "
+                             "every unit is on the ground")
+    parser.add_argument("--log", metavar="FILE", help="write the event log to FILE, not stderr")
+
+
+def options_from_args(args: argparse.Namespace) -> object:
+    """The :class:`sim_backend.server.ServerOptions` of parsed arguments."""
+    from sim_backend.server import ServerOptions
+
+    return ServerOptions(
+        speed=args.speed, listen=tuple(args.listen), connect=tuple(args.connect),
+        zenoh_config=args.zenoh_config, lockstep=args.lockstep, seed=args.seed,
+        latency=args.latency, noise=args.noise, dt=args.dt, state_rate=args.state_rate,
+        unit_states=not args.no_unit_states, duration=args.duration,
+        exit_on_idle=args.exit_on_idle, log_file=args.log,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Load the swarm file and serve it; returns the exit status."""
+    from sim_backend.server import run_server
+    from transformars.errors import SwarmFileError
+    from transformars.swarmfile import load_swarm
+
+    swarm = load_swarm(args.swarm)
+    try:
+        options = options_from_args(args)
+    except ValueError as exc:
+        raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
+    return run_server(swarm, options)

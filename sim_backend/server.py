@@ -1,0 +1,480 @@
+"""The SITL server: a :class:`~sim_backend.sim.Sim` served over Zenoh (the protocol's key space).
+
+One thread does everything with the simulation (decode, apply, step, publish); Zenoh's
+callbacks only push ``(key, bytes)`` into an inbox queue, so no lock is needed and the order
+in which messages arrived is the order in which they act. Malformed or out-of-version messages
+are counted (``malformed`` in the SITL heartbeat), logged and published as MALFORMED events;
+nothing on the key space can stop the server except a Shutdown message or a signal.
+
+``run_server(swarm, options)`` is the Python entry; ``python -m sim_backend SWARM ...`` and
+``transformars sim SWARM ...`` are the command-line ones. Once subscribed, the server prints one
+readiness line on stdout::
+
+    READY transformars-sim swarm=<name> units=<n> listen=<endpoints> connect=<endpoints>
+
+so that a parent process (``transformars fly``) knows when to connect.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+from sim_backend import protocol as p
+from sim_backend.sim import Sim, SimOptions
+from sim_backend.world import WorldConfig
+from transformars.model import Swarm
+
+__all__ = ["ServerOptions", "SimServer", "run_server", "zenoh_config", "READY_PREFIX",
+           "DEFAULT_LISTEN"]
+
+READY_PREFIX = "READY transformars-sim"
+"""Start of the readiness line printed on stdout once the server is subscribed."""
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+
+log = logging.getLogger("sim_backend")
+
+
+@dataclass(frozen=True)
+class ServerOptions:
+    """Options of the SITL server (the CLI's flags).
+
+    Attributes
+    ----------
+    speed : float
+        SITL seconds per wall second (1 real time; 0 as fast as possible). Ignored in lock-step.
+    listen, connect : tuple of str
+        Zenoh endpoints (default: listen on ``tcp/127.0.0.1:7447``, no multicast scouting).
+    zenoh_config : str or None
+        A Zenoh JSON5 configuration file (TLS, access control, ...); ``listen`` and
+        ``connect`` override its endpoints when given.
+    lockstep : bool
+        The flight side's Tick messages drive the clock.
+    seed : int
+        Noise seed.
+    latency : float
+        One-way link latency, s.
+    noise : float
+        Position measurement noise (standard deviation), m.
+    dt : float
+        Integration step, s.
+    state_rate : float
+        States published per SITL second (per unit and as one batch).
+    unit_states : bool
+        Publish the per-unit state keys (the batch key is always published).
+    heartbeat_rate : float
+        SITL heartbeats per wall second.
+    link_rate : float
+        Per-unit link status messages per wall second.
+    duration : float or None
+        Stop after this much SITL time (None: run until shut down).
+    exit_on_idle : float or None
+        Exit once the flight side, heard at least once, has been silent this many wall seconds
+        and no unit is airborne (for a SITL started by ``transformars fly``).
+    log_file : str or None
+        Write the event log there instead of stderr.
+    print_ready : bool
+        Print the readiness line on stdout.
+    heartbeat_timeout, failsafe_hold : float
+        Link watchdog (see :class:`~sim_backend.sim.SimOptions`).
+    world : WorldConfig or None
+        Full physics configuration (overrides ``dt``, ``noise`` and ``seed`` when given).
+    """
+
+    speed: float = 1.0
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    zenoh_config: str | None = None
+    lockstep: bool = False
+    seed: int = 0
+    latency: float = 0.0
+    noise: float = 0.0
+    dt: float = 0.01
+    state_rate: float = 50.0
+    unit_states: bool = True
+    heartbeat_rate: float = 10.0
+    link_rate: float = 5.0
+    duration: float | None = None
+    exit_on_idle: float | None = None
+    log_file: str | None = None
+    print_ready: bool = True
+    heartbeat_timeout: float = 0.5
+    failsafe_hold: float = 0.5
+    world: WorldConfig | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        if not (self.speed >= 0 and math.isfinite(self.speed)):
+            raise ValueError(f"speed must be >= 0 (0: as fast as possible), got {self.speed}")
+        if self.state_rate <= 0 or self.heartbeat_rate <= 0 or self.link_rate <= 0:
+            raise ValueError("publication rates must be > 0 Hz")
+
+
+def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
+                 config_file: str | None = None, *,
+                 default_listen: Sequence[str] = (DEFAULT_LISTEN,)) -> object:
+    """A ``zenoh.Config`` in peer mode on explicit endpoints, multicast scouting off.
+
+    Parameters
+    ----------
+    listen, connect : sequence of str
+        Endpoints such as ``tcp/127.0.0.1:7447``; with neither and no file,
+        ``default_listen`` is used.
+    config_file : str, optional
+        A Zenoh JSON5 configuration; then mode and scouting are left as the file says and
+        only the endpoints given here are overridden.
+    """
+    import json
+
+    import zenoh
+
+    if config_file is not None:
+        try:
+            cfg = zenoh.Config.from_file(config_file)
+        except Exception as exc:  # zenoh raises its own error type for bad files
+            from transformars.errors import SwarmFileError
+
+            raise SwarmFileError(config_file, None, "zenoh-config", f"{exc}") from None
+    else:
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", '"peer"')
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        if not listen and not connect:
+            listen = default_listen
+    if listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return cfg
+
+
+class SimServer:
+    """A :class:`Sim` bound to a Zenoh session (see the module docstring).
+
+    Parameters
+    ----------
+    swarm : Swarm
+    options : ServerOptions
+    session : zenoh.Session, optional
+        An open session to use (default: open one from the options).
+    """
+
+    def __init__(self, swarm: Swarm, options: ServerOptions | None = None,
+                 session: object | None = None) -> None:
+        import zenoh
+
+        self.options = o = options or ServerOptions()
+        wc = o.world or WorldConfig(dt=o.dt, noise=o.noise, seed=o.seed)
+        self.sim = Sim(swarm, wc, SimOptions(latency=o.latency,
+                                             heartbeat_timeout=o.heartbeat_timeout,
+                                             failsafe_hold=o.failsafe_hold))
+        self.name = p.validate_name(swarm.name, "swarm name")
+        self._own_session = session is None
+        if session is None:
+            session = zenoh.open(zenoh_config(o.listen, o.connect, o.zenoh_config))
+        self.session = session
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self.received_cmds = 0
+        self.tick_until = 0.0
+        self.tick_sent = 0
+        self.lockstep = o.lockstep
+        self._seq = 0
+        Z = zenoh
+        rt = dict(priority=Z.Priority.REAL_TIME, express=True,
+                  congestion_control=Z.CongestionControl.DROP)
+        ih = dict(priority=Z.Priority.INTERACTIVE_HIGH,
+                  congestion_control=Z.CongestionControl.BLOCK)
+        s = self.session
+        name = self.name
+        self._pub_state = {}
+        if o.unit_states:
+            self._pub_state = {u: s.declare_publisher(p.unit_state_key(name, u), **rt)
+                               for u in self.sim.ids}
+        self._pub_link = {u: s.declare_publisher(p.unit_link_key(name, u), **rt)
+                          for u in self.sim.ids}
+        self._pub_ack = {u: s.declare_publisher(p.unit_ack_key(name, u), **ih)
+                         for u in self.sim.ids}
+        self._pub_states = s.declare_publisher(p.states_key(name), **rt)
+        self._pub_clock = s.declare_publisher(p.clock_key(name), **rt)
+        self._pub_hb = s.declare_publisher(p.sim_heartbeat_key(name), **rt)
+        self._pub_events = s.declare_publisher(p.events_key(name), **ih)
+        self._subs = []
+        for key, kind in (
+            (p.unit_cmd_key(name, "*"), "cmd"),
+            (p.unit_traj_key(name, "*"), "cmd"),
+            (p.all_cmd_key(name), "all"),
+            (p.flight_heartbeat_key(name), "hb"),
+            (p.sim_control_key(name), "control"),
+            (p.sim_tick_key(name), "tick"),
+        ):
+            self._subs.append(s.declare_subscriber(key, self._callback(kind)))
+
+    # ------------------------------------------------------------------ inbox
+
+    def _callback(self, kind: str) -> Callable[[object], None]:
+        inbox = self.inbox
+
+        def cb(sample: object) -> None:
+            try:
+                inbox.put((kind, str(sample.key_expr), sample.payload.to_bytes(),
+                           time.monotonic()))
+            except Exception as exc:  # never let a callback raise into zenoh
+                inbox.put((kind, "?", b"", time.monotonic()))
+                log.warning("could not read a sample: %s", exc)
+
+        return cb
+
+    def _handle(self, kind: str, key: str, data: bytes, arrival: float) -> None:
+        sim = self.sim
+        if kind in ("cmd", "all"):
+            self.received_cmds += 1
+        try:
+            if kind in ("cmd", "all"):
+                msg = p.decode_command(data)
+                _, seq = p.decode_header(data)
+                uid = None if kind == "all" else p.unit_id_from_key(key)
+                if kind == "cmd" and uid not in sim._index:
+                    sim.rejected += 1
+                    sim._emit(p.EventKind.REJECTED, (),
+                              f"command for unknown unit {uid!r} on {key}")
+                    return
+                sim.submit(uid, msg, seq)
+            elif kind == "hb":
+                p.decode(data, (p.MsgType.FLIGHT_HEARTBEAT,))
+                sim.heartbeat(arrival)
+            elif kind == "control":
+                msg = p.decode_control(data)
+                if isinstance(msg, p.Shutdown):
+                    log.info("shutdown requested on %s", key)
+                    self._stop.set()
+                else:
+                    sim.control(msg)
+            elif kind == "tick":
+                tick = p.decode(data, (p.MsgType.TICK,))
+                self.tick_until = max(self.tick_until, tick.until)
+                self.tick_sent = max(self.tick_sent, tick.sent)
+        except p.ProtocolError as exc:
+            sim.note_malformed(key, exc)
+            log.warning("malformed message on %s (%d so far): %s", key, sim.malformed, exc)
+        except (KeyError, ValueError) as exc:  # e.g. a fault for an unknown unit
+            sim.rejected += 1
+            sim._emit(p.EventKind.REJECTED, (), f"message on {key} refused: {exc}")
+            log.warning("refused message on %s: %s", key, exc)
+
+    def _drain(self, timeout: float) -> None:
+        try:
+            item = self.inbox.get(timeout=max(0.0, timeout)) if timeout > 0 else \
+                self.inbox.get_nowait()
+        except queue.Empty:
+            return
+        self._handle(*item)
+        while True:
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            self._handle(*item)
+
+    # ------------------------------------------------------------------ output
+
+    def _put(self, pub: object, msg: p.Message) -> None:
+        self._seq += 1
+        pub.put(p.encode(msg, self._seq))
+
+    def publish_states(self) -> None:
+        """Publish every unit's measured state (per unit and as one batch) and the clock."""
+        sim = self.sim
+        states = sim.states()
+        t = states[0].t if states else sim.t
+        for st in states:
+            pub = self._pub_state.get(st.unit)
+            if pub is not None:
+                self._put(pub, st)
+        # a batch holds at most 65535 states
+        for a in range(0, max(len(states), 1), 65535):
+            self._put(self._pub_states, p.StateBatch(t, tuple(states[a : a + 65535])))
+        self.publish_clock()
+
+    def publish_clock(self) -> None:
+        """Publish the SITL clock."""
+        o = self.options
+        self._put(self._pub_clock, p.Clock(self.sim.t, time.time(),
+                                           0.0 if self.lockstep else o.speed, self.lockstep,
+                                           self.sim.world.n_steps))
+
+    def _publish_events(self) -> None:
+        for ev in self.sim.pop_events():
+            log.info("t=%.3f %s %s: %s", ev.t, ev.kind.name, ",".join(ev.units) or "-", ev.text)
+            self._put(self._pub_events, ev)
+        for ack in self.sim.pop_acks():
+            pub = self._pub_ack.get(ack.unit)
+            if pub is not None:
+                self._put(pub, ack)
+
+    def publish_heartbeat(self, status: int = 0) -> None:
+        """Publish the SITL heartbeat with its counters."""
+        sim = self.sim
+        self._put(self._pub_hb, p.SimHeartbeat(time.time(), sim.t, sim.malformed, sim.rejected,
+                                               sim.n_units, sim.flight_alive, status))
+
+    def _publish_links(self) -> None:
+        for ul in self.sim.unit_links(time.monotonic()):
+            self._put(self._pub_link[ul.unit], ul)
+
+    # ------------------------------------------------------------------ loop
+
+    def stop(self) -> None:
+        """Ask the loop to end (thread-safe)."""
+        self._stop.set()
+
+    def ready_line(self) -> str:
+        """The readiness line."""
+        o = self.options
+        listen = ",".join(o.listen) or (DEFAULT_LISTEN if not o.connect and not o.zenoh_config
+                                        else "-")
+        return (f"{READY_PREFIX} swarm={self.name} units={self.sim.n_units} listen={listen} "
+                f"connect={','.join(o.connect) or '-'} lockstep={int(self.lockstep)}")
+
+    def run(self) -> int:
+        """Serve until Shutdown, a signal, ``duration`` or ``exit_on_idle``; returns 0."""
+        o = self.options
+        sim = self.sim
+        dt = sim.dt
+        if o.print_ready:
+            print(self.ready_line(), flush=True)
+        log.info("%s", self.ready_line())
+        anchor_wall, anchor_t = time.monotonic(), sim.t
+        state_period = 1.0 / o.state_rate
+        next_state = sim.t
+        hb_period, link_period = 1.0 / o.heartbeat_rate, 1.0 / o.link_rate
+        next_hb = next_link = time.monotonic()
+        waiting_since: float | None = None
+        heard_once = False
+        silent_since: float | None = None
+        self.publish_states()
+        next_state += state_period
+        max_batch = max(1, int(0.05 / dt))  # keep the inbox and heartbeats responsive
+        while not self._stop.is_set():
+            now = time.monotonic()
+            sim.check_link(now)
+            if self.lockstep and sim.link_lost.all() and heard_once:
+                log.warning("flight heartbeat lost in lock-step: running in real time so that "
+                            "the units can land")
+                self.lockstep = False
+                anchor_wall, anchor_t = now, sim.t
+            # how far to step
+            if self.lockstep:
+                target = self.tick_until
+                if self.received_cmds < self.tick_sent:
+                    waiting_since = waiting_since or now
+                    if now - waiting_since < 2.0:
+                        target = sim.t  # wait for the commands the tick says were sent
+                    else:
+                        log.warning("tick says %d commands were sent, %d arrived; stepping on",
+                                    self.tick_sent, self.received_cmds)
+                else:
+                    waiting_since = None
+            elif o.speed == 0:
+                target = sim.t + max_batch * dt
+            else:
+                target = anchor_t + (now - anchor_wall) * o.speed
+            n = int(math.floor((target - sim.t) / dt + 1e-9))
+            if n > max_batch:
+                if not self.lockstep and o.speed > 0 and n > 10 * max_batch:
+                    # far behind: do not try to catch up later at a burst
+                    anchor_wall, anchor_t = now, sim.t + max_batch * dt
+                n = max_batch
+            if o.duration is not None:
+                n = min(n, int(math.floor((o.duration - sim.t) / dt + 1e-9)))
+            for _ in range(max(n, 0)):
+                sim.advance(1)
+                if sim.t >= next_state - 1e-9:
+                    self.publish_states()
+                    next_state += state_period
+            if self.lockstep and n > 0 and sim.t + dt > self.tick_until + 1e-9:
+                self.publish_states()  # the flight side waits for this clock
+            self._publish_events()
+            now = time.monotonic()
+            if now >= next_hb:
+                self.publish_heartbeat()
+                next_hb = now + hb_period
+            if now >= next_link:
+                self._publish_links()
+                next_link = now + link_period
+            if o.duration is not None and sim.t >= o.duration - dt / 2:
+                break
+            if o.exit_on_idle is not None:
+                if sim.flight_alive:
+                    heard_once, silent_since = True, None
+                elif heard_once:
+                    silent_since = silent_since or now
+                    if (now - silent_since >= o.exit_on_idle
+                            and not sim.world.airborne.any()):
+                        log.info("flight side gone and every unit on the ground: exiting")
+                        break
+            # sleep until the next step is due, waking for messages
+            if self.lockstep:
+                wait = 0.005 if sim.t + dt > self.tick_until + 1e-9 or \
+                    self.received_cmds < self.tick_sent else 0.0
+            elif o.speed == 0:
+                wait = 0.0
+            else:
+                due = anchor_wall + (sim.t + dt - anchor_t) / o.speed
+                wait = min(due - time.monotonic(), hb_period / 2)
+            self._drain(wait)
+        self.publish_states()
+        self._publish_events()
+        self.publish_heartbeat(status=1)
+        log.info("stopped at t=%.3f s after %d steps; %d malformed, %d rejected messages",
+                 sim.t, sim.world.n_steps, sim.malformed, sim.rejected)
+        return 0
+
+    def close(self) -> None:
+        """Undeclare everything and close the session if this server opened it."""
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:  # already closed
+                pass
+        if self._own_session:
+            self.session.close()
+
+
+def _setup_logging(log_file: str | None) -> logging.Handler:
+    handler: logging.Handler = (logging.FileHandler(log_file) if log_file
+                                else logging.StreamHandler(sys.stderr))
+    handler.setFormatter(logging.Formatter("%(asctime)s sim %(levelname)s %(message)s"))
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    log.propagate = False
+    return handler
+
+
+def run_server(swarm: Swarm, options: ServerOptions | None = None) -> int:
+    """Run the SITL server for ``swarm`` until it is shut down; returns the exit status (0).
+
+    SIGINT and SIGTERM stop it cleanly (when called from the main thread).
+    """
+    options = options or ServerOptions()
+    handler = _setup_logging(options.log_file)
+    server = SimServer(swarm, options)
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda *_: server.stop())
+    try:
+        return server.run()
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        server.close()
+        log.removeHandler(handler)
+        handler.close()

@@ -1,0 +1,1030 @@
+"""The SITL world: point-mass rigid bodies of docked units, stepped by a pure vectorized function.
+
+A *body* is one 4-connected piece of docked units flying as a rigid subassembly. It is a point
+mass (mass = its units' mass) with a yaw angle; unit ``u`` of body ``b`` sits at
+``pos[b] + R(yaw[b]) @ offset[u]``, ``offset = (cell - mean cell of the body) * spacing``.
+
+Every unit runs its own setpoint source (the "firmware" side: take-off, land and go-to plans as
+smooth 7th-order pieces, uploaded Poly4D trajectories, streamed setpoints, hold). A body flies
+the mean of its active units' setpoints minus their offsets, through a PD tracking controller
+with feed-forward of the setpoint acceleration:
+
+    a_cmd = a_sp + kp (p_sp - p_meas) + kd (v_sp - v_meas)
+
+whose thrust ``F = M (a_cmd + g e_z)`` is bounded by the body's available thrust
+``T_max = f_max * sum(active rotor efficiencies)``: ``0 <= F_z <= T_max`` and
+``|F_xy| <= sqrt(T_max^2 - F_z^2)``, so the upward acceleration margin is
+``(T_max - M g) / M`` (the thrust margin). A body is airworthy only while its controllability
+margin (:func:`transformars.cm.controllability_margin` of its cells and efficiencies) is
+positive; one that is not, or has no active unit, falls freely, and crashes when it hits the
+ground faster than ``crash_speed``.
+
+:func:`step` is pure: it returns a new :class:`World` and never writes to the one it is given.
+The one mutable part is :attr:`World.plans`, the units' setpoint-plan table (the firmware's
+memory), written only by the command functions of this module (``start_plan``, ...) and read
+by :func:`step`. Topology changes (:func:`dock`, :func:`undock`, :func:`set_efficiency`) return
+new worlds too. Indices are unit indices in swarm-file order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from sim_backend.protocol import EventKind, Mode
+from transformars.cm import controllability_margin
+from transformars.grid import components
+from transformars.model import Swarm, UnitType
+
+__all__ = [
+    "WorldConfig",
+    "WorldEvent",
+    "Plans",
+    "World",
+    "FLYING_MODES",
+    "make_world",
+    "step",
+    "unit_positions",
+    "unit_velocities",
+    "unit_yaws",
+    "body_members",
+    "smooth_piece",
+    "start_plan",
+    "set_hold",
+    "set_stream",
+    "set_mode",
+    "dock",
+    "undock",
+    "set_efficiency",
+    "DockRejected",
+]
+
+FLYING_MODES = np.array(
+    [m in (Mode.TAKEOFF, Mode.HOVER, Mode.GO_TO, Mode.TRAJECTORY, Mode.STREAM, Mode.LANDING)
+     for m in range(max(Mode) + 1)]
+)
+"""FLYING_MODES[mode] is True for the modes in which a unit's motors run and track a setpoint."""
+
+_PLAN_MODES = np.array(
+    [m in (Mode.TAKEOFF, Mode.GO_TO, Mode.TRAJECTORY, Mode.LANDING) for m in range(max(Mode) + 1)]
+)
+
+AIRBORNE_HEIGHT = 0.02
+"""A body whose z is more than this above the ground is airborne, m."""
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Physical and numerical parameters of the SITL world.
+
+    Attributes
+    ----------
+    dt : float
+        Fixed integration step, s.
+    kp, kd : float
+        Position (1/s^2) and velocity (1/s) gains of the tracking controller.
+    yaw_gain : float
+        Yaw tracking gain, 1/s.
+    max_yaw_rate : float
+        rad/s.
+    noise : float
+        Standard deviation of the position measurement noise, m (seen by the controllers and
+        in the published states).
+    vel_noise : float
+        Standard deviation of the velocity measurement noise, m/s.
+    seed : int
+        Seed of the noise; with the same seed and inputs a run repeats exactly.
+    ground_z : float
+        Height of the ground, m.
+    crash_speed : float
+        Vertical impact speed above which hitting the ground is a crash, m/s.
+    dock_tolerance : float
+        Largest position error of two units to dock from their grid-adjacent place, m.
+    dock_speed : float
+        Largest relative speed of two bodies to dock, m/s.
+    dock_yaw_tolerance : float
+        Largest yaw difference of two bodies to dock, rad.
+    collision_tolerance : float
+        Two units of different bodies collide when their centres are closer than one spacing
+        minus this in the horizontal plane, m ...
+    collision_height : float
+        ... and their heights differ by less than this, m.
+    geofence : tuple or None
+        ``((xmin, ymin, zmin), (xmax, ymax, zmax))``, m; None for no fence.
+    cm_max_units : int
+        Bodies of more units than this without a faulty (or stopped) unit skip the exact CM
+        (reported NaN): a healthy assembly always hovers (its CM is positive).
+    """
+
+    dt: float = 0.01
+    kp: float = 25.0
+    kd: float = 10.0
+    yaw_gain: float = 4.0
+    max_yaw_rate: float = 2.0
+    noise: float = 0.0
+    vel_noise: float = 0.0
+    seed: int = 0
+    ground_z: float = 0.0
+    crash_speed: float = 0.5
+    dock_tolerance: float = 0.04
+    dock_speed: float = 0.1
+    dock_yaw_tolerance: float = 0.05
+    collision_tolerance: float = 0.03
+    collision_height: float = 0.2
+    geofence: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    cm_max_units: int = 64
+
+    def __post_init__(self) -> None:
+        if not (self.dt > 0 and math.isfinite(self.dt)):
+            raise ValueError(f"integration step dt must be > 0 s, got {self.dt}")
+        if self.kp <= 0 or self.kd <= 0:
+            raise ValueError("controller gains kp and kd must be > 0")
+        if self.noise < 0 or self.vel_noise < 0:
+            raise ValueError("noise must be >= 0")
+
+
+@dataclass(frozen=True)
+class WorldEvent:
+    """Something :func:`step` or a topology change observed.
+
+    Attributes
+    ----------
+    kind : EventKind
+    t : float
+        World time, s.
+    units : tuple of int
+        Unit indices involved.
+    text : str
+    """
+
+    kind: EventKind
+    t: float
+    units: tuple[int, ...]
+    text: str = ""
+
+
+@dataclass
+class Plans:
+    """The units' setpoint plans (the one mutable part of a world; see the module docstring).
+
+    A plan is a piecewise 7th-order polynomial in x, y, z, yaw: ``coef[u, k, axis, power]``
+    for piece ``k`` of unit ``u``, ``end[u, k]`` the plan time at which piece ``k`` ends
+    (cumulative durations, +inf past the last piece), ``n[u]`` its piece count. The plan
+    started at world time ``t0[u]``, runs ``scale[u]`` times slower (time scale),
+    backwards when ``reverse[u]``, and is shifted by ``shift[u]`` (x, y, z, yaw).
+
+    Also ``hold[u]`` (x, y, z, yaw), the goal held in HOVER, and ``stream[u]`` (10 floats:
+    pos, vel, acc, yaw), the last streamed setpoint.
+    """
+
+    coef: np.ndarray
+    end: np.ndarray
+    n: np.ndarray
+    t0: np.ndarray
+    scale: np.ndarray
+    reverse: np.ndarray
+    shift: np.ndarray
+    hold: np.ndarray
+    stream: np.ndarray
+
+    @classmethod
+    def empty(cls, n_units: int, n_pieces: int = 1) -> Plans:
+        """Plans for ``n_units`` units with room for ``n_pieces`` pieces each."""
+        return cls(
+            coef=np.zeros((n_units, n_pieces, 4, 8)),
+            end=np.full((n_units, n_pieces), np.inf),
+            n=np.zeros(n_units, dtype=int),
+            t0=np.zeros(n_units),
+            scale=np.ones(n_units),
+            reverse=np.zeros(n_units, dtype=bool),
+            shift=np.zeros((n_units, 4)),
+            hold=np.zeros((n_units, 4)),
+            stream=np.zeros((n_units, 10)),
+        )
+
+    def ensure_pieces(self, n_pieces: int) -> None:
+        """Grow the piece dimension to at least ``n_pieces``."""
+        have = self.coef.shape[1]
+        if n_pieces <= have:
+            return
+        n = self.coef.shape[0]
+        coef = np.zeros((n, n_pieces, 4, 8))
+        coef[:, :have] = self.coef
+        end = np.full((n, n_pieces), np.inf)
+        end[:, :have] = self.end
+        self.coef, self.end = coef, end
+
+
+@dataclass(frozen=True)
+class World:
+    """State of the simulated swarm (plain numpy arrays; n units, B bodies).
+
+    Attributes
+    ----------
+    config : WorldConfig
+    unit_type : UnitType
+    ids : tuple of str
+        Unit ids, in swarm-file order (the unit index order).
+    t : float
+        World time, s.
+    n_steps : int
+        Integration steps done.
+    cell : ndarray (n, 2) int
+        Grid cell of each unit in its body's grid.
+    eff : ndarray (n, n_rotors)
+        Rotor efficiencies after faults (0 = failed).
+    mode : ndarray (n,) int
+        :class:`Mode` of each unit.
+    armed, estop : ndarray (n,) bool
+        Armed; emergency-stopped (motors off until re-armed on the ground).
+    ubody : ndarray (n,) int
+        Body index of each unit.
+    offset : ndarray (n, 2)
+        Unit centre relative to its body's position, body frame, m.
+    sp : ndarray (n, 10)
+        Each unit's setpoint at time ``t``: pos (3) m, vel (3) m/s, acc (3) m/s^2, yaw rad.
+    meas_pos, meas_vel : ndarray (n, 3)
+        Measured (noisy) unit position m and velocity m/s at time ``t``.
+    bpos, bvel : ndarray (B, 3)
+        Body position (centroid of its unit centres) m and velocity m/s.
+    byaw : ndarray (B,)
+        Body yaw, rad.
+    bid : ndarray (B,) int
+        Stable body ids (new ids whenever bodies merge or split).
+    bcm : ndarray (B,)
+        Controllability margin of each body (NaN: not computed, healthy and large).
+    bthrust : ndarray (B,)
+        Available thrust of each body, N.
+    bcount : ndarray (B,) int
+        Units per body.
+    outside : ndarray (n,) bool
+        Unit is outside the geofence.
+    colliding : frozenset of (int, int)
+        Unit pairs whose footprints overlap now.
+    next_body_id : int
+    plans : Plans
+        Setpoint plans (mutable, shared between successive worlds).
+    """
+
+    config: WorldConfig
+    unit_type: UnitType
+    ids: tuple[str, ...]
+    t: float
+    n_steps: int
+    cell: np.ndarray
+    eff: np.ndarray
+    mode: np.ndarray
+    armed: np.ndarray
+    estop: np.ndarray
+    ubody: np.ndarray
+    offset: np.ndarray
+    sp: np.ndarray
+    meas_pos: np.ndarray
+    meas_vel: np.ndarray
+    bpos: np.ndarray
+    bvel: np.ndarray
+    byaw: np.ndarray
+    bid: np.ndarray
+    bcm: np.ndarray
+    bthrust: np.ndarray
+    bcount: np.ndarray
+    outside: np.ndarray
+    colliding: frozenset
+    next_body_id: int
+    plans: Plans = field(repr=False)
+
+    @property
+    def n_units(self) -> int:
+        """Number of units."""
+        return len(self.ids)
+
+    @property
+    def n_bodies(self) -> int:
+        """Number of bodies."""
+        return len(self.bpos)
+
+    def index(self, uid: str) -> int:
+        """Index of the unit with id ``uid`` (KeyError if none)."""
+        try:
+            return self.ids.index(uid)
+        except ValueError:
+            raise KeyError(uid) from None
+
+    @property
+    def active(self) -> np.ndarray:
+        """Units whose motors run (flying mode, not emergency-stopped), shape (n,)."""
+        return FLYING_MODES[self.mode] & ~self.estop
+
+    @property
+    def airborne(self) -> np.ndarray:
+        """Bodies above the ground, shape (B,)."""
+        return self.bpos[:, 2] > self.config.ground_z + AIRBORNE_HEIGHT
+
+
+# ------------------------------------------------------------------------------ geometry
+
+
+def _rot(yaw: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
+
+
+def _wrap(a: np.ndarray | float) -> np.ndarray | float:
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def unit_positions(world: World) -> np.ndarray:
+    """True world positions of the unit centres, shape (n, 3), m."""
+    b = world.ubody
+    r = _rot(world.byaw[b], world.offset)
+    p = world.bpos[b].copy()
+    p[:, :2] += r
+    return p
+
+
+def unit_velocities(world: World) -> np.ndarray:
+    """True unit velocities, shape (n, 3), m/s (bodies do not spin in the point-mass model
+    except for yaw tracking, whose small rate is neglected here)."""
+    return world.bvel[world.ubody].copy()
+
+
+def unit_yaws(world: World) -> np.ndarray:
+    """Yaw of each unit (its body's), shape (n,), rad."""
+    return world.byaw[world.ubody].copy()
+
+
+def body_members(world: World) -> list[np.ndarray]:
+    """Unit indices of each body, in body order."""
+    order = np.argsort(world.ubody, kind="stable")
+    splits = np.cumsum(world.bcount)[:-1]
+    return np.split(order, splits)
+
+
+# ------------------------------------------------------------------------------ CM cache
+
+_CM_CACHE: dict[tuple, float] = {}
+
+
+def _body_cm(cells: np.ndarray, eff: np.ndarray, unit_type: UnitType, max_units: int) -> float:
+    """CM of one body (cached on its normalised shape and efficiencies)."""
+    cells = np.asarray(cells, dtype=int).reshape(-1, 2)
+    if (eff >= 1.0).all() and len(cells) > max_units:
+        return float("nan")
+    order = np.lexsort((cells[:, 1], cells[:, 0]))
+    c = cells[order] - cells.min(axis=0)
+    e = np.round(eff[order], 9)
+    key = (unit_type, c.tobytes(), e.tobytes(), len(cells))
+    val = _CM_CACHE.get(key)
+    if val is None:
+        val = float(controllability_margin(c, e, unit_type))
+        if len(_CM_CACHE) > 4096:
+            _CM_CACHE.clear()
+        _CM_CACHE[key] = val
+    return val
+
+
+def _motor_eff(world_eff: np.ndarray, estop: np.ndarray) -> np.ndarray:
+    e = world_eff.copy()
+    e[estop] = 0.0
+    return e
+
+
+def _rebuild(
+    world: World, groups: list[np.ndarray], *, keep_ids: dict[int, int] | None = None,
+    cells: np.ndarray | None = None, bpos: np.ndarray | None = None,
+    bvel: np.ndarray | None = None, byaw: np.ndarray | None = None,
+) -> World:
+    """A world with the bodies ``groups`` (unit index arrays), keeping unit positions.
+
+    Unless given, each new body takes the centroid of its units' current positions, the
+    velocity and yaw of the body its first unit was in.
+    """
+    ut = world.unit_type
+    n = world.n_units
+    cell = world.cell if cells is None else cells
+    upos = unit_positions(world)
+    ubody = np.empty(n, dtype=int)
+    offset = np.empty((n, 2))
+    B = len(groups)
+    nbpos, nbvel, nbyaw = np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(B)
+    bid = np.empty(B, dtype=int)
+    bcm, bthrust, bcount = np.empty(B), np.empty(B), np.empty(B, dtype=int)
+    next_id = world.next_body_id
+    eff = _motor_eff(world.eff, world.estop)
+    for b, g in enumerate(groups):
+        g = np.asarray(g, dtype=int)
+        ubody[g] = b
+        mc = cell[g].mean(axis=0)
+        offset[g] = (cell[g] - mc) * ut.spacing
+        old = world.ubody[g[0]]
+        nbyaw[b] = world.byaw[old] if byaw is None else byaw[b]
+        nbvel[b] = world.bvel[old] if bvel is None else bvel[b]
+        if bpos is None:
+            nbpos[b] = upos[g].mean(axis=0)
+        else:
+            nbpos[b] = bpos[b]
+        if keep_ids is not None and b in keep_ids:
+            bid[b] = keep_ids[b]
+        else:
+            bid[b] = next_id
+            next_id += 1
+        bcm[b] = _body_cm(cell[g], eff[g], ut, world.config.cm_max_units)
+        bthrust[b] = ut.max_rotor_thrust * float(eff[g].sum())
+        bcount[b] = len(g)
+    return replace(
+        world, cell=cell, ubody=ubody, offset=offset, bpos=nbpos, bvel=nbvel, byaw=nbyaw,
+        bid=bid, bcm=bcm, bthrust=bthrust, bcount=bcount, next_body_id=next_id,
+    )
+
+
+def _refresh_margins(world: World) -> World:
+    """Recompute every body's CM and thrust (after efficiencies or stops changed)."""
+    eff = _motor_eff(world.eff, world.estop)
+    ut = world.unit_type
+    bcm, bthrust = world.bcm.copy(), world.bthrust.copy()
+    for b, g in enumerate(body_members(world)):
+        bcm[b] = _body_cm(world.cell[g], eff[g], ut, world.config.cm_max_units)
+        bthrust[b] = ut.max_rotor_thrust * float(eff[g].sum())
+    return replace(world, bcm=bcm, bthrust=bthrust)
+
+
+# ------------------------------------------------------------------------------ construction
+
+
+def make_world(swarm: Swarm, config: WorldConfig | None = None) -> World:
+    """The world at time 0: every 4-connected piece of the swarm file is one body on the ground.
+
+    Unit ``u`` starts at ``origin + cell * spacing`` with z at the ground, disarmed and idle;
+    its efficiencies are the swarm file's (declared faults included). The geofence defaults to
+    the swarm file's.
+    """
+    if config is None:
+        config = WorldConfig()
+    if config.geofence is None and swarm.flight.geofence is not None:
+        config = replace(config, geofence=swarm.flight.geofence)
+    ut = swarm.unit_type
+    n = len(swarm.units)
+    if n == 0:
+        raise ValueError("a swarm needs at least one unit")
+    cells = swarm.cells()
+    origin = np.asarray(swarm.origin, dtype=float)
+    pos0 = np.zeros((n, 3))
+    pos0[:, :2] = origin[:2] + cells * ut.spacing
+    pos0[:, 2] = config.ground_z
+    groups = [np.array(g) for g in components([tuple(c) for c in cells])]
+    plans = Plans.empty(n)
+    plans.hold[:, :3] = pos0
+    sp = np.zeros((n, 10))
+    sp[:, :3] = pos0
+    # a provisional world with one body per unit, then the real bodies
+    w = World(
+        config=config, unit_type=ut, ids=swarm.ids, t=0.0, n_steps=0,
+        cell=cells.astype(int), eff=swarm.efficiencies().astype(float),
+        mode=np.full(n, int(Mode.IDLE), dtype=int), armed=np.zeros(n, dtype=bool),
+        estop=np.zeros(n, dtype=bool), ubody=np.arange(n), offset=np.zeros((n, 2)), sp=sp,
+        meas_pos=pos0.copy(), meas_vel=np.zeros((n, 3)), bpos=pos0.copy(),
+        bvel=np.zeros((n, 3)), byaw=np.zeros(n), bid=np.arange(n), bcm=np.zeros(n),
+        bthrust=np.zeros(n), bcount=np.ones(n, dtype=int), outside=np.zeros(n, dtype=bool),
+        colliding=frozenset(), next_body_id=0, plans=plans,
+    )
+    return _rebuild(w, groups)
+
+
+# ------------------------------------------------------------------------------ plans
+
+
+_M_CACHE: dict[float, np.ndarray] = {}
+
+
+def smooth_piece(p0: np.ndarray, p1: np.ndarray, duration: float,
+                 v0: np.ndarray | None = None, a0: np.ndarray | None = None) -> np.ndarray:
+    """One 7th-order piece from (p0, v0, a0, jerk 0) to (p1, at rest) in ``duration`` s.
+
+    Parameters
+    ----------
+    p0, p1 : array_like, shape (4,)
+        Start and goal (x, y, z m, yaw rad).
+    duration : float
+        s, > 0.
+    v0, a0 : array_like, shape (4,), optional
+        Start velocity m/s and acceleration m/s^2 (default 0).
+
+    Returns
+    -------
+    ndarray, shape (4, 8)
+        Coefficients per axis in ascending powers of the local time (s).
+    """
+    p0 = np.asarray(p0, dtype=float)
+    p1 = np.asarray(p1, dtype=float)
+    v0 = np.zeros(4) if v0 is None else np.asarray(v0, dtype=float)
+    a0 = np.zeros(4) if a0 is None else np.asarray(a0, dtype=float)
+    T = float(duration)
+    M = _M_CACHE.get(T)
+    if M is None:
+        M = np.array([
+            [T**4, T**5, T**6, T**7],
+            [4 * T**3, 5 * T**4, 6 * T**5, 7 * T**6],
+            [12 * T**2, 20 * T**3, 30 * T**4, 42 * T**5],
+            [24 * T, 60 * T**2, 120 * T**3, 210 * T**4],
+        ])
+        if len(_M_CACHE) > 256:
+            _M_CACHE.clear()
+        _M_CACHE[T] = M
+    rhs = np.stack([
+        p1 - (p0 + v0 * T + 0.5 * a0 * T**2),
+        -(v0 + a0 * T),
+        -a0,
+        np.zeros(4),
+    ])
+    hi = np.linalg.solve(M, rhs)  # (4 powers, 4 axes)
+    coef = np.zeros((4, 8))
+    coef[:, 0], coef[:, 1], coef[:, 2] = p0, v0, 0.5 * a0
+    coef[:, 4:] = hi.T
+    return coef
+
+
+def start_plan(world: World, units: np.ndarray | list[int], coef: np.ndarray,
+               durations: np.ndarray, mode: Mode, *, t0: float | None = None,
+               scale: float = 1.0, reverse: bool = False,
+               shift: np.ndarray | None = None) -> World:
+    """Give ``units`` a piecewise-polynomial plan and a mode (writes :attr:`World.plans`).
+
+    Parameters
+    ----------
+    units : sequence of int
+    coef : ndarray, shape (k, 4, 8) or (len(units), k, 4, 8)
+        Pieces (one plan for all units, or one per unit).
+    durations : ndarray, shape (k,) or (len(units), k)
+        Piece durations, s.
+    mode : Mode
+        TAKEOFF, GO_TO, TRAJECTORY or LANDING.
+    t0 : float, optional
+        World time at which the plan starts (default: now).
+    scale : float
+        Time scale (> 0; 2 flies twice as slow).
+    reverse : bool
+        Fly it backwards.
+    shift : ndarray, shape (4,) or (len(units), 4), optional
+        Added to x, y, z, yaw.
+
+    Returns
+    -------
+    World
+        The world with the new modes (plans are written in place).
+    """
+    units = np.atleast_1d(np.asarray(units, dtype=int))
+    coef = np.asarray(coef, dtype=float)
+    durations = np.asarray(durations, dtype=float)
+    if coef.ndim == 3:
+        coef = np.broadcast_to(coef, (len(units),) + coef.shape)
+        durations = np.broadcast_to(durations, (len(units),) + durations.shape)
+    k = coef.shape[1]
+    P = world.plans
+    P.ensure_pieces(k)
+    P.coef[units] = 0.0
+    P.coef[units, :k] = coef
+    P.end[units] = np.inf
+    P.end[units, :k] = np.cumsum(durations, axis=1)
+    P.n[units] = k
+    P.t0[units] = world.t if t0 is None else t0
+    P.scale[units] = scale
+    P.reverse[units] = reverse
+    P.shift[units] = 0.0 if shift is None else shift
+    m = world.mode.copy()
+    m[units] = int(mode)
+    return replace(world, mode=m)
+
+
+def set_hold(world: World, units: np.ndarray | list[int], goal: np.ndarray) -> World:
+    """Put ``units`` in HOVER at ``goal`` (x, y, z, yaw), shape (4,) or (len(units), 4)."""
+    units = np.atleast_1d(np.asarray(units, dtype=int))
+    world.plans.hold[units] = goal
+    m = world.mode.copy()
+    m[units] = int(Mode.HOVER)
+    return replace(world, mode=m)
+
+
+def set_stream(world: World, units: np.ndarray | list[int], setpoint: np.ndarray) -> World:
+    """Put ``units`` in STREAM with the full-state setpoint (pos, vel, acc, yaw), shape (10,)."""
+    units = np.atleast_1d(np.asarray(units, dtype=int))
+    world.plans.stream[units] = setpoint
+    m = world.mode.copy()
+    m[units] = int(Mode.STREAM)
+    return replace(world, mode=m)
+
+
+def set_mode(world: World, units: np.ndarray | list[int], mode: Mode, *,
+             armed: bool | None = None, estop: bool | None = None) -> World:
+    """Set the mode (and optionally the armed and emergency-stop flags) of ``units``."""
+    units = np.atleast_1d(np.asarray(units, dtype=int))
+    m = world.mode.copy()
+    m[units] = int(mode)
+    a, e = world.armed, world.estop
+    if armed is not None:
+        a = a.copy()
+        a[units] = armed
+    if estop is not None:
+        e = e.copy()
+        e[units] = estop
+    w = replace(world, mode=m, armed=a, estop=e)
+    if estop is not None:
+        w = _refresh_margins(w)
+    return w
+
+
+def _eval_plans(world: World, idx: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Setpoints (len(idx), 10) of the plan units ``idx`` at time t, and which have ended."""
+    P = world.plans
+    scale = P.scale[idx]
+    total = P.end[idx, np.maximum(P.n[idx] - 1, 0)]
+    tau = (t - P.t0[idx]) / scale
+    done = tau >= total
+    tau = np.clip(tau, 0.0, total)
+    rev = P.reverse[idx]
+    tau = np.where(rev, total - tau, tau)
+    end = P.end[idx]
+    k = np.minimum((end <= tau[:, None]).sum(axis=1), P.n[idx] - 1)
+    k = np.maximum(k, 0)
+    rows = np.arange(len(idx))
+    start = np.where(k > 0, end[rows, np.maximum(k - 1, 0)], 0.0)
+    s = tau - start
+    c = P.coef[idx, k]  # (m, 4, 8)
+    pw = s[:, None] ** np.arange(8)[None, :]  # (m, 8)
+    d1 = np.arange(1, 8)
+    pwd = np.zeros_like(pw)
+    pwd[:, 1:] = d1 * s[:, None] ** np.arange(7)[None, :]
+    pwdd = np.zeros_like(pw)
+    pwdd[:, 2:] = (np.arange(2, 8) * np.arange(1, 7)) * s[:, None] ** np.arange(6)[None, :]
+    pos = np.einsum("mak,mk->ma", c, pw) + P.shift[idx]
+    sign = np.where(rev, -1.0, 1.0)[:, None]
+    vel = np.einsum("mak,mk->ma", c, pwd) * sign / scale[:, None]
+    acc = np.einsum("mak,mk->ma", c, pwdd) / (scale[:, None] ** 2)
+    out = np.empty((len(idx), 10))
+    out[:, 0:3] = pos[:, :3]
+    out[:, 3:6] = vel[:, :3]
+    out[:, 6:9] = acc[:, :3]
+    out[:, 9] = pos[:, 3]
+    # a plan that has ended holds its end point at rest
+    out[done, 3:9] = 0.0
+    return out, done
+
+
+# ------------------------------------------------------------------------------ the step
+
+
+def _noise(world: World, n: int) -> tuple[np.ndarray, np.ndarray]:
+    cfg = world.config
+    if cfg.noise == 0.0 and cfg.vel_noise == 0.0:
+        return np.zeros((n, 3)), np.zeros((n, 3))
+    rng = np.random.default_rng((cfg.seed, world.n_steps))
+    return rng.normal(0.0, cfg.noise, (n, 3)), rng.normal(0.0, cfg.vel_noise, (n, 3))
+
+
+def _pairs_within(pos: np.ndarray, r: float, h: float) -> np.ndarray:
+    """Index pairs (i < j) with horizontal distance < r and |dz| < h, shape (k, 2)."""
+    n = len(pos)
+    if n < 2:
+        return np.zeros((0, 2), dtype=int)
+    if n <= 256:
+        i, j = np.triu_indices(n, k=1)
+        d = pos[j] - pos[i]
+        ok = (d[:, 0] ** 2 + d[:, 1] ** 2 < r * r) & (np.abs(d[:, 2]) < h)
+        return np.stack([i[ok], j[ok]], axis=1)
+    from scipy.spatial import cKDTree
+
+    scaled = pos.copy()
+    scaled[:, 2] *= r / max(h, 1e-9)
+    cand = cKDTree(scaled).query_pairs(r * math.sqrt(2.0), output_type="ndarray")
+    if len(cand) == 0:
+        return np.zeros((0, 2), dtype=int)
+    d = pos[cand[:, 1]] - pos[cand[:, 0]]
+    ok = (d[:, 0] ** 2 + d[:, 1] ** 2 < r * r) & (np.abs(d[:, 2]) < h)
+    return np.sort(cand[ok], axis=1)
+
+
+def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]]:
+    """Advance the world by one integration step (pure: ``world`` is not modified).
+
+    Parameters
+    ----------
+    world : World
+    dt : float, optional
+        Step, s (default ``world.config.dt``; keep it fixed for repeatable runs).
+
+    Returns
+    -------
+    World
+        The world at ``t + dt``.
+    list of WorldEvent
+        Crashes, landings, collisions and geofence breaches that began in this step.
+    """
+    cfg = world.config
+    ut = world.unit_type
+    h = cfg.dt if dt is None else float(dt)
+    t = world.t
+    n, B = world.n_units, world.n_bodies
+    g = ut.gravity
+    events: list[WorldEvent] = []
+    mode = world.mode.copy()
+    ub = world.ubody
+    upos = unit_positions(world)
+
+    # 1. unit setpoints at t
+    sp = np.zeros((n, 10))
+    sp[:, 0:3] = upos
+    sp[:, 9] = world.byaw[ub]
+    plan_units = np.nonzero(_PLAN_MODES[mode])[0]
+    if len(plan_units):
+        vals, done = _eval_plans(world, plan_units, t)
+        sp[plan_units] = vals
+        fin = plan_units[done]
+        if len(fin):
+            landing = fin[mode[fin] == Mode.LANDING]
+            moving = fin[mode[fin] != Mode.LANDING]
+            world.plans.hold[moving, :3] = sp[moving, 0:3]
+            world.plans.hold[moving, 3] = sp[moving, 9]
+            mode[moving] = int(Mode.HOVER)
+            if len(landing):
+                mode[landing] = int(Mode.LANDED)
+                events.append(WorldEvent(EventKind.LANDED, t, tuple(int(u) for u in landing),
+                                         "landing finished, motors off"))
+    hov = np.nonzero(mode == Mode.HOVER)[0]
+    if len(hov):
+        sp[hov, 0:3] = world.plans.hold[hov, :3]
+        sp[hov, 3:9] = 0.0
+        sp[hov, 9] = world.plans.hold[hov, 3]
+    st = np.nonzero(mode == Mode.STREAM)[0]
+    if len(st):
+        sp[st] = world.plans.stream[st]
+
+    # 2. measurements
+    npos, nvel = _noise(world, n)
+    meas_pos = upos + npos
+    meas_vel = world.bvel[ub] + nvel
+
+    # 3. body setpoints: mean over active units of (unit setpoint - offset)
+    active = FLYING_MODES[mode] & ~world.estop
+    w_act = active.astype(float)
+    cnt = np.bincount(ub, weights=w_act, minlength=B)
+    powered = cnt > 0
+    safe = np.where(powered, cnt, 1.0)
+    r = _rot(world.byaw[ub], world.offset)
+    rel = sp[:, 0:3].copy()
+    rel[:, :2] -= r
+    bsp = np.stack([np.bincount(ub, weights=w_act * rel[:, a], minlength=B) for a in range(3)],
+                   axis=1) / safe[:, None]
+    bspv = np.stack([np.bincount(ub, weights=w_act * sp[:, 3 + a], minlength=B)
+                     for a in range(3)], axis=1) / safe[:, None]
+    bspa = np.stack([np.bincount(ub, weights=w_act * sp[:, 6 + a], minlength=B)
+                     for a in range(3)], axis=1) / safe[:, None]
+    dyaw = _wrap(sp[:, 9] - world.byaw[ub])
+    byaw_err = np.bincount(ub, weights=w_act * dyaw, minlength=B) / safe
+    # body measurement: mean of its units' measured positions minus offsets
+    mrel = meas_pos.copy()
+    mrel[:, :2] -= r
+    bcnt = world.bcount.astype(float)
+    bmeas = np.stack([np.bincount(ub, weights=mrel[:, a], minlength=B) for a in range(3)],
+                     axis=1) / bcnt[:, None]
+    bmeasv = np.stack([np.bincount(ub, weights=meas_vel[:, a], minlength=B) for a in range(3)],
+                      axis=1) / bcnt[:, None]
+
+    # 4. control with the thrust bound
+    airworthy = ~(world.bcm <= 0.0)  # NaN (not computed, healthy) counts as airworthy
+    flying = powered & airworthy
+    a_cmd = bspa + cfg.kp * (bsp - bmeas) + cfg.kd * (bspv - bmeasv)
+    M = world.bcount * ut.mass
+    F = M[:, None] * (a_cmd + np.array([0.0, 0.0, g]))
+    Tm = world.bthrust
+    Fz = np.clip(F[:, 2], 0.0, Tm)
+    fh_max = np.sqrt(np.maximum(Tm**2 - Fz**2, 0.0))
+    fh = np.hypot(F[:, 0], F[:, 1])
+    k = np.where(fh > fh_max, fh_max / np.maximum(fh, 1e-12), 1.0)
+    acc = np.zeros((B, 3))
+    acc[:, 0] = F[:, 0] * k / M
+    acc[:, 1] = F[:, 1] * k / M
+    acc[:, 2] = Fz / M - g
+    acc[~flying] = (0.0, 0.0, -g)
+
+    # 5. integrate (semi-implicit Euler)
+    bvel = world.bvel + acc * h
+    bpos = world.bpos + bvel * h
+    yaw_rate = np.clip(cfg.yaw_gain * byaw_err, -cfg.max_yaw_rate, cfg.max_yaw_rate)
+    byaw = _wrap(world.byaw + np.where(flying, yaw_rate, 0.0) * h)
+
+    # 6. the ground
+    below = bpos[:, 2] <= cfg.ground_z
+    if below.any():
+        impact = -bvel[:, 2]
+        crash = below & (impact > cfg.crash_speed)
+        for b in np.nonzero(crash)[0]:
+            members = np.nonzero(ub == b)[0]
+            mode[members] = int(Mode.CRASHED)
+            events.append(WorldEvent(
+                EventKind.CRASH, t + h, tuple(int(u) for u in members),
+                f"body {int(world.bid[b])} hit the ground at {impact[b]:.2f} m/s"
+                + ("" if airworthy[b] else f" (CM {world.bcm[b]:.4f} <= 0)"),
+            ))
+        bpos[below, 2] = cfg.ground_z
+        bvel[below] = 0.0
+        # an unpowered body that came down softly rests there, motors off
+        rest = below & ~crash
+        fall_units = rest[ub] & (mode == Mode.FALLING)
+        mode[fall_units] = int(Mode.IDLE)
+    # units of an airborne body that cannot fly are falling
+    air = bpos[:, 2] > cfg.ground_z + AIRBORNE_HEIGHT
+    falling = (air & ~flying)[ub] & (mode != Mode.CRASHED)
+    mode[falling] = int(Mode.FALLING)
+
+    new = replace(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
+                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw)
+
+    # 7. collisions and the geofence, on the new positions
+    pos = unit_positions(new)
+    pairs = _pairs_within(pos, ut.spacing - cfg.collision_tolerance, cfg.collision_height)
+    now: set[tuple[int, int]] = set()
+    if len(pairs):
+        nub = new.ubody
+        diff = nub[pairs[:, 0]] != nub[pairs[:, 1]]
+        pairs = pairs[diff]
+        up = air[nub[pairs[:, 0]]] | air[nub[pairs[:, 1]]]
+        pairs = pairs[up]
+        now = {(int(a), int(b)) for a, b in pairs}
+        for a, b in sorted(now - world.colliding):
+            d = float(np.hypot(*(pos[b, :2] - pos[a, :2])))
+            events.append(WorldEvent(
+                EventKind.COLLISION, t + h, (a, b),
+                f"{world.ids[a]} and {world.ids[b]} footprints overlap: centres {d:.3f} m "
+                f"apart horizontally (spacing {ut.spacing} m)",
+            ))
+    outside = world.outside
+    if cfg.geofence is not None:
+        lo, hi = np.asarray(cfg.geofence[0]), np.asarray(cfg.geofence[1])
+        outside = ((pos < lo) | (pos > hi)).any(axis=1)
+        fresh = np.nonzero(outside & ~world.outside)[0]
+        if len(fresh):
+            events.append(WorldEvent(
+                EventKind.GEOFENCE, t + h, tuple(int(u) for u in fresh),
+                "left the geofence: " + ", ".join(
+                    f"{world.ids[u]} at ({pos[u, 0]:.2f}, {pos[u, 1]:.2f}, {pos[u, 2]:.2f})"
+                    for u in fresh[:8]),
+            ))
+    new = replace(new, outside=outside, colliding=frozenset(now))
+    return new, events
+
+
+# ------------------------------------------------------------------------------ topology
+
+
+class DockRejected(ValueError):
+    """A dock that cannot be made (not adjacent, too fast, overlapping cells); says why."""
+
+
+_AXES = np.array([[1, 0], [-1, 0], [0, 1], [0, -1]])
+
+
+def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[World,
+                                                                             list[WorldEvent]]:
+    """Merge the body of ``unit`` with the bodies of ``partners`` (pure).
+
+    Each partner must be grid-adjacent to ``unit`` (one spacing along an axis of ``unit``'s
+    body grid) within ``dock_tolerance`` (horizontal and vertical), at a relative speed below
+    ``dock_speed`` and a yaw difference below ``dock_yaw_tolerance``, and the partner's body
+    must fit the grid without overlapping cells. The partner bodies snap to the grid; the
+    merged body keeps the total momentum.
+
+    Raises
+    ------
+    DockRejected
+        With the reason; the world is unchanged.
+    """
+    cfg = world.config
+    ut = world.unit_type
+    w = ut.spacing
+    pos = unit_positions(world)
+    ub = world.ubody
+    base = int(ub[unit])
+    yaw = float(world.byaw[base])
+    cells = world.cell.copy()
+    members = {base: np.nonzero(ub == base)[0]}
+    occupied = {tuple(c) for c in cells[members[base]]}
+    merged_bodies = [base]
+    for v in np.atleast_1d(np.asarray(partners, dtype=int)):
+        v = int(v)
+        bv = int(ub[v])
+        if bv in merged_bodies:
+            continue
+        d = pos[v] - pos[unit]
+        local = _rot(np.array([-yaw]), d[None, :2])[0]
+        errs = np.hypot(local[0] - _AXES[:, 0] * w, local[1] - _AXES[:, 1] * w)
+        a = int(np.argmin(errs))
+        if errs[a] > cfg.dock_tolerance or abs(d[2]) > cfg.dock_tolerance:
+            raise DockRejected(
+                f"{world.ids[v]} is not grid-adjacent to {world.ids[unit]}: off by "
+                f"{errs[a]:.3f} m horizontally and {abs(d[2]):.3f} m vertically "
+                f"(tolerance {cfg.dock_tolerance} m)"
+            )
+        dv = float(np.linalg.norm(world.bvel[bv] - world.bvel[base]))
+        if dv > cfg.dock_speed:
+            raise DockRejected(
+                f"{world.ids[v]} and {world.ids[unit]} move at {dv:.3f} m/s relative to each "
+                f"other (at most {cfg.dock_speed} m/s to dock)"
+            )
+        dyaw = abs(float(_wrap(world.byaw[bv] - yaw)))
+        if dyaw > cfg.dock_yaw_tolerance:
+            raise DockRejected(
+                f"{world.ids[v]} is turned {dyaw:.3f} rad from {world.ids[unit]} (at most "
+                f"{cfg.dock_yaw_tolerance} rad to dock)"
+            )
+        mv = np.nonzero(ub == bv)[0]
+        new_cells = cells[unit] + _AXES[a] + (world.cell[mv] - world.cell[v])
+        clash = occupied.intersection(map(tuple, new_cells))
+        if clash:
+            raise DockRejected(
+                f"docking {world.ids[v]} to {world.ids[unit]} would put two units in cell "
+                f"{sorted(clash)[0]}"
+            )
+        cells[mv] = new_cells
+        occupied.update(map(tuple, new_cells))
+        members[bv] = mv
+        merged_bodies.append(bv)
+    if len(merged_bodies) == 1:
+        return world, []
+    allm = np.concatenate([members[b] for b in merged_bodies])
+    masses = np.array([len(members[b]) for b in merged_bodies], dtype=float)
+    vel = (world.bvel[merged_bodies] * masses[:, None]).sum(axis=0) / masses.sum()
+    # the merged body's position: keep the base body's units where they are (snap the rest)
+    mc = cells[allm].mean(axis=0)
+    base_m = members[base]
+    off_base = (cells[base_m] - mc) * w
+    bp = pos[base_m].copy()
+    bp[:, :2] -= _rot(np.full(len(base_m), yaw), off_base)
+    new_pos = bp.mean(axis=0)
+    # average height of the merged units
+    new_pos[2] = float(pos[allm, 2].mean())
+    groups, gpos, gvel, gyaw = [], [], [], []
+    keep: dict[int, int] = {}
+    for b, m in enumerate(body_members(world)):
+        if b in merged_bodies[1:]:
+            continue
+        if b == base:
+            groups.append(np.sort(allm))
+            gpos.append(new_pos)
+            gvel.append(vel)
+        else:
+            keep[len(groups)] = int(world.bid[b])
+            groups.append(m)
+            gpos.append(world.bpos[b])
+            gvel.append(world.bvel[b])
+        gyaw.append(world.byaw[b])
+    new = _rebuild(world, groups, keep_ids=keep, cells=cells, bpos=np.array(gpos),
+                   bvel=np.array(gvel), byaw=np.array(gyaw))
+    ev = WorldEvent(EventKind.DOCK, world.t, tuple(int(u) for u in np.sort(allm)),
+                    f"docked {len(allm)} units into body {int(new.bid[new.ubody[unit]])}")
+    return new, [ev]
+
+
+def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[WorldEvent]]:
+    """Split ``group``'s units from the rest of their bodies (pure).
+
+    Every affected body becomes the 4-connected components of its units in the group and of
+    those not in it; the pieces keep their positions and velocity.
+    """
+    group = set(int(u) for u in np.atleast_1d(np.asarray(group, dtype=int)))
+    ub = world.ubody
+    affected = {int(ub[u]) for u in group}
+    groups: list[np.ndarray] = []
+    keep: dict[int, int] = {}
+    split_units: list[int] = []
+    for b, m in enumerate(body_members(world)):
+        if b not in affected:
+            keep[len(groups)] = int(world.bid[b])
+            groups.append(m)
+            continue
+        parts = [np.array([u for u in m if u in group]), np.array([u for u in m if u not in group])]
+        pieces = []
+        for part in parts:
+            if len(part) == 0:
+                continue
+            for comp in components([tuple(c) for c in world.cell[part]]):
+                pieces.append(part[comp])
+        if len(pieces) == 1:
+            keep[len(groups)] = int(world.bid[b])
+        else:
+            split_units.extend(int(u) for u in m)
+        groups.extend(pieces)
+    if not split_units:
+        return world, []
+    new = _rebuild(world, groups, keep_ids=keep)
+    n_pieces = len({int(new.ubody[u]) for u in split_units})
+    ev = WorldEvent(EventKind.UNDOCK, world.t, tuple(sorted(split_units)),
+                    f"undocked into {n_pieces} bodies")
+    return new, [ev]
+
+
+def set_efficiency(world: World, unit: int, efficiency: np.ndarray) -> World:
+    """The world with unit ``unit``'s rotor efficiencies replaced (a fault); CMs recomputed."""
+    eff = world.eff.copy()
+    eff[unit] = efficiency
+    return _refresh_margins(replace(world, eff=eff))
