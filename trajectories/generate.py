@@ -12,14 +12,18 @@ The flight, for a PLAN.json document (issue 3's format):
    position in the group; every other unit holds. ``dwell`` seconds of hover separate moves.
 3. **Landing** of the whole final assembly, the take-off profile in reverse.
 
-With ``concurrent=True`` a step may start while earlier ones fly, when (a) it shares no unit
-with them, (b) the cells it sweeps are at least two cells (Chebyshev) from the cells they
-sweep, so neither flies near the other's start, path or end, (c) sampled, the groups keep
-``spacing + clearance + margin / 2`` from each other, and (d) for every interval of the new
-schedule in which the configuration differs from the sequential one, every flying group and
-every piece left standing that holds a faulty unit keeps a CM above ``min_cm`` (the plan
-verification's rules, with :func:`transformars.cm.controllability_margin`). Otherwise it waits
-for the next step to end; at the latest it starts where the sequential order would.
+With ``concurrent=True`` a step may start while earlier ones fly (steps start in plan order;
+each is tried at the end of every earlier step, plus ``dwell``, from the earliest), when
+(a) it shares no unit with them; (b) sampled at 50 Hz, its group keeps ``spacing + clearance
++ 5 mm`` from every earlier group for as long as that one still flies (holding its end pose
+if it is done first). Its route was made for the earlier steps' end positions, so once they
+have landed in place nothing changes for it; a step that needs an earlier one in place (it
+docks to it, or flies through the cells it leaves) fails (b) until then. And (c) for every
+interval of the new schedule, every flying group and every piece left standing that holds a
+faulty unit keeps a CM above ``min_cm`` (the plan verification's rules, with
+:func:`transformars.cm.controllability_margin`). Otherwise the step waits for the next end;
+at the latest it starts where the sequential order would. The validator then checks the
+result like any other.
 
 A move whose pieces would not fit one half of the Crazyflie trajectory memory is refitted
 with fewer, longer 7th-order pieces within 1 mm of the ruckig profile and within the limits
@@ -215,7 +219,6 @@ class _Motion:
     windows: tuple[tuple[float, float, tuple[str, ...]], ...]
     leaves: tuple[str, ...]
     joins: tuple[str, ...]
-    swept: frozenset
     plan_step: dict
 
 
@@ -240,7 +243,6 @@ def _build_motion(k: int, step: dict, state: dict[str, tuple[int, int]], spec: P
     offsets = {u: (state[u][0] - state[lead][0], state[u][1] - state[lead][1]) for u in group}
     others = {v: c for v, c in state.items() if v not in group}
     occupied = set(others.values())
-    swept = set()
     for p in path:
         for o in offsets.values():
             c = (p[0] + o[0], p[1] + o[1])
@@ -248,7 +250,6 @@ def _build_motion(k: int, step: dict, state: dict[str, tuple[int, int]], spec: P
                 who = next(v for v, cc in others.items() if cc == c)
                 raise InfeasibleError(f"{source}: step {k}: the group {group} would fly through "
                                       f"cell {list(c)}, occupied by {who}")
-            swept.add(c)
     legs = route(path, list(offsets.values()), list(others.values()), spec.spacing,
                  spec.clearance)
     w = spec.spacing
@@ -293,12 +294,8 @@ def _build_motion(k: int, step: dict, state: dict[str, tuple[int, int]], spec: P
         duration=t, windows=tuple(windows),
         leaves=_adjacent_units(state, group, others),
         joins=_adjacent_units(after, group, {v: c for v, c in after.items() if v not in group}),
-        swept=frozenset(swept), plan_step=step,
+        plan_step=step,
     )
-
-
-def _dilate(cells: frozenset) -> set:
-    return {(i + di, j + dj) for i, j in cells for di in (-1, 0, 1) for dj in (-1, 0, 1)}
 
 
 class _CMChecker:
@@ -365,28 +362,31 @@ def _ref_poly(m: _Motion) -> PiecewisePolynomial | None:
     return PiecewisePolynomial(m.pieces) if m.pieces else None
 
 
-def _separated(a: _Motion, sa: float, b: _Motion, sb: float, spec: PlanSpec) -> bool:
-    """Sampled check that two flying groups keep spacing + clearance + margin / 2."""
-    lo, hi = max(sa, sb), min(sa + a.duration, sb + b.duration)
+def _separated(p: _Motion, sp: float, m: _Motion, sm: float, spec: PlanSpec) -> bool:
+    """Sampled check that step ``m``, started at ``sm``, keeps away from the earlier step ``p``.
+
+    ``m``'s route was made for ``p``'s end position, so only the time ``p`` still flies
+    matters: from ``m``'s start until ``p`` ends, with ``m`` holding its end pose if it is
+    done first. Both groups must keep ``spacing + clearance + 5 mm`` centre to centre.
+    """
+    lo, hi = max(sp, sm), sp + p.duration
     if hi <= lo:
         return True
-    pa, pb = _ref_poly(a), _ref_poly(b)
-    if pa is None or pb is None:
+    pp, pm = _ref_poly(p), _ref_poly(m)
+    if pp is None or pm is None:
         return True
     ts = np.linspace(lo, hi, max(2, int((hi - lo) * 50) + 1))
-    ra = pa.evaluate(ts - sa)[:, :2]
-    rb = pb.evaluate(ts - sb)[:, :2]
+    rp = pp.evaluate(ts - sp)[:, :2]
+    rm = pm.evaluate(ts - sm)[:, :2]
     w = spec.spacing
-    la, lb = a.units[0], b.units[0]
     need = w + spec.clearance + 0.005
-    for u in a.units:
-        ou = np.array(a.offsets[u], dtype=float) * w
-        for v in b.units:
-            ov = np.array(b.offsets[v], dtype=float) * w
-            d = np.linalg.norm((ra + ou) - (rb + ov), axis=1)
-            if np.min(d) < need:
+    lp, lm = p.start_cells[p.units[0]], m.start_cells[m.units[0]]
+    for u in p.units:
+        ou = np.subtract(p.start_cells[u], lp) * w
+        for v in m.units:
+            ov = np.subtract(m.start_cells[v], lm) * w
+            if np.min(np.linalg.norm((rp + ou) - (rm + ov), axis=1)) < need:
                 return False
-    del la, lb
     return True
 
 
@@ -405,9 +405,8 @@ def _schedule(spec: PlanSpec, motions: Sequence[_Motion], base: float, dwell: fl
         ends = [s + p.duration + dwell for s, p in zip(starts, prev)]
         seq = max([base] + ends)
         hard = max([base] + ([starts[-1]] if starts else []))
-        near = _dilate(m.swept)
         for p, e in zip(prev, ends):
-            if set(p.units) & set(m.units) or (near & p.swept):
+            if set(p.units) & set(m.units):
                 hard = max(hard, e)
         cands = sorted({hard, seq} | {e for e in ends if hard < e < seq})
         chosen = seq
@@ -415,7 +414,7 @@ def _schedule(spec: PlanSpec, motions: Sequence[_Motion], base: float, dwell: fl
             if c >= seq - _EPS:
                 break
             trial = list(starts) + [c]
-            if not all(_separated(m, c, p, s, spec) for p, s in zip(prev, starts)):
+            if not all(_separated(p, s, m, c, spec) for p, s in zip(prev, starts)):
                 continue
             events = sorted({c} | {s for s in trial if s >= c}
                             | {s + q.duration for s, q in zip(trial, motions[:j + 1])
