@@ -17,8 +17,10 @@ obstacle). Then:
    it are moved back to their cell centres): the detach, the docking approach and any pass
    through a gap the plan could not avoid. Along such a segment no unit comes closer than ``w``
    to another body's unit (the cells are lattice points and the path cells are free).
-3. Runs of free segments are shortened by string pulling: a node connects straight to the
-   farthest later node of the run that it can reach with a free segment.
+3. Out-and-back excursions (backing off a cell only to return to its centre for a contact
+   leg) are dropped, and runs of free segments are shortened by string pulling: a node
+   connects straight to the farthest later node of the run that it reaches with a free
+   segment.
 
 Positions are in metres relative to the grid origin (cell (i, j) at ``(i w, j w)``).
 """
@@ -154,10 +156,14 @@ def route(
             if not b.centre:
                 expanded.append(_Node(pts[b.cell], b.cell, True))
         expanded.append(b)
-    dedup = [expanded[0]]
-    for n in expanded[1:]:
-        if not np.allclose(n.pos, dedup[-1].pos):
-            dedup.append(n)
+    dedup: list[_Node] = []
+    for n in expanded:
+        if dedup and np.allclose(n.pos, dedup[-1].pos):
+            continue
+        if len(dedup) >= 2 and np.allclose(n.pos, dedup[-2].pos):
+            dedup.pop()  # an out-and-back excursion (back off, then return to the centre)
+            continue
+        dedup.append(n)
 
     # string pulling over runs of free legs
     legs: list[Segment] = []
