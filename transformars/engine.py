@@ -72,6 +72,9 @@ VMCS_SOFT_COST = 200
 DONE_SOFT_COST = 1000
 """The same for a VMCS already at its target (moved aside only when nothing else works)."""
 
+FILL_CANDIDATES = 16
+"""Objective (5a) is evaluated for this many nearest (by A* path length) normal units."""
+
 _BIG = 1e9
 
 
@@ -384,13 +387,16 @@ def _fill(ctx: _Ctx, p: Cell, reserved_cells: set[Cell]) -> int:
     c1, c2 = ctx.params.c1, ctx.params.c2
     ref = ctx.target_cm if ctx.target_cm is not None else 0.0
     best = None
+    cands = []
     for k in range(w.n):
         if w.faulty[k] or k in ctx.reserved:
             continue
         c = w.cells[k]
         path = w.path_for([k], {(p[0] - c[0], p[1] - c[1])})
-        if path is None:
-            continue
+        if path is not None:
+            cands.append((path.length, k, path))
+    cands.sort(key=lambda t: (t[0], t[1]))
+    for _, k, path in cands[:FILL_CANDIDATES]:
         good, transit, after = w.admissible([k], path.goal)
         if not good:
             continue
@@ -536,9 +542,76 @@ def _movable_cluster(ctx: _Ctx, b: int) -> list[int]:
     return [b]
 
 
+def _outside(ctx: _Ctx, margin: int = 2) -> set[Cell]:
+    """Free cells connected to the outside of the window (flood fill from its border)."""
+    w = ctx.world
+    pts = list(w.occ) + list(ctx.target_set)
+    x0 = min(c[0] for c in pts) - margin
+    x1 = max(c[0] for c in pts) + margin
+    y0 = min(c[1] for c in pts) - margin
+    y1 = max(c[1] for c in pts) + margin
+    seen = set()
+    stack = [(x, y) for x in range(x0, x1 + 1) for y in (y0, y1)]
+    stack += [(x, y) for y in range(y0, y1 + 1) for x in (x0, x1)]
+    while stack:
+        c = stack.pop()
+        if c in seen or c in w.occ or not (x0 <= c[0] <= x1 and y0 <= c[1] <= y1):
+            continue
+        seen.add(c)
+        stack.extend((c[0] + d[0], c[1] + d[1]) for d in NEIGHBOURS)
+    return seen
+
+
+def _tunnel(ctx: _Ctx, b: int) -> list[int]:
+    """Free normal units to clear so that unit b can reach the outside, outermost first.
+
+    A 0-1 breadth-first search from b's cell through free cells (cost 0) and cells of free
+    normal units (cost 1) to the outside; returns [] when b can already get out or no tunnel
+    exists.
+    """
+    from collections import deque
+
+    w = ctx.world
+    out = _outside(ctx)
+    pts = list(w.occ) + list(ctx.target_set)
+    x0, x1 = min(p[0] for p in pts) - 2, max(p[0] for p in pts) + 2
+    y0, y1 = min(p[1] for p in pts) - 2, max(p[1] for p in pts) + 2
+    start = w.cells[b]
+    dist = {start: 0}
+    parent: dict[Cell, Cell] = {}
+    dq = deque([start])
+    goal = None
+    while dq:
+        c = dq.popleft()
+        if c in out:
+            goal = c
+            break
+        for d in NEIGHBOURS:
+            nb = (c[0] + d[0], c[1] + d[1])
+            k = w.occ.get(nb)
+            if k is not None and (w.faulty[k] or k in ctx.reserved):
+                continue
+            if not (x0 <= nb[0] <= x1 and y0 <= nb[1] <= y1):
+                continue
+            cost = dist[c] + (1 if k is not None else 0)
+            if cost < dist.get(nb, 1 << 30):
+                dist[nb] = cost
+                parent[nb] = c
+                (dq.appendleft if k is None else dq.append)(nb)
+    if goal is None:
+        return []
+    cells = []
+    c = goal
+    while c != start:
+        cells.append(c)
+        c = parent[c]
+    return [w.occ[c] for c in cells if c in w.occ]  # outermost first
+
+
 def _clear(ctx: _Ctx, blockers: list[tuple[int, ...]], T: set[Cell]) -> None:
     w = ctx.world
     pending = list(blockers)
+    tunnels = 0
     while pending:
         best = None
         for g in pending:
@@ -558,26 +631,40 @@ def _clear(ctx: _Ctx, blockers: list[tuple[int, ...]], T: set[Cell]) -> None:
                         best = (key, g, path, transit, after)
                     break
         if best is None:
-            # a blocker that cannot leave alone goes out with the free units around it
+            # a blocker walled in by free normal units: open a tunnel to the outside by
+            # clearing the units on it first, outermost first
+            tunnel_units: list[int] = []
             for g in pending:
-                if len(g) != 1:
-                    continue
-                cl = _movable_cluster(ctx, g[0])
-                if len(cl) < 2:
-                    continue
-                for goals in _group_waiting(ctx, cl, T):
-                    found = _try_goals(ctx, cl, goals)
-                    if found is not None:
-                        path, transit, after = found
-                        w.apply("clearance", cl, path, transit, after)
-                        pending = [p for p in pending if not set(p) & set(cl)]
+                if len(g) == 1:
+                    tunnel_units = _tunnel(ctx, g[0])
+                    if tunnel_units:
                         break
+            fresh = [u for u in tunnel_units if not any(u in p for p in pending)]
+            tunnels += 1
+            if not fresh or tunnels > 4 * w.n:
+                # last resort: the blocker goes out with the free units around it
+                for g in pending:
+                    if len(g) != 1:
+                        continue
+                    cl = _movable_cluster(ctx, g[0])
+                    if len(cl) < 2:
+                        continue
+                    for goals in _group_waiting(ctx, cl, T):
+                        found = _try_goals(ctx, cl, goals)
+                        if found is not None:
+                            path, transit, after = found
+                            w.apply("clearance", cl, path, transit, after)
+                            pending = [p for p in pending if not set(p) & set(cl)]
+                            break
+                    else:
+                        continue
+                    break
                 else:
-                    continue
-                break
-            else:
-                raise Stuck(
-                    f"blocker units {[list(g) for g in pending]} cannot be cleared safely")
+                    raise Stuck(f"blocker units {[list(g) for g in pending]} cannot be "
+                                "cleared safely")
+                continue
+            T = T | {w.cells[u] for u in fresh}  # keep the tunnel open
+            pending = [(u,) for u in fresh] + pending
             continue
         _, g, path, transit, after = best
         w.apply("clearance", list(g), path, transit, after)
@@ -737,50 +824,52 @@ def _assemble(ctx: _Ctx) -> None:
             if _bubble(ctx, vacant, ps):
                 continue
             raise Stuck(f"the vacant target cells {vacant} cannot be reached")
-        # cost matrix of (6)
-        info: dict[tuple[int, int], tuple] = {}
+        if ctx.strategy.assembly == "max-cm":
+            info: dict[tuple[int, int], tuple] = {}
+            for i, t in enumerate(cand_t):
+                for j, k in enumerate(movable):
+                    c = w.cells[k]
+                    path = w.path_for([k], {(t[0] - c[0], t[1] - c[1])})
+                    if path is None:
+                        continue
+                    good, transit, after = w.admissible([k], path.goal)
+                    if good:
+                        score = path.length - 1000.0 * (after if after is not None else 0.0)
+                        info[(i, j)] = (round(score, 9), path, transit, after)
+            if not info:
+                if _bubble(ctx, vacant, ps):
+                    continue
+                raise Stuck(f"no admissible move fills the vacant target cells {cand_t}")
+            i, j = min(info, key=lambda ij: (info[ij][0], ij))
+            _, path, transit, after = info[(i, j)]
+            w.apply("assembly", [movable[j]], path, transit, after)
+            continue
+        # assignment (6) over A* path lengths; the CM check runs on the assigned pairs only,
+        # and an inadmissible pair is excluded and the assignment solved again
+        paths: dict[tuple[int, int], GroupPath] = {}
         cost = np.full((len(cand_t), len(movable)), _BIG)
         for i, t in enumerate(cand_t):
             for j, k in enumerate(movable):
                 c = w.cells[k]
                 path = w.path_for([k], {(t[0] - c[0], t[1] - c[1])})
-                if path is None:
-                    continue
-                good, transit, after = w.admissible([k], path.goal)
-                if not good:
-                    continue
-                info[(i, j)] = (path, transit, after)
-                if ctx.strategy.assembly == "max-cm":
-                    cost[i, j] = path.length - 1000.0 * (after if after is not None else 0.0)
-                else:
+                if path is not None:
+                    paths[(i, j)] = path
                     cost[i, j] = path.length
-        if not info:
-            if _bubble(ctx, vacant, ps):
-                continue
-            raise Stuck(f"no admissible move fills the vacant target cells {cand_t}")
-        if ctx.strategy.assembly == "max-cm":
-            (i, j) = min(info, key=lambda ij: (cost[ij], ij))
-            path, transit, after = info[(i, j)]
-            w.apply("assembly", [movable[j]], path, transit, after)
-            continue
-        rows, cols = linear_sum_assignment(cost)
-        pairs = sorted(
-            ((cost[i, j], i, j) for i, j in zip(rows, cols) if cost[i, j] < _BIG),
-        )
         moved = False
-        for _, i, j in pairs:
+        for _ in range(len(cand_t) * len(movable) + 1):
+            rows, cols = linear_sum_assignment(cost)
+            pairs = sorted((cost[i, j], i, j) for i, j in zip(rows, cols) if cost[i, j] < _BIG)
+            if not pairs:
+                break
+            _, i, j = pairs[0]
             k, t = movable[j], cand_t[i]
-            c = w.cells[k]
-            if t in w.occ or c in ctx.target_set:
-                continue
-            path = w.path_for([k], {(t[0] - c[0], t[1] - c[1])})
-            if path is None:
-                continue
-            good, transit, after = w.admissible([k], path.goal)
+            good, transit, after = w.admissible([k], paths[(i, j)].goal)
             if not good:
+                cost[i, j] = _BIG
                 continue
-            w.apply("assembly", [k], path, transit, after)
+            w.apply("assembly", [k], paths[(i, j)], transit, after)
             moved = True
+            break
         if not moved:
             if _bubble(ctx, vacant, ps):
                 continue

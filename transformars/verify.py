@@ -72,15 +72,25 @@ class VerificationReport:
         return len(self.cms)
 
 
+def _piece_cm(cells: Sequence[Cell], units: Sequence[int], eff: np.ndarray,
+              unit_type: UnitType, memo: dict) -> float:
+    """CM of one piece; ``memo`` holds pieces already seen at the same place."""
+    key = tuple(sorted((cells[k], k) for k in units))
+    if key not in memo:
+        memo[key] = float(controllability_margin([cells[k] for k in units], eff[list(units)],
+                                                 unit_type))
+    return memo[key]
+
+
 def _margins(cells: Sequence[Cell], idx: Sequence[int], faulty: Sequence[bool],
-             eff: np.ndarray, unit_type: UnitType) -> list[tuple[list[int], float]]:
+             eff: np.ndarray, unit_type: UnitType, memo: dict
+             ) -> list[tuple[list[int], float]]:
     """(units, CM) of each component of the units ``idx`` that holds a faulty unit."""
     out = []
     for comp in components([cells[k] for k in idx]):
         units = [idx[m] for m in comp]
         if any(faulty[k] for k in units):
-            cm = float(controllability_margin([cells[k] for k in units], eff[units], unit_type))
-            out.append((units, cm))
+            out.append((units, _piece_cm(cells, units, eff, unit_type, memo)))
     return out
 
 
@@ -117,6 +127,7 @@ def verify_moves(
     eff = np.asarray(efficiency, dtype=float).reshape(n, -1)
     cur = [tuple(int(v) for v in c) for c in cells]
     viol: list[str] = []
+    memo: dict = {}  # exact pieces (same units on the same cells) seen before
     transit_cms: list[float | None] = []
     cms: list[float | None] = []
     total = 0
@@ -126,7 +137,7 @@ def verify_moves(
 
     if len(set(cur)) != n:
         viol.append("initial state: two units share a cell")
-    initial = _margins(cur, list(range(n)), faulty, eff, unit_type)
+    initial = _margins(cur, list(range(n)), faulty, eff, unit_type, memo)
     for units, cm in initial:
         if cm <= min_cm:
             viol.append(f"initial state: piece {name(units)} has CM {cm:.4f} <= {min_cm}")
@@ -164,10 +175,9 @@ def verify_moves(
                 break
         total += len(path) - 1
         rest = [k for k in range(n) if k not in gset]
-        pieces = _margins(cur, rest, faulty, eff, unit_type) if rest else []
+        pieces = _margins(cur, rest, faulty, eff, unit_type, memo) if rest else []
         if any(faulty[k] for k in units):
-            pieces.append((units, float(controllability_margin(group_cells, eff[units],
-                                                               unit_type))))
+            pieces.append((units, _piece_cm(cur, units, eff, unit_type, memo)))
         transit = min((cm for _, cm in pieces), default=None)
         for pu, cm in pieces:
             if cm <= min_cm:
@@ -177,7 +187,7 @@ def verify_moves(
             cur[k] = (cur[k][0] + off[0], cur[k][1] + off[1])
         if len(set(cur)) != n:
             viol.append(f"{where}: the group {name(units)} lands on an occupied cell")
-        after_pieces = _margins(cur, list(range(n)), faulty, eff, unit_type)
+        after_pieces = _margins(cur, list(range(n)), faulty, eff, unit_type, memo)
         after = min((cm for _, cm in after_pieces), default=None)
         for pu, cm in after_pieces:
             if cm <= min_cm:
