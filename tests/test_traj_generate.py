@@ -193,3 +193,26 @@ def test_long_moves_are_refitted_or_split_to_fit_half_the_memory():
     ups = [up for up in small.manifest["uploads"]["u3"] if up["move"] == "step 1"]
     assert len(ups) > 1 and all(up["n_pieces"] <= 3 for up in ups)
     assert validate(small, plan_3x2()).ok
+
+
+def test_a_pass_through_a_one_cell_gap_is_a_slow_declared_contact_window():
+    # u2 flies from below the line (0,1)..(2,1) through the gap left at (1,1) between u0 and u1
+    units = {"u0": {"cell": [0, 1], "fault": "none"}, "u1": {"cell": [2, 1], "fault": "none"},
+             "u2": {"cell": [1, -1], "fault": "none"}, "u3": {"cell": [1, -2], "fault": "none"}}
+    doc = plan_3x2()
+    doc.update(units=units, target={"u0": [0, 1], "u1": [2, 1], "u2": [1, 3], "u3": [1, -2]},
+               steps=[{"kind": "transfer", "units": ["u2"], "path": [[1, j] for j in range(-1, 4)],
+                       "transit_cm": None, "cm": None}])
+    doc["flight"]["geofence"] = None
+    ts = generate(doc)
+    wins = ts.manifest["contact_windows"]
+    gap = [w for w in wins if {"u0", "u1", "u2"} <= set(w["units"])]
+    assert len(gap) == 1
+    t = np.linspace(gap[0]["t0"], gap[0]["t1"], 100)
+    p = ts.trajectories["u2"].evaluate(t)
+    v = ts.trajectories["u2"].evaluate(t, 1)
+    assert np.ptp(p[:, 0]) < 1e-12  # along one axis
+    assert np.abs(v[:, :3]).max() <= 0.5 * 0.5 + 1e-9  # at the contact limits
+    rep = validate(ts, doc)
+    assert rep.ok, rep.format()
+    assert rep.check("contact").worst >= W - 1e-9

@@ -1,6 +1,7 @@
 """The dry run catches what it must: crossing groups, limits, continuity gaps, memory."""
 
 import json
+import os
 
 import numpy as np
 from test_traj_generate import plan_3x2
@@ -150,3 +151,14 @@ def test_cli_on_a_plan_and_on_bad_input(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
     err = capsys.readouterr().err
     assert "bad.json" in err
+
+
+def test_cli_plans_a_swarm_file_on_the_fly(tmp_path, capsys):
+    swarm = os.path.join(os.path.dirname(__file__), "..", "swarm_configs",
+                         "3x2_two_faults.yaml")
+    out = tmp_path / "t"
+    assert main(["trajectories", swarm, "--out", str(out), "--concurrent"]) == 0
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["concurrent"] is True and len(m["steps"]) >= 1
+    assert main(["validate", swarm]) == 0
+    assert "all checks pass" in capsys.readouterr().out
