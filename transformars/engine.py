@@ -72,6 +72,9 @@ VMCS_SOFT_COST = 200
 DONE_SOFT_COST = 1000
 """The same for a VMCS already at its target (moved aside only when nothing else works)."""
 
+RELOCATION_SLACK = 6
+"""Grid moves a blocker's path to W may exceed its path out of the target before W loses."""
+
 FILL_CANDIDATES = 16
 """Objective (5a) is evaluated for this many nearest (by A* path length) normal units."""
 
@@ -622,14 +625,27 @@ def _clear(ctx: _Ctx, blockers: list[tuple[int, ...]], T: set[Cell]) -> None:
                          for cand in _waiting_cells(ctx, b, T)]
             else:
                 tiers = _group_waiting(ctx, g, T)
+            relocation = len(g) == 1 and ctx.strategy.clearance == "relocation"
+            first = None
             for tier, goals in enumerate(tiers):
                 found = _try_goals(ctx, g, goals)
-                if found is not None:
-                    path, transit, after = found
-                    key = (tier, path.cost, g)
-                    if best is None or key < best[0]:
-                        best = (key, g, path, transit, after)
-                    break
+                if found is None:
+                    continue
+                if first is None:
+                    first = (tier, found)
+                    if not relocation or tier > 0:
+                        break
+                    continue
+                # a waiting cell of W far away loses to a near cell outside the target: the
+                # unit would come back in one assembly move anyway
+                if first[1][0].length > found[0].length + RELOCATION_SLACK:
+                    first = (tier, found)
+                break
+            if first is not None:
+                tier, (path, transit, after) = first
+                key = (min(tier, 1), path.cost, g)
+                if best is None or key < best[0]:
+                    best = (key, g, path, transit, after)
         if best is None:
             # a blocker walled in by free normal units: open a tunnel to the outside by
             # clearing the units on it first, outermost first
