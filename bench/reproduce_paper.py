@@ -1,0 +1,86 @@
+"""Our counterparts of the paper's comparisons (Sec. IV), next to the paper's figures.
+
+Run:  /work/venv/bin/python bench/reproduce_paper.py
+
+Each line prints what the paper reports and what this implementation measures on our
+scenario files (swarm_configs/). The paper does not give its fault positions for every
+figure nor its exact baseline implementations, so the numbers are counterparts, not
+replications; percentages are (ours - theirs) / |theirs|.
+"""
+
+from __future__ import annotations
+
+import os
+
+from transformars.planner import plan_swarm
+from transformars.swarmfile import load_swarm
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def load(name):
+    return load_swarm(os.path.join(ROOT, "swarm_configs", name))
+
+
+def pct(ours, theirs):
+    return 100.0 * (ours - theirs) / abs(theirs)
+
+
+def row(label, paper, ours):
+    print(f"  {label:<44} paper: {paper:<26} ours: {ours}")
+
+
+def summary(p):
+    m = p.metrics
+    return (f"{m['steps']} steps, min CM {m['min_cm']:.4f}, mean CM {m['mean_cm']:.4f}, "
+            f"path {m['path_length']}, {'verified' if p.verified else 'NOT verified'}")
+
+
+def main():
+    print("Fig. 3: 3x2 with two whole-unit faults (3x2_two_faults.yaml)")
+    p = plan_swarm(load("3x2_two_faults.yaml"))
+    row("steps", "4", str(len(p.steps)))
+    row("minimum CM over the sequence", "1.3736", f"{p.min_cm:.4f}")
+
+    print("Fig. 6: 3x2 with a fault at position 3, against [10] (3x2_fault_pos3.yaml)")
+    s = load("3x2_fault_pos3.yaml")
+    ours, ref10 = plan_swarm(s), plan_swarm(s, method="huang2025")
+    row("steps, ours vs [10]", "same", f"{len(ours.steps)} vs {len(ref10.steps)}")
+    row("mean CM, ours vs [10]", "-11.52 %", f"{pct(ours.mean_cm, ref10.mean_cm):+.2f} %")
+    print(f"    ours: {summary(ours)}\n    [10]: {summary(ref10)}")
+
+    for variant, name in (("rotor", "3x3_fault_pos8_rotor.yaml"),
+                          ("unit", "3x3_fault_pos8_unit.yaml")):
+        print(f"Fig. 7: 3x3 with a {variant} fault at position 8 ({name})")
+        s = load(name)
+        ours = plan_swarm(s)
+        ref9 = plan_swarm(s, method="gandhi2020")
+        ref10 = plan_swarm(s, method="huang2025")
+        row("mean CM vs [9]", "+78.03 % (up to)", f"{pct(ours.mean_cm, ref9.mean_cm):+.2f} %")
+        row("mean CM vs [10]", "-20.50 %", f"{pct(ours.mean_cm, ref10.mean_cm):+.2f} %")
+        row("steps vs [10]", "+16.67 %", f"{pct(len(ours.steps), len(ref10.steps)):+.2f} %")
+        row("steps vs [9]", "-36.36 %", f"{pct(len(ours.steps), len(ref9.steps)):+.2f} %")
+        print(f"    ours: {summary(ours)}\n    [9]:  {summary(ref9)}\n    [10]: {summary(ref10)}")
+
+    print("Fig. 4: 3x3 hollow square, c1 = 2 against c1 = 4 (hollow_3x3.yaml, c2 = -0.1)")
+    s = load("hollow_3x3.yaml")
+    a, b = plan_swarm(s, c1=2.0, c2=-0.1), plan_swarm(s, c1=4.0, c2=-0.1)
+    row("mean CM, c1=2 vs c1=4", "c1=4 higher", f"{a.mean_cm:.4f} vs {b.mean_cm:.4f}")
+    row("steps, c1=2 vs c1=4", "c1=4 fewer", f"{len(a.steps)} vs {len(b.steps)}")
+
+    print("Fig. 5: 11-unit heart with and without the relocation rule (heart_11.yaml)")
+    s = load("heart_11.yaml")
+    rel, row_rule = plan_swarm(s), plan_swarm(s, clearance_rule="same-row")
+    row("steps, relocation vs same-row", "8 vs 11", f"{len(rel.steps)} vs {len(row_rule.steps)}")
+    row("path length, relocation vs same-row", "34 vs 46",
+        f"{rel.path_length} vs {row_rule.path_length}")
+    print(f"    relocation: {summary(rel)}\n    same-row:   {summary(row_rule)}")
+
+    print("Fig. 8: 9-unit triangle with two faulty units (triangle_9.yaml)")
+    p = plan_swarm(load("triangle_9.yaml"))
+    row("steps", "10", str(len(p.steps)))
+    print(f"    ours: {summary(p)}")
+
+
+if __name__ == "__main__":
+    main()
