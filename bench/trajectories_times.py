@@ -17,7 +17,14 @@ from scipy.optimize import linear_sum_assignment
 
 from trajectories.generate import generate
 from trajectories.validate import validate
-from transformars.model import MARS_QUAD, FlightParams, PlannerParams, Swarm, Unit
+from transformars.model import (
+    MARS_QUAD,
+    FlightParams,
+    PlannerParams,
+    Swarm,
+    Unit,
+    effective_efficiency,
+)
 from transformars.plan_io import plan_document
 from transformars.planner import plan, plan_swarm
 from transformars.swarmfile import load_swarm
@@ -38,7 +45,9 @@ def best_of(fn, repeats=REPEATS):
 def plan_50():
     cells = [(i, j) for j in range(5) for i in range(10)]
     faults = {0: "unit", 9: (1,), 40: "unit", 49: (0, 2)}
-    units = tuple(Unit(f"u{k}", c, faults.get(k, "none")) for k, c in enumerate(cells))
+    units = tuple(Unit(f"u{k}", c, faults.get(k, "none"),
+                       effective_efficiency(faults.get(k, "none"), None, 4))
+                  for k, c in enumerate(cells))
     sw = Swarm("rect50", MARS_QUAD, units, flight=FlightParams(geofence=None))
     fault_target = {0: (3, 2), 9: (6, 2), 40: (4, 1), 49: (5, 3)}
     free = [c for c in cells if c not in fault_target.values()]

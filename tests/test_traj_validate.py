@@ -4,6 +4,7 @@ import json
 import os
 
 import numpy as np
+import pytest
 from test_traj_generate import plan_3x2
 
 import trajectories.generate as gen
@@ -12,6 +13,7 @@ from trajectories.pieces import Piece, PiecewisePolynomial
 from trajectories.trajectory_set import TrajectorySet, read_trajectory_dir, write_trajectory_dir
 from trajectories.validate import validate
 from transformars.cli import main
+from transformars.errors import SwarmFileError
 
 
 def crossing_plan():
@@ -162,3 +164,16 @@ def test_cli_plans_a_swarm_file_on_the_fly(tmp_path, capsys):
     assert m["concurrent"] is True and len(m["steps"]) >= 1
     assert main(["validate", swarm]) == 0
     assert "all checks pass" in capsys.readouterr().out
+
+
+def test_a_manifest_without_bodies_is_refused_or_caught():
+    doc = plan_3x2()
+    ts = generate(doc)
+    m = json.loads(json.dumps(ts.manifest))
+    del m["bodies"]
+    with pytest.raises(SwarmFileError, match="bodies"):
+        validate(TrajectorySet(ts.trajectories, m))
+    m = json.loads(json.dumps(ts.manifest))
+    m["bodies"] = m["bodies"][:2]  # the rest of the flight unchecked: not a pass
+    rep = validate(TrajectorySet(ts.trajectories, m))
+    assert "separation" in rep.failed

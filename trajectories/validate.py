@@ -38,12 +38,15 @@ from trajectories.pieces import PiecewisePolynomial, _horner, derivative_coeffs
 from trajectories.poly4d import PIECE_BYTES
 from trajectories.trajectory_set import TrajectorySet
 from trajectories.uploads import MEMORY_BYTES, split_uploads
+from transformars.errors import SwarmFileError
 
 __all__ = ["Check", "ValidationReport", "validate", "DOWNWASH_DZ"]
 
 DOWNWASH_DZ = 0.05
 """Largest height difference (m) of two units closer than spacing + clearance."""
 
+_REQUIRED = ("spacing", "origin", "clearance", "altitude", "limits", "takeoff", "land",
+             "steps", "contact_windows", "bodies", "initial", "target")
 _POS_TOL = 1e-6
 _VEL_TOL = 1e-5
 _ACC_TOL = 1e-4
@@ -202,8 +205,16 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     Returns
     -------
     ValidationReport
+
+    Raises
+    ------
+    SwarmFileError
+        When the manifest lacks a key the checks need.
     """
     m = tset.manifest
+    missing = [k for k in _REQUIRED if k not in m]
+    if missing:
+        raise SwarmFileError("manifest", None, missing[0], "missing from the manifest")
     trajs = tset.trajectories
     ids = list(trajs)
     n = len(ids)
@@ -246,9 +257,12 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     sep = (np.inf, None, None)
     con = (np.inf, None, None)
     dwn = (0.0, None, None)
-    windows = m.get("contact_windows", [])
-    for iv in m.get("bodies", []):
-        sel = np.nonzero((times >= iv["t0"] - 1e-9) & (times <= iv["t1"] + 1e-9))[0]
+    windows = m["contact_windows"]
+    covered = np.zeros(len(times), dtype=bool)
+    for iv in m["bodies"]:
+        inside = (times >= iv["t0"] - 1e-9) & (times <= iv["t1"] + 1e-9)
+        covered |= inside
+        sel = np.nonzero(inside)[0]
         if len(sel) == 0:
             continue
         ts = times[sel]
@@ -331,10 +345,15 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     checks.append(Check("stillness", still[0] <= _STILL_TOL, still[0], still[1], still[2],
                         f"largest drift of a unit that should hold {still[0]:.2e} m"))
     sv = sep[0] if np.isfinite(sep[0]) else None
-    checks.append(Check("separation", sv is None or sv >= R - 1e-6, sv, sep[1], sep[2],
-                        (f"closest approach of different bodies outside contact windows "
-                         f"{sv:.4f} m (at least {R:g} m)") if sv is not None else
-                        "no two bodies in the air"))
+    if not covered.all():
+        t_gap = float(times[np.argmin(covered)])
+        checks.append(Check("separation", False, sv, None, t_gap,
+                            "the manifest declares no bodies for part of the flight"))
+    else:
+        checks.append(Check("separation", sv is None or sv >= R - 1e-6, sv, sep[1], sep[2],
+                            (f"closest approach of different bodies outside contact windows "
+                             f"{sv:.4f} m (at least {R:g} m)") if sv is not None else
+                            "no two bodies in the air"))
     cv = con[0] if np.isfinite(con[0]) else None
     checks.append(Check("contact", cv is None or cv >= w - 1e-3, cv, con[1], con[2],
                         (f"closest approach of different bodies {cv:.4f} m (at least "
