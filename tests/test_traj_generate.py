@@ -216,3 +216,20 @@ def test_a_pass_through_a_one_cell_gap_is_a_slow_declared_contact_window():
     rep = validate(ts, doc)
     assert rep.ok, rep.format()
     assert rep.check("contact").worst >= W - 1e-9
+
+
+def test_uploads_as_poly4d_float32_stay_within_a_millimetre():
+    from trajectories.pieces import PiecewisePolynomial
+    from trajectories.poly4d import pack_poly4d, unpack_poly4d
+    from trajectories.uploads import split_uploads
+
+    ts = generate(plan_3x2())
+    for u, tr in ts.trajectories.items():
+        for s in ts.manifest["steps"]:
+            if u not in s["units"]:
+                continue
+            for up in split_uploads(tr, s["t0"], s["t1"]):
+                back = PiecewisePolynomial(unpack_poly4d(pack_poly4d(up.pieces)))
+                t = np.linspace(0, up.duration, 300)
+                exact = tr.evaluate(up.start_time + t)[:, :3]
+                assert np.abs(back.evaluate(t)[:, :3] - exact).max() < 1e-4
