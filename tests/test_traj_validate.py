@@ -177,3 +177,12 @@ def test_a_manifest_without_bodies_is_refused_or_caught():
     m["bodies"] = m["bodies"][:2]  # the rest of the flight unchecked: not a pass
     rep = validate(TrajectorySet(ts.trajectories, m))
     assert "separation" in rep.failed
+
+
+def test_an_unverified_plan_does_not_pass_the_dry_run():
+    doc = plan_3x2()
+    doc["verified"] = False
+    doc["violations"] = ["step 0: piece {u0} has CM -0.5"]
+    rep = validate(generate(doc), doc)
+    assert rep.failed == ("plan_verified",)
+    assert "CM -0.5" in rep.check("plan_verified").detail

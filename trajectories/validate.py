@@ -20,6 +20,8 @@ per check, whether it holds, its worst value and where (unit, time):
   and holds the pieces it says it holds;
 - ``final_positions``: before landing every unit hovers over its target cell, and it lands
   there;
+- ``plan_verified``: the plan did not fail its verification (a baseline's plan may have, and
+  must not be flown);
 - ``plan`` (with a plan document): the steps and the target are the plan's.
 
 Positions are sampled at ``rate_hz`` (50 Hz by default: 1 cm between samples at 0.5 m/s, so a
@@ -394,6 +396,14 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     checks.append(Check("final_positions", worst <= _FINAL_TOL, worst, wu, wt,
                         f"largest distance from the target cell (hovering, landed) {worst:.2e} m"))
 
+    verified = plan_doc.get("verified") if plan_doc is not None else m.get("verified")
+    if verified is False:
+        why = "; ".join(str(v) for v in (plan_doc or {}).get("violations", [])[:2])
+        checks.append(Check("plan_verified", False, None, None, None,
+                            "the plan failed its verification" + (f": {why}" if why else "")))
+    else:
+        checks.append(Check("plan_verified", True, None, None, None,
+                            "plan verified" if verified else "no verification status given"))
     if plan_doc is not None:
         checks.append(_plan_check(m, plan_doc))
     return ValidationReport(all(c.ok for c in checks), tuple(checks))
