@@ -822,6 +822,52 @@ def _dock_group(ctx: _Ctx, movable: list[int], vacant: list[Cell]) -> bool:
     return True
 
 
+def _relay(ctx: _Ctx, vacant: list[Cell], movable: list[int]) -> bool:
+    """Two-move relay: a free unit already on the target fills a vacancy, then a unit off the
+    target takes its cell.
+
+    Used when no unit off the target can fill a vacancy directly (typically: detaching it
+    would leave a faulty piece too weak, while the target minus some other cell is strong
+    enough). Only the first move is made here; the assignment then finds the second.
+    Returns whether a move was made.
+    """
+    w = ctx.world
+    best = None
+    on_target = [k for k in range(w.n) if not w.faulty[k] and k not in ctx.reserved
+                 and w.cells[k] in ctx.target_set]
+    for x in on_target:
+        cx = w.cells[x]
+        for v in vacant:
+            path = w.path_for([x], {(v[0] - cx[0], v[1] - cx[1])})
+            if path is None:
+                continue
+            good, transit, after = w.admissible([x], path.goal)
+            if not good:
+                continue
+            # look ahead: can some unit off the target then take x's old cell?
+            saved = (list(w.cells), dict(w.occ), len(w.steps))
+            w.apply("assembly", [x], path, transit, after)
+            follow = None
+            for m in movable:
+                cm_ = w.cells[m]
+                p2 = w.path_for([m], {(cx[0] - cm_[0], cx[1] - cm_[1])})
+                if p2 is not None and w.admissible([m], p2.goal)[0]:
+                    follow = p2.length
+                    break
+            w.cells, w.occ = saved[0], saved[1]
+            del w.steps[saved[2]:]
+            if follow is None:
+                continue
+            key = (path.length + follow, x, v)
+            if best is None or key < best[0]:
+                best = (key, x, path, transit, after)
+    if best is None:
+        return False
+    _, x, path, transit, after = best
+    w.apply("assembly", [x], path, transit, after)
+    return True
+
+
 def _assemble(ctx: _Ctx) -> None:
     w = ctx.world
     for _ in range(6 * w.n + 12):
@@ -853,7 +899,7 @@ def _assemble(ctx: _Ctx) -> None:
                         score = path.length - 1000.0 * (after if after is not None else 0.0)
                         info[(i, j)] = (round(score, 9), path, transit, after)
             if not info:
-                if _bubble(ctx, vacant, ps):
+                if _bubble(ctx, vacant, ps) or _relay(ctx, vacant, movable):
                     continue
                 raise Stuck(f"no admissible move fills the vacant target cells {cand_t}")
             i, j = min(info, key=lambda ij: (info[ij][0], ij))
@@ -887,7 +933,7 @@ def _assemble(ctx: _Ctx) -> None:
             moved = True
             break
         if not moved:
-            if _bubble(ctx, vacant, ps):
+            if _bubble(ctx, vacant, ps) or _relay(ctx, vacant, movable):
                 continue
             raise Stuck("the assembly made no progress")
     raise Stuck("the assembly did not converge")
