@@ -1,0 +1,937 @@
+"""The MAVLink backend: a :class:`flight.transport.Transport` over pymavlink.
+
+One pymavlink connection (:func:`pymavlink.mavutil.mavlink_connection`, MAVLink 2, system 255,
+component 190) per unit, addressed by the unit's ``uri`` in the swarm file: ``udpout:HOST:PORT``
+(this side sends first; the vehicle answers to the sender, as PX4 and the SITL endpoints do),
+``udpin:HOST:PORT`` / ``udp:HOST:PORT`` (listen), ``tcp:HOST:PORT``, ``tcpin:HOST:PORT`` or a
+serial device (``serial:/dev/ttyUSB0:57600``, ``/dev/ttyACM0``, ``COM3``). A unit without a
+``uri`` gets ``udpout:127.0.0.1:(14560 + k)``, the SITL endpoints' default (k in swarm-file
+order).
+
+What is exchanged (PX4 conventions, docs/mavlink.md):
+
+* **Heartbeats both ways.** A ground-station HEARTBEAT at ``heartbeat_hz`` (2 Hz); the
+  vehicles' HEARTBEAT gives armed state and PX4 mode. Everything a unit sends counts as a sign
+  of life: a unit silent for ``link_timeout_s`` (0.5 s, wall clock) is lost. One lost unit
+  queues a ``heartbeat_lost`` event naming it (the swarm must fail safe; that vehicle lands on
+  its own after PX4's offboard-loss time-out); all of them lost makes the link LOST and queues
+  ``link_lost``.
+* **Commands with acknowledgements.** Arm/disarm (``COMPONENT_ARM_DISARM``), take-off
+  (``NAV_TAKEOFF``, after setting ``MPC_TKO_SPEED`` so that the climb takes the requested
+  duration), land (``NAV_LAND``, ``MPC_LAND_SPEED``), the offboard mode (``DO_SET_MODE``, PX4
+  main mode 6) and the simulator's dock command are sent as ``COMMAND_LONG`` and their
+  ``COMMAND_ACK`` awaited, ``retries`` times with a bounded time-out each (``ack_timeout_s`` plus
+  twice the measured round trip), ``confirmation`` counting the retries. A refusal raises
+  :class:`~flight.errors.CommandRejectedError` naming the unit and the MAV_RESULT; silence
+  raises :class:`~flight.errors.LinkLostError` naming the units that did not answer.
+  :meth:`connect` names every unit not heard within its time-out and closes: nothing is armed.
+* **Trajectories are streamed.** A MAVLink vehicle has no trajectory memory: uploads are kept
+  in this process (:attr:`trajectory_memory_bytes` is large, so a move is one upload) and one
+  streaming thread samples every unit's polynomial on one clock at ``setpoint_hz`` (50 Hz,
+  at least 20) and sends ``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_LOCAL_NED`` with
+  position, velocity, acceleration and yaw (ENU converted to NED; the sample is taken
+  half a measured round trip ahead, so that it arrives on time). Go-to is a rest-to-rest
+  7th-order polynomial streamed the same way; stop holds the measured position. Each motion
+  command switches the unit to offboard once its stream is running.
+* **Telemetry** from ``LOCAL_POSITION_NED`` (NED converted to ENU), ``ATTITUDE`` (yaw),
+  ``EXTENDED_SYS_STATE`` (landed state), and, from the SITL endpoints only, the body id, state
+  flags and CM (``NAMED_VALUE_INT``/``FLOAT``) and the SITL's events (``STATUSTEXT``
+  ``sim:<kind> ...``). State times are this transport's clock at reception minus half the round
+  trip measured with ``TIMESYNC``.
+* **Docking.** A MAVLink vehicle has no docking mechanism. :meth:`dock` / :meth:`undock` send
+  the simulator's extension command (``MAV_CMD_USER_1``, see
+  :mod:`sim_backend.mavlink.common`), which the SITL endpoints map onto the SITL's dock; a real
+  vehicle answers ``MAV_RESULT_UNSUPPORTED``, which is recorded as a ``rejected`` event (the
+  executor then sees no merged body and fails safe).
+
+The transport clock is the wall clock (``time.monotonic`` from :meth:`connect`), as for any
+real radio; :attr:`scheduled_start` holds because the streaming thread evaluates every
+trajectory on that one clock.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import threading
+import time as _time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flight.errors import CommandRejectedError, LinkLostError
+from flight.transport import (
+    EventKind,
+    LinkStatus,
+    StateListener,
+    Transport,
+    TransportEvent,
+    UnitState,
+)
+from sim_backend.mavlink import common as C
+
+__all__ = ["MavlinkTransport", "create_transport", "default_uri", "check_uri", "Setpoint",
+           "TrajectorySource", "hold_source", "goto_source"]
+
+_MAVLINK_PREFIXES = ("udpout:", "udpin:", "udp:", "udpbcast:", "tcp:", "tcpin:", "serial:")
+_PIECE_BYTES = 132
+_GCS_SYSID, _GCS_COMPID = 255, 190
+
+_SIM_EVENTS: dict[str, EventKind] = {
+    "collision": EventKind.COLLISION,
+    "crash": EventKind.CRASH,
+    "dock": EventKind.DOCK,
+    "undock": EventKind.UNDOCK,
+    "geofence": EventKind.GEOFENCE,
+    "link_loss": EventKind.HEARTBEAT_LOST,
+    "fault": EventKind.FAULT,
+    "rejected": EventKind.REJECTED,
+    "failsafe_land": EventKind.HEARTBEAT_LOST,
+    "landed": EventKind.LANDED,
+}
+
+
+def default_uri(index: int, base_port: int = C.DEFAULT_BASE_PORT,
+                host: str = "127.0.0.1") -> str:
+    """The URI of unit ``index`` (swarm-file order) on the SITL endpoints."""
+    return f"udpout:{host}:{base_port + int(index)}"
+
+
+def check_uri(uri: str) -> str:
+    """``uri`` if it is a MAVLink address (see the module docstring), else ValueError."""
+    u = str(uri).strip()
+    if u.startswith(_MAVLINK_PREFIXES) or u.startswith("/dev/") or (
+            u.upper().startswith("COM") and u[3:].split(":")[0].isdigit()):
+        return u
+    raise ValueError(f"{uri!r} is not a MAVLink address (udpout:, udpin:, udp:, tcp:, tcpin:, "
+                     "serial:DEVICE[:BAUD], /dev/..., COMn)")
+
+
+def _open_connection(uri: str) -> Any:
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    baud = 57600
+    dev = uri
+    if uri.startswith("serial:"):
+        dev = uri[len("serial:"):]
+    if uri.startswith("serial:") or uri.startswith("/dev/") or uri.upper().startswith("COM"):
+        head, _, tail = dev.rpartition(":")
+        if head and tail.isdigit():
+            dev, baud = head, int(tail)
+    return mavutil.mavlink_connection(dev, baud=baud, source_system=_GCS_SYSID,
+                                      source_component=_GCS_COMPID, dialect="common",
+                                      autoreconnect=True)
+
+
+# ---------------------------------------------------------------------- setpoint sources
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A full-state setpoint in ENU: position m, velocity m/s, acceleration m/s^2, yaw rad."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    yaw: float
+
+
+def _deriv(c: np.ndarray) -> np.ndarray:
+    """Coefficients (..., n) of the derivative, same shape (ascending powers)."""
+    out = np.zeros_like(c)
+    n = c.shape[-1]
+    out[..., : n - 1] = c[..., 1:] * np.arange(1, n)
+    return out
+
+
+def _horner(c: np.ndarray, tau: float) -> np.ndarray:
+    out = c[..., -1].copy()
+    for k in range(c.shape[-1] - 2, -1, -1):
+        out = out * tau + c[..., k]
+    return out
+
+
+class TrajectorySource:
+    """Samples a piecewise polynomial on the transport clock.
+
+    Parameters
+    ----------
+    coeffs : ndarray, shape (n, 4, 8)
+        Rows x, y, z (m), yaw (rad); ascending powers of local time (s).
+    durations : ndarray, shape (n,)
+        s.
+    t0 : float
+        Transport time of local time 0, s.
+    time_scale : float
+        Local time runs ``1 / time_scale`` as fast.
+    offset : ndarray, shape (3,)
+        Added to the positions (relative trajectories), m.
+    reverse : bool
+        Flown backwards.
+
+    Before ``t0`` the start is held, after the end the end.
+    """
+
+    def __init__(self, coeffs: np.ndarray, durations: np.ndarray, t0: float,
+                 time_scale: float = 1.0, offset: Sequence[float] = (0.0, 0.0, 0.0),
+                 reverse: bool = False) -> None:
+        self.c0 = np.asarray(coeffs, dtype=float).reshape(-1, 4, 8)
+        self.c1 = _deriv(self.c0)
+        self.c2 = _deriv(self.c1)
+        self.dur = np.asarray(durations, dtype=float).reshape(-1)
+        self.ends = np.cumsum(self.dur)
+        self.total = float(self.ends[-1])
+        self.t0 = float(t0)
+        self.scale = float(time_scale) if time_scale > 0 else 1.0
+        self.offset = np.asarray(offset, dtype=float).reshape(3)
+        self.reverse = bool(reverse)
+
+    def _eval(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = min(max(s, 0.0), self.total)
+        k = int(np.searchsorted(self.ends, s, side="right"))
+        k = min(k, len(self.dur) - 1)
+        tau = s - (self.ends[k] - self.dur[k])
+        tau = min(max(tau, 0.0), self.dur[k])
+        return _horner(self.c0[k], tau), _horner(self.c1[k], tau), _horner(self.c2[k], tau)
+
+    def sample(self, t: float) -> Setpoint:
+        """The setpoint at transport time ``t`` (s)."""
+        s = (t - self.t0) / self.scale
+        moving = 0.0 <= s <= self.total
+        local = self.total - s if self.reverse else s
+        p, v, a = self._eval(local)
+        if not moving:
+            v, a = np.zeros(4), np.zeros(4)
+        sign = -1.0 if self.reverse else 1.0
+        v = v * sign / self.scale
+        a = a / (self.scale * self.scale)
+        return Setpoint(p[:3] + self.offset, v[:3], a[:3], float(p[3]))
+
+    @property
+    def end_time(self) -> float:
+        """Transport time at which the trajectory ends, s."""
+        return self.t0 + self.total * self.scale
+
+
+def hold_source(pos: Sequence[float], yaw: float) -> TrajectorySource:
+    """A source that holds ``pos`` (m) and ``yaw`` (rad)."""
+    c = np.zeros((1, 4, 8))
+    c[0, :3, 0] = np.asarray(pos, dtype=float)
+    c[0, 3, 0] = float(yaw)
+    return TrajectorySource(c, np.array([1.0]), 0.0)
+
+
+def goto_source(start: Sequence[float], start_yaw: float, goal: Sequence[float], goal_yaw: float,
+                duration: float, t0: float) -> TrajectorySource:
+    """A rest-to-rest 7th-order path from ``start`` to ``goal`` (m) in ``duration`` s from
+    transport time ``t0``; yaw turns the short way."""
+    T = max(float(duration), 1e-3)
+    p0 = np.r_[np.asarray(start, dtype=float), float(start_yaw)]
+    d = np.r_[np.asarray(goal, dtype=float), float(goal_yaw)] - p0
+    d[3] = C.wrap_pi(d[3])
+    c = np.zeros((1, 4, 8))
+    c[0, :, 0] = p0
+    for k, w in ((4, 35.0), (5, -84.0), (6, 70.0), (7, -20.0)):
+        c[0, :, k] = w * d / T**k
+    return TrajectorySource(c, np.array([T]), t0)
+
+
+# ---------------------------------------------------------------------- per-unit link
+
+
+@dataclass
+class _Link:
+    uid: str
+    index: int
+    uri: str
+    conn: Any = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    sysid: int | None = None
+    compid: int = 1
+    last_heard: float | None = None
+    heard_position: bool = False
+    lost: bool = False
+    pos: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw: float = 0.0
+    armed: bool = False
+    mode: str = ""
+    system_status: int = 0
+    landed_state: int | None = None
+    body: int = -1
+    flags: int | None = None
+    cm: float | None = None
+    acks: dict[int, int] = field(default_factory=dict)
+    params: dict[str, float] = field(default_factory=dict)
+    rtt: float = 0.0
+    ts_sent: int = 0
+    source: TrajectorySource | None = None
+    want_offboard: bool = False
+    setpoints_sent: int = 0
+
+
+class MavlinkTransport(Transport):
+    """Transport to MAVLink vehicles (PX4 conventions) through pymavlink.
+
+    Parameters
+    ----------
+    unit_ids : sequence of str
+        In swarm-file order.
+    uris : sequence of str
+        One MAVLink address per unit.
+    link_timeout_s : float
+        Wall-clock silence after which a unit is lost, s.
+    heartbeat_hz : float
+        Ground-station heartbeat rate, Hz (PX4 needs one at least every COM_DL_LOSS_T).
+    setpoint_hz : float
+        Setpoint streaming rate, Hz (>= 20; PX4 needs > 2).
+    ack_timeout_s : float
+        Base wait for one acknowledgement, s (twice the measured round trip is added).
+    retries : int
+        Attempts per command before a unit is declared silent.
+    timesync : bool
+        Measure the round trip with TIMESYNC (1 Hz) to time-stamp states and lead setpoints.
+    """
+
+    scheduled_start = True
+    docking = True
+    trajectory_memory_bytes = 1 << 20  # the trajectories live in this process
+
+    def __init__(self, unit_ids: Sequence[str], uris: Sequence[str], *,
+                 link_timeout_s: float = 0.5, heartbeat_hz: float = 2.0,
+                 setpoint_hz: float = 50.0, ack_timeout_s: float = 0.25, retries: int = 6,
+                 timesync: bool = True) -> None:
+        if len(unit_ids) != len(uris):
+            raise ValueError("one URI per unit")
+        if setpoint_hz < 20:
+            raise ValueError(f"setpoint_hz must be >= 20 Hz, got {setpoint_hz:g}")
+        self._ids = tuple(unit_ids)
+        self._links = {u: _Link(u, k, check_uri(uri)) for k, (u, uri) in
+                       enumerate(zip(unit_ids, uris, strict=True))}
+        self.link_timeout_s = float(link_timeout_s)
+        self._hb_period = 1.0 / float(heartbeat_hz)
+        self._sp_period = 1.0 / float(setpoint_hz)
+        self.ack_timeout_s = float(ack_timeout_s)
+        self.retries = max(1, int(retries))
+        self._timesync = bool(timesync)
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._states: dict[str, UnitState] = {}
+        self._events: list[TransportEvent] = []
+        self._listeners: list[StateListener] = []
+        self._status = LinkStatus.DISCONNECTED
+        self._origin = _time.monotonic()
+        self._closing = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.texts: list[tuple[str, int, str]] = []
+        """(unit, severity, text) of every STATUSTEXT received."""
+        self.stream_ticks = 0
+        """Ticks of the streaming thread so far."""
+        self._memory: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+
+    # ------------------------------------------------------------------ life cycle
+    @property
+    def unit_ids(self) -> tuple[str, ...]:
+        """Unit ids in swarm-file order."""
+        return self._ids
+
+    @property
+    def uris(self) -> dict[str, str]:
+        """The MAVLink address of each unit."""
+        return {u: lk.uri for u, lk in self._links.items()}
+
+    def connect(self, timeout_s: float = 10.0) -> None:
+        """Open every connection, send heartbeats and wait until each unit sent a HEARTBEAT and
+        a LOCAL_POSITION_NED; blocks.
+
+        Raises
+        ------
+        LinkLostError
+            Naming (with their URIs) the units not heard within ``timeout_s``; everything is
+            closed again and nothing was commanded.
+        """
+        if self._status is not LinkStatus.DISCONNECTED:
+            return
+        try:
+            for lk in self._links.values():
+                lk.conn = _open_connection(lk.uri)
+        except OSError as exc:
+            self.close()
+            raise LinkLostError(f"cannot open a MAVLink connection: {exc}") from None
+        self._origin = _time.monotonic()
+        self._closing.clear()
+        self._status = LinkStatus.UP
+        for target, name in ((self._receive_loop, "mavlink-rx"),
+                             (self._stream_loop, "mavlink-stream")):
+            th = threading.Thread(target=target, daemon=True, name=name)
+            th.start()
+            self._threads.append(th)
+        deadline = _time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                missing = [lk for lk in self._links.values()
+                           if lk.sysid is None or not lk.heard_position]
+                left = deadline - _time.monotonic()
+                if not missing or left <= 0:
+                    break
+                self._cond.wait(min(left, 0.05))
+        if missing:
+            self.close()
+            raise LinkLostError(
+                f"no answer within {timeout_s:g} s from "
+                + ", ".join(f"{lk.uid} ({lk.uri})" for lk in missing)
+                + ": nothing was armed or flown")
+
+    def close(self) -> None:
+        """Stop streaming and heartbeats and close the connections (idempotent)."""
+        self._closing.set()
+        for th in self._threads:
+            if th is not threading.current_thread():
+                th.join(timeout=1.0)
+        self._threads.clear()
+        for lk in self._links.values():
+            if lk.conn is not None:
+                try:
+                    lk.conn.close()
+                except Exception:  # noqa: BLE001 - closing anyway
+                    pass
+                lk.conn = None
+        with self._lock:
+            if self._status is not LinkStatus.LOST:
+                self._status = LinkStatus.DISCONNECTED
+
+    # ------------------------------------------------------------------ receiving
+    def _receive_loop(self) -> None:
+        while not self._closing.is_set():
+            conns = {lk.conn.fd: lk for lk in self._links.values()
+                     if lk.conn is not None and getattr(lk.conn, "fd", None) is not None}
+            if not conns:
+                _time.sleep(0.01)
+                continue
+            try:
+                ready, _, _ = select.select(list(conns), [], [], 0.02)
+            except (OSError, ValueError):
+                if self._closing.is_set():
+                    return
+                _time.sleep(0.01)
+                continue
+            for fd in ready:
+                lk = conns[fd]
+                for _ in range(200):
+                    try:
+                        msg = lk.conn.recv_msg()
+                    except Exception:  # noqa: BLE001 - a broken link shows as silence
+                        msg = None
+                    if msg is None:
+                        break
+                    self._on_message(lk, msg)
+
+    def _on_message(self, lk: _Link, msg: Any) -> None:
+        ty = msg.get_type()
+        if ty == "BAD_DATA":
+            return
+        now = _time.monotonic()
+        state: UnitState | None = None
+        event: TransportEvent | None = None
+        listeners: list[StateListener] = []
+        with self._cond:
+            if ty == "HEARTBEAT":
+                if msg.type == 6:  # another ground station
+                    return
+                lk.sysid, lk.compid = msg.get_srcSystem(), msg.get_srcComponent()
+                lk.armed = bool(msg.base_mode & 128)
+                prev = lk.mode
+                lk.mode = C.px4_mode_name(msg.custom_mode) if msg.autopilot == 12 else \
+                    f"mode {msg.custom_mode}"
+                lk.system_status = int(msg.system_status)
+                if lk.want_offboard and prev == "offboard" and lk.mode != "offboard":
+                    lk.want_offboard = False
+                    lk.source = None
+                    event = TransportEvent(
+                        EventKind.HEARTBEAT_LOST, self._now(now), (lk.uid,),
+                        f"{lk.uid} left offboard on its own (now {lk.mode}): it stopped "
+                        "hearing the setpoint stream")
+            elif ty == "LOCAL_POSITION_NED":
+                lk.pos = C.ned_to_enu((msg.x, msg.y, msg.z))
+                lk.vel = C.ned_to_enu((msg.vx, msg.vy, msg.vz))
+                lk.heard_position = True
+                state = self._unit_state(lk, now)
+            elif ty == "ATTITUDE":
+                lk.yaw = C.yaw_ned_to_enu(msg.yaw)
+            elif ty == "EXTENDED_SYS_STATE":
+                lk.landed_state = int(msg.landed_state)
+            elif ty == "NAMED_VALUE_INT":
+                name = _text(msg.name)
+                if name == C.NV_BODY:
+                    lk.body = int(msg.value)
+                elif name == C.NV_FLAGS:
+                    lk.flags = int(msg.value)
+            elif ty == "NAMED_VALUE_FLOAT" and _text(msg.name) == C.NV_CM:
+                lk.cm = float(msg.value)
+            elif ty == "COMMAND_ACK":
+                lk.acks[int(msg.command)] = int(msg.result)
+            elif ty == "PARAM_VALUE":
+                lk.params[_text(msg.param_id)] = float(msg.param_value)
+            elif ty == "TIMESYNC":
+                if msg.tc1 != 0 and msg.ts1 == lk.ts_sent and lk.ts_sent:
+                    rtt = (_time.monotonic_ns() - msg.ts1) * 1e-9
+                    lk.rtt = rtt if lk.rtt == 0.0 else 0.8 * lk.rtt + 0.2 * rtt
+            elif ty == "STATUSTEXT":
+                text = _text(msg.text)
+                self.texts.append((lk.uid, int(msg.severity), text))
+                sim = C.parse_sim_event(text)
+                if sim is not None:
+                    kind, units, detail = sim
+                    event = TransportEvent(_SIM_EVENTS.get(kind, EventKind.OTHER),
+                                           self._now(now), units or (lk.uid,), detail,
+                                           {"sitl_kind": kind})
+                elif msg.severity <= 2:
+                    event = TransportEvent(EventKind.OTHER, self._now(now), (lk.uid,), text)
+            lk.last_heard = now
+            if lk.lost:
+                lk.lost = False
+                self._events.append(TransportEvent(EventKind.OTHER, self._now(now), (lk.uid,),
+                                                   f"{lk.uid} heard again"))
+            if event is not None:
+                self._events.append(event)
+            if state is not None:
+                self._states[lk.uid] = state
+                listeners = list(self._listeners)
+            self._cond.notify_all()
+        if state is not None:
+            for fn in listeners:
+                fn(state)
+
+    def _unit_state(self, lk: _Link, now: float) -> UnitState:
+        if lk.landed_state is not None:
+            flying = lk.landed_state in (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
+        else:
+            flying = lk.system_status == 4  # MAV_STATE_ACTIVE
+        faulty = bool(lk.flags & 16) if lk.flags is not None else lk.system_status in (5, 6)
+        return UnitState(
+            unit=lk.uid, t=self._now(now) - lk.rtt / 2.0, position=lk.pos.copy(),
+            velocity=lk.vel.copy(), yaw=lk.yaw, flying=flying, body=lk.body, faulty=faulty,
+            cm=lk.cm, mode=lk.mode)
+
+    def _now(self, mono: float) -> float:
+        return mono - self._origin
+
+    # ------------------------------------------------------------------ the one clock
+    def _stream_loop(self) -> None:
+        next_hb = next_ts = _time.monotonic()
+        tick = _time.monotonic()
+        while not self._closing.is_set():
+            now = _time.monotonic()
+            t = self._now(now)
+            for lk in self._links.values():
+                src = lk.source
+                if src is not None and not lk.lost and lk.conn is not None:
+                    self._send_setpoint(lk, src.sample(t + lk.rtt / 2.0))
+            self.stream_ticks += 1
+            if now >= next_hb:
+                next_hb = now + self._hb_period
+                for lk in self._links.values():
+                    self._send(lk, "heartbeat_send", 6, 8, 0, 0, 4)  # GCS, invalid, ACTIVE
+            if self._timesync and now >= next_ts:
+                next_ts = now + 1.0
+                for lk in self._links.values():
+                    lk.ts_sent = _time.monotonic_ns()
+                    self._send(lk, "timesync_send", 0, lk.ts_sent)
+            self._watchdog(now)
+            tick += self._sp_period
+            delay = tick - _time.monotonic()
+            if delay < -self._sp_period:
+                tick = _time.monotonic()  # fell behind: do not burst to catch up
+            elif delay > 0:
+                self._closing.wait(delay)
+
+    def _watchdog(self, now: float) -> None:
+        with self._cond:
+            if self._status is not LinkStatus.UP:
+                return
+            fresh = []
+            for lk in self._links.values():
+                if lk.last_heard is None:
+                    continue
+                silence = now - lk.last_heard
+                if silence > self.link_timeout_s and not lk.lost:
+                    lk.lost = True
+                    fresh.append((lk, silence))
+            if not fresh:
+                return
+            if all(lk.lost for lk in self._links.values()):
+                self._status = LinkStatus.LOST
+                worst = max(s for _, s in fresh)
+                self._events.append(TransportEvent(
+                    EventKind.LINK_LOST, self._now(now), tuple(self._ids),
+                    f"no MAVLink message from any unit for {worst:.2f} s of wall clock",
+                    {"silence_s": round(worst, 3)}))
+            else:
+                for lk, s in fresh:
+                    self._events.append(TransportEvent(
+                        EventKind.HEARTBEAT_LOST, self._now(now), (lk.uid,),
+                        f"no MAVLink message from {lk.uid} ({lk.uri}) for {s:.2f} s: link "
+                        "lost; the vehicle fails safe on its own (offboard loss)",
+                        {"silence_s": round(s, 3)}))
+            self._cond.notify_all()
+
+    # ------------------------------------------------------------------ sending
+    def _send(self, lk: _Link, method: str, *args: Any) -> None:
+        conn = lk.conn
+        if conn is None:
+            return
+        with lk.lock:
+            try:
+                getattr(conn.mav, method)(*args)
+            except Exception:  # noqa: BLE001 - a write error shows as silence
+                pass
+
+    def _send_setpoint(self, lk: _Link, sp: Setpoint) -> None:
+        p, v, a = C.enu_to_ned(sp.pos), C.enu_to_ned(sp.vel), C.enu_to_ned(sp.acc)
+        ms = int(self._now(_time.monotonic()) * 1000.0) & 0xFFFFFFFF
+        self._send(lk, "set_position_target_local_ned_send", ms, lk.sysid or 1, lk.compid,
+                   1, 2048,  # MAV_FRAME_LOCAL_NED; ignore yaw rate only
+                   p[0], p[1], p[2], v[0], v[1], v[2], a[0], a[1], a[2],
+                   C.yaw_enu_to_ned(sp.yaw), 0.0)
+        lk.setpoints_sent += 1
+
+    def _check_units(self, units: Sequence[str]) -> list[_Link]:
+        if self._status is LinkStatus.DISCONNECTED:
+            raise LinkLostError("the MAVLink transport is not connected")
+        if self._status is LinkStatus.LOST:
+            raise LinkLostError("the MAVLink link is lost (no unit heard)")
+        bad = [u for u in units if u not in self._links]
+        if bad:
+            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
+        return [self._links[u] for u in units]
+
+    def _await(self, links: Sequence[_Link], send: Callable[[_Link, int], None],
+               answered: Callable[[_Link], int | None], what: str,
+               retry_results: tuple[int, ...] = (1,)) -> None:
+        """Send to every link, wait for the answers, retry the silent ones; raise on refusal
+        (CommandRejectedError) or silence (LinkLostError)."""
+        pending = {lk.uid: lk for lk in links if not lk.lost}
+        refused: dict[str, int] = {}
+        for attempt in range(self.retries):
+            if not pending:
+                break
+            for lk in pending.values():
+                send(lk, attempt)
+            rtt = max((lk.rtt for lk in pending.values()), default=0.0)
+            deadline = _time.monotonic() + self.ack_timeout_s + 2.0 * rtt
+            with self._cond:
+                while True:
+                    for uid, lk in list(pending.items()):
+                        res = answered(lk)
+                        if res is None:
+                            continue
+                        if res in (0, 5):  # ACCEPTED, IN_PROGRESS
+                            del pending[uid]
+                        elif res not in retry_results or attempt == self.retries - 1:
+                            refused[uid] = res
+                            del pending[uid]
+                    left = deadline - _time.monotonic()
+                    if not pending or left <= 0 or self._closing.is_set():
+                        break
+                    self._cond.wait(min(left, 0.02))
+        if refused:
+            names = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED",
+                     4: "FAILED", 5: "IN_PROGRESS", 6: "CANCELLED"}
+            raise CommandRejectedError(
+                f"{what} refused by " + ", ".join(f"{u} (MAV_RESULT_{names.get(r, r)})"
+                                                  for u, r in refused.items()))
+        if pending:
+            who = ", ".join(f"{u} ({lk.uri})" for u, lk in pending.items())
+            raise LinkLostError(f"{what}: no answer from {who} after {self.retries} tries")
+
+    def _command(self, links: Sequence[_Link], cmd: int, params: Callable[[_Link], Sequence[float]],
+                 what: str, retry_results: tuple[int, ...] = (1,)) -> None:
+        def send(lk: _Link, attempt: int) -> None:
+            with self._lock:
+                lk.acks.pop(cmd, None)
+            p = [float(x) for x in params(lk)] + [0.0] * 7
+            self._send(lk, "command_long_send", lk.sysid or 1, lk.compid, cmd, attempt,
+                       *p[:7])
+
+        def answered(lk: _Link) -> int | None:
+            return lk.acks.get(cmd)
+
+        self._await(links, send, answered, what, retry_results)
+
+    def _set_param(self, links: Sequence[_Link], name: str, values: Mapping[str, float]) -> None:
+        todo = [lk for lk in links if not (
+            name in lk.params and abs(lk.params[name] - values[lk.uid]) <= 1e-6 * max(
+                1.0, abs(values[lk.uid])))]
+        if not todo:
+            return
+
+        def send(lk: _Link, attempt: int) -> None:
+            with self._lock:
+                lk.params.pop(name, None)
+            self._send(lk, "param_set_send", lk.sysid or 1, lk.compid, name.encode(),
+                       float(values[lk.uid]), 9)  # MAV_PARAM_TYPE_REAL32
+
+        def answered(lk: _Link) -> int | None:
+            v = lk.params.get(name)
+            if v is None:
+                return None
+            return 0 if abs(v - np.float32(values[lk.uid])) <= 1e-5 * max(
+                1.0, abs(values[lk.uid])) else 2
+
+        self._await(todo, send, answered, f"setting {name}")
+
+    def _current(self, lk: _Link) -> Setpoint:
+        src = lk.source
+        if src is not None:
+            return src.sample(self.time())
+        return Setpoint(lk.pos.copy(), np.zeros(3), np.zeros(3), lk.yaw)
+
+    def _fly(self, links: Sequence[_Link], sources: Mapping[str, TrajectorySource]) -> None:
+        """Give each link its source, then put those not yet in offboard into offboard."""
+        with self._lock:
+            for lk in links:
+                lk.source = sources[lk.uid]
+        todo = [lk for lk in links if not lk.lost and not lk.want_offboard]
+        for lk in todo:  # one setpoint before the mode switch, as PX4 requires
+            self._send_setpoint(lk, lk.source.sample(self.time()))
+        if todo:
+            main, sub = C.PX4_MODES["offboard"]
+            self._command(todo, 176, lambda lk: (1, main, sub), "switching to offboard",
+                          retry_results=(1,))
+            with self._lock:
+                for lk in todo:
+                    lk.want_offboard = True
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, units: Sequence[str], armed: bool = True) -> None:
+        """Arm (or disarm) ``units``; blocks until every unit acknowledged.
+
+        If a unit refuses or stays silent, the units armed by this call are disarmed again and
+        the error names the culprit.
+        """
+        links = self._check_units(units)
+        try:
+            self._command(links, 400, lambda lk: (1.0 if armed else 0.0,),
+                          "arming" if armed else "disarming")
+        except (CommandRejectedError, LinkLostError):
+            if armed:
+                try:
+                    self._command(links, 400, lambda lk: (0.0,), "disarming")
+                except (CommandRejectedError, LinkLostError):
+                    pass
+            raise
+
+    def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """Take off to ``height_m`` (m, world z) in about ``duration_s`` s (NAV_TAKEOFF with
+        MPC_TKO_SPEED set to match); blocks until acknowledged."""
+        links = [lk for lk in self._check_units(units) if not lk.lost]
+        dur = max(float(duration_s), 1e-3)
+        speeds = {lk.uid: max(abs(float(height_m) - float(lk.pos[2])) / dur, 0.05)
+                  for lk in links}
+        self._set_param(links, "MPC_TKO_SPEED", speeds)
+        with self._lock:
+            for lk in links:
+                lk.source, lk.want_offboard = None, False
+        self._command(links, 22, lambda lk: (0, 0, 0, math.nan, math.nan, math.nan,
+                                             float(height_m)), "take-off")
+
+    def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """Land to ``height_m`` (m) in about ``duration_s`` s (NAV_LAND, MPC_LAND_SPEED set to
+        match); units whose link is lost are skipped (they land on their own)."""
+        links = [lk for lk in self._check_units(units) if not lk.lost]
+        dur = max(float(duration_s), 1e-3)
+        speeds = {lk.uid: max(abs(float(lk.pos[2]) - float(height_m)) / dur, 0.05)
+                  for lk in links}
+        self._set_param(links, "MPC_LAND_SPEED", speeds)
+        with self._lock:
+            for lk in links:
+                lk.source, lk.want_offboard = None, False
+        self._command(links, 21, lambda lk: (0, 0, 0, math.nan, math.nan, math.nan,
+                                             float(height_m)), "landing")
+
+    def go_to(self, units: Sequence[str], goal: Sequence[float], yaw: float, duration_s: float,
+              *, relative: bool = False) -> None:
+        """Stream a smooth path to ``goal`` (m; an offset if ``relative``) and ``yaw`` (rad) in
+        ``duration_s`` s, in offboard."""
+        links = [lk for lk in self._check_units(units) if not lk.lost]
+        t0 = self.time()
+        g = np.asarray(goal, dtype=float).reshape(3)
+        srcs = {}
+        for lk in links:
+            cur = self._current(lk)
+            target = cur.pos + g if relative else g
+            srcs[lk.uid] = goto_source(cur.pos, cur.yaw, target, float(yaw), duration_s, t0)
+        self._fly(links, srcs)
+
+    def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
+                          byte_offset: int = 0) -> None:
+        """Keep ``pieces`` as trajectory ``trajectory_id`` of ``unit`` (in this process: a
+        MAVLink vehicle has no trajectory memory; the pieces are streamed when started)."""
+        (lk,) = self._check_units([unit])
+        n = len(pieces)
+        if n == 0:
+            raise CommandRejectedError(f"an upload to {unit} holds at least one piece")
+        if byte_offset < 0 or byte_offset + n * _PIECE_BYTES > self.trajectory_memory_bytes:
+            raise CommandRejectedError(
+                f"{n} pieces at byte {byte_offset} do not fit {unit}'s "
+                f"{self.trajectory_memory_bytes}-byte trajectory store")
+        coeffs = np.stack([np.asarray(p.coeffs, dtype=float).reshape(4, 8) for p in pieces])
+        durs = np.array([float(p.duration) for p in pieces])
+        if not (np.all(np.isfinite(coeffs)) and np.all(durs > 0)):
+            raise CommandRejectedError(f"trajectory {trajectory_id} for {unit} is not finite")
+        with self._lock:
+            self._memory.setdefault(unit, {})[int(trajectory_id)] = (coeffs, durs)
+
+    def start_trajectory(self, units: Sequence[str], trajectory_id: int, *,
+                         start_time: float | None = None, time_scale: float = 1.0,
+                         relative: bool = False, reverse: bool = False) -> None:
+        """Stream trajectory ``trajectory_id`` from transport time ``start_time`` (s; None:
+        now) in offboard; before its start the units hold its first point."""
+        links = [lk for lk in self._check_units(units) if not lk.lost]
+        t0 = self.time() if start_time is None else float(start_time)
+        srcs = {}
+        for lk in links:
+            entry = self._memory.get(lk.uid, {}).get(int(trajectory_id))
+            if entry is None:
+                raise CommandRejectedError(
+                    f"trajectory {trajectory_id} was never uploaded to {lk.uid}")
+            src = TrajectorySource(entry[0], entry[1], t0, time_scale, reverse=reverse)
+            if relative:
+                first = src.sample(t0 - 1.0).pos
+                src.offset = self._current(lk).pos - first
+            srcs[lk.uid] = src
+        self._fly(links, srcs)
+
+    def dock(self, units: Sequence[str]) -> None:
+        """Ask the first unit to dock with the others (the simulator's extension command; a
+        real vehicle refuses it, which is recorded as a ``rejected`` event)."""
+        links = self._check_units(units)
+        if len(links) < 2:
+            raise CommandRejectedError("a dock needs at least two units")
+        self._contact(links, C.DOCK, "dock")
+
+    def undock(self, units: Sequence[str]) -> None:
+        """Release ``units`` from their body (simulator extension, as :meth:`dock`)."""
+        links = self._check_units(units)
+        if not links:
+            raise CommandRejectedError("an undock needs at least one unit")
+        self._contact(links, C.UNDOCK, "undock")
+
+    def _contact(self, links: Sequence[_Link], action: int, what: str) -> None:
+        head = links[0]
+        mask = C.unit_mask_params([lk.index for lk in links[1:]])
+        try:
+            self._command([head], C.CMD_SIM_DOCK, lambda lk: (action, *mask),
+                          f"{what} of {', '.join(lk.uid for lk in links)}")
+        except CommandRejectedError as exc:
+            with self._lock:
+                self._events.append(TransportEvent(EventKind.REJECTED, self.time(),
+                                                   tuple(lk.uid for lk in links), str(exc)))
+
+    def stop(self, units: Sequence[str]) -> None:
+        """Hold the measured position in offboard (units whose link is lost are skipped)."""
+        links = [lk for lk in self._check_units(units) if not lk.lost]
+        srcs = {lk.uid: hold_source(lk.pos, lk.yaw) for lk in links}
+        self._fly(links, srcs)
+
+    def emergency_stop(self) -> None:
+        """Kill every motor now (forced disarm, param2 = 21196), sent three times, not awaited."""
+        with self._lock:
+            for lk in self._links.values():
+                lk.source, lk.want_offboard = None, False
+        for _ in range(3):
+            for lk in self._links.values():
+                self._send(lk, "command_long_send", lk.sysid or 1, lk.compid, 400, 0,
+                           0.0, 21196.0, 0, 0, 0, 0, 0)
+
+    # ------------------------------------------------------------------ state, link, time
+    def states(self) -> dict[str, UnitState]:
+        """The latest state of every unit heard so far (a copy)."""
+        with self._lock:
+            return dict(self._states)
+
+    def add_state_listener(self, listener: StateListener) -> None:
+        """Call ``listener(state)`` for every LOCAL_POSITION_NED from now on (receive thread)."""
+        with self._lock:
+            self._listeners.append(listener)
+
+    def poll_events(self) -> list[TransportEvent]:
+        """Events since the previous call, oldest first."""
+        with self._lock:
+            out, self._events = self._events, []
+        return out
+
+    def link_status(self) -> LinkStatus:
+        """UP while any unit is heard; LOST once all are silent; DISCONNECTED."""
+        with self._lock:
+            return self._status
+
+    def lost_units(self) -> tuple[str, ...]:
+        """Units silent for longer than the link timeout."""
+        with self._lock:
+            return tuple(u for u, lk in self._links.items() if lk.lost)
+
+    def silence_s(self) -> float:
+        """Wall seconds since the most recently heard unit was heard."""
+        with self._lock:
+            heard = [lk.last_heard for lk in self._links.values() if lk.last_heard is not None]
+            return _time.monotonic() - max(heard) if heard else _time.monotonic() - self._origin
+
+    def round_trip_s(self) -> dict[str, float]:
+        """The TIMESYNC round trip of each unit, s (0 until measured)."""
+        return {u: lk.rtt for u, lk in self._links.items()}
+
+    def setpoints_sent(self) -> dict[str, int]:
+        """SET_POSITION_TARGET_LOCAL_NED messages sent per unit so far."""
+        return {u: lk.setpoints_sent for u, lk in self._links.items()}
+
+    def time(self) -> float:
+        """The transport clock: wall seconds since :meth:`connect`."""
+        return _time.monotonic() - self._origin
+
+    def wait_until(self, t: float) -> None:
+        """Sleep until the transport clock reaches ``t`` (s); LinkLostError once lost."""
+        while True:
+            if self._status is LinkStatus.LOST:
+                raise LinkLostError(f"MAVLink link lost (silent for {self.silence_s():.2f} s)")
+            left = t - self.time()
+            if left <= 0:
+                return
+            _time.sleep(min(left, 0.01))
+
+
+def _text(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("utf-8", "replace")
+    return str(raw).split("\x00", 1)[0].strip()
+
+
+def create_transport(swarm: Any, **options: Any) -> MavlinkTransport:
+    """Registry entry: a MAVLink transport for ``swarm`` (a transformars.model.Swarm).
+
+    Options: ``uris`` (a mapping unit -> URI overriding the swarm file), ``base_port`` and
+    ``host`` (defaults for units without a URI: ``udpout:127.0.0.1:14560 + k``), and the
+    keyword arguments of :class:`MavlinkTransport`. Other options of the flight pipeline
+    (``connect``, ``config_file``, ``lockstep``, ``swarm_key``) are ignored. A unit whose URI
+    is not a MAVLink address raises SwarmFileError naming it.
+    """
+    from transformars.errors import SwarmFileError
+
+    for k in ("connect", "config_file", "lockstep", "swarm_key"):
+        options.pop(k, None)
+    overrides = dict(options.pop("uris", None) or {})
+    base = int(options.pop("base_port", C.DEFAULT_BASE_PORT))
+    host = str(options.pop("host", "127.0.0.1"))
+    uris = []
+    for k, u in enumerate(swarm.units):
+        uri = overrides.get(u.id) or u.uri or default_uri(k, base, host)
+        try:
+            uris.append(check_uri(uri))
+        except ValueError as exc:
+            raise SwarmFileError(getattr(swarm, "path", "<swarm>"), None, f"units[{k}].uri",
+                                 f"unit {u.id}: {exc}") from None
+    return MavlinkTransport(swarm.ids, uris, **options)

@@ -1,0 +1,885 @@
+"""MAVLink endpoints for the SITL: one emulated PX4-like vehicle per unit, bridged onto Zenoh.
+
+The SITL server speaks only the Zenoh wire protocol (:mod:`sim_backend.protocol`). A
+:class:`MavlinkBridge` connects to it as a Zenoh peer and opens, for unit ``k`` of the swarm
+file, a UDP socket on ``127.0.0.1:(base_port + k)`` (14560, 14561, ...). Each socket is one
+vehicle with system id ``k + 1``, component 1 (the autopilot), speaking MAVLink 2 through
+pymavlink (``pymavlink.dialects.v20.common``):
+
+Sent by the vehicle
+    ``HEARTBEAT`` (1 Hz; quadrotor, PX4 autopilot, armed flag, PX4 custom mode, STANDBY /
+    ACTIVE / CRITICAL), ``LOCAL_POSITION_NED`` (``telemetry_hz``, default 50 Hz;
+    ``time_boot_ms`` is the SITL clock), ``ATTITUDE`` (yaw), ``EXTENDED_SYS_STATE`` (landed
+    state) and the simulator's ``NAMED_VALUE_INT`` body / flags and ``NAMED_VALUE_FLOAT`` cm
+    (10 Hz), ``SYS_STATUS`` (1 Hz), ``COMMAND_ACK``, ``PARAM_VALUE``, ``TIMESYNC`` answers and
+    ``STATUSTEXT`` (fail-safes, SITL events as ``sim:<kind> <units>: <text>``).
+Accepted
+    ``HEARTBEAT`` from the ground station; ``COMMAND_LONG``: ``COMPONENT_ARM_DISARM`` (21196 in
+    param2 with param1 = 0 is the in-flight kill, mapped to the SITL's emergency stop),
+    ``NAV_TAKEOFF`` (param7: height above the local origin, m; climb at ``MPC_TKO_SPEED``),
+    ``NAV_LAND`` (param7: ground height, NaN for the unit's start height; descent at
+    ``MPC_LAND_SPEED``), ``DO_SET_MODE`` (PX4 custom main / sub mode: offboard, hold, land,
+    position), the simulator's dock command (:data:`~sim_backend.mavlink.common.CMD_SIM_DOCK`);
+    ``SET_MODE``; ``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_LOCAL_NED`` (position,
+    velocity, acceleration and yaw, each honouring its ``type_mask`` bits);
+    ``PARAM_SET``, ``PARAM_REQUEST_READ``, ``PARAM_REQUEST_LIST`` for
+    :data:`~sim_backend.mavlink.common.PX4_PARAMS`; ``TIMESYNC``. Anything else is counted.
+    Unknown commands are answered ``MAV_RESULT_UNSUPPORTED``, as an autopilot does.
+
+Commands become :mod:`sim_backend.protocol` messages on the unit's ``cmd`` key (NED converted to
+ENU: ``x_enu = y_ned, y_enu = x_ned, z_enu = -z_ned``, ``yaw_enu = pi/2 - yaw_ned``); the
+vehicle's ``COMMAND_ACK`` carries the SITL's :class:`~sim_backend.protocol.Ack` (ACCEPTED or
+DENIED). Telemetry comes from the SITL's state batches.
+
+PX4's offboard rules are emulated: switching to offboard is refused (TEMPORARILY_REJECTED)
+unless a setpoint arrived within ``COM_OF_LOSS_T``; setpoints outside offboard are remembered
+but not flown; in offboard, no setpoint for ``COM_OF_LOSS_T`` (1 s) switches to hold, and
+``SIM_FS_HOLD_T`` (1 s) later to land (as ``COM_OBL_RC_ACT`` hold followed by a landing); no
+ground-station heartbeat for ``COM_DL_LOSS_T`` (3 s) while airborne lands. A landed vehicle
+disarms after ``COM_DISARM_LAND``.
+
+Fault injection (seeded, reproducible): ``latency_s`` delays every datagram in both directions;
+``loss`` drops each datagram in either direction with that probability; ``silent_units`` maps a
+unit to the SITL time from which its endpoint neither sends nor hears anything (the emulated
+vehicle then fails safe on its own, since no setpoint reaches it). When the SITL stops
+publishing for 1 s the endpoints stop sending telemetry (a dead vehicle is silent).
+
+The bridge publishes the flight side's :class:`~sim_backend.protocol.FlightHeartbeat` to the
+SITL at 20 Hz while it runs, so the SITL's own watchdog lands the units if the bridge dies.
+
+One thread serves every endpoint (``selectors`` over the sockets); Zenoh callbacks only queue
+what they receive.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import math
+import os
+import queue
+import random
+import selectors
+import socket
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim_backend import protocol as P
+from sim_backend.mavlink import common as C
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+__all__ = ["BridgeOptions", "MavlinkBridge", "run_mavlink_bridge", "READY_PREFIX",
+           "BridgeStats"]
+
+log = logging.getLogger("sim_backend.mavlink")
+
+READY_PREFIX = "READY transformars-mavlink"
+"""Start of the readiness line: ``READY transformars-mavlink swarm=<name> ports=<a>-<b> ...``."""
+
+M = mavlink2
+_SIM_DEAD_S = 1.0
+_IGNORE_POS = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_Z_IGNORE
+_IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_VZ_IGNORE
+_IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | \
+    M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+_FORCE_KILL = 21196
+
+
+@dataclass(frozen=True)
+class BridgeOptions:
+    """Options of the MAVLink endpoints.
+
+    Attributes
+    ----------
+    base_port : int
+        UDP port of the first unit (unit k: base_port + k), on ``host``.
+    host : str
+        Address the sockets bind to (loopback unless asked).
+    latency_s : float
+        One-way delay added to every datagram, s (wall clock).
+    loss : float
+        Probability of dropping a datagram, each direction (0 .. 1).
+    seed : int
+        Seed of the loss draws.
+    silent_units : mapping of str to float
+        Unit id -> SITL time (s) from which its endpoint is silent (for good).
+    telemetry_hz : float
+        LOCAL_POSITION_NED rate per unit, Hz (wall clock).
+    status_hz : float
+        Rate of ATTITUDE, EXTENDED_SYS_STATE and the body values, Hz.
+    heartbeat_hz : float
+        Vehicle HEARTBEAT rate, Hz (PX4: 1).
+    remote_base_port : int or None
+        If set, vehicle k sends to ``127.0.0.1:(remote_base_port + k)`` until a ground station
+        talks to it (so that a ``udpin:`` ground station hears it first, as PX4 SITL does).
+    params : mapping of str to float
+        Overrides of :data:`~sim_backend.mavlink.common.PX4_PARAMS`.
+    """
+
+    base_port: int = C.DEFAULT_BASE_PORT
+    host: str = "127.0.0.1"
+    latency_s: float = 0.0
+    loss: float = 0.0
+    seed: int = 0
+    silent_units: Mapping[str, float] = field(default_factory=dict)
+    telemetry_hz: float = 50.0
+    status_hz: float = 10.0
+    heartbeat_hz: float = 1.0
+    remote_base_port: int | None = None
+    params: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.loss < 1.0):
+            raise ValueError(f"loss must be in [0, 1), got {self.loss}")
+        if not (self.latency_s >= 0.0 and math.isfinite(self.latency_s)):
+            raise ValueError(f"latency must be >= 0 s, got {self.latency_s}")
+        if min(self.telemetry_hz, self.status_hz, self.heartbeat_hz) <= 0:
+            raise ValueError("rates must be > 0 Hz")
+        if not 0 < self.base_port < 65536:
+            raise ValueError(f"bad base port {self.base_port}")
+        unknown = set(self.params) - set(C.PX4_PARAMS)
+        if unknown:
+            raise ValueError(f"unknown parameters {sorted(unknown)}")
+
+
+@dataclass
+class BridgeStats:
+    """Counters of one endpoint (read them from :attr:`MavlinkBridge.stats`)."""
+
+    rx: int = 0
+    tx: int = 0
+    rx_dropped: int = 0
+    tx_dropped: int = 0
+    setpoints: int = 0
+    setpoints_flown: int = 0
+    commands: int = 0
+    unhandled: int = 0
+    bad_frame: int = 0
+
+
+class _Writer:
+    """File-like sink for pymavlink: each packed message becomes one datagram."""
+
+    def __init__(self, bridge: MavlinkBridge, veh: _Vehicle) -> None:
+        self.bridge, self.veh = bridge, veh
+
+    def write(self, buf: bytes) -> None:
+        self.bridge._send_datagram(self.veh, bytes(buf))
+
+
+@dataclass
+class _Vehicle:
+    index: int
+    uid: str
+    sock: socket.socket
+    mav: Any = None
+    peer: tuple[str, int] | None = None
+    stats: BridgeStats = field(default_factory=BridgeStats)
+    mode: str = "hold"
+    armed: bool = False
+    airborne: bool = False
+    sitl_mode: int = 0
+    flags: int = 0
+    state: P.State | None = None
+    home_z: float | None = None
+    last_gcs_hb: float | None = None
+    last_sp: float | None = None
+    last_sp_msg: Any = None
+    failsafe: str = ""  # "", "hold", "land"
+    failsafe_since: float = 0.0
+    landed_since: float | None = None
+    params: dict[str, float] = field(default_factory=dict)
+    silent_at: float | None = None
+    silent: bool = False
+
+
+class MavlinkBridge:
+    """The MAVLink endpoints of one swarm, bridged to a SITL over Zenoh.
+
+    Parameters
+    ----------
+    swarm : transformars.model.Swarm
+        The swarm file the SITL serves (unit order gives the ports).
+    zenoh_endpoint : str or sequence of str
+        The SITL's Zenoh endpoint(s) to connect to, e.g. ``tcp/127.0.0.1:7447``.
+    options : BridgeOptions
+    swarm_key : str or None
+        The swarm's key chunk (default: the swarm's name, as the SITL uses it).
+    zenoh_config : str or None
+        A Zenoh JSON5 configuration file to start from.
+
+    Use :meth:`start` / :meth:`stop` (or ``with``); :meth:`run` serves in the calling thread.
+    """
+
+    def __init__(self, swarm: Any, zenoh_endpoint: str | Sequence[str],
+                 options: BridgeOptions | None = None, *, swarm_key: str | None = None,
+                 zenoh_config: str | None = None) -> None:
+        self.swarm = swarm
+        self.options = o = options or BridgeOptions()
+        self.ids: tuple[str, ...] = tuple(swarm.ids)
+        self.name = P.validate_name(swarm_key or swarm.name, "swarm name")
+        self._index = {u: k for k, u in enumerate(self.ids)}
+        bad = [u for u in o.silent_units if u not in self._index]
+        if bad:
+            raise ValueError(f"unknown unit(s) to silence: {', '.join(bad)}")
+        eps = [zenoh_endpoint] if isinstance(zenoh_endpoint, str) else list(zenoh_endpoint)
+        self._endpoints = tuple(eps)
+        self._zenoh_config = zenoh_config
+        self._rng = random.Random(o.seed)
+        self._inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self._heap: list[tuple[float, int, str, _Vehicle, bytes, Any]] = []
+        self._order = itertools.count()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._session: Any = None
+        self._pubs: dict[str, Any] = {}
+        self._subs: list[Any] = []
+        self._seq = 0
+        self._pending: dict[int, tuple[_Vehicle, int, int, int]] = {}
+        self._sel = selectors.DefaultSelector()
+        self.sim_t = -1.0
+        self._sim_heard = 0.0
+        self.sim_alive = False
+        self.ready = threading.Event()
+        self.vehicles: list[_Vehicle] = []
+        self.error: BaseException | None = None
+
+    # ------------------------------------------------------------------ life cycle
+    @property
+    def ports(self) -> tuple[int, ...]:
+        """The UDP port of each unit, in swarm-file order."""
+        return tuple(self.options.base_port + k for k in range(len(self.ids)))
+
+    @property
+    def stats(self) -> dict[str, BridgeStats]:
+        """Counters per unit (live objects)."""
+        return {v.uid: v.stats for v in self.vehicles}
+
+    def open(self) -> None:
+        """Bind the sockets and open the Zenoh session (raises OSError if a port is taken)."""
+        import zenoh
+
+        from sim_backend.server import zenoh_config
+
+        o = self.options
+        self.vehicles = []
+        try:
+            for k, uid in enumerate(self.ids):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                try:
+                    s.bind((o.host, o.base_port + k))
+                except OSError as exc:
+                    s.close()
+                    raise OSError(exc.errno, f"cannot open the MAVLink endpoint of {uid} on "
+                                  f"{o.host}:{o.base_port + k}: {exc.strerror}") from None
+                s.setblocking(False)
+                v = _Vehicle(k, uid, s, params={**C.PX4_PARAMS, **o.params},
+                             silent_at=o.silent_units.get(uid))
+                if o.remote_base_port is not None:
+                    v.peer = ("127.0.0.1", o.remote_base_port + k)
+                v.mav = mavlink2.MAVLink(_Writer(self, v), srcSystem=k + 1, srcComponent=1)
+                v.mav.robust_parsing = True
+                self.vehicles.append(v)
+                self._sel.register(s, selectors.EVENT_READ, v)
+            self._session = zenoh.open(zenoh_config((), self._endpoints, self._zenoh_config,
+                                                    default_listen=()))
+        except BaseException:
+            self._close_sockets()
+            raise
+        s, name = self._session, self.name
+        cmd_qos = dict(priority=zenoh.Priority.INTERACTIVE_HIGH, express=True,
+                       congestion_control=zenoh.CongestionControl.BLOCK,
+                       reliability=zenoh.Reliability.RELIABLE)
+        for u in self.ids:
+            self._pubs[u] = s.declare_publisher(P.unit_cmd_key(name, u), **cmd_qos)
+        self._pubs["hb"] = s.declare_publisher(
+            P.flight_heartbeat_key(name), priority=zenoh.Priority.REAL_TIME, express=True,
+            congestion_control=zenoh.CongestionControl.DROP)
+        inbox = self._inbox
+
+        def cb(sample: Any) -> None:
+            try:
+                inbox.put(sample.payload.to_bytes())
+            except Exception:  # noqa: BLE001 - never raise into zenoh
+                pass
+
+        for key in (P.states_key(name), P.events_key(name), P.unit_ack_key(name, "*"),
+                    P.sim_heartbeat_key(name), P.clock_key(name)):
+            self._subs.append(s.declare_subscriber(key, cb))
+
+    def start(self) -> MavlinkBridge:
+        """Open (if needed) and serve in a background thread; returns self."""
+        if self._session is None:
+            self.open()
+        self._thread = threading.Thread(target=self._run_safe, daemon=True,
+                                        name="mavlink-bridge")
+        self._thread.start()
+        return self
+
+    def _run_safe(self) -> None:
+        try:
+            self.run()
+        except BaseException as exc:  # noqa: BLE001 - reported through .error and the log
+            self.error = exc
+            log.exception("MAVLink bridge stopped")
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop serving and close everything (idempotent)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout_s)
+        self.close()
+
+    def close(self) -> None:
+        """Close the sockets and the Zenoh session."""
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+        self._subs.clear()
+        session, self._session = self._session, None
+        if session is not None:
+            try:
+                session.close()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+        self._close_sockets()
+
+    def _close_sockets(self) -> None:
+        for v in self.vehicles:
+            try:
+                self._sel.unregister(v.sock)
+            except (KeyError, ValueError):
+                pass
+            v.sock.close()
+
+    def __enter__(self) -> MavlinkBridge:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def ready_line(self) -> str:
+        """The readiness line."""
+        o = self.options
+        return (f"{READY_PREFIX} swarm={self.name} units={len(self.ids)} host={o.host} "
+                f"ports={o.base_port}-{o.base_port + len(self.ids) - 1} "
+                f"sitl={','.join(self._endpoints)}")
+
+    def silence(self, uid: str, at_time: float | None = None) -> None:
+        """Make ``uid``'s endpoint silent from SITL time ``at_time`` (None: now). Thread-safe."""
+        v = self.vehicles[self._index[uid]]
+        v.silent_at = -1.0 if at_time is None else float(at_time)
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> None:
+        """Serve until :meth:`stop` (blocks). :meth:`open` first (or use :meth:`start`)."""
+        if self._session is None:
+            self.open()
+        o = self.options
+        tel_p, st_p, hb_p = 1.0 / o.telemetry_hz, 1.0 / o.status_hz, 1.0 / o.heartbeat_hz
+        now = time.monotonic()
+        next_tel, next_st, next_hb, next_fhb, next_sys = now, now, now, now, now
+        self.ready.set()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            wait = min(next_tel, next_st, next_fhb, next_hb) - now
+            if self._heap:
+                wait = min(wait, self._heap[0][0] - now)
+            wait = max(0.0, min(wait, 0.005))
+            for key, _ in self._sel.select(wait):
+                self._read_socket(key.data)
+            self._drain_inbox()
+            now = time.monotonic()
+            self._flush_delayed(now)
+            self.sim_alive = self.sim_t >= 0 and now - self._sim_heard < _SIM_DEAD_S
+            if now >= next_fhb:
+                next_fhb = now + 0.05
+                try:
+                    self._pubs["hb"].put(P.encode(P.FlightHeartbeat(time.time(), 0)))
+                except Exception:  # noqa: BLE001 - a closing session
+                    pass
+            for v in self.vehicles:
+                if v.silent_at is not None and not v.silent and self.sim_t >= v.silent_at:
+                    v.silent = True
+                    log.warning("endpoint of %s silent from t=%.3f s", v.uid, self.sim_t)
+                self._failsafe(v, now)
+            if not self.sim_alive:
+                next_tel = next_st = now + tel_p
+                continue
+            if now >= next_tel:
+                next_tel = max(next_tel + tel_p, now)
+                for v in self.vehicles:
+                    self._send_position(v)
+            if now >= next_st:
+                next_st = max(next_st + st_p, now)
+                for v in self.vehicles:
+                    self._send_status(v)
+            if now >= next_hb:
+                next_hb = max(next_hb + hb_p, now)
+                sys_due = now >= next_sys
+                if sys_due:
+                    next_sys = now + 1.0
+                for v in self.vehicles:
+                    self._send_heartbeat(v)
+                    if sys_due:
+                        self._send_sys_status(v)
+
+    # ------------------------------------------------------------------ datagrams
+    def _read_socket(self, v: _Vehicle) -> None:
+        while True:
+            try:
+                data, addr = v.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                return  # e.g. ECONNREFUSED from an earlier send to a closed port
+            if v.silent or (self.options.loss and self._rng.random() < self.options.loss):
+                v.stats.rx_dropped += 1
+                continue
+            if self.options.latency_s > 0:
+                heapq.heappush(self._heap, (time.monotonic() + self.options.latency_s,
+                                            next(self._order), "in", v, data, addr))
+            else:
+                self._receive(v, data, addr)
+
+    def _send_datagram(self, v: _Vehicle, buf: bytes) -> None:
+        if v.silent or v.peer is None:
+            return
+        if self.options.loss and self._rng.random() < self.options.loss:
+            v.stats.tx_dropped += 1
+            return
+        if self.options.latency_s > 0:
+            heapq.heappush(self._heap, (time.monotonic() + self.options.latency_s,
+                                        next(self._order), "out", v, buf, v.peer))
+        else:
+            self._sendto(v, buf, v.peer)
+
+    def _sendto(self, v: _Vehicle, buf: bytes, addr: tuple[str, int]) -> None:
+        try:
+            v.sock.sendto(buf, addr)
+            v.stats.tx += 1
+        except OSError:
+            v.stats.tx_dropped += 1
+
+    def _flush_delayed(self, now: float) -> None:
+        h = self._heap
+        while h and h[0][0] <= now:
+            _, _, way, v, data, addr = heapq.heappop(h)
+            if v.sock.fileno() < 0:
+                continue
+            if way == "in":
+                if not v.silent:
+                    self._receive(v, data, addr)
+            elif not v.silent:
+                self._sendto(v, data, addr)
+
+    def _receive(self, v: _Vehicle, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            msgs = v.mav.parse_buffer(data) or []
+        except mavlink2.MAVError:
+            v.stats.bad_frame += 1
+            return
+        if msgs:
+            v.peer = addr
+        for msg in msgs:
+            v.stats.rx += 1
+            try:
+                self._handle(v, msg)
+            except Exception:  # noqa: BLE001 - a bad message never stops the endpoints
+                v.stats.unhandled += 1
+                log.exception("MAVLink message %s from %s not handled", msg.get_type(), addr)
+
+    # ------------------------------------------------------------------ MAVLink in
+    def _handle(self, v: _Vehicle, msg: Any) -> None:
+        ty = msg.get_type()
+        now = time.monotonic()
+        if ty == "HEARTBEAT":
+            if msg.type == M.MAV_TYPE_GCS:
+                v.last_gcs_hb = now
+            return
+        if ty == "BAD_DATA":
+            v.stats.bad_frame += 1
+            return
+        target = getattr(msg, "target_system", 0)
+        if target not in (0, v.index + 1):
+            return
+        if ty == "SET_POSITION_TARGET_LOCAL_NED":
+            self._on_setpoint(v, msg, now)
+        elif ty == "COMMAND_LONG":
+            v.stats.commands += 1
+            self._on_command(v, msg, now)
+        elif ty == "SET_MODE":
+            v.stats.commands += 1
+            main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+            res = self._set_mode(v, main, sub, now)
+            self._ack(v, M.MAV_CMD_DO_SET_MODE, res, msg)
+        elif ty == "PARAM_SET":
+            pid = _param_id(msg.param_id)
+            if pid in v.params and math.isfinite(msg.param_value):
+                v.params[pid] = float(msg.param_value)
+            self._param_value(v, pid)
+        elif ty == "PARAM_REQUEST_READ":
+            pid = _param_id(msg.param_id)
+            if msg.param_index >= 0 and pid not in v.params:
+                names = list(v.params)
+                pid = names[msg.param_index] if msg.param_index < len(names) else pid
+            self._param_value(v, pid)
+        elif ty == "PARAM_REQUEST_LIST":
+            for pid in v.params:
+                self._param_value(v, pid)
+        elif ty == "TIMESYNC":
+            if msg.tc1 == 0:
+                v.mav.timesync_send(time.monotonic_ns(), msg.ts1)
+        else:
+            v.stats.unhandled += 1
+
+    def _param_value(self, v: _Vehicle, pid: str) -> None:
+        if pid not in v.params:
+            return
+        names = list(v.params)
+        v.mav.param_value_send(pid.encode(), v.params[pid], M.MAV_PARAM_TYPE_REAL32,
+                               len(names), names.index(pid))
+
+    def _on_setpoint(self, v: _Vehicle, msg: Any, now: float) -> None:
+        v.stats.setpoints += 1
+        if msg.coordinate_frame != M.MAV_FRAME_LOCAL_NED:
+            self._text(v, M.MAV_SEVERITY_WARNING, "setpoint frame not supported")
+            return
+        v.last_sp, v.last_sp_msg = now, msg
+        if v.mode == "offboard":
+            self._fly_setpoint(v, msg)
+
+    def _fly_setpoint(self, v: _Vehicle, msg: Any) -> None:
+        mask = int(msg.type_mask)
+        st = v.state
+        cur = np.array(st.pos if st is not None else (0.0, 0.0, 0.0))
+        pos = cur if mask & _IGNORE_POS else C.ned_to_enu((msg.x, msg.y, msg.z))
+        vel = np.zeros(3) if mask & _IGNORE_VEL else C.ned_to_enu((msg.vx, msg.vy, msg.vz))
+        acc = np.zeros(3) if mask & _IGNORE_ACC else C.ned_to_enu((msg.afx, msg.afy, msg.afz))
+        if mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE or not math.isfinite(msg.yaw):
+            yaw = float(st.yaw) if st is not None else 0.0
+        else:
+            yaw = C.yaw_ned_to_enu(msg.yaw)
+        vals = np.r_[pos, vel, acc]
+        if not np.all(np.isfinite(vals)):
+            self._text(v, M.MAV_SEVERITY_WARNING, "non-finite setpoint ignored")
+            return
+        self._publish(v, P.Setpoint(tuple(vals[0:3]), tuple(vals[3:6]), tuple(vals[6:9]), yaw))
+        v.stats.setpoints_flown += 1
+
+    def _on_command(self, v: _Vehicle, msg: Any, now: float) -> None:
+        cmd = msg.command
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+             msg.param7)
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] < 0.5 and int(round(p[1])) == _FORCE_KILL:
+                v.mode, v.failsafe = "hold", ""
+                self._publish(v, P.EmergencyStop(), ack=(cmd, msg))
+                self._text(v, M.MAV_SEVERITY_CRITICAL, "Emergency stop: motors killed")
+            else:
+                self._publish(v, P.Arm(p[0] >= 0.5), ack=(cmd, msg))
+        elif cmd == M.MAV_CMD_NAV_TAKEOFF:
+            z0 = float(v.state.pos[2]) if v.state is not None else 0.0
+            ground = v.home_z if v.home_z is not None else z0
+            h = p[6] if math.isfinite(p[6]) else ground + v.params["MIS_TAKEOFF_ALT"]
+            dur = max(abs(h - z0) / max(v.params["MPC_TKO_SPEED"], 1e-3), 0.1)
+            v.mode, v.failsafe = "takeoff", ""
+            self._publish(v, P.Takeoff(float(h), float(dur)), ack=(cmd, msg))
+        elif cmd == M.MAV_CMD_NAV_LAND:
+            if v.airborne:
+                self._land(v, p[6], ack=(cmd, msg))
+            else:  # already down: nothing to do, as an autopilot answers
+                self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            res = self._set_mode(v, int(round(p[1])), int(round(p[2])), now)
+            self._ack(v, cmd, res, msg)
+        elif cmd == C.CMD_SIM_DOCK:
+            others = [self.ids[k] for k in C.unit_mask_indices(p[1:7])
+                      if k < len(self.ids) and k != v.index]
+            if int(round(p[0])) == C.DOCK and others:
+                self._publish(v, P.Dock(tuple(others)), ack=(cmd, msg))
+            elif int(round(p[0])) == C.UNDOCK:
+                self._publish(v, P.Undock(tuple(others)), ack=(cmd, msg))
+            else:
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg)
+        else:
+            v.stats.unhandled += 1
+            self._ack(v, cmd, M.MAV_RESULT_UNSUPPORTED, msg)
+
+    def _land(self, v: _Vehicle, height: float, ack: tuple[int, Any] | None = None) -> None:
+        z0 = float(v.state.pos[2]) if v.state is not None else 0.0
+        ground = float(height) if math.isfinite(height) else (
+            v.home_z if v.home_z is not None else 0.0)
+        dur = max(abs(z0 - ground) / max(v.params["MPC_LAND_SPEED"], 1e-3), 0.1)
+        v.mode = "land"
+        self._publish(v, P.Land(float(dur), ground), ack=ack)
+
+    def _set_mode(self, v: _Vehicle, main: int, sub: int, now: float) -> int:
+        name = C.px4_mode_name((main << 16) | (sub << 24))
+        if name == "offboard":
+            if v.last_sp is None or now - v.last_sp > v.params["COM_OF_LOSS_T"]:
+                self._text(v, M.MAV_SEVERITY_WARNING, "Offboard refused: no setpoint stream")
+                return M.MAV_RESULT_TEMPORARILY_REJECTED
+            v.mode, v.failsafe = "offboard", ""
+            self._fly_setpoint(v, v.last_sp_msg)
+            return M.MAV_RESULT_ACCEPTED
+        if name in ("hold", "position"):
+            v.mode, v.failsafe = name, ""
+            if v.airborne:
+                self._publish(v, P.Stop())
+            return M.MAV_RESULT_ACCEPTED
+        if name == "land":
+            self._land(v, float("nan"))
+            return M.MAV_RESULT_ACCEPTED
+        return M.MAV_RESULT_UNSUPPORTED
+
+    def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any) -> None:
+        v.mav.command_ack_send(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+
+    def _text(self, v: _Vehicle, severity: int, text: str) -> None:
+        v.mav.statustext_send(severity, text[:50].encode())
+
+    # ------------------------------------------------------------------ Zenoh
+    def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None) -> None:
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        if ack is not None:
+            self._pending[self._seq] = (v, ack[0], ack[1].get_srcSystem(),
+                                        ack[1].get_srcComponent())
+        try:
+            self._pubs[v.uid].put(P.encode(cmd, self._seq))
+        except Exception:  # noqa: BLE001 - a closing session
+            if ack is not None:
+                self._pending.pop(self._seq, None)
+                self._ack(v, ack[0], M.MAV_RESULT_FAILED, ack[1])
+
+    def _drain_inbox(self) -> None:
+        while True:
+            try:
+                data = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                msg = P.decode(data)
+            except P.ProtocolError:
+                continue
+            now = time.monotonic()
+            if isinstance(msg, P.StateBatch):
+                self._sim_heard = now
+                self.sim_t = max(self.sim_t, msg.t)
+                for s in msg.states:
+                    k = self._index.get(s.unit)
+                    if k is not None and k < len(self.vehicles):
+                        self._on_state(self.vehicles[k], s, now)
+            elif isinstance(msg, (P.SimHeartbeat, P.Clock)):
+                self._sim_heard = now
+                self.sim_t = max(self.sim_t, msg.t)
+            elif isinstance(msg, P.Ack):
+                pend = self._pending.pop(msg.seq, None)
+                if pend is not None:
+                    v, cmd, sysid, comp = pend
+                    ok = msg.status is P.AckStatus.OK
+                    v.mav.command_ack_send(cmd, M.MAV_RESULT_ACCEPTED if ok else
+                                           M.MAV_RESULT_DENIED, 0, 0, sysid, comp)
+                    if not ok:
+                        if cmd in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND):
+                            v.mode = "hold"
+                        self._text(v, M.MAV_SEVERITY_WARNING, f"denied: {msg.text}")
+            elif isinstance(msg, P.Event):
+                self._on_event(msg)
+
+    def _on_state(self, v: _Vehicle, s: P.State, now: float) -> None:
+        v.state = s
+        f = P.StateFlags(s.flags)
+        if v.home_z is None:
+            v.home_z = float(s.pos[2])
+        v.armed = bool(f & P.StateFlags.ARMED)
+        v.airborne = bool(f & P.StateFlags.AIRBORNE)
+        prev, v.sitl_mode, v.flags = v.sitl_mode, int(s.mode), int(f)
+        if v.mode == "takeoff" and s.mode == P.Mode.HOVER and prev == P.Mode.TAKEOFF:
+            v.mode = "hold"
+        if not v.airborne and s.mode in (P.Mode.LANDED, P.Mode.IDLE, P.Mode.CRASHED):
+            if v.landed_since is None:
+                v.landed_since = now
+            if v.mode == "land" and v.armed and \
+                    now - v.landed_since >= v.params["COM_DISARM_LAND"]:
+                self._publish(v, P.Arm(False))
+                v.mode, v.failsafe = "hold", ""
+        else:
+            v.landed_since = None
+
+    def _on_event(self, ev: P.Event) -> None:
+        if not ev.units or ev.kind is P.EventKind.MALFORMED:
+            return
+        k = self._index.get(ev.units[0])
+        if k is None or k >= len(self.vehicles):
+            return
+        sev = M.MAV_SEVERITY_INFO if ev.kind in (
+            P.EventKind.DOCK, P.EventKind.UNDOCK, P.EventKind.LANDED,
+            P.EventKind.LINK_RESTORED) else M.MAV_SEVERITY_CRITICAL
+        kind = P.EventKind(ev.kind).name.lower()
+        self._text(self.vehicles[k], sev, C.format_sim_event(kind, ev.units, ev.text))
+
+    # ------------------------------------------------------------------ periodic
+    def _failsafe(self, v: _Vehicle, now: float) -> None:
+        prm = v.params
+        if v.mode == "offboard" and (v.last_sp is None or now - v.last_sp > prm["COM_OF_LOSS_T"]):
+            if prm["COM_OBL_RC_ACT"] >= 3.5:  # 4: land at once
+                v.failsafe = "land"
+                self._text(v, M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, landing")
+                self._land(v, float("nan"))
+            else:
+                v.mode, v.failsafe, v.failsafe_since = "hold", "hold", now
+                self._text(v, M.MAV_SEVERITY_CRITICAL, "Failsafe: offboard lost, hold")
+                if v.airborne:
+                    self._publish(v, P.Stop())
+            log.warning("%s: offboard setpoints lost, %s", v.uid, v.failsafe)
+        elif v.failsafe == "hold" and v.mode == "hold" and \
+                now - v.failsafe_since >= prm["SIM_FS_HOLD_T"]:
+            v.failsafe = "land"
+            self._text(v, M.MAV_SEVERITY_CRITICAL, "Failsafe: landing")
+            if v.airborne:
+                self._land(v, float("nan"))
+            else:
+                v.mode = "land"
+        if v.airborne and v.mode != "land" and v.last_gcs_hb is not None and \
+                now - v.last_gcs_hb > prm["COM_DL_LOSS_T"]:
+            v.failsafe = "land"
+            self._text(v, M.MAV_SEVERITY_CRITICAL, "Failsafe: no GCS heartbeat, landing")
+            log.warning("%s: ground station heartbeat lost, landing", v.uid)
+            self._land(v, float("nan"))
+
+    def _boot_ms(self) -> int:
+        return int(max(self.sim_t, 0.0) * 1000.0) & 0xFFFFFFFF
+
+    def _send_position(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is None or v.silent or v.peer is None:
+            return
+        p, vel = C.enu_to_ned(s.pos), C.enu_to_ned(s.vel)
+        v.mav.local_position_ned_send(int(s.t * 1000.0) & 0xFFFFFFFF, p[0], p[1], p[2],
+                                      vel[0], vel[1], vel[2])
+
+    def _send_status(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is None or v.silent or v.peer is None:
+            return
+        ms = int(s.t * 1000.0) & 0xFFFFFFFF
+        v.mav.attitude_send(ms, 0.0, 0.0, C.yaw_enu_to_ned(s.yaw), 0.0, 0.0, 0.0)
+        if v.airborne:
+            landed = {P.Mode.TAKEOFF: M.MAV_LANDED_STATE_TAKEOFF,
+                      P.Mode.LANDING: M.MAV_LANDED_STATE_LANDING}.get(
+                          P.Mode(s.mode), M.MAV_LANDED_STATE_IN_AIR)
+        else:
+            landed = M.MAV_LANDED_STATE_ON_GROUND
+        v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, landed)
+        v.mav.named_value_int_send(ms, C.NV_BODY.encode(), int(s.body) & 0x7FFFFFFF)
+        v.mav.named_value_int_send(ms, C.NV_FLAGS.encode(), int(s.flags))
+        v.mav.named_value_float_send(ms, C.NV_CM.encode(), float(s.cm))
+
+    def _send_heartbeat(self, v: _Vehicle) -> None:
+        if v.silent or v.peer is None:
+            return
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | \
+            M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if v.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        if v.flags & (P.StateFlags.CRASHED | P.StateFlags.FAULTY):
+            status = M.MAV_STATE_CRITICAL if v.airborne else M.MAV_STATE_EMERGENCY
+        elif v.failsafe:
+            status = M.MAV_STATE_CRITICAL
+        else:
+            status = M.MAV_STATE_ACTIVE if v.airborne else M.MAV_STATE_STANDBY
+        v.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
+                             C.px4_custom_mode(v.mode), status)
+
+    def _send_sys_status(self, v: _Vehicle) -> None:
+        if v.silent or v.peer is None:
+            return
+        sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                   | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
+        health = sensors if not v.flags & P.StateFlags.FAULTY else \
+            sensors & ~M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+        n = v.stats.rx + v.stats.rx_dropped
+        drop = int(10000 * v.stats.rx_dropped / n) if n else 0
+        v.mav.sys_status_send(sensors, sensors, health, 0, 12600, -1, 100, min(drop, 10000),
+                              v.stats.bad_frame & 0xFFFF, 0, 0, 0, 0)
+
+
+def _param_id(raw: Any) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0].strip()
+
+
+def run_mavlink_bridge(
+    swarm: Any,
+    zenoh_endpoint: str | Sequence[str],
+    *,
+    base_port: int = C.DEFAULT_BASE_PORT,
+    latency_s: float = 0.0,
+    loss: float = 0.0,
+    seed: int = 0,
+    silent_units: Mapping[str, float] | None = None,
+    stop_event: threading.Event | None = None,
+    swarm_key: str | None = None,
+    print_ready: bool = False,
+    **options: Any,
+) -> MavlinkBridge:
+    """Serve the MAVLink endpoints of ``swarm`` against the SITL at ``zenoh_endpoint``.
+
+    Parameters
+    ----------
+    swarm : transformars.model.Swarm
+    zenoh_endpoint : str or sequence of str
+        The SITL's Zenoh endpoint(s), e.g. ``tcp/127.0.0.1:7447``.
+    base_port : int
+        UDP port of the first unit (unit k: base_port + k).
+    latency_s, loss, seed : float, float, int
+        Fault injection (see :class:`BridgeOptions`).
+    silent_units : mapping of str to float, optional
+        Unit -> SITL time (s) from which its endpoint is silent.
+    stop_event : threading.Event, optional
+        With it, serve in the calling thread until it is set, then close and return the
+        (stopped) bridge; without it, start a background thread and return the running bridge
+        (call ``stop()``).
+    swarm_key : str, optional
+        The swarm's key chunk on Zenoh (default: its name).
+    print_ready : bool
+        Print the readiness line on stdout once the endpoints are open.
+    **options
+        More :class:`BridgeOptions` fields (``telemetry_hz``, ``remote_base_port``, ...).
+
+    Returns
+    -------
+    MavlinkBridge
+    """
+    opts = BridgeOptions(base_port=base_port, latency_s=latency_s, loss=loss, seed=seed,
+                         silent_units=dict(silent_units or {}), **options)
+    bridge = MavlinkBridge(swarm, zenoh_endpoint, opts, swarm_key=swarm_key)
+    bridge.open()
+    if print_ready:
+        print(bridge.ready_line(), flush=True)
+    if stop_event is None:
+        return bridge.start()
+    bridge.start()
+    try:
+        while not stop_event.wait(0.1):
+            if bridge.error is not None:
+                break
+    finally:
+        bridge.stop()
+    if bridge.error is not None:
+        raise bridge.error
+    return bridge

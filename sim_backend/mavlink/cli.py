@@ -1,0 +1,129 @@
+"""Command-line options of the MAVLink endpoints (``python -m sim_backend.mavlink`` and
+``transformars sim --mavlink``).
+
+Only argparse at module level; :func:`bridge_from_args` does the heavy imports.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+__all__ = ["add_options", "configure", "parse_silence", "bridge_from_args", "run"]
+
+
+def parse_silence(text: str) -> tuple[str, float]:
+    """``UNIT@T`` -> (unit, SITL time s); ``UNIT`` alone is silent from the start."""
+    unit, _, t = text.partition("@")
+    if not unit:
+        raise argparse.ArgumentTypeError(f"expected UNIT@T, got {text!r}")
+    try:
+        at = float(t) if t else 0.0
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected UNIT@T with T in s, got {text!r}") from None
+    return unit, at
+
+
+def _probability(text: str) -> float:
+    v = float(text)
+    if not 0.0 <= v < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text}")
+    return v
+
+
+def _seconds(text: str) -> float:
+    v = float(text)
+    if not v >= 0.0:
+        raise argparse.ArgumentTypeError(f"must be >= 0 s, got {text}")
+    return v
+
+
+def add_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> None:
+    """The MAVLink endpoint options (``prefix`` e.g. ``"mavlink-"`` when mixed with others)."""
+    g = parser.add_argument_group("MAVLink endpoints")
+    g.add_argument(f"--{prefix}base-port", dest="mav_base_port", type=int, default=14560,
+                   metavar="PORT", help="UDP port of the first unit; unit k listens on PORT+k "
+                   "(default 14560)")
+    g.add_argument(f"--{prefix}host", dest="mav_host", default="127.0.0.1", metavar="ADDR",
+                   help="address the endpoints bind to (default 127.0.0.1)")
+    g.add_argument(f"--{prefix}latency", dest="mav_latency", type=_seconds, default=0.0,
+                   metavar="S", help="one-way delay added to every MAVLink datagram, s")
+    g.add_argument(f"--{prefix}loss", dest="mav_loss", type=_probability, default=0.0,
+                   metavar="P", help="probability of dropping a MAVLink datagram, each way")
+    g.add_argument(f"--{prefix}silence", dest="mav_silence", type=parse_silence,
+                   action="append", default=[], metavar="UNIT@T",
+                   help="the unit's endpoint goes silent at SITL time T s (repeatable)")
+    g.add_argument(f"--{prefix}seed", dest="mav_seed", type=int, default=0, metavar="N",
+                   help="seed of the packet-loss draws")
+    g.add_argument(f"--{prefix}telemetry-hz", dest="mav_telemetry_hz", type=float,
+                   default=50.0, metavar="HZ", help="LOCAL_POSITION_NED rate (default 50)")
+    g.add_argument(f"--{prefix}remote-base-port", dest="mav_remote_base_port", type=int,
+                   default=None, metavar="PORT",
+                   help="unit k also sends to 127.0.0.1:PORT+k before a ground station "
+                        "talks to it (for udpin: ground stations)")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Options of ``python -m sim_backend.mavlink SWARM --connect ENDPOINT``."""
+    parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML) the SITL serves")
+    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                        required=True, help="the SITL's Zenoh endpoint, e.g. "
+                        "tcp/127.0.0.1:7447 (repeatable)")
+    parser.add_argument("--zenoh-config", metavar="FILE", default=None,
+                        help="Zenoh JSON5 configuration to start from")
+    parser.add_argument("--stats", action="store_true",
+                        help="print the per-unit counters as one JSON line when stopping")
+    add_options(parser)
+
+
+def bridge_from_args(args: argparse.Namespace, swarm: Any, zenoh_endpoints: Any,
+                     swarm_key: str | None = None) -> Any:
+    """A :class:`sim_backend.mavlink.bridge.MavlinkBridge` (opened, not started) for parsed
+    options; raises SwarmFileError for a bad option value or unit."""
+    from sim_backend.mavlink.bridge import BridgeOptions, MavlinkBridge
+    from transformars.errors import SwarmFileError
+
+    try:
+        opts = BridgeOptions(
+            base_port=args.mav_base_port, host=args.mav_host, latency_s=args.mav_latency,
+            loss=args.mav_loss, seed=args.mav_seed, silent_units=dict(args.mav_silence),
+            telemetry_hz=args.mav_telemetry_hz, remote_base_port=args.mav_remote_base_port,
+        )
+        bridge = MavlinkBridge(swarm, zenoh_endpoints, opts, swarm_key=swarm_key,
+                               zenoh_config=getattr(args, "zenoh_config", None))
+    except ValueError as exc:
+        raise SwarmFileError("<command line>", None, "mavlink", str(exc)) from None
+    bridge.open()
+    return bridge
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve the endpoints until SIGINT / SIGTERM; returns the exit status."""
+    import dataclasses
+    import json
+    import signal
+    import threading
+
+    from transformars.errors import UnsupportedError
+    from transformars.swarmfile import load_swarm
+
+    swarm = load_swarm(args.swarm)
+    try:
+        bridge = bridge_from_args(args, swarm, tuple(args.connect))
+    except OSError as exc:
+        raise UnsupportedError(str(exc)) from None
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    print(bridge.ready_line(), flush=True)
+    bridge.start()
+    try:
+        while not stop.wait(0.2) and bridge.error is None:
+            pass
+    finally:
+        bridge.stop()
+    if args.stats:
+        print(json.dumps({u: dataclasses.asdict(s) for u, s in bridge.stats.items()}),
+              flush=True)
+    return 1 if bridge.error is not None else 0
+

@@ -1,0 +1,187 @@
+"""What both MAVLink sides agree on: frames, PX4 modes, and the simulator's small extensions.
+
+Imported by the SITL's MAVLink endpoints (:mod:`sim_backend.mavlink.bridge`) and by the flight
+side's backend (:mod:`flight.backends.mavlink_backend`); pure Python, no pymavlink or Zenoh
+import.
+
+Frames
+------
+The project's world frame is ENU (x east, y north, z up; yaw from +x, counter-clockwise).
+MAVLink's local frame is NED (x north, y east, z down; yaw from north, clockwise)::
+
+    x_ned = y_enu     y_ned = x_enu     z_ned = -z_enu
+    yaw_ned = pi/2 - yaw_enu  (wrapped to [-pi, pi))
+
+The same swap applies to velocities and accelerations. The map is its own inverse.
+
+PX4 modes
+---------
+``HEARTBEAT.custom_mode`` of a PX4 vehicle is ``main_mode << 16 | sub_mode << 24``; the modes
+used here are :data:`PX4_MODES` (``offboard`` is main mode 6, ``hold`` is AUTO (4) LOITER (3),
+``land`` AUTO LAND (6), ``takeoff`` AUTO TAKEOFF (2), ``position`` POSCTL (3)).
+
+Simulator extensions (not sent by a real vehicle)
+--------------------------------------------------
+* Docking: ``COMMAND_LONG`` with :data:`CMD_SIM_DOCK` (``MAV_CMD_USER_1`` = 31010),
+  ``param1`` = :data:`DOCK` or :data:`UNDOCK`, ``param2..param7`` a bit mask of the partner
+  units' indices in swarm-file order, 24 bits per parameter (bit ``k`` of ``param(2 + k // 24)``
+  is unit ``k``). A vehicle without docking answers ``MAV_RESULT_UNSUPPORTED``.
+* Body telemetry: ``NAMED_VALUE_INT`` :data:`NV_BODY` (the SITL body id) and :data:`NV_FLAGS`
+  (:class:`sim_backend.protocol.StateFlags` bits), ``NAMED_VALUE_FLOAT`` :data:`NV_CM` (the
+  body's controllability margin).
+* Events: ``STATUSTEXT`` ``"sim:<kind> <unit,unit,...>: <text>"`` (kind the lower-case name of
+  a :class:`sim_backend.protocol.EventKind`), on the endpoint of the first unit involved.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = [
+    "enu_to_ned",
+    "ned_to_enu",
+    "yaw_enu_to_ned",
+    "yaw_ned_to_enu",
+    "wrap_pi",
+    "PX4_MODES",
+    "px4_custom_mode",
+    "px4_mode_name",
+    "CMD_SIM_DOCK",
+    "DOCK",
+    "UNDOCK",
+    "unit_mask_params",
+    "unit_mask_indices",
+    "NV_BODY",
+    "NV_FLAGS",
+    "NV_CM",
+    "SIM_TEXT_PREFIX",
+    "format_sim_event",
+    "parse_sim_event",
+    "DEFAULT_BASE_PORT",
+    "PX4_PARAMS",
+]
+
+DEFAULT_BASE_PORT = 14560
+"""UDP port of the first unit's endpoint; unit ``k`` (swarm-file order) listens on base + k."""
+
+
+def wrap_pi(a: float) -> float:
+    """Angle ``a`` (rad) wrapped to [-pi, pi)."""
+    return (float(a) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def enu_to_ned(v: Sequence[float] | np.ndarray) -> np.ndarray:
+    """A position, velocity or acceleration (..., 3) from ENU to NED (m, m/s, m/s^2)."""
+    a = np.asarray(v, dtype=float)
+    return np.stack([a[..., 1], a[..., 0], -a[..., 2]], axis=-1)
+
+
+def ned_to_enu(v: Sequence[float] | np.ndarray) -> np.ndarray:
+    """A position, velocity or acceleration (..., 3) from NED to ENU (the same swap)."""
+    return enu_to_ned(v)
+
+
+def yaw_enu_to_ned(yaw: float) -> float:
+    """Yaw (rad) from ENU (from +x east, counter-clockwise) to NED (from north, clockwise)."""
+    return wrap_pi(math.pi / 2.0 - float(yaw))
+
+
+def yaw_ned_to_enu(yaw: float) -> float:
+    """Yaw (rad) from NED to ENU (the same reflection)."""
+    return wrap_pi(math.pi / 2.0 - float(yaw))
+
+
+PX4_MODES: dict[str, tuple[int, int]] = {
+    "manual": (1, 0),
+    "altitude": (2, 0),
+    "position": (3, 0),
+    "takeoff": (4, 2),
+    "hold": (4, 3),
+    "land": (4, 6),
+    "offboard": (6, 0),
+}
+"""PX4 mode name -> (main mode, sub mode)."""
+
+
+def px4_custom_mode(name: str) -> int:
+    """``HEARTBEAT.custom_mode`` of a PX4 mode name (KeyError for an unknown name)."""
+    main, sub = PX4_MODES[name]
+    return (main << 16) | (sub << 24)
+
+
+def px4_mode_name(custom_mode: int) -> str:
+    """The PX4 mode name of ``custom_mode`` (``"mode <main>.<sub>"`` if not in PX4_MODES)."""
+    main, sub = (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
+    for name, (m, s) in PX4_MODES.items():
+        if m == main and s == sub:
+            return name
+    return f"mode {main}.{sub}"
+
+
+CMD_SIM_DOCK = 31010
+"""``MAV_CMD_USER_1``: the simulator's dock / undock command (see the module docstring)."""
+DOCK = 1
+UNDOCK = 2
+_MASK_BITS = 24  # integers up to 2**24 are exact in a float32 parameter
+
+
+def unit_mask_params(indices: Sequence[int]) -> tuple[float, float, float, float, float, float]:
+    """``param2..param7`` of a dock command for unit indices (0 .. 143)."""
+    words = [0] * 6
+    for k in indices:
+        k = int(k)
+        if not 0 <= k < 6 * _MASK_BITS:
+            raise ValueError(f"unit index {k} outside 0..{6 * _MASK_BITS - 1}")
+        words[k // _MASK_BITS] |= 1 << (k % _MASK_BITS)
+    return tuple(float(w) for w in words)  # type: ignore[return-value]
+
+
+def unit_mask_indices(params: Sequence[float]) -> list[int]:
+    """Unit indices of ``param2..param7`` (inverse of :func:`unit_mask_params`)."""
+    out = []
+    for w, p in enumerate(params[:6]):
+        if not math.isfinite(p) or p < 0:
+            continue
+        bits = int(round(p))
+        for b in range(_MASK_BITS):
+            if bits >> b & 1:
+                out.append(w * _MASK_BITS + b)
+    return out
+
+
+NV_BODY = "body"
+NV_FLAGS = "flags"
+NV_CM = "cm"
+SIM_TEXT_PREFIX = "sim:"
+
+
+def format_sim_event(kind: str, units: Sequence[str], text: str) -> str:
+    """The STATUSTEXT of a SITL event, cut to MAVLink's 50 characters."""
+    return f"{SIM_TEXT_PREFIX}{kind} {','.join(units)}: {text}"[:50]
+
+
+def parse_sim_event(text: str) -> tuple[str, tuple[str, ...], str] | None:
+    """(kind, units, text) of a STATUSTEXT made by :func:`format_sim_event`, else None."""
+    if not text.startswith(SIM_TEXT_PREFIX):
+        return None
+    head, _, rest = text[len(SIM_TEXT_PREFIX):].partition(": ")
+    kind, _, units = head.partition(" ")
+    if not kind:
+        return None
+    return kind, tuple(u for u in units.split(",") if u), rest
+
+
+PX4_PARAMS: dict[str, float] = {
+    "MPC_TKO_SPEED": 1.5,  # take-off climb speed, m/s
+    "MPC_LAND_SPEED": 0.7,  # landing descent speed, m/s
+    "MIS_TAKEOFF_ALT": 2.5,  # take-off height when NAV_TAKEOFF gives none, m
+    "COM_OF_LOSS_T": 1.0,  # offboard setpoint loss timeout, s
+    "COM_OBL_RC_ACT": 0.0,  # offboard loss action: 0 hold (then land), 4 land
+    "COM_DL_LOSS_T": 3.0,  # ground-station heartbeat loss timeout, s (then land)
+    "COM_DISARM_LAND": 1.0,  # auto-disarm after landing, s
+    "SIM_FS_HOLD_T": 1.0,  # hold time of the offboard-loss fail-safe before landing, s
+}
+"""The parameters an endpoint serves (PARAM_SET / PARAM_REQUEST_*), with their defaults."""
