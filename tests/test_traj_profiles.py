@@ -119,3 +119,13 @@ def test_route_of_a_two_unit_group_accounts_for_every_member():
         for off in ((0, 0), (W, 0)):
             o = np.array(off)
             assert segment_distance(leg.start + o, leg.end + o, centres) >= W + C
+
+
+def test_route_shifts_stay_inside_the_geofence():
+    wall = [(i, 0) for i in range(5)]
+    path = [(0, 1), (1, 1), (2, 1), (3, 1), (4, 1)]
+    # a fence right above the path's centres: the clearance shift (+y) is not allowed
+    legs = route(path, [(0, 0)], wall, W, C, bounds=((-1.0, -1.0), (3.0, W + 1e-9)))
+    for leg in legs:
+        assert leg.start[1] <= W + 1e-9 and leg.end[1] <= W + 1e-9
+    assert all(leg.contact for leg in legs)  # it must graze the wall, and says so

@@ -250,8 +250,15 @@ def _build_motion(k: int, step: dict, state: dict[str, tuple[int, int]], spec: P
                 who = next(v for v, cc in others.items() if cc == c)
                 raise InfeasibleError(f"{source}: step {k}: the group {group} would fly through "
                                       f"cell {list(c)}, occupied by {who}")
+    bounds = None
+    if spec.geofence is not None:
+        # the reference unit's box: the fence less the group's extent on each side
+        offs = np.array(list(offsets.values()), dtype=float).reshape(-1, 2) * spec.spacing
+        org = np.array(spec.origin[:2])
+        bounds = (np.array(spec.geofence[0][:2], dtype=float) - org - offs.min(axis=0),
+                  np.array(spec.geofence[1][:2], dtype=float) - org - offs.max(axis=0))
     legs = route(path, list(offsets.values()), list(others.values()), spec.spacing,
-                 spec.clearance)
+                 spec.clearance, bounds=bounds)
     w = spec.spacing
     ox, oy, _ = spec.origin
     z = spec.altitude

@@ -87,7 +87,7 @@ class _Node:
 def route(
     path: Sequence[Sequence[int]], offsets: Sequence[Sequence[int]],
     obstacles: Sequence[Sequence[int]], spacing: float, clearance: float, *,
-    margin: float = 0.01,
+    margin: float = 0.01, bounds: tuple[Sequence[float], Sequence[float]] | None = None,
 ) -> tuple[Segment, ...]:
     """The legs flown by a group's reference unit along a grid path.
 
@@ -105,6 +105,8 @@ def route(
         Gap to keep beyond one spacing, m.
     margin : float
         Extra room the free legs keep, m.
+    bounds : ((xmin, ymin), (xmax, ymax)), optional
+        Horizontal geofence relative to the grid origin, m: shifted positions stay inside.
 
     Returns
     -------
@@ -126,10 +128,17 @@ def route(
     cands = [np.array(s, dtype=float) * delta for s in
              ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))]
 
+    lo = hi = None
+    if bounds is not None:
+        lo, hi = np.asarray(bounds[0], dtype=float), np.asarray(bounds[1], dtype=float)
+
     def clear_pos(k: int) -> np.ndarray | None:
         for s in cands:
-            if point_distance(pts[k] + s, centres) >= need:
-                return pts[k] + s
+            q = pts[k] + s
+            if lo is not None and (np.any(q < lo) or np.any(q > hi)):
+                continue
+            if point_distance(q, centres) >= need:
+                return q
         return None
 
     nodes = [_Node(pts[0], 0, True)]
