@@ -31,15 +31,17 @@ def clear_caches():
     engine._ALL_SHAPES.clear()
 
 
-def time_plan(cells, faulty, eff, target, ids, repeats=5):
+def time_plan(cells, faulty, eff, target, ids, repeats=5, unit_type=MARS_QUAD,
+              params=None):
+    params = params or PlannerParams()
     clear_caches()
     t0 = time.perf_counter()
-    p = plan(cells, faulty, eff, MARS_QUAD, target, PlannerParams(), ids=ids)
+    p = plan(cells, faulty, eff, unit_type, target, params, ids=ids)
     cold = time.perf_counter() - t0
     warm = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        plan(cells, faulty, eff, MARS_QUAD, target, PlannerParams(), ids=ids)
+        plan(cells, faulty, eff, unit_type, target, params, ids=ids)
         warm.append(time.perf_counter() - t0)
     return p, cold, statistics.median(warm)
 
@@ -89,7 +91,7 @@ def main():
         tg = target_for_swarm(s)
         t_target = time.perf_counter() - t0
         p, cold, warm = time_plan(s.cells(), s.faulty_mask(), s.efficiencies(), tg.cells,
-                                  s.ids)
+                                  s.ids, unit_type=s.unit_type, params=s.planner)
         rows.append((s.name, len(s.units), int(sum(s.faulty_mask())), t_target, cold, warm, p))
     cells, faulty, eff = fifty_units()
     ids = [f"u{k}" for k in range(len(cells))]
