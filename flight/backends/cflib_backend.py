@@ -1,0 +1,1138 @@
+"""The Crazyflie backend: a :class:`flight.transport.Transport` over real cflib.
+
+Every unit is a Crazyflie addressed by its swarm-file ``uri`` (``radio://0/80/2M/E7E7E7E701``,
+``usb://0`` or ``udp://127.0.0.1:19850`` for the SITL's CRTP endpoints), driven through cflib's
+own :class:`cflib.crazyflie.Crazyflie` objects: nothing here speaks CRTP by hand except the
+optional broadcast link, which uses cflib's link driver and cflib's
+:class:`~cflib.crazyflie.high_level_commander.HighLevelCommander` to pack its packets.
+
+What :meth:`CflibTransport.connect` does, with bounded waits (never a hang):
+
+1. opens every link at once (cflib runs one set of threads per link) with a TOC cache
+   (cflib's :class:`~cflib.crazyflie.toccache.TocCache` in ``cache_dir``) and waits until
+   each is fully connected (TOCs and parameter values);
+2. starts two log blocks per unit: position, velocity and the supervisor bit field every
+   ``log_period_ms`` (26 bytes, one log packet) and battery, yaw and the Kalman variances
+   every 100 ms;
+3. runs the pre-flight checks: the supervisor (can be armed, not locked, not crashed or
+   tumbled), the battery (``pm.vbat`` at least ``battery_min_v``), an estimator reset
+   (``kalman.resetEstimation``, then the position variances must settle as cflib's
+   ``reset_estimator`` waits for them) and a position estimate within
+   ``position_tolerance_m`` of the unit's cell of the swarm file.
+
+A unit that cannot be reached, or fails a check, is named and the flight is refused before
+anything takes off (:class:`flight.errors.LinkLostError` or :class:`PreflightError`).
+
+Flying: arming through the supervisor; take-off, land, go-to and start-trajectory through the
+high-level commander, a move's units started together (on one broadcast packet with a group
+mask when a broadcast link is given, else one packet per unit sent back to back at the
+start time); trajectories written as Poly4D pieces into the 4096-byte trajectory memory at
+the byte offsets the executor gives (two halves of 2048 bytes: double buffering), through
+cflib's :class:`~cflib.crazyflie.mem.TrajectoryMemory`, then defined with
+``define_trajectory(id, byte offset, pieces)``; uploads run in the background (one writer
+thread per unit, as cflib writes one 24-byte chunk at a time and waits for each answer) and a
+start waits (bounded) for its upload. Positions come back through the log subsystem. The
+high-level commander's answers (return codes such as EBUSY) and refused arming requests are
+reported as ``rejected`` events.
+
+Link loss: cflib's ``connection_lost`` callback, or no packet from a unit for
+``link_timeout_s`` (cflib pings every link at 10 Hz and the logs stream at 50 Hz), marks the
+link LOST, queues a ``link_lost`` event naming the units, and, since the Crazyflie firmware
+has no land-on-link-loss of its own, the transport makes the units it still reaches hold and
+land (``failsafe_on_link_loss``).
+
+Docking: Crazyflies have no docking hardware. :meth:`~CflibTransport.dock` and
+:meth:`~CflibTransport.undock` are accepted and do nothing physical: the transport keeps the
+formation's bodies itself (the ids in :attr:`UnitState.body`) and reports ``dock`` /
+``undock`` events marked as emulated. A faulty unit is emulated too: it is a healthy
+Crazyflie flying its group's trajectory like the rest (``faulty`` in its state comes from the
+swarm file).
+
+Clock: ``clock="wall"`` uses the host's monotonic clock; ``"vehicle"`` follows the log
+timestamps (the Crazyflie's milliseconds since boot; the SITL's clock behind the CRTP
+bridge, so that a SITL running faster than real time is flown on its own clock); ``"auto"``
+picks ``vehicle`` when every unit is a ``udp://`` endpoint and ``wall`` otherwise.
+"""
+
+from __future__ import annotations
+
+import errno as _errno
+import heapq
+import itertools
+import logging
+import math
+import os
+import queue
+import threading
+import time as _time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flight.errors import CommandRejectedError, FlightError, LinkLostError
+from flight.transport import (
+    EventKind,
+    LinkStatus,
+    StateListener,
+    Transport,
+    TransportEvent,
+    UnitState,
+)
+
+__all__ = ["CflibTransport", "PreflightError", "create_transport", "default_cache_dir",
+           "supervisor_states"]
+
+log = logging.getLogger("flight.cflib")
+
+PIECE_BYTES = 132
+MEMORY_BYTES = 4096
+
+# supervisor.info bits (cflib.crazyflie.supervisor)
+_CAN_BE_ARMED, _IS_ARMED, _CAN_FLY, _IS_FLYING = 0x1, 0x2, 0x8, 0x10
+_IS_TUMBLED, _IS_LOCKED, _IS_CRASHED = 0x20, 0x40, 0x80
+
+_ERRNO_NAMES = {v: k for k, v in vars(_errno).items() if k.startswith("E") and isinstance(v, int)}
+_HL_NAMES = {0: "set_group_mask", 1: "takeoff", 2: "land", 3: "stop", 4: "go_to",
+             5: "start_trajectory", 6: "define_trajectory", 7: "takeoff", 8: "land",
+             9: "takeoff", 10: "land", 11: "spiral", 12: "go_to", 13: "start_trajectory"}
+
+
+class PreflightError(FlightError):
+    """A unit failed a pre-flight check; nothing took off (the message names the units)."""
+
+
+def default_cache_dir() -> str:
+    """Where cflib's TOC cache goes by default (``$XDG_CACHE_HOME/transformars/cflib-toc``)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "transformars", "cflib-toc")
+
+
+def supervisor_states(bits: int) -> list[str]:
+    """Names of the supervisor states set in ``bits`` (cflib's ``Supervisor.STATES``)."""
+    from cflib.crazyflie.supervisor import Supervisor
+
+    return [name for k, name in enumerate(Supervisor.STATES) if bits & (1 << k)]
+
+
+_drivers_lock = threading.Lock()
+
+
+def _init_drivers() -> None:
+    import cflib.crtp
+
+    with _drivers_lock:
+        if not cflib.crtp.CLASSES:
+            cflib.crtp.init_drivers()
+
+
+class _VehicleClock:
+    """Transport time from the vehicles' log timestamps (s), run on between samples."""
+
+    def __init__(self) -> None:
+        self.ts: float | None = None
+        self.at = 0.0
+        self.first: tuple[float, float] | None = None
+        self.rate = 1.0
+        self.last_out = -math.inf
+
+    def sample(self, ts: float, arrival: float) -> None:
+        if self.first is None:
+            self.first = (ts, arrival)
+        if self.ts is None or ts > self.ts:
+            self.ts, self.at = ts, arrival
+            t0, a0 = self.first
+            if arrival - a0 > 1.0:
+                self.rate = max(1e-3, (ts - t0) / (arrival - a0))
+
+    def now(self, mono: float) -> float:
+        if self.ts is None:
+            return 0.0
+        t = self.ts + self.rate * max(0.0, mono - self.at)
+        self.last_out = max(self.last_out, t)
+        return self.last_out
+
+
+@dataclass
+class _Upload:
+    trajectory_id: int
+    byte_offset: int
+    pieces: tuple[Any, ...]
+    done: threading.Event = field(default_factory=threading.Event)
+    ok: bool = False
+    error: str = ""
+
+
+@dataclass
+class _Link:
+    uid: str
+    uri: str
+    index: int
+    home: np.ndarray
+    faulty: bool
+    cf: Any = None
+    connected: threading.Event = field(default_factory=threading.Event)
+    finished: threading.Event = field(default_factory=threading.Event)
+    failed: str | None = None
+    lost: str | None = None
+    last_heard: float = 0.0
+    ts_raw: int | None = None
+    ts_wraps: int = 0
+    pos: np.ndarray | None = None
+    vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    yaw: float = 0.0
+    bits: int = 0
+    vbat: float | None = None
+    var: list[tuple[float, float, float, float]] = field(default_factory=list)
+    group_mask: int = 0
+    uploads: dict[int, _Upload] = field(default_factory=dict)
+    jobs: queue.Queue = field(default_factory=queue.Queue)
+    writer: threading.Thread | None = None
+    mem: Any = None
+    reported: set[str] = field(default_factory=set)
+    ground_z: float = 0.0
+
+
+class _Shim:
+    """What cflib's HighLevelCommander needs of a Crazyflie, for the broadcast link."""
+
+    class _Platform:
+        def __init__(self, version: int) -> None:
+            self.version = version
+
+        def get_protocol_version(self) -> int:
+            return self.version
+
+    def __init__(self, link: Any, version: int) -> None:
+        self.link = link
+        self.platform = self._Platform(version)
+        self.lock = threading.Lock()
+
+    def send_packet(self, pk: Any) -> None:
+        with self.lock:
+            self.link.send_packet(pk)
+
+
+class CflibTransport(Transport):
+    """Crazyflies (real or the SITL's CRTP endpoints) through cflib.
+
+    Parameters
+    ----------
+    swarm : transformars.model.Swarm
+        Units with their ``uri``; cells give the expected start positions.
+    cache_dir : str or None
+        TOC cache directory (None: :func:`default_cache_dir`; ``""``: no cache).
+    link_timeout_s : float
+        Wall s without any packet from a unit before its link counts as lost.
+    log_period_ms : int
+        Period of the position log block, ms (10 ms steps).
+    preflight : bool
+        Run the pre-flight checks in :meth:`connect`.
+    battery_min_v : float
+        Lowest battery voltage accepted at pre-flight, V.
+    position_tolerance_m : float
+        Largest distance between a unit's position estimate and its cell, m.
+    reset_estimator : bool
+        Reset the Kalman estimator at pre-flight and wait until it settles.
+    estimator_timeout_s : float
+        Wall s allowed for the estimator to settle.
+    clock : str
+        ``auto``, ``wall`` or ``vehicle`` (see the module docstring).
+    broadcast_uri : str or None
+        A CRTP link whose packets reach every unit (the SITL bridge's broadcast endpoint,
+        ``udp://127.0.0.1:19849``); moves are then started on one packet with a group mask.
+    latency_compensation : bool
+        Send timed starts half the measured round trip early (cflib's link latency).
+    upload_timeout_s : float
+        Wall s a start waits for its trajectory upload.
+    hold_s, land_speed_mps : float
+        The transport's own fail-safe after a link loss: hold this long, then land at this
+        speed.
+    failsafe_on_link_loss : bool
+        Land the units still reachable when a link is lost.
+    """
+
+    trajectory_memory_bytes = MEMORY_BYTES
+    scheduled_start = True  # starts are sent at their start time on the transport clock
+    docking = False
+
+    def __init__(
+        self,
+        swarm: Any,
+        *,
+        cache_dir: str | None = None,
+        link_timeout_s: float = 0.5,
+        log_period_ms: int = 20,
+        preflight: bool = True,
+        battery_min_v: float = 3.7,
+        position_tolerance_m: float = 0.10,
+        reset_estimator: bool = True,
+        estimator_timeout_s: float = 5.0,
+        clock: str = "auto",
+        broadcast_uri: str | None = None,
+        latency_compensation: bool = True,
+        upload_timeout_s: float = 10.0,
+        hold_s: float = 1.0,
+        land_speed_mps: float = 0.3,
+        failsafe_on_link_loss: bool = True,
+        **ignored: Any,
+    ) -> None:
+        if ignored:
+            log.info("cflib backend: options %s are not used", ", ".join(sorted(ignored)))
+        self.swarm = swarm
+        self._ids = tuple(u.id for u in swarm.units)
+        missing = [u.id for u in swarm.units if not u.uri]
+        if missing:
+            raise CommandRejectedError(
+                f"units {', '.join(missing)} have no uri in {swarm.path}: the cflib backend "
+                "needs radio://, usb:// or udp:// addresses")
+        ut = swarm.unit_type
+        origin = np.asarray(swarm.origin, dtype=float)
+        self._links: dict[str, _Link] = {}
+        for k, u in enumerate(swarm.units):
+            home = origin + np.array([u.cell[0] * ut.spacing, u.cell[1] * ut.spacing, 0.0])
+            self._links[u.id] = _Link(u.id, str(u.uri), k, home, bool(u.faulty))
+        self.cache_dir = default_cache_dir() if cache_dir is None else cache_dir
+        self.link_timeout_s = float(link_timeout_s)
+        self.log_period_ms = int(log_period_ms)
+        self.preflight_checks = bool(preflight)
+        self.battery_min_v = float(battery_min_v)
+        self.position_tolerance_m = float(position_tolerance_m)
+        self.reset_estimator = bool(reset_estimator)
+        self.estimator_timeout_s = float(estimator_timeout_s)
+        if clock == "auto":
+            clock = "vehicle" if all(lk.uri.startswith("udp://")
+                                     for lk in self._links.values()) else "wall"
+        if clock not in ("wall", "vehicle"):
+            raise CommandRejectedError(f"clock must be auto, wall or vehicle, not {clock!r}")
+        self.clock = clock
+        self.broadcast_uri = broadcast_uri
+        self.latency_compensation = bool(latency_compensation)
+        self.upload_timeout_s = float(upload_timeout_s)
+        self.hold_s = float(hold_s)
+        self.land_speed_mps = float(land_speed_mps)
+        self.failsafe_on_link_loss = bool(failsafe_on_link_loss)
+
+        self._lock = threading.RLock()
+        self._cond = threading.Condition(self._lock)
+        self._states: dict[str, UnitState] = {}
+        self._events: list[TransportEvent] = []
+        self._listeners: list[StateListener] = []
+        self._status = LinkStatus.DISCONNECTED
+        self._origin = _time.monotonic()
+        self._vclock = _VehicleClock()
+        self._closing = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._sched: list[tuple[float, int, Callable[[], None]]] = []
+        self._sched_cond = threading.Condition()
+        self._order = itertools.count()
+        self._bodies: dict[str, int] = {}
+        self._next_body = 0
+        self._bcast: Any = None
+        self._bcast_hlc: Any = None
+        self._group_bits: dict[frozenset[str], int] = {}
+        self._failsafe_started = False
+        self.connect_times: dict[str, float] = {}
+        from transformars.grid import components
+
+        cells = [tuple(u.cell) for u in swarm.units]
+        for comp in components(cells):
+            for k in comp:
+                self._bodies[self._ids[k]] = self._next_body
+            self._next_body += 1
+
+    # ------------------------------------------------------------------ life cycle
+    @property
+    def unit_ids(self) -> tuple[str, ...]:
+        """Unit ids in swarm-file order."""
+        return self._ids
+
+    def connect(self, timeout_s: float = 30.0) -> None:
+        """Open every link at once, start the logs, run the pre-flight checks; blocks.
+
+        Raises
+        ------
+        LinkLostError
+            Naming the units that could not be reached within ``timeout_s`` wall s.
+        PreflightError
+            Naming the units that failed a pre-flight check and why.
+        """
+        if self._status is LinkStatus.UP:
+            return
+        from cflib.crazyflie import Crazyflie
+
+        _init_drivers()
+        t_start = _time.monotonic()
+        deadline = t_start + float(timeout_s)
+        cache = self.cache_dir or None
+        for lk in self._links.values():
+            lk.cf = Crazyflie(ro_cache=None, rw_cache=cache)
+            self._hook(lk)
+        for lk in self._links.values():
+            lk.last_heard = _time.monotonic()
+            lk.cf.open_link(lk.uri)
+        for lk in self._links.values():
+            while not lk.finished.is_set() and lk.failed is None:
+                left = deadline - _time.monotonic()
+                if left <= 0:
+                    break
+                lk.finished.wait(min(left, 0.05))
+            if lk.finished.is_set():
+                self.connect_times[lk.uid] = _time.monotonic() - t_start
+        bad = [f"{lk.uid} ({lk.uri}: {lk.failed or 'no answer'})"
+               for lk in self._links.values() if not lk.finished.is_set()]
+        if bad:
+            self._abort_connect()
+            raise LinkLostError(
+                f"flight refused, nothing took off: could not reach {', '.join(bad)} within "
+                f"{timeout_s:g} s")
+        try:
+            self._start_logs(deadline)
+            if self.broadcast_uri:
+                self._open_broadcast()
+            with self._lock:
+                self._status = LinkStatus.UP
+                for lk in self._links.values():
+                    lk.last_heard = _time.monotonic()
+            if self.preflight_checks:
+                self._preflight(deadline)
+        except BaseException:
+            self._abort_connect()
+            raise
+        for target, name in ((self._watchdog, "cflib-watchdog"),
+                             (self._scheduler, "cflib-scheduler")):
+            th = threading.Thread(target=target, name=name, daemon=True)
+            th.start()
+            self._threads.append(th)
+        for lk in self._links.values():
+            lk.writer = threading.Thread(target=self._writer, args=(lk,), daemon=True,
+                                         name=f"cflib-upload-{lk.uid}")
+            lk.writer.start()
+
+    def _abort_connect(self) -> None:
+        self._status = LinkStatus.DISCONNECTED
+        self._close_links()
+
+    def _hook(self, lk: _Link) -> None:
+        cf = lk.cf
+
+        def heard(_pk: Any) -> None:
+            lk.last_heard = _time.monotonic()
+
+        def failed(uri: str, msg: str) -> None:
+            lk.failed = (msg or "connection failed").strip().splitlines()[0]
+
+        def lost(uri: str, msg: str) -> None:
+            self._mark_lost([lk], (msg or "connection lost").strip().splitlines()[0])
+
+        cf.packet_received.add_callback(heard)
+        cf.connected.add_callback(lambda uri: lk.connected.set())
+        cf.fully_connected.add_callback(lambda uri: lk.finished.set())
+        cf.connection_failed.add_callback(failed)
+        cf.connection_lost.add_callback(lost)
+        cf.add_port_callback(0x08, lambda pk: self._on_hl_reply(lk, pk))
+        cf.add_port_callback(0x09, lambda pk: self._on_supervisor(lk, pk))
+
+    def _start_logs(self, deadline: float) -> None:
+        from cflib.crazyflie.log import LogConfig
+        from cflib.crazyflie.mem import MemoryElement
+
+        for lk in self._links.values():
+            mems = lk.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)
+            if not mems:
+                raise PreflightError(f"{lk.uid} ({lk.uri}) has no trajectory memory: flight "
+                                     "refused, nothing took off")
+            lk.mem = mems[0]
+            fast = LogConfig(name="tm_state", period_in_ms=self.log_period_ms)
+            for name in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z",
+                         "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"):
+                fast.add_variable(name, "float")
+            fast.add_variable("supervisor.info", "uint16_t")
+            slow = LogConfig(name="tm_status", period_in_ms=100)
+            for name in ("pm.vbat", "stateEstimate.yaw", "kalman.varPX", "kalman.varPY",
+                         "kalman.varPZ"):
+                slow.add_variable(name, "float")
+            try:
+                lk.cf.log.add_config(fast)
+                lk.cf.log.add_config(slow)
+            except (KeyError, AttributeError) as exc:
+                raise PreflightError(f"{lk.uid} ({lk.uri}) cannot log what the flight needs: "
+                                     f"{exc}; flight refused, nothing took off") from None
+            fast.data_received_cb.add_callback(lambda ts, d, c, lk=lk: self._on_state(lk, ts, d))
+            slow.data_received_cb.add_callback(lambda ts, d, c, lk=lk: self._on_status(lk, ts, d))
+            fast.start()
+            slow.start()
+        with self._cond:
+            while True:
+                waiting = [lk.uid for lk in self._links.values()
+                           if lk.pos is None or lk.vbat is None]
+                left = deadline - _time.monotonic()
+                if not waiting or left <= 0:
+                    break
+                self._cond.wait(min(left, 0.05))
+        if waiting:
+            raise LinkLostError(f"flight refused, nothing took off: no position log from "
+                                f"{', '.join(waiting)}")
+
+    def _open_broadcast(self) -> None:
+        import cflib.crtp
+        from cflib.crazyflie.high_level_commander import HighLevelCommander
+
+        link = cflib.crtp.get_link_driver(self.broadcast_uri, None, lambda msg: None)
+        if link is None:
+            raise LinkLostError(f"no cflib driver for the broadcast link {self.broadcast_uri}")
+        version = min(lk.cf.platform.get_protocol_version() for lk in self._links.values())
+        self._bcast = _Shim(link, version)
+        self._bcast_hlc = HighLevelCommander(self._bcast)
+
+    def close(self) -> None:
+        """Land the units still flying (bounded wait), then close every link (idempotent).
+
+        cflib's ``close_link`` sends a zero-thrust setpoint, which stops the motors of a flying
+        Crazyflie: so the reachable airborne units are landed first.
+        """
+        if self._closing.is_set():
+            return
+        try:
+            up = [u for u, s in self.states().items() if s.flying
+                  and self._links[u].lost is None and self._links[u].cf is not None]
+            if up and self._status is not LinkStatus.DISCONNECTED:
+                self._land_now(up)
+                end = _time.monotonic() + 5.0 + max(
+                    (float(self._states[u].position[2]) for u in up), default=0.0
+                ) / self.land_speed_mps
+                while _time.monotonic() < end and any(
+                        self.states()[u].flying for u in up if self._links[u].lost is None):
+                    _time.sleep(0.05)
+        finally:
+            self._closing.set()
+            with self._sched_cond:
+                self._sched_cond.notify_all()
+            for lk in self._links.values():
+                lk.jobs.put(None)
+            for th in self._threads:
+                if th is not threading.current_thread():
+                    th.join(timeout=1.0)
+            self._close_links()
+            with self._lock:
+                if self._status is not LinkStatus.LOST:
+                    self._status = LinkStatus.DISCONNECTED
+
+    def _close_links(self) -> None:
+        def close_one(lk: _Link) -> None:
+            try:
+                if lk.cf is not None:
+                    lk.cf.close_link()
+            except Exception as exc:  # noqa: BLE001 - closing anyway
+                log.info("closing %s: %s", lk.uid, exc)
+
+        ths = [threading.Thread(target=close_one, args=(lk,), daemon=True)
+               for lk in self._links.values()]
+        for th in ths:
+            th.start()
+        for th in ths:
+            th.join(timeout=3.0)
+        if self._bcast is not None:
+            try:
+                self._bcast.link.close()
+            except Exception:  # noqa: BLE001 - closing anyway
+                pass
+            self._bcast = None
+
+    # ------------------------------------------------------------------ pre-flight
+    def _preflight(self, deadline: float) -> None:
+        problems: list[str] = []
+        links = list(self._links.values())
+        for lk in links:
+            bits = lk.bits
+            why = []
+            if bits & _IS_LOCKED:
+                why.append("supervisor locked (reboot required)")
+            if bits & (_IS_CRASHED | _IS_TUMBLED):
+                why.append("crashed or tumbled")
+            if not bits & _CAN_BE_ARMED and not bits & _IS_ARMED:
+                why.append(f"supervisor says it cannot be armed ({supervisor_states(bits)})")
+            if lk.vbat is not None and lk.vbat < self.battery_min_v:
+                why.append(f"battery {lk.vbat:.2f} V below {self.battery_min_v:.2f} V")
+            if why:
+                problems.append(f"{lk.uid}: {'; '.join(why)}")
+        if not problems and self.reset_estimator:
+            for lk in links:
+                lk.cf.param.set_value("kalman.resetEstimation", "1")
+            _time.sleep(0.1)
+            t_reset = _time.monotonic()
+            for lk in links:
+                lk.cf.param.set_value("kalman.resetEstimation", "0")
+                with self._lock:
+                    lk.var = []
+            end = min(deadline, t_reset + self.estimator_timeout_s)
+            waiting = list(links)
+            while waiting and _time.monotonic() < end:
+                waiting = [lk for lk in waiting if not self._settled(lk)]
+                if waiting:
+                    _time.sleep(0.05)
+            for lk in waiting:
+                problems.append(f"{lk.uid}: the position estimate did not settle within "
+                                f"{self.estimator_timeout_s:g} s of the estimator reset")
+        if not problems:
+            for lk in links:
+                with self._lock:
+                    pos = None if lk.pos is None else lk.pos.copy()
+                if pos is None:
+                    problems.append(f"{lk.uid}: no position estimate")
+                    continue
+                d = float(np.linalg.norm(pos - lk.home))
+                if d > self.position_tolerance_m:
+                    problems.append(
+                        f"{lk.uid}: position estimate ({pos[0]:.2f}, {pos[1]:.2f}, "
+                        f"{pos[2]:.2f}) m is {d:.2f} m from its cell at ({lk.home[0]:.2f}, "
+                        f"{lk.home[1]:.2f}, {lk.home[2]:.2f}) m (tolerance "
+                        f"{self.position_tolerance_m:g} m)")
+                lk.ground_z = float(pos[2])
+        if problems:
+            raise PreflightError("flight refused before take-off, nothing took off: "
+                                 + "; ".join(problems))
+
+    def _settled(self, lk: _Link, threshold: float = 1e-3, samples: int = 10) -> bool:
+        with self._lock:
+            var = list(lk.var[-samples:])
+        if len(var) < samples:
+            return False
+        arr = np.asarray([v[1:] for v in var])
+        return bool(np.all(arr.max(axis=0) - arr.min(axis=0) < threshold))
+
+    # ------------------------------------------------------------------ receiving
+    def _stamp(self, lk: _Link, ts: int, arrival: float) -> float:
+        if lk.ts_raw is not None and ts < lk.ts_raw and lk.ts_raw - ts > 0x800000:
+            lk.ts_wraps += 1
+        lk.ts_raw = ts
+        t = (ts + lk.ts_wraps * 0x1000000) / 1000.0
+        if self.clock == "vehicle":
+            self._vclock.sample(t, arrival)
+            return t
+        return arrival - self._origin
+
+    def _on_state(self, lk: _Link, ts: int, d: dict[str, float]) -> None:
+        now = _time.monotonic()
+        listeners: list[StateListener] = []
+        with self._cond:
+            t = self._stamp(lk, ts, now)
+            lk.pos = np.array([d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"]])
+            lk.vel = np.array([d["stateEstimate.vx"], d["stateEstimate.vy"],
+                               d["stateEstimate.vz"]])
+            bits = int(d["supervisor.info"])
+            self._note_bits(lk, bits, t)
+            lk.bits = bits
+            st = UnitState(
+                unit=lk.uid, t=t, position=lk.pos.copy(), velocity=lk.vel.copy(), yaw=lk.yaw,
+                flying=bool(bits & _IS_FLYING), body=self._bodies.get(lk.uid, -1),
+                faulty=lk.faulty, cm=None, mode=self._mode(bits),
+            )
+            self._states[lk.uid] = st
+            listeners = list(self._listeners)
+            self._cond.notify_all()
+        for fn in listeners:
+            fn(st)
+
+    def _on_status(self, lk: _Link, ts: int, d: dict[str, float]) -> None:
+        with self._cond:
+            lk.vbat = float(d["pm.vbat"])
+            lk.yaw = math.radians(float(d["stateEstimate.yaw"]))
+            lk.var.append((_time.monotonic(), float(d["kalman.varPX"]),
+                           float(d["kalman.varPY"]), float(d["kalman.varPZ"])))
+            del lk.var[:-50]
+            self._cond.notify_all()
+
+    @staticmethod
+    def _mode(bits: int) -> str:
+        if bits & _IS_CRASHED:
+            return "crashed"
+        if bits & _IS_LOCKED:
+            return "locked"
+        if bits & _IS_FLYING:
+            return "flying"
+        return "armed" if bits & _IS_ARMED else "idle"
+
+    def _note_bits(self, lk: _Link, bits: int, t: float) -> None:
+        if bits & (_IS_CRASHED | _IS_TUMBLED) and "crash" not in lk.reported:
+            lk.reported.add("crash")
+            self._events.append(TransportEvent(EventKind.CRASH, t, (lk.uid,),
+                                               f"{lk.uid}'s supervisor reports a crash",
+                                               {"supervisor": supervisor_states(bits)}))
+        if bits & _IS_LOCKED and "locked" not in lk.reported:
+            lk.reported.add("locked")
+            self._events.append(TransportEvent(EventKind.OTHER, t, (lk.uid,),
+                                               f"{lk.uid}'s supervisor is locked (emergency "
+                                               "stop; reboot required)"))
+        if lk.bits & _IS_FLYING and not bits & _IS_FLYING:
+            self._events.append(TransportEvent(EventKind.LANDED, t, (lk.uid,),
+                                               f"{lk.uid} is on the ground"))
+
+    def _on_hl_reply(self, lk: _Link, pk: Any) -> None:
+        data = bytes(pk.data)
+        if len(data) < 4 or data[3] == 0:
+            return
+        what = _HL_NAMES.get(data[0], f"command {data[0]}")
+        code = _ERRNO_NAMES.get(data[3], str(data[3]))
+        hint = " (the supervisor does not allow flight: not armed, locked or crashed)" \
+            if data[3] == _errno.EBUSY else ""
+        with self._lock:
+            self._events.append(TransportEvent(
+                EventKind.REJECTED, self.time(), (lk.uid,),
+                f"{lk.uid} refused high-level {what}: {code}{hint}", {"errno": int(data[3])}))
+
+    def _on_supervisor(self, lk: _Link, pk: Any) -> None:
+        data = bytes(pk.data)
+        if pk.channel == 1 and len(data) >= 3 and data[0] == 0x81 and not data[1]:
+            with self._lock:
+                self._events.append(TransportEvent(
+                    EventKind.REJECTED, self.time(), (lk.uid,),
+                    f"{lk.uid} refused to arm (supervisor: {supervisor_states(lk.bits)})"))
+
+    # ------------------------------------------------------------------ link watchdog
+    def _mark_lost(self, links: Sequence[_Link], reason: str) -> None:
+        fresh = []
+        with self._cond:
+            for lk in links:
+                if lk.lost is None:
+                    lk.lost = reason
+                    fresh.append(lk)
+            if not fresh or self._status is LinkStatus.DISCONNECTED:
+                return
+            self._status = LinkStatus.LOST
+            names = tuple(lk.uid for lk in fresh)
+            self._events.append(TransportEvent(
+                EventKind.LINK_LOST, self.time(), names,
+                f"link to {', '.join(names)} lost: {reason}",
+                {"reason": reason}))
+            self._cond.notify_all()
+            start = self.failsafe_on_link_loss and not self._failsafe_started \
+                and not self._closing.is_set()
+            self._failsafe_started = self._failsafe_started or start
+        if start:
+            th = threading.Thread(target=self._link_failsafe, daemon=True,
+                                  name="cflib-failsafe")
+            th.start()
+
+    def _watchdog(self) -> None:
+        while not self._closing.wait(0.05):
+            now = _time.monotonic()
+            silent = [lk for lk in self._links.values()
+                      if lk.lost is None and now - lk.last_heard > self.link_timeout_s]
+            if silent:
+                worst = max(now - lk.last_heard for lk in silent)
+                self._mark_lost(silent, f"nothing heard for {worst:.2f} s (timeout "
+                                        f"{self.link_timeout_s:g} s)")
+
+    def _link_failsafe(self) -> None:
+        """Hold, then land, every airborne unit that is still reachable."""
+        up = [u for u, s in self.states().items() if s.flying and self._links[u].lost is None]
+        if not up:
+            return
+        with self._lock:
+            self._events.append(TransportEvent(
+                EventKind.OTHER, self.time(), tuple(up),
+                f"transport fail-safe after link loss: {', '.join(up)} hold "
+                f"{self.hold_s:g} s, then land"))
+        self._hold_now(up)
+        _time.sleep(self.hold_s)
+        self._land_now([u for u in up if self._links[u].lost is None])
+
+    # ------------------------------------------------------------------ sending helpers
+    def _check(self, units: Sequence[str], *, allow_lost: bool = False) -> list[str]:
+        us = list(units)
+        bad = [u for u in us if u not in self._links]
+        if bad:
+            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
+        if self._status is LinkStatus.DISCONNECTED:
+            raise LinkLostError("the cflib transport is not connected")
+        if self._status is LinkStatus.LOST and not allow_lost:
+            lost = [lk.uid for lk in self._links.values() if lk.lost]
+            raise LinkLostError(f"link to {', '.join(lost)} is lost")
+        return us
+
+    def _group_mask(self, units: Sequence[str]) -> int | None:
+        """A group mask addressing exactly ``units`` on the broadcast link, or None."""
+        if self._bcast_hlc is None:
+            return None
+        live = [lk for lk in self._links.values() if lk.lost is None]
+        key = frozenset(units)
+        if key == frozenset(lk.uid for lk in live):
+            return 0
+        if key in self._group_bits:
+            return self._group_bits[key]
+        used = set(self._group_bits.values())
+        free = [1 << b for b in range(8) if (1 << b) not in used]
+        if not free:
+            return None
+        bit = free[0]
+        # give the members the new bit; wait for their answers so the broadcast is not early
+        waits = []
+        for u in units:
+            lk = self._links[u]
+            lk.group_mask |= bit
+            ev = threading.Event()
+
+            def done(pk: Any, ev: threading.Event = ev, mask: int = lk.group_mask) -> None:
+                d = bytes(pk.data)
+                if len(d) >= 2 and d[0] == 0 and d[1] == mask:
+                    ev.set()
+
+            waits.append((lk, ev, done))
+            lk.cf.add_port_callback(0x08, done)
+            lk.cf.high_level_commander.set_group_mask(lk.group_mask)
+        ok = all(ev.wait(1.0) for _, ev, _ in waits)
+        for lk, _, done in waits:
+            lk.cf.remove_port_callback(0x08, done)
+        if not ok:
+            return None
+        self._group_bits[key] = bit
+        return bit
+
+    def _hl_send(self, units: Sequence[str], fn: Callable[[Any, int], None]) -> None:
+        """Call ``fn(high_level_commander, group_mask)`` on one broadcast or on each unit."""
+        mask = self._group_mask(units) if len(units) > 1 else None
+        if mask is not None and self._bcast_hlc is not None:
+            fn(self._bcast_hlc, mask)
+            return
+        for u in units:
+            lk = self._links[u]
+            if lk.lost is None:
+                fn(lk.cf.high_level_commander, 0)
+
+    def _hold_now(self, units: Sequence[str]) -> None:
+        st = self.states()
+        for u in units:
+            s = st.get(u)
+            lk = self._links[u]
+            if s is None or lk.lost is not None:
+                continue
+            x, y, z = (float(v) for v in s.position)
+            lk.cf.high_level_commander.go_to(x, y, z, s.yaw, 1.0)
+
+    def _land_now(self, units: Sequence[str]) -> None:
+        st = self.states()
+        for u in units:
+            lk = self._links[u]
+            s = st.get(u)
+            if lk.lost is not None or s is None:
+                continue
+            h = max(0.0, float(s.position[2]) - lk.ground_z)
+            lk.cf.high_level_commander.land(lk.ground_z, max(1.0, h / self.land_speed_mps),
+                                            yaw=None)
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, units: Sequence[str], armed: bool = True) -> None:
+        """Arming (or disarming) request to each unit's supervisor. Returns at once; a
+        refusal comes back as a ``rejected`` event."""
+        for u in self._check(units):
+            self._links[u].cf.supervisor.send_arming_request(bool(armed))
+
+    def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """High-level take-off to ``height_m`` (absolute z, m) in ``duration_s`` s."""
+        us = self._check(units)
+        self._hl_send(us, lambda hlc, g: hlc.takeoff(float(height_m), float(duration_s),
+                                                      group_mask=g, yaw=None))
+
+    def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
+        """High-level landing to ``height_m`` (absolute z, m) in ``duration_s`` s."""
+        us = self._check(units)
+        self._hl_send(us, lambda hlc, g: hlc.land(float(height_m), float(duration_s),
+                                                   group_mask=g, yaw=None))
+
+    def go_to(self, units: Sequence[str], goal: Sequence[float], yaw: float,
+              duration_s: float, *, relative: bool = False) -> None:
+        """High-level go-to ``goal`` (m) and ``yaw`` (rad) in ``duration_s`` s."""
+        us = self._check(units)
+        x, y, z = (float(v) for v in goal)
+        self._hl_send(us, lambda hlc, g: hlc.go_to(x, y, z, float(yaw), float(duration_s),
+                                                    relative=bool(relative), group_mask=g))
+
+    def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
+                          byte_offset: int = 0) -> None:
+        """Queue the pieces for the unit's trajectory memory at ``byte_offset`` (bytes) and
+        their definition as trajectory ``trajectory_id``; returns at once (a start waits for
+        it, :meth:`wait_uploads` too).
+
+        Raises
+        ------
+        CommandRejectedError
+            When the pieces do not fit the 4096-byte memory from ``byte_offset``.
+        """
+        (u,) = self._check([unit])
+        n = len(pieces)
+        end = int(byte_offset) + PIECE_BYTES * n
+        if n < 1 or byte_offset < 0 or end > self.trajectory_memory_bytes:
+            raise CommandRejectedError(
+                f"{n} Poly4D pieces ({PIECE_BYTES * n} bytes) at byte {byte_offset} do not fit "
+                f"{u}'s {self.trajectory_memory_bytes}-byte trajectory memory")
+        if not 0 <= int(trajectory_id) < 31:
+            raise CommandRejectedError(f"trajectory id {trajectory_id} outside 0..30")
+        job = _Upload(int(trajectory_id), int(byte_offset), tuple(pieces))
+        lk = self._links[u]
+        with self._lock:
+            lk.uploads[job.trajectory_id] = job
+        lk.jobs.put(job)
+
+    def _writer(self, lk: _Link) -> None:
+        from cflib.crazyflie.mem import Poly4D
+
+        while True:
+            job = lk.jobs.get()
+            if job is None or self._closing.is_set():
+                return
+            try:
+                traj = []
+                for p in job.pieces:
+                    c = np.asarray(p.coeffs, dtype=float)
+                    traj.append(Poly4D(float(p.duration), Poly4D.Poly(list(c[0])),
+                                       Poly4D.Poly(list(c[1])), Poly4D.Poly(list(c[2])),
+                                       Poly4D.Poly(list(c[3]))))
+                written = self._write_memory(lk, traj, job.byte_offset)
+                if written is None:
+                    job.error = f"memory write not acknowledged within {self.upload_timeout_s:g} s"
+                elif not written:
+                    job.error = ("the trajectory memory refused the write (EIO: past its "
+                                 f"{self.trajectory_memory_bytes} bytes)")
+                else:
+                    lk.cf.high_level_commander.define_trajectory(
+                        job.trajectory_id, job.byte_offset, len(job.pieces))
+                    job.ok = True
+            except Exception as exc:  # noqa: BLE001 - reported to the start that needs it
+                job.error = f"upload failed: {exc}"
+            if job.error:
+                with self._lock:
+                    self._events.append(TransportEvent(
+                        EventKind.REJECTED, self.time(), (lk.uid,),
+                        f"upload of trajectory {job.trajectory_id} to {lk.uid} at byte "
+                        f"{job.byte_offset}: {job.error}"))
+            job.done.set()
+
+    def _write_memory(self, lk: _Link, traj: list[Any], offset: int) -> bool | None:
+        """Write Poly4D records through cflib's TrajectoryMemory; True written, False refused,
+        None no answer in time."""
+        done = threading.Event()
+        result: list[bool] = []
+
+        def ok(mem: Any, addr: int) -> None:
+            result.append(True)
+            done.set()
+
+        def fail(mem: Any, addr: int) -> None:
+            result.append(False)
+            done.set()
+
+        lk.mem.trajectory = traj
+        lk.mem.write_data(ok, write_failed_cb=fail, start_addr=offset)
+        if not done.wait(self.upload_timeout_s):
+            return None
+        return result[0]
+
+    def wait_uploads(self, timeout_s: float | None = None) -> None:
+        """Block until every queued upload is written and defined.
+
+        Raises
+        ------
+        CommandRejectedError
+            When one failed or did not finish within ``timeout_s`` (default the upload
+            timeout).
+        """
+        end = _time.monotonic() + (self.upload_timeout_s if timeout_s is None else timeout_s)
+        with self._lock:
+            jobs = [(lk.uid, j) for lk in self._links.values() for j in lk.uploads.values()]
+        for uid, j in jobs:
+            if not j.done.wait(max(0.0, end - _time.monotonic())):
+                raise CommandRejectedError(
+                    f"upload of trajectory {j.trajectory_id} to {uid} not finished in time")
+            if not j.ok:
+                raise CommandRejectedError(
+                    f"upload of trajectory {j.trajectory_id} to {uid} failed: {j.error}")
+
+    def start_trajectory(self, units: Sequence[str], trajectory_id: int, *,
+                         start_time: float | None = None, time_scale: float = 1.0,
+                         relative: bool = False, reverse: bool = False) -> None:
+        """Start trajectory ``trajectory_id`` at transport time ``start_time`` (None: now).
+
+        Waits (bounded) for the units' uploads of that trajectory; the start packets are then
+        sent at ``start_time`` (half a measured round trip early with latency compensation),
+        on one broadcast when possible.
+
+        Raises
+        ------
+        CommandRejectedError
+            When an upload failed or did not finish within the upload timeout.
+        """
+        us = self._check(units)
+        tid = int(trajectory_id)
+        for u in us:
+            job = self._links[u].uploads.get(tid)
+            if job is None:
+                raise CommandRejectedError(f"trajectory {tid} was never uploaded to {u}")
+            if not job.done.wait(self.upload_timeout_s):
+                raise CommandRejectedError(
+                    f"upload of trajectory {tid} to {u} not finished within "
+                    f"{self.upload_timeout_s:g} s")
+            if not job.ok:
+                raise CommandRejectedError(f"upload of trajectory {tid} to {u} failed: "
+                                           f"{job.error}")
+
+        def fire() -> None:
+            if self._status is not LinkStatus.UP:
+                return
+            self._hl_send(us, lambda hlc, g: hlc.start_trajectory(
+                tid, float(time_scale), relative_position=bool(relative),
+                reversed=bool(reverse), group_mask=g))
+
+        if start_time is None:
+            fire()
+            return
+        due = float(start_time) - (self._half_rtt(us) if self.latency_compensation else 0.0)
+        if due <= self.time():
+            fire()
+            return
+        with self._sched_cond:
+            heapq.heappush(self._sched, (due, next(self._order), fire))
+            self._sched_cond.notify_all()
+
+    def _half_rtt(self, units: Sequence[str]) -> float:
+        """Half the largest cflib latency (p95 round trip, ms) of ``units``, in s, on the
+        transport clock."""
+        worst = 0.0
+        for u in units:
+            cf = self._links[u].cf
+            try:
+                worst = max(worst, float(cf.link_statistics.latency.latency))
+            except Exception:  # noqa: BLE001 - no statistics yet
+                pass
+        rate = self._vclock.rate if self.clock == "vehicle" else 1.0
+        return worst / 2000.0 * rate
+
+    def _scheduler(self) -> None:
+        while not self._closing.is_set():
+            with self._sched_cond:
+                if not self._sched:
+                    self._sched_cond.wait(0.05)
+                    continue
+                due = self._sched[0][0]
+                now = self.time()
+                if now < due:
+                    rate = self._vclock.rate if self.clock == "vehicle" else 1.0
+                    self._sched_cond.wait(min((due - now) / rate, 0.002))
+                    continue
+                _, _, fn = heapq.heappop(self._sched)
+            try:
+                fn()
+            except Exception as exc:  # noqa: BLE001 - reported as an event
+                with self._lock:
+                    self._events.append(TransportEvent(EventKind.REJECTED, self.time(), (),
+                                                       f"timed start failed: {exc}"))
+
+    def dock(self, units: Sequence[str]) -> None:
+        """Emulated: the units' bodies become one formation (no docking hardware)."""
+        us = self._check(units)
+        if len(us) < 2:
+            raise CommandRejectedError("a dock needs at least two units")
+        with self._lock:
+            old = {self._bodies[u] for u in us}
+            new = self._next_body
+            self._next_body += 1
+            for u, b in self._bodies.items():
+                if b in old:
+                    self._bodies[u] = new
+            self._events.append(TransportEvent(
+                EventKind.DOCK, self.time(), tuple(us),
+                "emulated: Crazyflies have no docking hardware; they fly on as one formation"))
+
+    def undock(self, units: Sequence[str]) -> None:
+        """Emulated: ``units`` leave their formation and form their own (no hardware)."""
+        us = self._check(units)
+        if not us:
+            raise CommandRejectedError("an undock needs at least one unit")
+        with self._lock:
+            new = self._next_body
+            self._next_body += 1
+            for u in us:
+                self._bodies[u] = new
+            self._events.append(TransportEvent(
+                EventKind.UNDOCK, self.time(), tuple(us),
+                "emulated: Crazyflies have no docking hardware; the group flies on alone"))
+
+    def stop(self, units: Sequence[str]) -> None:
+        """Hold where each unit is now: a 1 s high-level go-to to its measured position (the
+        high-level ``stop`` would cut the motors)."""
+        self._hold_now(self._check(units))
+
+    def emergency_stop(self) -> None:
+        """Supervisor emergency stop to every unit still reachable (motors off, locked until
+        reboot). Never raises."""
+        for lk in self._links.values():
+            try:
+                if lk.cf is not None and lk.cf.link is not None:
+                    lk.cf.supervisor.send_emergency_stop()
+            except Exception as exc:  # noqa: BLE001 - best effort on every link
+                log.warning("emergency stop to %s: %s", lk.uid, exc)
+
+    # ------------------------------------------------------------------ state, link, time
+    def states(self) -> dict[str, UnitState]:
+        """The latest state of every unit heard so far (a copy)."""
+        with self._lock:
+            return dict(self._states)
+
+    def add_state_listener(self, listener: StateListener) -> None:
+        """Call ``listener(state)`` for every state from now on (cflib's threads)."""
+        with self._lock:
+            self._listeners.append(listener)
+
+    def poll_events(self) -> list[TransportEvent]:
+        """Events since the previous call, oldest first."""
+        with self._lock:
+            out, self._events = self._events, []
+        return out
+
+    def link_status(self) -> LinkStatus:
+        """UP, LOST (a unit silent for longer than the link timeout) or DISCONNECTED."""
+        with self._lock:
+            return self._status
+
+    def silence_s(self) -> float:
+        """Wall s since the least recently heard unit was heard."""
+        now = _time.monotonic()
+        return max((now - lk.last_heard for lk in self._links.values()), default=0.0)
+
+    def time(self) -> float:
+        """The transport clock, s (wall or the vehicles' clock, see ``clock``)."""
+        if self.clock == "vehicle":
+            with self._lock:
+                return self._vclock.now(_time.monotonic())
+        return _time.monotonic() - self._origin
+
+    def wait_until(self, t: float) -> None:
+        """Block until the transport clock reaches ``t`` s; LinkLostError once the link is
+        lost."""
+        while True:
+            if self._status is LinkStatus.LOST:
+                lost = [lk.uid for lk in self._links.values() if lk.lost]
+                raise LinkLostError(f"link to {', '.join(lost)} lost")
+            left = t - self.time()
+            if left <= 0:
+                return
+            rate = self._vclock.rate if self.clock == "vehicle" else 1.0
+            _time.sleep(min(left / rate, 0.01))
+
+    # ------------------------------------------------------------------ introspection
+    def crazyflie(self, unit: str) -> Any:
+        """The unit's :class:`cflib.crazyflie.Crazyflie` (connected)."""
+        return self._links[unit].cf
+
+    def supervisor_bits(self, unit: str) -> int:
+        """The unit's latest ``supervisor.info`` bit field."""
+        return self._links[unit].bits
+
+
+def create_transport(swarm: Any, **options: Any) -> CflibTransport:
+    """Registry entry: a cflib transport for ``swarm`` (units addressed by their ``uri``).
+
+    Options are the keyword arguments of :class:`CflibTransport`.
+    """
+    return CflibTransport(swarm, **options)

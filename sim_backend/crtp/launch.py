@@ -1,0 +1,206 @@
+"""Start a SITL server process and a CRTP bridge beside it (for tests, benchmarks, scripts).
+
+:func:`start_sitl_process` runs ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free>``
+as a child process and waits for its readiness line; :func:`crtp_sitl` does that for the
+Crazyflie view of a swarm (:func:`~sim_backend.crtp.bridge.crazyflie_swarm`: no rotor faults)
+and starts a :class:`~sim_backend.crtp.bridge.CrtpBridge` in this process on free UDP ports,
+so that a test can read the firmware objects (the raw trajectory memory) directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import yaml
+
+from sim_backend.crtp.bridge import CrtpBridge, crazyflie_swarm
+from transformars.model import Swarm
+
+__all__ = ["SitlProcess", "start_sitl_process", "free_tcp_port", "free_udp_ports",
+           "CrtpSitl", "crtp_sitl", "with_uris"]
+
+SITL_READY = "READY transformars-sim"
+
+
+def free_tcp_port() -> int:
+    """A loopback TCP port that was free a moment ago."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def free_udp_ports(n: int, attempts: int = 200) -> int:
+    """A base port such that ``base - 1 .. base + n - 1`` are free loopback UDP ports."""
+    import random
+
+    rng = random.Random(os.getpid() ^ int(time.time() * 1000))
+    for _ in range(attempts):
+        base = rng.randrange(20000, 60000 - n)
+        socks = []
+        try:
+            for p in range(base - 1, base + n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", p))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise OSError(f"no {n + 1} consecutive free UDP ports found")
+
+
+@dataclasses.dataclass
+class SitlProcess:
+    """A SITL server child process (``endpoint`` is where it listens)."""
+
+    proc: subprocess.Popen
+    endpoint: str
+    ready_line: str
+    swarm_file: str | None = None
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> int | None:
+        """SIGTERM, then SIGKILL; the exit status."""
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        for stream in (self.proc.stdout, self.proc.stderr):
+            if stream is not None:
+                try:
+                    stream.close()
+                except OSError:
+                    pass
+        if self.swarm_file:
+            try:
+                os.unlink(self.swarm_file)
+            except OSError:
+                pass
+        return self.proc.returncode
+
+
+def _write_swarm(swarm: Swarm) -> str:
+    from transformars.swarmfile import swarm_to_dict
+
+    fd, path = tempfile.mkstemp(prefix="crtp_sitl_", suffix=".yaml")
+    with os.fdopen(fd, "w") as fh:
+        yaml.safe_dump(swarm_to_dict(swarm), fh, sort_keys=False)
+    return path
+
+
+def start_sitl_process(swarm: Swarm | str, *, speed: float = 1.0,
+                       extra_args: Sequence[str] = (), ready_timeout_s: float = 60.0
+                       ) -> SitlProcess:
+    """Start ``python -m sim_backend`` on a free loopback port and wait until it is ready.
+
+    Parameters
+    ----------
+    swarm : Swarm or str
+        A swarm (written to a temporary file) or a swarm-file path.
+    speed : float
+        SITL seconds per wall second.
+    extra_args : sequence of str
+        More ``sim`` options.
+
+    Raises
+    ------
+    RuntimeError
+        When it exits or prints no readiness line in time (its last stderr line quoted).
+    """
+    path = swarm if isinstance(swarm, str) else _write_swarm(swarm)
+    tmp = None if isinstance(swarm, str) else path
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    cmd = [sys.executable, "-m", "sim_backend", path, "--listen", endpoint, "--speed",
+           repr(float(speed)), *extra_args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    box: list[str] = []
+    done = threading.Event()
+
+    def reader() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith(SITL_READY) and not box:
+                box.append(line.strip())
+                done.set()
+        done.set()
+
+    threading.Thread(target=reader, daemon=True).start()
+    threading.Thread(target=_drain, args=(proc.stderr,), daemon=True).start()
+    done.wait(ready_timeout_s)
+    if not box:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(5)
+        if tmp:
+            os.unlink(tmp)
+        raise RuntimeError(f"the SITL did not start ({' '.join(cmd)}), exit {proc.returncode}")
+    return SitlProcess(proc, endpoint, box[0], tmp)
+
+
+def _drain(stream: Any) -> None:
+    try:
+        for _ in stream:
+            pass
+    except (OSError, ValueError):
+        pass
+
+
+def with_uris(swarm: Swarm, base_port: int, host: str = "127.0.0.1") -> Swarm:
+    """The swarm with unit k addressed as ``udp://host:base_port + k``."""
+    units = tuple(dataclasses.replace(u, uri=f"udp://{host}:{base_port + k}")
+                  for k, u in enumerate(swarm.units))
+    return dataclasses.replace(swarm, units=units)
+
+
+@dataclasses.dataclass
+class CrtpSitl:
+    """A SITL process and its CRTP bridge; ``swarm`` has the bridge's URIs."""
+
+    sitl: SitlProcess
+    bridge: CrtpBridge
+    swarm: Swarm
+
+    def stop(self) -> None:
+        self.bridge.stop()
+        self.sitl.stop()
+
+    def __enter__(self) -> CrtpSitl:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def crtp_sitl(swarm: Swarm, *, speed: float = 1.0, sitl_args: Sequence[str] = (),
+              **bridge_options: Any) -> CrtpSitl:
+    """A SITL serving ``crazyflie_swarm(swarm)`` and a bridge on free UDP ports.
+
+    ``bridge_options`` go to :class:`CrtpBridge` (``latency_s``, ``silent_units``, ``vbat``,
+    ...). The returned ``swarm`` is ``swarm`` with the bridge's ``udp://`` URIs.
+    """
+    sitl = start_sitl_process(crazyflie_swarm(swarm), speed=speed, extra_args=sitl_args)
+    try:
+        base = bridge_options.pop("base_port", None) or free_udp_ports(len(swarm.units))
+        bridge = CrtpBridge(swarm, sitl.endpoint, base_port=base, **bridge_options)
+        bridge.start()
+    except BaseException:
+        sitl.stop()
+        raise
+    return CrtpSitl(sitl, bridge, with_uris(swarm, base))
