@@ -4,7 +4,8 @@
 per check, whether it holds, its worst value and where (unit, time):
 
 - ``velocity``, ``acceleration``, ``jerk``: per-axis maxima against the limits (each piece
-  sampled at 33 points of its local time, ends included);
+  sampled at 33 points of its local time, ends included; refitted pieces above 3rd order also
+  at the roots of the next derivative, so their extrema are exact);
 - ``continuity``: position, velocity and acceleration gaps at every joint;
 - ``start``: every unit on the ground at its initial cell, at rest, at t = 0;
 - ``clock``: every trajectory ends when the landing ends;
@@ -149,6 +150,21 @@ def _limit_checks(trajs: Mapping[str, PiecewisePolynomial], lim: Mapping) -> lis
             v = float(vals.reshape(-1)[k])
             if v > worst:
                 worst, wu, wt = v, u, float(tr.start_times[p] + tau[p, s])
+            # exact extrema of the higher-order (refitted) pieces: roots of the next derivative
+            high = np.nonzero(np.abs(tr.coeff_array[:, :3, 4:]).max(axis=(1, 2)) > 0)[0]
+            cn = derivative_coeffs(tr.coeff_array, d + 1)
+            for q in high:
+                for a in range(3):
+                    r = np.polynomial.polynomial.polyroots(np.trim_zeros(cn[q, a], "b")) \
+                        if np.any(cn[q, a]) else np.array([])
+                    r = r.real[(np.abs(r.imag) < 1e-9) & (r.real > 0)
+                               & (r.real < tr.durations[q])]
+                    if len(r) == 0:
+                        continue
+                    ext = np.abs(np.polynomial.polynomial.polyval(r, c[q, a]))
+                    if ext.max() > worst:
+                        worst, wu = float(ext.max()), u
+                        wt = float(tr.start_times[q] + r[int(np.argmax(ext))])
         ok = worst <= bound * (1.0 + 1e-6) + 1e-9
         out.append(Check(name, ok, worst, wu, wt,
                          f"max |{name[0]}| {worst:.4f} {unit} per axis (limit {bound:g})"))
