@@ -116,3 +116,17 @@ def test_plot_draws_one_or_several_methods(tmp_path):
     many = tmp_path / "many.png"
     assert main(["compare", cfg("3x2_fault_pos3.yaml"), "--plot", str(many)]) == 0
     assert many.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plan_bytes_do_not_depend_on_the_hash_seed(tmp_path):
+    import subprocess
+    import sys
+
+    outs = []
+    for seed in ("1", "2"):
+        out = tmp_path / f"p{seed}.json"
+        env = dict(os.environ, PYTHONHASHSEED=seed)
+        subprocess.run([sys.executable, "-m", "transformars.cli", "plan", cfg("triangle_9.yaml"),
+                        "--json", str(out)], check=True, env=env, capture_output=True)
+        outs.append(out.read_bytes())
+    assert outs[0] == outs[1]

@@ -10,9 +10,10 @@
     remaining units are assembled as in TransforMARS.
 ``huang2025`` (ref [10], Huang et al., ICRA 2025)
     The minimum controllable subassembly is chosen among the units already attached to the
-    faulty unit (no unit is brought); a blocker leaves together with the free units attached
-    to it (a disassembly into subassemblies), waits next to the assembly, and every assembly
-    move is the admissible one with the highest CM after it. Supports one faulty unit and a
+    faulty unit (no unit is brought); blockers that touch each other leave together (a
+    disassembly into subassemblies) for the waiting position next to the assembly
+    with the highest CM after the move (among the four nearest), and every assembly move is
+    the admissible one with the highest CM after it. Supports one faulty unit and a
     full rectangular M x N assembly only; other input raises
     :class:`~transformars.errors.UnsupportedError` naming the limit.
 """

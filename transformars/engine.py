@@ -107,8 +107,8 @@ class Strategy:
     fill_objective : str
         ``"5a"`` or ``"max-cm"``: how a unit is chosen to fill a vacant VMCS cell.
     group_blockers : bool
-        Move a blocker together with the free normal units attached to it (a disassembly
-        into subassemblies, ref [10]) instead of one unit at a time.
+        Move blockers that touch each other together, as one subassembly (a disassembly into
+        subassemblies, ref [10]), instead of one unit at a time.
     """
 
     name: str
@@ -299,6 +299,7 @@ class _Ctx:
     vmcs_cm: dict[int, float] = field(default_factory=dict)
     done: set[int] = field(default_factory=set)  # faulty units whose VMCS reached the target
     vmcs_target_cells: set[Cell] = field(default_factory=set)
+    faulty_targets: set[Cell] = field(default_factory=set)
     moved_aside: dict[int, int] = field(default_factory=dict)
 
 
@@ -321,13 +322,16 @@ def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
                 fills += 1
         if bad:
             continue
-        if ctx.strategy.vmcs != "virtual" and fills:
+        if ctx.strategy.vmcs == "attached" and fills:
             continue
         at_target = _shift(s.cells, tgt)
-        if any(c in ctx.vmcs_target_cells for c in at_target):
+        if any(c in ctx.vmcs_target_cells or c in ctx.faulty_targets and c != tgt
+               for c in at_target):
             continue  # two VMCS could never be at their targets together
         fits = all(c == tgt or c in ctx.normal_targets for c in at_target)
-        if ctx.variant % 2 == 1:
+        if ctx.strategy.vmcs == "single":
+            key = (fills, not fits, -round(s.cm, 9), s.cells)  # an attached unit first
+        elif ctx.variant % 2 == 1:
             key = (not fits, fills, -round(s.cm, 9), s.cells)
         else:
             key = (not fits, -round(s.cm, 9), fills, s.cells)
@@ -449,6 +453,7 @@ def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[tuple[int, ...]]] | Non
         return None
     swept = swept_cells([w.cells[k] for k in group], path)
     groups: list[tuple[int, ...]] = []
+    free: list[int] = []
     for c in sorted(swept):
         k = w.occ.get(c)
         if k is None or k in gset:
@@ -456,12 +461,15 @@ def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[tuple[int, ...]]] | Non
         owner = ctx.reserved.get(k)
         if owner is not None:
             g = tuple(ctx.vmcs[owner])
-        elif ctx.strategy.group_blockers:
-            g = tuple(_movable_cluster(ctx, k))
-        else:
-            g = (k,)
-        if not any(set(g) & set(h) for h in groups):
-            groups.append(g)
+            if g not in groups:
+                groups.append(g)
+        elif k not in free:
+            free.append(k)
+    if ctx.strategy.group_blockers:
+        # blockers touching each other leave together, as one subassembly
+        groups += [tuple(p) for p in w.pieces(among=free)]
+    else:
+        groups += [(k,) for k in free]
     return path, groups
 
 
@@ -522,17 +530,25 @@ def _try_goals(ctx: _Ctx, group: Sequence[int], goals: set[Cell]
     """Cheapest admissible move of ``group`` to one of ``goals`` (a few tries)."""
     w = ctx.world
     goals = set(goals)
+    best_cm = ctx.strategy.assembly == "max-cm"  # ref [10]: the best CM among the nearest
+    found = []
     for _ in range(8):
         if not goals:
-            return None
+            break
         path = w.path_for(list(group), goals)
         if path is None:
-            return None
+            break
         good, transit, after = w.admissible(list(group), path.goal)
-        if good:
-            return path, transit, after
         goals.discard(path.goal)
-    return None
+        if good:
+            found.append((path, transit, after))
+            if not best_cm or len(found) >= 4:
+                break
+    if not found:
+        return None
+    if best_cm:
+        return min(found, key=lambda f: (-(f[2] if f[2] is not None else 0.0), f[0].cost))
+    return found[0]
 
 
 def _movable_cluster(ctx: _Ctx, b: int) -> list[int]:
@@ -957,6 +973,7 @@ def run_engine(
     ctx = _Ctx(world, tgt, params, strategy, target_cm, variant)
     ctx.target_set = set(tgt)
     ctx.normal_targets = {tgt[k] for k in range(world.n) if not world.faulty[k]}
+    ctx.faulty_targets = {tgt[k] for k in range(world.n) if world.faulty[k]}
     fidx = [k for k in range(world.n) if world.faulty[k]]
     orders = [
         fidx,
