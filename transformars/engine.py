@@ -329,12 +329,17 @@ def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
                for c in at_target):
             continue  # two VMCS could never be at their targets together
         fits = all(c == tgt or c in ctx.normal_targets for c in at_target)
+        # units now on the cells the VMCS will take at its target (other than its own) must
+        # be cleared out of the way: count them with the construction moves
+        own = set(placed)
+        blockers = sum(1 for c in at_target if c in w.occ and c not in own)
+        moves = fills + blockers
         if ctx.strategy.vmcs == "single":
             key = (fills, not fits, -round(s.cm, 9), s.cells)  # an attached unit first
         elif ctx.variant % 2 == 1:
-            key = (not fits, fills, -round(s.cm, 9), s.cells)
+            key = (not fits, moves, -round(s.cm, 9), s.cells)
         else:
-            key = (not fits, -round(s.cm, 9), fills, s.cells)
+            key = (not fits, -round(s.cm, 9), moves, s.cells)
         if best is None or key < best[0]:
             best = (key, s, placed)
     return None if best is None else (best[1], best[2])
