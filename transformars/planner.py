@@ -284,6 +284,8 @@ def plan(
                               f"{', '.join(CLEARANCE_RULES)}")
     ids = [str(i) for i in ids]
     n = len(ids)
+    if len(set(ids)) != n:
+        raise InfeasibleError("unit ids must be unique")
     cur = _norm_cells(cells, n, "cells")
     tgt = _norm_cells(target_cells, n, "target_cells")
     fl = [bool(x) for x in faulty]
