@@ -103,7 +103,7 @@ def default_uri(index: int, base_port: int = C.DEFAULT_BASE_PORT,
 def check_uri(uri: str) -> str:
     """``uri`` if it is a MAVLink address (see the module docstring), else ValueError."""
     u = str(uri).strip()
-    if u.startswith(_MAVLINK_PREFIXES) or u.startswith("/dev/") or (
+    if "://" not in u and u.startswith(_MAVLINK_PREFIXES) or u.startswith("/dev/") or (
             u.upper().startswith("COM") and u[3:].split(":")[0].isdigit()):
         return u
     raise ValueError(f"{uri!r} is not a MAVLink address (udpout:, udpin:, udp:, tcp:, tcpin:, "
@@ -332,6 +332,8 @@ class MavlinkTransport(Transport):
         self.stream_ticks = 0
         """Ticks of the streaming thread so far."""
         self._memory: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self._chunks: dict[tuple[str, int], dict[int, str]] = {}
+        self._rx_alive = _time.monotonic()  # last turn of the receive loop
 
     # ------------------------------------------------------------------ life cycle
     @property
@@ -407,6 +409,7 @@ class MavlinkTransport(Transport):
     # ------------------------------------------------------------------ receiving
     def _receive_loop(self) -> None:
         while not self._closing.is_set():
+            self._rx_alive = _time.monotonic()
             conns = {lk.conn.fd: lk for lk in self._links.values()
                      if lk.conn is not None and getattr(lk.conn, "fd", None) is not None}
             if not conns:
@@ -423,7 +426,7 @@ class MavlinkTransport(Transport):
                 lk = conns[fd]
                 for _ in range(200):
                     try:
-                        msg = lk.conn.recv_msg()
+                        msg = lk.conn.recv_msg() if lk.conn is not None else None
                     except Exception:  # noqa: BLE001 - a broken link shows as silence
                         msg = None
                     if msg is None:
@@ -481,7 +484,9 @@ class MavlinkTransport(Transport):
                     rtt = (_time.monotonic_ns() - msg.ts1) * 1e-9
                     lk.rtt = rtt if lk.rtt == 0.0 else 0.8 * lk.rtt + 0.2 * rtt
             elif ty == "STATUSTEXT":
-                text = _text(msg.text)
+                text = self._join_chunks(lk, msg)
+                if text is None:
+                    return
                 self.texts.append((lk.uid, int(msg.severity), text))
                 sim = C.parse_sim_event(text)
                 if sim is not None:
@@ -505,6 +510,22 @@ class MavlinkTransport(Transport):
         if state is not None:
             for fn in listeners:
                 fn(state)
+
+    def _join_chunks(self, lk: _Link, msg: Any) -> str | None:
+        """The whole text of a STATUSTEXT, or None while MAVLink 2 chunks are missing."""
+        part = _text(msg.text)
+        cid = int(getattr(msg, "id", 0) or 0)
+        if cid == 0:
+            return part
+        key = (lk.uid, cid)
+        got = self._chunks.setdefault(key, {})
+        got[int(getattr(msg, "chunk_seq", 0))] = part
+        if len(part) >= 50:
+            return None
+        self._chunks.pop(key, None)
+        if len(got) != max(got) + 1:
+            return "".join(got[k] for k in sorted(got)) + " [chunks lost]"
+        return "".join(got[k] for k in sorted(got))
 
     def _unit_state(self, lk: _Link, now: float) -> UnitState:
         if lk.landed_state is not None:
@@ -549,16 +570,28 @@ class MavlinkTransport(Transport):
             elif delay > 0:
                 self._closing.wait(delay)
 
+    def _pending_input(self, lk: _Link) -> bool:
+        conn = lk.conn
+        fd = getattr(conn, "fd", None) if conn is not None else None
+        if fd is None:
+            return False
+        try:
+            return bool(select.select([fd], [], [], 0)[0])
+        except (OSError, ValueError):
+            return False
+
     def _watchdog(self, now: float) -> None:
+        if now - self._rx_alive > min(0.1, self.link_timeout_s / 2):
+            return  # the receive thread is behind (this process was not scheduled): wait
         with self._cond:
             if self._status is not LinkStatus.UP:
                 return
             fresh = []
             for lk in self._links.values():
-                if lk.last_heard is None:
+                if lk.last_heard is None or lk.lost:
                     continue
                 silence = now - lk.last_heard
-                if silence > self.link_timeout_s and not lk.lost:
+                if silence > self.link_timeout_s and not self._pending_input(lk):
                     lk.lost = True
                     fresh.append((lk, silence))
             if not fresh:

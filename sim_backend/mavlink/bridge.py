@@ -12,7 +12,8 @@ Sent by the vehicle
     ``time_boot_ms`` is the SITL clock), ``ATTITUDE`` (yaw), ``EXTENDED_SYS_STATE`` (landed
     state) and the simulator's ``NAMED_VALUE_INT`` body / flags and ``NAMED_VALUE_FLOAT`` cm
     (10 Hz), ``SYS_STATUS`` (1 Hz), ``COMMAND_ACK``, ``PARAM_VALUE``, ``TIMESYNC`` answers and
-    ``STATUSTEXT`` (fail-safes, SITL events as ``sim:<kind> <units>: <text>``).
+    ``STATUSTEXT`` (fail-safes, SITL events as ``sim:<kind> <units>: <text>``; texts over 50
+    bytes in MAVLink 2 chunks).
 Accepted
     ``HEARTBEAT`` from the ground station; ``COMMAND_LONG``: ``COMPONENT_ARM_DISARM`` (21196 in
     param2 with param1 = 0 is the in-flight kill, mapped to the SITL's emergency stop),
@@ -245,6 +246,7 @@ class MavlinkBridge:
         self._pubs: dict[str, Any] = {}
         self._subs: list[Any] = []
         self._seq = 0
+        self._text_id = 0
         self._pending: dict[int, tuple[_Vehicle, int, int, int]] = {}
         self._sel = selectors.DefaultSelector()
         self.sim_t = -1.0
@@ -649,7 +651,16 @@ class MavlinkBridge:
         v.mav.command_ack_send(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
     def _text(self, v: _Vehicle, severity: int, text: str) -> None:
-        v.mav.statustext_send(severity, text[:50].encode())
+        raw = text.encode()[:500]
+        if len(raw) <= 50:
+            v.mav.statustext_send(severity, raw)
+            return
+        self._text_id = self._text_id % 65535 + 1  # MAVLink 2 chunks share a non-zero id
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")
+        for k, chunk in enumerate(chunks):
+            v.mav.statustext_send(severity, chunk, self._text_id, k)
 
     # ------------------------------------------------------------------ Zenoh
     def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None) -> None:

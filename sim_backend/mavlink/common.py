@@ -30,7 +30,8 @@ Simulator extensions (not sent by a real vehicle)
   (:class:`sim_backend.protocol.StateFlags` bits), ``NAMED_VALUE_FLOAT`` :data:`NV_CM` (the
   body's controllability margin).
 * Events: ``STATUSTEXT`` ``"sim:<kind> <unit,unit,...>: <text>"`` (kind the lower-case name of
-  a :class:`sim_backend.protocol.EventKind`), on the endpoint of the first unit involved.
+  a :class:`sim_backend.protocol.EventKind`), on the endpoint of the first unit involved,
+  in MAVLink 2 chunks (``id`` non-zero, ``chunk_seq`` 0, 1, ...) when over 50 bytes.
 """
 
 from __future__ import annotations
@@ -159,8 +160,8 @@ SIM_TEXT_PREFIX = "sim:"
 
 
 def format_sim_event(kind: str, units: Sequence[str], text: str) -> str:
-    """The STATUSTEXT of a SITL event, cut to MAVLink's 50 characters."""
-    return f"{SIM_TEXT_PREFIX}{kind} {','.join(units)}: {text}"[:50]
+    """The STATUSTEXT of a SITL event (sent in 50-byte MAVLink 2 chunks when longer)."""
+    return f"{SIM_TEXT_PREFIX}{kind} {','.join(units)}: {text}"
 
 
 def parse_sim_event(text: str) -> tuple[str, tuple[str, ...], str] | None:

@@ -1,0 +1,414 @@
+"""MAVLink: the SITL's endpoints (sim_backend.mavlink) and the pymavlink transport.
+
+Every flight test runs the real SITL (``python -m sim_backend``) as its own process, the
+MAVLink endpoints bridged onto it over Zenoh on loopback, and real pymavlink connections over
+UDP on loopback. No test asserts a wall-clock duration.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flight.backends.mavlink_backend import (
+    MavlinkTransport,
+    check_uri,
+    create_transport,
+    goto_source,
+)
+from flight.errors import CommandRejectedError, LinkLostError
+from flight.executor import ExecutorParams, Outcome, execute
+from flight.transport import EventKind
+from sim_backend import protocol as P
+from sim_backend.mavlink import common as C
+from sim_backend.mavlink.bridge import run_mavlink_bridge
+from trajectories.pieces import Piece, PiecewisePolynomial, hold_piece
+from trajectories.trajectory_set import TrajectorySet
+from transformars.swarmfile import load_swarm
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+PAIR = str(Path(__file__).parent / "data" / "mav_pair.yaml")
+READY = "READY transformars-sim"
+
+
+# ---------------------------------------------------------------------- helpers
+
+
+def _free_tcp_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _free_udp_base(n: int) -> int:
+    """A base port with ``n`` consecutive free UDP ports on loopback."""
+    rng = np.random.default_rng()
+    for _ in range(50):
+        base = int(rng.integers(20000, 60000 - n))
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP port range")
+
+
+class Observer:
+    """A Zenoh peer on the SITL's key space recording its state batches and the commands the
+    bridge publishes (to compare what went in on MAVLink with what the SITL got)."""
+
+    def __init__(self, endpoint: str, swarm_name: str) -> None:
+        import zenoh
+
+        from sim_backend.server import zenoh_config
+
+        self.session = zenoh.open(zenoh_config((), (endpoint,), None, default_listen=()))
+        self.lock = threading.Lock()
+        self.batches: list[P.StateBatch] = []
+        self.commands: list[tuple[str, object]] = []
+        self._subs = [
+            self.session.declare_subscriber(P.states_key(swarm_name), self._on_state),
+            self.session.declare_subscriber(P.unit_cmd_key(swarm_name, "*"), self._on_cmd),
+        ]
+
+    def _on_state(self, sample: object) -> None:
+        msg = P.decode(sample.payload.to_bytes())
+        with self.lock:
+            self.batches.append(msg)
+
+    def _on_cmd(self, sample: object) -> None:
+        msg = P.decode(sample.payload.to_bytes())
+        with self.lock:
+            self.commands.append((P.unit_id_from_key(str(sample.key_expr)), msg))
+
+    def latest(self) -> dict[str, P.State]:
+        with self.lock:
+            return {s.unit: s for s in self.batches[-1].states} if self.batches else {}
+
+    def ever(self, unit: str, flag: P.StateFlags) -> bool:
+        with self.lock:
+            return any(s.unit == unit and s.flags & flag for b in self.batches
+                       for s in b.states)
+
+    def close(self) -> None:
+        for s in self._subs:
+            s.undeclare()
+        self.session.close()
+
+
+@contextmanager
+def sitl(swarm_path: str = PAIR, **bridge_options: object) -> Iterator[tuple]:
+    """The SITL process, its MAVLink endpoints and an observer; yields (swarm, bridge,
+    observer, base_port)."""
+    ep = f"tcp/127.0.0.1:{_free_tcp_port()}"
+    proc = subprocess.Popen([sys.executable, "-m", "sim_backend", swarm_path, "--listen", ep],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    box: list[str] = []
+    reader = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(60)
+    assert box and box[0].startswith(READY), f"SITL did not start: {box}"
+    swarm = load_swarm(swarm_path)
+    base = _free_udp_base(len(swarm.units))
+    bridge = run_mavlink_bridge(swarm, ep, base_port=base, **bridge_options)
+    obs = Observer(ep, swarm.name)
+    try:
+        yield swarm, bridge, obs, base
+    finally:
+        obs.close()
+        bridge.stop()
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+
+
+def _septic(p0: np.ndarray, p1: np.ndarray, yaw: float, T: float) -> Piece:
+    c = np.zeros((4, 8))
+    c[:3, 0] = p0
+    c[3, 0] = yaw
+    d = p1 - p0
+    for k, w in ((4, 35.0), (5, -84.0), (6, 70.0), (7, -20.0)):
+        c[:3, k] = w * d / T**k
+    return Piece(T, c)
+
+
+def hop_set(swarm: object, dx: float = 0.3, height: float = 0.5) -> TrajectorySet:
+    """Every unit: start in the air above its cell, move ``dx`` along x in 2 s, hold."""
+    pitch = swarm.unit_type.spacing
+    trajs = {}
+    for u in swarm.units:
+        p0 = np.array([u.cell[0] * pitch, u.cell[1] * pitch, height]) + np.asarray(swarm.origin)
+        p0[2] = height
+        p1 = p0 + np.array([dx, 0.0, 0.0])
+        trajs[u.id] = PiecewisePolynomial.from_pieces(
+            [hold_piece([*p0, 0.0], 0.5), _septic(p0, p1, 0.0, 2.0),
+             hold_piece([*p1, 0.0], 0.5)])
+    return TrajectorySet(trajs, {})
+
+
+def _connect(swarm: object, base: int, **kw: object) -> MavlinkTransport:
+    tr = create_transport(swarm, base_port=base, **kw)
+    tr.connect(timeout_s=10.0)
+    return tr
+
+
+# ---------------------------------------------------------------------- pure parts
+
+
+def test_enu_ned_round_trip_and_known_values() -> None:
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(100, 3))
+    assert np.allclose(C.ned_to_enu(C.enu_to_ned(v)), v)
+    assert np.allclose(C.enu_to_ned([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0])  # east, north, up
+    assert C.yaw_enu_to_ned(0.0) == pytest.approx(math.pi / 2)  # facing east
+    assert C.yaw_enu_to_ned(math.pi / 2) == pytest.approx(0.0)  # facing north
+    for yaw in rng.uniform(-math.pi, math.pi, 50):
+        back = C.yaw_ned_to_enu(C.yaw_enu_to_ned(yaw))
+        assert math.isclose(math.cos(back - yaw), 1.0, abs_tol=1e-12)
+
+
+def test_px4_modes_dock_masks_and_sim_texts() -> None:
+    for name in C.PX4_MODES:
+        assert C.px4_mode_name(C.px4_custom_mode(name)) == name
+    assert C.px4_custom_mode("offboard") == 6 << 16
+    idx = [0, 3, 23, 24, 100, 143]
+    assert C.unit_mask_indices(C.unit_mask_params(idx)) == idx
+    text = C.format_sim_event("collision", ("u1", "u2"), "footprints overlap")
+    assert C.parse_sim_event(text) == ("collision", ("u1", "u2"), "footprints overlap")
+    assert C.parse_sim_event("Failsafe: landing") is None
+
+
+def test_uri_checks_and_defaults() -> None:
+    swarm = load_swarm(PAIR)
+    tr = create_transport(swarm, base_port=15000)
+    assert tr.uris == {"a": "udpout:127.0.0.1:15000", "b": "udpout:127.0.0.1:15001"}
+    for ok in ("udpin:0.0.0.0:14550", "tcp:127.0.0.1:5760", "serial:/dev/ttyUSB0:57600",
+               "/dev/ttyACM0", "COM3"):
+        assert check_uri(ok) == ok
+    with pytest.raises(ValueError, match="not a MAVLink address"):
+        check_uri("radio://0/80/2M/E7E7E7E701")
+    from transformars.errors import SwarmFileError
+
+    with pytest.raises(SwarmFileError, match="unit b"):
+        create_transport(swarm, uris={"b": "udp://127.0.0.1:19850"})
+
+
+def test_goto_source_is_rest_to_rest() -> None:
+    src = goto_source([0, 0, 1], 0.0, [1, 2, 1], 1.0, 2.0, t0=10.0)
+    a, m, b = src.sample(10.0), src.sample(11.0), src.sample(12.0)
+    assert np.allclose(a.pos, [0, 0, 1]) and np.allclose(a.vel, 0) and np.allclose(a.acc, 0)
+    assert np.allclose(b.pos, [1, 2, 1]) and np.allclose(b.vel, 0)
+    assert np.allclose(m.pos, [0.5, 1.0, 1.0]) and b.yaw == pytest.approx(1.0)
+    # velocity is the derivative of position
+    h = 1e-5
+    fd = (src.sample(10.7 + h).pos - src.sample(10.7 - h).pos) / (2 * h)
+    assert np.allclose(src.sample(10.7).vel, fd, atol=1e-6)
+
+
+# ---------------------------------------------------------------------- endpoints
+
+
+def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
+    with sitl() as (swarm, bridge, obs, base):
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{base + 1}", source_system=255,
+                                          source_component=190, dialect="common")
+        try:
+            got: dict[str, object] = {}
+            deadline = time.monotonic() + 10
+            while len(got) < 4 and time.monotonic() < deadline:
+                conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+                m = conn.recv_match(blocking=True, timeout=0.2)
+                while m is not None:
+                    if m.get_type() in ("HEARTBEAT", "LOCAL_POSITION_NED", "EXTENDED_SYS_STATE",
+                                        "NAMED_VALUE_INT"):
+                        got[m.get_type()] = m
+                    m = conn.recv_match(blocking=False)
+            hb = got["HEARTBEAT"]
+            assert hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
+            assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
+            assert hb.get_srcSystem() == 2  # unit k is system k + 1
+            assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+            lp = got["LOCAL_POSITION_NED"]
+            sitl_b = obs.latest()["b"]
+            assert (lp.x, lp.y, lp.z) == pytest.approx(
+                (sitl_b.pos[1], sitl_b.pos[0], -sitl_b.pos[2]), abs=1e-5)
+            assert got["EXTENDED_SYS_STATE"].landed_state == \
+                mavutil.mavlink.MAV_LANDED_STATE_ON_GROUND
+
+            def ack(cmd: int, *params: float) -> int:
+                for attempt in range(5):
+                    conn.mav.command_long_send(2, 1, cmd, attempt, *params)
+                    m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
+                    if m is not None and m.command == cmd:
+                        return int(m.result)
+                raise AssertionError(f"no COMMAND_ACK for {cmd}")
+
+            R = mavutil.mavlink
+            # offboard needs a setpoint stream first, as on PX4
+            assert ack(R.MAV_CMD_DO_SET_MODE, 1, 6, 0, 0, 0, 0, 0) == \
+                R.MAV_RESULT_TEMPORARILY_REJECTED
+            assert ack(R.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, 0, 0, 0) == R.MAV_RESULT_UNSUPPORTED
+            # take-off before arming: the SITL refuses, the vehicle says DENIED
+            assert ack(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 1.0) == R.MAV_RESULT_DENIED
+            assert ack(R.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0) == \
+                R.MAV_RESULT_ACCEPTED
+            conn.mav.param_set_send(2, 1, b"MPC_TKO_SPEED", 0.8, R.MAV_PARAM_TYPE_REAL32)
+            pv = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2.0)
+            assert pv is not None and pv.param_id == "MPC_TKO_SPEED"
+            assert pv.param_value == pytest.approx(0.8)
+            arms = [m for u, m in obs.commands if u == "b" and isinstance(m, P.Arm)]
+            assert arms and arms[-1].armed
+            assert not [m for u, m in obs.commands if u == "a"]  # nothing for the other unit
+        finally:
+            conn.close()
+
+
+def test_arm_takeoff_setpoints_land_with_acks() -> None:
+    with sitl() as (swarm, bridge, obs, base):
+        tr = _connect(swarm, base)
+        try:
+            with pytest.raises(CommandRejectedError, match=r"a \(MAV_RESULT_DENIED\)"):
+                tr.takeoff(["a"], 0.5, 1.0)  # not armed: refused, and said so
+            tr.arm(["a", "b"])
+            t0 = tr.time()
+            tr.takeoff(["a", "b"], 0.6, 1.5)
+            tr.wait_until(t0 + 2.5)
+            st = tr.states()
+            assert all(st[u].flying for u in "ab")
+            assert [st[u].position[2] for u in "ab"] == pytest.approx([0.6, 0.6], abs=0.02)
+            # a go-to streamed as SET_POSITION_TARGET_LOCAL_NED arrives in ENU at the SITL
+            goal = st["a"].position + np.array([0.2, -0.1, 0.1])
+            goal_b = st["b"].position + np.array([0.2, -0.1, 0.1])
+            tr.go_to(["a"], goal, 0.3, 1.0)
+            tr.go_to(["b"], goal_b, 0.3, 1.0)
+            tr.wait_until(tr.time() + 2.0)
+            sps = [m for u, m in obs.commands if u == "a" and isinstance(m, P.Setpoint)]
+            assert len(sps) > 20
+            last = sps[-1]
+            assert last.pos == pytest.approx(tuple(goal), abs=1e-5)
+            assert last.yaw == pytest.approx(0.3, abs=1e-5)
+            assert last.vel == pytest.approx((0, 0, 0), abs=1e-5)
+            moving = sps[len(sps) // 3]
+            assert np.linalg.norm(moving.vel) > 0.01  # velocity feed-forward is streamed
+            assert tr.states()["a"].mode == "offboard"
+            st = tr.states()
+            # one docked body: its centre goes to the goals' centre, it turns to yaw 0.3 rad
+            centre = (st["a"].position + st["b"].position) / 2
+            assert np.linalg.norm(centre - (goal + goal_b) / 2) < 0.03
+            assert st["a"].yaw == pytest.approx(0.3, abs=0.03)
+            sent = tr.setpoints_sent()
+            assert sent["a"] >= len(sps)
+            tr.land(["a", "b"], 0.0, 1.5)
+            tr.wait_until(tr.time() + 2.5)
+            assert not any(s.flying for s in tr.states().values())
+            tr.arm(["a", "b"], False)
+            assert not obs.latest()["a"].flags & P.StateFlags.ARMED
+            assert not [e for e in tr.poll_events() if e.kind in (
+                EventKind.CRASH, EventKind.COLLISION, EventKind.LINK_LOST)]
+        finally:
+            tr.close()
+
+
+def test_unit_not_answering_at_start_is_named_and_nothing_takes_off() -> None:
+    with sitl(silent_units={"b": 0.0}) as (swarm, bridge, obs, base):
+        tr = create_transport(swarm, base_port=base)
+        with pytest.raises(LinkLostError) as exc:
+            tr.connect(timeout_s=2.0)
+        msg = str(exc.value)
+        assert f"b (udpout:127.0.0.1:{base + 1})" in msg and "a (" not in msg
+        assert "nothing was armed" in msg
+        with pytest.raises(LinkLostError):
+            tr.arm(["a"])  # closed: no command can go out
+        time.sleep(0.3)
+        assert obs.latest()
+        assert not obs.ever("a", P.StateFlags.ARMED) and not obs.ever("b", P.StateFlags.ARMED)
+        assert not obs.ever("a", P.StateFlags.AIRBORNE)
+        assert not [m for _, m in obs.commands if not isinstance(m, P.Setpoint)]
+
+
+def _fly_hop(swarm: object, base: int, **params: object) -> tuple:
+    tr = _connect(swarm, base)
+    try:
+        report = execute(tr, hop_set(swarm), ExecutorParams(**params))
+        return report, tr.round_trip_s(), tr
+    finally:
+        tr.close()
+
+
+def test_ten_percent_packet_loss_still_flies() -> None:
+    with sitl(loss=0.10, seed=3) as (swarm, bridge, obs, base):
+        report, _, _ = _fly_hop(swarm, base, target_tolerance_m=0.02)
+        dropped = sum(s.rx_dropped + s.tx_dropped for s in bridge.stats.values())
+        assert dropped > 50  # the loss really happened, both ways
+        assert sum(s.rx_dropped for s in bridge.stats.values()) > 0
+        assert sum(s.tx_dropped for s in bridge.stats.values()) > 0
+        if report.ok:
+            assert report.outcome is Outcome.COMPLETED
+            assert report.target_error <= 0.02
+        else:  # allowed: a safe stop with a clear reason, every unit down
+            assert report.outcome is Outcome.FAILSAFE and report.reason
+            assert not any(s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values())
+
+
+def test_hundred_ms_latency_still_flies() -> None:
+    with sitl(latency_s=0.1) as (swarm, bridge, obs, base):
+        report, rtt, _ = _fly_hop(swarm, base, target_tolerance_m=0.02)
+        assert all(r >= 0.2 for r in rtt.values())  # TIMESYNC saw both 100 ms legs
+        assert report.ok, report.reason
+        assert report.target_error <= 0.02
+        assert report.max_tracking_error < 0.25
+
+
+def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
+    # unit a's endpoint goes silent 4 s of SITL time after start: during the move
+    with sitl(silent_units={"a": 1e9}) as (swarm, bridge, obs, base):
+        tr = _connect(swarm, base)
+        try:
+            def silence_later() -> None:
+                while tr.time() < 4.5 and tr.link_status().value == "up":
+                    time.sleep(0.02)
+                bridge.silence("a")
+
+            threading.Thread(target=silence_later, daemon=True).start()
+            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=4.0))
+        finally:
+            tr.close()
+        assert not report.ok
+        assert report.outcome is Outcome.FAILSAFE
+        lost = [e for e in report.events if e.kind is EventKind.HEARTBEAT_LOST]
+        assert lost and lost[0].units == ("a",)
+        assert lost[0].data["silence_s"] >= 0.5
+        assert any(e.kind is EventKind.FAILSAFE for e in report.events)
+        # the silent vehicle fails safe on its own (offboard loss: hold, then land) and the
+        # rest is landed by the executor: nobody stays in the air
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and any(
+                s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values()):
+            time.sleep(0.1)
+        assert not any(s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values())
+        stops = [m for u, m in obs.commands if u == "a" and isinstance(m, (P.Stop, P.Land))]
+        assert stops  # the vehicle's own hold / land, sent by its endpoint
