@@ -99,3 +99,34 @@ def test_min_cm_option_is_honoured():
     swarm = load_swarm(os.path.join(ROOT, "swarm_configs", "3x3_fault_pos8_unit.yaml"))
     p = plan_swarm(swarm, min_cm=1.0)
     assert p.verified and p.min_cm > 1.0
+
+
+@pytest.mark.parametrize("name", ["heart_11.yaml", "3x2_two_faults.yaml", "triangle_9.yaml"])
+def test_replanning_from_every_intermediate_state_verifies(name):
+    # the in-flight recovery re-plans from wherever the swarm is, often split into pieces
+    from transformars.plot import replay
+
+    swarm = load_swarm(os.path.join(ROOT, "swarm_configs", name))
+    p = plan_swarm(swarm)
+    for state in replay(p)[1:-1]:
+        q = plan(state, swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
+                 p.requested_target, swarm.planner, ids=swarm.ids)
+        assert q.verified
+        assert q.initial_cells == tuple(state)
+        assert verify_plan(q).ok
+
+
+def test_healthy_swarm_reassembles_without_cm_constraints():
+    cells = [(i, 0) for i in range(4)]
+    target = [(0, 0), (1, 0), (0, 1), (1, 1)]
+    p = plan(cells, [False] * 4, [HEALTHY] * 4, MARS_QUAD, target, PlannerParams(),
+             ids=list("abcd"))
+    assert p.verified and set(p.target) == set(target)
+    assert p.min_cm is None and all(s.cm is None for s in p.steps)
+
+
+def test_duplicate_ids_are_refused():
+    cells = [(0, 0), (1, 0)]
+    with pytest.raises(InfeasibleError, match="unique"):
+        plan(cells, [False, False], [HEALTHY] * 2, MARS_QUAD, cells, PlannerParams(),
+             ids=["a", "a"])
