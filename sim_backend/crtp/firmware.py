@@ -308,6 +308,9 @@ class CrazyflieFirmware:
         Every trajectory start handed to the SITL, in order.
     unsupported : collections.Counter
         What was ignored or refused because it is not emulated, by short description.
+    toc_item_requests : collections.Counter
+        TOC items asked for, by port name (``log``, ``param``): zero on a connection that
+        found both TOCs in cflib's cache.
     """
 
     def __init__(self, unit: str, send_command: Callable[[P.Command], None], *,
@@ -320,6 +323,7 @@ class CrazyflieFirmware:
         self.definitions: dict[int, TrajectoryDefinition] = {}
         self.started: list[StartedTrajectory] = []
         self.unsupported: Counter[str] = Counter()
+        self.toc_item_requests: Counter[str] = Counter()
         self.params: dict[str, float] = {f"{v.group}.{v.name}": v.default for v in PARAM_TOC}
         self._param_index = {f"{v.group}.{v.name}": k for k, v in enumerate(PARAM_TOC)}
         self._blocks: dict[int, _LogBlock] = {}
@@ -551,6 +555,7 @@ class CrazyflieFirmware:
                                      LOG_MAX_OPS)]
         if cmd == 2:
             (ident,) = struct.unpack_from("<H", d, 1)
+            self.toc_item_requests["log"] += 1
             if ident >= len(LOG_TOC):
                 return [hd + bytes([2])]
             v = LOG_TOC[ident]
@@ -656,6 +661,7 @@ class CrazyflieFirmware:
                 return [hd + struct.pack("<BHI", 3, len(PARAM_TOC), PARAM_TOC_CRC)]
             if cmd == 2:
                 (ident,) = struct.unpack_from("<H", d, 1)
+                self.toc_item_requests["param"] += 1
                 if ident >= len(PARAM_TOC):
                     return [hd + bytes([2])]
                 v = PARAM_TOC[ident]

@@ -1,0 +1,177 @@
+"""The cflib transport flown against the SITL's Crazyflie endpoints (real cflib, real UDP, a
+real SITL process over Zenoh): flights through the executor, refusals before take-off and a
+link lost in flight."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+from flight.backends.cflib_backend import CflibTransport, PreflightError
+from flight.errors import CommandRejectedError, LinkLostError
+from flight.executor import Outcome, execute
+from flight.transport import EventKind, LinkStatus
+from sim_backend import protocol as P
+from sim_backend.crtp.launch import CrtpSitl, crtp_sitl
+from trajectories.pieces import Piece, PiecewisePolynomial, hold_piece
+from trajectories.poly4d import pack_poly4d
+from trajectories.trajectory_set import TrajectorySet
+from trajectories.uploads import split_uploads
+from transformars.swarmfile import load_swarm
+
+DATA = os.path.join(os.path.dirname(__file__), "data")
+TRIO = os.path.join(DATA, "cf_trio_udp.yaml")
+
+
+def smooth(p0: np.ndarray, p1: np.ndarray, duration: float) -> Piece:
+    """Rest-to-rest 7th-order piece from pose p0 to p1 (x, y, z, yaw)."""
+    a = np.array([0, 0, 0, 0, 35, -84, 70, -20], dtype=float)
+    c = np.zeros((4, 8))
+    c[:, 0] = p0
+    for k in range(4, 8):
+        c[:, k] = (np.asarray(p1) - np.asarray(p0)) * a[k] / duration**k
+    return Piece(duration, c)
+
+
+def hand_made_set(swarm: object, height: float = 0.4, shift: float = 0.3,
+                  n_holds: int = 0) -> TrajectorySet:
+    """Every unit rises to ``height``, slides ``shift`` m along y, holds; ``n_holds`` short
+    hold pieces make the trajectory longer than one half of the trajectory memory."""
+    trajs = {}
+    sp = swarm.unit_type.spacing
+    for u in swarm.units:
+        home = np.array([swarm.origin[0] + u.cell[0] * sp, swarm.origin[1] + u.cell[1] * sp,
+                         height, 0.0])
+        goal = home + np.array([0.0, shift, 0.0, 0.0])
+        ps = [hold_piece(home, 0.5), smooth(home, goal, 2.5)]
+        ps += [hold_piece(goal, 0.1) for _ in range(n_holds)]
+        ps.append(hold_piece(goal, 0.5))
+        trajs[u.id] = PiecewisePolynomial(tuple(ps))
+    t1 = 3.0
+    return TrajectorySet(trajs, {"steps": [{"t0": 0.5, "t1": t1, "units": list(trajs)}]})
+
+
+def wait_for(cond: Callable[[], bool], timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.05)
+    return cond()
+
+
+def airborne(env: CrtpSitl) -> list[str]:
+    return [u for u, fw in env.bridge.firmware.items() if fw.is_flying]
+
+
+def test_flight_through_cflib_reaches_the_target_with_double_buffered_uploads(
+        tmp_path: object) -> None:
+    swarm = load_swarm(TRIO)
+    with crtp_sitl(swarm, speed=2.0) as env:
+        tr = CflibTransport(env.swarm, cache_dir=str(tmp_path),
+                            broadcast_uri=f"udp://127.0.0.1:{env.bridge.broadcast_port}")
+        tr.connect(timeout_s=20)
+        try:
+            assert tr.clock == "vehicle"  # udp:// endpoints: the SITL's clock
+            for u, fw in env.bridge.firmware.items():  # the estimator was reset at pre-flight
+                assert fw.params["kalman.resetEstimation"] == 0 and fw._reset_at > 0, u
+            tset = hand_made_set(env.swarm, n_holds=16)  # 20 pieces: two uploads
+            report = execute(tr, tset)
+        finally:
+            tr.close()
+        assert report.ok, report.reason
+        assert report.outcome is Outcome.COMPLETED
+        assert report.target_error is not None and report.target_error <= 0.02
+        for u in env.swarm.ids:
+            fw = env.bridge.firmware[u]
+            traj = tset.trajectories[u]
+            ups = split_uploads(traj, 0.0, traj.duration)
+            assert [(up.byte_offset, len(up.pieces)) for up in ups] == [(0, 15), (2048, 4)]
+            starts = [(s.trajectory_id, s.offset, s.n_pieces) for s in fw.started]
+            assert starts == [(0, 0, 15), (1, 2048, 4)], (u, starts)
+            # what was flown is byte for byte what was uploaded, in each half of the memory
+            for up, st in zip(ups, fw.started, strict=True):
+                raw = pack_poly4d(up.pieces)
+                assert bytes(fw.memory[up.byte_offset : up.byte_offset + len(raw)]) == raw
+                assert st.pieces.astype("<f4").tobytes() == raw
+        assert not airborne(env)
+        kinds = {e.kind for e in report.events}
+        assert EventKind.REJECTED not in kinds and EventKind.LINK_LOST not in kinds
+
+
+def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(tmp_path: object) -> None:
+    swarm = load_swarm(TRIO)
+    with crtp_sitl(swarm, speed=1.0, silent_units={"c2": 0.0}) as env:
+        cache = str(tmp_path)
+        tr = CflibTransport(env.swarm, cache_dir=cache)
+        t0 = time.monotonic()
+        with pytest.raises(LinkLostError) as err:
+            tr.connect(timeout_s=3.0)
+        assert time.monotonic() - t0 < 30  # bounded, never a hang
+        assert "c2" in str(err.value) and "c1" not in str(err.value)
+        assert tr.link_status() is LinkStatus.DISCONNECTED
+        with pytest.raises(LinkLostError):
+            tr.takeoff(["c1"], 0.5, 1.0)
+        # c2 answers again, but c3's battery is low: refused at pre-flight, c3 named
+        del env.bridge.silent_units["c2"]
+        env.bridge.firmware["c3"].vbat = 3.4
+        tr2 = CflibTransport(env.swarm, cache_dir=cache)
+        with pytest.raises(PreflightError) as err2:
+            tr2.connect(timeout_s=10.0)
+        assert "c3" in str(err2.value) and "battery" in str(err2.value)
+        assert "c1" not in str(err2.value)
+        # nothing was armed or took off
+        time.sleep(0.3)
+        assert not airborne(env)
+        assert not any(fw.arming for fw in env.bridge.firmware.values())
+        assert not any(fw.started for fw in env.bridge.firmware.values())
+        # with a good battery the same swarm passes the checks
+        env.bridge.firmware["c3"].vbat = 4.0
+        tr3 = CflibTransport(env.swarm, cache_dir=cache)
+        tr3.connect(timeout_s=10.0)
+        try:
+            assert set(tr3.states()) == set(env.swarm.ids)
+            with pytest.raises(CommandRejectedError):
+                tr3.upload_trajectory("c1", 0, hand_made_set(env.swarm).trajectories["c1"]
+                                      .pieces * 11, 0)  # 33 pieces: past 4096 bytes
+            # high-level commands before arming are refused by the supervisor (EBUSY)
+            tr3.takeoff(["c1"], 0.5, 1.0)
+            assert wait_for(lambda: any(e.kind is EventKind.REJECTED and "EBUSY" in e.detail
+                                        for e in tr3.poll_events()), 5.0)
+            assert not airborne(env)
+        finally:
+            tr3.close()
+
+
+def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(tmp_path: object) -> None:
+    swarm = load_swarm(TRIO)
+    with crtp_sitl(swarm, speed=2.0) as env:
+        tr = CflibTransport(env.swarm, cache_dir=str(tmp_path))
+        tr.connect(timeout_s=20)
+        silenced: list[float] = []
+
+        def progress(p: object) -> None:
+            if p.phase == "flight" and p.t > 1.0 and not silenced:
+                silenced.append(env.bridge.sitl_time())
+                env.bridge.silent_units["c3"] = silenced[0]
+
+        try:
+            tset = hand_made_set(env.swarm, shift=0.3)
+            report = execute(tr, tset, on_progress=progress)
+            assert silenced
+            assert report.outcome is Outcome.LINK_LOST and not report.ok
+            lost = [e for e in report.events if e.kind is EventKind.LINK_LOST]
+            assert lost and lost[0].units == ("c3",), report.events
+            assert tr.link_status() is LinkStatus.LOST
+            # the ground side lands the units it still reaches; c3 holds on its own plan,
+            # as a Crazyflie that lost its radio does
+            assert wait_for(lambda: not {"c1", "c2"} & set(airborne(env)), 20.0)
+            assert env.bridge.firmware["c3"].is_flying
+            assert env.bridge.firmware["c3"].mode in (P.Mode.TRAJECTORY, P.Mode.HOVER)
+        finally:
+            tr.close()
+            env.bridge.silent_units.clear()

@@ -1,0 +1,142 @@
+"""The SITL's Crazyflie endpoints seen through cflib's own Crazyflie / SyncCrazyflie objects:
+real cflib, real UDP on loopback, a real SITL process behind the bridge (over Zenoh)."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from sim_backend.crtp import firmware as F
+from sim_backend.crtp.launch import CrtpSitl, crtp_sitl
+from trajectories.pieces import Piece
+from trajectories.poly4d import PIECE_BYTES, pack_poly4d, unpack_poly4d
+from transformars.swarmfile import load_swarm
+
+DATA = os.path.join(os.path.dirname(__file__), "data")
+
+
+@pytest.fixture(scope="module")
+def env() -> Iterator[CrtpSitl]:
+    import cflib.crtp
+
+    if not cflib.crtp.CLASSES:
+        cflib.crtp.init_drivers()
+    with crtp_sitl(load_swarm(os.path.join(DATA, "cf_trio_udp.yaml"))) as e:
+        yield e
+
+
+def sync_cf(uri: str, cache: str | None) -> object:
+    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+
+    return SyncCrazyflie(uri, cf=Crazyflie(rw_cache=cache))
+
+
+def pieces(n: int, seed: int = 0) -> list[Piece]:
+    rng = np.random.default_rng(seed)
+    return [Piece(0.5 + rng.random(), rng.normal(size=(4, 8))) for _ in range(n)]
+
+
+def poly4d(p: Piece) -> object:
+    from cflib.crazyflie.mem import Poly4D
+
+    c = p.coeffs
+    return Poly4D(p.duration, Poly4D.Poly(list(c[0])), Poly4D.Poly(list(c[1])),
+                  Poly4D.Poly(list(c[2])), Poly4D.Poly(list(c[3])))
+
+
+def test_cflib_connects_reads_the_tocs_and_caches_them(env: CrtpSitl, tmp_path: object) -> None:
+    cache = str(tmp_path)
+    uri1, uri2 = env.swarm.units[0].uri, env.swarm.units[1].uri
+    with sync_cf(uri1, cache) as scf:
+        scf.wait_for_params()
+        cf = scf.cf
+        assert cf.platform.get_protocol_version() == F.PROTOCOL_VERSION
+        log_toc = cf.log.toc.toc
+        assert {"x", "y", "z", "vx", "vy", "vz", "yaw"} <= set(log_toc["stateEstimate"])
+        assert log_toc["supervisor"]["info"].ctype == "uint16_t"
+        assert log_toc["pm"]["vbat"].ctype == "float"
+        ptoc = cf.param.toc.toc
+        assert ptoc["kalman"]["resetEstimation"].ctype == "uint8_t"
+        assert ptoc["firmware"]["revision0"].get_readable_access() == "RO"
+        assert float(cf.param.get_value("hlCommander.vtoff")) == pytest.approx(0.5)
+        cf.param.set_value("hlCommander.groupmask", 5)
+        deadline = time.monotonic() + 5
+        while env.bridge.firmware["c1"].group_mask != 5 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert env.bridge.firmware["c1"].group_mask == 5
+        assert "Can be armed" in cf.supervisor.read_state_list()
+    assert env.bridge.firmware["c1"].toc_item_requests["log"] == len(F.LOG_TOC)
+    assert env.bridge.firmware["c1"].toc_item_requests["param"] == len(F.PARAM_TOC)
+    # cflib stored both TOCs under their CRC; another unit with the same TOCs hits the cache
+    names = set(os.listdir(cache))
+    assert {f"{F.LOG_TOC_CRC:08X}.json", f"{F.PARAM_TOC_CRC:08X}.json"} <= names
+    with sync_cf(uri2, cache) as scf:
+        scf.wait_for_params()
+        assert set(scf.cf.log.toc.toc["stateEstimate"]) >= {"x", "y", "z"}
+    assert sum(env.bridge.firmware["c2"].toc_item_requests.values()) == 0
+
+
+def test_log_blocks_stream_the_sitl_state(env: CrtpSitl) -> None:
+    from cflib.crazyflie.log import LogConfig
+    from cflib.crazyflie.syncLogger import SyncLogger
+
+    with sync_cf(env.swarm.units[1].uri, None) as scf:
+        conf = LogConfig("pos", period_in_ms=20)
+        for v in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "pm.vbat"):
+            conf.add_variable(v, "float")
+        got = []
+        with SyncLogger(scf, conf) as logger:
+            for entry in logger:
+                got.append(entry)
+                if len(got) == 5:
+                    break
+    stamps = [ts for ts, _, _ in got]
+    assert stamps == sorted(stamps) and stamps[-1] > stamps[0]
+    _, data, _ = got[-1]
+    spacing = env.swarm.unit_type.spacing
+    assert data["stateEstimate.x"] == pytest.approx(spacing, abs=1e-6)  # cell (1, 0)
+    assert data["stateEstimate.y"] == pytest.approx(0.0, abs=1e-6)
+    assert data["pm.vbat"] == pytest.approx(4.1)
+
+
+def test_trajectory_upload_is_decoded_byte_for_byte(env: CrtpSitl) -> None:
+    from cflib.crazyflie.mem import MemoryElement
+
+    ps = pieces(7, seed=3)
+    with sync_cf(env.swarm.units[2].uri, None) as scf:
+        mem = scf.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)[0]
+        assert mem.size == F.TRAJECTORY_MEMORY_SIZE
+        mem.trajectory = [poly4d(p) for p in ps]
+        assert mem.write_data_sync(start_addr=2048)
+        scf.cf.high_level_commander.define_trajectory(4, 2048, len(ps))
+        deadline = time.monotonic() + 5
+        fw = env.bridge.firmware["c3"]
+        while 4 not in fw.definitions and time.monotonic() < deadline:
+            time.sleep(0.02)
+    raw = bytes(fw.memory[2048 : 2048 + PIECE_BYTES * len(ps)])
+    assert raw == pack_poly4d(ps)
+    back = unpack_poly4d(raw)
+    for a, b in zip(back, ps, strict=True):
+        assert a.duration == np.float32(b.duration)
+        assert np.array_equal(a.coeffs, b.coeffs.astype(np.float32).astype(float))
+    assert fw.definitions[4] == F.TrajectoryDefinition(1, 0, 2048, len(ps))
+
+
+def test_upload_past_the_memory_end_is_refused_as_the_firmware_does(env: CrtpSitl) -> None:
+    from cflib.crazyflie.mem import MemoryElement
+
+    ps = pieces(3, seed=5)
+    start = F.TRAJECTORY_MEMORY_SIZE - 2 * PIECE_BYTES  # room for two pieces only
+    fw = env.bridge.firmware["c1"]
+    with sync_cf(env.swarm.units[0].uri, None) as scf:
+        mem = scf.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)[0]
+        mem.trajectory = [poly4d(p) for p in ps]
+        assert mem.write_data_sync(start_addr=start) is False
+    # cflib writes 24-byte chunks: those inside the memory were stored, the first chunk that
+    # would pass the end was answered EIO, and the write failed
+    assert bytes(fw.memory[start:]) == pack_poly4d(ps)[: 2 * PIECE_BYTES]
