@@ -222,7 +222,7 @@ class ContactAction:
         ``"dock"`` or ``"undock"``.
     units : tuple of str
         For an undock, the group that leaves its body; for a dock, one unit of the arriving
-        body, then the units whose bodies it docks with.
+        body, then the grid-adjacent units whose bodies it docks with.
     """
 
     t: float
@@ -239,7 +239,8 @@ def contact_actions(
     (``units``) leaves its body ``undock_lead_s`` before that instant (the group is still at
     rest, so the bodies part before their setpoints do; never before the previous step ends);
     with a ``dock`` instant, the group docks with the units it ``joins`` ``dock_delay_s``
-    after it (at rest, in contact).
+    after it (at rest, in contact): one dock for each member of the group that touches
+    joined units, naming them (cells from ``initial`` and the steps' ``end_cells``).
 
     Parameters
     ----------
@@ -250,18 +251,35 @@ def contact_actions(
     """
     out: list[ContactAction] = []
     prev_end = 0.0
+    cells = {u: tuple(c) for u, c in (manifest.get("initial") or {}).items()}
     for st in manifest.get("steps", ()) or ():
         group = tuple(st.get("units", ()))
         if st.get("undock") is not None and group:
             t = max(float(st["undock"]) - undock_lead_s, prev_end)
             out.append(ContactAction(t, "undock", group))
+        end_cells = {u: tuple(c) for u, c in (st.get("end_cells") or {}).items()}
         if st.get("dock") is not None and group and st.get("joins"):
-            out.append(ContactAction(float(st["dock"]) + dock_delay_s, "dock",
-                                     (group[0], *st["joins"])))
+            # one dock per unit of the group that touches a unit it joins (the SITL docks
+            # grid-adjacent pairs)
+            by_member: dict[str, list[str]] = {}
+            for v in st["joins"]:
+                cv = cells.get(v)
+                mate = next((g for g in group if cv is not None and g in end_cells and
+                             abs(end_cells[g][0] - cv[0]) + abs(end_cells[g][1] - cv[1]) == 1),
+                            group[0])
+                by_member.setdefault(mate, []).append(v)
+            for g, vs in by_member.items():
+                out.append(ContactAction(float(st["dock"]) + dock_delay_s, "dock", (g, *vs)))
+        cells.update(end_cells)
         if st.get("t1") is not None:
             prev_end = max(prev_end, float(st["t1"]))
     out.sort(key=lambda a: (a.t, a.kind != "undock"))
     return out
+
+
+_T_EPS = 1e-6
+"""Clock tolerance, s: a lock-step clock sums integration steps, so it lands within rounding
+of a requested time."""
 
 
 class _Abort(Exception):
@@ -319,6 +337,17 @@ class Executor:
         self.steps = [(float(s["t0"]), float(s["t1"])) for s in manifest.get("steps", ())]
         self.contacts = contact_actions(manifest)
         self.duration = max(float(t.duration) for t in tset.trajectories.values())
+        # the manifest's take-off and landing are flown with the take-off / land commands
+        # (as on a Crazyflie); the trajectories in between are uploaded and started
+        to, ld = manifest.get("takeoff"), manifest.get("land")
+        self.takeoff_window = (float(to["t0"]), float(to["t1"])) if to else None
+        self.land_window = (float(ld["t0"]), float(ld["t1"])) if ld else None
+        self.window = (self.takeoff_window[1] if to else 0.0,
+                       self.land_window[0] if ld else self.duration)
+        if not self.window[1] > self.window[0]:
+            raise FlightError(f"the trajectories have no flight between take-off "
+                              f"({self.window[0]:.2f} s) and landing ({self.window[1]:.2f} s)")
+        self.ground_z = manifest.get("ground_z")
         self.ground: dict[str, float] = {}
         self.t0 = 0.0  # transport time of mission time 0
         self.phase = "preflight"
@@ -376,7 +405,7 @@ class Executor:
             if s is None:
                 continue
             m = s.t - self.t0
-            if m < 0.0 or m > self.duration:
+            if m < self.window[0] or m > self.window[1]:
                 continue
             ref = self.tset.trajectories[u].evaluate(m)[:3]
             err = float(np.linalg.norm(s.position - ref))
@@ -395,7 +424,7 @@ class Executor:
         """Let the transport clock run to ``until`` in ticks, watching."""
         while True:
             now = self.transport.time()
-            if now >= until:
+            if now >= until - _T_EPS:
                 return
             try:
                 self.transport.wait_until(min(until, now + self.params.tick_s))
@@ -446,11 +475,11 @@ class Executor:
     def _plan_uploads(self) -> dict[str, _UnitPlan]:
         from trajectories.uploads import split_uploads
 
+        a, b = self.window
         plans = {}
         for u in self.ids:
             traj = self.tset.trajectories[u]
-            ups = split_uploads(traj, 0.0, traj.duration,
-                                memory_bytes=self.transport.trajectory_memory_bytes,
+            ups = split_uploads(traj, a, b, memory_bytes=self.transport.trajectory_memory_bytes,
                                 halves=self.params.halves)
             plans[u] = _UnitPlan(traj, ups)
         return plans
@@ -463,39 +492,58 @@ class Executor:
         self.transport.upload_trajectory(u, k % self.params.halves, up.pieces, up.byte_offset)
         p.uploaded.add(k)
 
+    def _ground_of(self, u: str) -> float:
+        if self.ground_z is not None:
+            return float(self.ground_z)
+        return self.ground.get(u, 0.0)
+
     def takeoff(self) -> None:
-        """Arm, and take off the units whose trajectory starts in the air; blocks until up."""
+        """Arm and take off; sets the mission clock ``t0`` (transport time of mission 0).
+
+        With the manifest's take-off, the take-off command flies it (height: the trajectory's
+        at the end of the take-off, duration: the take-off's) and returns at once, the
+        flight loop watching it. Otherwise the units whose trajectories start in the air take
+        off to that height first (blocks), and mission time 0 follows.
+        """
         self.phase = "takeoff"
         self.transport.arm(self.ids)
+        a = self.window[0]
         heights: dict[float, list[str]] = {}
         for u in self.ids:
-            z0 = float(self.tset.trajectories[u].evaluate(0.0)[2])
-            if z0 - self.ground[u] > self.params.ground_tolerance_m:
-                heights.setdefault(round(z0, 6), []).append(u)
-        if not heights:
+            z = float(self.tset.trajectories[u].evaluate(a)[2])
+            if z - self.ground[u] > self.params.ground_tolerance_m:
+                heights.setdefault(round(z, 6), []).append(u)
+        if self.takeoff_window is not None:
+            self.t0 = self.transport.time()
+            dur = self.takeoff_window[1] - self.takeoff_window[0]
+            for z, us in heights.items():
+                self.transport.takeoff(us, z, dur)
             return
-        rise = max(z - min(self.ground[u] for u in us) for z, us in heights.items())
-        dur = max(1.0, rise / self.params.takeoff_speed_mps)
-        start = self.transport.time()
-        for z, us in heights.items():
-            self.transport.takeoff(us, z, dur)
-        self._wait(start + dur + 0.5, track=False, m_offset=start + dur + 0.5)
+        if heights:
+            rise = max(z - min(self.ground[u] for u in us) for z, us in heights.items())
+            dur = max(1.0, rise / self.params.takeoff_speed_mps)
+            start = self.transport.time()
+            for z, us in heights.items():
+                self.transport.takeoff(us, z, dur)
+            self.t0 = start + dur + 0.5
+            self._wait(self.t0, track=False)
+        self.t0 = self.transport.time() + self.params.start_lead_s
 
-    def fly(self, plans: Mapping[str, _UnitPlan] | None = None) -> None:
-        """Fly the trajectories to their end on one clock, with the contacts; blocks."""
-        plans = dict(plans) if plans is not None else self._plan_uploads()
+    def fly(self, plans: Mapping[str, _UnitPlan]) -> None:
+        """Fly the trajectories of the flight window on one clock, with the contacts; blocks
+        until the window's end (the take-off, if any, is watched meanwhile)."""
+        self.phase = "takeoff" if self.takeoff_window is not None else "flight"
         for u in self.ids:
             self._upload(plans, u, 0)
             self._upload(plans, u, 1)
-        lead = self.params.start_lead_s
-        self.t0 = self.transport.time() + lead
-        self.phase = "flight"
-        self._start_due(plans, 0.0, first=True)
-        pending_contacts = list(self.contacts)
+        self._start_due(plans, self.transport.time() - self.t0, first=True)
+        a, b = self.window
+        pending_contacts = [c for c in self.contacts if c.t < b]
         checks: list[tuple[float, ContactAction, dict[str, int]]] = []
         while True:
             m = self.transport.time() - self.t0
-            # contacts due now
+            if m >= a:
+                self.phase = "flight"
             while pending_contacts and pending_contacts[0].t <= m:
                 act = pending_contacts.pop(0)
                 before = {u: s.body for u, s in self.transport.states().items()}
@@ -504,12 +552,12 @@ class Executor:
                 checks.append((act.t + self.params.contact_timeout_s, act, before))
             checks = [c for c in checks if not self._contact_done(*c, m)]
             self._start_due(plans, m)
-            if m >= self.duration:
+            if m >= b:
                 break
-            nxt = [self.duration, m + self.params.tick_s]
+            nxt = [b, m + self.params.tick_s]
             if pending_contacts:
                 nxt.append(pending_contacts[0].t)
-            self._wait(self.t0 + max(min(nxt), m + 1e-3), track=True)
+            self._wait(self.t0 + max(min(nxt), m + 1e-3), track=m >= a)
         for c in checks:
             self._contact_done(*c, float("inf"))
 
@@ -538,7 +586,7 @@ class Executor:
 
         Upload ``k`` goes into part ``k % halves`` once upload ``k - 1`` has begun (so
         ``k - 2``, which used that part, is over); its start is sent ``start_lead_s`` ahead of
-        its time, and never before upload ``k - 1`` has begun (one pending start per unit).
+        its time, and never before upload ``k - 1`` has begun.
         """
         lead = self.params.start_lead_s
         halves = self.params.halves
@@ -562,21 +610,31 @@ class Executor:
             self.transport.start_trajectory(us, tid, start_time=self.t0 + st)
 
     def land(self, units: Sequence[str] | None = None) -> None:
-        """Land ``units`` (default: every airborne unit) and wait until they are down."""
+        """Land ``units`` (default: every airborne unit) and wait until every unit is down.
+
+        At the end of the flight window with the manifest's landing, its duration is used;
+        otherwise the height over ``land_speed_mps`` (at least 1 s).
+        """
         self.phase = "landing"
         units = list(units) if units is not None else self._airborne()
         if units:
-            st = self.transport.states()
-            rise = max(float(st[u].position[2]) - self.ground.get(u, 0.0) for u in units)
-            dur = max(1.0, rise / self.params.land_speed_mps)
-            by_ground: dict[float, list[str]] = {}
-            for u in units:
-                by_ground.setdefault(round(self.ground.get(u, 0.0), 6), []).append(u)
-            for g, us in by_ground.items():
-                self.transport.land(us, g, dur)
-            start = self.transport.time()
-            self._wait(start + dur, track=False, m_offset=self.t0)
+            dur = self.land_only(units)
+            self._wait(self.transport.time() + dur, track=False)
         self._wait_down(list(self.ids))
+
+    def land_only(self, units: Sequence[str], duration_s: float | None = None) -> float:
+        """Send the landing command to ``units`` without waiting; returns its duration, s."""
+        st = self.transport.states()
+        if duration_s is None:
+            rise = max(float(st[u].position[2]) - self._ground_of(u) for u in units
+                       if u in st) if any(u in st for u in units) else 0.0
+            duration_s = max(1.0, rise / self.params.land_speed_mps)
+        by_ground: dict[float, list[str]] = {}
+        for u in units:
+            by_ground.setdefault(round(self._ground_of(u), 6), []).append(u)
+        for g, us in by_ground.items():
+            self.transport.land(us, g, duration_s)
+        return duration_s
 
     def _wait_down(self, units: Sequence[str]) -> None:
         deadline = self.transport.time() + self.params.settle_timeout_s
@@ -592,7 +650,8 @@ class Executor:
     def hold_and_land(self, reason: str) -> None:
         """The fail-safe: stop in place, hover ``hold_s``, land; blocks until down.
 
-        Raises _Abort(LINK_LOST) if the link goes meanwhile.
+        Events during the landing are recorded but do not stop it; raises _Abort(LINK_LOST)
+        if the link goes meanwhile.
         """
         self.phase = "failsafe"
         self._record(EventKind.FAILSAFE, f"hold then land: {reason}")
@@ -601,73 +660,71 @@ class Executor:
         up = self._airborne()
         if up:
             self.transport.stop(up)
-            self._wait(self.transport.time() + self.params.hold_s, track=False)
-        self._safe_land()
-
-    def _safe_land(self) -> None:
-        """Land what is airborne, ignoring further (non-link) events."""
-        try:
-            self.land()
-        except _Abort as exc:
-            if exc.outcome is Outcome.LINK_LOST:
-                raise
-            # another event during the landing: keep landing what is still up
-            self._wait_down_ignoring()
-
-    def _wait_down_ignoring(self) -> None:
-        deadline = self.transport.time() + self.params.settle_timeout_s
+            self._wait_recording(self.transport.time() + self.params.hold_s)
         up = self._airborne()
         if up:
-            self.land_only(up)
+            dur = self.land_only(up)
+            self._wait_recording(self.transport.time() + dur)
+        deadline = self.transport.time() + self.params.settle_timeout_s
         while self._airborne() and self.transport.time() < deadline:
-            try:
-                self.transport.wait_until(self.transport.time() + self.params.tick_s)
-            except LinkLostError as exc:
-                raise _Abort(str(exc), Outcome.LINK_LOST) from None
-            self._watch_link_events()
+            self._wait_recording(self.transport.time() + self.params.tick_s)
+        self._wait_recording(self.transport.time() + 0.2)
 
-    def land_only(self, units: Sequence[str]) -> None:
-        """Send the landing command to ``units`` without waiting."""
-        st = self.transport.states()
-        rise = max(float(st[u].position[2]) - self.ground.get(u, 0.0) for u in units)
-        self.transport.land(units, min(self.ground.get(u, 0.0) for u in units),
-                            max(1.0, rise / self.params.land_speed_mps))
+    def _wait_recording(self, until: float) -> None:
+        """Let the clock run to ``until``, recording events; only a lost link stops it."""
+        while self.transport.time() < until - _T_EPS:
+            try:
+                self.transport.wait_until(min(until, self.transport.time()
+                                              + self.params.tick_s))
+            except LinkLostError as exc:
+                self._watch_link_events()
+                raise _Abort(str(exc), Outcome.LINK_LOST) from None
+            for ev in self.transport.poll_events():
+                self.events.append(ev)
+                if ev.kind is EventKind.LINK_LOST:
+                    raise _Abort(ev.detail, Outcome.LINK_LOST)
+            self._watch_cm(self.transport.states())
+            self._progress(self.transport.time() - self.t0)
 
     # ------------------------------------------------------------------ the whole flight
     def run(self) -> FlightReport:
-        """Pre-flight, take-off, fly, land; fail safe on trouble. Returns the report (never
-        raises for a flight problem; a link lost before the start raises LinkLostError)."""
+        """Pre-flight, take-off, fly, land; fail safe on trouble. Returns the report (a flight
+        problem never raises: it is in the report)."""
         wall0 = _time.monotonic()
         t_start = self.transport.time()
         outcome, reason = Outcome.COMPLETED, "flown to the end and landed"
-        steps_done = 0
         try:
             self.preflight()
             plans = self._plan_uploads()
             self.takeoff()
             self.fly(plans)
-            steps_done = len(self.steps)
-            self.land()
+            if self.land_window is not None:
+                self.phase = "landing"
+                dur = self.land_window[1] - self.land_window[0]
+                self.land_only(self._airborne() or list(self.ids), dur)
+                self._wait(self.t0 + self.land_window[1], track=False)
+                self._wait_down(list(self.ids))
+            else:
+                self.land()
             self.transport.arm(self.ids, False)
         except _Abort as exc:
             outcome, reason = exc.outcome, exc.reason
-            m = self.transport.time() - self.t0
-            steps_done = sum(1 for (_, t1) in self.steps if t1 <= m) if self.phase == \
-                "flight" else steps_done
             if outcome is Outcome.FAILSAFE:
                 try:
                     self.hold_and_land(reason)
                 except _Abort as exc2:
-                    outcome = exc2.outcome
-                    reason = f"{reason}; then {exc2.reason}"
+                    outcome, reason = exc2.outcome, f"{reason}; then {exc2.reason}"
         except FlightError as exc:
             outcome, reason = Outcome.FAILSAFE, str(exc)
-            self._record(EventKind.FAILSAFE, reason)
             try:
                 self.hold_and_land(reason)
             except _Abort as exc2:
                 outcome, reason = exc2.outcome, f"{reason}; then {exc2.reason}"
         self._watch_link_events()
+        m = self.transport.time() - self.t0
+        steps_done = sum(1 for (_, t1) in self.steps if t1 <= m) if self.t0 else 0
+        if outcome is Outcome.COMPLETED:
+            steps_done = len(self.steps)
         return self._report(outcome, reason, t_start, wall0, steps_done)
 
     def _report(self, outcome: Outcome, reason: str, t_start: float, wall0: float,
@@ -677,7 +734,8 @@ class Executor:
         target = {}
         for u in self.ids:
             end = self.tset.trajectories[u].evaluate(self.tset.trajectories[u].duration)[:3]
-            target[u] = (float(end[0]), float(end[1]), self.ground.get(u, float(end[2])))
+            z = float(end[2]) if self.land_window is not None else self._ground_of(u)
+            target[u] = (float(end[0]), float(end[1]), z)
         errs = [float(np.linalg.norm(np.subtract(final[u], target[u]))) for u in final]
         target_error = max(errs) if errs and len(final) == len(self.ids) else None
         bad = {EventKind.CRASH, EventKind.COLLISION, EventKind.GEOFENCE, EventKind.FAILSAFE,

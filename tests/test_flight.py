@@ -59,7 +59,8 @@ def test_contacts_follow_the_manifest_steps():
     undocks = [a for a in acts if a.kind == "undock"]
     docks = [a for a in acts if a.kind == "dock"]
     assert len(undocks) == sum(1 for s in steps if s["undock"] is not None)
-    assert len(docks) == sum(1 for s in steps if s["dock"] is not None and s["joins"])
+    assert {a.t for a in docks} == {s["dock"] + 0.05 for s in steps
+                                    if s["dock"] is not None and s["joins"]}
     for s in steps:
         if s["undock"] is not None:
             a = next(a for a in undocks if a.units == tuple(s["units"]))
@@ -67,9 +68,24 @@ def test_contacts_follow_the_manifest_steps():
             assert a.t <= s["undock"] + 1e-12
             assert all(a.t >= p["t1"] - 1e-12 for p in steps if p["index"] < s["index"])
         if s["dock"] is not None and s["joins"]:
-            a = next(a for a in docks if a.units[1:] == tuple(s["joins"]))
-            assert a.units[0] in s["units"] and a.t >= s["dock"]
+            mine = [a for a in docks if a.units[0] in s["units"] and a.t >= s["dock"]
+                    and set(a.units[1:]) <= set(s["joins"])]
+            assert sorted(v for a in mine for v in a.units[1:]) == sorted(s["joins"])
+            for a in mine:  # each dock joins grid-adjacent units
+                g = s["end_cells"][a.units[0]]
+                for v in a.units[1:]:
+                    cv = _cell_before(tset.manifest, s["index"], v)
+                    assert abs(g[0] - cv[0]) + abs(g[1] - cv[1]) == 1
     assert [a.t for a in acts] == sorted(a.t for a in acts)
+
+
+def _cell_before(manifest, index, unit):
+    cell = manifest["initial"][unit]
+    for s in manifest["steps"]:
+        if s["index"] >= index:
+            break
+        cell = s["end_cells"].get(unit, cell)
+    return cell
 
 
 def test_contacts_empty_without_steps():

@@ -8,7 +8,8 @@ control) can be passed for a lab network.
 
 Quality of service, after docs/reliability: the heartbeat and lock-step ticks go at
 ``REAL_TIME`` priority, express; commands at ``INTERACTIVE_HIGH``, express, reliable; trajectory
-uploads at ``DATA`` priority, reliable, with ``BLOCK`` congestion control (never dropped).
+uploads at ``DATA`` priority, reliable, with ``BLOCK`` congestion control (never dropped), and
+the trajectory starts on the same channel behind them (a start must not overtake its upload).
 
 Threads: Zenoh's callbacks update the latest states, clock and events under one lock; a
 heartbeat thread publishes :class:`~sim_backend.protocol.FlightHeartbeat` at
@@ -23,6 +24,7 @@ readiness line; :func:`create_transport` is the entry point of the backend regis
 from __future__ import annotations
 
 import json
+import math
 import os
 import socket
 import subprocess
@@ -148,8 +150,6 @@ class ZenohSimTransport(Transport):
         Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
     lockstep : bool
         Drive the SITL clock from :meth:`wait_until` (the SITL must run with ``--lockstep``).
-    ack_timeout_s : float
-        Wall-clock wait for the acknowledgement of an upload before a start, s.
     """
 
     scheduled_start = True
@@ -167,7 +167,6 @@ class ZenohSimTransport(Transport):
         link_timeout_s: float = 0.5,
         heartbeat_hz: float = 20.0,
         lockstep: bool = False,
-        ack_timeout_s: float = 5.0,
     ) -> None:
         self._swarm = P.validate_name(swarm_key, "swarm name")
         self._ids = tuple(P.validate_name(u, "unit id") for u in unit_ids)
@@ -178,7 +177,6 @@ class ZenohSimTransport(Transport):
         self.link_timeout_s = float(link_timeout_s)
         self._hb_period = 1.0 / float(heartbeat_hz)
         self.lockstep = bool(lockstep)
-        self.ack_timeout_s = float(ack_timeout_s)
 
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
@@ -188,13 +186,12 @@ class ZenohSimTransport(Transport):
         self._clock_t = -1.0  # latest SITL time heard, s
         self._clock_wall = 0.0  # monotonic wall time when it was heard
         self._speed = 1.0
+        self._dt = 0.01  # SITL integration step, s (learnt from its clock)
         self._last_heard = 0.0  # monotonic wall time of the last message from the SITL
         self._link_lost_at: float | None = None
         self._status = LinkStatus.DISCONNECTED
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
-        self._pending: dict[int, tuple[str, int]] = {}  # upload seq -> (unit, trajectory id)
-        self._rejected: list[str] = []
         self._failsafe_status = 0
         self._session: Any = None
         self._pubs: dict[str, Any] = {}
@@ -269,7 +266,6 @@ class ZenohSimTransport(Transport):
             P.clock_key(sw),
             P.events_key(sw),
             P.sim_heartbeat_key(sw),
-            P.unit_ack_key(sw, "*"),
         ):
             self._subs.append(s.declare_subscriber(key, self._on_sample))
         self._last_heard = _time.monotonic()
@@ -278,22 +274,24 @@ class ZenohSimTransport(Transport):
                                            name="flight-heartbeat")
         self._hb_thread.start()
         deadline = _time.monotonic() + timeout_s
-        with self._cond:
-            while len(self._states) < len(self._ids) or self._clock_t < 0:
-                left = deadline - _time.monotonic()
-                if left <= 0:
-                    break
-                self._cond.wait(min(left, 0.1))
-                if self.lockstep and self._clock_t >= 0 and len(self._states) < len(self._ids):
-                    pass
-            missing = [u for u in self._ids if u not in self._states]
-        if self.lockstep and missing and self._clock_t >= 0:
-            # a lock-step SITL publishes states when it steps: ask for one step's worth
-            self._tick(self._clock_t + 0.02)
+        ticked = False
+        while True:
             with self._cond:
-                self._cond.wait_for(lambda: len(self._states) == len(self._ids),
-                                    max(0.0, deadline - _time.monotonic()))
+                want_tick = self.lockstep and not ticked
+                self._cond.wait_for(
+                    lambda: self._clock_t >= 0 and (len(self._states) == len(self._ids)
+                                                    or want_tick),  # noqa: B023
+                    max(0.0, min(deadline - _time.monotonic(), 0.2)),
+                )
                 missing = [u for u in self._ids if u not in self._states]
+                heard_clock = self._clock_t >= 0
+                now_t = self._clock_t
+            if (not missing and heard_clock) or _time.monotonic() >= deadline:
+                break
+            if self.lockstep and heard_clock and not ticked:
+                # a lock-step SITL publishes states when it steps: ask for one step
+                ticked = True
+                self._tick(now_t + self._dt)
         if missing or self._clock_t < 0:
             self.close()
             what = f"units {', '.join(missing)}" if missing else "its clock"
@@ -345,6 +343,8 @@ class ZenohSimTransport(Transport):
                 self._advance_clock(msg.t, now)
             elif isinstance(msg, P.Clock):
                 self._speed = float(msg.speed) if msg.speed > 0 else self._speed
+                if msg.step > 0 and msg.t > 0:
+                    self._dt = float(msg.t) / float(msg.step)
                 self._advance_clock(msg.t, now)
             elif isinstance(msg, P.SimHeartbeat):
                 self.sim_status = msg
@@ -355,17 +355,6 @@ class ZenohSimTransport(Transport):
                     TransportEvent(kind, msg.t, tuple(msg.units), msg.text,
                                    {"sitl_kind": P.EventKind(msg.kind).name.lower()})
                 )
-            elif isinstance(msg, P.Ack):
-                pend = self._pending.pop(msg.seq, None)
-                if msg.status is P.AckStatus.REJECTED:
-                    what = P.MsgType(msg.acked_type).name.lower() if msg.acked_type in set(
-                        int(t) for t in P.MsgType) else str(msg.acked_type)
-                    text = f"unit {msg.unit} rejected {what}: {msg.text}"
-                    self._rejected.append(text)
-                    if pend is not None or what not in ("dock",):
-                        self._events.append(
-                            TransportEvent(EventKind.REJECTED, msg.t, (msg.unit,), text)
-                        )
             for st in new_states:
                 self._states[st.unit] = st
             listeners = list(self._listeners)
@@ -485,8 +474,9 @@ class ZenohSimTransport(Transport):
     def upload_trajectory(
         self, unit: str, trajectory_id: int, pieces: Sequence[Any], byte_offset: int = 0
     ) -> None:
-        """Upload pieces as trajectory ``trajectory_id`` of ``unit``. Returns once sent; the
-        acknowledgement is awaited by the next :meth:`start_trajectory` of that id.
+        """Upload pieces as trajectory ``trajectory_id`` of ``unit``. Returns once sent.
+
+        A refusal comes back as a REJECTED event.
 
         ``byte_offset`` places the pieces in the unit's 4096-byte memory (as on a Crazyflie);
         the SITL stores each id separately, so it is only checked against the memory size.
@@ -502,33 +492,7 @@ class ZenohSimTransport(Transport):
                 f"{n} pieces at byte {byte_offset} do not fit {u}'s "
                 f"{self.trajectory_memory_bytes}-byte trajectory memory"
             )
-        msg = P.UploadTrajectory(int(trajectory_id), 0, piece_rows(pieces))
-        with self._lock:
-            seq_next = self._seq + 1
-            self._pending[seq_next] = (u, int(trajectory_id))
-        seq = self._put("traj/" + u, msg)
-        if seq != seq_next:  # another thread sent in between: re-key the pending entry
-            with self._lock:
-                self._pending[seq] = self._pending.pop(seq_next, (u, int(trajectory_id)))
-
-    def _await_uploads(self, units: Sequence[str], trajectory_id: int) -> None:
-        if self.lockstep:
-            return  # Tick.sent makes the SITL apply every upload before it steps
-        want = set(units)
-        deadline = _time.monotonic() + self.ack_timeout_s
-        with self._cond:
-            while any(
-                u in want and tid == trajectory_id for u, tid in self._pending.values()
-            ):
-                left = deadline - _time.monotonic()
-                if left <= 0 or self._status is LinkStatus.LOST:
-                    late = sorted({u for u, tid in self._pending.values()
-                                   if u in want and tid == trajectory_id})
-                    raise LinkLostError(
-                        f"upload of trajectory {trajectory_id} to {', '.join(late)} was not "
-                        f"acknowledged within {self.ack_timeout_s:g} s"
-                    )
-                self._cond.wait(min(left, 0.05))
+        self._put("traj/" + u, P.UploadTrajectory(int(trajectory_id), 0, piece_rows(pieces)))
 
     def start_trajectory(
         self,
@@ -542,13 +506,16 @@ class ZenohSimTransport(Transport):
     ) -> None:
         """Start trajectory ``trajectory_id`` at SITL time ``start_time`` (s; None: now).
 
-        Blocks only until the uploads of that trajectory are acknowledged (free-running mode).
+        Returns at once. The start goes on each unit's trajectory key, behind the uploads on
+        the same reliable channel, so it can never overtake the upload it starts (the SITL
+        applies messages in arrival order).
         """
         us = self._check_units(units)
-        self._await_uploads(us, int(trajectory_id))
         t0 = -1.0 if start_time is None else float(start_time)
-        self._send(us, P.StartTrajectory(int(trajectory_id), float(time_scale), bool(relative),
-                                         t0, bool(reverse)))
+        msg = P.StartTrajectory(int(trajectory_id), float(time_scale), bool(relative), t0,
+                                bool(reverse))
+        for u in us:
+            self._put("traj/" + u, msg)
 
     def dock(self, units: Sequence[str]) -> None:
         """Dock the bodies of ``units`` together (the SITL checks adjacency and relative speed).
@@ -640,10 +607,15 @@ class ZenohSimTransport(Transport):
         waits for the SITL to report that time. Raises LinkLostError once the link is lost.
         """
         if self.lockstep:
-            self._tick(t)
+            # the SITL steps whole integration steps: tick to the first step at or after t
+            dt = self._dt
+            tq = math.ceil((t - 1e-7) / dt) * dt
+            if tq <= self._clock_t + 1e-7:
+                return
+            self._tick(tq)
             with self._cond:
                 ok = self._cond.wait_for(
-                    lambda: self._clock_t >= t - 1e-9 or self._status is LinkStatus.LOST,
+                    lambda: self._clock_t >= tq - 1e-7 or self._status is LinkStatus.LOST,
                     timeout=self.link_timeout_s * 4,
                 )
                 if self._status is LinkStatus.LOST or not ok:
@@ -728,7 +700,7 @@ def start_sitl(
     attempts: int = 3,
 ) -> SitlProcess:
     """Start ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free port>`` and wait until
-    it prints its readiness line; blocks.
+    it prints its readiness line (``READY transformars-sim swarm=... listen=...``); blocks.
 
     Parameters
     ----------
@@ -775,7 +747,8 @@ def start_sitl(
                 raise SitlStartError(f"the SITL's readiness line names no swarm: {line!r}")
             threading.Thread(target=_drain, args=(proc.stdout,), daemon=True).start()
             threading.Thread(target=_drain, args=(proc.stderr,), daemon=True).start()
-            return SitlProcess(proc, _ready_field(line, "endpoint") or endpoint, key, line)
+            listen = (_ready_field(line, "listen") or "").split(",")[0]
+            return SitlProcess(proc, listen if listen not in ("", "-") else endpoint, key, line)
         if proc.poll() is None:
             proc.kill()
         try:
@@ -789,10 +762,6 @@ def start_sitl(
     raise SitlStartError(f"the SITL did not start for {swarm_path}: {last}")
 
 
-READY_PREFIX = "SITL ready"
-"""The SITL's readiness line starts with this (``SITL ready swarm=<key> endpoint=<ep> ...``)."""
-
-
 def _ready_field(line: str, name: str) -> str | None:
     for tok in line.split():
         if tok.startswith(name + "="):
@@ -801,12 +770,13 @@ def _ready_field(line: str, name: str) -> str | None:
 
 
 def _read_ready_line(proc: subprocess.Popen, timeout_s: float) -> str | None:
+    from sim_backend.server import READY_PREFIX
+
     box: list[str] = []
     done = threading.Event()
 
     def reader() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
+        for line in proc.stdout or ():
             if line.startswith(READY_PREFIX):
                 box.append(line.strip())
                 break
