@@ -34,7 +34,7 @@ uploads (:func:`trajectories.uploads.split_uploads`).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -47,7 +47,7 @@ from transformars.errors import InfeasibleError, SwarmFileError, UnsupportedErro
 from transformars.grid import components
 from transformars.model import BUILTIN_UNIT_TYPES, UnitType, effective_efficiency
 
-__all__ = ["generate", "PlanSpec", "parse_plan", "FORMAT"]
+__all__ = ["generate", "generate_mission_legs", "PlanSpec", "parse_plan", "FORMAT"]
 
 FORMAT = "transformars-trajectories/1"
 """Value of the manifest's ``format`` key."""
@@ -456,9 +456,15 @@ def _limits_json(lim: Limits) -> dict:
 def generate(
     plan_doc: Mapping, *, concurrent: bool = False, dwell: float = 0.5,
     contact_factor: float = 0.5, memory_bytes: int = MEMORY_BYTES, halves: int = 2,
-    source: str = "<plan>",
+    source: str = "<plan>", takeoff: bool = True, land: bool = True,
+    origin: Sequence[float] | None = None, altitude: float | None = None,
 ) -> TrajectorySet:
     """Trajectories for every unit of a plan, on one clock (t = 0 at take-off).
+
+    With ``takeoff=False`` the flight starts in the air (in-flight re-planning): every unit
+    hovers at rest at ``altitude`` over its initial cell at t = 0, the first step starts at
+    once, and the manifest's ``takeoff`` is null. With ``land=False`` the set ends hovering
+    over the target cells ``dwell`` after the last step (``land`` null).
 
     Parameters
     ----------
@@ -475,6 +481,14 @@ def generate(
         Trajectory memory and its split, for the upload table and the refitting of moves.
     source : str
         Name of the plan for error messages.
+    takeoff, land : bool
+        Start on the ground with a take-off (default) or hovering; end with a landing
+        (default) or hovering.
+    origin : sequence of 3 float, optional
+        World position of cell (0, 0), m, instead of the plan's (the assembly has moved,
+        e.g. along a mission's waypoints); its z is the ground.
+    altitude : float, optional
+        Hover height (world z), m, instead of the plan's ``flight.altitude``.
 
     Returns
     -------
@@ -495,6 +509,12 @@ def generate(
     if dwell < 0:
         raise ValueError(f"dwell must be non-negative, got {dwell}")
     spec = parse_plan(plan_doc, source)
+    if origin is not None or altitude is not None:
+        o = spec.origin if origin is None else tuple(float(v) for v in origin)
+        a = spec.altitude if altitude is None else float(altitude)
+        if len(o) != 3 or not a > o[2]:
+            raise ValueError(f"origin must be [x, y, z] with the altitude {a} m above its z")
+        spec = replace(spec, origin=o, altitude=a)
     cap = pieces_per_half(memory_bytes, halves)
     contact_limits = spec.limits.scaled(contact_factor)
     w = spec.spacing
@@ -513,11 +533,14 @@ def generate(
         raise InfeasibleError(f"{source}: the steps leave {u} at {list(state[u])}, not at its "
                               f"target {list(spec.target[u])} ({len(wrong)} unit(s) off target)")
 
-    takeoff = rest_to_rest((0.0, 0.0, ground), (0.0, 0.0, hover), spec.limits)
-    landing = rest_to_rest((0.0, 0.0, hover), (0.0, 0.0, ground), spec.limits)
+    with_takeoff, with_land = bool(takeoff), bool(land)
+    takeoff = rest_to_rest((0.0, 0.0, ground), (0.0, 0.0, hover), spec.limits) \
+        if with_takeoff else ()
+    landing = rest_to_rest((0.0, 0.0, hover), (0.0, 0.0, ground), spec.limits) \
+        if with_land else ()
     t_to = float(sum(p.duration for p in takeoff))
     t_land = float(sum(p.duration for p in landing))
-    base = t_to + dwell
+    base = t_to + dwell if with_takeoff else 0.0
     starts = _schedule(spec, motions, base, dwell, concurrent)
     ends = [s + m.duration for s, m in zip(starts, motions)]
     land0 = max([base] + [e + dwell for e in ends])
@@ -532,6 +555,7 @@ def generate(
         x0, y0 = xy(spec.initial[u])
         events: list[tuple[float, tuple[Piece, ...]]] = [
             (0.0, tuple(offset_piece(p, (x0, y0, 0, 0)) for p in takeoff))]
+        start_pose = (x0, y0, hover if not with_takeoff else ground, 0.0)
         cell = spec.initial[u]
         for m, s in zip(motions, starts):
             if u in m.units and m.pieces:
@@ -542,14 +566,18 @@ def generate(
                 cell = m.end_cells[u]
         xe, ye = xy(cell)
         events.append((land0, tuple(offset_piece(p, (xe, ye, 0, 0)) for p in landing)))
+        if land1 - land0 < _EPS:
+            events.append((land1, ()))  # ends hovering: hold to the end of the set
         pieces: list[Piece] = []
         t = 0.0
         for s, ps in events:
             if s - t > _EPS:
-                pose = pieces[-1].evaluate(pieces[-1].duration) if pieces else None
+                pose = pieces[-1].evaluate(pieces[-1].duration) if pieces else start_pose
                 pieces.append(hold_piece(pose, s - t))
             pieces.extend(ps)
             t = s + sum(p.duration for p in ps)
+        if not pieces:
+            raise InfeasibleError(f"{source}: nothing to fly (no step, no take-off, no landing)")
         trajectories[u] = PiecewisePolynomial(_merge_holds(pieces))
 
     # bodies over time
@@ -588,10 +616,11 @@ def generate(
 
     uploads = {}
     for u, traj in trajectories.items():
-        moves = [("takeoff", 0.0, t_to)]
+        moves = [("takeoff", 0.0, t_to)] if with_takeoff else []
         moves += [(f"step {m.index}", s, s + m.duration) for m, s in zip(motions, starts)
                   if u in m.units and m.duration > 0]
-        moves.append(("land", land0, land1))
+        if with_land:
+            moves.append(("land", land0, land1))
         table = []
         for name, a, b in moves:
             for up in split_uploads(traj, a, b, memory_bytes=memory_bytes, halves=halves):
@@ -608,7 +637,8 @@ def generate(
         "limits": _limits_json(spec.limits), "contact_limits": _limits_json(contact_limits),
         "geofence": spec.geofence, "concurrent": bool(concurrent), "dwell": dwell,
         "min_cm": spec.min_cm,
-        "takeoff": {"t0": 0.0, "t1": t_to}, "land": {"t0": land0, "t1": land1},
+        "takeoff": {"t0": 0.0, "t1": t_to} if with_takeoff else None,
+        "land": {"t0": land0, "t1": land1} if with_land else None,
         "duration": land1,
         "units": {u: {"file": f"{u}.csv", "initial_cell": list(spec.initial[u]),
                       "target_cell": list(spec.target[u]),
@@ -634,3 +664,116 @@ def _merge_holds(pieces: Sequence[Piece]) -> list[Piece]:
         else:
             out.append(p)
     return out
+
+
+def generate_mission_legs(
+    cells: Mapping[str, Sequence[int]], *, spacing: float, origin: Sequence[float],
+    altitude: float, waypoints: Sequence[Sequence[float]], speed: float | None,
+    hover_s: float, limits: Limits, clearance: float = 0.05, geofence: list | None = None,
+    unit_type: str = "", memory_bytes: int = MEMORY_BYTES, halves: int = 2,
+) -> TrajectorySet:
+    """The mission legs of an assembly in the air: fly the waypoints as one rigid body, hover.
+
+    The reference point of a waypoint is the assembly's centre: the mean of its units' cell
+    centres in the horizontal plane, at hover height. Each leg is one ruckig rest-to-rest
+    motion of that point with the per-axis velocity limit ``min(speed, limits.max_velocity)``;
+    every unit flies the same pieces offset by its place in the assembly, then all hover for
+    ``hover_s``. The set starts hovering at rest (no take-off) and ends hovering (no landing):
+    its manifest has null ``takeoff`` and ``land``, no steps, and ``displacement`` (m), the
+    translation of the assembly from start to end, with ``waypoint_times`` (s), when each
+    waypoint is reached.
+
+    Parameters
+    ----------
+    cells : mapping of str to (int, int)
+        The flying units and their grid cells; several pieces fly together without changing
+        their relative positions.
+    spacing : float
+        Grid spacing, m.
+    origin : sequence of 3 float
+        World position of cell (0, 0) at the start (z: the ground), m.
+    altitude : float
+        Hover height (world z) at the start, m.
+    waypoints : sequence of (x, y, z)
+        Where the centre goes, m, in order (may be empty).
+    speed : float or None
+        Cruise speed cap per axis, m/s (None: the limits').
+    hover_s : float
+        Hover after the last waypoint, s (>= 0).
+    limits : Limits
+    clearance : float
+        Gap between bodies beyond one spacing, m (for the manifest).
+    geofence : list or None
+        ``[[xmin, ymin, zmin], [xmax, ymax, zmax]]`` for the manifest and the dry run.
+    unit_type : str
+        Its name, for the manifest.
+    memory_bytes, halves : int
+        Trajectory memory for the upload table.
+
+    Returns
+    -------
+    TrajectorySet
+
+    Raises
+    ------
+    InfeasibleError
+        When there is nothing to fly (no waypoint and no hover).
+    """
+    ids = tuple(str(u) for u in cells)
+    cl = {u: (int(cells[u][0]), int(cells[u][1])) for u in ids}
+    if not ids:
+        raise InfeasibleError("no unit to fly the mission legs")
+    if hover_s < 0:
+        raise ValueError(f"hover_s must be >= 0, got {hover_s}")
+    w = float(spacing)
+    ox, oy, oz = (float(v) for v in origin)
+    z0 = float(altitude)
+    xy = np.array([(ox + cl[u][0] * w, oy + cl[u][1] * w) for u in ids])
+    centre = np.array([*xy.mean(axis=0), z0])
+    lim = limits if speed is None else Limits(min(float(speed), limits.max_velocity),
+                                               limits.max_acceleration, limits.max_jerk)
+    ref: list[Piece] = []
+    arrivals = []
+    here = centre.copy()
+    t = 0.0
+    for wp in waypoints:
+        goal = np.asarray(wp, dtype=float).reshape(3)
+        legs = rest_to_rest(tuple(here), tuple(goal), lim)
+        ref.extend(legs)
+        t += float(sum(p.duration for p in legs))
+        arrivals.append(t)
+        here = goal
+    if hover_s > _EPS:
+        ref.append(hold_piece((*here, 0.0), float(hover_s)))
+        t += float(hover_s)
+    if not ref:
+        raise InfeasibleError("the mission legs have no waypoint and no hover")
+    disp = here - centre
+    trajectories = {}
+    for k, u in enumerate(ids):
+        off = (xy[k, 0] - centre[0], xy[k, 1] - centre[1], 0.0, 0.0)
+        trajectories[u] = PiecewisePolynomial(
+            _merge_holds([offset_piece(p, off) for p in ref]))
+    bodies = [sorted(ids[m] for m in comp) for comp in components([cl[u] for u in ids])]
+    uploads = {}
+    for u, traj in trajectories.items():
+        uploads[u] = [{"move": "mission", "start_time": up.start_time, "end_time": up.end_time,
+                       "n_pieces": len(up.pieces), "n_bytes": up.n_bytes,
+                       "byte_offset": up.byte_offset}
+                      for up in split_uploads(traj, 0.0, t, memory_bytes=memory_bytes,
+                                              halves=halves)]
+    manifest = {
+        "format": FORMAT, "method": "mission", "verified": None, "unit_type": unit_type,
+        "spacing": w, "origin": [ox, oy, oz], "clearance": float(clearance),
+        "altitude": z0, "ground_z": oz, "limits": _limits_json(limits),
+        "contact_limits": _limits_json(limits), "geofence": geofence, "concurrent": False,
+        "dwell": 0.0, "min_cm": 0.0, "takeoff": None, "land": None, "duration": t,
+        "units": {u: {"file": f"{u}.csv", "initial_cell": list(cl[u]),
+                      "target_cell": list(cl[u]), "fault": "none"} for u in ids},
+        "initial": {u: list(cl[u]) for u in ids}, "target": {u: list(cl[u]) for u in ids},
+        "steps": [], "contact_windows": [],
+        "bodies": [{"t0": 0.0, "t1": t, "bodies": sorted(bodies)}],
+        "displacement": [float(v) for v in disp], "waypoint_times": arrivals,
+        "memory": {"bytes": memory_bytes, "halves": halves}, "uploads": uploads,
+    }
+    return TrajectorySet(trajectories, manifest)

@@ -7,7 +7,8 @@ per check, whether it holds, its worst value and where (unit, time):
   sampled at 33 points of its local time, ends included; refitted pieces above 3rd order also
   at the roots of the next derivative, so their extrema are exact);
 - ``continuity``: position, velocity and acceleration gaps at every joint;
-- ``start``: every unit on the ground at its initial cell, at rest, at t = 0;
+- ``start``: every unit on the ground at its initial cell, at rest, at t = 0 (hovering at
+  ``altitude`` over it when the manifest has no take-off: a set flown from the air);
 - ``clock``: every trajectory ends when the landing ends;
 - ``rigidity``: units of one body keep their offsets;
 - ``stillness``: a unit that is not moving (take-off, landing, its own steps) holds its pose;
@@ -20,7 +21,8 @@ per check, whether it holds, its worst value and where (unit, time):
 - ``memory``: every upload of the manifest's table fits its part of the trajectory memory
   and holds the pieces it says it holds;
 - ``final_positions``: before landing every unit hovers over its target cell, and it lands
-  there;
+  there (a set that ends in the air: it hovers there at its end, displaced by the manifest's
+  ``displacement`` for mission legs);
 - ``plan_verified``: the plan did not fail its verification (a baseline's plan may have, and
   must not be flown);
 - ``plan`` (with a plan document): the steps and the target are the plan's.
@@ -198,9 +200,18 @@ def _cell_xy(m: Mapping, cell: Sequence[int]) -> np.ndarray:
 
 
 def _moving_intervals(m: Mapping, uid: str) -> list[tuple[float, float]]:
-    iv = [(m["takeoff"]["t0"], m["takeoff"]["t1"]), (m["land"]["t0"], m["land"]["t1"])]
+    iv = [(m[k]["t0"], m[k]["t1"]) for k in ("takeoff", "land") if m.get(k) is not None]
     iv += [(s["t0"], s["t1"]) for s in m["steps"] if uid in s["units"]]
+    if m.get("displacement") is not None:  # mission legs: the whole assembly moves
+        iv.append((0.0, float(m["duration"])))
     return sorted(iv)
+
+
+def _end_time(m: Mapping) -> float:
+    """End of the set: the landing's end, or the duration of a set that ends in the air."""
+    if m.get("land") is not None:
+        return float(m["land"]["t1"])
+    return float(m["duration"])
 
 
 def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: float = 50.0,
@@ -246,19 +257,21 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     R = w + float(m["clearance"])
     ground = float(m.get("ground_z", m["origin"][2]))
     hover = float(m["altitude"])
-    t_end = float(m["land"]["t1"])
+    t_end = _end_time(m)
+    start_z = ground if m.get("takeoff") is not None else hover
 
     # start and clock
     worst, wu = 0.0, None
     for u in ids:
-        want = np.array([*_cell_xy(m, m["initial"][u]), ground])
+        want = np.array([*_cell_xy(m, m["initial"][u]), start_z])
         p0 = trajs[u].evaluate(0.0)[:3]
         v0 = np.abs(trajs[u].evaluate(0.0, 1)[:3]).max()
         e = max(float(np.linalg.norm(p0 - want)), float(v0))
         if e > worst or wu is None:
             worst, wu = e, u
+    where = "on the ground" if m.get("takeoff") is not None else "hovering"
     checks.append(Check("start", worst <= _FINAL_TOL, worst, wu, 0.0,
-                        f"largest distance from the initial cell on the ground {worst:.2e} m"))
+                        f"largest distance from the initial cell {where} {worst:.2e} m"))
     diffs = {u: abs(trajs[u].duration - t_end) for u in ids}
     u = max(diffs, key=diffs.get)
     checks.append(Check("clock", diffs[u] <= 1e-6, diffs[u], u, trajs[u].duration,
@@ -399,13 +412,17 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     if plan_doc is not None and isinstance(plan_doc.get("target"), Mapping):
         target = plan_doc["target"]
     worst, wu, wt = 0.0, None, None
-    t_land0 = float(m["land"]["t0"])
+    disp = np.asarray(m.get("displacement") or (0.0, 0.0, 0.0), dtype=float)
+    if m.get("land") is not None:
+        ends = ((float(m["land"]["t0"]), hover), (t_end, ground))
+    else:
+        ends = ((t_end, hover + disp[2]),)
     for u in ids:
         if u not in target:
             worst, wu, wt = float("inf"), u, None
             break
-        xy = _cell_xy(m, target[u])
-        for t, z in ((t_land0, hover), (t_end, ground)):
+        xy = _cell_xy(m, target[u]) + disp[:2]
+        for t, z in ends:
             e = float(np.linalg.norm(trajs[u].evaluate(t)[:3] - np.array([*xy, z])))
             if e > worst or wu is None:
                 worst, wu, wt = e, u, t
@@ -435,7 +452,8 @@ def _memory(tset: TrajectorySet, memory_bytes: int | None, halves: int | None) -
     if table is None:
         table = {}
         for u, tr in tset.trajectories.items():
-            moves = [(m["takeoff"]["t0"], m["takeoff"]["t1"]), (m["land"]["t0"], m["land"]["t1"])]
+            moves = [(m[k]["t0"], m[k]["t1"]) for k in ("takeoff", "land")
+                     if m.get(k) is not None]
             moves += [(s["t0"], s["t1"]) for s in m["steps"]
                       if u in s["units"] and s["t1"] > s["t0"]]
             table[u] = [{"start_time": up.start_time, "end_time": up.end_time,
