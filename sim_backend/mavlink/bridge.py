@@ -11,7 +11,7 @@ Sent by the vehicle
     ACTIVE / CRITICAL), ``LOCAL_POSITION_NED`` (``telemetry_hz``, default 50 Hz;
     ``time_boot_ms`` is the SITL clock), ``ATTITUDE`` (yaw), ``EXTENDED_SYS_STATE`` (landed
     state) and the simulator's ``NAMED_VALUE_INT`` body / flags and ``NAMED_VALUE_FLOAT`` cm
-    (10 Hz), ``SYS_STATUS`` (1 Hz), ``COMMAND_ACK``, ``PARAM_VALUE``, ``TIMESYNC`` answers and
+    (5 Hz), ``SYS_STATUS`` (1 Hz), ``COMMAND_ACK``, ``PARAM_VALUE``, ``TIMESYNC`` answers and
     ``STATUSTEXT`` (fail-safes, SITL events as ``sim:<kind> <units>: <text>``; texts over 50
     bytes in MAVLink 2 chunks).
 Accepted
@@ -134,7 +134,7 @@ class BridgeOptions:
     seed: int = 0
     silent_units: Mapping[str, float] = field(default_factory=dict)
     telemetry_hz: float = 50.0
-    status_hz: float = 10.0
+    status_hz: float = 5.0
     heartbeat_hz: float = 1.0
     remote_base_port: int | None = None
     params: Mapping[str, float] = field(default_factory=dict)
@@ -392,11 +392,14 @@ class MavlinkBridge:
         o = self.options
         tel_p, st_p, hb_p = 1.0 / o.telemetry_hz, 1.0 / o.status_hz, 1.0 / o.heartbeat_hz
         now = time.monotonic()
-        next_tel, next_st, next_hb, next_fhb, next_sys = now, now, now, now, now
+        next_tel, next_st, next_hb, next_sys = now, now, now, now
+        hb = threading.Thread(target=self._flight_heartbeat_loop, daemon=True,
+                              name="mavlink-bridge-heartbeat")
+        hb.start()
         self.ready.set()
         while not self._stop.is_set():
             now = time.monotonic()
-            wait = min(next_tel, next_st, next_fhb, next_hb) - now
+            wait = min(next_tel, next_st, next_hb) - now
             if self._heap:
                 wait = min(wait, self._heap[0][0] - now)
             wait = max(0.0, min(wait, 0.005))
@@ -406,12 +409,6 @@ class MavlinkBridge:
             now = time.monotonic()
             self._flush_delayed(now)
             self.sim_alive = self.sim_t >= 0 and now - self._sim_heard < _SIM_DEAD_S
-            if now >= next_fhb:
-                next_fhb = now + 0.05
-                try:
-                    self._pubs["hb"].put(P.encode(P.FlightHeartbeat(time.time(), 0)))
-                except Exception:  # noqa: BLE001 - a closing session
-                    pass
             for v in self.vehicles:
                 if v.silent_at is not None and not v.silent and self.sim_t >= v.silent_at:
                     v.silent = True
@@ -437,6 +434,17 @@ class MavlinkBridge:
                     self._send_heartbeat(v)
                     if sys_due:
                         self._send_sys_status(v)
+
+    def _flight_heartbeat_loop(self) -> None:
+        # its own thread, so that a busy endpoint loop never starves the SITL's watchdog
+        while not self._stop.wait(0.05):
+            pub = self._pubs.get("hb")
+            if pub is None:
+                continue
+            try:
+                pub.put(P.encode(P.FlightHeartbeat(time.time(), 0)))
+            except Exception:  # noqa: BLE001 - a closing session
+                pass
 
     # ------------------------------------------------------------------ datagrams
     def _read_socket(self, v: _Vehicle) -> None:
