@@ -26,9 +26,10 @@ from sim_backend.crtp.bridge import CrtpBridge, crazyflie_swarm
 from transformars.model import Swarm
 
 __all__ = ["SitlProcess", "start_sitl_process", "free_tcp_port", "free_udp_ports",
-           "CrtpSitl", "crtp_sitl", "with_uris"]
+           "CrtpSitl", "crtp_sitl", "with_uris", "start_bridge_process"]
 
 SITL_READY = "READY transformars-sim"
+BRIDGE_READY = "READY transformars-crtp"
 
 
 def free_tcp_port() -> int:
@@ -104,6 +105,43 @@ def _write_swarm(swarm: Swarm) -> str:
     return path
 
 
+def _start(cmd: list[str], ready: str, timeout_s: float) -> tuple[subprocess.Popen, str]:
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    box: list[str] = []
+    done = threading.Event()
+
+    def reader() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith(ready) and not box:
+                box.append(line.strip())
+                done.set()
+        done.set()
+
+    threading.Thread(target=reader, daemon=True).start()
+    threading.Thread(target=_drain, args=(proc.stderr,), daemon=True).start()
+    done.wait(timeout_s)
+    if not box:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(5)
+        raise RuntimeError(f"{' '.join(cmd)} did not start (exit {proc.returncode})")
+    return proc, box[0]
+
+
+def start_bridge_process(swarm_file: str, endpoint: str, base_port: int, *,
+                         latency_s: float = 0.0, extra_args: Sequence[str] = (),
+                         ready_timeout_s: float = 60.0) -> SitlProcess:
+    """Run ``python -m sim_backend.crtp SWARM --connect ENDPOINT`` as a child process (the
+    bridge in its own process, as ``transformars sim --crtp`` runs it) and wait until ready."""
+    cmd = [sys.executable, "-m", "sim_backend.crtp", swarm_file, "--connect", endpoint,
+           "--base-port", str(int(base_port)), "--latency", repr(float(latency_s)),
+           *extra_args]
+    proc, line = _start(cmd, BRIDGE_READY, ready_timeout_s)
+    return SitlProcess(proc, endpoint, line)
+
+
 def start_sitl_process(swarm: Swarm | str, *, speed: float = 1.0,
                        extra_args: Sequence[str] = (), ready_timeout_s: float = 60.0
                        ) -> SitlProcess:
@@ -121,37 +159,20 @@ def start_sitl_process(swarm: Swarm | str, *, speed: float = 1.0,
     Raises
     ------
     RuntimeError
-        When it exits or prints no readiness line in time (its last stderr line quoted).
+        When it exits or prints no readiness line in time.
     """
     path = swarm if isinstance(swarm, str) else _write_swarm(swarm)
     tmp = None if isinstance(swarm, str) else path
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     cmd = [sys.executable, "-m", "sim_backend", path, "--listen", endpoint, "--speed",
            repr(float(speed)), *extra_args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    box: list[str] = []
-    done = threading.Event()
-
-    def reader() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            if line.startswith(SITL_READY) and not box:
-                box.append(line.strip())
-                done.set()
-        done.set()
-
-    threading.Thread(target=reader, daemon=True).start()
-    threading.Thread(target=_drain, args=(proc.stderr,), daemon=True).start()
-    done.wait(ready_timeout_s)
-    if not box:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait(5)
+    try:
+        proc, line = _start(cmd, SITL_READY, ready_timeout_s)
+    except RuntimeError:
         if tmp:
             os.unlink(tmp)
-        raise RuntimeError(f"the SITL did not start ({' '.join(cmd)}), exit {proc.returncode}")
-    return SitlProcess(proc, endpoint, box[0], tmp)
+        raise
+    return SitlProcess(proc, endpoint, line, tmp)
 
 
 def _drain(stream: Any) -> None:
