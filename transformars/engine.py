@@ -756,7 +756,9 @@ def _transfer_all(ctx: _Ctx) -> None:
 def _virtual_start(ctx: _Ctx, movers: list[int]) -> Cell:
     w = ctx.world
     occupied = set(w.occ)
-    ring = sorted(_ring(occupied | ctx.target_set) - occupied - ctx.target_set)
+    ring = _ring(occupied | ctx.target_set) - occupied - ctx.target_set
+    # outside the assembly: a cell in an enclosed pocket would see no target
+    ring = sorted(ring & _outside(ctx)) or sorted(ring)
     pts = np.array([w.cells[k] for k in movers], dtype=float)
     cen = pts.mean(axis=0)
     return min(ring, key=lambda c: (round((c[0] - cen[0]) ** 2 + (c[1] - cen[1]) ** 2, 9), c))
@@ -779,34 +781,64 @@ def _conflict_free(ctx: _Ctx, targets: list[Cell], ps: Cell) -> list[Cell]:
     return keep or reachable
 
 
-def _bubble(ctx: _Ctx, vacant: list[Cell], ps: Cell) -> bool:
-    """Move a free normal unit next to an enclosed vacant target cell into it.
+def _depth(ctx: _Ctx, margin: int = 2) -> dict[Cell, int]:
+    """For every cell of the window: how many occupied cells a way from the outside enters."""
+    from collections import deque
 
-    The vacancy moves to the unit's old cell, nearer the virtual start point, until it can be
-    reached from outside. Returns False when no such move is admissible.
+    w = ctx.world
+    pts = list(w.occ) + list(ctx.target_set)
+    x0, x1 = min(p[0] for p in pts) - margin, max(p[0] for p in pts) + margin
+    y0, y1 = min(p[1] for p in pts) - margin, max(p[1] for p in pts) + margin
+    out = _outside(ctx, margin)
+    depth = {c: 0 for c in out}
+    dq = deque(sorted(out))
+    while dq:
+        c = dq.popleft()
+        for d in NEIGHBOURS:
+            nb = (c[0] + d[0], c[1] + d[1])
+            if not (x0 <= nb[0] <= x1 and y0 <= nb[1] <= y1):
+                continue
+            step = 1 if nb in w.occ else 0
+            if depth[c] + step < depth.get(nb, 1 << 30):
+                depth[nb] = depth[c] + step
+                (dq.append if step else dq.appendleft)(nb)
+    return depth
+
+
+def _bubble(ctx: _Ctx, vacant: list[Cell], ps: Cell) -> bool:
+    """Move a unit next to an enclosed vacant target cell into it.
+
+    The vacancy moves to the unit's old cell, one occupied cell nearer the outside (by the
+    count of occupied cells a way from the outside must cross), until it can be reached.
+    Free normal units are tried first, then VMCS units (non-faulty) if the move is still
+    admissible. Returns False when no such move is admissible.
     """
     w = ctx.world
-    best = None
-    for v in vacant:
-        for d in NEIGHBOURS:
-            c = (v[0] - d[0], v[1] - d[1])
-            k = w.occ.get(c)
-            if k is None or w.faulty[k] or k in ctx.reserved:
-                continue
-            dc = abs(c[0] - ps[0]) + abs(c[1] - ps[1])
-            if dc >= abs(v[0] - ps[0]) + abs(v[1] - ps[1]):
-                continue  # the vacancy must come nearer the outside
-            good, transit, after = w.admissible([k], d)
-            if not good:
-                continue
-            key = (dc, c, v)
-            if best is None or key < best[0]:
-                best = (key, k, d, transit, after)
-    if best is None:
-        return False
-    _, k, d, transit, after = best
-    w.apply("assembly", [k], GroupPath(((0, 0), d), STEP_COST), transit, after)
-    return True
+    depth = _depth(ctx)
+    for allow_reserved in (False, True):
+        best = None
+        for v in vacant:
+            dv = depth.get(v, 1 << 30)
+            if dv == 0:
+                continue  # reachable already
+            for d in NEIGHBOURS:
+                c = (v[0] - d[0], v[1] - d[1])
+                k = w.occ.get(c)
+                if k is None or w.faulty[k] or (k in ctx.reserved and not allow_reserved):
+                    continue
+                if depth.get(c, 1 << 30) > dv:
+                    continue  # the vacancy must come nearer the outside
+                good, transit, after = w.admissible([k], d)
+                if not good:
+                    continue
+                key = (depth[c], abs(c[0] - ps[0]) + abs(c[1] - ps[1]), c, v)
+                if best is None or key < best[0]:
+                    best = (key, k, d, transit, after)
+        if best is not None:
+            _, k, d, transit, after = best
+            w.apply("assembly", [k], GroupPath(((0, 0), d), STEP_COST), transit, after)
+            return True
+    return False
 
 
 def _dock_group(ctx: _Ctx, movable: list[int], vacant: list[Cell]) -> bool:
