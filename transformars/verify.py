@@ -256,9 +256,17 @@ def verify_plan(plan_or_doc: Any, *, unit_type: UnitType | None = None,
     Returns
     -------
     VerificationReport
+
+    Raises
+    ------
+    transformars.plan_io.PlanFileError
+        When a document lacks a key or holds a malformed one.
     """
     if isinstance(plan_or_doc, Mapping):
+        from transformars.plan_io import validate_document
+
         doc = plan_or_doc
+        validate_document(doc)
         ids = list(doc.get("ids") or list(doc["units"]))
         units = doc["units"]
         cells = [tuple(units[i]["cell"]) for i in ids]
