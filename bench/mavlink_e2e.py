@@ -57,6 +57,9 @@ def main() -> int:
         print(f"{name:8s} ok={r.ok} outcome={r.outcome.value} target error {err}, max tracking "
               f"error {r.max_tracking_error:.3f} m, events {kinds}, flight {r.duration:.1f} s, "
               f"wall {wall:.1f} s; {r.reason}")
+        for e in r.events:
+            if e.kind.value not in ("dock", "undock", "landed"):
+                print(f"    {e.kind.value} t={e.t:.2f} {','.join(e.units)}: {e.detail}")
     ok = all(r.ok for r, _ in runs.values())
     if "zenoh" in runs:
         fz, fm = runs["zenoh"][0].final, runs["mavlink"][0].final

@@ -288,8 +288,12 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
 
 
 def test_arm_takeoff_setpoints_land_with_acks() -> None:
-    with sitl() as (swarm, bridge, obs, base):
-        tr = _connect(swarm, base)
+    remote = _free_udp_base(2)
+    with sitl(tcp=True, remote_base_port=remote) as (swarm, bridge, obs, base):
+        # unit a over TCP, unit b with this side listening (udpin:), as a PX4 SITL talks
+        uris = {"a": f"tcp:127.0.0.1:{base}", "b": f"udpin:127.0.0.1:{remote + 1}"}
+        tr = _connect(swarm, base, uris=uris)
+        assert tr.uris == uris
         try:
             with pytest.raises(CommandRejectedError, match=r"a \(MAV_RESULT_DENIED\)"):
                 tr.takeoff(["a"], 0.5, 1.0)  # not armed: refused, and said so

@@ -125,6 +125,9 @@ class BridgeOptions:
         talks to it (so that a ``udpin:`` ground station hears it first, as PX4 SITL does).
     params : mapping of str to float
         Overrides of :data:`~sim_backend.mavlink.common.PX4_PARAMS`.
+    tcp : bool
+        Also listen on TCP ``host:(base_port + k)`` for ``tcp:`` ground stations (latency
+        applies to TCP too; loss does not, TCP resends).
     """
 
     base_port: int = C.DEFAULT_BASE_PORT
@@ -138,6 +141,7 @@ class BridgeOptions:
     heartbeat_hz: float = 1.0
     remote_base_port: int | None = None
     params: Mapping[str, float] = field(default_factory=dict)
+    tcp: bool = False
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.loss < 1.0):
@@ -202,6 +206,8 @@ class _Vehicle:
     params: dict[str, float] = field(default_factory=dict)
     silent_at: float | None = None
     silent: bool = False
+    tcp_listen: socket.socket | None = None
+    tcp_clients: dict[socket.socket, Any] = field(default_factory=dict)
 
 
 class MavlinkBridge:
@@ -292,7 +298,20 @@ class MavlinkBridge:
                 v.mav = mavlink2.MAVLink(_Writer(self, v), srcSystem=k + 1, srcComponent=1)
                 v.mav.robust_parsing = True
                 self.vehicles.append(v)
-                self._sel.register(s, selectors.EVENT_READ, v)
+                self._sel.register(s, selectors.EVENT_READ, ("udp", v, None))
+                if o.tcp:
+                    t = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                    t.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                    try:
+                        t.bind((o.host, o.base_port + k))
+                    except OSError as exc:
+                        t.close()
+                        raise OSError(exc.errno, f"cannot open the TCP endpoint of {uid} on "
+                                      f"{o.host}:{o.base_port + k}: {exc.strerror}") from None
+                    t.listen(4)
+                    t.setblocking(False)
+                    v.tcp_listen = t
+                    self._sel.register(t, selectors.EVENT_READ, ("listen", v, None))
             self._session = zenoh.open(zenoh_config((), self._endpoints, self._zenoh_config,
                                                     default_listen=()))
         except BaseException:
@@ -360,11 +379,15 @@ class MavlinkBridge:
 
     def _close_sockets(self) -> None:
         for v in self.vehicles:
-            try:
-                self._sel.unregister(v.sock)
-            except (KeyError, ValueError):
-                pass
-            v.sock.close()
+            for sock in (v.sock, v.tcp_listen, *v.tcp_clients):
+                if sock is None:
+                    continue
+                try:
+                    self._sel.unregister(sock)
+                except (KeyError, ValueError):
+                    pass
+                sock.close()
+            v.tcp_clients.clear()
 
     def __enter__(self) -> MavlinkBridge:
         return self.start()
@@ -404,7 +427,13 @@ class MavlinkBridge:
                 wait = min(wait, self._heap[0][0] - now)
             wait = max(0.0, min(wait, 0.005))
             for key, _ in self._sel.select(wait):
-                self._read_socket(key.data)
+                kind, veh, _ = key.data
+                if kind == "udp":
+                    self._read_socket(veh)
+                elif kind == "listen":
+                    self._accept(veh)
+                else:
+                    self._read_tcp(veh, key.fileobj)
             self._drain_inbox()
             now = time.monotonic()
             self._flush_delayed(now)
@@ -464,8 +493,54 @@ class MavlinkBridge:
             else:
                 self._receive(v, data, addr)
 
+    def _accept(self, v: _Vehicle) -> None:
+        try:
+            c, _ = v.tcp_listen.accept()
+        except OSError:
+            return
+        c.setblocking(False)
+        parser = mavlink2.MAVLink(None, srcSystem=v.index + 1, srcComponent=1)
+        parser.robust_parsing = True
+        v.tcp_clients[c] = parser
+        self._sel.register(c, selectors.EVENT_READ, ("tcp", v, None))
+
+    def _drop_client(self, v: _Vehicle, c: socket.socket) -> None:
+        v.tcp_clients.pop(c, None)
+        try:
+            self._sel.unregister(c)
+        except (KeyError, ValueError):
+            pass
+        c.close()
+
+    def _read_tcp(self, v: _Vehicle, c: socket.socket) -> None:
+        try:
+            data = c.recv(65536)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self._drop_client(v, c)
+            return
+        if v.silent:
+            v.stats.rx_dropped += 1
+            return
+        if self.options.latency_s > 0:
+            heapq.heappush(self._heap, (time.monotonic() + self.options.latency_s,
+                                        next(self._order), "in-tcp", v, data, c))
+        else:
+            self._receive(v, data, None, v.tcp_clients.get(c))
+
     def _send_datagram(self, v: _Vehicle, buf: bytes) -> None:
-        if v.silent or v.peer is None:
+        if v.silent:
+            return
+        for c in list(v.tcp_clients):
+            if self.options.latency_s > 0:
+                heapq.heappush(self._heap, (time.monotonic() + self.options.latency_s,
+                                            next(self._order), "out-tcp", v, buf, c))
+            else:
+                self._send_tcp(v, c, buf)
+        if v.peer is None:
             return
         if self.options.loss and self._rng.random() < self.options.loss:
             v.stats.tx_dropped += 1
@@ -483,25 +558,39 @@ class MavlinkBridge:
         except OSError:
             v.stats.tx_dropped += 1
 
+    def _send_tcp(self, v: _Vehicle, c: socket.socket, buf: bytes) -> None:
+        if c not in v.tcp_clients:
+            return
+        try:
+            c.sendall(buf)
+            v.stats.tx += 1
+        except OSError:
+            self._drop_client(v, c)
+
     def _flush_delayed(self, now: float) -> None:
         h = self._heap
         while h and h[0][0] <= now:
             _, _, way, v, data, addr = heapq.heappop(h)
-            if v.sock.fileno() < 0:
+            if v.sock.fileno() < 0 or v.silent:
                 continue
             if way == "in":
-                if not v.silent:
-                    self._receive(v, data, addr)
-            elif not v.silent:
+                self._receive(v, data, addr)
+            elif way == "out":
                 self._sendto(v, data, addr)
+            elif way == "in-tcp":
+                if addr in v.tcp_clients:
+                    self._receive(v, data, None, v.tcp_clients[addr])
+            else:
+                self._send_tcp(v, addr, data)
 
-    def _receive(self, v: _Vehicle, data: bytes, addr: tuple[str, int]) -> None:
+    def _receive(self, v: _Vehicle, data: bytes, addr: tuple[str, int] | None,
+                 parser: Any = None) -> None:
         try:
-            msgs = v.mav.parse_buffer(data) or []
+            msgs = (parser or v.mav).parse_buffer(data) or []
         except mavlink2.MAVError:
             v.stats.bad_frame += 1
             return
-        if msgs:
+        if msgs and addr is not None:
             v.peer = addr
         for msg in msgs:
             v.stats.rx += 1
@@ -784,7 +873,7 @@ class MavlinkBridge:
 
     def _send_position(self, v: _Vehicle) -> None:
         s = v.state
-        if s is None or v.silent or v.peer is None:
+        if s is None or v.silent or (v.peer is None and not v.tcp_clients):
             return
         p, vel = C.enu_to_ned(s.pos), C.enu_to_ned(s.vel)
         v.mav.local_position_ned_send(int(s.t * 1000.0) & 0xFFFFFFFF, p[0], p[1], p[2],
@@ -792,23 +881,27 @@ class MavlinkBridge:
 
     def _send_status(self, v: _Vehicle) -> None:
         s = v.state
-        if s is None or v.silent or v.peer is None:
+        if s is None or v.silent or (v.peer is None and not v.tcp_clients):
             return
         ms = int(s.t * 1000.0) & 0xFFFFFFFF
         v.mav.attitude_send(ms, 0.0, 0.0, C.yaw_enu_to_ned(s.yaw), 0.0, 0.0, 0.0)
-        if v.airborne:
-            landed = {P.Mode.TAKEOFF: M.MAV_LANDED_STATE_TAKEOFF,
-                      P.Mode.LANDING: M.MAV_LANDED_STATE_LANDING}.get(
-                          P.Mode(s.mode), M.MAV_LANDED_STATE_IN_AIR)
-        else:
-            landed = M.MAV_LANDED_STATE_ON_GROUND
-        v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, landed)
+        v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self._landed_state(v))
         v.mav.named_value_int_send(ms, C.NV_BODY.encode(), int(s.body) & 0x7FFFFFFF)
         v.mav.named_value_int_send(ms, C.NV_FLAGS.encode(), int(s.flags))
         v.mav.named_value_float_send(ms, C.NV_CM.encode(), float(s.cm))
 
+    @staticmethod
+    def _landed_state(v: _Vehicle) -> int:
+        """PX4's land detector: TAKEOFF / LANDING while those run (a landing is over only
+        when the SITL says so, not at the first touch), IN_AIR when airborne, else ON_GROUND."""
+        if v.sitl_mode == P.Mode.TAKEOFF:
+            return M.MAV_LANDED_STATE_TAKEOFF
+        if v.sitl_mode == P.Mode.LANDING:
+            return M.MAV_LANDED_STATE_LANDING
+        return M.MAV_LANDED_STATE_IN_AIR if v.airborne else M.MAV_LANDED_STATE_ON_GROUND
+
     def _send_heartbeat(self, v: _Vehicle) -> None:
-        if v.silent or v.peer is None:
+        if v.silent or (v.peer is None and not v.tcp_clients):
             return
         base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | \
             M.MAV_MODE_FLAG_GUIDED_ENABLED
@@ -819,12 +912,13 @@ class MavlinkBridge:
         elif v.failsafe:
             status = M.MAV_STATE_CRITICAL
         else:
-            status = M.MAV_STATE_ACTIVE if v.airborne else M.MAV_STATE_STANDBY
+            status = M.MAV_STATE_STANDBY if self._landed_state(v) == \
+                M.MAV_LANDED_STATE_ON_GROUND else M.MAV_STATE_ACTIVE
         v.mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base,
                              C.px4_custom_mode(v.mode), status)
 
     def _send_sys_status(self, v: _Vehicle) -> None:
-        if v.silent or v.peer is None:
+        if v.silent or (v.peer is None and not v.tcp_clients):
             return
         sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
                    | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION)

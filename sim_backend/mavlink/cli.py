@@ -57,6 +57,8 @@ def add_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> None:
                    help="seed of the packet-loss draws")
     g.add_argument(f"--{prefix}telemetry-hz", dest="mav_telemetry_hz", type=float,
                    default=50.0, metavar="HZ", help="LOCAL_POSITION_NED rate (default 50)")
+    g.add_argument(f"--{prefix}tcp", dest="mav_tcp", action="store_true",
+                   help="also listen on TCP HOST:PORT+k for tcp: ground stations")
     g.add_argument(f"--{prefix}remote-base-port", dest="mav_remote_base_port", type=int,
                    default=None, metavar="PORT",
                    help="unit k also sends to 127.0.0.1:PORT+k before a ground station "
@@ -88,6 +90,7 @@ def bridge_from_args(args: argparse.Namespace, swarm: Any, zenoh_endpoints: Any,
             base_port=args.mav_base_port, host=args.mav_host, latency_s=args.mav_latency,
             loss=args.mav_loss, seed=args.mav_seed, silent_units=dict(args.mav_silence),
             telemetry_hz=args.mav_telemetry_hz, remote_base_port=args.mav_remote_base_port,
+            tcp=bool(getattr(args, "mav_tcp", False)),
         )
         bridge = MavlinkBridge(swarm, zenoh_endpoints, opts, swarm_key=swarm_key,
                                zenoh_config=getattr(args, "zenoh_config", None))
