@@ -345,10 +345,12 @@ def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
     return None if best is None else (best[1], best[2])
 
 
-def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> None:
+def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> list[int]:
+    """Place and build the VMCS of the faulty units ``order``; returns those with no room."""
     w = ctx.world
     mu = ctx.params.min_cm
-    reserved_cells: set[Cell] = set()
+    reserved_cells: set[Cell] = {w.cells[k] for k in ctx.reserved}
+    deferred: list[int] = []
     for f in order:
         eff = tuple(float(v) for v in w.eff[f])
         choice = None
@@ -370,7 +372,8 @@ def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> None:
             shapes = _all_shapes(eff, w.unit_type, 1)
             choice = _choose_shape(ctx, f, shapes, reserved_cells)
         if choice is None:
-            raise Stuck(f"no room to build a VMCS around faulty unit #{f} at {w.cells[f]}")
+            deferred.append(f)  # built after the others have left (see run_engine)
+            continue
         shape, placed = choice
         reserved_cells |= set(placed)
         ctx.vmcs_target_cells |= set(_shift(shape.cells, ctx.target[f]))
@@ -391,6 +394,7 @@ def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> None:
             members.append(k)
         ctx.vmcs[f] = members
         ctx.vmcs_cm[f] = shape.cm
+    return deferred
 
 
 def _fill(ctx: _Ctx, p: Cell, reserved_cells: set[Cell]) -> int:
@@ -1019,9 +1023,15 @@ def run_engine(
         list(reversed(fidx)),
     ]
     order = orders[(variant // 2) % len(orders)]
-    if fidx:
-        _build_vmcs(ctx, order)
+    pending = order
+    while pending:
+        # a faulty unit walled in by other faulty units gets its VMCS once they have gone
+        deferred = _build_vmcs(ctx, pending)
+        if len(deferred) == len(pending):
+            f = deferred[0]
+            raise Stuck(f"no room to build a VMCS around faulty unit #{f} at {world.cells[f]}")
         _transfer_all(ctx)
+        pending = deferred
     _assemble(ctx)
     return EngineResult(world.steps, [
         VmcsRecord(f, tuple(ctx.vmcs[f]), ctx.vmcs_cm[f]) for f in fidx if f in ctx.vmcs
