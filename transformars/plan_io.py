@@ -22,7 +22,7 @@ from transformars.errors import SwarmFileError
 from transformars.model import Swarm
 
 __all__ = ["FORMAT", "REQUIRED_KEYS", "PlanFileError", "plan_document", "write_plan",
-           "read_plan", "dumps_plan"]
+           "read_plan", "dumps_plan", "validate_document"]
 
 FORMAT = "transformars-plan/1"
 """Value of the ``format`` key."""
@@ -208,5 +208,3 @@ def read_plan(path: str | os.PathLike) -> dict:
     validate_document(doc, p)
     return doc
 
-
-__all__.append("validate_document")
