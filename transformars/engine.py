@@ -18,30 +18,39 @@ The phases of Algorithm 2, with the choices the paper leaves open (see
 1. *VMCS construction* (lines 4-13). For each faulty unit, in turn, a member of ``C_k``
    (Algorithm 1, :func:`transformars.vmcs.vmcs_shapes`) is placed around the faulty unit's
    current cell. Placements that would cover another faulty unit or a unit already given to
-   another VMCS are skipped; among the rest, a placement whose image at the faulty unit's
-   target lies on target cells is preferred (so that the VMCS lands on its final cells), then
-   the best CM, then the fewest vacant cells. Normal units already on the placement join the
-   VMCS where they are; each vacant cell ``p*`` (in breadth-first order from the faulty unit)
-   is filled by the normal unit minimising (5a), ``c1 * dCM**2 - c2 * L``, where dCM is the
-   system CM after detaching the unit minus the target's CM and L its A* path length. A
-   candidate whose move is not admissible is excluded, not penalised.
+   another VMCS are skipped, and so are those whose image at the faulty unit's target would
+   overlap another VMCS's image or another faulty unit's target; among the rest, a placement
+   whose image lies on target cells is preferred (so that the VMCS lands on its final
+   cells), then the best CM (Algorithm 1), then the fewest moves it implies (vacant cells to
+   fill plus units standing on its image). If only larger members fit, ``C_{k+1}`` is tried;
+   a faulty unit walled in by other faulty units gets its VMCS after they have been
+   transferred. Normal units already on the placement join the VMCS where they are; each
+   vacant cell ``p*`` (breadth-first from the faulty unit) is filled by the normal unit
+   minimising (5a), ``c1 * dCM**2 - c2 * L`` (dCM: system CM after detaching the unit minus
+   the target's CM; L: its A* path length), over the :data:`FILL_CANDIDATES` nearest units.
+   A candidate whose move is not admissible is excluded, not penalised.
 2. *Path clearance and transfer* (lines 14-25). Every VMCS not yet at its target gets a
-   planned path in which the other faulty units and VMCS units are obstacles and the other
-   normal units (blockers) may be crossed at a high cost; the VMCS with the fewest blockers
-   goes next. Its blockers move, one at a time, to the nearest waiting cell of
+   planned path in which movable normal units (blockers) may be crossed at a high cost and
+   other VMCS at a higher one (they then move aside as a whole); the VMCS with the fewest
+   blockers goes next. Its blockers move, one at a time, to the nearest waiting cell of
    ``W = P* \\ ((P n P*) u T)``, T the cells swept by the planned paths of every VMCS still
-   to go. When W is empty or no cell of it is reachable and admissible (at the start of a
-   same-shape plan every target cell is occupied), the fallback is the free cells next to
-   the assembly or the target outside ``P* u T``, nearest first. The ``same-row`` rule
-   sends blockers to the nearest free cell of their own row outside ``P* u T`` instead (the
-   paper's variant without the relocation rule). Then the VMCS flies its path; after it,
-   its units are fixed.
+   to go. When W is empty (at the start of a same-shape plan every target cell is occupied),
+   unreachable, inadmissible, or more than :data:`RELOCATION_SLACK` grid moves longer than
+   the way out, the fallback is the free cells next to the assembly or the target outside
+   ``P* u T``, those not next to a planned path first (a unit parked there could seal the
+   exit of the next blocker). The ``same-row`` rule sends blockers to the nearest free cell
+   of their own row outside ``P* u T`` instead (the paper's variant without the relocation
+   rule). A blocker walled in by free units gets a tunnel: the units between it and the
+   outside are cleared first, outermost first. Then the VMCS flies its path; its units stay.
 3. *Conflict-free assembly* (lines 26-37). The virtual start point ``p_s`` is the free cell
-   next to ``P u P*``, outside both, nearest to the centroid of the units still to place; a
-   vacant target cell on the A* path from ``p_s`` to another vacant target cell is
-   discarded for this round; the rest are assigned to the normal units off the target by
-   (6), scipy's ``linear_sum_assignment`` over A* path lengths (inadmissible pairs
-   excluded), and the moves run shortest first. Repeated until ``P = P*``.
+   next to ``P u P*``, outside both and outside any enclosed pocket, nearest to the centroid
+   of the units still to place; a vacant target cell on the A* path from ``p_s`` to another
+   vacant target cell is discarded for this round; the rest are assigned to the normal units
+   off the target by (6), scipy's ``linear_sum_assignment`` over A* path lengths, and the
+   shortest admissible assigned move runs (an inadmissible pair is excluded and (6) solved
+   again). A piece of free units that fits on vacant target cells docks in one move; an
+   enclosed vacancy is bubbled outwards one unit at a time; when no unit off the target can
+   fill a vacancy safely, a unit on the target relays. Repeated until ``P = P*``.
 """
 
 from __future__ import annotations
