@@ -416,3 +416,37 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
         assert not any(s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values())
         stops = [m for u, m in obs.commands if u == "a" and isinstance(m, (P.Stop, P.Land))]
         assert stops  # the vehicle's own hold / land, sent by its endpoint
+
+
+def test_long_statustext_survives_chunking_duplicates_and_a_lost_chunk() -> None:
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from sim_backend.mavlink.bridge import MavlinkBridge
+
+    class Sink:
+        def __init__(self) -> None:
+            self.frames: list[bytes] = []
+
+        def write(self, buf: bytes) -> None:
+            self.frames.append(bytes(buf))
+
+    sink = Sink()
+    fake = MavlinkBridge.__new__(MavlinkBridge)  # only the text encoder is used
+    fake._text_id = 0
+    veh = type("V", (), {})()
+    veh.mav = mavlink2.MAVLink(sink, srcSystem=1, srcComponent=1)
+    text = C.format_sim_event("collision", ("u1", "u2", "u3"),
+                              "footprints of bodies 3 and 4 overlap by 0.12 m at z = 1.00 m, "
+                              "relative speed 0.31 m/s")
+    assert len(text) > 100
+    MavlinkBridge._text(fake, veh, 2, text, repeat=3)
+    parser = mavlink2.MAVLink(None)
+    msgs = [parser.parse_buffer(f)[0] for f in sink.frames]
+    n = len(msgs) // 3
+    assert n >= 3 and len(msgs) == 3 * n and len({m.id for m in msgs}) == 1
+    tr = MavlinkTransport(["u1"], ["udpout:127.0.0.1:9"])
+    lk = tr._links["u1"]
+    kept = msgs[1:]  # the first copy lost its first chunk
+    out = [t for t in (tr._join_chunks(lk, m) for m in kept) if t is not None]
+    assert out == [text]  # completed by the second copy, delivered once
+    assert C.parse_sim_event(out[0]) == ("collision", ("u1", "u2", "u3"), text.split(": ", 1)[1])

@@ -333,6 +333,7 @@ class MavlinkTransport(Transport):
         """Ticks of the streaming thread so far."""
         self._memory: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
         self._chunks: dict[tuple[str, int], dict[int, str]] = {}
+        self._texts_done: dict[tuple[str, int], float] = {}
         self._rx_alive = _time.monotonic()  # last turn of the receive loop
 
     # ------------------------------------------------------------------ life cycle
@@ -513,19 +514,27 @@ class MavlinkTransport(Transport):
 
     def _join_chunks(self, lk: _Link, msg: Any) -> str | None:
         """The whole text of a STATUSTEXT, or None while MAVLink 2 chunks are missing."""
-        part = _text(msg.text)
+        part = _text(msg.text, strip=False)  # chunks may start or end with a space
         cid = int(getattr(msg, "id", 0) or 0)
         if cid == 0:
-            return part
+            return part.strip()
         key = (lk.uid, cid)
+        now = _time.monotonic()
+        if now - self._texts_done.get(key, -1e9) < 30.0:
+            return None  # a repeated copy of a text already delivered
         got = self._chunks.setdefault(key, {})
-        got[int(getattr(msg, "chunk_seq", 0))] = part
-        if len(part) >= 50:
-            return None
+        seq = int(getattr(msg, "chunk_seq", 0))
+        got[seq] = part
+        if len(part) < 50:
+            got[-1] = str(seq)  # the last chunk is the first one shorter than 50 bytes
+        last = int(got[-1]) if -1 in got else None
+        if last is None or any(k not in got for k in range(last + 1)):
+            return None  # wait for the missing chunks (a repeated copy may bring them)
         self._chunks.pop(key, None)
-        if len(got) != max(got) + 1:
-            return "".join(got[k] for k in sorted(got)) + " [chunks lost]"
-        return "".join(got[k] for k in sorted(got))
+        self._texts_done[key] = now
+        if len(self._texts_done) > 4096:
+            self._texts_done = {k: t for k, t in self._texts_done.items() if now - t < 30.0}
+        return "".join(got[k] for k in range(last + 1)).strip()
 
     def _unit_state(self, lk: _Link, now: float) -> UnitState:
         if lk.landed_state is not None:
@@ -937,10 +946,11 @@ class MavlinkTransport(Transport):
             _time.sleep(min(left, 0.01))
 
 
-def _text(raw: Any) -> str:
+def _text(raw: Any, strip: bool = True) -> str:
     if isinstance(raw, bytes):
         raw = raw.decode("utf-8", "replace")
-    return str(raw).split("\x00", 1)[0].strip()
+    out = str(raw).split("\x00", 1)[0]
+    return out.strip() if strip else out
 
 
 def create_transport(swarm: Any, **options: Any) -> MavlinkTransport:

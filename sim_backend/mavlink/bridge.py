@@ -747,17 +747,23 @@ class MavlinkBridge:
     def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any) -> None:
         v.mav.command_ack_send(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
-    def _text(self, v: _Vehicle, severity: int, text: str) -> None:
+    def _text(self, v: _Vehicle, severity: int, text: str, repeat: int = 1) -> None:
+        """Send a STATUSTEXT; long texts in MAVLink 2 chunks sharing a non-zero id.
+
+        With ``repeat`` > 1 the text is sent that many times under one id (the ground side
+        keeps the first copy), so that a lossy link rarely loses it.
+        """
         raw = text.encode()[:500]
-        if len(raw) <= 50:
+        if len(raw) <= 50 and repeat <= 1:
             v.mav.statustext_send(severity, raw)
             return
-        self._text_id = self._text_id % 65535 + 1  # MAVLink 2 chunks share a non-zero id
-        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+        self._text_id = self._text_id % 65535 + 1
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)] or [b""]
         if len(chunks[-1]) == 50:
             chunks.append(b"")
-        for k, chunk in enumerate(chunks):
-            v.mav.statustext_send(severity, chunk, self._text_id, k)
+        for _ in range(max(1, repeat)):
+            for k, chunk in enumerate(chunks):
+                v.mav.statustext_send(severity, chunk, self._text_id, k)
 
     # ------------------------------------------------------------------ Zenoh
     def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None) -> None:
@@ -837,7 +843,7 @@ class MavlinkBridge:
             P.EventKind.DOCK, P.EventKind.UNDOCK, P.EventKind.LANDED,
             P.EventKind.LINK_RESTORED) else M.MAV_SEVERITY_CRITICAL
         kind = P.EventKind(ev.kind).name.lower()
-        self._text(self.vehicles[k], sev, C.format_sim_event(kind, ev.units, ev.text))
+        self._text(self.vehicles[k], sev, C.format_sim_event(kind, ev.units, ev.text), repeat=3)
 
     # ------------------------------------------------------------------ periodic
     def _failsafe(self, v: _Vehicle, now: float) -> None:
