@@ -105,14 +105,15 @@ def plot_plans(plans: Sequence[Any], path: str | os.PathLike, *,
             _draw_state(ax, p, cells, step, states[s - 1] if s > 0 else None, name, box)
         r0 += nr
     ax = fig.add_subplot(gs[r0:, :])
-    for p, label in zip(plans, labels):
+    for n, (p, label) in enumerate(zip(plans, labels)):
+        color = f"C{n}"
         xs = list(range(len(p.steps) + 1))
         ys = [p.initial_cm] + [s.cm for s in p.steps]
-        ax.plot(xs, [math.nan if y is None else y for y in ys], "-o", ms=3,
+        ax.plot(xs, [math.nan if y is None else y for y in ys], "-o", ms=3, color=color,
                 label=f"{label} (after step)")
         ts = [math.nan] + [math.nan if s.transit_cm is None else s.transit_cm
                            for s in p.steps]
-        ax.plot(xs, ts, ":", marker="x", ms=3, label=f"{label} (in transit)")
+        ax.plot(xs, ts, ":", marker="x", ms=3, color=color, label=f"{label} (in transit)")
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_xlabel("step")
     ax.set_ylabel("CM")
