@@ -1,0 +1,1291 @@
+"""Fault-triggered reconfiguration in flight: detect, hold, re-plan, fly the recovery, resume.
+
+A mission (:mod:`flight.mission`) is flown as a sequence of trajectory sets that start and
+end in the air: the swarm file's own reconfiguration (if its faults need one), then the
+mission legs (:func:`trajectories.generate.generate_mission_legs`). On a fault:
+
+1. **Detect**: the transport's ``fault`` event (the SITL's; on real units a telemetry
+   signature reported the same way). The detection latency is the transport time at which
+   the flight side read it minus the fault's own time.
+2. **Hold**: every airborne unit stops in place; the assembly settles.
+3. **Assess** (:func:`assess_pieces`): the pieces (4-connected components of the current
+   cells) are re-evaluated with the new fault set. A piece that holds a faulty unit and has
+   CM <= 0 cannot be kept in the air: it is landed at once and the report says so (in the
+   SITL it falls anyway: the best a real stack can do is try).
+4. **Re-plan** (:func:`plan_recovery`) from the current configuration of the units still
+   flying (cells recovered from the measured positions; the grid origin follows the assembly
+   wherever the mission took it) with :func:`transformars.planner.plan` to the optimal
+   same-shape target (:func:`transformars.target.optimal_target`); generate the trajectories
+   from the current hover positions (no take-off, no landing) and dry-run them
+   (:func:`trajectories.validate.validate`). A fault that leaves no controllable plan
+   (too few normal units, a target that cannot hover) lands the assembly and says why.
+5. **Fly** the recovery with the executor (docks and undocks at the manifest's instants,
+   the executor's watch), then **resume** the mission from where it stopped (the waypoints
+   not reached yet, the hover time left).
+
+A fault that arrives during a recovery is handled from wherever the swarm then is: hold,
+snap every body to the nearest grid cells (a slow go-to) and dock bodies that became
+grid-adjacent, then assess and re-plan again.
+
+With ``recover=False`` a fault gets the stop-safely response of the SITL issue: hold, land,
+``ok`` false.
+"""
+
+from __future__ import annotations
+
+import re
+import threading
+import time as _time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from flight.executor import Executor, ExecutorParams, Outcome, _Abort
+from flight.mission import FaultSpec, Mission
+from flight.transport import FAILSAFE_EVENTS, EventKind, Transport, TransportEvent, UnitState
+
+__all__ = [
+    "RecoveryParams",
+    "FleetState",
+    "PieceAssessment",
+    "RecoveryPlan",
+    "FaultRecord",
+    "MissionReport",
+    "CmRecorder",
+    "FaultDetected",
+    "fault_from_event",
+    "assess_pieces",
+    "plan_recovery",
+    "snap_to_grid",
+    "MissionRunner",
+    "fly_mission",
+    "plot_cm",
+]
+
+
+# ---------------------------------------------------------------------------- plain data
+
+
+@dataclass(frozen=True)
+class RecoveryParams:
+    """Knobs of the mission runner (transport-clock seconds unless said).
+
+    Attributes
+    ----------
+    recover : bool
+        Recover from faults (default); False: hold and land on the first fault.
+    start_lead_s : float
+        Lead of the first start command of a recovery or mission set, s.
+    settle_s : float
+        Longest hold after the stop command before re-planning, s (the hold ends earlier
+        once every unit is slower than ``settle_speed_mps``).
+    settle_speed_mps : float
+        m/s.
+    snap_tolerance_m : float
+        A body farther than this from grid cells is moved onto them before re-planning, m.
+    snap_speed_mps : float
+        Speed of that move, m/s.
+    takeoff_speed_mps : float
+        Vertical speed of the take-off, m/s.
+    min_cm : float or None
+        Safety margin for the re-plans (None: the swarm file's ``planner.min_cm``).
+    executor : ExecutorParams
+        For the executor flying each set.
+    """
+
+    recover: bool = True
+    start_lead_s: float = 0.1
+    settle_s: float = 1.0
+    settle_speed_mps: float = 0.03
+    snap_tolerance_m: float = 0.03
+    snap_speed_mps: float = 0.15
+    takeoff_speed_mps: float = 0.3
+    min_cm: float | None = None
+    executor: ExecutorParams = field(default_factory=ExecutorParams)
+
+
+@dataclass(frozen=True)
+class FleetState:
+    """Where the swarm is, as the planner sees it.
+
+    Attributes
+    ----------
+    cells : dict of str to (int, int)
+        Grid cell of every unit still flying.
+    faults : dict of str to fault
+        ``"none"``, ``"unit"`` or failed rotor indices, for every unit of the swarm.
+    origin : (float, float, float)
+        World position of cell (0, 0), m; its z is the ground.
+    altitude : float
+        Hover height (world z), m.
+    shape : tuple of (int, int) or None
+        The cells the assembly is meant to fill (the last plan's target): the target shape
+        of a re-plan that starts from several pieces (None: the current cells).
+    """
+
+    cells: dict[str, tuple[int, int]]
+    faults: dict[str, object]
+    origin: tuple[float, float, float]
+    altitude: float
+    shape: tuple[tuple[int, int], ...] | None = None
+
+
+@dataclass(frozen=True)
+class PieceAssessment:
+    """One piece of the flying units after a fault.
+
+    Attributes
+    ----------
+    units : tuple of str
+    cm : float or None
+        Its CM with the current faults (None when it holds no faulty unit).
+    controllable : bool
+        False when it holds a faulty unit and its CM is not positive.
+    """
+
+    units: tuple[str, ...]
+    cm: float | None
+    controllable: bool
+
+
+@dataclass(frozen=True)
+class RecoveryPlan:
+    """A re-plan from the current configuration, generated and dry-run.
+
+    Attributes
+    ----------
+    plan : transformars.planner.Plan
+    plan_doc : dict
+    tset : trajectories.trajectory_set.TrajectorySet or None
+        None when the plan has no step (the assembly is already where it should be).
+    validation : trajectories.validate.ValidationReport or None
+    plan_s, generate_s, validate_s : float
+        Wall seconds.
+    """
+
+    plan: Any
+    plan_doc: dict
+    tset: Any
+    validation: Any
+    plan_s: float
+    generate_s: float
+    validate_s: float
+
+
+@dataclass
+class FaultRecord:
+    """What happened on one fault (filled in as the recovery goes; see :meth:`to_dict`)."""
+
+    unit: str
+    fault: object
+    t_fault: float
+    t_detected: float
+    mission_t: float
+    phase: str
+    decision: str = ""
+    reason: str = ""
+    landed_pieces: list[dict] = field(default_factory=list)
+    plan_s: float | None = None
+    generate_s: float | None = None
+    validate_s: float | None = None
+    compute_wall_s: float | None = None
+    steps: int | None = None
+    planned_min_cm: float | None = None
+    measured_min_cm: float | None = None
+    t_first_move: float | None = None
+    t_end: float | None = None
+    flight_time_s: float | None = None
+    resumed: bool = False
+
+    def to_dict(self) -> dict:
+        """Plain JSON for REPORT.json."""
+        def r(v: float | None) -> float | None:
+            return None if v is None else round(float(v), 6)
+        return {
+            "unit": self.unit,
+            "fault": self.fault if self.fault in ("unit", "none") else list(self.fault),
+            "t_fault": r(self.t_fault), "t_detected": r(self.t_detected),
+            "mission_t": r(self.mission_t), "phase": self.phase,
+            "detection_latency_s": r(self.t_detected - self.t_fault),
+            "decision": self.decision, "reason": self.reason,
+            "landed_pieces": self.landed_pieces,
+            "plan_s": r(self.plan_s), "generate_s": r(self.generate_s),
+            "validate_s": r(self.validate_s), "compute_wall_s": r(self.compute_wall_s),
+            "steps": self.steps, "planned_min_cm": r(self.planned_min_cm),
+            "measured_min_cm": r(self.measured_min_cm),
+            "first_move_latency_s": (None if self.t_first_move is None
+                                     else r(self.t_first_move - self.t_fault)),
+            "flight_time_s": r(self.flight_time_s), "resumed": self.resumed,
+        }
+
+
+@dataclass(frozen=True)
+class MissionReport:
+    """The result of a mission flight (REPORT.json).
+
+    Attributes
+    ----------
+    ok : bool
+        The mission was flown to its end (every fault recovered and the mission resumed),
+        every unit landed where planned, and no crash, collision, geofence breach, fail-safe,
+        uncontrollable faulty piece, lost link or refused command happened.
+    outcome : str
+        ``completed``, ``landed`` (a fault could not be recovered: landed, the reason says
+        why), ``failsafe`` or ``link_lost``.
+    reason : str
+    events : tuple of TransportEvent
+    final : dict
+        Unit id -> measured world position at the end, m.
+    target : dict
+        Unit id -> planned landing position, m.
+    target_error : float or None
+        Largest distance between the two over the units landed as planned, m.
+    max_tracking_error : float
+        m.
+    duration : float
+        Transport-clock time from the take-off command to the end, s.
+    wall_time : float
+        s.
+    initial_plan : dict or None
+        Steps and timings of the swarm file's own reconfiguration.
+    faults : tuple of FaultRecord
+    cm_trace : tuple of (float, float)
+        (mission time s, lowest CM of an airborne body holding a faulty unit).
+    mission : dict or None
+    recoveries : tuple of (float, float)
+        Mission-time intervals of the recoveries (for the plot).
+    min_faulty_cm : float or None
+        Lowest CM reported for an airborne body holding a faulty unit.
+    """
+
+    ok: bool
+    outcome: str
+    reason: str
+    events: tuple[TransportEvent, ...]
+    final: dict
+    target: dict
+    target_error: float | None
+    max_tracking_error: float
+    duration: float
+    wall_time: float
+    initial_plan: dict | None
+    faults: tuple[FaultRecord, ...]
+    cm_trace: tuple[tuple[float, float], ...]
+    mission: dict | None
+    recoveries: tuple[tuple[float, float], ...]
+    min_faulty_cm: float | None
+
+    def to_dict(self) -> dict:
+        """Plain JSON (REPORT.json): ``ok``, ``events``, ``final``, ``max_tracking_error``,
+        ``duration`` as every flight report, plus the mission's ``faults`` records."""
+        r6 = lambda v: round(float(v), 6)  # noqa: E731
+        return {
+            "ok": self.ok, "outcome": self.outcome, "reason": self.reason,
+            "events": [e.to_dict() for e in self.events],
+            "final": {u: [r6(v) for v in p] for u, p in self.final.items()},
+            "target": {u: [r6(v) for v in p] for u, p in self.target.items()},
+            "target_error": None if self.target_error is None else r6(self.target_error),
+            "max_tracking_error": r6(self.max_tracking_error),
+            "duration": r6(self.duration), "wall_time": r6(self.wall_time),
+            "min_faulty_cm": None if self.min_faulty_cm is None else r6(self.min_faulty_cm),
+            "mission": self.mission, "initial_plan": self.initial_plan,
+            "faults": [f.to_dict() for f in self.faults],
+            "recoveries": [[r6(a), r6(b)] for a, b in self.recoveries],
+        }
+
+
+class FaultDetected(Exception):
+    """Internal: fault events were read while flying (``events``, ``t_detected``)."""
+
+    def __init__(self, events: Sequence[TransportEvent], t_detected: float) -> None:
+        super().__init__(", ".join(e.detail for e in events))
+        self.events = list(events)
+        self.t_detected = float(t_detected)
+
+
+# ---------------------------------------------------------------------------- pure parts
+
+RECOVERY_DWELL_S = 1.0
+"""Hover between the moves of a recovery, s: the docks are commanded 0.3 s after arrival."""
+
+_ROTORS = re.compile(r"rotors?\s+([0-9][0-9,\s]*)\s+failed")
+
+
+def fault_from_event(ev: TransportEvent, known: Sequence[FaultSpec] = ()) -> tuple[str, object]:
+    """The unit and fault a ``fault`` event reports: ``(unit, "unit" | rotor tuple)``.
+
+    Uses the event's ``data`` (``fault`` key) when the transport gives it, else the SITL's
+    text (``"u4: whole unit failed; ..."``, ``"u4: rotors 0, 1 failed; ..."``), else the
+    injected fault of that unit closest in time; a fault that cannot be told is taken as the
+    whole unit (the conservative choice).
+    """
+    unit = ev.units[0] if ev.units else ""
+    data = dict(ev.data or {})
+    if "fault" in data:
+        f = data["fault"]
+        return unit, "unit" if f == "unit" else tuple(int(r) for r in f)
+    text = ev.detail or ""
+    if "whole unit" in text:
+        return unit, "unit"
+    m = _ROTORS.search(text)
+    if m:
+        return unit, tuple(sorted(int(x) for x in re.findall(r"\d+", m.group(1))))
+    mine = [f for f in known if f.unit == unit]
+    if mine:
+        return unit, min(mine, key=lambda f: abs(f.t - ev.t)).fault
+    return unit, "unit"
+
+
+def merge_fault(old: object, new: object) -> object:
+    """The fault of a unit after another one: a whole-unit fault wins, rotors add up."""
+    if old == "unit" or new == "unit":
+        return "unit"
+    rot = set(() if old == "none" else tuple(old)) | set(() if new == "none" else tuple(new))
+    return tuple(sorted(rot)) if rot else "none"
+
+
+def _eff(fault: object, base: Sequence[float] | None, n_rotors: int) -> tuple[float, ...]:
+    from transformars.model import effective_efficiency
+
+    f = fault if fault in ("none", "unit") else tuple(fault)
+    return effective_efficiency(f, tuple(base) if base is not None else None, n_rotors)
+
+
+def assess_pieces(cells: Mapping[str, tuple[int, int]], faults: Mapping[str, object],
+                  unit_type: Any, *, base_efficiency: Mapping[str, Sequence[float]] | None = None
+                  ) -> list[PieceAssessment]:
+    """CM of every piece of the flying units under the current faults (pure).
+
+    Parameters
+    ----------
+    cells : mapping of str to (int, int)
+        The flying units' cells.
+    faults : mapping of str to fault
+        ``"none"``, ``"unit"`` or rotor indices per unit.
+    unit_type : transformars.model.UnitType
+    base_efficiency : mapping, optional
+        Declared per-rotor efficiencies (before the faults).
+
+    Returns
+    -------
+    list of PieceAssessment
+        In the order of :func:`transformars.grid.components` over ``cells``.
+    """
+    from transformars.cm import controllability_margin
+    from transformars.grid import components
+
+    ids = list(cells)
+    n = unit_type.n_rotors
+    base = base_efficiency or {}
+    eff = {u: _eff(faults.get(u, "none"), base.get(u), n) for u in ids}
+    out = []
+    for comp in components([tuple(cells[u]) for u in ids]):
+        us = tuple(ids[k] for k in comp)
+        if not any(faults.get(u, "none") != "none" or min(eff[u]) < 1 for u in us):
+            out.append(PieceAssessment(us, None, True))
+            continue
+        cm = float(controllability_margin([cells[u] for u in us], np.array([eff[u] for u in us]),
+                                          unit_type))
+        out.append(PieceAssessment(us, cm, cm > 0.0))
+    return out
+
+
+def _sub_swarm(swarm: Any, state: FleetState, ids: Sequence[str]) -> Any:
+    """The swarm restricted to ``ids``, at their current cells and with the current faults."""
+    n = swarm.unit_type.n_rotors
+    units = []
+    for u in swarm.units:
+        if u.id not in ids:
+            continue
+        f = state.faults.get(u.id, "none")
+        fault = f if f in ("none", "unit") else tuple(f)
+        units.append(replace(u, cell=tuple(state.cells[u.id]), fault=fault,
+                             efficiency=_eff(fault, u.efficiency, n)))
+    return replace(swarm, units=tuple(units), origin=tuple(state.origin))
+
+
+def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
+                  concurrent: bool = False) -> RecoveryPlan:
+    """Re-plan the flying units from their current cells and faults; generate and dry-run.
+
+    Parameters
+    ----------
+    swarm : transformars.model.Swarm
+        The swarm file (unit type, planner weights, flight limits, geofence).
+    state : FleetState
+        Where the units are (the planner accepts several pieces) and their faults.
+    min_cm : float or None
+        Margin of the plan (default: the swarm file's).
+    concurrent : bool
+        Fly non-conflicting steps together (the trajectory generator's concurrent mode).
+
+    Returns
+    -------
+    RecoveryPlan
+
+    Raises
+    ------
+    InfeasibleError
+        No controllable plan (too few normal units for the VMCS, a target that cannot
+        hover, no safe sequence): the message says why.
+    VerificationError
+        The generated recovery failed the dry run (the message lists the checks).
+    """
+    from trajectories.generate import generate
+    from trajectories.validate import validate
+    from transformars.errors import InfeasibleError, VerificationError
+    from transformars.model import PlannerParams
+    from transformars.plan_io import plan_document
+    from transformars.planner import plan
+    from transformars.target import optimal_target
+
+    ids = [u.id for u in swarm.units if u.id in state.cells]
+    sub = _sub_swarm(swarm, state, ids)
+    params = sub.planner if min_cm is None else PlannerParams(sub.planner.c1, sub.planner.c2,
+                                                              float(min_cm))
+    w = _time.perf_counter()
+    from transformars.grid import is_connected
+
+    spec: Any = sub.target if sub.target == "free" else "same_shape"
+    if spec == "same_shape" and not is_connected([tuple(c) for c in sub.cells()]):
+        if state.shape is None or len(state.shape) != len(ids):
+            raise InfeasibleError("the flying units form several pieces and no target shape "
+                                  "of their number is known")
+        spec = [tuple(c) for c in state.shape]
+    target = optimal_target(sub.cells(), sub.efficiencies(), list(sub.faulty_mask()),
+                            sub.unit_type, spec)
+    pl = plan(sub.cells(), sub.faulty_mask(), sub.efficiencies(), sub.unit_type, target.cells,
+              params, ids=sub.ids)
+    doc = plan_document(sub, pl)
+    plan_s = _time.perf_counter() - w
+    if not pl.steps:
+        return RecoveryPlan(pl, doc, None, None, plan_s, 0.0, 0.0)
+    w = _time.perf_counter()
+    tset = generate(doc, takeoff=False, land=False, origin=state.origin,
+                    altitude=state.altitude, concurrent=concurrent, dwell=RECOVERY_DWELL_S,
+                    source="recovery")
+    gen_s = _time.perf_counter() - w
+    w = _time.perf_counter()
+    rep = validate(tset, doc)
+    val_s = _time.perf_counter() - w
+    if not rep.ok:
+        raise VerificationError("the recovery trajectories failed the dry run: "
+                                + "; ".join(c.name + ": " + c.detail for c in rep.checks
+                                            if not c.ok))
+    return RecoveryPlan(pl, doc, tset, rep, plan_s, gen_s, val_s)
+
+
+def snap_to_grid(positions: Mapping[str, Sequence[float]], cells: Mapping[str, tuple[int, int]],
+                 bodies: Mapping[str, int], origin: Sequence[float], spacing: float
+                 ) -> tuple[dict[str, tuple[int, int]], dict[int, float]]:
+    """Nearest grid cells of every body from measured positions (pure).
+
+    Each body (units sharing a body id) keeps its units' relative cells and is translated by
+    the whole number of cells nearest to where it is.
+
+    Parameters
+    ----------
+    positions : mapping of str to (x, y, z)
+        Measured positions, m.
+    cells : mapping of str to (int, int)
+        The cells the units had (their offsets within a body are kept).
+    bodies : mapping of str to int
+        Body id of every unit.
+    origin : (x, y, z)
+        World position of cell (0, 0), m.
+    spacing : float
+        m.
+
+    Returns
+    -------
+    cells : dict of str to (int, int)
+    residual : dict of int to float
+        Per body, the horizontal distance from its measured place to the snapped one, m.
+
+    Raises
+    ------
+    InfeasibleError
+        When two bodies snap onto the same cell.
+    """
+    from transformars.errors import InfeasibleError
+
+    by_body: dict[int, list[str]] = {}
+    for u in cells:
+        by_body.setdefault(int(bodies.get(u, -1)), []).append(u)
+    out: dict[str, tuple[int, int]] = {}
+    residual: dict[int, float] = {}
+    o = np.asarray(origin, dtype=float)[:2]
+    for b, us in sorted(by_body.items()):
+        d = np.mean([(np.asarray(positions[u], dtype=float)[:2] - o) / spacing
+                     - np.asarray(cells[u], dtype=float) for u in us], axis=0)
+        k = np.round(d)
+        residual[b] = float(np.linalg.norm(d - k) * spacing)
+        for u in us:
+            out[u] = (int(cells[u][0] + k[0]), int(cells[u][1] + k[1]))
+    if len(set(out.values())) != len(out):
+        raise InfeasibleError("the bodies held off the grid cannot be snapped to distinct "
+                              "cells")
+    return out, residual
+
+
+# ---------------------------------------------------------------------------- recording
+
+
+class CmRecorder:
+    """A state listener keeping, per state time, the lowest CM of an airborne body that holds a
+    faulty unit (thread-safe)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._min: dict[float, float] = {}
+
+    def __call__(self, s: UnitState) -> None:
+        """Record one state."""
+        if not (s.faulty and s.flying) or s.cm is None or not np.isfinite(s.cm):
+            return
+        t = round(float(s.t), 4)
+        with self._lock:
+            if t not in self._min or s.cm < self._min[t]:
+                self._min[t] = float(s.cm)
+
+    def trace(self) -> list[tuple[float, float]]:
+        """(transport time s, lowest CM) in time order."""
+        with self._lock:
+            return sorted(self._min.items())
+
+    def min_between(self, t0: float, t1: float) -> float | None:
+        """Lowest CM recorded in [t0, t1], or None."""
+        vals = [c for t, c in self.trace() if t0 <= t <= t1]
+        return min(vals) if vals else None
+
+
+# ---------------------------------------------------------------------------- flying
+
+
+class _AirExecutor(Executor):
+    """The executor for sets that start in the air: no take-off, faults raise FaultDetected.
+
+    Hooks used (until the executor offers them): it overrides ``takeoff`` (mission time 0 is
+    now plus ``lead``) and ``_watch`` (a ``fault`` event ends the set with
+    :class:`FaultDetected` instead of the fail-safe)."""
+
+    def __init__(self, *args: Any, lead_s: float = 0.1, dock_delay_s: float = 0.3,
+                 **kwargs: Any) -> None:
+        from flight.executor import contact_actions
+
+        super().__init__(*args, **kwargs)
+        self.lead_s = float(lead_s)
+        # dock once the arriving body has settled (the recovery sets dwell 1 s between moves)
+        self.contacts = contact_actions(dict(self.tset.manifest), dock_delay_s=dock_delay_s)
+
+    def takeoff(self) -> None:
+        """No take-off: the units are hovering at the start of their trajectories."""
+        self.phase = "flight"
+        self.t0 = self.transport.time() + self.lead_s
+
+    def _contact_done(self, deadline: float, act: Any, before: Mapping[str, int],
+                      m: float) -> bool:
+        # a dock (undock) also counts as done when the SITL reported it: faster than real
+        # time the next step's undock may come before a state shows the merged body
+        kind = EventKind.DOCK if act.kind == "dock" else EventKind.UNDOCK
+        since = self.t0 + act.t - 0.5
+        if any(ev.kind is kind and set(act.units) <= set(ev.units) and ev.t >= since
+               for ev in self.events):
+            return True
+        return super()._contact_done(deadline, act, before, m)
+
+    def _watch(self, *, track: bool) -> None:
+        faults = []
+        for ev in self.transport.poll_events():
+            self.events.append(ev)
+            if ev.kind is EventKind.FAULT:
+                faults.append(ev)
+            elif ev.kind is EventKind.LINK_LOST:
+                raise _Abort(ev.detail, Outcome.LINK_LOST)
+            elif ev.kind in FAILSAFE_EVENTS:
+                who = f" ({', '.join(ev.units)})" if ev.units else ""
+                raise _Abort(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: {ev.detail}")
+        if faults:
+            raise FaultDetected(faults, self.transport.time())
+        states = self.transport.states()
+        self._watch_cm(states)
+        if track:
+            self._watch_tracking(states)
+
+
+_BAD = {EventKind.CRASH, EventKind.COLLISION, EventKind.GEOFENCE, EventKind.FAILSAFE,
+        EventKind.UNCONTROLLABLE, EventKind.LINK_LOST, EventKind.HEARTBEAT_LOST,
+        EventKind.REJECTED, EventKind.TRACKING_ERROR, EventKind.DOCK_FAILED}
+
+
+class _Landed(Exception):
+    """Internal: the mission ended with a landing (reason in args[0])."""
+
+
+class MissionRunner:
+    """Flies a swarm file's mission on a connected transport, recovering from faults.
+
+    Parameters
+    ----------
+    transport : Transport
+        Connected; the units on the ground at their cells.
+    swarm : transformars.model.Swarm
+    mission : Mission
+    params : RecoveryParams or None
+    inject : sequence of FaultSpec
+        Faults the flight side injects (``--inject``; needs a transport with
+        ``inject_fault``). The swarm file's ``mission.faults`` are injected by the SITL.
+    on_progress : callable or None
+        Called with one line of text at every phase change.
+    """
+
+    def __init__(self, transport: Transport, swarm: Any, mission: Mission,
+                 params: RecoveryParams | None = None, *, inject: Sequence[FaultSpec] = (),
+                 on_progress: Callable[[str], None] | None = None) -> None:
+        self.transport = transport
+        self.swarm = swarm
+        self.mission = mission
+        self.params = params or RecoveryParams()
+        self.inject = list(inject)
+        self.say = on_progress or (lambda _line: None)
+        self.events: list[TransportEvent] = []
+        self.records: list[FaultRecord] = []
+        self.recoveries: list[tuple[float, float]] = []
+        self.cm = CmRecorder()
+        self.transport.add_state_listener(self.cm)
+        self.max_tracking_error = 0.0
+        self.min_faulty_cm: float | None = None
+        self.t_takeoff = 0.0
+        self.initial_plan: dict | None = None
+        self.pending: list[TransportEvent] = []
+        self.landed: set[str] = set()
+        w = swarm.unit_type.spacing
+        self.w = w
+        self.state = FleetState(
+            cells={u.id: tuple(u.cell) for u in swarm.units},
+            faults={u.id: u.fault for u in swarm.units},
+            origin=tuple(float(v) for v in swarm.origin),
+            altitude=float(swarm.flight.altitude),
+            shape=tuple(tuple(u.cell) for u in swarm.units),
+        )
+        self.base_eff = {u.id: None for u in swarm.units}
+        self.known_faults = list(mission.faults) + self.inject
+        self.waypoints_left = list(mission.waypoints)
+        self.hover_left = float(mission.hover_s)
+
+    # ------------------------------------------------------------------ small helpers
+    def _record(self, kind: EventKind, detail: str, units: Sequence[str] = ()) -> None:
+        self.events.append(TransportEvent(kind, self.transport.time(), tuple(units), detail))
+
+    def mission_time(self) -> float:
+        """Transport time since the take-off command, s."""
+        return self.transport.time() - self.t_takeoff
+
+    def _flying_ids(self) -> list[str]:
+        return [u for u in self.swarm.ids if u in self.state.cells]
+
+    def _faulty_ids(self) -> list[str]:
+        return [u for u, f in self.state.faults.items() if f != "none"]
+
+    def _poll(self) -> None:
+        """Read events: faults are queued, trouble ends the mission in a fail-safe."""
+        for ev in self.transport.poll_events():
+            self.events.append(ev)
+            if ev.kind is EventKind.FAULT:
+                self.pending.append(ev)
+            elif ev.kind is EventKind.LINK_LOST:
+                raise _Abort(ev.detail, Outcome.LINK_LOST)
+            elif ev.kind in FAILSAFE_EVENTS and ev.kind is not EventKind.REJECTED:
+                raise _Abort(f"{ev.kind.value} ({', '.join(ev.units)}): {ev.detail}")
+        st = self.transport.states()
+        for s in st.values():
+            if s.faulty and s.flying and s.cm is not None and np.isfinite(s.cm):
+                if self.min_faulty_cm is None or s.cm < self.min_faulty_cm:
+                    self.min_faulty_cm = float(s.cm)
+
+    def _wait(self, until: float) -> None:
+        from flight.errors import LinkLostError
+
+        tick = self.params.executor.tick_s
+        while self.transport.time() < until:
+            try:
+                self.transport.wait_until(min(until, self.transport.time() + tick))
+            except LinkLostError as exc:
+                raise _Abort(str(exc), Outcome.LINK_LOST) from None
+            self._poll()
+
+    def _settle(self, units: Sequence[str], longest: float) -> None:
+        end = self.transport.time() + longest
+        tick = self.params.executor.tick_s
+        while self.transport.time() < end:
+            st = self.transport.states()
+            if all(float(np.linalg.norm(st[u].velocity)) < self.params.settle_speed_mps
+                   for u in units if u in st):
+                return
+            self._wait(self.transport.time() + tick)
+
+    def _airborne(self) -> list[str]:
+        st = self.transport.states()
+        return [u for u in self.swarm.ids if u in st and st[u].flying]
+
+    # ------------------------------------------------------------------ stages
+    def takeoff(self) -> None:
+        """Arm, take off to the hover height, inject the ``--inject`` faults; blocks."""
+        ids = list(self.swarm.ids)
+        st = self.transport.states()
+        ground = float(self.swarm.origin[2])
+        far = [u for u in ids if u in st and float(np.linalg.norm(
+            st[u].position[:2] - (np.array(self.swarm.origin[:2])
+                                  + np.array(self.state.cells[u]) * self.w))) > 0.1]
+        if far:
+            raise _Abort(f"units away from their cells: {', '.join(far)}", Outcome.REFUSED)
+        self.transport.arm(ids)
+        z = self.state.altitude
+        dur = max(1.0, (z - ground) / self.params.takeoff_speed_mps)
+        self.t_takeoff = self.transport.time()
+        self.transport.takeoff(ids, z, dur)
+        for f in self.inject:
+            rotors = None if f.fault == "unit" else list(f.fault)
+            self.transport.inject_fault(f.unit, rotors=rotors, at_time=self.t_takeoff + f.t)
+        self.say(f"take-off to {z:.2f} m in {dur:.1f} s")
+        self._wait(self.t_takeoff + dur + 0.5)
+        self._settle(ids, 1.0)
+
+    def _fly_set(self, tset: Any, *, phase: str) -> float:
+        """Fly one in-air set with the executor; returns its transport start time. Raises
+        FaultDetected on a fault, _Abort on trouble."""
+        faulty = self._faulty_ids()
+        ex = _AirExecutor(self.transport, tset, self.params.executor, faulty=faulty,
+                          lead_s=self.params.start_lead_s)
+        ex.preflight()
+        plans = ex._plan_uploads()
+        ex.takeoff()
+        t0 = ex.t0
+        self._current_t0 = t0
+        try:
+            ex.fly(plans)
+        finally:
+            self.events.extend(ex.events)
+            self.max_tracking_error = max(self.max_tracking_error, ex.max_tracking_error)
+            if ex.min_faulty_cm is not None and (self.min_faulty_cm is None
+                                                 or ex.min_faulty_cm < self.min_faulty_cm):
+                self.min_faulty_cm = ex.min_faulty_cm
+        return t0
+
+    def _measure_origin(self) -> None:
+        """Re-estimate the grid origin and hover height of a one-body assembly from the
+        measured positions (it has moved with the mission)."""
+        st = self.transport.states()
+        ids = [u for u in self._flying_ids() if u in st]
+        if not ids:
+            return
+        d = np.mean([st[u].position[:2] - np.array(self.state.cells[u]) * self.w for u in ids],
+                    axis=0)
+        z = float(np.mean([st[u].position[2] for u in ids]))
+        self.state = replace(self.state, origin=(float(d[0]), float(d[1]),
+                                                 float(self.swarm.origin[2])), altitude=z)
+
+    def _snap(self) -> None:
+        """Put every body back on grid cells (after a fault in the middle of a move)."""
+        from transformars.grid import components
+
+        st = self.transport.states()
+        ids = [u for u in self._flying_ids() if u in st]
+        bodies = {u: st[u].body for u in ids}
+        if len({bodies[u] for u in ids}) == 1:
+            self._measure_origin()
+            return
+        cells, residual = snap_to_grid({u: st[u].position for u in ids},
+                                       {u: self.state.cells[u] for u in ids}, bodies,
+                                       self.state.origin, self.w)
+        z = float(np.mean([st[u].position[2] for u in ids]))
+        o = np.array(self.state.origin[:2])
+        moved = []
+        for b, res in residual.items():
+            if res <= self.params.snap_tolerance_m:
+                continue
+            us = [u for u in ids if bodies[u] == b]
+            dur = max(1.0, res / self.params.snap_speed_mps)
+            for u in us:
+                goal = (*(o + np.array(cells[u]) * self.w), z)
+                self.transport.go_to([u], goal, 0.0, dur)
+            moved.append(dur)
+        if moved:
+            self.say(f"  snapping {len(moved)} bodies onto the grid")
+            self._wait(self.transport.time() + max(moved) + 0.3)
+            self._settle(ids, 1.0)
+        # bodies that became grid-adjacent are docked, so the SITL's bodies are the pieces
+        for comp in components([cells[u] for u in ids]):
+            us = [ids[k] for k in comp]
+            bs = {bodies[u] for u in us}
+            if len(bs) < 2:
+                continue
+            first = us[0]
+            for v in us[1:]:
+                if bodies[v] == bodies[first]:
+                    continue
+                for a in us:
+                    if bodies[a] != bodies[v] and abs(cells[a][0] - cells[v][0]) + abs(
+                            cells[a][1] - cells[v][1]) == 1:
+                        self.transport.dock([a, v])
+                        break
+            self._wait(self.transport.time() + 0.3)
+        self.state = replace(self.state, cells={**self.state.cells, **cells}, altitude=z)
+
+    def _land_units(self, units: Sequence[str], why: str) -> None:
+        up = [u for u in units if u in self._airborne()]
+        if up:
+            z = self.state.altitude - float(self.swarm.origin[2])
+            self.transport.land(up, float(self.swarm.origin[2]),
+                                max(1.0, z / self.params.executor.land_speed_mps))
+        for u in units:
+            self.state.cells.pop(u, None)
+            self.landed.add(u)
+        self.say(f"  landing {', '.join(units)}: {why}")
+
+    def _land_all(self) -> None:
+        up = self._airborne()
+        if up:
+            z = self.state.altitude - float(self.swarm.origin[2])
+            dur = max(1.0, z / self.params.executor.land_speed_mps)
+            self.transport.land(up, float(self.swarm.origin[2]), dur)
+            self._wait(self.transport.time() + dur)
+        deadline = self.transport.time() + self.params.executor.settle_timeout_s
+        while self._airborne() and self.transport.time() < deadline:
+            self._wait(self.transport.time() + self.params.executor.tick_s)
+        self._wait(self.transport.time() + 0.3)
+
+    # ------------------------------------------------------------------ the recovery
+    def recover(self, events: Sequence[TransportEvent], t_detected: float, phase: str) -> None:
+        """Handle fault events: hold, assess, land what cannot fly, re-plan, fly, until no
+        fault is pending. Raises _Landed when nothing is left to resume."""
+        queue = list(events)
+        while queue:
+            wall0 = _time.perf_counter()
+            recs = []
+            for ev in queue:
+                unit, fault = fault_from_event(ev, self.known_faults)
+                rec = FaultRecord(unit, fault, float(ev.t), t_detected,
+                                  float(ev.t) - self.t_takeoff, phase)
+                self.records.append(rec)
+                recs.append(rec)
+                self.state.faults[unit] = merge_fault(self.state.faults.get(unit, "none"),
+                                                      fault)
+                self.say(f"fault at mission t = {rec.mission_t:.2f} s: {ev.detail} "
+                         f"(detected {t_detected - float(ev.t):.3f} s later)")
+            queue = []
+            rec = recs[-1]
+            t_start = recs[0].t_fault
+            up = self._airborne()
+            if up:
+                self.transport.stop(up)
+            if not self.params.recover:
+                for r in recs:
+                    r.decision, r.reason = "failsafe", "recovery disabled (--no-recover)"
+                self._record(EventKind.FAILSAFE, "hold then land: fault with --no-recover")
+                self._wait(self.transport.time() + self.params.executor.hold_s)
+                raise _Landed(f"fault {rec.unit}: stopped safely (recovery disabled)")
+            self._settle(self._flying_ids(), self.params.settle_s)
+            self.pending, more = [], self.pending
+            for ev in more:
+                queue.append(ev)
+            if queue:
+                # faults that arrived during the hold are handled in the same recovery
+                for ev in queue:
+                    unit, fault = fault_from_event(ev, self.known_faults)
+                    self.state.faults[unit] = merge_fault(
+                        self.state.faults.get(unit, "none"), fault)
+                    r = FaultRecord(unit, fault, float(ev.t), self.transport.time(),
+                                    float(ev.t) - self.t_takeoff, "hold")
+                    r.decision = "merged"
+                    self.records.append(r)
+                    recs.append(r)
+                queue = []
+            self._snap()
+            # pieces that cannot fly any more are landed at once
+            base = {u.id: u.efficiency for u in self.swarm.units}
+            for piece in assess_pieces(self.state.cells, self.state.faults,
+                                       self.swarm.unit_type, base_efficiency=base):
+                if not piece.controllable:
+                    why = (f"piece [{', '.join(piece.units)}] has CM {piece.cm:.4f} <= 0 with "
+                           f"the fault: uncontrollable, landed at once")
+                    for r in recs:
+                        r.landed_pieces.append({"units": list(piece.units),
+                                                "cm": round(float(piece.cm), 6)})
+                    self._record(EventKind.OTHER, why, piece.units)
+                    self._land_units(piece.units, why)
+            if not self.state.cells:
+                for r in recs:
+                    r.decision, r.reason = "landed", "no controllable piece left"
+                raise _Landed("every piece was uncontrollable after the fault and was landed")
+            try:
+                rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm)
+            except Exception as exc:  # noqa: BLE001 - typed errors only, re-raised otherwise
+                from transformars.errors import TransforMARSError
+
+                if not isinstance(exc, TransforMARSError):
+                    raise
+                for r in recs:
+                    r.decision, r.reason = "landed", f"no controllable plan: {exc}"
+                    r.compute_wall_s = _time.perf_counter() - wall0
+                self.say(f"  no controllable plan: {exc}; landing")
+                raise _Landed(f"no controllable plan after the fault of {rec.unit}: {exc}"
+                              ) from None
+            compute = _time.perf_counter() - wall0
+            for r in recs:
+                r.plan_s, r.generate_s, r.validate_s = rp.plan_s, rp.generate_s, rp.validate_s
+                r.compute_wall_s = compute
+                r.steps = len(rp.plan.steps)
+                r.planned_min_cm = rp.plan.min_cm
+                r.decision = r.decision or "recover"
+            self.say(f"  re-planned: {len(rp.plan.steps)} steps (min CM "
+                     f"{rp.plan.min_cm if rp.plan.min_cm is not None else float('nan'):.4f}) in "
+                     f"{rp.plan_s:.3f} s, generated in {rp.generate_s:.3f} s, validated in "
+                     f"{rp.validate_s:.3f} s")
+            if rp.tset is None:
+                now = self.transport.time()
+                for r in recs:
+                    r.t_first_move, r.t_end, r.flight_time_s = now, now, 0.0
+                    r.measured_min_cm = self.cm.min_between(t_start, now)
+                    r.resumed = True
+                self.recoveries.append((t_start - self.t_takeoff, now - self.t_takeoff))
+                return
+            self.state = replace(self.state, shape=tuple(
+                tuple(c) for c in rp.plan_doc["target"].values()))
+            steps = rp.tset.manifest["steps"]
+            try:
+                t0 = self._fly_set(rp.tset, phase="recovery")
+            except FaultDetected as fd:
+                now = self.transport.time()
+                for r in recs:
+                    r.t_first_move = self._current_t0 + (steps[0]["t0"] if steps else 0.0)
+                    r.t_end = now
+                    r.flight_time_s = now - r.t_first_move
+                    r.measured_min_cm = self.cm.min_between(t_start, now)
+                    r.reason = "interrupted by another fault; re-planned from there"
+                self.recoveries.append((t_start - self.t_takeoff, now - self.t_takeoff))
+                queue, t_detected, phase = fd.events, fd.t_detected, "recovery"
+                continue
+            now = self.transport.time()
+            self.state = replace(self.state, cells={u: tuple(c) for u, c in
+                                                    rp.plan_doc["target"].items()})
+            for r in recs:
+                r.t_first_move = t0 + (steps[0]["t0"] if steps else 0.0)
+                r.t_end = now
+                r.flight_time_s = now - t0
+                r.measured_min_cm = self.cm.min_between(t_start, now)
+                r.resumed = True
+            self.recoveries.append((t_start - self.t_takeoff, now - self.t_takeoff))
+            self.say(f"  recovery flown in {now - t0:.1f} s; resuming the mission")
+            self._poll()
+            if self.pending:
+                queue, self.pending = self.pending, []
+                t_detected, phase = self.transport.time(), "recovery"
+
+    # ------------------------------------------------------------------ the mission
+    def _initial(self) -> None:
+        from transformars.errors import TransforMARSError
+
+        if not self._faulty_ids():
+            return
+        try:
+            rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm)
+        except TransforMARSError as exc:
+            raise _Landed(f"the swarm file's faults have no controllable plan: {exc}"
+                          ) from None
+        self.initial_plan = {"steps": len(rp.plan.steps), "plan_s": rp.plan_s,
+                             "generate_s": rp.generate_s, "validate_s": rp.validate_s,
+                             "min_cm": rp.plan.min_cm}
+        if rp.tset is None:
+            return
+        self.say(f"reconfiguring for the swarm file's faults: {len(rp.plan.steps)} steps")
+        try:
+            self._fly_set(rp.tset, phase="initial")
+        except FaultDetected as fd:
+            self.recover(fd.events, fd.t_detected, "initial")
+            return
+        self.state = replace(self.state, cells={u: tuple(c) for u, c in
+                                                rp.plan_doc["target"].items()})
+
+    def _legs(self) -> None:
+        from trajectories.generate import generate_mission_legs
+        from trajectories.profiles import Limits
+
+        fl = self.swarm.flight
+        while True:
+            if self.pending:
+                evs, self.pending = self.pending, []
+                self.recover(evs, self.transport.time(), "mission")
+                continue
+            if not self.waypoints_left and self.hover_left <= 1e-3:
+                return
+            self._measure_origin()
+            tset = generate_mission_legs(
+                self.state.cells, spacing=self.w, origin=self.state.origin,
+                altitude=self.state.altitude, waypoints=self.waypoints_left,
+                speed=self.mission.speed, hover_s=self.hover_left,
+                limits=Limits(fl.max_velocity, fl.max_acceleration, fl.max_jerk),
+                clearance=fl.clearance,
+                geofence=None if fl.geofence is None else [list(p) for p in fl.geofence],
+                unit_type=self.swarm.unit_type.name)
+            times = tset.manifest["waypoint_times"]
+            legs_end = times[-1] if times else 0.0
+            self.say(f"mission: {len(self.waypoints_left)} waypoints, hover "
+                     f"{self.hover_left:.1f} s")
+            try:
+                self._fly_set(tset, phase="mission")
+            except FaultDetected as fd:
+                el = max(0.0, fd.t_detected - self._current_t0)
+                done = sum(1 for t in times if t <= el)
+                self.waypoints_left = self.waypoints_left[done:]
+                self.hover_left = max(0.0, self.hover_left - max(0.0, el - legs_end))
+                self.recover(fd.events, fd.t_detected, "mission")
+                continue
+            self.waypoints_left, self.hover_left = [], 0.0
+
+    def run(self) -> MissionReport:
+        """Take off, reconfigure for the swarm file's faults, fly the mission with recoveries,
+        land; never raises for a flight problem (it is in the report)."""
+        wall0 = _time.monotonic()
+        t_start = self.transport.time()
+        outcome, reason = "completed", "mission flown, every fault recovered, landed"
+        try:
+            self.takeoff()
+            self._initial()
+            self._legs()
+            self.say("landing")
+            self._land_all()
+            self.transport.arm(list(self.swarm.ids), False)
+        except _Landed as exc:
+            outcome, reason = "landed", str(exc)
+            try:
+                self._land_all()
+            except _Abort as exc2:
+                outcome, reason = exc2.outcome.value, f"{reason}; then {exc2.reason}"
+        except _Abort as exc:
+            outcome, reason = exc.outcome.value, exc.reason
+            if exc.outcome is Outcome.FAILSAFE:
+                self._record(EventKind.FAILSAFE, f"hold then land: {exc.reason}")
+                try:
+                    up = self._airborne()
+                    if up:
+                        self.transport.stop(up)
+                    self._wait(self.transport.time() + self.params.executor.hold_s)
+                    self._land_all()
+                except _Abort as exc2:
+                    outcome, reason = exc2.outcome.value, f"{reason}; then {exc2.reason}"
+        for ev in self.transport.poll_events():
+            self.events.append(ev)
+        return self._report(outcome, reason, t_start, wall0)
+
+    def _report(self, outcome: str, reason: str, t_start: float, wall0: float) -> MissionReport:
+        st = self.transport.states()
+        final = {u: tuple(float(v) for v in st[u].position) for u in self.swarm.ids if u in st}
+        target = {}
+        o = np.array(self.state.origin)
+        for u, c in self.state.cells.items():
+            target[u] = (float(o[0] + c[0] * self.w), float(o[1] + c[1] * self.w), float(o[2]))
+        errs = [float(np.linalg.norm(np.subtract(final[u], target[u]))) for u in target
+                if u in final]
+        target_error = max(errs) if errs else None
+        bad = [e for e in self.events if e.kind in _BAD]
+        resumed = all(r.resumed or r.decision == "merged" for r in self.records)
+        tol = self.params.executor.target_tolerance_m
+        ok = (outcome == "completed" and not bad and resumed and target_error is not None
+              and target_error <= tol and not self.landed)
+        if outcome == "completed" and not ok:
+            if bad:
+                reason = f"landed, but {bad[0].kind.value}: {bad[0].detail}"
+            elif target_error is None or target_error > tol:
+                reason = (f"landed {target_error if target_error is not None else float('nan'):.3f}"
+                          f" m from the planned positions (tolerance {tol:g} m)")
+        trace = tuple((round(t - self.t_takeoff, 4), c) for t, c in self.cm.trace())
+        return MissionReport(
+            ok=ok, outcome=outcome, reason=reason, events=tuple(self.events), final=final,
+            target=target, target_error=target_error,
+            max_tracking_error=self.max_tracking_error,
+            duration=max(0.0, self.transport.time() - t_start),
+            wall_time=_time.monotonic() - wall0, initial_plan=self.initial_plan,
+            faults=tuple(self.records), cm_trace=trace, mission=self.mission.to_dict(),
+            recoveries=tuple(self.recoveries), min_faulty_cm=self.min_faulty_cm)
+
+
+def fly_mission(
+    swarm_path: str, *, mission: Mission | None = None, inject: Sequence[FaultSpec] = (),
+    params: RecoveryParams | None = None, speed: float = 1.0, lockstep: bool = False,
+    seed: int | None = None, connect: Sequence[str] = (), sitl_args: Sequence[str] = (),
+    on_progress: Callable[[str], None] | None = None, recorder: Any = None,
+) -> MissionReport:
+    """Load a swarm file, start the SITL (its own process, Zenoh on loopback) unless
+    ``connect`` names one, fly the mission with recoveries; blocks until landed.
+
+    Parameters
+    ----------
+    swarm_path : str
+    mission : Mission or None
+        Default: the swarm file's (with ``inject`` added); a file without one hovers
+        :data:`flight.mission.DEFAULT_HOVER_S`.
+    inject : sequence of FaultSpec
+        Faults injected by the flight side at their mission times.
+    params : RecoveryParams or None
+    speed, lockstep, seed, connect, sitl_args
+        As :func:`flight.pipeline.fly_prepared`.
+    on_progress : callable or None
+        Receives progress lines.
+    recorder : callable or None
+        A state listener (for LOG.csv).
+
+    Returns
+    -------
+    MissionReport
+    """
+    from flight.backends import open_transport
+    from flight.backends.zenoh_sim import start_sitl
+    from flight.mission import Mission as _M
+    from flight.mission import mission_from_swarm, with_injected
+    from transformars.swarmfile import load_swarm
+
+    swarm = load_swarm(swarm_path)
+    if mission is None:
+        mission = with_injected(mission_from_swarm(swarm), inject) or _M()
+    sitl = None
+    options: dict[str, Any] = {}
+    if not connect:
+        sitl = start_sitl(swarm.path, speed=speed, lockstep=lockstep, seed=seed,
+                          extra_args=sitl_args)
+        connect = (sitl.endpoint,)
+        options["swarm_key"] = sitl.swarm_key
+    options.update(connect=tuple(connect), lockstep=lockstep)
+    try:
+        transport = open_transport("sim", swarm, **options)
+        try:
+            transport.connect(timeout_s=30.0)
+            if recorder is not None:
+                transport.add_state_listener(recorder)
+            runner = MissionRunner(transport, swarm, mission, params, inject=inject,
+                                   on_progress=on_progress)
+            return runner.run()
+        finally:
+            transport.close()
+    finally:
+        if sitl is not None:
+            sitl.stop()
+
+
+def plot_cm(report: MissionReport, path: str, *, title: str | None = None) -> None:
+    """Draw the lowest CM of an airborne body holding a faulty unit over mission time, with
+    the faults (vertical lines) and the recoveries (shaded) marked; writes ``path`` (PNG)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(9, 4))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    if report.cm_trace:
+        t, c = zip(*report.cm_trace)
+        ax.plot(t, c, lw=1.2, color="tab:blue", label="lowest CM of a faulty body")
+    for k, (a, b) in enumerate(report.recoveries):
+        ax.axvspan(a, b, color="tab:green", alpha=0.2, label="recovery" if k == 0 else None)
+    for k, f in enumerate(report.faults):
+        ax.axvline(f.mission_t, color="tab:red", ls="--",
+                   label="fault" if k == 0 else None)
+        ax.annotate(f"{f.unit}: {'unit' if f.fault == 'unit' else 'rotors ' + str(f.fault)}",
+                    (f.mission_t, 0), rotation=90, fontsize=7, va="bottom")
+    ax.axhline(0.0, color="k", lw=0.8)
+    ax.set_xlabel("mission time (s)")
+    ax.set_ylabel("CM (N, N m)")
+    ax.set_title(title or f"{report.outcome}: {report.reason}"[:90], fontsize=9)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def configure(parser: Any) -> None:
+    """Options of the mission flight (``python -m flight.recovery``; the ``fly`` command's
+    mission options)."""
+    parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML)")
+    parser.add_argument("--speed", type=float, default=1.0,
+                        help="SITL seconds per wall second for the embedded SITL (default 1)")
+    parser.add_argument("--seed", type=int, default=None, help="noise seed of the SITL")
+    parser.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
+                        help="fly against a SITL already running at ENDPOINT")
+    parser.add_argument("--inject", metavar="SPEC", action="append", default=[],
+                        help='inject a fault at a mission time: "t=12,unit=u4,fault=unit" or '
+                             '"...,fault=0+1" (rotors); repeatable')
+    parser.add_argument("--no-recover", action="store_true",
+                        help="on a fault, stop safely (hold, land) instead of recovering")
+    parser.add_argument("--report", metavar="REPORT.json", default=None,
+                        help="write the mission report (JSON) here")
+    parser.add_argument("--log", metavar="LOG.csv", default=None,
+                        help="write the measured states (t,unit,x,y,z,vx,vy,vz) here")
+    parser.add_argument("--plot", metavar="FIG.png", default=None,
+                        help="draw the CM over mission time with the faults and recoveries")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def run(args: Any) -> int:
+    """Fly the mission; exit status 0 only when the report is ``ok``."""
+    import json
+    import sys
+
+    from flight.log import StateRecorder
+    from flight.mission import parse_inject
+    from transformars.errors import UnsupportedError
+    from transformars.swarmfile import load_swarm
+
+    if args.speed <= 0:
+        raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
+    swarm = load_swarm(args.swarm)
+    inject = [parse_inject(t, swarm.ids, swarm.unit_type.n_rotors) for t in args.inject]
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    recorder = StateRecorder() if args.log else None
+    rep = fly_mission(args.swarm, inject=inject, speed=args.speed, seed=args.seed,
+                      connect=tuple(args.connect),
+                      params=RecoveryParams(recover=not args.no_recover),
+                      on_progress=say, recorder=recorder)
+    if args.report:
+        with open(args.report, "w") as fh:
+            json.dump(rep.to_dict(), fh, indent=2)
+            fh.write("\n")
+    if recorder is not None:
+        recorder.write_csv(args.log)
+    if args.plot:
+        plot_cm(rep, args.plot, title=f"{swarm.name}: {rep.outcome}")
+    for f in rep.faults:
+        d = f.to_dict()
+        say(f"fault {f.unit} ({d['fault']}) at mission t = {f.mission_t:.2f} s: {f.decision}"
+            f"{' (' + f.reason + ')' if f.reason else ''}; detected after "
+            f"{d['detection_latency_s']} s, first recovery move after "
+            f"{d['first_move_latency_s']} s, {f.steps} steps, min CM {d['measured_min_cm']}")
+    verdict = "OK" if rep.ok else "FAILED"
+    print(f"{verdict}: {rep.reason}; flight {rep.duration:.1f} s in {rep.wall_time:.1f} s wall",
+          file=sys.stdout if rep.ok else sys.stderr)
+    return 0 if rep.ok else 1
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m flight.recovery SWARM ...``: typed errors are one line and status 1 or 2."""
+    import argparse
+    import sys
+
+    from transformars.errors import SwarmFileError, TransforMARSError
+
+    parser = argparse.ArgumentParser(prog="python -m flight.recovery",
+                                     description="fly a swarm file's mission with in-flight "
+                                                 "recovery from faults (embedded SITL)")
+    configure(parser)
+    args = parser.parse_args(argv)
+    try:
+        return run(args)
+    except SwarmFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except TransforMARSError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,165 @@
+"""In-flight recovery, the parts without a SITL: fault reading, assessment, re-planning from
+where the swarm is, in-air trajectories, mission legs, snapping to the grid."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flight.mission import FaultSpec
+from flight.recovery import (
+    FleetState,
+    assess_pieces,
+    fault_from_event,
+    merge_fault,
+    plan_recovery,
+    snap_to_grid,
+)
+from flight.transport import EventKind, TransportEvent
+from swarm_configs import scenario_path
+from trajectories.generate import generate_mission_legs
+from trajectories.profiles import Limits
+from trajectories.validate import validate
+from transformars.errors import InfeasibleError
+from transformars.model import MARS_QUAD
+from transformars.swarmfile import load_swarm, loads_swarm
+from transformars.verify import verify_plan
+
+SQUARE = """
+unit_type: mars_quad
+units:
+  - {id: u1, cell: [0, 0], fault: [1]}
+  - {id: u2, cell: [1, 0]}
+  - {id: u3, cell: [0, 1]}
+  - {id: u4, cell: [1, 1]}
+flight: {geofence: [[-3, -3, 0], [4, 4, 3]]}
+"""
+
+
+def _ev(text: str, unit: str = "u4", **data: object) -> TransportEvent:
+    return TransportEvent(EventKind.FAULT, 6.0, (unit,), text, data)
+
+
+def test_fault_events_are_read_from_the_sitl_text_or_data():
+    assert fault_from_event(_ev("u4: whole unit failed; body CM 8.1 -> 6.9")) == ("u4", "unit")
+    assert fault_from_event(_ev("u4: rotors 0, 3 failed; body CM 8 -> 5")) == ("u4", (0, 3))
+    assert fault_from_event(_ev("u4: rotor 2 failed; body CM 8 -> 7")) == ("u4", (2,))
+    assert fault_from_event(_ev("odd text", fault=[1])) == ("u4", (1,))
+    # unreadable: the injected fault of that unit, else the whole unit (conservative)
+    known = [FaultSpec(5.9, "u4", (1, 2))]
+    assert fault_from_event(_ev("link cut"), known) == ("u4", (1, 2))
+    assert fault_from_event(_ev("link cut")) == ("u4", "unit")
+
+
+def test_faults_add_up_and_a_dead_unit_stays_dead():
+    assert merge_fault("none", (2,)) == (2,)
+    assert merge_fault((0,), (2,)) == (0, 2)
+    assert merge_fault((0,), "unit") == "unit" and merge_fault("unit", (1,)) == "unit"
+
+
+def test_a_piece_left_uncontrollable_is_found_and_a_healthy_one_is_not_evaluated():
+    cells = {"u1": (0, 0), "u2": (1, 0), "u3": (5, 5)}
+    out = assess_pieces(cells, {"u1": (0,), "u2": "unit", "u3": "none"}, MARS_QUAD)
+    bad = next(p for p in out if "u1" in p.units)
+    assert set(bad.units) == {"u1", "u2"} and bad.cm < 0 and not bad.controllable
+    ok = next(p for p in out if p.units == ("u3",))
+    assert ok.cm is None and ok.controllable
+    # the 2x2 with a failed rotor and a dead unit on the diagonal still hovers
+    sq = {"u1": (0, 0), "u2": (1, 0), "u3": (0, 1), "u4": (1, 1)}
+    (p,) = assess_pieces(sq, {"u1": (0,), "u4": "unit"}, MARS_QUAD)
+    assert p.controllable and p.cm == pytest.approx(0.3061, abs=1e-4)
+
+
+def test_too_few_normal_units_is_a_clear_infeasibility():
+    sw = loads_swarm(SQUARE)
+    faults = {u.id: u.fault for u in sw.units}
+    faults["u2"] = "unit"  # next to u1, whose rotor 1 failed: hovers (CM 0.19), no VMCS
+    st = FleetState({u.id: u.cell for u in sw.units}, faults, (0.0, 0.0, 0.0), 1.0)
+    assert assess_pieces(st.cells, faults, MARS_QUAD)[0].cm == pytest.approx(0.1934, abs=1e-4)
+    with pytest.raises(InfeasibleError, match="too few normal units"):
+        plan_recovery(sw, st)
+
+
+def test_recovery_plans_from_a_moved_split_assembly_and_flies_from_the_air():
+    sw = load_swarm(scenario_path("mission_3x3_hover"))
+    faults = {u.id: u.fault for u in sw.units}
+    faults["u8"] = "unit"
+    cells = {u.id: u.cell for u in sw.units}
+    # u3 has drifted off as a piece of its own (a fault caught it mid-move)
+    cells["u3"] = (3, 3)
+    origin, altitude = (0.7, -0.4, 0.0), 1.3
+    shape = tuple(u.cell for u in sw.units)  # the square it is meant to be
+    with pytest.raises(InfeasibleError, match="several pieces"):
+        plan_recovery(sw, FleetState(cells, faults, origin, altitude))
+    rp = plan_recovery(sw, FleetState(cells, faults, origin, altitude, shape))
+    assert rp.plan.verified and verify_plan(rp.plan).ok
+    assert rp.plan.initial_cells[2] == (3, 3)
+    m = rp.tset.manifest
+    assert m["takeoff"] is None and m["land"] is None and m["origin"] == list(origin)
+    assert rp.validation.ok, rp.validation.format()
+    w = sw.unit_type.spacing
+    for u, c in cells.items():  # hovering at rest where the units are, at t = 0
+        p = rp.tset.trajectories[u].evaluate(0.0)
+        np.testing.assert_allclose(p[:3], [origin[0] + c[0] * w, origin[1] + c[1] * w,
+                                           altitude], atol=1e-9)
+        np.testing.assert_allclose(rp.tset.trajectories[u].evaluate(0.0, 1)[:3], 0, atol=1e-9)
+    for u, c in rp.plan_doc["target"].items():  # and end hovering over the target cells
+        end = rp.tset.trajectories[u].evaluate(m["duration"])
+        np.testing.assert_allclose(end[:3], [origin[0] + c[0] * w, origin[1] + c[1] * w,
+                                             altitude], atol=1e-6)
+    # the dead unit ends where the optimal target puts it, inside a controllable assembly
+    assert rp.plan.target_cm > 0 and rp.plan.min_cm > 0
+    assert rp.plan_s > 0 and rp.generate_s > 0 and rp.validate_s > 0
+
+
+def test_nothing_to_fly_when_the_fault_is_already_where_it_should_be():
+    sw = load_swarm(scenario_path("mission_3x3_hover"))  # rotor fault on the centre: optimal
+    st = FleetState({u.id: u.cell for u in sw.units}, {u.id: u.fault for u in sw.units},
+                    (0.0, 0.0, 0.0), 1.0)
+    rp = plan_recovery(sw, st)
+    assert rp.plan.steps == () and rp.tset is None
+
+
+def test_mission_legs_carry_the_assembly_rigidly_to_each_waypoint():
+    sw = load_swarm(scenario_path("mission_heart_waypoints"))
+    cells = {u.id: u.cell for u in sw.units}
+    wps = sw.mission["waypoints"]
+    tset = generate_mission_legs(cells, spacing=0.53, origin=(0, 0, 0), altitude=1.0,
+                                 waypoints=wps, speed=0.3, hover_s=2.0,
+                                 limits=Limits(0.5, 1.0, 2.0),
+                                 geofence=[list(p) for p in sw.flight.geofence])
+    rep = validate(tset)
+    assert rep.ok, rep.format()
+    m = tset.manifest
+    xy = np.array([c for c in cells.values()], dtype=float) * 0.53
+    for t, wp in zip(m["waypoint_times"], wps):
+        centre = np.mean([tr.evaluate(t)[:3] for tr in tset.trajectories.values()], axis=0)
+        np.testing.assert_allclose(centre, [*wp], atol=1e-6)
+    np.testing.assert_allclose(m["displacement"], np.subtract(wps[-1], [*xy.mean(axis=0), 1.0]),
+                               atol=1e-9)
+    speeds = np.abs(np.array([tset.trajectories["u1"].evaluate(t, 1)[:3]
+                              for t in np.linspace(0, m["duration"], 400)]))
+    assert speeds.max() <= 0.3 + 1e-6
+    assert m["duration"] == pytest.approx(m["waypoint_times"][-1] + 2.0)
+    # a waypoint that takes the heart out of its fence fails the dry run
+    far = generate_mission_legs(cells, spacing=0.53, origin=(0, 0, 0), altitude=1.0,
+                                waypoints=[[5.5, 1.0, 1.0]], speed=0.3, hover_s=0.0,
+                                limits=Limits(0.5, 1.0, 2.0),
+                                geofence=[list(p) for p in sw.flight.geofence])
+    assert validate(far).failed == ("geofence",)
+
+
+def test_bodies_are_snapped_to_their_nearest_cells():
+    cells = {"a": (0, 0), "b": (1, 0), "c": (3, 0)}
+    bodies = {"a": 1, "b": 1, "c": 2}
+    w = 0.5
+    pos = {"a": (0.04, 0.01, 1.0), "b": (0.54, 0.01, 1.0), "c": (1.3, 0.2, 1.0)}
+    out, res = snap_to_grid(pos, cells, bodies, (0.0, 0.0, 0.0), w)
+    assert out == {"a": (0, 0), "b": (1, 0), "c": (3, 0)}
+    assert res[1] == pytest.approx(np.hypot(0.04, 0.01)) and res[2] == pytest.approx(
+        np.hypot(0.2, 0.2))
+    # c drifted most of a cell towards the others: it snaps next to them
+    out, _ = snap_to_grid({**pos, "c": (1.1, 0.0, 1.0)}, cells, bodies, (0, 0, 0), w)
+    assert out["c"] == (2, 0)
+    with pytest.raises(InfeasibleError, match="distinct"):
+        snap_to_grid({**pos, "c": (0.5, 0.0, 1.0)}, cells, bodies, (0, 0, 0), w)
