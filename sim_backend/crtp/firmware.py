@@ -888,7 +888,9 @@ class CrazyflieFirmware:
             return errno.EINVAL
         sid = tid % self._sitl_ids
         self._send(P.UploadTrajectory(sid, 0, rows))
-        self._send(P.StartTrajectory(sid, float(scale), relative, -1.0, reverse))
+        # the firmware starts at the time it handles the packet: pass that SITL time, so that
+        # the way to the SITL does not delay the start (a past start time is caught up)
+        self._send(P.StartTrajectory(sid, float(scale), relative, max(self.t, 0.0), reverse))
         self.started.append(StartedTrajectory(tid, desc.offset, desc.n_pieces, rows, self.t))
         self._hl_started = True
         return 0

@@ -1,0 +1,162 @@
+"""The SITL server over real Zenoh on loopback, in its own process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from sim_backend import protocol as p
+from sim_backend.probe import Probe as Client
+from sim_backend.probe import free_port, start_server, stop_server
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SWARM = os.path.join(ROOT, "swarm_configs", "3x3_fault_pos8_unit.yaml")
+NAME = "3x3_fault_pos8_unit"
+
+
+@pytest.fixture
+def server():
+    port = free_port()
+    proc = start_server(SWARM, port, "--speed", "4")
+    client = Client(port, NAME)
+    client.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
+    yield proc, client, port
+    client.close()
+    stop_server(proc)
+
+
+def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server):
+    proc, c, _ = server
+    good = p.encode(p.Takeoff(1.0, 2.0))
+    garbage = [
+        (p.unit_cmd_key(NAME, "u1"), b""),
+        (p.unit_cmd_key(NAME, "u1"), b"\x00" * 40),
+        (p.unit_cmd_key(NAME, "u2"), good[:2] + bytes([p.PROTOCOL_VERSION + 1]) + good[3:]),
+        (p.unit_cmd_key(NAME, "u2"), good[:-1]),
+        (p.unit_cmd_key(NAME, "u3"), p.encode(p.Shutdown())),  # a control message on cmd
+        (p.unit_traj_key(NAME, "u3"), b"TM\x01\x05" + os.urandom(300)),
+        (p.all_cmd_key(NAME), os.urandom(64)),
+        (p.flight_heartbeat_key(NAME), b"hello"),
+        (p.sim_control_key(NAME), good),  # a command on the control key
+        (p.sim_tick_key(NAME), b"TM\x01\x21\x00"),
+    ]
+    for key, data in garbage:
+        c.put(key, data)
+    c.wait(lambda c: c.heartbeat.malformed >= len(garbage), what="the malformed count")
+    assert c.heartbeat.malformed == len(garbage)
+    c.wait(lambda c: c.kinds().count(p.EventKind.MALFORMED) == len(garbage),
+           what="MALFORMED events")
+    # still alive and still obeying well-formed commands
+    for u in ("u1", "u2"):
+        c.command(u, p.Arm(), seq=1)
+        c.command(u, p.Takeoff(0.8, 1.0), seq=2)
+    c.wait(lambda c: all(c.states[u].pos[2] > 0.7 for u in ("u1", "u2")),
+           what="u1 and u2 airborne")
+    assert proc.poll() is None
+    with c.lock:
+        oks = [(a.unit, a.acked_type, a.status) for a in c.acks]
+    assert ("u1", p.MsgType.TAKEOFF, p.AckStatus.OK) in oks
+
+
+def test_refused_commands_are_acked_with_the_reason(server):
+    _, c, _ = server
+    c.command("u1", p.GoTo(1, 1, 1, 0, 1.0), seq=42)  # not armed
+    c.wait(lambda c: any(a.seq == 42 for a in c.acks), what="the ack")
+    ack = next(a for a in c.acks if a.seq == 42)
+    assert ack.status == p.AckStatus.REJECTED and "armed" in ack.text
+    c.wait(lambda c: c.heartbeat.rejected >= 1, what="the rejected count")
+
+
+def test_fault_injection_and_shutdown_over_the_wire(server):
+    proc, c, _ = server
+    c.command(None, p.Arm())
+    c.command(None, p.Takeoff(1.0, 1.0))
+    c.wait(lambda c: len(c.states) == 9 and all(s.pos[2] > 0.9 for s in c.states.values()),
+           what="the swarm airborne")
+    c.put(p.sim_control_key(NAME), p.encode(p.InjectFault("u5", p.FaultKind.ROTORS, 0b11)))
+    c.wait(lambda c: p.EventKind.FAULT in c.kinds(), what="the fault event")
+    c.wait(lambda c: c.states["u5"].flags & p.StateFlags.FAULTY, what="u5 flagged faulty")
+    assert p.EventKind.CRASH not in c.kinds()
+    c.put(p.sim_control_key(NAME), p.encode(p.Shutdown()))
+    assert proc.wait(timeout=30) == 0
+
+
+FLIGHT_SCRIPT = textwrap.dedent("""
+    import time
+    from sim_backend.probe import Probe as Client
+    from sim_backend import protocol as p
+    c = Client({port}, {name!r})
+    c.command(None, p.Arm())
+    c.command(None, p.Takeoff(1.0, 1.0))
+    print("flying", flush=True)
+    while True:
+        c.put(p.flight_heartbeat_key({name!r}), p.encode(p.FlightHeartbeat(time.time())))
+        time.sleep(0.05)
+""")
+
+
+def test_units_land_by_themselves_when_the_flight_process_dies(server):
+    _, c, port = server
+    flight = subprocess.Popen(
+        [sys.executable, "-c", FLIGHT_SCRIPT.format(port=port, name=NAME)],
+        stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert flight.stdout.readline().strip() == "flying"
+        c.wait(lambda c: len(c.states) == 9 and all(s.pos[2] > 0.95 for s in c.states.values())
+               and c.heartbeat.flight_alive, what="the swarm airborne with the flight side alive")
+    finally:
+        flight.send_signal(signal.SIGKILL)
+        flight.wait(timeout=10)
+        flight.stdout.close()
+    c.wait(lambda c: p.EventKind.LINK_LOSS in c.kinds(), what="LINK_LOSS")
+    c.wait(lambda c: p.EventKind.FAILSAFE_LAND in c.kinds(), what="FAILSAFE_LAND")
+    c.wait(lambda c: all(s.mode == p.Mode.LANDED and s.pos[2] < 0.01 for s in c.states.values()),
+           what="every unit landed")
+    assert p.EventKind.CRASH not in c.kinds()
+    assert all(s.flags & p.StateFlags.LINK_LOST for s in c.states.values())
+    assert not any(s.flags & p.StateFlags.ARMED for s in c.states.values())
+    assert not c.heartbeat.flight_alive
+
+
+def _lockstep_run(seed: int) -> tuple:
+    port = free_port()
+    proc = start_server(SWARM, port, "--lockstep", "--seed", str(seed), "--noise", "0.005")
+    c = Client(port, NAME)
+    try:
+        c.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
+        hb = p.flight_heartbeat_key(NAME)
+        tick = p.sim_tick_key(NAME)
+        c.command(None, p.Arm())
+        c.command(None, p.Takeoff(1.0, 1.5))
+        t = 0.0
+        for k in range(40):
+            c.put(hb, p.encode(p.FlightHeartbeat(time.time())))
+            if k == 20:
+                c.command(None, p.GoTo(0.3, 0.1, 0.0, 0.0, 1.0, relative=True))
+            t = round(t + 0.1, 6)
+            c.put(tick, p.encode(p.Tick(t, c.sent)))
+            c.wait(lambda c, t=t: c.clock is not None and c.clock.t >= t - 1e-9,
+                   what=f"the SITL clock at {t}")
+        c.wait(lambda c, t=t: c.batch is not None and c.batch.t >= t - 1e-9, what="the states")
+        with c.lock:
+            assert c.clock.lockstep and abs(c.clock.t - t) < 1e-9
+            return c.batch
+    finally:
+        c.close()
+        assert stop_server(proc) == 0
+
+
+def test_lockstep_run_repeats_exactly_for_a_seed():
+    a = _lockstep_run(7)
+    b = _lockstep_run(7)
+    assert a.t == pytest.approx(4.0)
+    assert a == b
+    z = [s.pos[2] for s in a.states]
+    assert min(z) > 0.9
