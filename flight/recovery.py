@@ -988,6 +988,10 @@ class MissionRunner:
     def _initial(self) -> None:
         from transformars.errors import TransforMARSError
 
+        if self.pending:  # a fault during the take-off: re-plan for every fault at once
+            evs, self.pending = self.pending, []
+            self.recover(evs, self.transport.time(), "takeoff")
+            return
         if not self._faulty_ids():
             return
         try:

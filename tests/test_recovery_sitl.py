@@ -1,0 +1,110 @@
+"""The in-flight recovery regression: the real SITL in its own process, Zenoh on loopback,
+faster than real time; the flight side detects the faults from the SITL's events."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from flight.mission import FaultSpec
+from flight.recovery import RecoveryParams, fly_mission
+from swarm_configs import scenario_path
+
+SPEED = 6.0
+BAD = {"crash", "collision", "geofence", "uncontrollable", "failsafe", "link_lost",
+       "heartbeat_lost", "tracking_error", "dock_failed", "rejected"}
+
+
+def _kinds(d: dict) -> set[str]:
+    return {e["kind"] for e in d["events"]}
+
+
+def _recovered(d: dict, n_faults: int) -> None:
+    assert d["ok"], d["reason"]
+    assert not (_kinds(d) & BAD), [e for e in d["events"] if e["kind"] in BAD]
+    assert len(d["faults"]) == n_faults
+    for f in d["faults"]:
+        assert f["decision"] == "recover" and f["resumed"], f
+        assert f["detection_latency_s"] >= 0 and f["first_move_latency_s"] > 0
+        assert f["steps"] >= 1 and f["flight_time_s"] > 0
+        # no faulty unit was ever in an airborne body with CM <= 0, along the recovery too
+        assert f["measured_min_cm"] > 0 and f["planned_min_cm"] > 0
+    assert d["min_faulty_cm"] > 0
+    assert d["target_error"] <= 0.02
+
+
+def test_3x3_hovering_recovers_from_a_whole_unit_failure_cli(tmp_path):
+    report, plot = tmp_path / "REPORT.json", tmp_path / "cm.png"
+    proc = subprocess.run(
+        [sys.executable, "-m", "flight.recovery", str(scenario_path("mission_3x3_hover")),
+         "--speed", str(SPEED), "--report", str(report), "--plot", str(plot), "--quiet"],
+        capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    d = json.loads(report.read_text())
+    _recovered(d, 1)
+    (f,) = d["faults"]
+    assert (f["unit"], f["fault"], f["phase"]) == ("u8", "unit", "mission")
+    assert 5.5 < f["mission_t"] < 7.0  # the swarm file's t = 6 s, from the take-off
+    # the hover resumed after the recovery: the mission lasted the hover plus the recovery
+    assert d["duration"] > 8.0 + f["flight_time_s"]
+    assert plot.stat().st_size > 10_000
+    assert "Traceback" not in proc.stderr
+
+
+def test_heart_on_waypoints_recovers_from_a_unit_then_a_rotor_failure():
+    rep = fly_mission(str(scenario_path("mission_heart_waypoints")), speed=SPEED)
+    d = rep.to_dict()
+    _recovered(d, 2)
+    first, second = d["faults"]
+    assert (first["unit"], first["fault"]) == ("u4", "unit")
+    assert (second["unit"], second["fault"]) == ("u9", [1])
+    # the rotor failed once the first recovery was over, and both resumed the mission
+    a, b = d["recoveries"]
+    assert a[1] < second["mission_t"] and b[0] >= a[1]
+    # the heart ended where the mission took it: centre on the last waypoint, landed
+    xs = [p[0] for p in d["final"].values()]
+    ys = [p[1] for p in d["final"].values()]
+    assert sum(xs) / len(xs) == pytest.approx(1.06, abs=0.03)
+    assert sum(ys) / len(ys) == pytest.approx(1.6, abs=0.03)
+    assert all(abs(p[2]) < 0.05 for p in d["final"].values())
+
+
+SQUARE = """unit_type: mars_quad
+units:
+  - {id: u1, cell: [0, 0], fault: [1]}
+  - {id: u2, cell: [1, 0]}
+  - {id: u3, cell: [0, 1]}
+  - {id: u4, cell: [1, 1]}
+flight: {geofence: [[-3, -3, 0], [4, 4, 3]]}
+mission: {hover: 6}
+"""
+
+
+def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp_path):
+    path = tmp_path / "square.yaml"
+    path.write_text(SQUARE)
+    # u2 dies during the take-off (the square still climbs, CM 0.19): once hovering, the
+    # re-plan finds too few normal units for the two faulty ones
+    rep = fly_mission(str(path), speed=SPEED, inject=[FaultSpec(2.0, "u2", "unit", "--inject")])
+    d = rep.to_dict()
+    assert not d["ok"] and d["outcome"] == "landed"
+    assert "too few normal units" in d["reason"]
+    (f,) = d["faults"]
+    assert f["decision"] == "landed" and "too few normal units" in f["reason"]
+    assert f["phase"] == "takeoff"
+    assert not (_kinds(d) & {"crash", "collision", "uncontrollable"})
+    assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down, gently
+
+
+def test_no_recover_stops_safely_on_the_fault(tmp_path):
+    path = tmp_path / "square.yaml"
+    path.write_text(SQUARE.replace("fault: [1]", "fault: none"))
+    rep = fly_mission(str(path), speed=SPEED, params=RecoveryParams(recover=False),
+                      inject=[FaultSpec(5.5, "u4", "unit", "--inject")])
+    d = rep.to_dict()
+    assert not d["ok"] and "failsafe" in _kinds(d) and "crash" not in _kinds(d)
+    assert d["faults"][0]["decision"] == "failsafe"
+    assert all(abs(p[2]) < 0.05 for p in d["final"].values())
