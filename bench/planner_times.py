@@ -107,6 +107,24 @@ def main():
     for name, n, nf, tt, cold, warm, p in rows:
         print(f"{name:<28} {n:>5} {nf:>6} {tt:>9.3f} {cold:>11.3f} {warm:>11.3f} "
               f"{len(p.steps):>5} {p.min_cm:>7.4f}  {p.verified}")
+    # the CM cache against no cache, same process, the heart
+    s = load_swarm(os.path.join(ROOT, "swarm_configs", "heart_11.yaml"))
+    tg = target_for_swarm(s)
+    args = (s.cells(), s.faulty_mask(), s.efficiencies(), tg.cells, s.ids)
+    _, cached, _ = time_plan(*args, repeats=1, unit_type=s.unit_type, params=s.planner)
+    original = engine.World.margin
+
+    def uncached(self, idxs, cells=None):
+        self.cache.clear()
+        return original(self, idxs, cells)
+
+    engine.World.margin = uncached
+    try:
+        _, plain, _ = time_plan(*args, repeats=1, unit_type=s.unit_type, params=s.planner)
+    finally:
+        engine.World.margin = original
+    print(f"heart_11, cold: with the CM cache {cached:.3f} s, without {plain:.3f} s "
+          f"(x{plain / cached:.1f})")
 
 
 if __name__ == "__main__":
