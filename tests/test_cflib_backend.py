@@ -175,3 +175,24 @@ def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(tmp_path: 
         finally:
             tr.close()
             env.bridge.silent_units.clear()
+
+
+def test_with_link_latency_the_flight_succeeds_or_fails_safe_with_a_report(
+        tmp_path: object) -> None:
+    swarm = load_swarm(TRIO)
+    with crtp_sitl(swarm, speed=1.0, latency_s=0.05) as env:
+        tr = CflibTransport(env.swarm, cache_dir=str(tmp_path))
+        tr.connect(timeout_s=60)
+        try:
+            rtt = [tr.crazyflie(u).link_statistics.latency.latency for u in env.swarm.ids]
+            report = execute(tr, hand_made_set(env.swarm))
+        finally:
+            tr.close()
+        assert max(rtt) >= 100.0  # cflib measured the two 50 ms ways (ms)
+        if report.ok:
+            assert report.target_error <= 0.02
+        else:
+            assert report.outcome is Outcome.FAILSAFE and report.reason
+            assert any(e.kind is EventKind.FAILSAFE for e in report.events)
+        assert not any(e.kind is EventKind.CRASH for e in report.events)
+        assert not airborne(env)

@@ -129,7 +129,7 @@ def test_start_trajectory_reads_the_defined_pieces_from_memory() -> None:
     assert isinstance(up, P.UploadTrajectory) and isinstance(start, P.StartTrajectory)
     rows = np.asarray(up.pieces, dtype="<f4")
     assert rows.tobytes() == raw  # byte for byte what was written
-    assert start.start_time == -1.0 and start.time_scale == 1.0
+    assert start.start_time == pytest.approx(1.0) and start.time_scale == 1.0  # handled at t=1
     # an id beyond the 31 definitions is refused
     (r,) = fw.handle(pk(F.PORT_HL, 0, struct.pack("<BBBBIB", 6, 31, 1, 0, 0, 1)))
     assert r[4] == errno.ENOEXEC

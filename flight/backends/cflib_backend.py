@@ -224,7 +224,8 @@ class CflibTransport(Transport):
     cache_dir : str or None
         TOC cache directory (None: :func:`default_cache_dir`; ``""``: no cache).
     link_timeout_s : float
-        Wall s without any packet from a unit before its link counts as lost.
+        Wall s without any packet from a unit before its link counts as lost (0.75 s: a
+        silent unit is noticed within 1 s).
     log_period_ms : int
         Period of the position log block, ms (10 ms steps).
     preflight : bool
@@ -262,7 +263,7 @@ class CflibTransport(Transport):
         swarm: Any,
         *,
         cache_dir: str | None = None,
-        link_timeout_s: float = 0.5,
+        link_timeout_s: float = 0.75,
         log_period_ms: int = 20,
         preflight: bool = True,
         battery_min_v: float = 3.7,
@@ -716,8 +717,15 @@ class CflibTransport(Transport):
             th.start()
 
     def _watchdog(self) -> None:
-        while not self._closing.wait(0.05):
+        period = 0.05
+        prev = _time.monotonic()
+        while not self._closing.wait(period):
             now = _time.monotonic()
+            late, prev = now - prev > 4 * period, now
+            if late:
+                # this process was starved (CPU, GIL): the links' receive threads were too, so
+                # silence measured now says nothing about the vehicles; look again next turn
+                continue
             silent = [lk for lk in self._links.values()
                       if lk.lost is None and now - lk.last_heard > self.link_timeout_s]
             if silent:
