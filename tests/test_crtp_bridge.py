@@ -140,3 +140,33 @@ def test_upload_past_the_memory_end_is_refused_as_the_firmware_does(env: CrtpSit
     # cflib writes 24-byte chunks: those inside the memory were stored, the first chunk that
     # would pass the end was answered EIO, and the write failed
     assert bytes(fw.memory[start:]) == pack_poly4d(ps)[: 2 * PIECE_BYTES]
+
+
+def test_the_bridge_command_serves_cflib_from_its_own_process() -> None:
+    from sim_backend.crtp.__main__ import parse_silence
+    from sim_backend.crtp.bridge import crazyflie_swarm
+    from sim_backend.crtp.launch import (
+        free_udp_ports,
+        start_bridge_process,
+        start_sitl_process,
+        with_uris,
+    )
+
+    assert parse_silence("c2@1.5") == ("c2", 1.5) and parse_silence("c3") == ("c3", 0.0)
+    swarm = load_swarm(os.path.join(DATA, "cf_trio_udp.yaml"))
+    sitl = start_sitl_process(crazyflie_swarm(swarm))
+    try:
+        base = free_udp_ports(len(swarm.units))
+        bridge = start_bridge_process(sitl.swarm_file, sitl.endpoint, base)
+        try:
+            assert f"ports={base}-{base + 2}" in bridge.ready_line
+            assert f"broadcast={base - 1}" in bridge.ready_line
+            uri = with_uris(swarm, base).units[1].uri
+            with sync_cf(uri, None) as scf:
+                assert scf.cf.platform.get_protocol_version() == F.PROTOCOL_VERSION
+                scf.wait_for_params()
+                assert float(scf.cf.param.get_value("hlCommander.vland")) == pytest.approx(0.5)
+        finally:
+            assert bridge.stop() == 0  # SIGTERM: a clean exit
+    finally:
+        sitl.stop()

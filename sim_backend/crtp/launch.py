@@ -26,7 +26,8 @@ from sim_backend.crtp.bridge import CrtpBridge, crazyflie_swarm
 from transformars.model import Swarm
 
 __all__ = ["SitlProcess", "start_sitl_process", "free_tcp_port", "free_udp_ports",
-           "CrtpSitl", "crtp_sitl", "with_uris", "start_bridge_process"]
+           "CrtpSitl", "crtp_sitl", "with_uris", "start_bridge_process", "BridgeBesideServer",
+           "bridge_beside_server"]
 
 SITL_READY = "READY transformars-sim"
 BRIDGE_READY = "READY transformars-crtp"
@@ -225,3 +226,67 @@ def crtp_sitl(swarm: Swarm, *, speed: float = 1.0, sitl_args: Sequence[str] = ()
         sitl.stop()
         raise
     return CrtpSitl(sitl, bridge, with_uris(swarm, base))
+
+
+class BridgeBesideServer:
+    """A bridge child process started in the background for a server about to run.
+
+    :meth:`stop` ends it; :attr:`process` is the :class:`SitlProcess` once it is ready (None
+    before), :attr:`error` what went wrong if it could not start.
+    """
+
+    def __init__(self, cmd_args: dict[str, Any]) -> None:
+        self.process: SitlProcess | None = None
+        self.error: BaseException | None = None
+        self._args = cmd_args
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="crtp-bridge-launcher",
+                                        daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            proc = start_bridge_process(**self._args)
+        except BaseException as exc:  # noqa: BLE001 - reported on stderr and kept
+            self.error = exc
+            print(f"error: the CRTP bridge did not start: {exc}", file=sys.stderr, flush=True)
+            return
+        if self._stopped.is_set():
+            proc.stop()
+            return
+        self.process = proc
+        print(proc.ready_line, flush=True)
+
+    def stop(self) -> None:
+        """Stop the bridge process (idempotent)."""
+        self._stopped.set()
+        self._thread.join(timeout=65.0)
+        if self.process is not None:
+            self.process.stop()
+            self.process = None
+
+
+def bridge_beside_server(swarm_file: str, server_options: Any, *, base_port: int = 19850,
+                         latency_s: float = 0.0, silence: Sequence[str] = (),
+                         broadcast_port: int | None = None) -> BridgeBesideServer:
+    """Start the CRTP bridge as a child process for a SITL server that this process is about
+    to run with ``server_options`` (:class:`sim_backend.server.ServerOptions`).
+
+    The bridge connects to the server's first listen endpoint (``tcp/127.0.0.1:7447`` when
+    none is given) and waits for its states; its readiness line (``READY transformars-crtp
+    ...``) is printed on stdout once its UDP ports are open. ``silence`` holds ``UNIT@T``
+    strings (``--silence`` of ``python -m sim_backend.crtp``).
+    """
+    listen = tuple(getattr(server_options, "listen", ()) or ())
+    endpoint = listen[0] if listen else "tcp/127.0.0.1:7447"
+    extra: list[str] = []
+    for s in silence:
+        extra += ["--silence", str(s)]
+    if broadcast_port is not None:
+        extra += ["--broadcast-port", str(int(broadcast_port))]
+    cfg = getattr(server_options, "zenoh_config", None)
+    if cfg:
+        extra += ["--zenoh-config", str(cfg)]
+    return BridgeBesideServer(dict(swarm_file=str(swarm_file), endpoint=endpoint,
+                                   base_port=int(base_port), latency_s=float(latency_s),
+                                   extra_args=extra))
