@@ -59,6 +59,7 @@ __all__ = [
     "assess_pieces",
     "plan_recovery",
     "snap_to_grid",
+    "warm_up",
     "MissionRunner",
     "fly_mission",
     "plot_cm",
@@ -477,6 +478,17 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
     return RecoveryPlan(pl, doc, tset, rep, plan_s, gen_s, val_s)
 
 
+def warm_up() -> None:
+    """Import the planning, generation and validation stack now (about 1 s on a loaded
+    machine), so that the first fault does not pay for it."""
+    import trajectories.generate  # noqa: F401
+    import trajectories.validate  # noqa: F401
+    import transformars.plan_io  # noqa: F401
+    import transformars.planner  # noqa: F401
+    import transformars.target  # noqa: F401
+    from transformars import baselines, engine, verify, vmcs  # noqa: F401
+
+
 def snap_to_grid(positions: Mapping[str, Sequence[float]], cells: Mapping[str, tuple[int, int]],
                  bodies: Mapping[str, int], origin: Sequence[float], spacing: float
                  ) -> tuple[dict[str, tuple[int, int]], dict[int, float]]:
@@ -674,6 +686,7 @@ class MissionRunner:
         self.known_faults = list(mission.faults) + self.inject
         self.waypoints_left = list(mission.waypoints)
         self.hover_left = float(mission.hover_s)
+        warm_up()
 
     # ------------------------------------------------------------------ small helpers
     def _record(self, kind: EventKind, detail: str, units: Sequence[str] = ()) -> None:
