@@ -216,19 +216,26 @@ class World:
                 return p
         raise KeyError(k)
 
-    def assess(self, group: Sequence[int], offset: Cell) -> tuple[float | None, float | None]:
-        """(transit CM, CM after) of moving ``group`` by ``offset``."""
+    def transit(self, group: Sequence[int]) -> float | None:
+        """Lowest CM, while ``group`` flies, of the group and the other faulty pieces."""
         g = set(group)
         rest = [k for k in range(self.n) if k not in g]
         vals = [self.margin(list(group))]
         if rest:
             vals += [self.margin(p) for p in self.pieces(among=rest)]
         vals = [v for v in vals if v is not None]
-        transit = min(vals) if vals else None
+        return min(vals) if vals else None
+
+    def after(self, group: Sequence[int], offset: Cell) -> float | None:
+        """System CM once ``group`` has moved by ``offset`` and docked."""
         new = list(self.cells)
-        for k in g:
+        for k in set(group):
             new[k] = (new[k][0] + offset[0], new[k][1] + offset[1])
-        return transit, self.system(new)
+        return self.system(new)
+
+    def assess(self, group: Sequence[int], offset: Cell) -> tuple[float | None, float | None]:
+        """(transit CM, CM after) of moving ``group`` by ``offset``."""
+        return self.transit(group), self.after(group, offset)
 
     def ok(self, v: float | None) -> bool:
         """Whether a CM value is admissible (None: no faulty piece involved)."""
@@ -236,13 +243,20 @@ class World:
 
     def admissible(self, group: Sequence[int], offset: Cell) -> tuple[bool, float | None,
                                                                           float | None]:
-        """(admissible, transit CM, CM after) of a candidate move."""
-        transit, after = self.assess(group, offset)
+        """(admissible, transit CM, CM after) of a candidate move.
+
+        With safety enforced, the after-state is not evaluated (None) when the transit
+        already fails.
+        """
+        transit = self.transit(group)
         if not self.enforce:
-            return True, transit, after
+            return True, transit, self.after(group, offset)
         if any(self.faulty[k] for k in group) and all(self.faulty[k] for k in group):
-            return False, transit, after
-        return self.ok(transit) and self.ok(after), transit, after
+            return False, transit, None
+        if not self.ok(transit):
+            return False, transit, None
+        after = self.after(group, offset)
+        return self.ok(after), transit, after
 
     # ---- moves ---------------------------------------------------------------------------
     def obstacles(self, group: Sequence[int]) -> set[Cell]:
@@ -411,7 +425,6 @@ def _fill(ctx: _Ctx, p: Cell, reserved_cells: set[Cell]) -> int:
     w = ctx.world
     c1, c2 = ctx.params.c1, ctx.params.c2
     ref = ctx.target_cm if ctx.target_cm is not None else 0.0
-    best = None
     cands = []
     for k in range(w.n):
         if w.faulty[k] or k in ctx.reserved:
@@ -421,23 +434,30 @@ def _fill(ctx: _Ctx, p: Cell, reserved_cells: set[Cell]) -> int:
         if path is not None:
             cands.append((path.length, k, path))
     cands.sort(key=lambda t: (t[0], t[1]))
+    scored = []
     for _, k, path in cands[:FILL_CANDIDATES]:
-        good, transit, after = w.admissible([k], path.goal)
-        if not good:
-            continue
         if ctx.strategy.fill_objective == "max-cm":
-            score = -(after if after is not None else 0.0)
-        else:
-            d = (transit if transit is not None else ref) - ref
-            score = c1 * d * d - c2 * path.length
-        key = (round(score, 9), path.length, k)
-        if best is None or key < best[0]:
-            best = (key, k, path, transit, after)
-    if best is None:
-        raise Stuck(f"no normal unit can safely fill VMCS cell {p}")
-    _, k, path, transit, after = best
-    w.apply("vmcs", [k], path, transit, after)
-    return k
+            good, transit, after = w.admissible([k], path.goal)
+            if good:
+                score = -(after if after is not None else 0.0)
+                scored.append(((round(score, 9), path.length, k), k, path, (transit, after)))
+            continue
+        # (5a) needs the CM after detaching only (the transit CM); the CM after docking is
+        # checked for the best candidates, in order, until one is admissible
+        transit = w.transit([k])
+        if w.enforce and not w.ok(transit):
+            continue
+        d = (transit if transit is not None else ref) - ref
+        score = c1 * d * d - c2 * path.length
+        scored.append(((round(score, 9), path.length, k), k, path, (transit, None)))
+    for _, k, path, (transit, after) in sorted(scored, key=lambda t: t[0]):
+        if after is None and ctx.strategy.fill_objective != "max-cm":
+            after = w.after([k], path.goal)
+            if w.enforce and not w.ok(after):
+                continue
+        w.apply("vmcs", [k], path, transit, after)
+        return k
+    raise Stuck(f"no normal unit can safely fill VMCS cell {p}")
 
 
 # ---- clearance and transfer ----------------------------------------------------------------
