@@ -5,10 +5,11 @@ its MAVLink endpoints (``python -m sim_backend.mavlink --stats``) and this proce
 pymavlink transport. The units take off, then every unit holds in offboard while the
 transport's one streaming thread sends SET_POSITION_TARGET_LOCAL_NED to all of them for
 ``--window`` s. Printed per run: the rate the streaming thread sustained per unit (Hz), the
-total messages per second, the fraction the endpoints received and flew, and the worst
-per-unit rate seen by the endpoints.
+total messages per second and the fraction the endpoints received and flew. First, the time
+from freezing the endpoints process (SIGSTOP) to the transport's ``link_lost`` event.
 
     /work/venv/bin/python bench/mavlink_rate.py [--units 9 50] [--rates 50 100] [--window 5]
+        [--loss-trials 3]
 """
 
 from __future__ import annotations
@@ -147,14 +148,75 @@ def run(n: int, rate: float, window: float) -> dict:
                     p.kill()
 
 
+def link_loss_latency(n: int = 9, trials: int = 3) -> list[float]:
+    """Wall seconds from freezing the endpoints process (SIGSTOP: every vehicle silent) to
+    the transport's ``link_lost`` event, per trial."""
+    import signal
+
+    from flight.backends.mavlink_backend import create_transport
+    from flight.transport import EventKind
+    from transformars.swarmfile import load_swarm
+
+    tmp = tempfile.mkdtemp()
+    path = os.path.join(tmp, f"grid{n}.yaml")
+    grid_swarm(n, path)
+    out = []
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    for _ in range(trials):
+        ep = f"tcp/127.0.0.1:{_free_tcp_port()}"
+        sitl = subprocess.Popen([sys.executable, "-m", "sim_backend", path, "--listen", ep],
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                env=env)
+        bridge = None
+        try:
+            _ready(sitl, "READY transformars-sim")
+            base = _free_udp_base(n)
+            bridge = subprocess.Popen([sys.executable, "-m", "sim_backend.mavlink", path,
+                                       "--connect", ep, "--base-port", str(base)],
+                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                                      text=True, env=env)
+            _ready(bridge, "READY transformars-mavlink")
+            tr = create_transport(load_swarm(path), base_port=base)
+            tr.connect(timeout_s=30)
+            tr.wait_until(tr.time() + 1.0)
+            tr.poll_events()
+            w0 = time.perf_counter()
+            bridge.send_signal(signal.SIGSTOP)
+            seen = None
+            while seen is None and time.perf_counter() - w0 < 5.0:
+                if any(e.kind is EventKind.LINK_LOST for e in tr.poll_events()):
+                    seen = time.perf_counter() - w0
+                time.sleep(0.005)
+            out.append(float("nan") if seen is None else seen)
+            bridge.send_signal(signal.SIGCONT)
+            tr.close()
+        finally:
+            for p in (bridge, sitl):
+                if p is not None and p.poll() is None:
+                    p.send_signal(signal.SIGCONT)
+                    p.terminate()
+                    try:
+                        p.wait(10)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+    return out
+
+
 def main() -> None:
     """Parse the options and print one line per run."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--units", type=int, nargs="+", default=[9, 50])
     ap.add_argument("--rates", type=float, nargs="+", default=[50.0])
     ap.add_argument("--window", type=float, default=5.0)
+    ap.add_argument("--loss-trials", type=int, default=3,
+                    help="link-loss detection trials (0: skip)")
     a = ap.parse_args()
     print(f"# {os.cpu_count()} CPUs; load average {os.getloadavg()[0]:.2f}")
+    if a.loss_trials:
+        lat = link_loss_latency(9, a.loss_trials)
+        print(f"link loss (endpoints frozen with SIGSTOP) reported after "
+              f"{', '.join(f'{x:.3f}' for x in lat)} s of wall clock (link timeout 0.5 s)",
+              flush=True)
     for n in a.units:
         for r in a.rates:
             res = run(n, r, a.window)

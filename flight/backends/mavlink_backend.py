@@ -36,8 +36,8 @@ What is exchanged (PX4 conventions, docs/mavlink.md):
 * **Telemetry** from ``LOCAL_POSITION_NED`` (NED converted to ENU), ``ATTITUDE`` (yaw),
   ``EXTENDED_SYS_STATE`` (landed state), and, from the SITL endpoints only, the body id, state
   flags and CM (``NAMED_VALUE_INT``/``FLOAT``) and the SITL's events (``STATUSTEXT``
-  ``sim:<kind> ...``). State times are this transport's clock at reception minus half the round
-  trip measured with ``TIMESYNC``.
+  ``sim:<kind> ...``). A state's time is its ``time_boot_ms`` mapped onto this transport's
+  clock (offset: the freshest arrival, less half the round trip measured with ``TIMESYNC``).
 * **Docking.** A MAVLink vehicle has no docking mechanism. :meth:`dock` / :meth:`undock` send
   the simulator's extension command (``MAV_CMD_USER_1``, see
   :mod:`sim_backend.mavlink.common`), which the SITL endpoints map onto the SITL's dock; a real
@@ -269,6 +269,7 @@ class _Link:
     params: dict[str, float] = field(default_factory=dict)
     rtt: float = 0.0
     ts_sent: int = 0
+    boot_offset: float | None = None
     source: TrajectorySource | None = None
     want_offboard: bool = False
     setpoints_sent: int = 0
@@ -463,7 +464,7 @@ class MavlinkTransport(Transport):
                 lk.pos = C.ned_to_enu((msg.x, msg.y, msg.z))
                 lk.vel = C.ned_to_enu((msg.vx, msg.vy, msg.vz))
                 lk.heard_position = True
-                state = self._unit_state(lk, now)
+                state = self._unit_state(lk, now, self._stamp(lk, msg.time_boot_ms, now))
             elif ty == "ATTITUDE":
                 lk.yaw = C.yaw_ned_to_enu(msg.yaw)
             elif ty == "EXTENDED_SYS_STATE":
@@ -536,14 +537,29 @@ class MavlinkTransport(Transport):
             self._texts_done = {k: t for k, t in self._texts_done.items() if now - t < 30.0}
         return "".join(got[k] for k in range(last + 1)).strip()
 
-    def _unit_state(self, lk: _Link, now: float) -> UnitState:
+    def _stamp(self, lk: _Link, boot_ms: int, now: float) -> float:
+        """Transport time of a measurement stamped ``boot_ms`` on the vehicle's clock.
+
+        The offset between the two clocks is the smallest ``arrival - boot`` seen (the
+        freshest message), less half the round trip; it follows a slowly drifting vehicle
+        clock and restarts when the vehicle's clock jumps (a reboot).
+        """
+        boot = boot_ms / 1000.0
+        v = self._now(now) - boot
+        if lk.boot_offset is None or v < lk.boot_offset or v - lk.boot_offset > 1.0:
+            lk.boot_offset = v
+        else:
+            lk.boot_offset += 0.002 * (v - lk.boot_offset)
+        return min(boot + lk.boot_offset - lk.rtt / 2.0, self._now(now))
+
+    def _unit_state(self, lk: _Link, now: float, t: float) -> UnitState:
         if lk.landed_state is not None:
             flying = lk.landed_state in (2, 3, 4)  # IN_AIR, TAKEOFF, LANDING
         else:
             flying = lk.system_status == 4  # MAV_STATE_ACTIVE
         faulty = bool(lk.flags & 16) if lk.flags is not None else lk.system_status in (5, 6)
         return UnitState(
-            unit=lk.uid, t=self._now(now) - lk.rtt / 2.0, position=lk.pos.copy(),
+            unit=lk.uid, t=t, position=lk.pos.copy(),
             velocity=lk.vel.copy(), yaw=lk.yaw, flying=flying, body=lk.body, faulty=faulty,
             cm=lk.cm, mode=lk.mode)
 
