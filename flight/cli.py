@@ -25,6 +25,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep", action="store_true",
                         help="drive the SITL clock from the flight side (repeatable runs)")
     parser.add_argument("--seed", type=int, default=None, help="noise seed of the SITL")
+    parser.add_argument("--sim-noise", type=float, default=None, metavar="M",
+                        help="embedded SITL: position measurement noise (std. dev.), m")
+    parser.add_argument("--sim-latency", type=float, default=None, metavar="S",
+                        help="embedded SITL: one-way link latency, s")
     parser.add_argument("--report", metavar="REPORT.json", default=None,
                         help="write the flight report (JSON) here")
     parser.add_argument("--log", metavar="LOG.csv", default=None,
@@ -74,10 +78,16 @@ def run(args: argparse.Namespace) -> int:
             say(f"  {p.phase:<8} step {p.step} of {p.n_steps}  t = {p.t:7.2f} / "
                 f"{p.duration:.2f} s  worst tracking error {p.worst_tracking_error:.3f} m")
 
+    sitl_args: list[str] = []
+    if args.sim_noise is not None:
+        sitl_args += ["--noise", repr(float(args.sim_noise))]
+    if args.sim_latency is not None:
+        sitl_args += ["--latency", repr(float(args.sim_latency))]
     recorder = StateRecorder() if args.log else None
     report = fly_prepared(
         prep, backend=args.backend, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
-        connect=tuple(args.connect), zenoh_config=args.zenoh_config, params=params,
+        connect=tuple(args.connect), zenoh_config=args.zenoh_config, sitl_args=sitl_args,
+        params=params,
         on_progress=progress, recorder=recorder,
     )
     if args.report:

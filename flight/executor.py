@@ -92,7 +92,7 @@ class ExecutorParams:
 
     tracking_bound_m: float = 0.25
     target_tolerance_m: float = 0.02
-    tick_s: float = 0.05
+    tick_s: float = 0.1
     start_lead_s: float = 0.5
     hold_s: float = 1.0
     takeoff_speed_mps: float = 0.3
@@ -372,15 +372,25 @@ class Executor:
             self.on_progress(Progress(self.phase, self._step_index(m), len(self.steps), m,
                                       self.duration, self.max_tracking_error))
 
+    def handle_event(self, ev: TransportEvent) -> None:
+        """React to one event of the nominal flight (already recorded in ``events``).
+
+        The default: a lost link ends the flight (nothing can be commanded any more); any
+        kind in :data:`flight.transport.FAILSAFE_EVENTS` (crash, collision, geofence, fault,
+        the vehicles' heartbeat loss, a refused command) starts the fail-safe. A subclass
+        may respond otherwise (in-flight recovery re-plans on a fault).
+        """
+        if ev.kind is EventKind.LINK_LOST:
+            raise _Abort(ev.detail, Outcome.LINK_LOST)
+        if ev.kind in FAILSAFE_EVENTS:
+            who = f" ({', '.join(ev.units)})" if ev.units else ""
+            raise _Abort(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: {ev.detail}".rstrip(": "))
+
     def _watch(self, *, track: bool) -> None:
         """Read events and states; raise _Abort on anything that ends the nominal flight."""
         for ev in self.transport.poll_events():
             self.events.append(ev)
-            if ev.kind is EventKind.LINK_LOST:
-                raise _Abort(ev.detail, Outcome.LINK_LOST)
-            if ev.kind in FAILSAFE_EVENTS:
-                who = f" ({', '.join(ev.units)})" if ev.units else ""
-                raise _Abort(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: {ev.detail}".rstrip(": "))
+            self.handle_event(ev)
         states = self.transport.states()
         self._watch_cm(states)
         if track:
@@ -536,7 +546,10 @@ class Executor:
         for u in self.ids:
             self._upload(plans, u, 0)
             self._upload(plans, u, 1)
-        self._start_due(plans, self.transport.time() - self.t0, first=True)
+        # with a take-off command in flight, the first start waits for its due time (sent
+        # earlier it could reach the vehicle before the take-off and be refused)
+        self._start_due(plans, self.transport.time() - self.t0,
+                        first=self.takeoff_window is None)
         a, b = self.window
         pending_contacts = [c for c in self.contacts if c.t < b]
         checks: list[tuple[float, ContactAction, dict[str, int]]] = []

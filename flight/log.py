@@ -26,13 +26,17 @@ class StateRecorder:
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._rows: list[tuple] = []
+        self._last_t: dict[str, float] = {}
 
     def __call__(self, state: UnitState) -> None:
-        """Record one state."""
+        """Record one state (a repeat of the unit's last measurement time is skipped)."""
         p, v = state.position, state.velocity
         row = (float(state.t), state.unit, float(p[0]), float(p[1]), float(p[2]),
                float(v[0]), float(v[1]), float(v[2]))
         with self._lock:
+            if self._last_t.get(state.unit) == row[0]:
+                return
+            self._last_t[state.unit] = row[0]
             self._rows.append(row)
 
     def __len__(self) -> int:

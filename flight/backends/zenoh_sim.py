@@ -144,12 +144,16 @@ class ZenohSimTransport(Transport):
     config_file : str or None
         Zenoh configuration file to start from.
     link_timeout_s : float
-        Wall-clock silence after which the link counts as lost, s (0.5 by default, so that a
-        dead SITL is reported well within 1 s).
+        Wall-clock silence after which the link counts as lost, s (0.75 by default: the SITL
+        heartbeats at 10 Hz, and a dead SITL is reported within 0.8 s, inside the promised
+        1 s, with room for a loaded machine's scheduling stalls).
     heartbeat_hz : float
         Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
     lockstep : bool
         Drive the SITL clock from :meth:`wait_until` (the SITL must run with ``--lockstep``).
+    stall_timeout_s : float
+        Lock-step: wall seconds a SITL that is heard but does not step may take before the
+        wait gives up.
     """
 
     scheduled_start = True
@@ -164,9 +168,10 @@ class ZenohSimTransport(Transport):
         connect: Sequence[str] = (),
         listen: Sequence[str] = (),
         config_file: str | None = None,
-        link_timeout_s: float = 0.5,
+        link_timeout_s: float = 0.75,
         heartbeat_hz: float = 20.0,
         lockstep: bool = False,
+        stall_timeout_s: float = 30.0,
     ) -> None:
         self._swarm = P.validate_name(swarm_key, "swarm name")
         self._ids = tuple(P.validate_name(u, "unit id") for u in unit_ids)
@@ -177,6 +182,7 @@ class ZenohSimTransport(Transport):
         self.link_timeout_s = float(link_timeout_s)
         self._hb_period = 1.0 / float(heartbeat_hz)
         self.lockstep = bool(lockstep)
+        self.stall_timeout_s = float(stall_timeout_s)
 
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
@@ -261,8 +267,7 @@ class ZenohSimTransport(Transport):
             reliability=zenoh.Reliability.RELIABLE,
         )
         for key in (
-            P.states_key(sw),
-            P.unit_state_key(sw, "*"),
+            P.states_key(sw),  # the batch: every unit at one time (not the per-unit keys)
             P.clock_key(sw),
             P.events_key(sw),
             P.sim_heartbeat_key(sw),
@@ -614,14 +619,21 @@ class ZenohSimTransport(Transport):
                 return
             self._tick(tq)
             with self._cond:
+                # a dead SITL is the watchdog's to report (LOST after link_timeout_s of
+                # silence); a live one that does not step for stall_timeout_s is stuck
                 ok = self._cond.wait_for(
                     lambda: self._clock_t >= tq - 1e-7 or self._status is LinkStatus.LOST,
-                    timeout=self.link_timeout_s * 4,
+                    timeout=self.stall_timeout_s,
                 )
-                if self._status is LinkStatus.LOST or not ok:
+                if self._status is LinkStatus.LOST:
                     raise LinkLostError(
-                        f"the lock-step SITL did not reach t = {t:.3f} s "
-                        f"(last heard {_time.monotonic() - self._last_heard:.2f} s ago)"
+                        f"link to the SITL lost while waiting for t = {t:.3f} s (silent for "
+                        f"{_time.monotonic() - self._last_heard:.2f} s)"
+                    )
+                if not ok:
+                    raise LinkLostError(
+                        f"the lock-step SITL did not reach t = {t:.3f} s within "
+                        f"{self.stall_timeout_s:g} s of wall clock"
                     )
             return
         while True:
@@ -698,6 +710,7 @@ def start_sitl(
     extra_args: Sequence[str] = (),
     ready_timeout_s: float = 60.0,
     attempts: int = 3,
+    exit_on_idle_s: float | None = 5.0,
 ) -> SitlProcess:
     """Start ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free port>`` and wait until
     it prints its readiness line (``READY transformars-sim swarm=... listen=...``); blocks.
@@ -718,6 +731,9 @@ def start_sitl(
         Wall-clock seconds to wait for the readiness line.
     attempts : int
         Tries with a new port if the chosen one was taken meanwhile.
+    exit_on_idle_s : float or None
+        The SITL exits by itself once the flight side has been silent this long (wall s) and
+        every unit is on the ground, so a killed flight process leaves no SITL behind.
 
     Raises
     ------
@@ -734,6 +750,8 @@ def start_sitl(
             cmd += ["--speed", repr(float(speed))]
         if seed is not None:
             cmd += ["--seed", str(int(seed))]
+        if exit_on_idle_s is not None:
+            cmd += ["--exit-on-idle", repr(float(exit_on_idle_s))]
         cmd += list(extra_args)
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         proc = subprocess.Popen(

@@ -1,0 +1,159 @@
+"""Fail-safe behaviour of the flight side against the real SITL, each in its own process.
+
+* the flight process is killed mid-flight: the units stop hearing its heartbeat, hold, and
+  land by themselves;
+* the SITL is killed mid-flight: the flight side reports the lost link (its watchdog measured
+  less than 1 s of silence) and exits non-zero;
+* a fault is injected on a unit mid-flight: the executor reports it, holds, lands every unit,
+  and the flight does not count as a success.
+
+An observer watches the SITL over Zenoh with a bare subscriber (it sends no heartbeat, so it
+cannot keep the units' link alive).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+from flight.backends.zenoh_sim import start_sitl, zenoh_config
+from sim_backend import protocol as P
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SWARM = os.path.join(ROOT, "swarm_configs", "3x2_fault_pos3.yaml")
+
+
+class Observer:
+    """Latest states and every event of a SITL, from a listen-only Zenoh session."""
+
+    def __init__(self, endpoint: str, swarm: str) -> None:
+        import zenoh
+
+        self.lock = threading.Lock()
+        self.states: dict[str, P.State] = {}
+        self.events: list[P.Event] = []
+        self.session = zenoh.open(zenoh_config(connect=[endpoint]))
+        self.subs = [self.session.declare_subscriber(P.states_key(swarm), self._on),
+                     self.session.declare_subscriber(P.events_key(swarm), self._on)]
+
+    def _on(self, sample) -> None:
+        try:
+            msg = P.decode(sample.payload.to_bytes())
+        except P.ProtocolError:
+            return
+        with self.lock:
+            if isinstance(msg, P.StateBatch):
+                self.states.update({s.unit: s for s in msg.states})
+            elif isinstance(msg, P.Event):
+                self.events.append(msg)
+
+    def wait_for(self, pred, timeout_s: float, what: str) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self.lock:
+                if pred(self):
+                    return
+            time.sleep(0.02)
+        with self.lock:
+            kinds = [e.kind.name for e in self.events]
+        raise AssertionError(f"timed out waiting for {what}; events so far: {kinds}")
+
+    def kinds(self) -> list[P.EventKind]:
+        with self.lock:
+            return [e.kind for e in self.events]
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def _undocked(obs: Observer) -> bool:
+    return any(e.kind == P.EventKind.UNDOCK for e in obs.events)
+
+
+def _fly_cmd(endpoint: str, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "transformars.cli", "fly", SWARM, "--connect", endpoint,
+            "--quiet", *extra]
+
+
+def test_killed_flight_process_leaves_the_units_to_land_by_themselves():
+    with start_sitl(SWARM, speed=2.0, exit_on_idle_s=None) as sitl:
+        obs = Observer(sitl.endpoint, sitl.swarm_key)
+        fly = subprocess.Popen(_fly_cmd(sitl.endpoint), stdout=subprocess.DEVNULL,
+                               stderr=subprocess.DEVNULL)
+        try:
+            # mid-flight: the first group has left the structure
+            obs.wait_for(_undocked, 90.0, "the first undock")
+            with obs.lock:
+                assert all(s.flags & P.StateFlags.AIRBORNE for s in obs.states.values())
+            fly.send_signal(signal.SIGKILL)
+            fly.wait(10)
+            n_before = len(obs.events)
+            obs.wait_for(lambda o: len(o.states) == 6 and all(
+                not (s.flags & P.StateFlags.AIRBORNE) and s.mode in (P.Mode.LANDED, P.Mode.IDLE)
+                for s in o.states.values()), 60.0, "every unit on the ground")
+        finally:
+            if fly.poll() is None:
+                fly.kill()
+            obs.close()
+        after = obs.kinds()[n_before:]
+        assert P.EventKind.LINK_LOSS in after and P.EventKind.FAILSAFE_LAND in after
+        assert P.EventKind.CRASH not in after and P.EventKind.COLLISION not in after
+        for s in obs.states.values():
+            assert s.pos[2] < 0.05 and not (s.flags & P.StateFlags.CRASHED)
+
+
+def test_killed_sitl_is_reported_as_a_lost_link_within_a_second(tmp_path):
+    report = tmp_path / "REPORT.json"
+    with start_sitl(SWARM, speed=2.0, exit_on_idle_s=None) as sitl:
+        obs = Observer(sitl.endpoint, sitl.swarm_key)
+        fly = subprocess.Popen(_fly_cmd(sitl.endpoint, "--report", str(report)),
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            obs.wait_for(_undocked, 90.0, "the first undock")
+            sitl.proc.send_signal(signal.SIGKILL)
+            _, err = fly.communicate(timeout=60)
+        finally:
+            if fly.poll() is None:
+                fly.kill()
+            obs.close()
+    assert fly.returncode == 1
+    rep = json.loads(report.read_text())
+    assert rep["ok"] is False and rep["outcome"] == "link_lost"
+    lost = [e for e in rep["events"] if e["kind"] == "link_lost"]
+    assert lost, rep["events"]
+    # the watchdog noticed the silence well within one second of wall clock
+    assert lost[0]["data"]["silence_s"] < 1.0
+    assert "link" in err.lower()
+
+
+@pytest.mark.parametrize("lockstep", [True])
+def test_fault_injected_mid_flight_is_reported_and_the_swarm_lands(lockstep):
+    from flight.pipeline import fly_prepared, prepare
+
+    prep = prepare(SWARM)
+    step = prep.tset.manifest["steps"][0]
+    # a healthy unit that stays in the big body during the first step
+    victim = next(u.id for u in prep.swarm.units
+                  if not u.faulty and u.id not in step["units"])
+    mid = 0.5 * (step["t0"] + step["t1"])
+
+    def inject(transport) -> None:
+        transport.inject_fault(victim, rotors=[0], at_time=transport.time() + mid)
+
+    rep = fly_prepared(prep, lockstep=lockstep, seed=3, on_connected=inject)
+    kinds = [e.kind.value for e in rep.events]
+    assert rep.ok is False and rep.outcome.value == "failsafe"
+    fault = next(e for e in rep.events if e.kind.value == "fault")
+    assert victim in fault.units
+    # stopped safely: the fail-safe followed the fault, everything is down, nothing crashed
+    assert kinds.index("failsafe") > kinds.index("fault")
+    assert "crash" not in kinds and "collision" not in kinds
+    assert all(p[2] < 0.05 for p in rep.final.values())
+    assert victim in rep.reason and "fault" in rep.reason

@@ -1,0 +1,106 @@
+"""The SITL regression: every swarm_configs file flown end to end, faster than real time.
+
+``transformars fly FILE --lockstep`` runs as its own process and starts the SITL as another
+(``python -m sim_backend``); the two talk only over Zenoh on a loopback port. Lock-step (the
+flight side's clock drives the SITL) keeps each run repeatable and independent of the load on
+the machine; the SITL adds measurement noise and link latency so that the checks are not
+trivially exact. Each run must land every unit within 2 cm of its target, with no crash,
+collision, geofence or fail-safe event, and never hold a faulty unit in a body whose CM is not
+positive.
+
+A swarm file whose mission injects faults in flight (issue 7's scenarios) is flown with
+``--no-recover``: the SITL fails the unit mid-flight, and the flight must stop safely (the
+fault reported, hold, every unit landed, no crash or collision) and exit non-zero.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import os
+import subprocess
+import sys
+from collections import defaultdict
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SWARMS = sorted(glob.glob(os.path.join(ROOT, "swarm_configs", "*.yaml")))
+BAD_KINDS = {"crash", "collision", "geofence", "failsafe", "uncontrollable", "fault",
+             "link_lost", "heartbeat_lost", "rejected", "tracking_error", "dock_failed"}
+
+
+def _mission_faults(path: str) -> list:
+    from transformars.swarmfile import load_swarm
+
+    mission = load_swarm(path).mission or {}
+    return list(mission.get("faults") or [])
+
+
+NOMINAL = [p for p in SWARMS if not _mission_faults(p)]
+FAULTED = [p for p in SWARMS if _mission_faults(p)]
+
+
+def _fly(path: str, tmp_path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
+    report, log = tmp_path / "REPORT.json", tmp_path / "LOG.csv"
+    cmd = [sys.executable, "-m", "transformars.cli", "fly", path, "--lockstep",
+           "--sim-noise", "0.002", "--sim-latency", "0.01", "--seed", "7",
+           "--report", str(report), "--log", str(log), "--quiet", *extra]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    assert report.exists(), proc.stderr[-2000:]
+    return proc, json.loads(report.read_text())
+
+
+def test_there_are_scenarios_to_fly():
+    assert len(NOMINAL) >= 5
+
+
+@pytest.mark.parametrize("path", NOMINAL, ids=[os.path.basename(p)[:-5] for p in NOMINAL])
+def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
+    proc, rep = _fly(path, tmp_path)
+    log = tmp_path / "LOG.csv"
+    assert proc.returncode == 0, (rep["reason"], proc.stderr[-2000:])
+    assert rep["ok"] is True and rep["outcome"] == "completed"
+    bad = [e for e in rep["events"] if e["kind"] in BAD_KINDS]
+    assert bad == []
+    # every unit landed within 2 cm of its target, measured
+    assert set(rep["final"]) == set(rep["target"])
+    for u, p in rep["final"].items():
+        assert np.linalg.norm(np.subtract(p, rep["target"][u])) <= 0.02, u
+    assert rep["target_error"] <= 0.02
+    # faulty units were only ever carried by controllable bodies
+    if rep["min_faulty_cm"] is not None:
+        assert rep["min_faulty_cm"] > 0.0
+    assert rep["duration"] > 0 and rep["max_tracking_error"] < 0.25
+    # the swarm did reconfigure: the plan's steps were flown (docks and undocks happened)
+    if rep["steps_total"]:
+        kinds = {e["kind"] for e in rep["events"]}
+        assert rep["steps_done"] == rep["steps_total"] and {"dock", "undock"} <= kinds
+    # LOG.csv: the promised header and at least 10 Hz of measured states per unit
+    lines = log.read_text().splitlines()
+    assert lines[0] == "t,unit,x,y,z,vx,vy,vz"
+    times = defaultdict(list)
+    for line in lines[1:]:
+        t, unit, *_ = line.split(",")
+        times[unit].append(float(t))
+    assert set(times) == set(rep["final"])
+    for unit, ts in times.items():
+        ts = np.array(ts)
+        assert len(ts) / (ts[-1] - ts[0]) >= 10.0, unit
+        assert np.all(np.diff(ts) > 0), unit  # one row per measurement
+        assert np.max(np.diff(ts)) <= 0.5, unit
+
+
+@pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
+def test_fault_in_flight_without_recovery_stops_safely(path, tmp_path):
+    proc, rep = _fly(path, tmp_path, "--no-recover")
+    assert proc.returncode == 1 and rep["ok"] is False
+    assert rep["outcome"] == "failsafe"
+    kinds = [e["kind"] for e in rep["events"]]
+    first = _mission_faults(path)[0]
+    faults = [e for e in rep["events"] if e["kind"] == "fault"]
+    assert faults and first["unit"] in faults[0]["units"]
+    assert kinds.index("failsafe") > kinds.index("fault")
+    assert not {"crash", "collision", "geofence"} & set(kinds)
+    assert all(p[2] < 0.05 for p in rep["final"].values())
