@@ -412,7 +412,7 @@ def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> list[int]:
         vacant = sorted((c for c in placed if c not in w.occ),
                         key=lambda c: (abs(c[0] - cur[0]) + abs(c[1] - cur[1]), c))
         for p in vacant:
-            k = _fill(ctx, p, reserved_cells)
+            k = _fill(ctx, p)
             ctx.reserved[k] = f
             members.append(k)
         ctx.vmcs[f] = members
@@ -420,7 +420,7 @@ def _build_vmcs(ctx: _Ctx, order: Sequence[int]) -> list[int]:
     return deferred
 
 
-def _fill(ctx: _Ctx, p: Cell, reserved_cells: set[Cell]) -> int:
+def _fill(ctx: _Ctx, p: Cell) -> int:
     """Move the best free normal unit to the vacant VMCS cell ``p`` (objective (5a))."""
     w = ctx.world
     c1, c2 = ctx.params.c1, ctx.params.c2
