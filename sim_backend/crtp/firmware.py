@@ -19,7 +19,8 @@ Behaviour follows bitcraze/crazyflie-firmware (CRTP protocol version 12), read f
 - log port 5 and param port 2: the V2 TOC commands (info with count and CRC, items), log
   blocks (create, append, start with 10 ms or 1 ms periods, stop, delete, reset) with the
   firmware's error codes (EEXIST, ENOMEM, E2BIG, ENOENT, ENOEXEC), log data packets with a
-  24-bit millisecond timestamp (here the SITL clock), parameter read/write/misc;
+  24-bit millisecond timestamp (here the SITL time of the state the values come from),
+  parameter read/write/misc;
 - memory port 4: one memory, the trajectory memory (type 0x12, 4096 bytes); a write or read
   past its end is answered with status EIO and leaves the memory unchanged, as
   ``crtpCommanderHighLevelWriteTrajectory`` does;
@@ -330,6 +331,7 @@ class CrazyflieFirmware:
         # SITL state
         self.t = 0.0  # latest SITL time known, s
         self.have_state = False
+        self.state_t = 0.0  # SITL time of the state held, s
         self.position = (0.0, 0.0, 0.0)
         self.velocity = (0.0, 0.0, 0.0)
         self.yaw = 0.0
@@ -350,6 +352,7 @@ class CrazyflieFirmware:
     def on_state(self, st: P.State) -> None:
         """Take the SITL's latest state of this unit."""
         self.have_state = True
+        self.state_t = float(st.t)
         self.t = max(self.t, float(st.t))
         self.position = tuple(float(v) for v in st.pos)
         self.velocity = tuple(float(v) for v in st.vel)
@@ -634,7 +637,9 @@ class CrazyflieFirmware:
         """The log data packets due at SITL time ``t`` (each running block at its period)."""
         self.t = max(self.t, float(t))
         out = []
-        ts = int(round(self.t * 1000.0)) & 0xFFFFFF
+        # stamped with the time the values were measured (the SITL state's time), so that a
+        # late state never goes out with a newer time than it has
+        ts = int(round((self.state_t if self.have_state else self.t) * 1000.0)) & 0xFFFFFF
         for block_id, b in self._blocks.items():
             if not b.running or self.t + 1e-9 < b.next_due:
                 continue
