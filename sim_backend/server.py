@@ -411,10 +411,10 @@ class SimServer:
                 next_link = now + link_period
             if o.duration is not None and sim.t >= o.duration - dt / 2:
                 break
+            if sim.flight_alive:
+                heard_once, silent_since = True, None
             if o.exit_on_idle is not None:
-                if sim.flight_alive:
-                    heard_once, silent_since = True, None
-                elif heard_once:
+                if heard_once and not sim.flight_alive:
                     silent_since = silent_since or now
                     if (now - silent_since >= o.exit_on_idle
                             and not sim.world.airborne.any()):

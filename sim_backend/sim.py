@@ -622,7 +622,8 @@ class Sim:
                 self.world = W.set_mode(self.world, np.nonzero(done)[0], Mode.LANDED,
                                         armed=False)
                 self.failsafe[done] = False
-            self._snapshot()
+            if self.options.latency > 0:
+                self._snapshot()
 
     def run_until(self, t: float) -> int:
         """Step until the SITL time reaches ``t`` s (never beyond); returns the steps done."""
@@ -667,6 +668,9 @@ class Sim:
         Returns ``(t, pos (n, 3), vel (n, 3), yaw (n,), cm (n,), body id (n,), flags (n,),
         mode (n,))``.
         """
+        if self.options.latency == 0:
+            self._snapshot()
+            return self._history[-1]
         target = self.t - self.options.latency
         for snap in self._history:
             if snap[0] >= target - 1e-9:

@@ -634,6 +634,10 @@ def set_mode(world: World, units: np.ndarray | list[int], mode: Mode, *,
     return w
 
 
+_D1 = np.arange(1, 8, dtype=float)
+_D2 = np.arange(2, 8, dtype=float) * np.arange(1, 7, dtype=float)
+
+
 def _eval_plans(world: World, idx: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
     """Setpoints (len(idx), 10) of the plan units ``idx`` at time t, and which have ended."""
     P = world.plans
@@ -651,16 +655,14 @@ def _eval_plans(world: World, idx: np.ndarray, t: float) -> tuple[np.ndarray, np
     start = np.where(k > 0, end[rows, np.maximum(k - 1, 0)], 0.0)
     s = tau - start
     c = P.coef[idx, k]  # (m, 4, 8)
-    pw = s[:, None] ** np.arange(8)[None, :]  # (m, 8)
-    d1 = np.arange(1, 8)
-    pwd = np.zeros_like(pw)
-    pwd[:, 1:] = d1 * s[:, None] ** np.arange(7)[None, :]
-    pwdd = np.zeros_like(pw)
-    pwdd[:, 2:] = (np.arange(2, 8) * np.arange(1, 7)) * s[:, None] ** np.arange(6)[None, :]
+    pw = np.empty((len(idx), 8))
+    pw[:, 0] = 1.0
+    pw[:, 1:] = s[:, None]
+    np.cumprod(pw, axis=1, out=pw)  # s^0 .. s^7
     pos = np.einsum("mak,mk->ma", c, pw) + P.shift[idx]
     sign = np.where(rev, -1.0, 1.0)[:, None]
-    vel = np.einsum("mak,mk->ma", c, pwd) * sign / scale[:, None]
-    acc = np.einsum("mak,mk->ma", c, pwdd) / (scale[:, None] ** 2)
+    vel = np.einsum("mak,mk->ma", c[:, :, 1:] * _D1, pw[:, :7]) * sign / scale[:, None]
+    acc = np.einsum("mak,mk->ma", c[:, :, 2:] * _D2, pw[:, :6]) / (scale[:, None] ** 2)
     out = np.empty((len(idx), 10))
     out[:, 0:3] = pos[:, :3]
     out[:, 3:6] = vel[:, :3]
@@ -682,13 +684,19 @@ def _noise(world: World, n: int) -> tuple[np.ndarray, np.ndarray]:
     return rng.normal(0.0, cfg.noise, (n, 3)), rng.normal(0.0, cfg.vel_noise, (n, 3))
 
 
+_TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
 def _pairs_within(pos: np.ndarray, r: float, h: float) -> np.ndarray:
     """Index pairs (i < j) with horizontal distance < r and |dz| < h, shape (k, 2)."""
     n = len(pos)
     if n < 2:
         return np.zeros((0, 2), dtype=int)
     if n <= 256:
-        i, j = np.triu_indices(n, k=1)
+        ij = _TRIU.get(n)
+        if ij is None:
+            ij = _TRIU[n] = np.triu_indices(n, k=1)
+        i, j = ij
         d = pos[j] - pos[i]
         ok = (d[:, 0] ** 2 + d[:, 1] ** 2 < r * r) & (np.abs(d[:, 2]) < h)
         return np.stack([i[ok], j[ok]], axis=1)
