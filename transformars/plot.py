@@ -77,9 +77,20 @@ def plot_plans(plans: Sequence[Any], path: str | os.PathLike, *,
         Legend of each plan (default: its method).
     title : str, optional
         Figure title.
+
+    Raises
+    ------
+    UnsupportedError
+        When matplotlib is not installed.
     """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        from transformars.errors import UnsupportedError
+
+        raise UnsupportedError("plots need matplotlib: install the 'plot' extra "
+                               "(pip install 'transformars[plot]')") from None
 
     labels = list(labels) if labels is not None else [p.method for p in plans]
     all_states = [replay(p) for p in plans]
