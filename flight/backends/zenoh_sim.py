@@ -183,6 +183,7 @@ class ZenohSimTransport(Transport):
         self._hb_period = 1.0 / float(heartbeat_hz)
         self.lockstep = bool(lockstep)
         self.stall_timeout_s = float(stall_timeout_s)
+        self.max_extrapolation_s = 0.02  # one state period of the SITL (50 Hz), s
 
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
@@ -588,12 +589,17 @@ class ZenohSimTransport(Transport):
             return _time.monotonic() - self._last_heard
 
     def time(self) -> float:
-        """The SITL clock now, s: the latest time heard, extrapolated at the SITL's speed in
-        free-running mode (exact in lock-step)."""
+        """The SITL clock now, s: the latest time heard (exact in lock-step); free-running,
+        extrapolated at the SITL's speed by at most ``max_extrapolation_s``, so that a SITL
+        that falls behind its nominal speed (a loaded machine) is never run ahead of."""
         with self._lock:
-            if self.lockstep:
-                return self._clock_t
-            return self._clock_t + self._speed * (_time.monotonic() - self._clock_wall)
+            return self._now_locked()
+
+    def _now_locked(self) -> float:
+        if self.lockstep:
+            return self._clock_t
+        ahead = self._speed * (_time.monotonic() - self._clock_wall)
+        return self._clock_t + min(ahead, self.max_extrapolation_s)
 
     @property
     def speed(self) -> float:
@@ -643,7 +649,7 @@ class ZenohSimTransport(Transport):
                         f"link to the SITL lost (silent for "
                         f"{_time.monotonic() - self._last_heard:.2f} s)"
                     )
-                now_t = self._clock_t + self._speed * (_time.monotonic() - self._clock_wall)
+                now_t = self._now_locked()
             left = t - now_t
             if left <= 0:
                 return
