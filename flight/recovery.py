@@ -490,12 +490,22 @@ def warm_up() -> None:
 
 
 def snap_to_grid(positions: Mapping[str, Sequence[float]], cells: Mapping[str, tuple[int, int]],
-                 bodies: Mapping[str, int], origin: Sequence[float], spacing: float
-                 ) -> tuple[dict[str, tuple[int, int]], dict[int, float]]:
-    """Nearest grid cells of every body from measured positions (pure).
+                 bodies: Mapping[str, int], origin: Sequence[float], spacing: float, *,
+                 tolerance: float = 0.03) -> tuple[dict[str, tuple[int, int]],
+                                                   list[tuple[int, float]],
+                                                   tuple[float, float, float]]:
+    """Grid cells for every body from measured positions, and the moves that get them there
+    one body at a time without coming too close to another (pure).
 
-    Each body (units sharing a body id) keeps its units' relative cells and is translated by
-    the whole number of cells nearest to where it is.
+    Each body (units sharing a body id) keeps its units' relative cells. The largest body
+    (the lowest id among equals) defines the grid: the origin is shifted so that it sits
+    exactly on its cells, and it does not move. Every other body within ``tolerance`` of grid
+    cells stays too; the others, nearest to the grid first, each take, of the four
+    surrounding whole-cell translations whose cells are free, the one whose straight path
+    keeps the largest gap to every unit of another body, up to 1.1 spacings (at their
+    positions then: the moves are flown one after the other), the nearest among equal gaps;
+    the path may never come closer than one spacing (less 1 cm), nor closer than it
+    already is.
 
     Parameters
     ----------
@@ -509,37 +519,90 @@ def snap_to_grid(positions: Mapping[str, Sequence[float]], cells: Mapping[str, t
         World position of cell (0, 0), m.
     spacing : float
         m.
+    tolerance : float
+        m.
 
     Returns
     -------
     cells : dict of str to (int, int)
-    residual : dict of int to float
-        Per body, the horizontal distance from its measured place to the snapped one, m.
+    moves : list of (body id, distance m)
+        The bodies to move, in order.
+    origin : (x, y, z)
+        The grid origin, m (shifted onto the largest body).
 
     Raises
     ------
     InfeasibleError
-        When two bodies snap onto the same cell.
+        When a body has no free, reachable cells next to it.
     """
     from transformars.errors import InfeasibleError
 
     by_body: dict[int, list[str]] = {}
     for u in cells:
         by_body.setdefault(int(bodies.get(u, -1)), []).append(u)
+    o = np.asarray(origin, dtype=float)[:2].copy()
+    pos = {u: np.asarray(positions[u], dtype=float)[:2] for u in cells}
+
+    def offsets() -> dict[int, np.ndarray]:
+        return {b: np.mean([(pos[u] - o) / spacing - np.asarray(cells[u], dtype=float)
+                            for u in us], axis=0) for b, us in by_body.items()}
+
+    anchor = min(by_body, key=lambda b: (-len(by_body[b]), sorted(by_body[b])))
+    f = offsets()[anchor]
+    o = o + (f - np.round(f)) * spacing
+    frac = offsets()
     out: dict[str, tuple[int, int]] = {}
-    residual: dict[int, float] = {}
-    o = np.asarray(origin, dtype=float)[:2]
-    for b, us in sorted(by_body.items()):
-        d = np.mean([(np.asarray(positions[u], dtype=float)[:2] - o) / spacing
-                     - np.asarray(cells[u], dtype=float) for u in us], axis=0)
-        k = np.round(d)
-        residual[b] = float(np.linalg.norm(d - k) * spacing)
-        for u in us:
+    moves: list[tuple[int, float]] = []
+    still = [b for b in by_body if np.linalg.norm(frac[b] - np.round(frac[b])) * spacing
+             <= tolerance]
+    for b in still:
+        k = np.round(frac[b]).astype(int)
+        for u in by_body[b]:
             out[u] = (int(cells[u][0] + k[0]), int(cells[u][1] + k[1]))
-    if len(set(out.values())) != len(out):
-        raise InfeasibleError("the bodies held off the grid cannot be snapped to distinct "
-                              "cells")
-    return out, residual
+    order = sorted((b for b in by_body if b not in still),
+                   key=lambda b: np.linalg.norm(frac[b] - np.round(frac[b])))
+    need = spacing - 0.01
+    for b in order:
+        us = by_body[b]
+        d = frac[b]
+        cands = {(int(np.floor(d[0]) + a), int(np.floor(d[1]) + c)) for a in (0, 1)
+                 for c in (0, 1)}
+        others = [u for u in cells if u not in us]
+        chosen = None
+        best = None
+        for k in sorted(cands):
+            new = {u: (int(cells[u][0] + k[0]), int(cells[u][1] + k[1])) for u in us}
+            taken = {out[v] for v in others if v in out}
+            if taken & set(new.values()):
+                continue
+            ok, least = True, np.inf
+            for u in us:
+                goal = o + np.asarray(new[u], dtype=float) * spacing
+                path = pos[u][None, :] + np.linspace(0, 1, 21)[:, None] * (goal - pos[u])[None]
+                for v in others:
+                    gap = np.linalg.norm(path - pos[v][None, :], axis=1)
+                    least = min(least, float(np.min(gap)))
+                    # never closer than one spacing, nor closer than it already is
+                    if np.min(gap) < min(need, float(gap[0]) - 1e-9):
+                        ok = False
+                if not ok:
+                    break
+            if ok:
+                key = (-round(min(least, 1.1 * spacing), 3),
+                       float(np.hypot(d[0] - k[0], d[1] - k[1])))
+                if best is None or key < best:
+                    best, chosen = key, (k, new)
+        if chosen is None:
+            raise InfeasibleError(
+                f"the body of {', '.join(sorted(us))}, held off the grid, has no free cells "
+                f"next to it that it can reach without coming too close to another body")
+        k, new = chosen
+        dist = float(np.hypot(d[0] - k[0], d[1] - k[1]) * spacing)
+        out.update(new)
+        for u in us:  # later bodies are checked against where this one ends
+            pos[u] = o + np.asarray(new[u], dtype=float) * spacing
+        moves.append((b, dist))
+    return out, moves, (float(o[0]), float(o[1]), float(np.asarray(origin, dtype=float)[2]))
 
 
 # ---------------------------------------------------------------------------- recording
@@ -584,11 +647,16 @@ class _AirExecutor(Executor):
     :class:`FaultDetected` instead of the fail-safe)."""
 
     def __init__(self, *args: Any, lead_s: float = 0.1, dock_delay_s: float = 0.3,
-                 **kwargs: Any) -> None:
+                 defer_faults: bool = False, **kwargs: Any) -> None:
         from flight.executor import contact_actions
 
         super().__init__(*args, **kwargs)
         self.lead_s = float(lead_s)
+        self.dock_delay_s = float(dock_delay_s)
+        self.defer_faults = bool(defer_faults)
+        self.deferred: list[TransportEvent] = []
+        self.defer_until: float | None = None
+        self.t_first_detected: float | None = None
         # dock once the arriving body has settled (the recovery sets dwell 1 s between moves)
         self.contacts = contact_actions(dict(self.tset.manifest), dock_delay_s=dock_delay_s)
 
@@ -619,9 +687,26 @@ class _AirExecutor(Executor):
             elif ev.kind in FAILSAFE_EVENTS:
                 who = f" ({', '.join(ev.units)})" if ev.units else ""
                 raise _Abort(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: {ev.detail}")
-        if faults:
-            raise FaultDetected(faults, self.transport.time())
+        now = self.transport.time()
         states = self.transport.states()
+        if faults:
+            if self.t_first_detected is None:
+                self.t_first_detected = now
+            self.deferred.extend(faults)
+            if self.defer_faults and self.defer_until is None:
+                # during a recovery: finish the move in progress (it lands on grid cells,
+                # docked as planned) unless a faulty body can no longer fly
+                m = now - self.t0
+                ends = [float(st["t1"]) + self.dock_delay_s + 0.1
+                        for st in self.tset.manifest.get("steps", ())
+                        if float(st["t0"]) <= m < float(st["t1"]) + self.dock_delay_s + 0.1]
+                self.defer_until = max(ends) if ends else m
+        if self.deferred:
+            uncontrollable = any(s.faulty and s.flying and s.cm is not None and s.cm <= 0
+                                 for s in states.values())
+            if (not self.defer_faults or uncontrollable
+                    or now - self.t0 >= (self.defer_until or 0.0)):
+                raise FaultDetected(self.deferred, self.t_first_detected or now)
         self._watch_cm(states)
         if track:
             self._watch_tracking(states)
@@ -768,10 +853,13 @@ class MissionRunner:
 
     def _fly_set(self, tset: Any, *, phase: str) -> float:
         """Fly one in-air set with the executor; returns its transport start time. Raises
-        FaultDetected on a fault, _Abort on trouble."""
+        FaultDetected on a fault (at the end of the move in progress for a reconfiguration),
+        _Abort on trouble."""
         faulty = self._faulty_ids()
         ex = _AirExecutor(self.transport, tset, self.params.executor, faulty=faulty,
-                          lead_s=self.params.start_lead_s)
+                          lead_s=self.params.start_lead_s,
+                          defer_faults=phase in ("recovery", "initial"))
+        self._current_ex = ex
         ex.preflight()
         plans = ex._plan_uploads()
         ex.takeoff()
@@ -786,6 +874,16 @@ class MissionRunner:
                                                  or ex.min_faulty_cm < self.min_faulty_cm):
                 self.min_faulty_cm = ex.min_faulty_cm
         return t0
+
+    def _apply_done_steps(self, manifest: Mapping[str, Any]) -> None:
+        """Cells after the steps of an interrupted set that were flown (and docked)."""
+        m = self.transport.time() - self._current_t0
+        cells = dict(self.state.cells)
+        delay = getattr(self._current_ex, "dock_delay_s", 0.3)
+        for st in manifest.get("steps", ()):
+            if float(st["t1"]) + delay <= m:
+                cells.update({u: tuple(c) for u, c in st["end_cells"].items() if u in cells})
+        self.state = replace(self.state, cells=cells)
 
     def _measure_origin(self) -> None:
         """Re-estimate the grid origin and hover height of a one-body assembly from the
@@ -810,25 +908,29 @@ class MissionRunner:
         if len({bodies[u] for u in ids}) == 1:
             self._measure_origin()
             return
-        cells, residual = snap_to_grid({u: st[u].position for u in ids},
-                                       {u: self.state.cells[u] for u in ids}, bodies,
-                                       self.state.origin, self.w)
+        try:
+            cells, moves, origin = snap_to_grid({u: st[u].position for u in ids},
+                                        {u: self.state.cells[u] for u in ids}, bodies,
+                                        self.state.origin, self.w,
+                                        tolerance=self.params.snap_tolerance_m)
+        except Exception as exc:  # noqa: BLE001 - InfeasibleError only, re-raised otherwise
+            from transformars.errors import InfeasibleError
+
+            if not isinstance(exc, InfeasibleError):
+                raise
+            raise _Landed(f"after a fault in the middle of a move: {exc}") from None
         z = float(np.mean([st[u].position[2] for u in ids]))
-        o = np.array(self.state.origin[:2])
-        moved = []
-        for b, res in residual.items():
-            if res <= self.params.snap_tolerance_m:
-                continue
+        self.state = replace(self.state, origin=origin)
+        o = np.array(origin[:2])
+        for b, dist in moves:  # one body at a time, the others hold
             us = [u for u in ids if bodies[u] == b]
-            dur = max(1.0, res / self.params.snap_speed_mps)
+            dur = max(1.0, dist / self.params.snap_speed_mps)
+            self.say(f"  moving {', '.join(us)} {dist:.2f} m onto grid cells")
             for u in us:
                 goal = (*(o + np.array(cells[u]) * self.w), z)
                 self.transport.go_to([u], goal, 0.0, dur)
-            moved.append(dur)
-        if moved:
-            self.say(f"  snapping {len(moved)} bodies onto the grid")
-            self._wait(self.transport.time() + max(moved) + 0.3)
-            self._settle(ids, 1.0)
+            self._wait(self.transport.time() + dur + 0.2)
+            self._settle(us, 1.0)
         # bodies that became grid-adjacent are docked, so the SITL's bodies are the pieces
         for comp in components([cells[u] for u in ids]):
             us = [ids[k] for k in comp]
@@ -875,6 +977,7 @@ class MissionRunner:
         """Handle fault events: hold, assess, land what cannot fly, re-plan, fly, until no
         fault is pending. Raises _Landed when nothing is left to resume."""
         queue = list(events)
+        chain: list[FaultRecord] = []  # every fault of this recovery, interrupted ones too
         while queue:
             wall0 = _time.perf_counter()
             recs = []
@@ -884,6 +987,7 @@ class MissionRunner:
                                   float(ev.t) - self.t_takeoff, phase)
                 self.records.append(rec)
                 recs.append(rec)
+                chain.append(rec)
                 self.state.faults[unit] = merge_fault(self.state.faults.get(unit, "none"),
                                                       fault)
                 self.say(f"fault at mission t = {rec.mission_t:.2f} s: {ev.detail} "
@@ -915,6 +1019,7 @@ class MissionRunner:
                     r.decision = "merged"
                     self.records.append(r)
                     recs.append(r)
+                    chain.append(r)
                 queue = []
             self._snap()
             # pieces that cannot fly any more are landed at once
@@ -962,6 +1067,7 @@ class MissionRunner:
                 for r in recs:
                     r.t_first_move, r.t_end, r.flight_time_s = now, now, 0.0
                     r.measured_min_cm = self.cm.min_between(t_start, now)
+                for r in chain:
                     r.resumed = True
                 self.recoveries.append((t_start - self.t_takeoff, now - self.t_takeoff))
                 return
@@ -971,6 +1077,7 @@ class MissionRunner:
             try:
                 t0 = self._fly_set(rp.tset, phase="recovery")
             except FaultDetected as fd:
+                self._apply_done_steps(rp.tset.manifest)
                 now = self.transport.time()
                 for r in recs:
                     r.t_first_move = self._current_t0 + (steps[0]["t0"] if steps else 0.0)
@@ -989,6 +1096,7 @@ class MissionRunner:
                 r.t_end = now
                 r.flight_time_s = now - t0
                 r.measured_min_cm = self.cm.min_between(t_start, now)
+            for r in chain:
                 r.resumed = True
             self.recoveries.append((t_start - self.t_takeoff, now - self.t_takeoff))
             self.say(f"  recovery flown in {now - t0:.1f} s; resuming the mission")
@@ -1021,6 +1129,7 @@ class MissionRunner:
         try:
             self._fly_set(rp.tset, phase="initial")
         except FaultDetected as fd:
+            self._apply_done_steps(rp.tset.manifest)
             self.recover(fd.events, fd.t_detected, "initial")
             return
         self.state = replace(self.state, cells={u: tuple(c) for u, c in

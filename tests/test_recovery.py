@@ -149,17 +149,26 @@ def test_mission_legs_carry_the_assembly_rigidly_to_each_waypoint():
     assert validate(far).failed == ("geofence",)
 
 
-def test_bodies_are_snapped_to_their_nearest_cells():
+def test_bodies_are_snapped_to_free_cells_they_can_reach():
     cells = {"a": (0, 0), "b": (1, 0), "c": (3, 0)}
     bodies = {"a": 1, "b": 1, "c": 2}
     w = 0.5
-    pos = {"a": (0.04, 0.01, 1.0), "b": (0.54, 0.01, 1.0), "c": (1.3, 0.2, 1.0)}
-    out, res = snap_to_grid(pos, cells, bodies, (0.0, 0.0, 0.0), w)
+    pos = {"a": (0.01, 0.01, 1.0), "b": (0.51, 0.01, 1.0), "c": (1.3, 0.2, 1.0)}
+    out, moves, origin = snap_to_grid(pos, cells, bodies, (0.0, 0.0, 0.0), w)
+    # the largest body, a-b, defines the grid (the origin follows it) and does not move;
+    # c goes to the nearest of its four surrounding cells
+    assert origin == pytest.approx((0.01, 0.01, 0.0))
     assert out == {"a": (0, 0), "b": (1, 0), "c": (3, 0)}
-    assert res[1] == pytest.approx(np.hypot(0.04, 0.01)) and res[2] == pytest.approx(
-        np.hypot(0.2, 0.2))
-    # c drifted most of a cell towards the others: it snaps next to them
-    out, _ = snap_to_grid({**pos, "c": (1.1, 0.0, 1.0)}, cells, bodies, (0, 0, 0), w)
-    assert out["c"] == (2, 0)
-    with pytest.raises(InfeasibleError, match="distinct"):
-        snap_to_grid({**pos, "c": (0.5, 0.0, 1.0)}, cells, bodies, (0, 0, 0), w)
+    assert [b for b, _ in moves] == [2] and moves[0][1] == pytest.approx(np.hypot(0.21, 0.19))
+    # c stopped close to b: it is not brought closer (no docking by a blind go-to)
+    out, _, _ = snap_to_grid({**pos, "c": (1.1, 0.01, 1.0)}, cells, bodies, (0, 0, 0), w)
+    assert out["c"] == (3, 0)
+    # c stopped far enough: the nearest cell next to b
+    out, _, _ = snap_to_grid({**pos, "c": (1.0, 0.6, 1.0)}, cells, bodies, (0, 0, 0), w)
+    assert out["c"] == (2, 1)
+    # nowhere to go: the four cells around it are all taken
+    sq = {"a": (0, 0), "b": (1, 0), "d": (0, 1), "e": (1, 1), "c": (5, 5)}
+    sq_pos = {u: (c[0] * w, c[1] * w, 1.0) for u, c in sq.items()}
+    sq_pos["c"] = (0.25, 0.25, 1.0)
+    with pytest.raises(InfeasibleError, match="no free cells"):
+        snap_to_grid(sq_pos, sq, {"a": 1, "b": 1, "d": 1, "e": 1, "c": 2}, (0, 0, 0), w)

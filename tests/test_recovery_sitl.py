@@ -108,3 +108,20 @@ def test_no_recover_stops_safely_on_the_fault(tmp_path):
     assert not d["ok"] and "failsafe" in _kinds(d) and "crash" not in _kinds(d)
     assert d["faults"][0]["decision"] == "failsafe"
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())
+
+
+def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
+    # No. 8 dies at 6 s; during its recovery (about 45 s of moves) rotor 1 of No. 2 fails:
+    # the move in progress is finished, then the flight re-plans from the pieces in the air
+    rep = fly_mission(str(scenario_path("mission_3x3_hover")), speed=SPEED,
+                      inject=[FaultSpec(22.0, "u2", (1,), "--inject")])
+    d = rep.to_dict()
+    assert d["ok"], d["reason"]
+    assert not (_kinds(d) & BAD)
+    first, second = d["faults"]
+    assert first["unit"] == "u8" and "interrupted" in first["reason"]
+    assert (second["unit"], second["fault"], second["phase"]) == ("u2", [1], "recovery")
+    assert second["decision"] == "recover" and second["steps"] >= 1
+    assert first["resumed"] and second["resumed"]
+    assert d["min_faulty_cm"] > 0 and second["measured_min_cm"] > 0
+    assert d["target_error"] <= 0.02
