@@ -576,6 +576,14 @@ class Executor:
 
     def _contact_done(self, deadline: float, act: ContactAction, before: Mapping[str, int],
                       m: float) -> bool:
+        """True once the dock (undock) shows: a DOCK (UNDOCK) event naming the units since it
+        was commanded (faster than real time the next undock may come before a state shows the
+        merged body), or the bodies in the states; past ``deadline`` it aborts."""
+        kind = EventKind.DOCK if act.kind == "dock" else EventKind.UNDOCK
+        since = self.t0 + act.t - self.params.tick_s
+        if any(ev.kind is kind and set(act.units) <= set(ev.units) and ev.t >= since
+               for ev in self.events):
+            return True
         st = self.transport.states()
         bodies = {u: st[u].body for u in st}
         group = [u for u in act.units if u in bodies]
