@@ -655,6 +655,7 @@ class _AirExecutor(Executor):
         self.dock_delay_s = float(dock_delay_s)
         self.defer_faults = bool(defer_faults)
         self.deferred: list[TransportEvent] = []
+        self.given_up: set[str] = set()  # units of pieces landed as uncontrollable
         self.defer_until: float | None = None
         self.t_first_detected: float | None = None
         # dock once the arriving body has settled (the recovery sets dwell 1 s between moves)
@@ -684,6 +685,8 @@ class _AirExecutor(Executor):
                 faults.append(ev)
             elif ev.kind is EventKind.LINK_LOST:
                 raise _Abort(ev.detail, Outcome.LINK_LOST)
+            elif ev.kind is EventKind.CRASH and ev.units and set(ev.units) <= self.given_up:
+                continue
             elif ev.kind in FAILSAFE_EVENTS:
                 who = f" ({', '.join(ev.units)})" if ev.units else ""
                 raise _Abort(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: {ev.detail}")
@@ -795,6 +798,8 @@ class MissionRunner:
                 self.pending.append(ev)
             elif ev.kind is EventKind.LINK_LOST:
                 raise _Abort(ev.detail, Outcome.LINK_LOST)
+            elif ev.kind is EventKind.CRASH and ev.units and set(ev.units) <= self.landed:
+                continue  # a piece given up as uncontrollable came down: already reported
             elif ev.kind in FAILSAFE_EVENTS and ev.kind is not EventKind.REJECTED:
                 raise _Abort(f"{ev.kind.value} ({', '.join(ev.units)}): {ev.detail}")
         st = self.transport.states()
@@ -859,6 +864,7 @@ class MissionRunner:
         ex = _AirExecutor(self.transport, tset, self.params.executor, faulty=faulty,
                           lead_s=self.params.start_lead_s,
                           defer_faults=phase in ("recovery", "initial"))
+        ex.given_up = set(self.landed)
         self._current_ex = ex
         ex.preflight()
         plans = ex._plan_uploads()
@@ -949,6 +955,21 @@ class MissionRunner:
             self._wait(self.transport.time() + 0.3)
         self.state = replace(self.state, cells={**self.state.cells, **cells}, altitude=z)
 
+    def _land_uncontrollable(self, recs: Sequence[FaultRecord]) -> None:
+        base = {u.id: u.efficiency for u in self.swarm.units}
+        for piece in assess_pieces(self.state.cells, self.state.faults, self.swarm.unit_type,
+                                   base_efficiency=base):
+            if piece.controllable:
+                continue
+            why = (f"piece [{', '.join(piece.units)}] has CM {piece.cm:.4f} <= 0 with the "
+                   f"fault: uncontrollable, landed at once")
+            for r in recs:
+                r.landed_pieces.append({"units": list(piece.units),
+                                        "cm": round(float(piece.cm), 6)})
+                r.reason = why
+            self._record(EventKind.OTHER, why, piece.units)
+            self._land_units(piece.units, why)
+
     def _land_units(self, units: Sequence[str], why: str) -> None:
         up = [u for u in units if u in self._airborne()]
         if up:
@@ -961,7 +982,7 @@ class MissionRunner:
         self.say(f"  landing {', '.join(units)}: {why}")
 
     def _land_all(self) -> None:
-        up = self._airborne()
+        up = [u for u in self._airborne() if u not in self.landed]
         if up:
             z = self.state.altitude - float(self.swarm.origin[2])
             dur = max(1.0, z / self.params.executor.land_speed_mps)
@@ -995,7 +1016,10 @@ class MissionRunner:
             queue = []
             rec = recs[-1]
             t_start = recs[0].t_fault
+            # a piece that cannot fly any more with the fault is landed at once
+            self._land_uncontrollable(recs)
             up = self._airborne()
+            up = [u for u in up if u not in self.landed]
             if up:
                 self.transport.stop(up)
             if not self.params.recover:
@@ -1004,7 +1028,8 @@ class MissionRunner:
                 self._record(EventKind.FAILSAFE, "hold then land: fault with --no-recover")
                 self._wait(self.transport.time() + self.params.executor.hold_s)
                 raise _Landed(f"fault {rec.unit}: stopped safely (recovery disabled)")
-            self._settle(self._flying_ids(), self.params.settle_s)
+            if self.state.cells:
+                self._settle(self._flying_ids(), self.params.settle_s)
             self.pending, more = [], self.pending
             for ev in more:
                 queue.append(ev)
@@ -1021,23 +1046,15 @@ class MissionRunner:
                     recs.append(r)
                     chain.append(r)
                 queue = []
-            self._snap()
-            # pieces that cannot fly any more are landed at once
-            base = {u.id: u.efficiency for u in self.swarm.units}
-            for piece in assess_pieces(self.state.cells, self.state.faults,
-                                       self.swarm.unit_type, base_efficiency=base):
-                if not piece.controllable:
-                    why = (f"piece [{', '.join(piece.units)}] has CM {piece.cm:.4f} <= 0 with "
-                           f"the fault: uncontrollable, landed at once")
-                    for r in recs:
-                        r.landed_pieces.append({"units": list(piece.units),
-                                                "cm": round(float(piece.cm), 6)})
-                    self._record(EventKind.OTHER, why, piece.units)
-                    self._land_units(piece.units, why)
+                self._land_uncontrollable(recs)
+            if self.state.cells:
+                self._snap()
             if not self.state.cells:
                 for r in recs:
-                    r.decision, r.reason = "landed", "no controllable piece left"
-                raise _Landed("every piece was uncontrollable after the fault and was landed")
+                    r.decision = "landed"
+                    r.reason = r.reason or "no controllable piece left"
+                raise _Landed(f"uncontrollable after the fault of {rec.unit}: "
+                              f"{rec.reason or 'no piece left'}")
             try:
                 rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm)
             except Exception as exc:  # noqa: BLE001 - typed errors only, re-raised otherwise

@@ -125,3 +125,19 @@ def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     assert first["resumed"] and second["resumed"]
     assert d["min_faulty_cm"] > 0 and second["measured_min_cm"] > 0
     assert d["target_error"] <= 0.02
+
+
+def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tmp_path):
+    # rotor 0 of u1 failed (the square hovers, CM 3.27); then u2 next to it dies: CM -0.46
+    path = tmp_path / "square.yaml"
+    path.write_text(SQUARE.replace("fault: [1]", "fault: [0]"))
+    rep = fly_mission(str(path), speed=SPEED, inject=[FaultSpec(5.5, "u2", "unit", "--inject")])
+    d = rep.to_dict()
+    assert not d["ok"] and d["outcome"] == "landed"
+    (f,) = d["faults"]
+    assert f["decision"] == "landed" and "uncontrollable, landed at once" in f["reason"]
+    (piece,) = f["landed_pieces"]
+    assert sorted(piece["units"]) == ["u1", "u2", "u3", "u4"] and piece["cm"] < 0
+    assert "uncontrollable" in d["reason"]
+    # the SITL lets a body with CM <= 0 fall: the best a real stack can do was to try
+    assert "crash" in _kinds(d)
