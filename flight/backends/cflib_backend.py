@@ -224,7 +224,7 @@ class CflibTransport(Transport):
     cache_dir : str or None
         TOC cache directory (None: :func:`default_cache_dir`; ``""``: no cache).
     link_timeout_s : float
-        Wall s without any packet from a unit before its link counts as lost (0.75 s: a
+        Wall s without any packet from a unit before its link counts as lost (0.9 s: a
         silent unit is noticed within 1 s).
     log_period_ms : int
         Period of the position log block, ms (10 ms steps).
@@ -263,7 +263,7 @@ class CflibTransport(Transport):
         swarm: Any,
         *,
         cache_dir: str | None = None,
-        link_timeout_s: float = 0.75,
+        link_timeout_s: float = 0.9,
         log_period_ms: int = 20,
         preflight: bool = True,
         battery_min_v: float = 3.7,
