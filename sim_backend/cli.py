@@ -23,8 +23,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the ``sim`` options to ``parser``."""
     parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML)")
     parser.add_argument("--speed", type=_positive_or_zero, default=1.0, metavar="X",
-                        help="SITL seconds per wall second (default 1, real time; 0: as fast "
-                             "as possible)")
+                        help="SITL seconds per wall second (default 1, real time; 0 or inf: as "
+                             "fast as possible)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                         help="Zenoh endpoint to listen on (repeatable; default "
                              "tcp/127.0.0.1:7447 unless --connect or --zenoh-config is given)")

@@ -50,7 +50,8 @@ class ServerOptions:
     Attributes
     ----------
     speed : float
-        SITL seconds per wall second (1 real time; 0 as fast as possible). Ignored in lock-step.
+        SITL seconds per wall second (1 real time; 0 or inf as fast as possible). Ignored in
+        lock-step.
     listen, connect : tuple of str
         Zenoh endpoints (default: listen on ``tcp/127.0.0.1:7447``, no multicast scouting).
     zenoh_config : str or None
@@ -78,7 +79,8 @@ class ServerOptions:
         Stop after this much SITL time (None: run until shut down).
     exit_on_idle : float or None
         Exit once the flight side, heard at least once, has been silent this many wall seconds
-        and no unit is airborne (for a SITL started by ``transformars fly``).
+        and no unit is airborne or running its motors (for a SITL started by
+        ``transformars fly``).
     log_file : str or None
         Write the event log there instead of stderr.
     print_ready : bool
@@ -111,8 +113,11 @@ class ServerOptions:
     world: WorldConfig | None = field(default=None)
 
     def __post_init__(self) -> None:
-        if not (self.speed >= 0 and math.isfinite(self.speed)):
-            raise ValueError(f"speed must be >= 0 (0: as fast as possible), got {self.speed}")
+        if not self.speed >= 0:
+            raise ValueError(f"speed must be >= 0 (0 or inf: as fast as possible), got "
+                             f"{self.speed}")
+        if math.isinf(self.speed):
+            object.__setattr__(self, "speed", 0.0)
         if self.state_rate <= 0 or self.heartbeat_rate <= 0 or self.link_rate <= 0:
             raise ValueError("publication rates must be > 0 Hz")
 
@@ -362,9 +367,16 @@ class SimServer:
         self.publish_states()
         next_state += state_period
         max_batch = max(1, int(0.05 / dt))  # keep the inbox and heartbeats responsive
+        last_check = time.monotonic()
         while not self._stop.is_set():
+            # handle what arrived (heartbeats included) before judging the link
+            self._drain(0.0)
             now = time.monotonic()
-            sim.check_link(now)
+            if now - last_check < 0.25 * o.heartbeat_timeout:
+                sim.check_link(now)
+            # else this loop stalled (a loaded machine, a long CM): give the callbacks one
+            # more round to stamp the heartbeats that arrived meanwhile before judging
+            last_check = now
             if self.lockstep and sim.link_lost.all() and heard_once:
                 log.warning("flight heartbeat lost in lock-step: running in real time so that "
                             "the units can land")
@@ -417,7 +429,7 @@ class SimServer:
                 if heard_once and not sim.flight_alive:
                     silent_since = silent_since or now
                     if (now - silent_since >= o.exit_on_idle
-                            and not sim.world.airborne.any()):
+                            and not sim.world.airborne.any() and not sim.world.active.any()):
                         log.info("flight side gone and every unit on the ground: exiting")
                         break
             # sleep until the next step is due, waking for messages

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import pytest
@@ -125,19 +126,26 @@ def test_units_land_by_themselves_when_the_flight_process_dies(server):
     assert not c.heartbeat.flight_alive
 
 
+def _heartbeats(c, stop):
+    while not stop.is_set():
+        c.put(p.flight_heartbeat_key(NAME), p.encode(p.FlightHeartbeat(time.time())))
+        time.sleep(0.05)
+
+
 def _lockstep_run(seed: int) -> tuple:
     port = free_port()
     proc = start_server(SWARM, port, "--lockstep", "--seed", str(seed), "--noise", "0.005")
     c = Client(port, NAME)
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeats, args=(c, stop), daemon=True)
     try:
         c.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
-        hb = p.flight_heartbeat_key(NAME)
+        beat.start()
         tick = p.sim_tick_key(NAME)
         c.command(None, p.Arm())
         c.command(None, p.Takeoff(1.0, 1.5))
         t = 0.0
         for k in range(40):
-            c.put(hb, p.encode(p.FlightHeartbeat(time.time())))
             if k == 20:
                 c.command(None, p.GoTo(0.3, 0.1, 0.0, 0.0, 1.0, relative=True))
             t = round(t + 0.1, 6)
@@ -149,6 +157,9 @@ def _lockstep_run(seed: int) -> tuple:
             assert c.clock.lockstep and abs(c.clock.t - t) < 1e-9
             return c.batch
     finally:
+        stop.set()
+        if beat.is_alive():
+            beat.join()
         c.close()
         assert stop_server(proc) == 0
 
@@ -160,3 +171,63 @@ def test_lockstep_run_repeats_exactly_for_a_seed():
     assert a == b
     z = [s.pos[2] for s in a.states]
     assert min(z) > 0.9
+
+
+def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_idle():
+    port = free_port()
+    proc = start_server(SWARM, port, "--lockstep", "--exit-on-idle", "0.5")
+    c = Client(port, NAME)
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeats, args=(c, stop), daemon=True)
+    try:
+        c.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
+        beat.start()
+        c.command(None, p.Arm())
+        c.command(None, p.Takeoff(1.0, 1.0))
+        t = 0.0
+        for _ in range(20):
+            t = round(t + 0.1, 6)
+            c.put(p.sim_tick_key(NAME), p.encode(p.Tick(t, c.sent)))
+            c.wait(lambda c, t=t: c.clock is not None and c.clock.t >= t - 1e-9,
+                   what=f"the SITL clock at {t}")
+        c.wait(lambda c: len(c.states) == 9 and all(s.pos[2] > 0.9 for s in c.states.values()),
+               what="the swarm airborne")
+        assert c.clock.lockstep
+        # the flight side goes silent: no heartbeat, no tick
+        stop.set()
+        beat.join()
+        c.wait(lambda c: p.EventKind.FAILSAFE_LAND in c.kinds(), what="FAILSAFE_LAND")
+        c.wait(lambda c: all(s.mode == p.Mode.LANDED for s in c.states.values()),
+               what="every unit landed without ticks")
+        assert not c.clock.lockstep
+        assert proc.wait(timeout=60) == 0  # exits by itself once idle
+    finally:
+        stop.set()
+        if beat.is_alive():
+            beat.join()
+        c.close()
+        stop_server(proc)
+
+
+def test_cli_refuses_a_bad_swarm_file_with_one_line(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nunit_type: mars_quad\nunits: 3\n")
+    out = subprocess.run([sys.executable, "-m", "transformars.cli", "sim", str(bad)],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert out.stderr.strip().count("\n") == 0 and "bad.yaml:3" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_cli_options_reach_the_server_options():
+    import argparse
+
+    from sim_backend import cli
+
+    ap = argparse.ArgumentParser()
+    cli.configure(ap)
+    args = ap.parse_args([SWARM, "--speed", "inf", "--listen", "tcp/127.0.0.1:1", "--lockstep",
+                          "--seed", "3", "--latency", "0.1", "--noise", "0.01"])
+    o = cli.options_from_args(args)
+    assert o.speed == 0.0 and o.lockstep and o.seed == 3 and o.latency == 0.1
+    assert o.listen == ("tcp/127.0.0.1:1",) and o.noise == 0.01
