@@ -352,6 +352,7 @@ class Executor:
         self.t0 = 0.0  # transport time of mission time 0
         self.phase = "preflight"
         self._uncontrollable_reported: set[str] = set()
+        self._silent: set[str] = set()  # units whose link was lost (they land by themselves)
 
     # ------------------------------------------------------------------ helpers
     def _record(self, kind: EventKind, detail: str, units: Sequence[str] = (),
@@ -377,11 +378,14 @@ class Executor:
 
         The default: a lost link ends the flight (nothing can be commanded any more); any
         kind in :data:`flight.transport.FAILSAFE_EVENTS` (crash, collision, geofence, fault,
-        the vehicles' heartbeat loss, a refused command) starts the fail-safe. A subclass
+        the vehicles' heartbeat loss, a refused command, one unit gone silent) starts the
+        fail-safe (a silent unit lands by itself: it is left out of the waits). A subclass
         may respond otherwise (in-flight recovery re-plans on a fault).
         """
-        if ev.kind is EventKind.LINK_LOST:
+        if ev.kind is EventKind.LINK_LOST and not ev.units:
             raise _Abort(ev.detail, Outcome.LINK_LOST)
+        if ev.kind is EventKind.LINK_LOST:  # one unit went silent: the rest fail safe
+            self._silent.update(ev.units)
         if ev.kind in FAILSAFE_EVENTS:
             who = f" ({', '.join(ev.units)})" if ev.units else ""
             raise _Abort(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: {ev.detail}".rstrip(": "))
@@ -450,11 +454,13 @@ class Executor:
 
     def _airborne(self) -> list[str]:
         st = self.transport.states()
-        return [u for u in self.ids if u in st and st[u].flying]
+        return [u for u in self.ids if u in st and st[u].flying and u not in self._silent]
 
     def _landed(self, units: Sequence[str]) -> bool:
         st = self.transport.states()
         for u in units:
+            if u in self._silent:
+                continue
             s = st.get(u)
             if s is None or s.flying or float(np.linalg.norm(s.velocity)) > 0.05:
                 return False
@@ -702,8 +708,10 @@ class Executor:
                 raise _Abort(str(exc), Outcome.LINK_LOST) from None
             for ev in self.transport.poll_events():
                 self.events.append(ev)
-                if ev.kind is EventKind.LINK_LOST:
+                if ev.kind is EventKind.LINK_LOST and not ev.units:
                     raise _Abort(ev.detail, Outcome.LINK_LOST)
+                if ev.kind is EventKind.LINK_LOST:
+                    self._silent.update(ev.units)
             self._watch_cm(self.transport.states())
             self._progress(self.transport.time() - self.t0)
 

@@ -157,3 +157,28 @@ def test_fault_injected_mid_flight_is_reported_and_the_swarm_lands(lockstep):
     assert "crash" not in kinds and "collision" not in kinds
     assert all(p[2] < 0.05 for p in rep.final.values())
     assert victim in rep.reason and "fault" in rep.reason
+
+
+def test_unit_going_silent_mid_flight_makes_the_rest_fail_safe():
+    from flight.pipeline import fly_prepared, prepare
+
+    prep = prepare(SWARM)
+    step = prep.tset.manifest["steps"][0]
+    victim = next(u.id for u in prep.swarm.units
+                  if not u.faulty and u.id not in step["units"])
+    mid = 0.5 * (step["t0"] + step["t1"])
+
+    def cut(transport) -> None:
+        transport.silence_unit(victim, at_time=transport.time() + mid)
+
+    rep = fly_prepared(prep, speed=2.0, seed=4, on_connected=cut)
+    assert rep.ok is False and rep.outcome.value == "failsafe"
+    lost = [e for e in rep.events if e.kind.value == "link_lost"]
+    assert lost and lost[0].units == (victim,)
+    assert lost[0].data["silence_s"] < 1.0
+    kinds = [e.kind.value for e in rep.events]
+    # (the SITL also announces the cut as a fault event, which may start the fail-safe first)
+    assert "failsafe" in kinds
+    assert "crash" not in kinds and "collision" not in kinds
+    # every unit still heard is down; the silent one lands by itself (SITL heartbeat loss)
+    assert all(p[2] < 0.05 for u, p in rep.final.items() if u != victim)

@@ -196,6 +196,8 @@ class ZenohSimTransport(Transport):
         self._dt = 0.01  # SITL integration step, s (learnt from its clock)
         self._last_heard = 0.0  # monotonic wall time of the last message from the SITL
         self._link_lost_at: float | None = None
+        self._unit_heard: dict[str, float] = {}  # monotonic wall time of each unit's last state
+        self._unit_silent: set[str] = set()  # units reported silent (until heard again)
         self._status = LinkStatus.DISCONNECTED
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
@@ -363,6 +365,8 @@ class ZenohSimTransport(Transport):
                 )
             for st in new_states:
                 self._states[st.unit] = st
+                self._unit_heard[st.unit] = now
+                self._unit_silent.discard(st.unit)
             listeners = list(self._listeners)
             self._cond.notify_all()
         for st in new_states:
@@ -414,6 +418,34 @@ class ZenohSimTransport(Transport):
                         )
                     )
                     self._cond.notify_all()
+                elif self._status is LinkStatus.UP:
+                    self._check_units_heard(now)
+
+    def _check_units_heard(self, now: float) -> None:
+        """A unit silent for ``link_timeout_s`` of wall clock while the SITL's clock moved on
+        without it (its states no longer come) is reported once as a ``link_lost`` event
+        naming it. Called with the lock held."""
+        for u in self._ids:
+            st = self._states.get(u)
+            heard = self._unit_heard.get(u)
+            if st is None or heard is None or u in self._unit_silent:
+                continue
+            if now - heard > self.link_timeout_s and self._clock_t - st.t > 0.1:
+                self._unit_silent.add(u)
+                self._events.append(
+                    TransportEvent(
+                        EventKind.LINK_LOST,
+                        self._clock_t,
+                        (u,),
+                        f"unit {u} silent for {now - heard:.2f} s of wall clock",
+                        {"silence_s": round(now - heard, 3)},
+                    )
+                )
+
+    def silent_units(self) -> set[str]:
+        """Units reported silent (no state for ``link_timeout_s`` while others came)."""
+        with self._lock:
+            return set(self._unit_silent)
 
     # ------------------------------------------------------------------ sending
     def _check_units(self, units: Sequence[str]) -> list[str]:
@@ -560,6 +592,14 @@ class ZenohSimTransport(Transport):
                 mask |= 1 << int(k)
             msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
         self._put("control", msg, counted=False)
+
+    def silence_unit(self, unit: str, *, at_time: float | None = None,
+                     duration_s: float = 0.0) -> None:
+        """Simulation only: cut ``unit``'s link at SITL time ``at_time`` (s; None: at once) for
+        ``duration_s`` (0: for good). Returns at once."""
+        (u,) = self._check_units([unit])
+        self._put("control", P.SilenceUnit(u, -1.0 if at_time is None else float(at_time),
+                                           float(duration_s)), counted=False)
 
     # ------------------------------------------------------------------ state, link, time
     def states(self) -> dict[str, UnitState]:
