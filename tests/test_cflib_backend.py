@@ -55,6 +55,12 @@ def hand_made_set(swarm: object, height: float = 0.4, shift: float = 0.3,
     return TrajectorySet(trajs, {"steps": [{"t0": 0.5, "t1": t1, "units": list(trajs)}]})
 
 
+@pytest.fixture(scope="module")
+def toc_cache(tmp_path_factory: pytest.TempPathFactory) -> str:
+    """One cflib TOC cache for the module (the first connection fills it)."""
+    return str(tmp_path_factory.mktemp("cflib-toc"))
+
+
 def wait_for(cond: Callable[[], bool], timeout_s: float) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -69,10 +75,10 @@ def airborne(env: CrtpSitl) -> list[str]:
 
 
 def test_flight_through_cflib_reaches_the_target_with_double_buffered_uploads(
-        tmp_path: object) -> None:
+        toc_cache: str) -> None:
     swarm = load_swarm(TRIO)
     with crtp_sitl(swarm, speed=2.0) as env:
-        tr = CflibTransport(env.swarm, cache_dir=str(tmp_path),
+        tr = CflibTransport(env.swarm, cache_dir=toc_cache,
                             broadcast_uri=f"udp://127.0.0.1:{env.bridge.broadcast_port}")
         tr.connect(timeout_s=20)
         try:
@@ -103,10 +109,10 @@ def test_flight_through_cflib_reaches_the_target_with_double_buffered_uploads(
         assert EventKind.REJECTED not in kinds and EventKind.LINK_LOST not in kinds
 
 
-def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(tmp_path: object) -> None:
+def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(toc_cache: str) -> None:
     swarm = load_swarm(TRIO)
     with crtp_sitl(swarm, speed=1.0, silent_units={"c2": 0.0}) as env:
-        cache = str(tmp_path)
+        cache = toc_cache
         tr = CflibTransport(env.swarm, cache_dir=cache)
         t0 = time.monotonic()
         with pytest.raises(LinkLostError) as err:
@@ -147,10 +153,10 @@ def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(tmp_path: 
             tr3.close()
 
 
-def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(tmp_path: object) -> None:
+def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(toc_cache: str) -> None:
     swarm = load_swarm(TRIO)
     with crtp_sitl(swarm, speed=2.0) as env:
-        tr = CflibTransport(env.swarm, cache_dir=str(tmp_path))
+        tr = CflibTransport(env.swarm, cache_dir=toc_cache)
         tr.connect(timeout_s=20)
         silenced: list[float] = []
 
@@ -178,10 +184,10 @@ def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(tmp_path: 
 
 
 def test_with_link_latency_the_flight_succeeds_or_fails_safe_with_a_report(
-        tmp_path: object) -> None:
+        toc_cache: str) -> None:
     swarm = load_swarm(TRIO)
     with crtp_sitl(swarm, speed=1.0, latency_s=0.05) as env:
-        tr = CflibTransport(env.swarm, cache_dir=str(tmp_path))
+        tr = CflibTransport(env.swarm, cache_dir=toc_cache)
         tr.connect(timeout_s=60)
         try:
             rtt = [tr.crazyflie(u).link_statistics.latency.latency for u in env.swarm.ids]
