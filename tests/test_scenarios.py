@@ -49,7 +49,7 @@ def best_placement(swarm) -> tuple[float, list[dict]]:
 
 
 def test_the_issue_scenarios_are_all_shipped():
-    assert {p.stem for p in PATHS} == EXPECTED
+    assert EXPECTED <= {p.stem for p in PATHS}  # mission files may be added beside them
     assert all(p.parent == SCENARIO_DIR for p in PATHS)
     assert PATHS == sorted(PATHS)
     assert scenario_path("heart_11") == scenario_path("heart_11.yaml") == SCENARIO_DIR / \
