@@ -739,22 +739,29 @@ class Executor:
         except _Abort as exc:
             outcome, reason = exc.outcome, exc.reason
             if outcome is Outcome.FAILSAFE:
-                try:
-                    self.hold_and_land(reason)
-                except _Abort as exc2:
-                    outcome, reason = exc2.outcome, f"{reason}; then {exc2.reason}"
-        except FlightError as exc:
-            outcome, reason = Outcome.FAILSAFE, str(exc)
-            try:
-                self.hold_and_land(reason)
-            except _Abort as exc2:
-                outcome, reason = exc2.outcome, f"{reason}; then {exc2.reason}"
+                outcome, reason = self._failsafe(reason)
+        except LinkLostError as exc:  # a command found the link gone
+            self._watch_link_events()
+            outcome, reason = Outcome.LINK_LOST, str(exc)
+        except FlightError as exc:  # e.g. a command the transport refused
+            outcome, reason = self._failsafe(str(exc))
         self._watch_link_events()
         m = self.transport.time() - self.t0
         steps_done = sum(1 for (_, t1) in self.steps if t1 <= m) if self.t0 else 0
         if outcome is Outcome.COMPLETED:
             steps_done = len(self.steps)
         return self._report(outcome, reason, t_start, wall0, steps_done)
+
+    def _failsafe(self, reason: str) -> tuple[Outcome, str]:
+        """Run :meth:`hold_and_land`; the outcome and reason it ends with."""
+        try:
+            self.hold_and_land(reason)
+        except _Abort as exc:
+            return exc.outcome, f"{reason}; then {exc.reason}"
+        except LinkLostError as exc:
+            self._watch_link_events()
+            return Outcome.LINK_LOST, f"{reason}; then {exc}"
+        return Outcome.FAILSAFE, reason
 
     def _report(self, outcome: Outcome, reason: str, t_start: float, wall0: float,
                 steps_done: int) -> FlightReport:
