@@ -170,3 +170,56 @@ def test_the_bridge_command_serves_cflib_from_its_own_process() -> None:
             assert bridge.stop() == 0  # SIGTERM: a clean exit
     finally:
         sitl.stop()
+
+
+def test_a_broadcast_carries_a_group_mask_and_only_that_group_acts(env: CrtpSitl) -> None:
+    import cflib.crtp
+    from cflib.crazyflie.high_level_commander import HighLevelCommander
+
+    class Shim:  # what HighLevelCommander needs of a Crazyflie, for a raw broadcast link
+        class platform:  # noqa: N801 - mirrors cflib's attribute name
+            @staticmethod
+            def get_protocol_version() -> int:
+                return F.PROTOCOL_VERSION
+
+        def __init__(self, link: object) -> None:
+            self.link = link
+
+        def send_packet(self, pk: object) -> None:
+            self.link.send_packet(pk)
+
+    fw = env.bridge.firmware
+    link = cflib.crtp.get_link_driver(f"udp://127.0.0.1:{env.bridge.broadcast_port}", None,
+                                      lambda msg: None)
+    try:
+        bcast = HighLevelCommander(Shim(link))
+        with sync_cf(env.swarm.units[0].uri, None) as s1, \
+                sync_cf(env.swarm.units[1].uri, None) as s2:
+            s1.wait_for_params()
+            s2.wait_for_params()
+            s1.cf.param.set_value("hlCommander.groupmask", 0b01)
+            s2.cf.param.set_value("hlCommander.groupmask", 0b10)
+            for s in (s1, s2):
+                s.cf.supervisor.send_arming_request(True)
+            deadline = time.monotonic() + 5
+            while time.monotonic() < deadline and not (
+                    fw["c1"].arming and fw["c2"].arming and fw["c1"].group_mask == 1
+                    and fw["c2"].group_mask == 2):
+                time.sleep(0.02)
+            assert fw["c1"].arming and fw["c2"].arming
+            bcast.takeoff(0.3, 1.0, group_mask=0b01)  # group 1 only: c1
+            deadline = time.monotonic() + 10
+            while not fw["c1"].position[2] > 0.2 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert fw["c1"].is_flying and fw["c1"].position[2] > 0.2
+            assert not fw["c2"].is_flying and fw["c2"].position[2] < 0.01
+            bcast.land(0.0, 1.0, group_mask=0)  # everyone
+            deadline = time.monotonic() + 10
+            while fw["c1"].is_flying and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert not fw["c1"].is_flying
+            for s in (s1, s2):
+                s.cf.supervisor.send_arming_request(False)
+                s.cf.param.set_value("hlCommander.groupmask", 0)
+    finally:
+        link.close()
