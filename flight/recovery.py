@@ -92,6 +92,11 @@ class RecoveryParams:
         Vertical speed of the take-off, m/s.
     min_cm : float or None
         Safety margin for the re-plans (None: the swarm file's ``planner.min_cm``).
+    concurrent : bool
+        Fly non-conflicting steps of a recovery at the same time (the trajectory
+        generator's concurrent mode, which re-verifies the CM of every combination of pieces
+        in the air): 20-50 % shorter recoveries. A group leaves its body just before it
+        moves (not after every earlier step, as the sequential contact schedule does).
     executor : ExecutorParams
         For the executor flying each set.
     """
@@ -104,6 +109,7 @@ class RecoveryParams:
     snap_speed_mps: float = 0.15
     takeoff_speed_mps: float = 0.3
     min_cm: float | None = None
+    concurrent: bool = True
     executor: ExecutorParams = field(default_factory=ExecutorParams)
 
 
@@ -659,7 +665,10 @@ class _AirExecutor(Executor):
         self.defer_until: float | None = None
         self.t_first_detected: float | None = None
         # dock once the arriving body has settled (the recovery sets dwell 1 s between moves)
-        self.contacts = contact_actions(dict(self.tset.manifest), dock_delay_s=dock_delay_s)
+        manifest = dict(self.tset.manifest)
+        self.contacts = contact_actions(manifest, dock_delay_s=dock_delay_s)
+        if manifest.get("concurrent"):
+            self.contacts = _concurrent_undocks(self.contacts, manifest, dock_delay_s)
 
     def takeoff(self) -> None:
         """No take-off: the units are hovering at the start of their trajectories."""
@@ -713,6 +722,28 @@ class _AirExecutor(Executor):
         self._watch_cm(states)
         if track:
             self._watch_tracking(states)
+
+
+def _concurrent_undocks(contacts: Sequence[Any], manifest: Mapping[str, Any],
+                        dock_delay_s: float, lead_s: float = 0.2) -> list[Any]:
+    """Undock times for a concurrent set: ``lead_s`` before the group moves, after the docks
+    of the earlier steps that touch the group or the units it leaves (not after every earlier
+    step, as in a sequential set: a group must have left its body before it moves)."""
+    from flight.executor import ContactAction
+
+    steps = list(manifest.get("steps", ()))
+    out = [c for c in contacts if c.kind != "undock"]
+    for k, st in enumerate(steps):
+        if st.get("undock") is None:
+            continue
+        near = set(st["units"]) | set(st.get("leaves", ()))
+        after = [float(e["t1"]) + dock_delay_s + 0.05 for e in steps[:k]
+                 if (set(e["units"]) | set(e.get("joins", ()))) & near
+                 and float(e["t1"]) <= float(st["t0"])]
+        t = max([float(st["undock"]) - lead_s] + after)
+        out.append(ContactAction(min(t, float(st["t0"])), "undock", tuple(st["units"])))
+    out.sort(key=lambda a: (a.t, a.kind != "undock"))
+    return out
 
 
 _BAD = {EventKind.CRASH, EventKind.COLLISION, EventKind.GEOFENCE, EventKind.FAILSAFE,
@@ -1056,7 +1087,8 @@ class MissionRunner:
                 raise _Landed(f"uncontrollable after the fault of {rec.unit}: "
                               f"{rec.reason or 'no piece left'}")
             try:
-                rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm)
+                rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm,
+                                   concurrent=self.params.concurrent)
             except Exception as exc:  # noqa: BLE001 - typed errors only, re-raised otherwise
                 from transformars.errors import TransforMARSError
 
@@ -1133,7 +1165,8 @@ class MissionRunner:
         if not self._faulty_ids():
             return
         try:
-            rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm)
+            rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm,
+                                   concurrent=self.params.concurrent)
         except TransforMARSError as exc:
             raise _Landed(f"the swarm file's faults have no controllable plan: {exc}"
                           ) from None
@@ -1334,7 +1367,8 @@ def plot_cm(report: MissionReport, path: str, *, title: str | None = None) -> No
     for k, f in enumerate(report.faults):
         ax.axvline(f.mission_t, color="tab:red", ls="--",
                    label="fault" if k == 0 else None)
-        ax.annotate(f"{f.unit}: {'unit' if f.fault == 'unit' else 'rotors ' + str(f.fault)}",
+        what = "unit" if f.fault == "unit" else "rotor " + "+".join(map(str, f.fault))
+        ax.annotate(f"{f.unit}: {what}",
                     (f.mission_t, 0), rotation=90, fontsize=7, va="bottom")
     ax.axhline(0.0, color="k", lw=0.8)
     ax.set_xlabel("mission time (s)")
