@@ -85,7 +85,13 @@ def test_flight_through_cflib_reaches_the_target_with_double_buffered_uploads(
             assert tr.clock == "vehicle"  # udp:// endpoints: the SITL's clock
             for u, fw in env.bridge.firmware.items():  # the estimator was reset at pre-flight
                 assert fw.params["kalman.resetEstimation"] == 0 and fw._reset_at > 0, u
-            tset = hand_made_set(env.swarm, n_holds=16)  # 20 pieces: two uploads
+            # a subset of the units gets its own group bit for broadcasts (set and answered)
+            fw = env.bridge.firmware
+            bit = tr._group_mask(["c1", "c2"])
+            assert bit and fw["c1"].group_mask & bit and fw["c2"].group_mask & bit
+            assert not fw["c3"].group_mask & bit
+            assert tr._group_mask(["c2", "c1"]) == bit and tr._group_mask(env.swarm.ids) == 0
+            tset = hand_made_set(env.swarm, n_holds=16)  # 19 pieces: two uploads
             report = execute(tr, tset)
         finally:
             tr.close()
