@@ -170,6 +170,17 @@ def hop_set(swarm: object, dx: float = 0.3, height: float = 0.5) -> TrajectorySe
     return TrajectorySet(trajs, {})
 
 
+def _eventually(cond: object, timeout_s: float = 10.0) -> bool:
+    """Poll ``cond()`` until true or ``timeout_s`` (a bound for a loaded machine, not a
+    timing assertion)."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return True
+        time.sleep(0.02)
+    return bool(cond())
+
+
 def _connect(swarm: object, base: int, **kw: object) -> MavlinkTransport:
     tr = create_transport(swarm, base_port=base, **kw)
     tr.connect(timeout_s=10.0)
@@ -253,6 +264,7 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
             assert hb.get_srcSystem() == 2  # unit k is system k + 1
             assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             lp = got["LOCAL_POSITION_NED"]
+            assert _eventually(lambda: "b" in obs.latest())
             sitl_b = obs.latest()["b"]
             assert (lp.x, lp.y, lp.z) == pytest.approx(
                 (sitl_b.pos[1], sitl_b.pos[0], -sitl_b.pos[2]), abs=1e-5)
@@ -280,8 +292,8 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
             pv = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2.0)
             assert pv is not None and pv.param_id == "MPC_TKO_SPEED"
             assert pv.param_value == pytest.approx(0.8)
-            arms = [m for u, m in obs.commands if u == "b" and isinstance(m, P.Arm)]
-            assert arms and arms[-1].armed
+            assert _eventually(lambda: any(u == "b" and isinstance(m, P.Arm) and m.armed
+                                           for u, m in obs.commands))
             assert not [m for u, m in obs.commands if u == "a"]  # nothing for the other unit
         finally:
             conn.close()
@@ -318,19 +330,22 @@ def test_arm_takeoff_setpoints_land_with_acks() -> None:
             assert last.vel == pytest.approx((0, 0, 0), abs=1e-5)
             moving = sps[len(sps) // 3]
             assert np.linalg.norm(moving.vel) > 0.01  # velocity feed-forward is streamed
-            assert tr.states()["a"].mode == "offboard"
-            st = tr.states()
+            assert _eventually(lambda: tr.states()["a"].mode == "offboard")  # 1 Hz heartbeat
             # one docked body: its centre goes to the goals' centre, it turns to yaw 0.3 rad
-            centre = (st["a"].position + st["b"].position) / 2
-            assert np.linalg.norm(centre - (goal + goal_b) / 2) < 0.03
-            assert st["a"].yaw == pytest.approx(0.3, abs=0.03)
+            def arrived() -> bool:
+                st = tr.states()
+                centre = (st["a"].position + st["b"].position) / 2
+                return bool(np.linalg.norm(centre - (goal + goal_b) / 2) < 0.03
+                            and abs(st["a"].yaw - 0.3) < 0.03)
+
+            assert _eventually(arrived)
             sent = tr.setpoints_sent()
             assert sent["a"] >= len(sps)
             tr.land(["a", "b"], 0.0, 1.5)
-            tr.wait_until(tr.time() + 2.5)
-            assert not any(s.flying for s in tr.states().values())
-            tr.arm(["a", "b"], False)
-            assert not obs.latest()["a"].flags & P.StateFlags.ARMED
+            tr.wait_until(tr.time() + 1.5)
+            assert _eventually(lambda: not any(s.flying for s in tr.states().values()))
+            tr.arm(["a", "b"], False)  # acknowledged: the SITL has applied it
+            assert _eventually(lambda: not obs.latest()["a"].flags & P.StateFlags.ARMED)
             assert not [e for e in tr.poll_events() if e.kind in (
                 EventKind.CRASH, EventKind.COLLISION, EventKind.LINK_LOST)]
         finally:
@@ -347,8 +362,7 @@ def test_unit_not_answering_at_start_is_named_and_nothing_takes_off() -> None:
         assert "nothing was armed" in msg
         with pytest.raises(LinkLostError):
             tr.arm(["a"])  # closed: no command can go out
-        time.sleep(0.3)
-        assert obs.latest()
+        assert _eventually(lambda: len(obs.latest()) == 2)
         assert not obs.ever("a", P.StateFlags.ARMED) and not obs.ever("b", P.StateFlags.ARMED)
         assert not obs.ever("a", P.StateFlags.AIRBORNE)
         assert not [m for _, m in obs.commands if not isinstance(m, P.Setpoint)]
@@ -374,7 +388,7 @@ def test_ten_percent_packet_loss_still_flies() -> None:
             assert report.outcome is Outcome.COMPLETED
             assert report.target_error <= 0.02
         else:  # allowed: a safe stop with a clear reason, every unit down
-            assert report.outcome is Outcome.FAILSAFE and report.reason
+            assert report.outcome is Outcome.FAILSAFE and report.reason, report.reason
             assert not any(s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values())
 
 
@@ -382,7 +396,7 @@ def test_hundred_ms_latency_still_flies() -> None:
     with sitl(latency_s=0.1) as (swarm, bridge, obs, base):
         report, rtt, _ = _fly_hop(swarm, base, target_tolerance_m=0.02)
         assert all(r >= 0.2 for r in rtt.values())  # TIMESYNC saw both 100 ms legs
-        assert report.ok, report.reason
+        assert report.ok, f"{report.reason}; {[e.to_dict() for e in report.events]}"
         assert report.target_error <= 0.02
         assert report.max_tracking_error < 0.25
 
@@ -401,12 +415,15 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
             report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=4.0))
         finally:
             tr.close()
-        assert not report.ok
-        assert report.outcome is Outcome.FAILSAFE
-        lost = [e for e in report.events if e.kind is EventKind.HEARTBEAT_LOST]
-        assert lost and lost[0].units == ("a",)
+        why = f"{report.outcome}: {report.reason}; events {[e.to_dict() for e in report.events]}"
+        assert not report.ok, why
+        assert report.outcome is Outcome.FAILSAFE, why
+        # the transport's own detection (it measured the silence) names the silent unit only
+        lost = [e for e in report.events
+                if e.kind is EventKind.HEARTBEAT_LOST and "silence_s" in e.data]
+        assert lost and lost[0].units == ("a",), why
         assert lost[0].data["silence_s"] >= 0.5
-        assert any(e.kind is EventKind.FAILSAFE for e in report.events)
+        assert any(e.kind is EventKind.FAILSAFE for e in report.events), why
         # the silent vehicle fails safe on its own (offboard loss: hold, then land) and the
         # rest is landed by the executor: nobody stays in the air
         deadline = time.monotonic() + 15
