@@ -36,6 +36,7 @@ __all__ = [
     "MAX_PIECES",
     "PIECE_FLOATS",
     "MAX_TRAJECTORIES",
+    "DOCK_WINDOW",
     "ProtocolError",
     "MsgType",
     "Mode",
@@ -93,8 +94,9 @@ __all__ = [
     "decode_control",
 ]
 
-PROTOCOL_VERSION = 1
-"""Version byte of every message; a receiver rejects any other value."""
+PROTOCOL_VERSION = 2
+"""Version byte of every message; a receiver rejects any other value (2: Dock and Undock
+carry ``at_time``)."""
 
 MAGIC = b"TM"
 HEADER = struct.Struct("<2sBBI")
@@ -111,6 +113,9 @@ PIECE_FLOATS = 33
 
 MAX_TRAJECTORIES = 8
 """Trajectory ids a unit stores (ids 0 .. MAX_TRAJECTORIES - 1)."""
+
+DOCK_WINDOW = 0.5
+"""How long a scheduled dock keeps trying for its units to be in place, SITL s."""
 
 
 class ProtocolError(ValueError):
@@ -630,42 +635,58 @@ class Setpoint:
         return cls(tuple(v[0:3]), tuple(v[3:6]), tuple(v[6:9]), v[9])
 
 
+_AT = struct.Struct("<d")
+
+
 @dataclass(frozen=True)
 class Dock:
-    """Dock the addressed unit's body with the bodies of ``with_units``.
+    """Dock the addressed unit's body with the bodies of ``with_units`` at SITL time
+    ``at_time`` (< 0: at once).
 
-    The SITL merges them if every pair of units to join is grid-adjacent within its tolerance
-    and moving at low relative speed; otherwise it answers REJECTED (ack and event).
-    Payload: ``n u8`` then ``n`` unit ids (``u8 length + UTF-8``).
+    The SITL merges them if the addressed unit and each partner are grid-adjacent within its
+    tolerance and moving at low relative speed; otherwise it answers REJECTED (ack and event).
+    A dock scheduled for a later time is acknowledged at once ("scheduled") and, at that time,
+    retried on every step for up to ``DOCK_WINDOW`` s until the units are in place; a REJECTED
+    event says so if they never are. Payload: ``n u8``, ``n`` unit ids (``u8 length +
+    UTF-8``), ``at_time f64``.
     """
 
     with_units: tuple[str, ...]
+    at_time: float = -1.0
     TYPE = MsgType.DOCK
 
     def _pack(self) -> bytes:
-        return _names(self.with_units)
+        return _names(self.with_units) + _AT.pack(self.at_time)
 
     @classmethod
     def _unpack(cls, r: _Reader) -> Dock:
-        return cls(r.names())
+        names = r.names()
+        (t,) = r.take(_AT)
+        _finite("dock at_time", t)
+        return cls(names, t)
 
 
 @dataclass(frozen=True)
 class Undock:
-    """Split the addressed unit's body into ``group`` (plus the addressed unit) and the rest.
+    """Split the addressed unit's body into ``group`` (plus the addressed unit) and the rest,
+    at SITL time ``at_time`` (< 0: at once).
 
     Both parts are then split into their 4-connected components. Payload as :class:`Dock`.
     """
 
     group: tuple[str, ...] = ()
+    at_time: float = -1.0
     TYPE = MsgType.UNDOCK
 
     def _pack(self) -> bytes:
-        return _names(self.group)
+        return _names(self.group) + _AT.pack(self.at_time)
 
     @classmethod
     def _unpack(cls, r: _Reader) -> Undock:
-        return cls(r.names())
+        names = r.names()
+        (t,) = r.take(_AT)
+        _finite("undock at_time", t)
+        return cls(names, t)
 
 
 @dataclass(frozen=True)

@@ -286,6 +286,26 @@ class Sim:
             elif kind == "start":
                 k, args = payload
                 self._start_now(k, *args)
+            elif kind == "dock":
+                self._scheduled_dock(*payload)
+            elif kind == "undock":
+                self.world, evs = W.undock(self.world, list(payload[0]))
+                self._world_events(evs)
+
+    def _scheduled_dock(self, k: int, partners: tuple[int, ...], at_time: float) -> None:
+        try:
+            self.world, evs = W.dock(self.world, k, list(partners))
+        except W.DockRejected as exc:
+            if self.t + self.dt <= at_time + p.DOCK_WINDOW + 1e-9:
+                # not in place yet: try again on the next step
+                self._schedule(self.t + self.dt, "dock", (k, partners, at_time))
+            else:
+                self.rejected += 1
+                self._emit(EventKind.REJECTED, [k, *partners],
+                           f"scheduled dock (t={at_time:.3f} s) refused after "
+                           f"{p.DOCK_WINDOW:g} s: {exc}")
+            return
+        self._world_events(evs)
 
     # -------------------------------------------------------------- faults
 
@@ -390,11 +410,17 @@ class Sim:
             return CommandResult(True)
         if isinstance(msg, p.Dock):
             idx = [self.index(u) for u in msg.with_units]
+            if msg.at_time > self.t + 1e-12:
+                self._schedule(msg.at_time, "dock", (k, tuple(idx), float(msg.at_time)))
+                return CommandResult(True, f"scheduled at t={msg.at_time:.3f} s")
             self.world, evs = W.dock(self.world, k, idx)
             self._world_events(evs)
             return CommandResult(True)
         if isinstance(msg, p.Undock):
             group = [k] + [self.index(u) for u in msg.group]
+            if msg.at_time > self.t + 1e-12:
+                self._schedule(msg.at_time, "undock", (tuple(group),))
+                return CommandResult(True, f"scheduled at t={msg.at_time:.3f} s")
             self.world, evs = W.undock(self.world, group)
             self._world_events(evs)
             return CommandResult(True)

@@ -12,6 +12,9 @@ from sim_backend import protocol as p
 
 PIECE = tuple(float(i) * 0.5 for i in range(32)) + (1.5,)
 
+STATE = p.State("u1", 3.25, (1.0, 2.0, 0.5), (0.0, -0.5, 0.25), 7,
+                p.StateFlags.ARMED | p.StateFlags.AIRBORNE, 0.5, 1.375, p.Mode.TRAJECTORY)
+
 SAMPLES = [
     p.Arm(True),
     p.Arm(False),
@@ -25,6 +28,8 @@ SAMPLES = [
     p.Dock(("u1", "u2", "ü-3")),
     p.Undock(("u4",)),
     p.Undock(),
+    p.Dock(("u7",), at_time=12.5),
+    p.Undock(("u8", "u9"), at_time=3.25),
     p.Stop(),
     p.EmergencyStop(),
     p.FlightHeartbeat(1.7e9 + 0.25, 1),
@@ -33,8 +38,7 @@ SAMPLES = [
     p.InjectFault("u3", p.FaultKind.UNIT),
     p.SilenceUnit("u5", 3.0, 2.0),
     p.Shutdown(),
-    p.State("u1", 3.25, (1.0, 2.0, 0.5), (0.0, -0.5, 0.25), 7,
-            p.StateFlags.ARMED | p.StateFlags.AIRBORNE, 0.5, 1.375, p.Mode.TRAJECTORY),
+    STATE,
     p.StateBatch(3.25, (p.State("a", 3.25, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0),
                         p.State("b", 3.25, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1,
                                 p.StateFlags.CRASHED, mode=p.Mode.CRASHED))),
@@ -69,7 +73,7 @@ def test_per_type_helpers_round_trip_and_refuse_other_types():
 
 def test_state_is_compact():
     # a state stream at 100 Hz for 1000 units must stay small
-    assert len(p.encode(SAMPLES[20])) <= 64
+    assert len(p.encode(STATE)) <= 64
     assert len(p.encode(p.Takeoff(1.0, 2.0))) == 16
 
 
@@ -122,7 +126,7 @@ def test_non_finite_and_bad_values_are_rejected_on_decode():
     with pytest.raises(p.ProtocolError):
         p.decode(hdr + struct.pack("<ff", 1.0, 0.0))
     hdr_s = p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, p.MsgType.STATE, 0)
-    state = p.encode(SAMPLES[20])
+    state = p.encode(STATE)
     # unknown mode byte
     with pytest.raises(p.ProtocolError):
         p.decode(state[:-1] + b"\xff")

@@ -41,11 +41,11 @@ def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server
         (p.unit_cmd_key(NAME, "u2"), good[:2] + bytes([p.PROTOCOL_VERSION + 1]) + good[3:]),
         (p.unit_cmd_key(NAME, "u2"), good[:-1]),
         (p.unit_cmd_key(NAME, "u3"), p.encode(p.Shutdown())),  # a control message on cmd
-        (p.unit_traj_key(NAME, "u3"), b"TM\x01\x05" + os.urandom(300)),
+        (p.unit_traj_key(NAME, "u3"), b"TM" + bytes([p.PROTOCOL_VERSION, 5]) + os.urandom(300)),
         (p.all_cmd_key(NAME), os.urandom(64)),
         (p.flight_heartbeat_key(NAME), b"hello"),
         (p.sim_control_key(NAME), good),  # a command on the control key
-        (p.sim_tick_key(NAME), b"TM\x01\x21\x00"),
+        (p.sim_tick_key(NAME), b"TM" + bytes([p.PROTOCOL_VERSION, 0x21, 0])),
     ]
     for key, data in garbage:
         c.put(key, data)

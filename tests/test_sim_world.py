@@ -227,6 +227,44 @@ def test_dock_merges_adjacent_bodies_and_refuses_distant_ones():
     assert EventKind.CRASH not in kinds(sim.pop_events())
 
 
+def test_scheduled_dock_waits_for_the_units_to_be_in_place():
+    sim = _two_bodies_side_by_side(gap_cells=2)
+    # u4 arrives next to u3 at about t + 3 s; the dock is scheduled a little early
+    t_arrive = sim.t + 3.0
+    sim.go_to("u4", (3 * SP, 0.0, 1.0), 0.0, 3.0)
+    t_dock = t_arrive - 0.8  # still about 5 cm away, closing at 0.15 m/s
+    res = sim.execute("u3", p.Dock(("u4",), at_time=t_dock))
+    assert res.ok and "scheduled" in res.text
+    sim.run_until(t_dock - 0.05)
+    assert sim.world.n_bodies == 2
+    sim.run_until(t_arrive + 0.5)
+    assert sim.world.n_bodies == 1
+    dock = [e for e in sim.pop_events() if e.kind == EventKind.DOCK]
+    assert len(dock) == 1 and t_dock + 0.05 < dock[0].t < t_dock + p.DOCK_WINDOW
+    assert sim.rejected == 0
+
+
+def test_scheduled_dock_gives_up_after_its_window_and_says_why():
+    sim = _two_bodies_side_by_side(gap_cells=2)
+    assert sim.execute("u3", p.Dock(("u4",), at_time=sim.t + 0.5)).ok
+    sim.run_until(sim.t + 0.5 + p.DOCK_WINDOW + 0.1)
+    assert sim.world.n_bodies == 2
+    rej = [e for e in sim.pop_events() if e.kind == EventKind.REJECTED]
+    assert len(rej) == 1 and "not grid-adjacent" in rej[0].text
+    assert sim.rejected == 1
+
+
+def test_scheduled_undock_happens_at_its_time():
+    sim = Sim(make_swarm([(0, 0), (1, 0), (2, 0)]))
+    fly_up(sim)
+    t_split = sim.t + 1.0
+    assert sim.execute("u3", p.Undock((), at_time=t_split)).ok
+    sim.run_until(t_split - 0.02)
+    assert sim.world.n_bodies == 1
+    sim.run_until(t_split + 0.02)
+    assert sim.world.n_bodies == 2
+
+
 def test_dock_refused_when_moving_fast_relative_to_each_other():
     sim = Sim(make_swarm([(0, 0), (1, 0), (2, 0), (3, -2)]))
     fly_up(sim)
