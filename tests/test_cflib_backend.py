@@ -155,6 +155,8 @@ def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(toc_cache:
             assert wait_for(lambda: any(e.kind is EventKind.REJECTED and "EBUSY" in e.detail
                                         for e in tr3.poll_events()), 5.0)
             assert not airborne(env)
+            tr3.emergency_stop()  # supervisor emergency stop: every unit locked
+            assert wait_for(lambda: all(fw.locked for fw in env.bridge.firmware.values()), 5.0)
         finally:
             tr3.close()
 

@@ -37,9 +37,10 @@ reported as ``rejected`` events.
 
 Link loss: cflib's ``connection_lost`` callback, or no packet from a unit for
 ``link_timeout_s`` (cflib pings every link at 10 Hz and the logs stream at 50 Hz), marks the
-link LOST, queues a ``link_lost`` event naming the units, and, since the Crazyflie firmware
-has no land-on-link-loss of its own, the transport makes the units it still reaches hold and
-land (``failsafe_on_link_loss``).
+link LOST and queues a ``link_lost`` event naming the units; since the Crazyflie firmware has
+no land-on-link-loss of its own, the transport then makes the units it still reaches hold and
+land (``failsafe_on_link_loss``). A low radio link quality (cflib's link statistics) is
+reported as an ``other`` event.
 
 Docking: Crazyflies have no docking hardware. :meth:`~CflibTransport.dock` and
 :meth:`~CflibTransport.undock` are accepted and do nothing physical: the transport keeps the
@@ -192,6 +193,7 @@ class _Link:
     mem: Any = None
     reported: set[str] = field(default_factory=set)
     ground_z: float = 0.0
+    quality: float | None = None
 
 
 class _Shim:
@@ -252,6 +254,9 @@ class CflibTransport(Transport):
         speed.
     failsafe_on_link_loss : bool
         Land the units still reachable when a link is lost.
+    link_quality_warn : float
+        Radio link quality (%, cflib's link statistics) below which an ``other`` event warns
+        once per unit.
     """
 
     trajectory_memory_bytes = MEMORY_BYTES
@@ -277,6 +282,7 @@ class CflibTransport(Transport):
         hold_s: float = 1.0,
         land_speed_mps: float = 0.3,
         failsafe_on_link_loss: bool = True,
+        link_quality_warn: float = 25.0,
         **ignored: Any,
     ) -> None:
         if ignored:
@@ -314,6 +320,7 @@ class CflibTransport(Transport):
         self.hold_s = float(hold_s)
         self.land_speed_mps = float(land_speed_mps)
         self.failsafe_on_link_loss = bool(failsafe_on_link_loss)
+        self.link_quality_warn = float(link_quality_warn)
 
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
@@ -427,7 +434,17 @@ class CflibTransport(Transport):
         def lost(uri: str, msg: str) -> None:
             self._mark_lost([lk], (msg or "connection lost").strip().splitlines()[0])
 
+        def quality(q: float) -> None:  # radio links only (cflib's link statistics)
+            lk.quality = float(q)
+            if q < self.link_quality_warn and "quality" not in lk.reported:
+                lk.reported.add("quality")
+                with self._lock:
+                    self._events.append(TransportEvent(
+                        EventKind.OTHER, self.time(), (lk.uid,),
+                        f"radio link quality of {lk.uid} down to {q:.0f} %"))
+
         cf.packet_received.add_callback(heard)
+        cf.link_statistics.link_quality_updated.add_callback(quality)
         cf.connected.add_callback(lambda uri: lk.connected.set())
         cf.fully_connected.add_callback(lambda uri: lk.finished.set())
         cf.connection_failed.add_callback(failed)

@@ -22,7 +22,7 @@ from typing import Any
 
 import yaml
 
-from sim_backend.crtp.bridge import CrtpBridge, crazyflie_swarm
+from sim_backend.crtp.bridge import BridgeError, CrtpBridge, crazyflie_swarm
 from transformars.model import Swarm
 
 __all__ = ["SitlProcess", "start_sitl_process", "free_tcp_port", "free_udp_ports",
@@ -211,21 +211,32 @@ class CrtpSitl:
 
 
 def crtp_sitl(swarm: Swarm, *, speed: float = 1.0, sitl_args: Sequence[str] = (),
-              **bridge_options: Any) -> CrtpSitl:
+              attempts: int = 2, **bridge_options: Any) -> CrtpSitl:
     """A SITL serving ``crazyflie_swarm(swarm)`` and a bridge on free UDP ports.
 
     ``bridge_options`` go to :class:`CrtpBridge` (``latency_s``, ``silent_units``, ``vbat``,
-    ...). The returned ``swarm`` is ``swarm`` with the bridge's ``udp://`` URIs.
+    ...). The returned ``swarm`` is ``swarm`` with the bridge's ``udp://`` URIs. A start that
+    fails on ports (taken meanwhile by another process) is tried again ``attempts`` times.
     """
-    sitl = start_sitl_process(crazyflie_swarm(swarm), speed=speed, extra_args=sitl_args)
-    try:
-        base = bridge_options.pop("base_port", None) or free_udp_ports(len(swarm.units))
-        bridge = CrtpBridge(swarm, sitl.endpoint, base_port=base, **bridge_options)
-        bridge.start()
-    except BaseException:
-        sitl.stop()
-        raise
-    return CrtpSitl(sitl, bridge, with_uris(swarm, base))
+    fixed_base = bridge_options.pop("base_port", None)
+    for attempt in range(attempts):
+        sitl = start_sitl_process(crazyflie_swarm(swarm), speed=speed, extra_args=sitl_args)
+        try:
+            base = fixed_base or free_udp_ports(len(swarm.units))
+            bridge = CrtpBridge(swarm, sitl.endpoint, base_port=base, **bridge_options)
+            bridge.start()
+        except (BridgeError, OSError):
+            # a port taken between choosing and binding it, or a SITL that never published:
+            # start afresh on new ports
+            sitl.stop()
+            if attempt + 1 >= attempts:
+                raise
+            continue
+        except BaseException:
+            sitl.stop()
+            raise
+        return CrtpSitl(sitl, bridge, with_uris(swarm, base))
+    raise BridgeError("unreachable")
 
 
 class BridgeBesideServer:
