@@ -55,7 +55,7 @@ def in_process(repeat: int) -> None:
     rows = []
     for _ in range(repeat):
         w = time.perf_counter()
-        rp = plan_recovery(sw, st)
+        rp = plan_recovery(sw, st, concurrent=True)
         rows.append((time.perf_counter() - w, rp.plan_s, rp.generate_s, rp.validate_s))
     tot = [r[0] for r in rows]
     print(f"heart re-plan after a whole-unit fault ({len(rp.plan.steps)} steps), in process:")

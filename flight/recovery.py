@@ -1291,7 +1291,8 @@ class MissionRunner:
 def fly_mission(
     swarm_path: str, *, mission: Mission | None = None, inject: Sequence[FaultSpec] = (),
     params: RecoveryParams | None = None, speed: float = 1.0, lockstep: bool = False,
-    seed: int | None = None, connect: Sequence[str] = (), sitl_args: Sequence[str] = (),
+    seed: int | None = None, connect: Sequence[str] = (),
+    sitl_args: Sequence[str] = ("--no-unit-states",),
     on_progress: Callable[[str], None] | None = None, recorder: Any = None,
 ) -> MissionReport:
     """Load a swarm file, start the SITL (its own process, Zenoh on loopback) unless
@@ -1307,7 +1308,9 @@ def fly_mission(
         Faults injected by the flight side at their mission times.
     params : RecoveryParams or None
     speed, lockstep, seed, connect, sitl_args
-        As :func:`flight.pipeline.fly_prepared`.
+        As :func:`flight.pipeline.fly_prepared`; the embedded SITL publishes only the batch
+        state by default (half the messages to decode: faster than real time on a loaded
+        machine, decoding starves the heartbeat thread otherwise).
     on_progress : callable or None
         Receives progress lines.
     recorder : callable or None

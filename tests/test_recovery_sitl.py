@@ -13,7 +13,7 @@ from flight.mission import FaultSpec
 from flight.recovery import RecoveryParams, fly_mission
 from swarm_configs import scenario_path
 
-SPEED = 6.0
+SPEED = 5.0
 BAD = {"crash", "collision", "geofence", "uncontrollable", "failsafe", "link_lost",
        "heartbeat_lost", "tracking_error", "dock_failed", "rejected"}
 
