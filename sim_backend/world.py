@@ -712,6 +712,13 @@ def _pairs_within(pos: np.ndarray, r: float, h: float) -> np.ndarray:
     return np.sort(cand[ok], axis=1)
 
 
+def _body_sums(ub: np.ndarray, X: np.ndarray, B: int) -> np.ndarray:
+    """Per-body column sums of X (n, C): one bincount over (body, column) pairs, (B, C)."""
+    C = X.shape[1]
+    idx = (ub[:, None] * C + np.arange(C)[None, :]).ravel()
+    return np.bincount(idx, weights=X.ravel(), minlength=B * C).reshape(B, C)
+
+
 def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]]:
     """Advance the world by one integration step (pure: ``world`` is not modified).
 
@@ -772,31 +779,31 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     meas_pos = upos + npos
     meas_vel = world.bvel[ub] + nvel
 
-    # 3. body setpoints: mean over active units of (unit setpoint - offset)
+    # 3. body setpoints: mean over active units of (unit setpoint - offset); body
+    #    measurements: mean of all its units' measured positions minus offsets
     active = FLYING_MODES[mode] & ~world.estop
     w_act = active.astype(float)
-    cnt = np.bincount(ub, weights=w_act, minlength=B)
-    powered = cnt > 0
-    safe = np.where(powered, cnt, 1.0)
     r = _rot(world.byaw[ub], world.offset)
-    rel = sp[:, 0:3].copy()
-    rel[:, :2] -= r
-    bsp = np.stack([np.bincount(ub, weights=w_act * rel[:, a], minlength=B) for a in range(3)],
-                   axis=1) / safe[:, None]
-    bspv = np.stack([np.bincount(ub, weights=w_act * sp[:, 3 + a], minlength=B)
-                     for a in range(3)], axis=1) / safe[:, None]
-    bspa = np.stack([np.bincount(ub, weights=w_act * sp[:, 6 + a], minlength=B)
-                     for a in range(3)], axis=1) / safe[:, None]
-    dyaw = _wrap(sp[:, 9] - world.byaw[ub])
-    byaw_err = np.bincount(ub, weights=w_act * dyaw, minlength=B) / safe
-    # body measurement: mean of its units' measured positions minus offsets
-    mrel = meas_pos.copy()
-    mrel[:, :2] -= r
-    bcnt = world.bcount.astype(float)
-    bmeas = np.stack([np.bincount(ub, weights=mrel[:, a], minlength=B) for a in range(3)],
-                     axis=1) / bcnt[:, None]
-    bmeasv = np.stack([np.bincount(ub, weights=meas_vel[:, a], minlength=B) for a in range(3)],
-                      axis=1) / bcnt[:, None]
+    X = np.empty((n, 17))
+    X[:, 0] = w_act
+    X[:, 1:10] = sp[:, 0:9]
+    X[:, 1:3] -= r
+    X[:, 10] = _wrap(sp[:, 9] - world.byaw[ub])
+    X[:, 1:11] *= w_act[:, None]
+    X[:, 11:14] = meas_pos
+    X[:, 11:13] -= r
+    X[:, 14:17] = meas_vel
+    sums = _body_sums(ub, X, B)
+    cnt = sums[:, 0]
+    powered = cnt > 0
+    safe = np.where(powered, cnt, 1.0)[:, None]
+    bsp = sums[:, 1:4] / safe
+    bspv = sums[:, 4:7] / safe
+    bspa = sums[:, 7:10] / safe
+    byaw_err = sums[:, 10] / safe[:, 0]
+    bcnt = world.bcount.astype(float)[:, None]
+    bmeas = sums[:, 11:14] / bcnt
+    bmeasv = sums[:, 14:17] / bcnt
 
     # 4. control with the thrust bound
     airworthy = ~(world.bcm <= 0.0)  # NaN (not computed, healthy) counts as airworthy
@@ -850,7 +857,10 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
 
     # 7. collisions and the geofence, on the new positions
     pos = unit_positions(new)
-    pairs = _pairs_within(pos, ut.spacing - cfg.collision_tolerance, cfg.collision_height)
+    if B > 1 and air.any():
+        pairs = _pairs_within(pos, ut.spacing - cfg.collision_tolerance, cfg.collision_height)
+    else:  # units of one body never collide, nor do bodies resting on the ground
+        pairs = np.zeros((0, 2), dtype=int)
     now: set[tuple[int, int]] = set()
     if len(pairs):
         nub = new.ubody
