@@ -73,7 +73,9 @@ def test_options_override_the_swarm_file(tmp_path):
     assert main(["plan", cfg("hollow_3x3.yaml"), "--c1", "4", "--min-cm", "0.5",
                  "--clearance-rule", "same-row", "--json", str(out)]) == 0
     doc = read_plan(out)
-    assert doc["planner"] == {"c1": 4.0, "c2": -0.1, "min_cm": 0.5, "clearance_rule": "same-row"}
+    # the scenario's geofence: cells keep half a spacing plus the clearance inside it
+    assert doc["planner"] == {"c1": 4.0, "c2": -0.1, "min_cm": 0.5, "clearance_rule": "same-row",
+                              "geofence_margin": pytest.approx(0.53 / 2 + 0.05)}
     assert doc["metrics"]["min_cm"] > 0.5
 
 

@@ -16,6 +16,9 @@ Costs are integers, for exact and deterministic comparisons:
 - ``soft`` cells (movable blockers, for path clearance) may be entered at a price per cell
   covered at each position.
 
+An optional :class:`CellRegion` (the cells inside a geofence) bounds the search: a position
+is free only when every cell of the translated group lies in the region.
+
 Ties are broken by the heap order ``(f, h, offset)``, so the same input gives the same path.
 """
 
@@ -30,6 +33,7 @@ from transformars.grid import NEIGHBOURS, Cell
 __all__ = [
     "STEP_COST",
     "NEAR_COST",
+    "CellRegion",
     "GroupPath",
     "group_astar",
     "unit_path",
@@ -42,6 +46,28 @@ STEP_COST = 10
 
 NEAR_COST = 2
 """Cost of each obstacle cell next to the group at an intermediate position."""
+
+
+@dataclass(frozen=True)
+class CellRegion:
+    """The cells a unit may visit: a box of cells plus a few extra cells.
+
+    Attributes
+    ----------
+    box : (int, int, int, int)
+        ``(i_min, i_max, j_min, j_max)``, inclusive; empty when ``i_min > i_max`` or
+        ``j_min > j_max``.
+    extra : frozenset of (int, int)
+        Cells outside the box that are allowed as well.
+    """
+
+    box: tuple[int, int, int, int]
+    extra: frozenset[Cell] = frozenset()
+
+    def __contains__(self, cell: object) -> bool:
+        i, j = cell  # type: ignore[misc]
+        b = self.box
+        return (b[0] <= i <= b[1] and b[2] <= j <= b[3]) or cell in self.extra
 
 
 @dataclass(frozen=True)
@@ -87,6 +113,7 @@ def group_astar(
     soft: Mapping[Cell, int] | None = None,
     margin: int = 2,
     near_cost: int = NEAR_COST,
+    region: CellRegion | None = None,
 ) -> GroupPath | None:
     """Cheapest path of a rigid group to any of the goal offsets.
 
@@ -104,6 +131,9 @@ def group_astar(
         Free cells around the bounding box of everything involved that the search may use.
     near_cost : int
         Cost per obstacle cell next to the group at an intermediate position.
+    region : CellRegion, optional
+        Cells the group may cover (a geofence): every position after the start keeps every
+        cell of the group inside it. Goals outside it are never reached.
 
     Returns
     -------
@@ -114,6 +144,9 @@ def group_astar(
     obst = {c for c in obstacles if c not in own}
     soft = {c: w for c, w in (soft or {}).items() if c not in own}
     goals = set(goals)
+    if region is not None:
+        goals = {g for g in goals
+                 if all((c[0] + g[0], c[1] + g[1]) in region for c in group)}
     if not goals:
         return None
     # window for the group's reference cell: the box of everything, grown by the margin
@@ -134,7 +167,11 @@ def group_astar(
     } - own
 
     def blocked(off: Cell) -> bool:
-        return any((c[0] + off[0], c[1] + off[1]) in obst for c in group)
+        for c in group:
+            q = (c[0] + off[0], c[1] + off[1])
+            if q in obst or (region is not None and q not in region):
+                return True
+        return False
 
     def near(off: Cell) -> int:
         return near_cost * sum((c[0] + off[0], c[1] + off[1]) in obst for c in ring)
@@ -189,12 +226,12 @@ def group_astar(
 
 def unit_path(
     start: Cell, goal: Cell, obstacles: Collection[Cell], *, margin: int = 2,
-    near_cost: int = NEAR_COST,
+    near_cost: int = NEAR_COST, region: CellRegion | None = None,
 ) -> GroupPath | None:
     """Cheapest path of a single unit from ``start`` to the cell ``goal`` (None if none)."""
     return group_astar(
         [start], obstacles, [(goal[0] - start[0], goal[1] - start[1])], margin=margin,
-        near_cost=near_cost,
+        near_cost=near_cost, region=region,
     )
 
 

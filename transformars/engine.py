@@ -61,7 +61,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from transformars.astar import STEP_COST, GroupPath, group_astar, path_cells, swept_cells
+from transformars.astar import (
+    STEP_COST,
+    CellRegion,
+    GroupPath,
+    group_astar,
+    path_cells,
+    swept_cells,
+)
 from transformars.cm import controllability_margin
 from transformars.grid import NEIGHBOURS, Cell, components
 from transformars.model import PlannerParams, UnitType
@@ -169,6 +176,7 @@ class World:
     min_cm: float
     enforce: bool = True
     steps: list[RawStep] = field(default_factory=list)
+    region: CellRegion | None = None
 
     def __post_init__(self) -> None:
         self.n = len(self.cells)
@@ -266,7 +274,12 @@ class World:
 
     def path_for(self, group: Sequence[int], goals: set[Cell]) -> GroupPath | None:
         """A* path of the group (all other units obstacles) to any goal offset."""
-        return group_astar([self.cells[k] for k in group], self.obstacles(group), goals)
+        return group_astar([self.cells[k] for k in group], self.obstacles(group), goals,
+                           region=self.region)
+
+    def inside(self, cell: Cell) -> bool:
+        """Whether a unit may visit ``cell`` (inside the geofence, when there is one)."""
+        return self.region is None or cell in self.region
 
     def apply(self, kind: str, group: Sequence[int], path: GroupPath,
               transit: float | None, after: float | None) -> None:
@@ -348,6 +361,8 @@ def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
         if ctx.strategy.vmcs == "attached" and fills:
             continue
         at_target = _shift(s.cells, tgt)
+        if not all(w.inside(c) for c in placed + at_target):
+            continue  # the VMCS would be built or land outside the geofence
         if any(c in ctx.vmcs_target_cells or c in ctx.faulty_targets and c != tgt
                for c in at_target):
             continue  # two VMCS could never be at their targets together
@@ -486,7 +501,7 @@ def _planned(ctx: _Ctx, f: int) -> tuple[GroupPath, list[tuple[int, ...]]] | Non
             hard.add(c)
     cur, tgt = w.cells[f], ctx.target[f]
     goal = (tgt[0] - cur[0], tgt[1] - cur[1])
-    path = group_astar([w.cells[k] for k in group], hard, {goal}, soft=soft)
+    path = group_astar([w.cells[k] for k in group], hard, {goal}, soft=soft, region=w.region)
     if path is None:
         return None
     swept = swept_cells([w.cells[k] for k in group], path)
@@ -519,7 +534,8 @@ def _waiting_cells(ctx: _Ctx, b: int, T: set[Cell]) -> list[list[Cell]]:
     """Waiting-cell tiers for the single blocker b, in order of preference."""
     w = ctx.world
     occupied = set(w.occ)
-    outside = sorted(_ring(occupied | ctx.target_set) - ctx.target_set - T - occupied)
+    outside = sorted(c for c in _ring(occupied | ctx.target_set) - ctx.target_set - T - occupied
+                     if w.inside(c))
     rule = ctx.strategy.clearance
     # cells next to a planned path are kept for last: a unit parked there can seal the exit
     # of the blockers still to come
@@ -557,7 +573,7 @@ def _group_waiting(ctx: _Ctx, group: Sequence[int], T: set[Cell]) -> list[set[Ce
         for j in range(y0, y1 + 1):
             off = (i - ref[0], j - ref[1])
             moved = [(c[0] + off[0], c[1] + off[1]) for c in cells]
-            if any(m in banned for m in moved):
+            if any(m in banned or not w.inside(m) for m in moved):
                 continue
             (near if any(m in near_t for m in moved) else far).add(off)
     return [far, near]
@@ -648,7 +664,7 @@ def _tunnel(ctx: _Ctx, b: int) -> list[int]:
             k = w.occ.get(nb)
             if k is not None and (w.faulty[k] or k in ctx.reserved):
                 continue
-            if not (x0 <= nb[0] <= x1 and y0 <= nb[1] <= y1):
+            if not (x0 <= nb[0] <= x1 and y0 <= nb[1] <= y1) or not w.inside(nb):
                 continue
             cost = dist[c] + (1 if k is not None else 0)
             if cost < dist.get(nb, 1 << 30):
@@ -790,6 +806,7 @@ def _virtual_start(ctx: _Ctx, movers: list[int]) -> Cell:
     w = ctx.world
     occupied = set(w.occ)
     ring = _ring(occupied | ctx.target_set) - occupied - ctx.target_set
+    ring = {c for c in ring if w.inside(c)} or ring
     # outside the assembly: a cell in an enclosed pocket would see no target
     ring = sorted(ring & _outside(ctx)) or sorted(ring)
     pts = np.array([w.cells[k] for k in movers], dtype=float)
@@ -803,7 +820,7 @@ def _conflict_free(ctx: _Ctx, targets: list[Cell], ps: Cell) -> list[Cell]:
     discarded: set[Cell] = set()
     reachable = []
     for t in targets:
-        path = group_astar([ps], set(w.occ), {(t[0] - ps[0], t[1] - ps[1])})
+        path = group_astar([ps], set(w.occ), {(t[0] - ps[0], t[1] - ps[1])}, region=w.region)
         if path is None:
             continue
         reachable.append(t)
@@ -1029,16 +1046,18 @@ def _assemble(ctx: _Ctx) -> None:
 def run_engine(
     cells: Sequence[Cell], faulty: Sequence[bool], efficiency: np.ndarray, unit_type: UnitType,
     target: Sequence[Cell], params: PlannerParams, strategy: Strategy, *,
-    target_cm: float | None, variant: int = 0,
+    target_cm: float | None, variant: int = 0, region: CellRegion | None = None,
 ) -> EngineResult:
     """Run one attempt of a method; raises :class:`Stuck` when it finds no next move.
 
     ``variant`` changes the order in which the faulty units get their VMCS and the
     preference between CM and construction moves (see :func:`transformars.planner.plan`).
+    ``region`` holds the cells a unit may visit (the geofence); every path, waiting cell
+    and virtual start point stays inside it.
     """
     world = World([tuple(int(v) for v in c) for c in cells], [bool(x) for x in faulty],
                   np.asarray(efficiency, dtype=float), unit_type, params.min_cm,
-                  strategy.enforce_safety)
+                  strategy.enforce_safety, region=region)
     tgt = [tuple(int(v) for v in c) for c in target]
     ctx = _Ctx(world, tgt, params, strategy, target_cm, variant)
     ctx.target_set = set(tgt)

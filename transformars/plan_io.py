@@ -86,6 +86,11 @@ def plan_document(swarm: Swarm, plan: Any) -> dict:
                       "path_length": s.path_length, "transit_cm": _r(s.transit_cm),
                       "cm": _r(s.cm)})
     m = plan.metrics
+    planner = {"c1": plan.params.c1, "c2": plan.params.c2, "min_cm": plan.params.min_cm,
+               "clearance_rule": plan.clearance_rule}
+    fence = getattr(plan, "geofence", None)
+    if fence is not None:
+        planner["geofence_margin"] = _r(fence.margin)
     return {
         "format": FORMAT,
         "method": plan.method,
@@ -102,8 +107,7 @@ def plan_document(swarm: Swarm, plan: Any) -> dict:
         "spacing": ut.spacing,
         "origin": list(swarm.origin),
         "flight": flight,
-        "planner": {"c1": plan.params.c1, "c2": plan.params.c2, "min_cm": plan.params.min_cm,
-                    "clearance_rule": plan.clearance_rule},
+        "planner": planner,
         "ids": list(plan.ids),
         "units": units,
         "requested_target": {i: list(c) for i, c in zip(plan.ids, plan.requested_target)},

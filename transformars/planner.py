@@ -21,6 +21,13 @@ How the paper's open points are settled (the details are in :mod:`transformars.e
 - Waiting cells: ``W = P* \\ ((P n P*) u T)``; when W is empty or useless (at the start of a
   same-shape plan every target cell is occupied) blockers go to the nearest free cell next
   to the assembly or the target, outside ``P* u T``.
+- Geofence (:class:`GridFence`, optional): every cell a unit visits, in transit, waiting or
+  parked, has its centre at least ``margin`` (by default half a spacing plus the flight
+  clearance) inside the fence, so that the trajectories, which may shift a path by the
+  clearance plus 2 cm around other bodies, stay inside too. The units' start cells and the
+  target cells only need their centre inside the fence (the units are there already, or must
+  end there). A request that cannot be planned inside the fence raises
+  :class:`~transformars.errors.InfeasibleError` naming the fence.
 - If one attempt gets stuck (no admissible next move), the planner retries with the faulty
   units in another order (input order, farthest from the target first, reverse input order)
   and with the VMCS placement preferring fewer construction moves over CM; the first attempt
@@ -35,6 +42,7 @@ The baselines (``gandhi2020``, ``huang2025``) run on the same engine with the st
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -42,9 +50,10 @@ import numpy as np
 
 from transformars.errors import InfeasibleError
 from transformars.grid import Cell, components, is_connected
-from transformars.model import PlannerParams, Swarm, UnitType
+from transformars.model import FlightParams, PlannerParams, Swarm, UnitType
 
-__all__ = ["METHODS", "CLEARANCE_RULES", "PlanStep", "VmcsInfo", "Plan", "plan", "plan_swarm"]
+__all__ = ["METHODS", "CLEARANCE_RULES", "GridFence", "PlanStep", "VmcsInfo", "Plan", "plan",
+           "plan_swarm"]
 
 METHODS: tuple[str, ...] = ("transformars", "gandhi2020", "huang2025")
 """Planning methods: the paper's and the two baselines (refs [9] and [10])."""
@@ -53,6 +62,78 @@ CLEARANCE_RULES: tuple[str, ...] = ("relocation", "same-row")
 """Where blockers wait: the path-clearance relocation rule, or the same row outside."""
 
 _ATTEMPTS = 6
+
+
+@dataclass(frozen=True)
+class GridFence:
+    """A horizontal geofence seen from the grid.
+
+    Cell ``(i, j)`` has its centre at ``origin + (i * spacing, j * spacing)``. A unit may
+    visit a cell whose centre lies at least ``margin`` inside the fence on both axes.
+
+    Attributes
+    ----------
+    lo, hi : (float, float)
+        Corners ``(xmin, ymin)`` and ``(xmax, ymax)`` of the fence, m.
+    origin : (float, float)
+        World position of cell (0, 0), m.
+    spacing : float
+        Grid spacing w, m.
+    margin : float
+        Distance a visited cell centre keeps from the fence, m.
+    """
+
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+    origin: tuple[float, float] = (0.0, 0.0)
+    spacing: float = 1.0
+    margin: float = 0.0
+
+    @classmethod
+    def from_flight(cls, flight: FlightParams, origin: Sequence[float],
+                    spacing: float) -> GridFence | None:
+        """The fence of a flight section (None when it has none).
+
+        The margin is half a spacing plus ``flight.clearance``.
+        """
+        if flight.geofence is None:
+            return None
+        lo, hi = flight.geofence
+        return cls((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])),
+                   (float(origin[0]), float(origin[1])), float(spacing),
+                   0.5 * float(spacing) + float(flight.clearance))
+
+    @classmethod
+    def for_swarm(cls, swarm: Swarm) -> GridFence | None:
+        """The fence of a swarm file's flight section, on its grid (None without one)."""
+        return cls.from_flight(swarm.flight, swarm.origin, swarm.unit_type.spacing)
+
+    def centre(self, cell: Cell) -> tuple[float, float]:
+        """World position of a cell's centre, m."""
+        return (self.origin[0] + cell[0] * self.spacing,
+                self.origin[1] + cell[1] * self.spacing)
+
+    def contains(self, cell: Cell, margin: float | None = None) -> bool:
+        """Whether the cell's centre lies ``margin`` (default :attr:`margin`) inside, m."""
+        m = self.margin if margin is None else float(margin)
+        x, y = self.centre(cell)
+        eps = 1e-9
+        return (self.lo[0] + m - eps <= x <= self.hi[0] - m + eps
+                and self.lo[1] + m - eps <= y <= self.hi[1] - m + eps)
+
+    def box(self) -> tuple[int, int, int, int]:
+        """``(i_min, i_max, j_min, j_max)`` of the cells :meth:`contains` accepts."""
+        w, m, eps = self.spacing, self.margin, 1e-9
+        out = []
+        for a in range(2):
+            out.append(math.ceil((self.lo[a] + m - self.origin[a]) / w - eps))
+            out.append(math.floor((self.hi[a] - m - self.origin[a]) / w + eps))
+        return out[0], out[1], out[2], out[3]
+
+    def describe(self) -> str:
+        """The fence in words, for messages."""
+        return (f"the geofence x {self.lo[0]:g}..{self.hi[0]:g} m, y {self.lo[1]:g}.."
+                f"{self.hi[1]:g} m (cells keep {self.margin:.3f} m inside)")
 
 
 @dataclass(frozen=True)
@@ -126,6 +207,8 @@ class Plan:
         What verification found wrong (empty when verified).
     attempt : int
         Which planning attempt produced it (0 = the first).
+    geofence : GridFence or None
+        The fence the plan keeps to (None: none).
     """
 
     method: str
@@ -145,6 +228,7 @@ class Plan:
     verified: bool = False
     violations: tuple[str, ...] = ()
     attempt: int = 0
+    geofence: GridFence | None = None
 
     @property
     def path_length(self) -> int:
@@ -238,6 +322,7 @@ def plan(
     ids: Sequence[str],
     method: str = "transformars",
     clearance_rule: str = "relocation",
+    geofence: GridFence | None = None,
 ) -> Plan:
     """Plan the reconfiguration of a MARS (Algorithm 2, or a baseline).
 
@@ -259,6 +344,9 @@ def plan(
         One of :data:`METHODS`.
     clearance_rule : str
         One of :data:`CLEARANCE_RULES` (TransforMARS only).
+    geofence : GridFence, optional
+        Keep every cell a unit visits inside this fence (see the module docstring); None: no
+        fence.
 
     Returns
     -------
@@ -269,10 +357,13 @@ def plan(
     ------
     InfeasibleError
         The assembly cannot hover as given, the target cannot hover, there are too few
-        normal units for the VMCS, or no attempt found a plan that passes verification.
+        normal units for the VMCS, a start or target cell lies outside the geofence, or no
+        attempt found a plan that passes verification (inside the geofence: the message
+        names it).
     UnsupportedError
         A baseline was asked for input outside its limits (see :mod:`transformars.baselines`).
     """
+    from transformars.astar import CellRegion
     from transformars.baselines import check_supported, strategy_for
     from transformars.engine import Stuck, required_normals, run_engine
     from transformars.verify import verify_plan
@@ -293,6 +384,17 @@ def plan(
         raise InfeasibleError(f"faulty has {len(fl)} entries, expected {n}")
     eff = np.asarray(efficiency, dtype=float).reshape(n, unit_type.n_rotors)
     mu = float(params.min_cm)
+    region = None
+    if geofence is not None:
+        for what, cs in (("starts at", cur), ("has its target at", tgt)):
+            for k, c in enumerate(cs):
+                if not geofence.contains(c, 0.0):
+                    x, y = geofence.centre(c)
+                    raise InfeasibleError(
+                        f"unit {ids[k]} {what} cell {list(c)} ({x:.3f}, {y:.3f}) m, outside "
+                        f"{geofence.describe()}")
+        region = CellRegion(geofence.box(),
+                            frozenset(c for c in cur + tgt if not geofence.contains(c)))
     initial_cm, target_cm = _check_inputs(cur, fl, eff, unit_type, tgt, ids, mu)
     check_supported(method, cur, fl, tgt)
     base = Plan(
@@ -300,6 +402,7 @@ def plan(
         efficiency=tuple(tuple(float(v) for v in row) for row in eff), unit_type=unit_type,
         params=params, clearance_rule=clearance_rule, requested_target=tuple(tgt),
         target=tuple(cur), initial_cm=initial_cm, target_cm=target_cm, steps=(),
+        geofence=geofence,
     )
     if _reached(cur, fl, tgt):
         rep = verify_plan(base)
@@ -319,7 +422,7 @@ def plan(
     for attempt in range(attempts):
         try:
             res = run_engine(cur, fl, eff, unit_type, tgt, params, strategy,
-                             target_cm=target_cm, variant=attempt)
+                             target_cm=target_cm, variant=attempt, region=region)
         except Stuck as exc:
             first_reason = first_reason or str(exc)
             continue
@@ -337,7 +440,8 @@ def plan(
         first_reason = first_reason or "; ".join(rep.violations[:3])
     if method != "transformars" and first_failed is not None:
         return first_failed
-    raise InfeasibleError(f"{method}: no safe reconfiguration found: {first_reason}")
+    where = "" if geofence is None else f" inside {geofence.describe()}"
+    raise InfeasibleError(f"{method}: no safe reconfiguration found{where}: {first_reason}")
 
 
 def plan_swarm(
@@ -348,11 +452,14 @@ def plan_swarm(
     c2: float | None = None,
     min_cm: float | None = None,
     clearance_rule: str | None = None,
+    geofence: GridFence | None = None,
 ) -> Plan:
     """Plan a loaded swarm file to its optimal target (:func:`transformars.target`).
 
     The keyword arguments override the swarm file's ``planner`` section; ``clearance_rule``
-    defaults to ``"relocation"``.
+    defaults to ``"relocation"``. ``geofence`` None (the default) keeps to the swarm file's
+    ``flight.geofence`` when it has one (:meth:`GridFence.for_swarm`); to plan without a
+    fence, give a swarm whose ``flight.geofence`` is None.
     """
     from transformars.target import target_for_swarm
 
@@ -365,4 +472,5 @@ def plan_swarm(
     target = target_for_swarm(swarm)
     return plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
                 target.cells, params, ids=swarm.ids, method=method,
-                clearance_rule=clearance_rule or "relocation")
+                clearance_rule=clearance_rule or "relocation",
+                geofence=geofence if geofence is not None else GridFence.for_swarm(swarm))

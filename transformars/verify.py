@@ -14,7 +14,12 @@ The check re-simulates the moves from the initial cells with nothing but the gri
 - after every step (and before the first) every subassembly holding a faulty unit does too;
 - the reported ``transit_cm`` and ``cm`` of each step match the recomputed ones;
 - the final cells equal the plan's ``target``, which covers the requested target cells with
-  every faulty unit on its own requested cell.
+  every faulty unit on its own requested cell;
+- with a geofence (a plan's ``geofence``, a document's ``flight.geofence``), every cell a
+  unit covers at any position of any path has its centre the fence's margin inside the
+  fence (a document's margin is ``planner.geofence_margin``, else half a spacing plus
+  ``flight.clearance``), except the start cells and the requested target cells, whose
+  centres need only be inside it.
 """
 
 from __future__ import annotations
@@ -28,6 +33,7 @@ import numpy as np
 from transformars.cm import controllability_margin
 from transformars.grid import Cell, components, is_connected
 from transformars.model import BUILTIN_UNIT_TYPES, UnitType
+from transformars.planner import GridFence
 
 __all__ = ["VerificationReport", "verify_moves", "verify_plan", "unit_type_from_doc"]
 
@@ -99,6 +105,7 @@ def verify_moves(
     steps: Sequence[tuple[Sequence[int], Sequence[Cell]]], final: Sequence[Cell],
     requested: Sequence[Cell], *, min_cm: float = 0.0, ids: Sequence[str] | None = None,
     reported: Sequence[tuple[float | None, float | None]] | None = None,
+    geofence: GridFence | None = None,
 ) -> VerificationReport:
     """Re-simulate moves given as (unit indices, reference path) and check them.
 
@@ -121,6 +128,8 @@ def verify_moves(
         Names for the messages.
     reported : sequence of (transit_cm, cm), optional
         The plan's own figures, compared with the recomputed ones.
+    geofence : GridFence, optional
+        The fence every visited cell must keep to (see the module docstring).
     """
     n = len(cells)
     ids = [str(k) for k in range(n)] if ids is None else list(ids)
@@ -137,6 +146,24 @@ def verify_moves(
 
     if len(set(cur)) != n:
         viol.append("initial state: two units share a cell")
+    req = [tuple(int(v) for v in c) for c in requested]
+    fixed = set(cur) | set(req)
+
+    def outside(c: Cell) -> bool:
+        if geofence is None:
+            return False
+        return not (geofence.contains(c) or (c in fixed and geofence.contains(c, 0.0)))
+
+    def fence_msg(k: int, c: Cell) -> str:
+        if geofence is None:
+            return ""
+        x, y = geofence.centre(c)
+        return (f"unit {ids[k]} at cell {list(c)} ({x:.3f}, {y:.3f}) m is outside "
+                f"{geofence.describe()}")
+
+    for k, c in enumerate(cur):
+        if outside(c):
+            viol.append(f"initial state: {fence_msg(k, c)}")
     initial = _margins(cur, list(range(n)), faulty, eff, unit_type, memo)
     for units, cm in initial:
         if cm <= min_cm:
@@ -173,6 +200,13 @@ def verify_moves(
             if any(h in others for h in hit):
                 viol.append(f"{where}: the group {name(units)} collides at path cell {list(p)}")
                 break
+        for p in path:
+            off = (p[0] - path[0][0], p[1] - path[0][1])
+            bad = [(k, (cur[k][0] + off[0], cur[k][1] + off[1])) for k in units
+                   if outside((cur[k][0] + off[0], cur[k][1] + off[1]))]
+            if bad:
+                viol.append(f"{where}: {fence_msg(*bad[0])}")
+                break
         total += len(path) - 1
         rest = [k for k in range(n) if k not in gset]
         pieces = _margins(cur, rest, faulty, eff, unit_type, memo) if rest else []
@@ -205,7 +239,6 @@ def verify_moves(
     if cur != final:
         wrong = [ids[k] for k in range(n) if cur[k] != final[k]]
         viol.append(f"final state: units {wrong} are not on their plan target cells")
-    req = [tuple(int(v) for v in c) for c in requested]
     if set(final) != set(req):
         viol.append("final state: the plan target does not cover the requested target cells")
     bad_f = [ids[k] for k in range(n) if faulty[k] and final[k] != req[k]]
@@ -284,6 +317,7 @@ def verify_plan(plan_or_doc: Any, *, unit_type: UnitType | None = None,
         requested = [tuple(req_map[i]) for i in ids]
         mu = min_cm if min_cm is not None else float(
             (doc.get("planner") or {}).get("min_cm", 0.0))
+        fence = _doc_fence(doc)
     else:
         p = plan_or_doc
         ids = list(p.ids)
@@ -297,5 +331,28 @@ def verify_plan(plan_or_doc: Any, *, unit_type: UnitType | None = None,
         final = list(p.target)
         requested = list(p.requested_target)
         mu = min_cm if min_cm is not None else p.params.min_cm
+        fence = getattr(p, "geofence", None)
     return verify_moves(cells, faulty, eff, ut, steps, final, requested, min_cm=mu, ids=ids,
-                        reported=reported)
+                        reported=reported, geofence=fence)
+
+
+def _doc_fence(doc: Mapping[str, Any]) -> GridFence | None:
+    """The geofence of a PLAN.json document on its grid (None without one)."""
+    from transformars.plan_io import PlanFileError
+
+    flight = doc.get("flight") or {}
+    fence = flight.get("geofence")
+    if fence is None:
+        return None
+    try:
+        lo, hi = fence
+        spacing = float(doc["spacing"])
+        origin = doc.get("origin") or (0.0, 0.0, 0.0)
+        margin = (doc.get("planner") or {}).get("geofence_margin")
+        if margin is None:
+            margin = 0.5 * spacing + float(flight.get("clearance", 0.0))
+        return GridFence((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])),
+                         (float(origin[0]), float(origin[1])), spacing, float(margin))
+    except (TypeError, ValueError, IndexError) as exc:
+        raise PlanFileError("<plan>", "flight.geofence",
+                            f"must be [[xmin, ymin, zmin], [xmax, ymax, zmax]] ({exc})") from None
