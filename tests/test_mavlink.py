@@ -353,19 +353,38 @@ def test_arm_takeoff_setpoints_land_with_acks() -> None:
 
 
 def test_unit_not_answering_at_start_is_named_and_nothing_takes_off() -> None:
-    with sitl(silent_units={"b": 0.0}) as (swarm, bridge, obs, base):
-        tr = create_transport(swarm, base_port=base)
-        with pytest.raises(LinkLostError) as exc:
-            tr.connect(timeout_s=2.0)
-        msg = str(exc.value)
-        assert f"b (udpout:127.0.0.1:{base + 1})" in msg and "a (" not in msg
-        assert "nothing was armed" in msg
-        with pytest.raises(LinkLostError):
-            tr.arm(["a"])  # closed: no command can go out
-        assert _eventually(lambda: len(obs.latest()) == 2)
-        assert not obs.ever("a", P.StateFlags.ARMED) and not obs.ever("b", P.StateFlags.ARMED)
-        assert not obs.ever("a", P.StateFlags.AIRBORNE)
-        assert not [m for _, m in obs.commands if not isinstance(m, P.Setpoint)]
+    # through the command line: python -m sim_backend.mavlink ... --silence b@0
+    from sim_backend.mavlink.launch import start_mavlink_sitl
+
+    swarm = load_swarm(PAIR)
+    with start_mavlink_sitl(PAIR, 2, bridge_args=["--silence", "b@0"]) as sim:
+        obs = Observer(sim.endpoint, swarm.name)
+        try:
+            base = sim.base_port
+            tr = create_transport(swarm, base_port=base)
+            with pytest.raises(LinkLostError) as exc:
+                tr.connect(timeout_s=2.0)
+            msg = str(exc.value)
+            assert f"b (udpout:127.0.0.1:{base + 1})" in msg and "a (" not in msg
+            assert "nothing was armed" in msg
+            with pytest.raises(LinkLostError):
+                tr.arm(["a"])  # closed: no command can go out
+            assert _eventually(lambda: len(obs.latest()) == 2)
+            assert not obs.ever("a", P.StateFlags.ARMED)
+            assert not obs.ever("b", P.StateFlags.ARMED)
+            assert not obs.ever("a", P.StateFlags.AIRBORNE)
+            assert not [m for _, m in obs.commands if not isinstance(m, P.Setpoint)]
+        finally:
+            obs.close()
+
+
+def test_endpoint_command_line_rejects_bad_options() -> None:
+    for args, text in ((["--silence", "nobody@1"], "nobody"), (["--loss", "1.5"], "loss")):
+        res = subprocess.run([sys.executable, "-m", "sim_backend.mavlink", PAIR, "--connect",
+                              "tcp/127.0.0.1:9", *args], capture_output=True, text=True,
+                             timeout=60)
+        assert res.returncode == 2, res.stderr
+        assert text in res.stderr and "Traceback" not in res.stderr
 
 
 def _fly_hop(swarm: object, base: int, **params: object) -> tuple:

@@ -312,8 +312,9 @@ class MavlinkBridge:
                     t.setblocking(False)
                     v.tcp_listen = t
                     self._sel.register(t, selectors.EVENT_READ, ("listen", v, None))
-            self._session = zenoh.open(zenoh_config((), self._endpoints, self._zenoh_config,
-                                                    default_listen=()))
+            conf = zenoh_config((), self._endpoints, self._zenoh_config, default_listen=())
+            conf.insert_json5("listen/endpoints", "[]")  # a client of the SITL: listen nowhere
+            self._session = zenoh.open(conf)
         except BaseException:
             self._close_sockets()
             raise
