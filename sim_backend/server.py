@@ -296,16 +296,13 @@ class SimServer:
 
     def publish_states(self) -> None:
         """Publish every unit's measured state (per unit and as one batch) and the clock."""
-        sim = self.sim
-        states = sim.states()
-        t = states[0].t if states else sim.t
-        for st in states:
-            pub = self._pub_state.get(st.unit)
+        batch, singles = self.sim.encode_states(self._seq + 1)
+        self._seq += 1 + len(singles)
+        for uid, data in singles:
+            pub = self._pub_state.get(uid)
             if pub is not None:
-                self._put(pub, st)
-        # a batch holds at most 65535 states
-        for a in range(0, max(len(states), 1), 65535):
-            self._put(self._pub_states, p.StateBatch(t, tuple(states[a : a + 65535])))
+                pub.put(data)
+        self._pub_states.put(batch)
         self.publish_clock()
 
     def publish_clock(self) -> None:

@@ -99,6 +99,10 @@ class _Memory:
 
 _FLYING = W.FLYING_MODES
 
+_STATE_DTYPE = np.dtype([("pos", "<f4", (3,)), ("vel", "<f4", (3,)), ("yaw", "<f4"),
+                         ("cm", "<f4"), ("body", "<u4"), ("flags", "<u2"), ("mode", "u1")])
+"""One State record after its id and time (protocol ``<3f3fffIHB``, 39 bytes, packed)."""
+
 
 class Sim:
     """The SITL swarm: world, firmware, scheduler and link watchdog (no I/O).
@@ -129,6 +133,7 @@ class Sim:
         n = self.world.n_units
         self.ids = self.world.ids
         self._index = {u: k for k, u in enumerate(self.ids)}
+        self._id_prefix = [p._str(u) for u in self.ids]
         self._declared_faulty = swarm.faulty_mask().copy()
         self.memory: list[dict[int, _Memory]] = [dict() for _ in range(n)]
         self._queue: list[tuple[float, int, str, tuple]] = []
@@ -717,6 +722,42 @@ class Sim:
                 float(cm[k]), Mode(int(mode[k])),
             ))
         return out
+
+    def encode_states(self, seq: int = 0) -> tuple[bytes, list[tuple[str, bytes]]]:
+        """The measured states, encoded at once: (StateBatch bytes, [(unit, State bytes)]).
+
+        Byte for byte what ``protocol.encode`` gives for :meth:`states` (silenced units left
+        out), built with numpy for large swarms. The batch has header ``seq``, unit k of the
+        list ``seq + 1 + k``.
+        """
+        t, pos, vel, yaw, cm, bid, flags, mode = self.measured()
+        keep = np.nonzero(~self.silenced)[0]
+        rec = np.zeros(len(keep), dtype=_STATE_DTYPE)
+        rec["pos"] = pos[keep]
+        rec["vel"] = vel[keep]
+        rec["yaw"] = yaw[keep]
+        rec["cm"] = cm[keep]
+        rec["body"] = bid[keep] & 0xFFFFFFFF
+        rec["flags"] = flags[keep] & 0xFFFF
+        rec["mode"] = mode[keep]
+        raw = rec.tobytes()
+        size = _STATE_DTYPE.itemsize
+        bodies = [raw[i * size:(i + 1) * size] for i in range(len(keep))]
+        prefix = self._id_prefix
+        batch = b"".join([
+            p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, int(p.MsgType.STATE_BATCH),
+                          seq & 0xFFFFFFFF),
+            p.StateBatch._S.pack(t, len(keep)),
+            *(x for i, k in enumerate(keep) for x in (prefix[k], bodies[i])),
+        ])
+        tb = p.State._T.pack(t)
+        singles = [
+            (self.ids[k], p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, int(p.MsgType.STATE),
+                                        (seq + 1 + i) & 0xFFFFFFFF) + prefix[k] + tb
+             + bodies[i])
+            for i, k in enumerate(keep)
+        ]
+        return batch, singles
 
     def unit_links(self, wall_now: float) -> list[p.UnitLink]:
         """Per-unit link status (silenced units left out)."""

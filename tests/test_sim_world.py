@@ -479,3 +479,18 @@ def test_available_acceleration_is_bounded_by_the_thrust_margin():
     assert max(np.diff(v)) / sim.dt <= a_max + 1e-6
     assert max(np.diff(v)) / sim.dt > 0.9 * a_max
     assert sim.positions()[0, 2] > z0
+
+
+def test_fast_state_encoding_is_byte_for_byte_the_protocol_encoding():
+    sim = Sim(make_swarm([(0, 0), (1, 0), (4, 4)], faults={1: (0,)}),
+              W.WorldConfig(noise=0.01, seed=1))
+    fly_up(sim)
+    sim.silence("u3")
+    sim.advance(1)
+    batch, singles = sim.encode_states(seq=10)
+    states = sim.states()
+    assert [u for u, _ in singles] == ["u1", "u2"]
+    assert batch == p.encode(p.StateBatch(states[0].t, tuple(states)), 10)
+    for k, (st, (_, data)) in enumerate(zip(states, singles)):
+        assert data == p.encode(st, 11 + k)
+        np.testing.assert_allclose(p.decode(data).pos, st.pos, atol=1e-6)
