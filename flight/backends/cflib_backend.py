@@ -36,11 +36,14 @@ high-level commander's answers (return codes such as EBUSY) and refused arming r
 reported as ``rejected`` events.
 
 Link loss: cflib's ``connection_lost`` callback, or no packet from a unit for
-``link_timeout_s`` (cflib pings every link at 10 Hz and the logs stream at 50 Hz), marks the
-link LOST and queues a ``link_lost`` event naming the units; since the Crazyflie firmware has
-no land-on-link-loss of its own, the transport then makes the units it still reaches hold and
-land (``failsafe_on_link_loss``). A low radio link quality (cflib's link statistics) is
-reported as an ``other`` event.
+``link_timeout_s`` (cflib pings every link at 10 Hz and the logs stream at 50 Hz), queues a
+``link_lost`` event naming the units; commands still reach the others (a command addressed to
+a lost unit is sent to the rest and then raises LinkLostError naming it). Once every link is
+lost the status is LOST and the event names no unit. Since the Crazyflie firmware has no
+land-on-link-loss of its own, if nobody commands the reachable units within
+``failsafe_grace_s`` of a loss (the executor's fail-safe does), the transport holds and lands
+them itself (``failsafe_on_link_loss``). A low radio link quality (cflib's link statistics)
+is reported as an ``other`` event.
 
 Docking: Crazyflies have no docking hardware. :meth:`~CflibTransport.dock` and
 :meth:`~CflibTransport.undock` are accepted and do nothing physical: the transport keeps the
@@ -254,6 +257,9 @@ class CflibTransport(Transport):
         speed.
     failsafe_on_link_loss : bool
         Land the units still reachable when a link is lost.
+    failsafe_grace_s : float
+        After a unit's link is lost, wall s to wait for the caller to command the others
+        before the transport holds and lands them itself.
     link_quality_warn : float
         Radio link quality (%, cflib's link statistics) below which an ``other`` event warns
         once per unit.
@@ -283,6 +289,7 @@ class CflibTransport(Transport):
         land_speed_mps: float = 0.3,
         failsafe_on_link_loss: bool = True,
         link_quality_warn: float = 25.0,
+        failsafe_grace_s: float = 1.0,
         **ignored: Any,
     ) -> None:
         if ignored:
@@ -321,6 +328,7 @@ class CflibTransport(Transport):
         self.land_speed_mps = float(land_speed_mps)
         self.failsafe_on_link_loss = bool(failsafe_on_link_loss)
         self.link_quality_warn = float(link_quality_warn)
+        self.failsafe_grace_s = float(failsafe_grace_s)
 
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
@@ -341,6 +349,8 @@ class CflibTransport(Transport):
         self._bcast_hlc: Any = None
         self._group_bits: dict[frozenset[str], int] = {}
         self._failsafe_started = False
+        self._lost_at = 0.0
+        self._last_command = 0.0
         self.connect_times: dict[str, float] = {}
         from transformars.grid import components
 
@@ -710,24 +720,30 @@ class CflibTransport(Transport):
 
     # ------------------------------------------------------------------ link watchdog
     def _mark_lost(self, links: Sequence[_Link], reason: str) -> None:
+        """Links of some units are lost: a ``link_lost`` event naming them; once every link
+        is lost the transport's status is LOST and the event names no unit (nothing can be
+        commanded any more)."""
         fresh = []
         with self._cond:
             for lk in links:
                 if lk.lost is None:
                     lk.lost = reason
                     fresh.append(lk)
-            if not fresh or self._status is LinkStatus.DISCONNECTED:
+            if not fresh or self._status is not LinkStatus.UP:
                 return
-            self._status = LinkStatus.LOST
             names = tuple(lk.uid for lk in fresh)
+            everyone = all(lk.lost is not None for lk in self._links.values())
+            if everyone:
+                self._status = LinkStatus.LOST
             self._events.append(TransportEvent(
-                EventKind.LINK_LOST, self.time(), names,
-                f"link to {', '.join(names)} lost: {reason}",
-                {"reason": reason}))
+                EventKind.LINK_LOST, self.time(), () if everyone else names,
+                f"link to {'every unit' if everyone else ', '.join(names)} lost "
+                f"({', '.join(names)}): {reason}", {"reason": reason, "units": list(names)}))
             self._cond.notify_all()
-            start = self.failsafe_on_link_loss and not self._failsafe_started \
-                and not self._closing.is_set()
+            start = (self.failsafe_on_link_loss and not everyone and not self._failsafe_started
+                     and not self._closing.is_set())
             self._failsafe_started = self._failsafe_started or start
+            self._lost_at = _time.monotonic()
         if start:
             th = threading.Thread(target=self._link_failsafe, daemon=True,
                                   name="cflib-failsafe")
@@ -751,7 +767,12 @@ class CflibTransport(Transport):
                                         f"{self.link_timeout_s:g} s)")
 
     def _link_failsafe(self) -> None:
-        """Hold, then land, every airborne unit that is still reachable."""
+        """Hold, then land, every airborne unit still reachable, unless the caller (the
+        executor's fail-safe) commands them within ``failsafe_grace_s`` of the loss."""
+        lost_at = self._lost_at
+        _time.sleep(self.failsafe_grace_s)
+        if self._last_command > lost_at or self._closing.is_set():
+            return  # someone is flying them
         up = [u for u, s in self.states().items() if s.flying and self._links[u].lost is None]
         if not up:
             return
@@ -765,26 +786,33 @@ class CflibTransport(Transport):
         self._land_now([u for u in up if self._links[u].lost is None])
 
     # ------------------------------------------------------------------ sending helpers
-    def _check(self, units: Sequence[str], *, allow_lost: bool = False) -> list[str]:
+    def _check(self, units: Sequence[str]) -> tuple[list[str], list[str]]:
+        """(reachable, lost) among ``units``; raises for unknown units or a closed link."""
         us = list(units)
         bad = [u for u in us if u not in self._links]
         if bad:
             raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
         if self._status is LinkStatus.DISCONNECTED:
             raise LinkLostError("the cflib transport is not connected")
-        if self._status is LinkStatus.LOST and not allow_lost:
-            lost = [lk.uid for lk in self._links.values() if lk.lost]
-            raise LinkLostError(f"link to {', '.join(lost)} is lost")
-        return us
+        if self._status is LinkStatus.LOST:
+            raise LinkLostError("the links to every unit are lost")
+        self._last_command = _time.monotonic()
+        live = [u for u in us if self._links[u].lost is None]
+        return live, [u for u in us if self._links[u].lost is not None]
+
+    @staticmethod
+    def _raise_lost(lost: Sequence[str], live: Sequence[str]) -> None:
+        if lost:
+            sent = f"; sent to {', '.join(live)}" if live else ""
+            raise LinkLostError(f"link to {', '.join(lost)} is lost{sent}")
 
     def _group_mask(self, units: Sequence[str]) -> int | None:
         """A group mask addressing exactly ``units`` on the broadcast link, or None."""
         if self._bcast_hlc is None:
             return None
-        live = [lk for lk in self._links.values() if lk.lost is None]
         key = frozenset(units)
-        if key == frozenset(lk.uid for lk in live):
-            return 0
+        if key == frozenset(self._ids) and all(lk.lost is None for lk in self._links.values()):
+            return 0  # everyone; once a link is lost, group bits keep the lost unit out
         if key in self._group_bits:
             return self._group_bits[key]
         used = set(self._group_bits.values())
@@ -851,28 +879,33 @@ class CflibTransport(Transport):
     def arm(self, units: Sequence[str], armed: bool = True) -> None:
         """Arming (or disarming) request to each unit's supervisor. Returns at once; a
         refusal comes back as a ``rejected`` event."""
-        for u in self._check(units):
+        us, lost = self._check(units)
+        for u in us:
             self._links[u].cf.supervisor.send_arming_request(bool(armed))
+        self._raise_lost(lost, us)
 
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """High-level take-off to ``height_m`` (absolute z, m) in ``duration_s`` s."""
-        us = self._check(units)
+        us, lost = self._check(units)
         self._hl_send(us, lambda hlc, g: hlc.takeoff(float(height_m), float(duration_s),
                                                       group_mask=g, yaw=None))
+        self._raise_lost(lost, us)
 
     def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """High-level landing to ``height_m`` (absolute z, m) in ``duration_s`` s."""
-        us = self._check(units)
+        us, lost = self._check(units)
         self._hl_send(us, lambda hlc, g: hlc.land(float(height_m), float(duration_s),
                                                    group_mask=g, yaw=None))
+        self._raise_lost(lost, us)
 
     def go_to(self, units: Sequence[str], goal: Sequence[float], yaw: float,
               duration_s: float, *, relative: bool = False) -> None:
         """High-level go-to ``goal`` (m) and ``yaw`` (rad) in ``duration_s`` s."""
-        us = self._check(units)
+        us, lost = self._check(units)
         x, y, z = (float(v) for v in goal)
         self._hl_send(us, lambda hlc, g: hlc.go_to(x, y, z, float(yaw), float(duration_s),
                                                     relative=bool(relative), group_mask=g))
+        self._raise_lost(lost, us)
 
     def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
                           byte_offset: int = 0) -> None:
@@ -885,7 +918,9 @@ class CflibTransport(Transport):
         CommandRejectedError
             When the pieces do not fit the 4096-byte memory from ``byte_offset``.
         """
-        (u,) = self._check([unit])
+        live, lost = self._check([unit])
+        self._raise_lost(lost, ())
+        (u,) = live
         n = len(pieces)
         end = int(byte_offset) + PIECE_BYTES * n
         if n < 1 or byte_offset < 0 or end > self.trajectory_memory_bytes:
@@ -988,7 +1023,7 @@ class CflibTransport(Transport):
         CommandRejectedError
             When an upload failed or did not finish within the upload timeout.
         """
-        us = self._check(units)
+        us, lost = self._check(units)
         tid = int(trajectory_id)
         for u in us:
             job = self._links[u].uploads.get(tid)
@@ -1005,20 +1040,20 @@ class CflibTransport(Transport):
         def fire() -> None:
             if self._status is not LinkStatus.UP:
                 return
-            self._hl_send(us, lambda hlc, g: hlc.start_trajectory(
+            live = [u for u in us if self._links[u].lost is None]
+            self._hl_send(live, lambda hlc, g: hlc.start_trajectory(
                 tid, float(time_scale), relative_position=bool(relative),
                 reversed=bool(reverse), group_mask=g))
 
-        if start_time is None:
+        due = None if start_time is None else float(start_time) - (
+            self._half_rtt(us) if self.latency_compensation else 0.0)
+        if due is None or due <= self.time():
             fire()
-            return
-        due = float(start_time) - (self._half_rtt(us) if self.latency_compensation else 0.0)
-        if due <= self.time():
-            fire()
-            return
-        with self._sched_cond:
-            heapq.heappush(self._sched, (due, next(self._order), fire))
-            self._sched_cond.notify_all()
+        else:
+            with self._sched_cond:
+                heapq.heappush(self._sched, (due, next(self._order), fire))
+                self._sched_cond.notify_all()
+        self._raise_lost(lost, us)
 
     def _half_rtt(self, units: Sequence[str]) -> float:
         """Half the largest cflib latency (p95 round trip, ms) of ``units``, in s, on the
@@ -1055,7 +1090,8 @@ class CflibTransport(Transport):
 
     def dock(self, units: Sequence[str]) -> None:
         """Emulated: the units' bodies become one formation (no docking hardware)."""
-        us = self._check(units)
+        us = list(units)
+        self._check(us)
         if len(us) < 2:
             raise CommandRejectedError("a dock needs at least two units")
         with self._lock:
@@ -1071,7 +1107,8 @@ class CflibTransport(Transport):
 
     def undock(self, units: Sequence[str]) -> None:
         """Emulated: ``units`` leave their formation and form their own (no hardware)."""
-        us = self._check(units)
+        us = list(units)
+        self._check(us)
         if not us:
             raise CommandRejectedError("an undock needs at least one unit")
         with self._lock:
@@ -1086,7 +1123,9 @@ class CflibTransport(Transport):
     def stop(self, units: Sequence[str]) -> None:
         """Hold where each unit is now: a 1 s high-level go-to to its measured position (the
         high-level ``stop`` would cut the motors)."""
-        self._hold_now(self._check(units))
+        us, lost = self._check(units)
+        self._hold_now(us)
+        self._raise_lost(lost, us)
 
     def emergency_stop(self) -> None:
         """Supervisor emergency stop to every unit still reachable (motors off, locked until
@@ -1137,8 +1176,7 @@ class CflibTransport(Transport):
         lost."""
         while True:
             if self._status is LinkStatus.LOST:
-                lost = [lk.uid for lk in self._links.values() if lk.lost]
-                raise LinkLostError(f"link to {', '.join(lost)} lost")
+                raise LinkLostError("the links to every unit are lost")
             left = t - self.time()
             if left <= 0:
                 return
