@@ -157,6 +157,15 @@ def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(toc_cache:
             assert not airborne(env)
             tr3.emergency_stop()  # supervisor emergency stop: every unit locked
             assert wait_for(lambda: all(fw.locked for fw in env.bridge.firmware.values()), 5.0)
+            tr3.poll_events()
+            # the endpoints go away (the bridge stops): every link is lost, reported once
+            env.bridge.stop()
+            assert wait_for(lambda: tr3.link_status() is LinkStatus.LOST, 10.0)
+            lost = [e for e in tr3.poll_events() if e.kind is EventKind.LINK_LOST]
+            assert lost and lost[-1].units == ()
+            assert set(lost[-1].data["units"]) <= set(env.swarm.ids)
+            with pytest.raises(LinkLostError):
+                tr3.wait_until(tr3.time() + 10.0)
         finally:
             tr3.close()
 
