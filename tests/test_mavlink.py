@@ -294,6 +294,13 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
             assert pv.param_value == pytest.approx(0.8)
             assert _eventually(lambda: any(u == "b" and isinstance(m, P.Arm) and m.armed
                                            for u, m in obs.commands))
+            # a retransmission (confirmation 1) is answered again but not carried out twice
+            conn.mav.command_long_send(2, 1, R.MAV_CMD_COMPONENT_ARM_DISARM, 1, 1, 0, 0, 0, 0,
+                                       0, 0)
+            again = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+            assert again is not None and again.result == R.MAV_RESULT_ACCEPTED
+            assert bridge.stats["b"].duplicates == 1
+            assert sum(1 for u, m in obs.commands if u == "b" and isinstance(m, P.Arm)) == 1
             assert not [m for u, m in obs.commands if u == "a"]  # nothing for the other unit
         finally:
             conn.close()

@@ -25,7 +25,9 @@ Accepted
     velocity, acceleration and yaw, each honouring its ``type_mask`` bits);
     ``PARAM_SET``, ``PARAM_REQUEST_READ``, ``PARAM_REQUEST_LIST`` for
     :data:`~sim_backend.mavlink.common.PX4_PARAMS`; ``TIMESYNC``. Anything else is counted.
-    Unknown commands are answered ``MAV_RESULT_UNSUPPORTED``, as an autopilot does.
+    Unknown commands are answered ``MAV_RESULT_UNSUPPORTED``, as an autopilot does. A
+    retransmitted ``COMMAND_LONG`` (``confirmation`` > 0, same parameters within 3 s) is
+    answered with the first copy's result and not carried out twice.
 
 Commands become :mod:`sim_backend.protocol` messages on the unit's ``cmd`` key (NED converted to
 ENU: ``x_enu = y_ned, y_enu = x_ned, z_enu = -z_ned``, ``yaw_enu = pi/2 - yaw_ned``); the
@@ -170,6 +172,7 @@ class BridgeStats:
     commands: int = 0
     unhandled: int = 0
     bad_frame: int = 0
+    duplicates: int = 0
 
 
 class _Writer:
@@ -208,6 +211,7 @@ class _Vehicle:
     silent: bool = False
     tcp_listen: socket.socket | None = None
     tcp_clients: dict[socket.socket, Any] = field(default_factory=dict)
+    last_cmds: dict[tuple[int, int, int], list] = field(default_factory=dict)
 
 
 class MavlinkBridge:
@@ -253,6 +257,7 @@ class MavlinkBridge:
         self._subs: list[Any] = []
         self._seq = 0
         self._text_id = 0
+        self._warned_speed = False
         self._pending: dict[int, tuple[_Vehicle, int, int, int]] = {}
         self._sel = selectors.DefaultSelector()
         self.sim_t = -1.0
@@ -619,6 +624,18 @@ class MavlinkBridge:
             self._on_setpoint(v, msg, now)
         elif ty == "COMMAND_LONG":
             v.stats.commands += 1
+            key = (msg.get_srcSystem(), msg.get_srcComponent(), int(msg.command))
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                      msg.param7)
+            last = v.last_cmds.get(key)
+            if msg.confirmation > 0 and last is not None and now - last[0] < 3.0 and \
+                    _same(last[1], params):
+                # a retransmission (its ack was lost or is still coming): answer, do not redo
+                v.stats.duplicates += 1
+                if last[2] is not None:
+                    self._ack(v, key[2], last[2], msg, record=False)
+                return
+            v.last_cmds[key] = [now, params, None]
             self._on_command(v, msg, now)
         elif ty == "SET_MODE":
             v.stats.commands += 1
@@ -745,8 +762,16 @@ class MavlinkBridge:
             return M.MAV_RESULT_ACCEPTED
         return M.MAV_RESULT_UNSUPPORTED
 
-    def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any) -> None:
-        v.mav.command_ack_send(cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+    def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any, record: bool = True) -> None:
+        self._ack_to(v, cmd, result, msg.get_srcSystem(), msg.get_srcComponent(), record)
+
+    def _ack_to(self, v: _Vehicle, cmd: int, result: int, sysid: int, comp: int,
+                record: bool = True) -> None:
+        if record:
+            last = v.last_cmds.get((sysid, comp, cmd))
+            if last is not None:
+                last[2] = result
+        v.mav.command_ack_send(cmd, result, 0, 0, sysid, comp)
 
     def _text(self, v: _Vehicle, severity: int, text: str, repeat: int = 1) -> None:
         """Send a STATUSTEXT; long texts in MAVLink 2 chunks sharing a non-zero id.
@@ -800,13 +825,19 @@ class MavlinkBridge:
             elif isinstance(msg, (P.SimHeartbeat, P.Clock)):
                 self._sim_heard = now
                 self.sim_t = max(self.sim_t, msg.t)
+                if isinstance(msg, P.Clock) and not self._warned_speed and (
+                        msg.lockstep or abs(msg.speed - 1.0) > 0.05):
+                    self._warned_speed = True
+                    log.warning("the SITL runs %s: MAVLink vehicles live in wall-clock time, "
+                                "run the SITL in real time (--speed 1) for MAVLink flights",
+                                "in lock-step" if msg.lockstep else f"at speed {msg.speed:g}")
             elif isinstance(msg, P.Ack):
                 pend = self._pending.pop(msg.seq, None)
                 if pend is not None:
                     v, cmd, sysid, comp = pend
                     ok = msg.status is P.AckStatus.OK
-                    v.mav.command_ack_send(cmd, M.MAV_RESULT_ACCEPTED if ok else
-                                           M.MAV_RESULT_DENIED, 0, 0, sysid, comp)
+                    self._ack_to(v, cmd, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED,
+                                 sysid, comp)
                     if not ok:
                         if cmd in (M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND):
                             v.mode = "hold"
@@ -935,6 +966,10 @@ class MavlinkBridge:
         drop = int(10000 * v.stats.rx_dropped / n) if n else 0
         v.mav.sys_status_send(sensors, sensors, health, 0, 12600, -1, 100, min(drop, 10000),
                               v.stats.bad_frame & 0xFFFF, 0, 0, 0, 0)
+
+
+def _same(a: Sequence[float], b: Sequence[float]) -> bool:
+    return all(x == y or (math.isnan(x) and math.isnan(y)) for x, y in zip(a, b, strict=True))
 
 
 def _param_id(raw: Any) -> str:
