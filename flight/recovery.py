@@ -463,8 +463,16 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
         spec = [tuple(c) for c in state.shape]
     target = optimal_target(sub.cells(), sub.efficiencies(), list(sub.faulty_mask()),
                             sub.unit_type, spec)
+    kwargs: dict[str, Any] = {}
+    try:  # the planner keeps every visited cell inside the fence, if it knows how
+        from transformars.planner import GridFence
+
+        kwargs["geofence"] = GridFence.from_flight(sub.flight, state.origin[:2],
+                                                   sub.unit_type.spacing)
+    except ImportError:
+        pass
     pl = plan(sub.cells(), sub.faulty_mask(), sub.efficiencies(), sub.unit_type, target.cells,
-              params, ids=sub.ids)
+              params, ids=sub.ids, **kwargs)
     doc = plan_document(sub, pl)
     plan_s = _time.perf_counter() - w
     if not pl.steps:
@@ -1220,6 +1228,10 @@ class MissionRunner:
                 self.recover(fd.events, fd.t_detected, "mission")
                 continue
             self.waypoints_left, self.hover_left = [], 0.0
+            dx, dy, dz = tset.manifest["displacement"]  # the assembly is where the legs end
+            o = self.state.origin
+            self.state = replace(self.state, origin=(o[0] + dx, o[1] + dy, o[2]),
+                                 altitude=self.state.altitude + dz)
 
     def run(self) -> MissionReport:
         """Take off, reconfigure for the swarm file's faults, fly the mission with recoveries,
