@@ -37,7 +37,7 @@ flight:
 mission:
   waypoints: [[1.8, 0.8, 1.0], [1.8, 1.6, 1.2], [1.06, 1.6, 1.0]]
   speed: 0.3
-  hover: 30.0
+  hover: 45.0
   faults:
     - {t: 6.0, unit: u4, fault: unit}
     - {t: 90.0, unit: u9, fault: [1]}

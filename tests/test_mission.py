@@ -46,7 +46,7 @@ def test_bad_inject_text_names_the_field(text, field, words):
 
 def test_shipped_mission_files_read_as_plain_data():
     m = mission_from_swarm(load_swarm(scenario_path("mission_heart_waypoints")))
-    assert m.speed == 0.3 and len(m.waypoints) == 3 and m.hover_s == 30.0
+    assert m.speed == 0.3 and len(m.waypoints) == 3 and m.hover_s == 45.0
     assert [(f.t, f.unit, f.fault) for f in m.faults] == [(6.0, "u4", "unit"), (90.0, "u9", (1,))]
     h = mission_from_swarm(load_swarm(scenario_path("mission_3x3_hover")))
     assert h.waypoints == () and h.speed is None and h.hover_s == 8.0
