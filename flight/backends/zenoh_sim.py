@@ -221,10 +221,12 @@ class ZenohSimTransport(Transport):
         return self._swarm
 
     def connect(self, timeout_s: float = 10.0) -> None:
-        """Open the Zenoh session, start the heartbeat and wait for every unit's state; blocks.
+        """Open the Zenoh session, start the heartbeat and wait for every unit's state and for
+        the SITL's subscribers to match every command publisher (so that no first command is
+        lost to a route not yet established); blocks.
 
-        In lock-step mode the SITL publishes nothing until ticked, so this sends a tick to the
-        SITL's current time first.
+        In lock-step mode the SITL publishes states only when it steps, so this ticks it one
+        integration step (repeating the same tick until the states come).
 
         Raises
         ------
@@ -282,24 +284,34 @@ class ZenohSimTransport(Transport):
                                            name="flight-heartbeat")
         self._hb_thread.start()
         deadline = _time.monotonic() + timeout_s
-        ticked = False
+        tick_target: float | None = None
+        tick_sent_at = -1.0
         while True:
+            routes = self._routes_ready()
             with self._cond:
-                want_tick = self.lockstep and not ticked
                 self._cond.wait_for(
-                    lambda: self._clock_t >= 0 and (len(self._states) == len(self._ids)
-                                                    or want_tick),  # noqa: B023
-                    max(0.0, min(deadline - _time.monotonic(), 0.2)),
+                    lambda: self._clock_t >= 0 and len(self._states) == len(self._ids),
+                    max(0.0, min(deadline - _time.monotonic(), 0.1)),
                 )
                 missing = [u for u in self._ids if u not in self._states]
                 heard_clock = self._clock_t >= 0
                 now_t = self._clock_t
-            if (not missing and heard_clock) or _time.monotonic() >= deadline:
+            if (not missing and heard_clock and routes) or _time.monotonic() >= deadline:
                 break
-            if self.lockstep and heard_clock and not ticked:
-                # a lock-step SITL publishes states when it steps: ask for one step
-                ticked = True
-                self._tick(now_t + self._dt)
+            if self.lockstep and heard_clock and routes and missing and \
+                    _time.monotonic() - tick_sent_at > 0.25:
+                # a lock-step SITL publishes states when it steps: ask for one step (the same
+                # target again if a tick went before the SITL's subscriber was matched)
+                if tick_target is None:
+                    tick_target = now_t + self._dt
+                self._tick(tick_target + 1e-3 * self._dt)
+                tick_sent_at = _time.monotonic()
+        if not missing and heard_clock and not routes:
+            self.close()
+            raise LinkLostError(
+                f"the SITL for swarm {self._swarm!r} is heard but does not subscribe to the "
+                f"command keys within {timeout_s:g} s (another protocol version?)"
+            )
         if missing or self._clock_t < 0:
             self.close()
             what = f"units {', '.join(missing)}" if missing else "its clock"
@@ -308,6 +320,14 @@ class ZenohSimTransport(Transport):
                 f"{', '.join(self._connect_eps) or 'the configured endpoints'} within "
                 f"{timeout_s:g} s: {what} not heard"
             )
+
+    def _routes_ready(self) -> bool:
+        """True when the SITL's subscribers match every publisher (commands are routed)."""
+        try:
+            return all(pub.matching_status for key, pub in self._pubs.items()
+                       if key != "control")
+        except Exception:  # noqa: BLE001 - a zenoh without matching status: assume routed
+            return True
 
     def close(self) -> None:
         """Stop the heartbeat and close the session (idempotent)."""
@@ -352,7 +372,8 @@ class ZenohSimTransport(Transport):
             elif isinstance(msg, P.Clock):
                 self._speed = float(msg.speed) if msg.speed > 0 else self._speed
                 if msg.step > 0 and msg.t > 0:
-                    self._dt = float(msg.t) / float(msg.step)
+                    # rounded, so that every tick target lands on the same step grid
+                    self._dt = round(float(msg.t) / float(msg.step), 9)
                 self._advance_clock(msg.t, now)
             elif isinstance(msg, P.SimHeartbeat):
                 self.sim_status = msg
@@ -660,10 +681,12 @@ class ZenohSimTransport(Transport):
         if self.lockstep:
             # the SITL steps whole integration steps: tick to the first step at or after t
             dt = self._dt
-            tq = math.ceil((t - 1e-7) / dt) * dt
+            tq = math.ceil(t / dt - 1e-6) * dt
             if tq <= self._clock_t + 1e-7:
                 return
-            self._tick(tq)
+            # a little past the grid point: the SITL's clock sums its steps and may sit a
+            # rounding error above the grid, where a tick exactly on it would step nothing
+            self._tick(tq + 1e-3 * dt)
             with self._cond:
                 # a dead SITL is the watchdog's to report (LOST after link_timeout_s of
                 # silence); a live one that does not step for stall_timeout_s is stuck
