@@ -4,27 +4,33 @@ What it does, in order:
 
 1. **Pre-flight**: every unit of the set is on the transport and was heard; each stands within
    ``start_tolerance_m`` (horizontally) of its trajectory's start, else the flight is refused.
-2. **Take-off**: units whose trajectory starts in the air take off to that height first.
-3. **Uploads within the memory**: each unit's trajectory is cut by
-   :func:`trajectories.uploads.split_uploads` into uploads that fit one half of the unit's
+2. **Take-off and landing**: the manifest's take-off and landing (``takeoff``/``land``
+   windows) are flown with the take-off and land commands, as a Crazyflie's high-level
+   commander would; without them, units whose trajectories start in the air take off to that
+   height first, and land at the end.
+3. **Uploads within the memory**: each unit's trajectory between take-off and landing is cut
+   by :func:`trajectories.uploads.split_uploads` into uploads that fit one half of the unit's
    trajectory memory; upload ``k`` goes to trajectory id ``k % 2`` (double buffering): the
-   first two before the flight, upload ``k + 2`` as soon as upload ``k + 1`` has started, so
-   the next one is always in memory ahead of its move.
-4. **One clock**: every upload starts at ``T0 + start_time`` on the transport clock, sent
-   ``start_lead_s`` ahead (transports with scheduled starts honour the time exactly).
-5. **Contacts**: undocks and docks are commanded at the manifest's instants and checked
-   (the units share one body after a dock, the group has its own after an undock).
+   first two before the flight, upload ``k`` once upload ``k - 1`` has begun, so the next
+   one is always in memory ahead of its move.
+4. **One clock**: every upload starts at ``T0 + start_time`` on the transport clock (``T0``:
+   the take-off command), sent ``start_lead_s`` ahead (transports with scheduled starts
+   honour the time exactly).
+5. **Contacts**: undocks and docks are commanded at the manifest's instants (docks per
+   grid-adjacent pair) and checked (the transport's dock/undock event, or the bodies in the
+   states).
 6. **Watch**: every tick (``tick_s`` of transport clock) it reads the events and the states:
-   a crash, collision, geofence breach, fault, rejected command, the vehicles' heartbeat loss,
-   a tracking error over ``tracking_bound_m`` or a lost link (the transport's watchdog, 1 s
-   of wall clock at most) ends the nominal flight.
+   a crash, collision, geofence breach, fault, refused command, the vehicles' heartbeat loss,
+   a unit gone silent, a tracking error over ``tracking_bound_m`` or a lost link (the
+   transport's watchdog, well within 1 s of wall clock) ends the nominal flight.
 7. **Fail-safe**: hold (stop in place) for ``hold_s``, then land every airborne unit; with a
    lost link nothing can be commanded, and the vehicles land on their own when they stop
    hearing the heartbeat.
 8. **Report**: :class:`FlightReport`, with the measured final positions once landed.
 
-The stages are methods of :class:`Executor` (``takeoff``, ``fly``, ``hold_and_land``,
-``land``), so that in-flight recovery can re-plan and fly again from where the swarm is.
+The stages are methods of :class:`Executor` (``preflight``, ``takeoff``, ``fly``, ``land``,
+``hold_and_land``) and events go through ``handle_event``, so that in-flight recovery can
+subclass it, re-plan and fly again from where the swarm is.
 """
 
 from __future__ import annotations
