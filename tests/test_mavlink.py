@@ -385,6 +385,22 @@ def test_unit_not_answering_at_start_is_named_and_nothing_takes_off() -> None:
             obs.close()
 
 
+def test_unit_lost_before_take_off_is_named_and_nothing_takes_off() -> None:
+    with sitl() as (swarm, bridge, obs, base):
+        tr = _connect(swarm, base)
+        try:
+            bridge.silence("b")
+            assert _eventually(lambda: tr.lost_units() == ("b",))
+            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=2.0))
+        finally:
+            tr.close()
+        why = f"{report.outcome}: {report.reason}"
+        assert not report.ok and "b (udpout:" in report.reason, why
+        assert not obs.ever("a", P.StateFlags.ARMED), why  # refused before anything was sent
+        assert not obs.ever("a", P.StateFlags.AIRBORNE) and not obs.ever("b", P.StateFlags.AIRBORNE)
+        assert not [m for _, m in obs.commands if isinstance(m, (P.Arm, P.Takeoff))]
+
+
 def test_endpoint_command_line_rejects_bad_options() -> None:
     for args, text in ((["--silence", "nobody@1"], "nobody"), (["--loss", "1.5"], "loss")):
         res = subprocess.run([sys.executable, "-m", "sim_backend.mavlink", PAIR, "--connect",

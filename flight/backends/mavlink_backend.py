@@ -742,6 +742,12 @@ class MavlinkTransport(Transport):
 
         self._await(todo, send, answered, f"setting {name}")
 
+    def _refuse_lost(self, links: Sequence[_Link], what: str) -> None:
+        lost = [lk for lk in links if lk.lost]
+        if lost:
+            who = ", ".join(f"{lk.uid} ({lk.uri})" for lk in lost)
+            raise LinkLostError(f"{what} refused: no link to {who}; nothing was sent")
+
     def _current(self, lk: _Link) -> Setpoint:
         src = lk.source
         if src is not None:
@@ -772,6 +778,8 @@ class MavlinkTransport(Transport):
         the error names the culprit.
         """
         links = self._check_units(units)
+        if armed:
+            self._refuse_lost(links, "arming")
         try:
             self._command(links, 400, lambda lk: (1.0 if armed else 0.0,),
                           "arming" if armed else "disarming")
@@ -786,7 +794,8 @@ class MavlinkTransport(Transport):
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """Take off to ``height_m`` (m, world z) in about ``duration_s`` s (NAV_TAKEOFF with
         MPC_TKO_SPEED set to match); blocks until acknowledged."""
-        links = [lk for lk in self._check_units(units) if not lk.lost]
+        links = self._check_units(units)
+        self._refuse_lost(links, "take-off")
         dur = max(float(duration_s), 1e-3)
         speeds = {lk.uid: max(abs(float(height_m) - float(lk.pos[2])) / dur, 0.05)
                   for lk in links}
