@@ -30,8 +30,12 @@ def env() -> Iterator[CrtpSitl]:
 
 
 def sync_cf(uri: str, cache: str | None) -> object:
+    import cflib.crtp
     from cflib.crazyflie import Crazyflie
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+
+    if not cflib.crtp.CLASSES:
+        cflib.crtp.init_drivers()
 
     return SyncCrazyflie(uri, cf=Crazyflie(rw_cache=cache))
 
@@ -223,3 +227,48 @@ def test_a_broadcast_carries_a_group_mask_and_only_that_group_acts(env: CrtpSitl
                 s.cf.param.set_value("hlCommander.groupmask", 0)
     finally:
         link.close()
+
+
+SERVER_WITH_CRTP = """
+import sys
+from sim_backend.crtp.bridge import crazyflie_swarm
+from sim_backend.crtp.launch import bridge_beside_server
+from sim_backend.server import ServerOptions, run_server
+from transformars.swarmfile import load_swarm
+path, endpoint, base = sys.argv[1], sys.argv[2], int(sys.argv[3])
+options = ServerOptions(listen=(endpoint,), duration=float(sys.argv[4]))
+bridge = bridge_beside_server(path, options, base_port=base)
+try:
+    sys.exit(run_server(crazyflie_swarm(load_swarm(path)), options))
+finally:
+    bridge.stop()
+"""
+
+
+def test_a_server_run_with_the_bridge_beside_it_serves_cflib() -> None:
+    """What ``transformars sim SWARM --crtp`` does: the server in this process, the bridge
+    as its child process connected to the server's listen endpoint."""
+    import subprocess
+    import sys
+
+    from sim_backend.crtp.launch import free_tcp_port, free_udp_ports, with_uris
+
+    path = os.path.join(DATA, "cf_trio_udp.yaml")
+    swarm = load_swarm(path)
+    base = free_udp_ports(len(swarm.units))
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    proc = subprocess.Popen([sys.executable, "-c", SERVER_WITH_CRTP, path, endpoint, str(base),
+                             "30"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        lines = []
+        for line in proc.stdout:
+            lines.append(line)
+            if line.startswith("READY transformars-crtp"):
+                break
+        assert any(x.startswith("READY transformars-sim") for x in lines)
+        assert f"ports={base}-{base + 2}" in lines[-1] and f"connect={endpoint}" in lines[-1]
+        with sync_cf(with_uris(swarm, base).units[2].uri, None) as scf:
+            assert scf.cf.platform.get_protocol_version() == F.PROTOCOL_VERSION
+    finally:
+        proc.terminate()
+        assert proc.wait(30) == 0
