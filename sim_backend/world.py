@@ -19,11 +19,13 @@ margin (:func:`transformars.cm.controllability_margin` of its cells and efficien
 positive; one that is not, or has no active unit, falls freely, and crashes when it hits the
 ground faster than ``crash_speed``.
 
-:func:`step` is pure: it returns a new :class:`World` and never writes to the one it is given.
-The one mutable part is :attr:`World.plans`, the units' setpoint-plan table (the firmware's
-memory), written only by the command functions of this module (``start_plan``, ...) and read
-by :func:`step`. Topology changes (:func:`dock`, :func:`undock`, :func:`set_efficiency`) return
-new worlds too. Indices are unit indices in swarm-file order.
+:func:`step` is pure on the world's state: it returns a new :class:`World` and never writes to
+the arrays of the one it is given. The one mutable part is :attr:`World.plans`, the units'
+setpoint-plan table (the firmware's memory), shared by successive worlds: written by the
+command functions of this module (``start_plan``, ``set_hold``, ...), read by :func:`step`,
+which only sets the hold goal of a unit whose plan has just ended (its end point). Topology
+changes (:func:`dock`, :func:`undock`, :func:`set_efficiency`) return new worlds too. Indices
+are unit indices in swarm-file order.
 """
 
 from __future__ import annotations

@@ -494,3 +494,20 @@ def test_fast_state_encoding_is_byte_for_byte_the_protocol_encoding():
     for k, (st, (_, data)) in enumerate(zip(states, singles)):
         assert data == p.encode(st, 11 + k)
         np.testing.assert_allclose(p.decode(data).pos, st.pos, atol=1e-6)
+
+
+def test_step_does_not_modify_the_world_it_is_given():
+    sim = Sim(make_swarm([(0, 0), (1, 0), (3, 0)]), W.WorldConfig(noise=0.01))
+    fly_up(sim)
+    sim.go_to("u3", (0.0, 1.0, 0.0), 0.0, 2.0, relative=True)
+    w0 = sim.world
+    frozen = {k: v.copy() for k, v in vars(w0).items() if isinstance(v, np.ndarray)}
+    w1, _ = W.step(w0)
+    w2, _ = W.step(w1)
+    for k, v in frozen.items():
+        np.testing.assert_array_equal(getattr(w0, k), v, err_msg=k)
+    assert w0.t + 2 * w0.config.dt == pytest.approx(w2.t)
+    # and stepping the same world twice gives the same result (noise included)
+    w1b, _ = W.step(w0)
+    np.testing.assert_array_equal(w1.bpos, w1b.bpos)
+    np.testing.assert_array_equal(w1.meas_pos, w1b.meas_pos)
