@@ -381,6 +381,8 @@ class Sim:
             res = self._execute(k, msg)
         except W.DockRejected as exc:
             res = CommandResult(False, str(exc))
+        except KeyError as exc:  # a partner or group member that does not exist
+            res = CommandResult(False, str(exc.args[0]) if exc.args else "unknown unit")
         if not res.ok:
             self.rejected += 1
             self._emit(EventKind.REJECTED, [k], f"{type(msg).__name__} refused: {res.text}")

@@ -53,6 +53,10 @@ def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server
     assert c.heartbeat.malformed == len(garbage)
     c.wait(lambda c: c.kinds().count(p.EventKind.MALFORMED) == len(garbage),
            what="MALFORMED events")
+    # well-formed but impossible: a unit that does not exist, as key or as dock partner
+    c.put(p.unit_cmd_key(NAME, "nobody"), p.encode(p.Arm()))
+    c.command("u1", p.Dock(("ghost",)))
+    c.wait(lambda c: c.heartbeat.rejected >= 2, what="the rejected count")
     # still alive and still obeying well-formed commands
     for u in ("u1", "u2"):
         c.command(u, p.Arm(), seq=1)

@@ -69,6 +69,16 @@ def test_takeoff_reaches_height_and_land_comes_down_and_stops_motors():
     assert EventKind.CRASH not in kinds(sim.pop_events())
 
 
+def test_dock_or_undock_with_an_unknown_unit_is_refused_not_raised():
+    sim = Sim(make_swarm([(0, 0), (1, 0)]))
+    sim.submit("u1", p.Dock(("ghost",)), seq=3)
+    sim.submit("u1", p.Undock(("ghost",)), seq=4)
+    sim.advance(1)
+    acks = sim.pop_acks()
+    assert [a.status for a in acks] == [p.AckStatus.REJECTED] * 2
+    assert "ghost" in acks[0].text
+
+
 def test_commands_need_arming_and_flight():
     sim = Sim(make_swarm([(0, 0)]))
     assert not sim.takeoff("u1", 1.0, 2.0).ok
