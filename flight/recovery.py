@@ -98,7 +98,9 @@ class RecoveryParams:
         in the air): 20-50 % shorter recoveries. A group leaves its body just before it
         moves (not after every earlier step, as the sequential contact schedule does).
     executor : ExecutorParams
-        For the executor flying each set.
+        For the executor flying each set (default: a dock or undock may take 4 s of transport
+        clock to show, twice the executor's default: faster than real time on a loaded
+        machine the flight side's clock runs ahead of a lagging SITL).
     """
 
     recover: bool = True
@@ -110,7 +112,8 @@ class RecoveryParams:
     takeoff_speed_mps: float = 0.3
     min_cm: float | None = None
     concurrent: bool = True
-    executor: ExecutorParams = field(default_factory=ExecutorParams)
+    executor: ExecutorParams = field(
+        default_factory=lambda: ExecutorParams(contact_timeout_s=4.0))
 
 
 @dataclass(frozen=True)
