@@ -146,7 +146,9 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
         except Exception as exc:  # zenoh raises its own error type for bad files
             from transformars.errors import SwarmFileError
 
-            raise SwarmFileError(config_file, None, "zenoh-config", f"{exc}") from None
+            text = " ".join(str(exc).split())
+            raise SwarmFileError(config_file, None, "zenoh-config",
+                                 f"not a valid Zenoh configuration: {text}") from None
     else:
         cfg = zenoh.Config()
         cfg.insert_json5("mode", '"peer"')
@@ -158,6 +160,19 @@ def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
     if connect:
         cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     return cfg
+
+
+def _endpoints(cfg: object, which: str) -> list[str]:
+    """The ``listen`` or ``connect`` endpoints of a zenoh.Config (empty if none or unreadable)."""
+    import json
+
+    try:
+        val = json.loads(cfg.get_json(f"{which}/endpoints"))
+    except Exception:  # not set, or a zenoh version that answers otherwise
+        return []
+    if isinstance(val, dict):  # per-role endpoints: {"router": [...], "peer": [...]}
+        val = val.get("peer") or next(iter(val.values()), [])
+    return [str(v) for v in val] if isinstance(val, list) else []
 
 
 class SimServer:
@@ -182,8 +197,12 @@ class SimServer:
                                              failsafe_hold=o.failsafe_hold))
         self.name = p.validate_name(swarm.name, "swarm name")
         self._own_session = session is None
+        self._listen, self._connect = list(o.listen), list(o.connect)
         if session is None:
-            session = zenoh.open(zenoh_config(o.listen, o.connect, o.zenoh_config))
+            cfg = zenoh_config(o.listen, o.connect, o.zenoh_config)
+            self._listen = _endpoints(cfg, "listen") or self._listen
+            self._connect = _endpoints(cfg, "connect") or self._connect
+            session = zenoh.open(cfg)
         self.session = session
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._stop = threading.Event()
@@ -339,11 +358,9 @@ class SimServer:
 
     def ready_line(self) -> str:
         """The readiness line."""
-        o = self.options
-        listen = ",".join(o.listen) or (DEFAULT_LISTEN if not o.connect and not o.zenoh_config
-                                        else "-")
-        return (f"{READY_PREFIX} swarm={self.name} units={self.sim.n_units} listen={listen} "
-                f"connect={','.join(o.connect) or '-'} lockstep={int(self.lockstep)}")
+        return (f"{READY_PREFIX} swarm={self.name} units={self.sim.n_units} "
+                f"listen={','.join(self._listen) or '-'} "
+                f"connect={','.join(self._connect) or '-'} lockstep={int(self.lockstep)}")
 
     def run(self) -> int:
         """Serve until Shutdown, a signal, ``duration`` or ``exit_on_idle``; returns 0."""

@@ -235,3 +235,12 @@ def test_cli_options_reach_the_server_options():
     o = cli.options_from_args(args)
     assert o.speed == 0.0 and o.lockstep and o.seed == 3 and o.latency == 0.1
     assert o.listen == ("tcp/127.0.0.1:1",) and o.noise == 0.01
+
+
+def test_cli_refuses_a_bad_zenoh_configuration_with_one_line(tmp_path):
+    bad = tmp_path / "zenoh.json5"
+    bad.write_text("{ mode: ")
+    out = subprocess.run([sys.executable, "-m", "sim_backend", SWARM, "--zenoh-config",
+                          str(bad)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2
+    assert out.stderr.strip().count("\n") == 0 and "zenoh.json5" in out.stderr
