@@ -130,3 +130,60 @@ def test_duplicate_ids_are_refused():
     with pytest.raises(InfeasibleError, match="unique"):
         plan(cells, [False, False], [HEALTHY] * 2, MARS_QUAD, cells, PlannerParams(),
              ids=["a", "a"])
+
+
+
+def _attempts(swarm):
+    """(steps, path length) of every engine attempt on a swarm that passes verification."""
+    from transformars.baselines import strategy_for
+    from transformars.cm import controllability_margin
+    from transformars.engine import Stuck, run_engine
+    from transformars.target import target_for_swarm
+    from transformars.verify import verify_moves
+
+    target = [tuple(c) for c in target_for_swarm(swarm).cells]
+    cells = [tuple(c) for c in swarm.cells()]
+    eff, faulty = swarm.efficiencies(), swarm.faulty_mask()
+    tcm = float(controllability_margin(target, eff, swarm.unit_type))
+    out = {}
+    for variant in range(6):
+        try:
+            r = run_engine(cells, faulty, eff, swarm.unit_type, target, swarm.planner,
+                           strategy_for("transformars", "relocation"), target_cm=tcm,
+                           variant=variant)
+        except Stuck:
+            continue
+        rep = verify_moves(cells, faulty, eff, swarm.unit_type,
+                           [(s.units, s.path) for s in r.steps], r.cells, target)
+        if rep.ok:
+            out[variant] = (len(r.steps), rep.path_length)
+    return out
+
+
+def _unfenced(name):
+    from dataclasses import replace
+
+    swarm = load_swarm(os.path.join(ROOT, "swarm_configs", name))
+    return replace(swarm, flight=replace(swarm.flight, geofence=None))
+
+
+def test_vmcs_placement_takes_the_safe_shape_with_fewest_moves():
+    # rotor fault at position 8: the best-CM pair (0.7875) would put two blockers in the way,
+    # a pair with CM 0.7081 (still above min_cm) needs one: 3 steps instead of 5
+    swarm = _unfenced("3x3_fault_pos8_rotor.yaml")
+    p = plan_swarm(swarm)
+    assert p.verified and len(p.steps) == 3
+    assert p.vmcs[0].cm == pytest.approx(0.7081, abs=1e-4)
+    assert p.min_cm > swarm.planner.min_cm
+    att = _attempts(swarm)
+    assert att[0] == (3, p.path_length)  # fewest moves first: the default attempt
+    assert att[1][0] == 5  # best CM first (Algorithm 1 to the letter): two steps more
+
+
+@pytest.mark.parametrize("name", ["heart_11.yaml", "cf21_lab.yaml", "triangle_9.yaml"])
+def test_plan_is_the_shortest_verified_attempt(name):
+    swarm = _unfenced(name)
+    p = plan_swarm(swarm)
+    att = _attempts(swarm)
+    assert p.verified
+    assert (len(p.steps), p.path_length) == min(att.values())

@@ -21,8 +21,13 @@ The phases of Algorithm 2, with the choices the paper leaves open (see
    another VMCS are skipped, and so are those whose image at the faulty unit's target would
    overlap another VMCS's image or another faulty unit's target; among the rest, a placement
    whose image lies on target cells is preferred (so that the VMCS lands on its final
-   cells), then the best CM (Algorithm 1), then the fewest moves it implies (vacant cells to
-   fill plus units standing on its image). If only larger members fit, ``C_{k+1}`` is tried;
+   cells), then the fewest moves it implies (vacant cells to fill plus units standing on its
+   image, each of which must be cleared), then the best CM. Every member of ``C_k`` here
+   already has a CM above ``min_cm``, so the VMCS is safe whichever is taken; Algorithm 1's
+   "best CM among equal k" is kept as the tie-break, and as the first criterion in the odd
+   attempts (see :func:`variant_order`), where a weaker pair can need two steps fewer (the
+   3x3 rotor fault: 3 steps with a pair of CM 0.7081 against 5 with the 0.7875 pair). The
+   baselines keep the best CM first. If only larger members fit, ``C_{k+1}`` is tried;
    a faulty unit walled in by other faulty units gets its VMCS after they have been
    transferred. Normal units already on the placement join the VMCS where they are; each
    vacant cell ``p*`` (breadth-first from the faulty unit) is filled by the normal unit
@@ -76,7 +81,7 @@ from transformars.vmcs import VmcsShape, polyominoes_containing_origin, vmcs_sha
 
 __all__ = [
     "Strategy", "RawStep", "VmcsRecord", "EngineResult", "Stuck", "World", "run_engine",
-    "required_normals",
+    "variant_order", "required_normals",
 ]
 
 SOFT_COST = 60
@@ -178,12 +183,13 @@ class World:
     steps: list[RawStep] = field(default_factory=list)
     region: CellRegion | None = None
 
+    cache: dict[tuple, float] = field(default_factory=dict)
+
     def __post_init__(self) -> None:
         self.n = len(self.cells)
         pats: dict[tuple[float, ...], int] = {}
         self.pat = [pats.setdefault(tuple(float(v) for v in row), len(pats)) for row in self.eff]
         self.occ = {c: k for k, c in enumerate(self.cells)}
-        self.cache: dict[tuple, float] = {}
 
     # ---- margins -------------------------------------------------------------------------
     def margin(self, idxs: Sequence[int], cells: Sequence[Cell] | None = None) -> float | None:
@@ -374,7 +380,7 @@ def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
         moves = fills + blockers
         if ctx.strategy.vmcs == "single":
             key = (fills, not fits, -round(s.cm, 9), s.cells)  # an attached unit first
-        elif ctx.variant % 2 == 1:
+        elif ctx.variant % 2 == 0 and ctx.strategy.vmcs == "virtual":
             key = (not fits, moves, -round(s.cm, 9), s.cells)
         else:
             key = (not fits, -round(s.cm, 9), moves, s.cells)
@@ -1047,30 +1053,27 @@ def run_engine(
     cells: Sequence[Cell], faulty: Sequence[bool], efficiency: np.ndarray, unit_type: UnitType,
     target: Sequence[Cell], params: PlannerParams, strategy: Strategy, *,
     target_cm: float | None, variant: int = 0, region: CellRegion | None = None,
+    cache: dict[tuple, float] | None = None,
 ) -> EngineResult:
     """Run one attempt of a method; raises :class:`Stuck` when it finds no next move.
 
     ``variant`` changes the order in which the faulty units get their VMCS and the
     preference between CM and construction moves (see :func:`transformars.planner.plan`).
     ``region`` holds the cells a unit may visit (the geofence); every path, waiting cell
-    and virtual start point stays inside it.
+    and virtual start point stays inside it. ``cache`` is a CM cache to share between runs
+    on the same units (keyed by translation-normalised pieces and fault patterns).
     """
     world = World([tuple(int(v) for v in c) for c in cells], [bool(x) for x in faulty],
                   np.asarray(efficiency, dtype=float), unit_type, params.min_cm,
-                  strategy.enforce_safety, region=region)
+                  strategy.enforce_safety, region=region,
+                  cache={} if cache is None else cache)
     tgt = [tuple(int(v) for v in c) for c in target]
     ctx = _Ctx(world, tgt, params, strategy, target_cm, variant)
     ctx.target_set = set(tgt)
     ctx.normal_targets = {tgt[k] for k in range(world.n) if not world.faulty[k]}
     ctx.faulty_targets = {tgt[k] for k in range(world.n) if world.faulty[k]}
     fidx = [k for k in range(world.n) if world.faulty[k]]
-    orders = [
-        fidx,
-        sorted(fidx, key=lambda f: (-abs(world.cells[f][0] - tgt[f][0])
-                                    - abs(world.cells[f][1] - tgt[f][1]), f)),
-        list(reversed(fidx)),
-    ]
-    order = orders[(variant // 2) % len(orders)]
+    order = list(variant_order(world.cells, world.faulty, tgt, variant))
     pending = order
     while pending:
         # a faulty unit walled in by other faulty units gets its VMCS once they have gone
@@ -1084,6 +1087,23 @@ def run_engine(
     return EngineResult(world.steps, [
         VmcsRecord(f, tuple(ctx.vmcs[f]), ctx.vmcs_cm[f]) for f in fidx if f in ctx.vmcs
     ], list(world.cells))
+
+
+def variant_order(cells: Sequence[Cell], faulty: Sequence[bool], target: Sequence[Cell],
+                  variant: int) -> tuple[int, ...]:
+    """The order in which attempt ``variant`` gives the faulty units their VMCS.
+
+    Variants 0-1: input order; 2-3: farthest from its target cell first; 4-5: reverse input
+    order (even variants place the VMCS by fewest construction moves, odd ones by CM).
+    """
+    fidx = [k for k in range(len(cells)) if faulty[k]]
+    orders = [
+        fidx,
+        sorted(fidx, key=lambda f: (-abs(cells[f][0] - target[f][0])
+                                    - abs(cells[f][1] - target[f][1]), f)),
+        list(reversed(fidx)),
+    ]
+    return tuple(orders[(variant // 2) % len(orders)])
 
 
 def required_normals(efficiency: np.ndarray, faulty: Sequence[bool], unit_type: UnitType,

@@ -28,12 +28,17 @@ How the paper's open points are settled (the details are in :mod:`transformars.e
   target cells only need their centre inside the fence (the units are there already, or must
   end there). A request that cannot be planned inside the fence raises
   :class:`~transformars.errors.InfeasibleError` naming the fence.
-- If one attempt gets stuck (no admissible next move), the planner retries with the faulty
-  units in another order (input order, farthest from the target first, reverse input order)
-  and with the VMCS placement preferring fewer construction moves over CM; the first attempt
-  whose plan passes :func:`transformars.verify.verify_plan` is returned. For the default
-  method a plan that fails verification is never returned: when every attempt fails,
-  :class:`~transformars.errors.InfeasibleError` says why.
+- Attempts: the engine runs with the faulty units in three orders (input order, farthest
+  from the target first, reverse input order), each with the VMCS placement preferring the
+  fewest construction moves and then the best CM, or the best CM first; attempts that would
+  repeat an earlier one (the same order) are skipped, and they share one CM cache. Up to
+  :data:`BEST_OF_MAX_UNITS` units every attempt runs and the plan returned is the one with
+  the fewest steps, then the shortest path, then the highest lowest CM, then the highest
+  mean CM (then the earlier attempt) among those that pass
+  :func:`transformars.verify.verify_plan`; a larger MARS takes the first attempt whose plan
+  passes. The choice depends on the input only, so the same input gives the same plan. For
+  the default method a plan that fails verification is never returned: when every attempt
+  fails, :class:`~transformars.errors.InfeasibleError` says why.
 
 The baselines (``gandhi2020``, ``huang2025``) run on the same engine with the strategies of
 :mod:`transformars.baselines`; their plans are returned even when they fail verification
@@ -52,8 +57,8 @@ from transformars.errors import InfeasibleError
 from transformars.grid import Cell, components, is_connected
 from transformars.model import FlightParams, PlannerParams, Swarm, UnitType
 
-__all__ = ["METHODS", "CLEARANCE_RULES", "GridFence", "PlanStep", "VmcsInfo", "Plan", "plan",
-           "plan_swarm"]
+__all__ = ["METHODS", "CLEARANCE_RULES", "BEST_OF_MAX_UNITS", "GridFence", "PlanStep", "VmcsInfo",
+           "Plan", "plan", "plan_swarm"]
 
 METHODS: tuple[str, ...] = ("transformars", "gandhi2020", "huang2025")
 """Planning methods: the paper's and the two baselines (refs [9] and [10])."""
@@ -62,6 +67,10 @@ CLEARANCE_RULES: tuple[str, ...] = ("relocation", "same-row")
 """Where blockers wait: the path-clearance relocation rule, or the same row outside."""
 
 _ATTEMPTS = 6
+
+BEST_OF_MAX_UNITS = 30
+"""Up to this many units every attempt runs and the shortest verified plan is returned; a
+larger MARS takes the first verified one (each attempt costs seconds there)."""
 
 
 @dataclass(frozen=True)
@@ -311,6 +320,21 @@ def _reached(cells: list[Cell], faulty: list[bool], target: list[Cell]) -> bool:
         cells[k] == target[k] for k in range(len(cells)) if faulty[k])
 
 
+def _preference(p: Plan) -> tuple:
+    """Sort key of the attempts' plans: fewer steps, then a shorter path, then a higher lowest
+    CM, then a higher mean CM, then the earlier attempt."""
+    lo = p.min_cm if p.min_cm is not None else 0.0
+    mean = p.mean_cm if p.mean_cm is not None else 0.0
+    return (len(p.steps), p.path_length, -round(lo, 9), -round(mean, 9), p.attempt)
+
+
+def _verified(p: Plan) -> Plan:
+    from transformars.verify import verify_plan
+
+    rep = verify_plan(p)
+    return replace(p, verified=rep.ok, violations=rep.violations)
+
+
 def plan(
     cells: np.ndarray | Sequence[Cell],
     faulty: Sequence[bool],
@@ -365,8 +389,7 @@ def plan(
     """
     from transformars.astar import CellRegion
     from transformars.baselines import check_supported, strategy_for
-    from transformars.engine import Stuck, required_normals, run_engine
-    from transformars.verify import verify_plan
+    from transformars.engine import Stuck, required_normals, run_engine, variant_order
 
     if method not in METHODS:
         raise InfeasibleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -405,8 +428,7 @@ def plan(
         geofence=geofence,
     )
     if _reached(cur, fl, tgt):
-        rep = verify_plan(base)
-        return replace(base, verified=rep.ok, violations=rep.violations)
+        return _verified(base)
     strategy = strategy_for(method, clearance_rule)
     if strategy.enforce_safety and strategy.vmcs == "virtual":
         need = required_normals(eff, fl, unit_type, mu)
@@ -417,12 +439,24 @@ def plan(
                 f"{sum(need)} normal units ({'+'.join(map(str, need))}), the MARS has "
                 f"{n_normal}")
     first_reason = None
-    first_failed: Plan | None = None
     attempts = _ATTEMPTS if method == "transformars" else 1
+    cache: dict[tuple, float] = {}  # CMs of pieces, shared by the attempts
+    seen: set[tuple] = set()
+    cands: list[Plan] = []
     for attempt in range(attempts):
+        if cands and n > BEST_OF_MAX_UNITS:
+            # a large MARS: the first plan that verifies
+            cand = _verified(cands.pop(0))
+            if cand.verified:
+                return cand
+            first_reason = first_reason or "; ".join(cand.violations[:3])
+        sig = (variant_order(cur, fl, tgt, attempt), attempt % 2)
+        if sig in seen:
+            continue  # the same faulty-unit order and VMCS preference as an earlier attempt
+        seen.add(sig)
         try:
             res = run_engine(cur, fl, eff, unit_type, tgt, params, strategy,
-                             target_cm=target_cm, variant=attempt, region=region)
+                             target_cm=target_cm, variant=attempt, region=region, cache=cache)
         except Stuck as exc:
             first_reason = first_reason or str(exc)
             continue
@@ -431,15 +465,16 @@ def plan(
             for s in res.steps)
         vm = tuple(VmcsInfo(ids[v.faulty], tuple(ids[k] for k in v.units), v.cm)
                    for v in res.vmcs)
-        cand = replace(base, target=tuple(res.cells), steps=steps, vmcs=vm, attempt=attempt)
-        rep = verify_plan(cand)
-        cand = replace(cand, verified=rep.ok, violations=rep.violations)
-        if rep.ok or method != "transformars":
+        cands.append(replace(base, target=tuple(res.cells), steps=steps, vmcs=vm,
+                             attempt=attempt))
+    if method != "transformars" and cands:
+        return _verified(cands[0])
+    # the shortest plan that passes verification (verified in order of preference)
+    for cand in sorted(cands, key=_preference):
+        cand = _verified(cand)
+        if cand.verified:
             return cand
-        first_failed = first_failed or cand
-        first_reason = first_reason or "; ".join(rep.violations[:3])
-    if method != "transformars" and first_failed is not None:
-        return first_failed
+        first_reason = first_reason or "; ".join(cand.violations[:3])
     where = "" if geofence is None else f" inside {geofence.describe()}"
     raise InfeasibleError(f"{method}: no safe reconfiguration found{where}: {first_reason}")
 
