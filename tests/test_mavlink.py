@@ -401,6 +401,25 @@ def test_unit_lost_before_take_off_is_named_and_nothing_takes_off() -> None:
         assert not [m for _, m in obs.commands if isinstance(m, (P.Arm, P.Takeoff))]
 
 
+def test_vehicles_land_on_their_own_when_the_flight_side_goes_away() -> None:
+    with sitl() as (swarm, bridge, obs, base):
+        tr = _connect(swarm, base)
+        tr.arm(["a", "b"])
+        tr.takeoff(["a", "b"], 0.5, 0.6)
+        tr.wait_until(tr.time() + 1.0)
+        tr.stop(["a", "b"])  # offboard, holding: the setpoint stream is what keeps them up
+        tr.wait_until(tr.time() + 0.3)
+        assert all(s.flying for s in tr.states().values())
+        tr.close()  # as if the flight process died: no setpoint, no heartbeat any more
+        assert _eventually(lambda: all(
+            not s.flags & P.StateFlags.AIRBORNE and not s.flags & P.StateFlags.ARMED
+            for s in obs.latest().values()), 20.0)
+        for u in "ab":  # PX4's offboard loss: hold, then land (then disarm), by the vehicle
+            seq = [type(m).__name__ for v, m in obs.commands if v == u and
+                   isinstance(m, (P.Stop, P.Land, P.Arm))]
+            assert seq[-3:] == ["Stop", "Land", "Arm"], seq
+
+
 def test_endpoint_command_line_rejects_bad_options() -> None:
     for args, text in ((["--silence", "nobody@1"], "nobody"), (["--loss", "1.5"], "loss")):
         res = subprocess.run([sys.executable, "-m", "sim_backend.mavlink", PAIR, "--connect",
@@ -454,7 +473,7 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
                 bridge.silence("a")
 
             threading.Thread(target=silence_later, daemon=True).start()
-            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=4.0))
+            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=2.0))
         finally:
             tr.close()
         why = f"{report.outcome}: {report.reason}; events {[e.to_dict() for e in report.events]}"
