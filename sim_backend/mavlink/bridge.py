@@ -329,6 +329,10 @@ class MavlinkBridge:
                        reliability=zenoh.Reliability.RELIABLE)
         for u in self.ids:
             self._pubs[u] = s.declare_publisher(P.unit_cmd_key(name, u), **cmd_qos)
+            # streamed setpoints: the newest supersedes, so drop rather than block when congested
+            self._pubs["sp/" + u] = s.declare_publisher(
+                P.unit_cmd_key(name, u), priority=zenoh.Priority.INTERACTIVE_HIGH, express=True,
+                congestion_control=zenoh.CongestionControl.DROP)
         self._pubs["hb"] = s.declare_publisher(
             P.flight_heartbeat_key(name), priority=zenoh.Priority.REAL_TIME, express=True,
             congestion_control=zenoh.CongestionControl.DROP)
@@ -797,8 +801,9 @@ class MavlinkBridge:
         if ack is not None:
             self._pending[self._seq] = (v, ack[0], ack[1].get_srcSystem(),
                                         ack[1].get_srcComponent())
+        key = ("sp/" + v.uid) if isinstance(cmd, P.Setpoint) else v.uid
         try:
-            self._pubs[v.uid].put(P.encode(cmd, self._seq))
+            self._pubs[key].put(P.encode(cmd, self._seq))
         except Exception:  # noqa: BLE001 - a closing session
             if ack is not None:
                 self._pending.pop(self._seq, None)
