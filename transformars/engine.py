@@ -41,9 +41,9 @@ The phases of Algorithm 2, with the choices the paper leaves open (see
    ``W = P* \\ ((P n P*) u T)``, T the cells swept by the planned paths of every VMCS still
    to go. When W is empty (at the start of a same-shape plan every target cell is occupied),
    unreachable, inadmissible, or more than :data:`RELOCATION_SLACK` grid moves longer than
-   the way out, the fallback is the free cells next to the assembly or the target outside
-   ``P* u T``, those not next to a planned path first (a unit parked there could seal the
-   exit of the next blocker). The ``same-row`` rule sends blockers to the nearest free cell
+   the way out, the fallback is the free cells next to the assembly or the target, or one
+   cell further out, outside ``P* u T``, those not next to a planned path first (a unit
+   parked there could seal the exit of the next blocker); the nearest wins. The ``same-row`` rule sends blockers to the nearest free cell
    of their own row outside ``P* u T`` instead (the paper's variant without the relocation
    rule). A blocker walled in by free units gets a tunnel: the units between it and the
    outside are cleared first, outermost first. Then the VMCS flies its path; its units stay.
@@ -553,7 +553,12 @@ def _waiting_cells(ctx: _Ctx, b: int, T: set[Cell]) -> list[list[Cell]]:
         row = w.cells[b][1]
         tiers.append([c for c in outside if c[1] == row and c not in near_t])
         tiers.append([c for c in outside if c[1] == row])
-    tiers.append([c for c in outside if c not in near_t])
+    # a cell one further out, away from every planned path, beats a detour to a cell next to
+    # the assembly: the unit comes back by as short a way
+    body = occupied | ctx.target_set
+    second = sorted(c for c in _ring(body | _ring(body)) - body - T
+                    if w.inside(c) and c not in near_t)
+    tiers.append([c for c in outside if c not in near_t] + second)
     tiers.append(outside)
     return tiers
 
