@@ -36,6 +36,36 @@ def summary(p):
             f"path {m['path_length']}, {'verified' if p.verified else 'NOT verified'}")
 
 
+def fill_scores(swarm, plan):
+    """Objective (5a) of every candidate for the first VMCS cell the plan fills, for c1 = 2
+    and c1 = 4: why the weight does not change the choice."""
+    from transformars.engine import World
+
+    first = next((st for st in plan.steps if st.kind == "vmcs"), None)
+    if first is None:
+        return
+    cell = first.path[-1]
+    w = World([tuple(int(v) for v in c) for c in swarm.cells()], list(swarm.faulty_mask()),
+              swarm.efficiencies(), swarm.unit_type, swarm.planner.min_cm)
+    vmcs_units = set(plan.vmcs[0].units)
+    print(f"    (5a) for VMCS cell {list(cell)} (target CM {plan.target_cm:.4f}, c2 = "
+          f"{swarm.planner.c2}):")
+    print(f"    {'unit':<5} {'A* L':>4} {'CM after detaching':>18} {'c1=2':>7} {'c1=4':>7}")
+    for k, uid in enumerate(swarm.ids):
+        if w.faulty[k] or (uid in vmcs_units and uid not in first.units):
+            continue
+        c = w.cells[k]
+        path = w.path_for([k], {(cell[0] - c[0], cell[1] - c[1])})
+        if path is None:
+            continue
+        cm = w.transit([k])
+        d = cm - plan.target_cm
+        scores = [c1 * d * d - swarm.planner.c2 * path.length for c1 in (2.0, 4.0)]
+        mark = "  <- chosen" if uid in first.units else ""
+        print(f"    {uid:<5} {path.length:>4} {cm:>18.4f} {scores[0]:>7.3f} {scores[1]:>7.3f}"
+              f"{mark}")
+
+
 def main():
     print("Fig. 3: 3x2 with two whole-unit faults (3x2_two_faults.yaml)")
     p = plan_swarm(load("3x2_two_faults.yaml"))
@@ -67,6 +97,8 @@ def main():
     a, b = plan_swarm(s, c1=2.0, c2=-0.1), plan_swarm(s, c1=4.0, c2=-0.1)
     row("mean CM, c1=2 vs c1=4", "c1=4 higher", f"{a.mean_cm:.4f} vs {b.mean_cm:.4f}")
     row("steps, c1=2 vs c1=4", "c1=4 fewer", f"{len(a.steps)} vs {len(b.steps)}")
+    fill_scores(s, a)
+
 
     print("Fig. 5: 11-unit heart with and without the relocation rule (heart_11.yaml)")
     s = load("heart_11.yaml")

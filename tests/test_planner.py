@@ -187,3 +187,17 @@ def test_plan_is_the_shortest_verified_attempt(name):
     att = _attempts(swarm)
     assert p.verified
     assert (len(p.steps), p.path_length) == min(att.values())
+
+
+def test_first_verified_attempt_on_request():
+    from transformars.target import target_for_swarm
+
+    swarm = _unfenced("cf21_lab.yaml")
+    t = target_for_swarm(swarm)
+    args = (swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type, t.cells,
+            swarm.planner)
+    first = plan(*args, ids=swarm.ids, shortest=False)
+    best = plan(*args, ids=swarm.ids)
+    assert first.verified and best.verified
+    assert first.attempt == 0 and best.attempt > 0
+    assert len(best.steps) < len(first.steps)

@@ -43,10 +43,11 @@ The phases of Algorithm 2, with the choices the paper leaves open (see
    unreachable, inadmissible, or more than :data:`RELOCATION_SLACK` grid moves longer than
    the way out, the fallback is the free cells next to the assembly or the target, or one
    cell further out, outside ``P* u T``, those not next to a planned path first (a unit
-   parked there could seal the exit of the next blocker); the nearest wins. The ``same-row`` rule sends blockers to the nearest free cell
-   of their own row outside ``P* u T`` instead (the paper's variant without the relocation
-   rule). A blocker walled in by free units gets a tunnel: the units between it and the
-   outside are cleared first, outermost first. Then the VMCS flies its path; its units stay.
+   parked there could seal the exit of the next blocker); the nearest wins. The
+   ``same-row`` rule sends blockers to the nearest free cell of their own row outside
+   ``P* u T`` first (the paper's variant without the relocation rule). A blocker walled in
+   by free units gets a tunnel: the units between it and the outside are cleared first,
+   outermost first. Then the VMCS flies its path; its units stay.
 3. *Conflict-free assembly* (lines 26-37). The virtual start point ``p_s`` is the free cell
    next to ``P u P*``, outside both and outside any enclosed pocket, nearest to the centroid
    of the units still to place; a vacant target cell on the A* path from ``p_s`` to another

@@ -347,6 +347,7 @@ def plan(
     method: str = "transformars",
     clearance_rule: str = "relocation",
     geofence: GridFence | None = None,
+    shortest: bool = True,
 ) -> Plan:
     """Plan the reconfiguration of a MARS (Algorithm 2, or a baseline).
 
@@ -371,6 +372,10 @@ def plan(
     geofence : GridFence, optional
         Keep every cell a unit visits inside this fence (see the module docstring); None: no
         fence.
+    shortest : bool
+        Run every attempt and return the shortest verified plan (up to
+        :data:`BEST_OF_MAX_UNITS` units); False: the first attempt whose plan verifies
+        (faster, for re-planning in flight).
 
     Returns
     -------
@@ -444,7 +449,7 @@ def plan(
     seen: set[tuple] = set()
     cands: list[Plan] = []
     for attempt in range(attempts):
-        if cands and n > BEST_OF_MAX_UNITS:
+        if cands and (n > BEST_OF_MAX_UNITS or not shortest):
             # a large MARS: the first plan that verifies
             cand = _verified(cands.pop(0))
             if cand.verified:
