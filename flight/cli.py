@@ -5,6 +5,13 @@
 free loopback port, flies with the fail-safes, prints progress, and writes REPORT.json and
 LOG.csv. The exit status is 0 only if every unit landed within 2 cm of its target with no
 crash, collision, geofence breach, fault or fail-safe; 1 otherwise.
+
+With a ``mission`` in the swarm file, or faults given with ``--inject``, ``fly`` flies the
+mission with in-flight recovery (:mod:`flight.recovery`): the swarm file's reconfiguration
+first, then the mission; on a fault it holds, re-plans from where the swarm is, flies the
+recovery and resumes (exit 0 when every fault was recovered and the mission finished).
+``--no-recover`` keeps the stop-safely response (hold, land, exit 1). ``--plot`` draws the CM
+over mission time with the faults and recoveries marked.
 """
 
 from __future__ import annotations
@@ -41,8 +48,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tracking-bound", type=float, default=None, metavar="M",
                         help="tracking error that triggers the fail-safe, m (default 0.25)")
     parser.add_argument("--no-recover", action="store_true",
-                        help="on a fault, stop safely (hold, land) instead of recovering; "
-                             "this build always does")
+                        help="on a fault, stop safely (hold, land) instead of recovering")
+    parser.add_argument("--inject", metavar="SPEC", action="append", default=[],
+                        help='inject a fault at a mission time (s from take-off), e.g. '
+                             '"t=12,unit=u4,fault=unit" or "t=12,unit=u4,fault=0+1" (rotors); '
+                             "repeatable; flies the swarm file's mission (or a hover)")
+    parser.add_argument("--plot", metavar="FIG.png", default=None,
+                        help="missions: draw the CM over mission time, faults and recoveries")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -61,6 +73,18 @@ def run(args: argparse.Namespace) -> int:
     if args.speed <= 0:
         raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    sitl_args: list[str] = []
+    if args.sim_noise is not None:
+        sitl_args += ["--noise", repr(float(args.sim_noise))]
+    if args.sim_latency is not None:
+        sitl_args += ["--latency", repr(float(args.sim_latency))]
+    inject = list(getattr(args, "inject", None) or [])
+    if inject or not args.no_recover:
+        from transformars.swarmfile import load_swarm
+
+        swarm = load_swarm(args.swarm)
+        if inject or swarm.mission is not None:
+            return _fly_mission(args, swarm, inject, sitl_args, say)
     prep = prepare(args.swarm)
     t = prep.timings
     say(f"{prep.swarm.name}: {len(prep.swarm.units)} units, {len(prep.plan.steps)} plan steps; "
@@ -78,11 +102,6 @@ def run(args: argparse.Namespace) -> int:
             say(f"  {p.phase:<8} step {p.step} of {p.n_steps}  t = {p.t:7.2f} / "
                 f"{p.duration:.2f} s  worst tracking error {p.worst_tracking_error:.3f} m")
 
-    sitl_args: list[str] = []
-    if args.sim_noise is not None:
-        sitl_args += ["--noise", repr(float(args.sim_noise))]
-    if args.sim_latency is not None:
-        sitl_args += ["--latency", repr(float(args.sim_latency))]
     recorder = StateRecorder() if args.log else None
     report = fly_prepared(
         prep, backend=args.backend, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
@@ -96,6 +115,54 @@ def run(args: argparse.Namespace) -> int:
             fh.write("\n")
     if recorder is not None:
         recorder.write_csv(args.log)
+    verdict = "OK" if report.ok else "FAILED"
+    err = "n/a" if report.target_error is None else f"{report.target_error:.4f} m"
+    print(f"{verdict}: {report.reason}; target error {err}, max tracking error "
+          f"{report.max_tracking_error:.3f} m, flight {report.duration:.1f} s in "
+          f"{report.wall_time:.1f} s wall", file=sys.stdout if report.ok else sys.stderr)
+    return 0 if report.ok else 1
+
+
+def _fly_mission(args: argparse.Namespace, swarm: object, inject: list[str],
+                 sitl_args: list[str], say: object) -> int:
+    """``fly`` with a mission: :func:`flight.recovery.fly_mission`, REPORT.json, LOG.csv,
+    the CM plot; returns the exit status."""
+    import json
+
+    from flight.executor import ExecutorParams
+    from flight.log import StateRecorder
+    from flight.mission import parse_inject
+    from flight.recovery import RecoveryParams, fly_mission, plot_cm
+    from transformars.errors import UnsupportedError
+
+    if args.backend != "sim":
+        raise UnsupportedError(f"missions with in-flight recovery fly on the SITL only for "
+                               f"now (backend sim), not {args.backend!r}")
+    faults = [parse_inject(t, swarm.ids, swarm.unit_type.n_rotors) for t in inject]
+    ex = ExecutorParams(contact_timeout_s=4.0)
+    if args.tracking_bound is not None:
+        ex = ExecutorParams(tracking_bound_m=args.tracking_bound, contact_timeout_s=4.0)
+    recorder = StateRecorder() if args.log else None
+    report = fly_mission(
+        args.swarm, inject=faults, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
+        connect=tuple(args.connect), zenoh_config=args.zenoh_config,
+        sitl_args=("--no-unit-states", *sitl_args),
+        params=RecoveryParams(recover=not args.no_recover, executor=ex), on_progress=say,
+        recorder=recorder)
+    if args.report:
+        with open(args.report, "w") as fh:
+            json.dump(report.to_dict(), fh, indent=2)
+            fh.write("\n")
+    if recorder is not None:
+        recorder.write_csv(args.log)
+    if args.plot:
+        plot_cm(report, args.plot, title=f"{swarm.name}: {report.outcome}")
+    for f in report.faults:
+        d = f.to_dict()
+        say(f"fault {f.unit} ({d['fault']}) at mission t = {f.mission_t:.2f} s: {f.decision}"
+            f"{' (' + f.reason + ')' if f.reason else ''}; detected after "
+            f"{d['detection_latency_s']} s, first recovery move after "
+            f"{d['first_move_latency_s']} s, {f.steps} steps, min CM {d['measured_min_cm']}")
     verdict = "OK" if report.ok else "FAILED"
     err = "n/a" if report.target_error is None else f"{report.target_error:.4f} m"
     print(f"{verdict}: {report.reason}; target error {err}, max tracking error "

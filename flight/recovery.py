@@ -268,6 +268,8 @@ class MissionReport:
         Mission-time intervals of the recoveries (for the plot).
     min_faulty_cm : float or None
         Lowest CM reported for an airborne body holding a faulty unit.
+    steps_total, steps_done : int
+        Reconfiguration steps planned (the swarm file's and every recovery's) and flown.
     """
 
     ok: bool
@@ -286,6 +288,8 @@ class MissionReport:
     mission: dict | None
     recoveries: tuple[tuple[float, float], ...]
     min_faulty_cm: float | None
+    steps_total: int = 0
+    steps_done: int = 0
 
     def to_dict(self) -> dict:
         """Plain JSON (REPORT.json): ``ok``, ``events``, ``final``, ``max_tracking_error``,
@@ -303,6 +307,7 @@ class MissionReport:
             "mission": self.mission, "initial_plan": self.initial_plan,
             "faults": [f.to_dict() for f in self.faults],
             "recoveries": [[r6(a), r6(b)] for a, b in self.recoveries],
+            "steps_total": self.steps_total, "steps_done": self.steps_done,
         }
 
 
@@ -803,6 +808,8 @@ class MissionRunner:
         self.initial_plan: dict | None = None
         self.pending: list[TransportEvent] = []
         self.landed: set[str] = set()
+        self.steps_total = 0
+        self.steps_done = 0
         w = swarm.unit_type.spacing
         self.w = w
         self.state = FleetState(
@@ -908,6 +915,8 @@ class MissionRunner:
                           defer_faults=phase in ("recovery", "initial"))
         ex.given_up = set(self.landed)
         self._current_ex = ex
+        n_steps = len(tset.manifest.get("steps", ()))
+        self.steps_total += n_steps
         ex.preflight()
         plans = ex._plan_uploads()
         ex.takeoff()
@@ -915,6 +924,12 @@ class MissionRunner:
         self._current_t0 = t0
         try:
             ex.fly(plans)
+            self.steps_done += n_steps
+        except FaultDetected:
+            m = self.transport.time() - t0
+            self.steps_done += sum(1 for st in tset.manifest.get("steps", ())
+                                   if float(st["t1"]) <= m)
+            raise
         finally:
             self.events.extend(ex.events)
             self.max_tracking_error = max(self.max_tracking_error, ex.max_tracking_error)
@@ -1300,13 +1315,14 @@ class MissionRunner:
             duration=max(0.0, self.transport.time() - t_start),
             wall_time=_time.monotonic() - wall0, initial_plan=self.initial_plan,
             faults=tuple(self.records), cm_trace=trace, mission=self.mission.to_dict(),
-            recoveries=tuple(self.recoveries), min_faulty_cm=self.min_faulty_cm)
+            recoveries=tuple(self.recoveries), min_faulty_cm=self.min_faulty_cm,
+            steps_total=self.steps_total, steps_done=self.steps_done)
 
 
 def fly_mission(
     swarm_path: str, *, mission: Mission | None = None, inject: Sequence[FaultSpec] = (),
     params: RecoveryParams | None = None, speed: float = 1.0, lockstep: bool = False,
-    seed: int | None = None, connect: Sequence[str] = (),
+    seed: int | None = None, connect: Sequence[str] = (), zenoh_config: str | None = None,
     sitl_args: Sequence[str] = ("--no-unit-states",),
     on_progress: Callable[[str], None] | None = None, recorder: Any = None,
 ) -> MissionReport:
@@ -1322,7 +1338,7 @@ def fly_mission(
     inject : sequence of FaultSpec
         Faults injected by the flight side at their mission times.
     params : RecoveryParams or None
-    speed, lockstep, seed, connect, sitl_args
+    speed, lockstep, seed, connect, zenoh_config, sitl_args
         As :func:`flight.pipeline.fly_prepared`; the embedded SITL publishes only the batch
         state by default (half the messages to decode: faster than real time on a loaded
         machine, decoding starves the heartbeat thread otherwise).
@@ -1351,7 +1367,7 @@ def fly_mission(
                           extra_args=sitl_args)
         connect = (sitl.endpoint,)
         options["swarm_key"] = sitl.swarm_key
-    options.update(connect=tuple(connect), lockstep=lockstep)
+    options.update(connect=tuple(connect), lockstep=lockstep, config_file=zenoh_config)
     try:
         transport = open_transport("sim", swarm, **options)
         try:

@@ -39,7 +39,7 @@ def _recovered(d: dict, n_faults: int) -> None:
 def test_3x3_hovering_recovers_from_a_whole_unit_failure_cli(tmp_path):
     report, plot = tmp_path / "REPORT.json", tmp_path / "cm.png"
     proc = subprocess.run(
-        [sys.executable, "-m", "flight.recovery", str(scenario_path("mission_3x3_hover")),
+        [sys.executable, "-m", "transformars.cli", "fly", str(scenario_path("mission_3x3_hover")),
          "--speed", str(SPEED), "--report", str(report), "--plot", str(plot), "--quiet"],
         capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr + proc.stdout
@@ -52,6 +52,16 @@ def test_3x3_hovering_recovers_from_a_whole_unit_failure_cli(tmp_path):
     assert d["duration"] > 8.0 + f["flight_time_s"]
     assert plot.stat().st_size > 10_000
     assert "Traceback" not in proc.stderr
+    assert d["steps_total"] == d["steps_done"] == f["steps"]
+
+
+def test_fly_rejects_bad_inject_text_with_status_2(capsys):
+    from transformars.cli import main
+
+    code = main(["fly", str(scenario_path("mission_3x3_hover")), "--inject",
+                 "t=3,unit=u99,fault=unit"])
+    assert code == 2
+    assert "unknown unit 'u99'" in capsys.readouterr().err
 
 
 def test_heart_on_waypoints_recovers_from_a_unit_then_a_rotor_failure():
