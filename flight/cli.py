@@ -161,11 +161,17 @@ def _fly_mission(args: argparse.Namespace, swarm: object, inject: list[str],
         d = f.to_dict()
         say(f"fault {f.unit} ({d['fault']}) at mission t = {f.mission_t:.2f} s: {f.decision}"
             f"{' (' + f.reason + ')' if f.reason else ''}; detected after "
-            f"{d['detection_latency_s']} s, first recovery move after "
-            f"{d['first_move_latency_s']} s, {f.steps} steps, min CM {d['measured_min_cm']}")
+            f"{_fmt(d['detection_latency_s'])} s, first recovery move after "
+            f"{_fmt(d['first_move_latency_s'])} s, {f.steps} steps, min CM "
+            f"{_fmt(d['measured_min_cm'], 4)}")
     verdict = "OK" if report.ok else "FAILED"
     err = "n/a" if report.target_error is None else f"{report.target_error:.4f} m"
     print(f"{verdict}: {report.reason}; target error {err}, max tracking error "
           f"{report.max_tracking_error:.3f} m, flight {report.duration:.1f} s in "
           f"{report.wall_time:.1f} s wall", file=sys.stdout if report.ok else sys.stderr)
     return 0 if report.ok else 1
+
+
+def _fmt(v: float | None, digits: int = 3) -> str:
+    """A number for a progress line, ``n/a`` for None."""
+    return "n/a" if v is None else f"{v:.{digits}f}"

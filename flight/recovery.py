@@ -1468,8 +1468,9 @@ def run(args: Any) -> int:
         d = f.to_dict()
         say(f"fault {f.unit} ({d['fault']}) at mission t = {f.mission_t:.2f} s: {f.decision}"
             f"{' (' + f.reason + ')' if f.reason else ''}; detected after "
-            f"{d['detection_latency_s']} s, first recovery move after "
-            f"{d['first_move_latency_s']} s, {f.steps} steps, min CM {d['measured_min_cm']}")
+            f"{_fmt(d['detection_latency_s'])} s, first recovery move after "
+            f"{_fmt(d['first_move_latency_s'])} s, {f.steps} steps, min CM "
+            f"{_fmt(d['measured_min_cm'], 4)}")
     verdict = "OK" if rep.ok else "FAILED"
     print(f"{verdict}: {rep.reason}; flight {rep.duration:.1f} s in {rep.wall_time:.1f} s wall",
           file=sys.stdout if rep.ok else sys.stderr)
@@ -1500,3 +1501,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def _fmt(v: float | None, digits: int = 3) -> str:
+    """A number for a progress line, ``n/a`` for None."""
+    return "n/a" if v is None else f"{v:.{digits}f}"
