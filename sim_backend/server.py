@@ -432,6 +432,10 @@ class SimServer:
             if now >= next_hb:
                 self.publish_heartbeat()
                 next_hb = now + hb_period
+                if self.lockstep and n <= 0:
+                    # waiting for a tick: repeat the last states and clock, since express
+                    # samples may be dropped and the flight side waits for this clock
+                    self.publish_states()
             if now >= next_link:
                 self._publish_links()
                 next_link = now + link_period

@@ -136,6 +136,20 @@ def _heartbeats(c, stop):
         time.sleep(0.05)
 
 
+def _tick(c, until, timeout=30.0):
+    """Send Tick(until) and wait for the clock; ticks are idempotent, so resend if a sample
+    was lost on the way (as a flight side should)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        c.put(p.sim_tick_key(NAME), p.encode(p.Tick(until, c.sent)))
+        try:
+            c.wait(lambda c: c.clock is not None and c.clock.t >= until - 1e-9, timeout=0.5)
+            return
+        except AssertionError:
+            if time.monotonic() > deadline:
+                raise AssertionError(f"timed out waiting for the SITL clock at {until}") from None
+
+
 def _lockstep_run(seed: int) -> tuple:
     port = free_port()
     proc = start_server(SWARM, port, "--lockstep", "--seed", str(seed), "--noise", "0.005")
@@ -145,7 +159,6 @@ def _lockstep_run(seed: int) -> tuple:
     try:
         c.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
         beat.start()
-        tick = p.sim_tick_key(NAME)
         c.command(None, p.Arm())
         c.command(None, p.Takeoff(1.0, 1.5))
         t = 0.0
@@ -153,9 +166,7 @@ def _lockstep_run(seed: int) -> tuple:
             if k == 20:
                 c.command(None, p.GoTo(0.3, 0.1, 0.0, 0.0, 1.0, relative=True))
             t = round(t + 0.1, 6)
-            c.put(tick, p.encode(p.Tick(t, c.sent)))
-            c.wait(lambda c, t=t: c.clock is not None and c.clock.t >= t - 1e-9,
-                   what=f"the SITL clock at {t}")
+            _tick(c, t)
         c.wait(lambda c, t=t: c.batch is not None and c.batch.t >= t - 1e-9, what="the states")
         with c.lock:
             assert c.clock.lockstep and abs(c.clock.t - t) < 1e-9
@@ -191,9 +202,7 @@ def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_id
         t = 0.0
         for _ in range(20):
             t = round(t + 0.1, 6)
-            c.put(p.sim_tick_key(NAME), p.encode(p.Tick(t, c.sent)))
-            c.wait(lambda c, t=t: c.clock is not None and c.clock.t >= t - 1e-9,
-                   what=f"the SITL clock at {t}")
+            _tick(c, t)
         c.wait(lambda c: len(c.states) == 9 and all(s.pos[2] > 0.9 for s in c.states.values()),
                what="the swarm airborne")
         assert c.clock.lockstep
