@@ -32,16 +32,16 @@ def clear_caches():
 
 
 def time_plan(cells, faulty, eff, target, ids, repeats=5, unit_type=MARS_QUAD,
-              params=None):
+              params=None, shortest=True):
     params = params or PlannerParams()
     clear_caches()
     t0 = time.perf_counter()
-    p = plan(cells, faulty, eff, unit_type, target, params, ids=ids)
+    p = plan(cells, faulty, eff, unit_type, target, params, ids=ids, shortest=shortest)
     cold = time.perf_counter() - t0
     warm = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        plan(cells, faulty, eff, unit_type, target, params, ids=ids)
+        plan(cells, faulty, eff, unit_type, target, params, ids=ids, shortest=shortest)
         warm.append(time.perf_counter() - t0)
     return p, cold, statistics.median(warm)
 
@@ -125,6 +125,13 @@ def main():
         engine.World.margin = original
     print(f"heart_11, cold: with the CM cache {cached:.3f} s, without {plain:.3f} s "
           f"(x{plain / cached:.1f})")
+    # every attempt (the shortest verified plan) against the first verified attempt
+    kw = {"repeats": 7, "unit_type": s.unit_type, "params": s.planner}
+    pb, _, best = time_plan(*args, **kw)
+    pf, _, first = time_plan(*args, shortest=False, **kw)
+    print(f"heart_11, warm: shortest of all attempts {best:.3f} s ({len(pb.steps)} steps, path "
+          f"{pb.path_length}), first verified attempt {first:.3f} s ({len(pf.steps)} steps, "
+          f"path {pf.path_length}) (x{best / first:.1f})")
 
 
 if __name__ == "__main__":
