@@ -26,7 +26,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the ``fly`` options."""
     parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML)")
     parser.add_argument("--backend", default="sim", choices=("sim", "cflib", "mavlink"),
-                        help="transport (default sim; cflib and mavlink are not available yet)")
+                        help="transport (default sim: the SITL over Zenoh; cflib: Crazyflies, "
+                             "mavlink: MAVLink/PX4 vehicles, addressed by the units' uri; "
+                             "units without a uri or with loopback ones fly against the SITL's "
+                             "CRTP or MAVLink endpoints, started by fly)")
     parser.add_argument("--speed", type=float, default=1.0,
                         help="SITL seconds per wall second for the embedded SITL (default 1)")
     parser.add_argument("--lockstep", action="store_true",
@@ -43,6 +46,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
                         help="fly against a SITL already running at ENDPOINT "
                              "(e.g. tcp/127.0.0.1:7447) instead of starting one")
+    parser.add_argument("--no-sim", action="store_true",
+                        help="start no SITL: the vehicles are already there (cflib/mavlink: "
+                             "fly the swarm file's uri fields as they are, e.g. against "
+                             "'transformars sim SWARM --crtp'; sim: needs --connect)")
     parser.add_argument("--zenoh-config", metavar="FILE", default=None,
                         help="Zenoh configuration file for the flight side (TLS, access control)")
     parser.add_argument("--tracking-bound", type=float, default=None, metavar="M",
@@ -70,6 +77,10 @@ def run(args: argparse.Namespace) -> int:
     from transformars.errors import UnsupportedError
 
     require_backend(args.backend)
+    from flight.backends.embedded import check_request
+
+    check_request(args.backend, lockstep=args.lockstep, connect=tuple(args.connect),
+                  no_sim=bool(getattr(args, "no_sim", False)))
     if args.speed <= 0:
         raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
@@ -106,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     report = fly_prepared(
         prep, backend=args.backend, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
         connect=tuple(args.connect), zenoh_config=args.zenoh_config, sitl_args=sitl_args,
+        no_sim=bool(getattr(args, "no_sim", False)),
         params=params,
         on_progress=progress, recorder=recorder,
     )

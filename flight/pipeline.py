@@ -127,6 +127,7 @@ def fly_prepared(
     on_progress: Callable[[Progress], None] | None = None,
     recorder: StateRecorder | None = None,
     on_connected: Callable[[Any], None] | None = None,
+    no_sim: bool = False,
 ) -> FlightReport:
     """Fly a prepared mission; blocks until landed (or failed safe).
 
@@ -134,7 +135,11 @@ def fly_prepared(
     ----------
     prep : Prepared
     backend : str
-        ``sim`` (``cflib`` and ``mavlink`` are not available yet).
+        ``sim``, ``cflib`` or ``mavlink``. For ``cflib`` and ``mavlink``, a swarm file whose
+        units have no ``uri`` or loopback ones is flown against the SITL's CRTP or MAVLink
+        endpoints, started here as child processes on free ports; real addresses
+        (``radio://``, serial, other hosts) fly the vehicles
+        (:mod:`flight.backends.embedded`). Neither takes ``lockstep`` nor ``connect``.
     speed : float
         SITL seconds per wall second for an embedded SITL.
     lockstep : bool
@@ -154,6 +159,9 @@ def fly_prepared(
     on_connected : callable or None
         Called with the connected transport before the flight starts (tests use it to
         inject faults or kill processes at a chosen time).
+    no_sim : bool
+        Start no SITL: fly the swarm file's addresses as they are (``sim``: needs
+        ``connect``).
 
     Returns
     -------
@@ -163,6 +171,22 @@ def fly_prepared(
 
     sitl = None
     options: dict[str, Any] = {}
+    swarm = prep.swarm
+    from flight.backends.embedded import check_request
+
+    check_request(backend, lockstep=lockstep, connect=connect, no_sim=no_sim)
+    if backend != "sim":
+        from flight.backends.embedded import start_embedded, wants_sitl
+        from transformars.errors import UnsupportedError
+
+        if not no_sim and wants_sitl(backend, swarm):
+            sitl = start_embedded(backend, swarm, speed=speed, seed=seed,
+                                  sitl_args=sitl_args)
+            swarm = sitl.swarm
+            options.update(sitl.options)
+        elif float(speed) != 1.0:
+            raise UnsupportedError(f"--speed applies to an embedded SITL; real vehicles "
+                                   f"fly in real time (got {speed:g})")
     if backend == "sim":
         if not connect:
             from flight.backends.zenoh_sim import start_sitl
@@ -173,7 +197,7 @@ def fly_prepared(
             options["swarm_key"] = sitl.swarm_key
         options.update(connect=tuple(connect), config_file=zenoh_config, lockstep=lockstep)
     try:
-        transport = open_transport(backend, prep.swarm, **options)
+        transport = open_transport(backend, swarm, **options)
         try:
             transport.connect(timeout_s=30.0)
             if recorder is not None:

@@ -30,12 +30,24 @@ def _tset(name: str):
 
 
 @pytest.mark.parametrize("name", ["cflib", "mavlink"])
-def test_planned_backends_are_named_but_refuse_clearly(name):
+def test_hardware_backends_are_registered_and_refuse_bad_addresses_naming_the_unit(name):
+    import dataclasses
+
+    from flight.errors import FlightError
+    from transformars.errors import TransforMARSError
+    from transformars.swarmfile import load_swarm
+
     assert name in BACKENDS
-    with pytest.raises(BackendUnavailableError, match="not available yet"):
-        require_backend(name)
-    with pytest.raises(BackendUnavailableError, match=name):
-        open_transport(name, None)
+    assert require_backend(name) == f"flight.backends.{name}_backend"
+    swarm = load_swarm(os.path.join(ROOT, "swarm_configs", "3x2_fault_pos3.yaml"))
+    # a unit without a Crazyflie address, or with an address that is not MAVLink: refused
+    # when the transport is created (before anything connects), naming the unit
+    units = list(swarm.units)
+    units[2] = dataclasses.replace(units[2], uri="ftp://nowhere")
+    bad = dataclasses.replace(swarm, units=tuple(units))
+    victim = "u1" if name == "cflib" else "u3"
+    with pytest.raises((FlightError, TransforMARSError), match=victim):
+        open_transport(name, bad)
 
 
 def test_unknown_backend_lists_the_known_ones():
@@ -43,13 +55,16 @@ def test_unknown_backend_lists_the_known_ones():
         require_backend("ros2")
 
 
-def test_cli_refuses_a_planned_backend_before_planning(capsys):
+@pytest.mark.parametrize("name", ["cflib", "mavlink"])
+def test_cli_refuses_lockstep_on_a_hardware_backend_before_planning(capsys, name):
     from transformars.cli import main
 
     code = main(["fly", os.path.join(ROOT, "swarm_configs", "heart_11.yaml"),
-                 "--backend", "cflib"])
+                 "--backend", name, "--lockstep"])
     assert code == 1
-    assert "not available yet" in capsys.readouterr().err
+    out = capsys.readouterr()
+    assert "lock-step" in out.err and name in out.err
+    assert "planned in" not in out.out
 
 
 def test_contacts_follow_the_manifest_steps():

@@ -1,9 +1,12 @@
 """The transport backends, by name.
 
-``sim`` is the SITL over Zenoh (:mod:`flight.backends.zenoh_sim`). ``cflib`` (Crazyflie radios)
-and ``mavlink`` (pymavlink vehicles) are named here so that scripts and the CLI can ask for them,
-but they are not part of this build yet: asking for one raises
-:class:`flight.errors.BackendUnavailableError`.
+``sim`` is the SITL over Zenoh (:mod:`flight.backends.zenoh_sim`), ``cflib`` Crazyflies
+through cflib (:mod:`flight.backends.cflib_backend`: ``radio://``, ``usb://`` or ``udp://``
+URIs, e.g. the SITL's CRTP endpoints of ``transformars sim SWARM --crtp``) and ``mavlink``
+MAVLink vehicles with PX4 conventions through pymavlink
+(:mod:`flight.backends.mavlink_backend`: ``udpout:``, ``udpin:``, ``tcp:`` or serial URIs,
+e.g. the SITL's endpoints of ``transformars sim SWARM --mavlink``). An unknown name raises
+:class:`flight.errors.BackendUnavailableError` naming the known ones.
 """
 
 from __future__ import annotations
@@ -16,8 +19,10 @@ __all__ = ["BACKENDS", "open_transport", "backend_names", "require_backend"]
 
 BACKENDS: dict[str, tuple[str | None, str]] = {
     "sim": ("flight.backends.zenoh_sim", "the SITL point-mass swarm over Zenoh"),
-    "cflib": (None, "Crazyflie radios through cflib (planned, issue 6)"),
-    "mavlink": (None, "MAVLink vehicles through pymavlink (planned, issue 6)"),
+    "cflib": ("flight.backends.cflib_backend",
+              "Crazyflie radios through cflib (radio://, usb://, udp:// URIs)"),
+    "mavlink": ("flight.backends.mavlink_backend",
+                "MAVLink vehicles (PX4 conventions) through pymavlink"),
 }
 """Backend name -> (module or None when not available yet, one-line description)."""
 
