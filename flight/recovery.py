@@ -678,6 +678,7 @@ class _AirExecutor(Executor):
         self.defer_faults = bool(defer_faults)
         self.deferred: list[TransportEvent] = []
         self.given_up: set[str] = set()  # units of pieces landed as uncontrollable
+        self.held_back: set[tuple[str, int]] = set()  # uploads never to be started
         self.defer_until: float | None = None
         self.t_first_detected: float | None = None
         # dock once the arriving body has settled (the recovery sets dwell 1 s between moves)
@@ -690,6 +691,23 @@ class _AirExecutor(Executor):
         """No take-off: the units are hovering at the start of their trajectories."""
         self.phase = "flight"
         self.t0 = self.transport.time() + self.lead_s
+
+    def fly(self, plans: Mapping[str, Any]) -> None:
+        """As :meth:`Executor.fly`, keeping the upload table for the fault deferral."""
+        self._plans = plans
+        super().fly(plans)
+
+    def _hold_back_new_moves(self, inflight: Sequence[Mapping[str, Any]]) -> None:
+        """While a fault waits for the moves in progress to end, start no new move: every
+        upload not inside a move in progress is marked as started, so it never is."""
+        for u, p in (getattr(self, "_plans", None) or {}).items():
+            spans = [(float(st["t0"]), float(st["t1"])) for st in inflight if u in st["units"]]
+            for k, up in enumerate(p.uploads):
+                if k in p.started:
+                    continue
+                if not any(a - 1e-6 <= up.start_time < b for a, b in spans):
+                    p.started.add(k)
+                    self.held_back.add((u, k))
 
     def _contact_done(self, deadline: float, act: Any, before: Mapping[str, int],
                       m: float) -> bool:
@@ -725,10 +743,11 @@ class _AirExecutor(Executor):
                 # during a recovery: finish the move in progress (it lands on grid cells,
                 # docked as planned) unless a faulty body can no longer fly
                 m = now - self.t0
-                ends = [float(st["t1"]) + self.dock_delay_s + 0.1
-                        for st in self.tset.manifest.get("steps", ())
-                        if float(st["t0"]) <= m < float(st["t1"]) + self.dock_delay_s + 0.1]
+                inflight = [st for st in self.tset.manifest.get("steps", ())
+                            if float(st["t0"]) <= m < float(st["t1"]) + self.dock_delay_s + 0.1]
+                ends = [float(st["t1"]) + self.dock_delay_s + 0.1 for st in inflight]
                 self.defer_until = max(ends) if ends else m
+                self._hold_back_new_moves(inflight)
         if self.deferred:
             uncontrollable = any(s.faulty and s.flying and s.cm is not None and s.cm <= 0
                                  for s in states.values())
@@ -919,6 +938,7 @@ class MissionRunner:
         self.steps_total += n_steps
         ex.preflight()
         plans = ex._plan_uploads()
+        self._current_plans = plans
         ex.takeoff()
         t0 = ex.t0
         self._current_t0 = t0
@@ -937,6 +957,30 @@ class MissionRunner:
                                                  or ex.min_faulty_cm < self.min_faulty_cm):
                 self.min_faulty_cm = ex.min_faulty_cm
         return t0
+
+    def _pending_start(self) -> float | None:
+        """Latest start time (transport clock) of a trajectory start already sent but not due
+        yet: the vehicles would start it after the hold, so the hold is repeated after it."""
+        plans = getattr(self, "_current_plans", None)
+        if not plans:
+            return None
+        t0 = self._current_t0
+        held = getattr(getattr(self, "_current_ex", None), "held_back", set())
+        times = [t0 + p.uploads[k].start_time for u, p in plans.items() for k in p.started
+                 if k < len(p.uploads) and (u, k) not in held]
+        later = [t for t in times if t > self.transport.time()]
+        return max(later) if later else None
+
+    def _hold_again_after_pending_starts(self) -> None:
+        t = self._pending_start()
+        self._current_plans = None
+        if t is None:
+            return
+        self._wait(t + 0.05)
+        up = [u for u in self._airborne() if u not in self.landed]
+        if up:
+            self.transport.stop(up)
+        self._settle(up, self.params.settle_s)
 
     def _apply_done_steps(self, manifest: Mapping[str, Any]) -> None:
         """Cells after the steps of an interrupted set that were flown (and docked)."""
@@ -1087,6 +1131,7 @@ class MissionRunner:
                 raise _Landed(f"fault {rec.unit}: stopped safely (recovery disabled)")
             if self.state.cells:
                 self._settle(self._flying_ids(), self.params.settle_s)
+                self._hold_again_after_pending_starts()
             self.pending, more = [], self.pending
             for ev in more:
                 queue.append(ev)

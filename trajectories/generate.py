@@ -13,17 +13,18 @@ The flight, for a PLAN.json document (issue 3's format):
 3. **Landing** of the whole final assembly, the take-off profile in reverse.
 
 With ``concurrent=True`` a step may start while earlier ones fly (steps start in plan order;
-each is tried at the end of every earlier step, plus ``dwell``, from the earliest), when
-(a) it shares no unit with them; (b) sampled at 50 Hz, its group keeps ``spacing + clearance
-+ 5 mm`` from every earlier group for as long as that one still flies (holding its end pose
-if it is done first). Its route was made for the earlier steps' end positions, so once they
-have landed in place nothing changes for it; a step that needs an earlier one in place (it
-docks to it, or flies through the cells it leaves) fails (b) until then. And (c) for every
-interval of the new schedule, every flying group and every piece left standing that holds a
-faulty unit keeps a CM above ``min_cm`` (the plan verification's rules, with
-:func:`transformars.cm.controllability_margin`). Otherwise the step waits for the next end;
-at the latest it starts where the sequential order would. The validator then checks the
-result like any other.
+each is tried at the end of every earlier step, plus ``dwell``, from the earliest), when (a) it
+shares no unit with them, none of them docks onto a unit it moves, and it does not start docked
+to a unit one of them brings; (b) sampled at 50 Hz, its group keeps ``spacing + clearance + 5
+mm`` from every earlier group for as long as that one still flies (holding its end pose if it
+is done first). Its route was made for the earlier steps' end positions, so once they have
+landed in place nothing changes for it; a step that needs an earlier one in place (it docks to
+it, or flies through the cells it leaves) fails (b) until then. And (c) for every interval of
+the new schedule, every flying group and every piece left standing that holds a faulty unit
+keeps a CM above ``min_cm`` (the plan verification's rules, with
+:func:`transformars.cm.controllability_margin`). Otherwise the step waits for the next end; at
+the latest it starts where the sequential order would. The validator then checks the result
+like any other.
 
 A move whose pieces would not fit one half of the Crazyflie trajectory memory is refitted
 with fewer, longer 7th-order pieces within 1 mm of the ruckig profile and within the limits
@@ -413,7 +414,10 @@ def _schedule(spec: PlanSpec, motions: Sequence[_Motion], base: float, dwell: fl
         seq = max([base] + ends)
         hard = max([base] + ([starts[-1]] if starts else []))
         for p, e in zip(prev, ends):
-            if set(p.units) & set(m.units):
+            # the same units; or an earlier step docks onto units this one moves, or this one
+            # starts docked to units an earlier step brings: wait for it to end
+            if (set(p.units) & set(m.units) or set(p.joins) & set(m.units)
+                    or set(m.leaves) & set(p.units)):
                 hard = max(hard, e)
         cands = sorted({hard, seq} | {e for e in ends if hard < e < seq})
         chosen = seq
