@@ -81,6 +81,12 @@ def run(args: argparse.Namespace) -> int:
 
     check_request(args.backend, lockstep=args.lockstep, connect=tuple(args.connect),
                   no_sim=bool(getattr(args, "no_sim", False)))
+    if args.backend == "cflib":
+        import logging
+
+        # cflib logs each link error with its traceback; the backend names every unit that
+        # could not be reached or failed a check in its own one-line error
+        logging.getLogger("cflib").setLevel(logging.CRITICAL)
     if args.speed <= 0:
         raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))

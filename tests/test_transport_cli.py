@@ -116,6 +116,7 @@ def test_a_crazyflie_that_does_not_answer_is_named_and_nothing_takes_off(tmp_pat
                         "--report", str(tmp_path / "R.json")],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 1
+    assert "Traceback" not in r.stderr
     last = r.stderr.strip().splitlines()[-1]
     assert last.startswith("error: flight refused, nothing took off")
     for k, u in enumerate(("c1", "c2", "c3")):
