@@ -3,6 +3,10 @@
 Loads SWARM (a swarm file), puts every 4-connected piece of it on the ground as one rigid
 body, and serves the wire protocol (docs/protocol.md) until a Shutdown message, SIGINT or
 SIGTERM. Prints one line starting with "READY transformars-sim" on stdout once subscribed.
+
+``--crtp`` also opens one Crazyflie (CRTP over UDP) endpoint per unit, ``--mavlink`` one
+MAVLink endpoint per unit, for the ``cflib`` and ``mavlink`` flight backends; each prints its
+own READY line once its ports are open.
 """
 
 from __future__ import annotations
@@ -52,6 +56,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="exit once the flight side has been silent S wall seconds and "
                              "every unit is on the ground")
     parser.add_argument("--log", metavar="FILE", help="write the event log to FILE, not stderr")
+    g = parser.add_argument_group("Crazyflie endpoints (CRTP over UDP, for fly --backend cflib)")
+    g.add_argument("--crtp", action="store_true",
+                   help="open one Crazyflie endpoint per unit on UDP 127.0.0.1:BASE+k (a "
+                        "bridge child process); the SITL then simulates healthy Crazyflies "
+                        "(faulty units are emulated by the flight side)")
+    g.add_argument("--crtp-base-port", type=int, default=19850, metavar="PORT",
+                   help="UDP port of the first unit (default 19850, as cflib's udp:// driver "
+                        "and CrazySim use; PORT-1 is the broadcast endpoint)")
+    g.add_argument("--crtp-latency", type=_positive_or_zero, default=0.0, metavar="S",
+                   help="one-way latency added to every CRTP packet, both ways, s")
+    g.add_argument("--crtp-silence", action="append", default=[], metavar="UNIT@T",
+                   help="the unit's Crazyflie endpoint stops answering at SITL time T s "
+                        "(UNIT alone: from the start; repeatable)")
+    parser.add_argument("--mavlink", action="store_true",
+                        help="open one MAVLink endpoint per unit (PX4-like vehicles, UDP "
+                             "127.0.0.1:PORT+k, for fly --backend mavlink); needs a real-time "
+                             "SITL (--speed 1, no --lockstep)")
+    from sim_backend.mavlink.cli import add_options
+
+    add_options(parser, prefix="mavlink-")
 
 
 def options_from_args(args: argparse.Namespace) -> object:
@@ -78,4 +102,37 @@ def run(args: argparse.Namespace) -> int:
         options = options_from_args(args)
     except ValueError as exc:
         raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
-    return run_server(swarm, options)
+    crtp, mavlink = bool(getattr(args, "crtp", False)), bool(getattr(args, "mavlink", False))
+    if not (crtp or mavlink):
+        return run_server(swarm, options)
+    from transformars.errors import UnsupportedError
+
+    if crtp and mavlink:
+        raise UnsupportedError("--crtp and --mavlink: one vehicle protocol per SITL "
+                               "(start two SITLs)")
+    if args.lockstep:
+        raise UnsupportedError(f"--{'crtp' if crtp else 'mavlink'} endpoints run on their own "
+                               "clock: no --lockstep")
+    bridge = None
+    if crtp:
+        from sim_backend.crtp.bridge import crazyflie_swarm
+        from sim_backend.crtp.launch import bridge_beside_server
+
+        swarm = crazyflie_swarm(swarm)
+        bridge = bridge_beside_server(args.swarm, options, base_port=args.crtp_base_port,
+                                      latency_s=args.crtp_latency, silence=args.crtp_silence)
+    else:
+        from sim_backend.mavlink.cli import bridge_from_args
+        from sim_backend.server import DEFAULT_LISTEN
+
+        endpoint = (list(args.listen) or [DEFAULT_LISTEN])[0]
+        try:
+            bridge = bridge_from_args(args, swarm, (endpoint,))
+        except OSError as exc:
+            raise UnsupportedError(str(exc)) from None
+        print(bridge.ready_line(), flush=True)
+        bridge.start()
+    try:
+        return run_server(swarm, options)
+    finally:
+        bridge.stop()
