@@ -11,8 +11,11 @@ What it does, in order:
 3. **Uploads within the memory**: each unit's trajectory between take-off and landing is cut
    by :func:`trajectories.uploads.split_uploads` into uploads that fit one half of the unit's
    trajectory memory; upload ``k`` goes to trajectory id ``k % 2`` (double buffering): the
-   first two before the flight, upload ``k`` once upload ``k - 1`` has begun, so the next
-   one is always in memory ahead of its move.
+   first two before the flight (before the take-off, and waited for, where the transport has
+   ``wait_uploads``, so that a slow CRTP link is done before the mission clock starts),
+   upload ``k`` once upload ``k - 1`` has begun, so the next one is always in memory ahead
+   of its move. Units the transport reports in ``lost_units()`` (or a lost-link event) are
+   not waited for when landing: they fail safe on their own.
 4. **One clock**: every upload starts at ``T0 + start_time`` on the transport clock (``T0``:
    the take-off command), sent ``start_lead_s`` ahead (transports with scheduled starts
    honour the time exactly).
@@ -458,14 +461,22 @@ class Executor:
         for ev in self.transport.poll_events():
             self.events.append(ev)
 
+    def _gone(self) -> set[str]:
+        """Units not heard any more: lost-link events, and the transport's ``lost_units()``
+        where it has one (they fail safe on their own, nobody waits for them)."""
+        lost = getattr(self.transport, "lost_units", None)
+        return self._silent | set(lost()) if callable(lost) else self._silent
+
     def _airborne(self) -> list[str]:
         st = self.transport.states()
-        return [u for u in self.ids if u in st and st[u].flying and u not in self._silent]
+        gone = self._gone()
+        return [u for u in self.ids if u in st and st[u].flying and u not in gone]
 
     def _landed(self, units: Sequence[str]) -> bool:
         st = self.transport.states()
+        gone = self._gone()
         for u in units:
-            if u in self._silent:
+            if u in gone:
                 continue
             s = st.get(u)
             if s is None or s.flying or float(np.linalg.norm(s.velocity)) > 0.05:
@@ -513,6 +524,22 @@ class Executor:
         up = p.uploads[k]
         self.transport.upload_trajectory(u, k % self.params.halves, up.pieces, up.byte_offset)
         p.uploaded.add(k)
+
+    def _preload(self, plans: Mapping[str, _UnitPlan]) -> None:
+        """On a transport that can wait for its uploads (``wait_uploads``: a slow CRTP link),
+        upload the first two parts of every unit's trajectories before the take-off and wait
+        for them, so that the mission clock starts with the memory filled. Other transports
+        upload them right after the take-off command (:meth:`fly`)."""
+        wait = getattr(self.transport, "wait_uploads", None)
+        if callable(wait):
+            for u in self.ids:
+                for k in range(min(2, self.params.halves)):
+                    self._upload(plans, u, k)
+            try:
+                wait()
+            except FlightError as exc:
+                raise _Abort(f"trajectory uploads did not finish before take-off: {exc}",
+                             Outcome.REFUSED) from None
 
     def _ground_of(self, u: str) -> float:
         if self.ground_z is not None:
@@ -731,6 +758,7 @@ class Executor:
         try:
             self.preflight()
             plans = self._plan_uploads()
+            self._preload(plans)
             self.takeoff()
             self.fly(plans)
             if self.land_window is not None:
