@@ -259,7 +259,11 @@ class Swarm:
         path : str
             Swarm file (YAML).
         backend : str
-            ``sim`` (``cflib`` and ``mavlink`` raise BackendUnavailableError for now).
+            ``sim``, ``cflib`` or ``mavlink``. For ``cflib``/``mavlink``, a file whose units
+            have no ``uri`` or loopback ones gets the SITL and its CRTP/MAVLink endpoints
+            started as child processes (:mod:`flight.backends.embedded`; ``no_sim=True``
+            in ``options`` flies the file's addresses as they are); real addresses fly the
+            vehicles.
         speed : float
             For ``sim`` without ``connect``: the embedded SITL's speed (SITL s per wall s).
         lockstep : bool
@@ -276,11 +280,18 @@ class Swarm:
             Wall seconds to wait for every unit.
         """
         from flight.backends import open_transport, require_backend
+        from flight.backends.embedded import check_request, start_embedded, wants_sitl
         from transformars.swarmfile import load_swarm
 
         require_backend(backend)
+        no_sim = bool(options.pop("no_sim", False))
+        check_request(backend, lockstep=lockstep, connect=tuple(connect), no_sim=no_sim)
         model = load_swarm(path)
         owned = None
+        if backend != "sim" and not no_sim and wants_sitl(backend, model):
+            owned = start_embedded(backend, model, speed=speed, seed=seed)
+            model = owned.swarm
+            options = {**owned.options, **options}
         if backend == "sim":
             if not connect:
                 from flight.backends.zenoh_sim import start_sitl

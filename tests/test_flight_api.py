@@ -57,11 +57,21 @@ def test_api_flies_a_docked_assembly_by_unit_and_by_group():
         assert "landed" in kinds and not kinds & {"crash", "collision", "geofence"}
 
 
-def test_api_refuses_planned_backends_before_starting_anything():
+def test_api_refuses_what_a_backend_cannot_fly_before_starting_anything():
     from flight.errors import BackendUnavailableError
+    from transformars.errors import UnsupportedError
 
-    with pytest.raises(BackendUnavailableError, match="not available yet"):
-        Swarm.from_file(SWARM, backend="mavlink")
+    with pytest.raises(BackendUnavailableError, match="sim, cflib, mavlink"):
+        Swarm.from_file(SWARM, backend="ros2")
+    with pytest.raises(UnsupportedError, match="lock-step"):
+        Swarm.from_file(SWARM, backend="mavlink", lockstep=True)
+
+
+def test_hello_script_flies_crazyflies_through_cflib_on_the_sitl():
+    # the same script, only the backend changed: the file's loopback udp:// addresses make
+    # the API start the SITL and its CRTP endpoints, and cflib flies them
+    trio = os.path.join(ROOT, "tests", "data", "cf_trio_udp.yaml")
+    assert _script("hello").main([trio, "--backend", "cflib"]) == 0
 
 
 def test_hello_script_takes_off_and_lands():
