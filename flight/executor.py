@@ -97,6 +97,9 @@ class ExecutorParams:
         Time allowed for every unit to touch down after a landing command, s.
     halves : int
         Parts of the trajectory memory (2: double buffering).
+    preload_timeout_s : float
+        Wall time allowed for the uploads before the take-off (transports with
+        ``wait_uploads``), s.
     """
 
     tracking_bound_m: float = 0.25
@@ -111,6 +114,7 @@ class ExecutorParams:
     contact_timeout_s: float = 2.0
     settle_timeout_s: float = 30.0
     halves: int = 2
+    preload_timeout_s: float = 120.0
 
 
 class Outcome(enum.Enum):
@@ -529,14 +533,15 @@ class Executor:
         """On a transport that can wait for its uploads (``wait_uploads``: a slow CRTP link),
         upload the first two parts of every unit's trajectories before the take-off and wait
         for them, so that the mission clock starts with the memory filled. Other transports
-        upload them right after the take-off command (:meth:`fly`)."""
+        upload them right after the take-off command (:meth:`fly`). On the ground there is no
+        hurry: it waits up to ``preload_timeout_s``."""
         wait = getattr(self.transport, "wait_uploads", None)
         if callable(wait):
             for u in self.ids:
                 for k in range(min(2, self.params.halves)):
                     self._upload(plans, u, k)
             try:
-                wait()
+                wait(timeout_s=self.params.preload_timeout_s)
             except FlightError as exc:
                 raise _Abort(f"trajectory uploads did not finish before take-off: {exc}",
                              Outcome.REFUSED) from None
