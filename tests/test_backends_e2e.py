@@ -100,8 +100,12 @@ def _fly(swarm: str, backend: str, report: str, *extra: str) -> dict:
     r = subprocess.run([*_cmd(), "fly", swarm, "--backend", backend, "--report", report,
                         "--quiet", *extra], capture_output=True, text=True,
                        timeout=FLY_TIMEOUT_S)
-    with open(report) as fh:
-        rep = json.load(fh)
+    try:
+        with open(report) as fh:
+            rep = json.load(fh)
+    except OSError:  # refused before flying: no report, the reason is on stderr
+        rep = {"ok": False, "outcome": "not flown", "reason": r.stderr.strip()[-500:],
+               "events": [], "final": {}, "steps_done": 0, "steps_total": 0}
     rep["_exit"], rep["_wall"] = r.returncode, time.monotonic() - t
     rep["_out"] = r.stdout + r.stderr
     return rep
