@@ -880,7 +880,9 @@ class MissionRunner:
         from flight.errors import LinkLostError
 
         tick = self.params.executor.tick_s
-        while self.transport.time() < until:
+        # in lock-step the SITL clock stops on its integration grid, which may sit a rounding
+        # error below ``until`` (wait_until then returns at once): such an until is reached
+        while self.transport.time() < until - 1e-6:
             try:
                 self.transport.wait_until(min(until, self.transport.time() + tick))
             except LinkLostError as exc:

@@ -183,6 +183,7 @@ class ZenohSimTransport(Transport):
         self._hb_period = 1.0 / float(heartbeat_hz)
         self.lockstep = bool(lockstep)
         self.stall_timeout_s = float(stall_timeout_s)
+        self.tick_resend_s = 0.3  # lock-step: a tick not answered within this is sent again
         self.max_extrapolation_s = 0.02  # one state period of the SITL (50 Hz), s
 
         self._lock = threading.Lock()
@@ -687,13 +688,26 @@ class ZenohSimTransport(Transport):
             # a little past the grid point: the SITL's clock sums its steps and may sit a
             # rounding error above the grid, where a tick exactly on it would step nothing
             self._tick(tq + 1e-3 * dt)
+            give_up = _time.monotonic() + self.stall_timeout_s
             with self._cond:
                 # a dead SITL is the watchdog's to report (LOST after link_timeout_s of
-                # silence); a live one that does not step for stall_timeout_s is stuck
-                ok = self._cond.wait_for(
-                    lambda: self._clock_t >= tq - 1e-7 or self._status is LinkStatus.LOST,
-                    timeout=self.stall_timeout_s,
-                )
+                # silence); a live one that does not step for stall_timeout_s is stuck. A
+                # tick can be dropped (express, best effort): the same tick is sent again
+                # every tick_resend_s until the clock gets there (the SITL keeps the latest)
+                while True:
+                    ok = self._cond.wait_for(
+                        lambda: self._clock_t >= tq - 1e-7
+                        or self._status is LinkStatus.LOST,
+                        timeout=max(0.0, min(self.tick_resend_s,
+                                             give_up - _time.monotonic())),
+                    )
+                    if ok or _time.monotonic() >= give_up:
+                        break
+                    self._cond.release()
+                    try:
+                        self._tick(tq + 1e-3 * dt)
+                    finally:
+                        self._cond.acquire()
                 if self._status is LinkStatus.LOST:
                     raise LinkLostError(
                         f"link to the SITL lost while waiting for t = {t:.3f} s (silent for "
