@@ -100,7 +100,9 @@ def run(args: argparse.Namespace) -> int:
         from transformars.swarmfile import load_swarm
 
         swarm = load_swarm(args.swarm)
-        if inject or swarm.mission is not None:
+        if inject or swarm.mission is not None or args.backend == "sim":
+            # recovery is the default response to a fault: a plain flight is a mission
+            # with hover 0 (take off, reconfigure, recover from faults in flight, land)
             return _fly_mission(args, swarm, inject, sitl_args, say)
     prep = prepare(args.swarm)
     t = prep.timings
@@ -157,12 +159,18 @@ def _fly_mission(args: argparse.Namespace, swarm: object, inject: list[str],
         raise UnsupportedError(f"missions with in-flight recovery fly on the SITL only for "
                                f"now (backend sim), not {args.backend!r}")
     faults = [parse_inject(t, swarm.ids, swarm.unit_type.n_rotors) for t in inject]
+    mission = None
+    if swarm.mission is None and not faults:
+        from flight.mission import Mission
+
+        mission = Mission(hover_s=0.0)
     ex = ExecutorParams(contact_timeout_s=4.0)
     if args.tracking_bound is not None:
         ex = ExecutorParams(tracking_bound_m=args.tracking_bound, contact_timeout_s=4.0)
     recorder = StateRecorder() if args.log else None
     report = fly_mission(
-        args.swarm, inject=faults, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
+        args.swarm, mission=mission, inject=faults, speed=args.speed, lockstep=args.lockstep,
+        seed=args.seed,
         connect=tuple(args.connect), zenoh_config=args.zenoh_config,
         sitl_args=("--no-unit-states", *sitl_args),
         params=RecoveryParams(recover=not args.no_recover, executor=ex), on_progress=say,

@@ -1386,8 +1386,7 @@ def fly_mission(
         Faults injected by the flight side at their mission times.
     params : RecoveryParams or None
     speed, lockstep, seed, connect, zenoh_config, sitl_args
-        As :func:`flight.pipeline.fly_prepared` (``lockstep`` raises UnsupportedError for
-        now); the embedded SITL publishes only the batch
+        As :func:`flight.pipeline.fly_prepared`; the embedded SITL publishes only the batch
         state by default (half the messages to decode: faster than real time on a loaded
         machine, decoding starves the heartbeat thread otherwise).
     on_progress : callable or None
@@ -1403,13 +1402,8 @@ def fly_mission(
     from flight.backends.zenoh_sim import start_sitl
     from flight.mission import Mission as _M
     from flight.mission import mission_from_swarm, with_injected
-    from transformars.errors import UnsupportedError
     from transformars.swarmfile import load_swarm
 
-    if lockstep:
-        raise UnsupportedError("missions with in-flight recovery fly free-running (--speed X), "
-                               "not in lock-step yet: the landing stalls there (see "
-                               "docs/recovery.md)")
     swarm = load_swarm(swarm_path)
     if mission is None:
         mission = with_injected(mission_from_swarm(swarm), inject) or _M()

@@ -4,8 +4,9 @@
   land by themselves;
 * the SITL is killed mid-flight: the flight side reports the lost link (its watchdog measured
   less than 1 s of silence) and exits non-zero;
-* a fault is injected on a unit mid-flight: the executor reports it, holds, lands every unit,
-  and the flight does not count as a success.
+* a fault is injected on a unit mid-flight: by default ``fly`` recovers from it (re-plans from
+  where the swarm is and lands on the new targets); with ``--no-recover`` it reports it, holds,
+  lands every unit, and the flight does not count as a success.
 
 An observer watches the SITL over Zenoh with a bare subscriber (it sends no heartbeat, so it
 cannot keep the units' link alive).
@@ -133,30 +134,72 @@ def test_killed_sitl_is_reported_as_a_lost_link_within_a_second(tmp_path):
     assert "link" in err.lower()
 
 
-@pytest.mark.parametrize("lockstep", [True])
-def test_fault_injected_mid_flight_is_reported_and_the_swarm_lands(lockstep):
-    from flight.pipeline import fly_prepared, prepare
+def _inject_rotor_fault(endpoint: str, swarm: str, unit: str) -> None:
+    """Fail rotor 0 of ``unit`` now, as the SITL's control key takes it (InjectFault), from a
+    session of the test's own (not the flight side's)."""
+    import zenoh
+
+    session = zenoh.open(zenoh_config(connect=[endpoint]))
+    try:
+        session.put(P.sim_control_key(swarm),
+                    P.encode(P.InjectFault(unit, P.FaultKind.ROTORS, 0b1, -1.0), 1))
+    finally:
+        session.close()
+
+
+@pytest.mark.parametrize("recover", [True, False], ids=["recovers", "no-recover"])
+def test_fault_injected_mid_flight_of_a_plain_flight(recover, tmp_path):
+    """A swarm file without a mission, flown by ``fly``; the SITL fails a rotor of a unit of
+    the big body while the first group is away. By default ``fly`` recovers (re-plans from
+    where the swarm is, flies it, lands on the new targets, exit 0); with ``--no-recover`` it
+    stops safely (the fault reported, hold, every unit down, exit 1)."""
+    from flight.pipeline import prepare
 
     prep = prepare(SWARM)
     step = prep.tset.manifest["steps"][0]
     # a healthy unit that stays in the big body during the first step
     victim = next(u.id for u in prep.swarm.units
                   if not u.faulty and u.id not in step["units"])
-    mid = 0.5 * (step["t0"] + step["t1"])
-
-    def inject(transport) -> None:
-        transport.inject_fault(victim, rotors=[0], at_time=transport.time() + mid)
-
-    rep = fly_prepared(prep, lockstep=lockstep, seed=3, on_connected=inject)
-    kinds = [e.kind.value for e in rep.events]
-    assert rep.ok is False and rep.outcome.value == "failsafe"
-    fault = next(e for e in rep.events if e.kind.value == "fault")
-    assert victim in fault.units
-    # stopped safely: the fail-safe followed the fault, everything is down, nothing crashed
-    assert kinds.index("failsafe") > kinds.index("fault")
+    report = tmp_path / "REPORT.json"
+    extra = ["--lockstep", "--seed", "3", "--report", str(report)]
+    if not recover:
+        extra.append("--no-recover")
+    with start_sitl(SWARM, lockstep=True, seed=3, exit_on_idle_s=None) as sitl:
+        obs = Observer(sitl.endpoint, sitl.swarm_key)
+        fly = subprocess.Popen(_fly_cmd(sitl.endpoint, *extra), stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+        try:
+            obs.wait_for(_undocked, 120.0, "the first undock")
+            _inject_rotor_fault(sitl.endpoint, sitl.swarm_key, victim)
+            _, err = fly.communicate(timeout=240)
+        finally:
+            if fly.poll() is None:
+                fly.kill()
+            obs.close()
+    assert "Traceback" not in err
+    rep = json.loads(report.read_text())
+    kinds = [e["kind"] for e in rep["events"]]
+    fault = next(e for e in rep["events"] if e["kind"] == "fault")
+    assert victim in fault["units"]
     assert "crash" not in kinds and "collision" not in kinds
-    assert all(p[2] < 0.05 for p in rep.final.values())
-    assert victim in rep.reason and "fault" in rep.reason
+    assert all(p[2] < 0.05 for p in rep["final"].values())
+    if recover:
+        assert fly.returncode == 0, err
+        assert rep["ok"] is True and rep["outcome"] == "completed", rep["reason"]
+        assert "failsafe" not in kinds
+        (f,) = rep["faults"]
+        assert f["unit"] == victim and f["fault"] == [0]
+        assert f["decision"] == "recover" and f["resumed"] and f["steps"] >= 1
+        # the faulty units were only ever carried by controllable bodies, and the swarm
+        # landed on the targets of the re-plan
+        assert rep["min_faulty_cm"] > 0 and f["measured_min_cm"] > 0
+        assert rep["target_error"] <= 0.02
+    else:
+        assert fly.returncode == 1
+        assert rep["ok"] is False and rep["outcome"] == "failsafe"
+        # stopped safely: the fail-safe followed the fault
+        assert kinds.index("failsafe") > kinds.index("fault")
+        assert victim in rep["reason"] and "fault" in rep["reason"]
 
 
 def test_unit_going_silent_mid_flight_makes_the_rest_fail_safe():
