@@ -8,9 +8,12 @@ trivially exact. Each run must land every unit within 2 cm of its target, with n
 collision, geofence or fail-safe event, and never hold a faulty unit in a body whose CM is not
 positive.
 
-A swarm file whose mission injects faults in flight (issue 7's scenarios) is flown with
-``--no-recover``: the SITL fails the unit mid-flight, and the flight must stop safely (the
-fault reported, hold, every unit landed, no crash or collision) and exit non-zero.
+``fly`` recovers from faults in flight by default (plain flights too: take off, reconfigure,
+land, as a mission with ``hover: 0``). A swarm file whose mission injects faults in flight
+(issue 7's scenarios) is flown twice: by default every fault must be recovered and the
+mission resumed (exit 0, no crash or collision, no faulty unit ever in a body with CM <= 0);
+with ``--no-recover`` the flight must stop safely (the fault reported, hold, every unit
+landed, no crash or collision) and exit non-zero.
 """
 
 from __future__ import annotations
@@ -90,6 +93,25 @@ def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
         assert len(ts) / (ts[-1] - ts[0]) >= 10.0, unit
         assert np.all(np.diff(ts) > 0), unit  # one row per measurement
         assert np.max(np.diff(ts)) <= 0.5, unit
+
+
+@pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
+def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
+    proc, rep = _fly(path, tmp_path)
+    assert proc.returncode == 0, (rep["reason"], proc.stderr[-2000:])
+    assert rep["ok"] is True and rep["outcome"] == "completed"
+    assert "Traceback" not in proc.stderr
+    # a fault event is expected here; nothing else that is bad
+    bad = [e for e in rep["events"] if e["kind"] in BAD_KINDS - {"fault"}]
+    assert bad == []
+    expected = _mission_faults(path)
+    assert [f["unit"] for f in rep["faults"]] == [f["unit"] for f in expected]
+    for f in rep["faults"]:
+        assert f["decision"] == "recover" and f["resumed"], f
+        assert f["steps"] >= 1 and f["measured_min_cm"] > 0
+    assert rep["min_faulty_cm"] > 0
+    assert rep["target_error"] <= 0.02
+    assert all(p[2] < 0.05 for p in rep["final"].values())
 
 
 @pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
