@@ -1,5 +1,6 @@
 """The in-flight recovery regression: the real SITL in its own process, Zenoh on loopback,
-faster than real time; the flight side detects the faults from the SITL's events."""
+faster than real time (free-running at 5x, or in lock-step); the flight side detects the
+faults from the SITL's events."""
 
 from __future__ import annotations
 
@@ -65,7 +66,8 @@ def test_fly_rejects_bad_inject_text_with_status_2(capsys):
 
 
 def test_heart_on_waypoints_recovers_from_a_unit_then_a_rotor_failure():
-    rep = fly_mission(str(scenario_path("mission_heart_waypoints")), speed=SPEED)
+    # lock-step: repeatable and independent of the load on the machine (and faster here)
+    rep = fly_mission(str(scenario_path("mission_heart_waypoints")), lockstep=True, seed=5)
     d = rep.to_dict()
     _recovered(d, 2)
     first, second = d["faults"]
@@ -123,7 +125,7 @@ def test_no_recover_stops_safely_on_the_fault(tmp_path):
 def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     # No. 8 dies at 6 s; during its recovery (about 45 s of moves) rotor 1 of No. 2 fails:
     # the move in progress is finished, then the flight re-plans from the pieces in the air
-    rep = fly_mission(str(scenario_path("mission_3x3_hover")), speed=SPEED,
+    rep = fly_mission(str(scenario_path("mission_3x3_hover")), lockstep=True, seed=5,
                       inject=[FaultSpec(22.0, "u2", (1,), "--inject")])
     d = rep.to_dict()
     assert d["ok"], d["reason"]
