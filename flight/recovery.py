@@ -479,8 +479,10 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
                                                    sub.unit_type.spacing)
     except ImportError:
         pass
+    # in flight the first attempt whose plan verifies (shortest=False): faster than running
+    # every attempt for the shortest plan, and the swarm is hovering meanwhile
     pl = plan(sub.cells(), sub.faulty_mask(), sub.efficiencies(), sub.unit_type, target.cells,
-              params, ids=sub.ids, **kwargs)
+              params, ids=sub.ids, shortest=False, **kwargs)
     doc = plan_document(sub, pl)
     plan_s = _time.perf_counter() - w
     if not pl.steps:
