@@ -6,12 +6,14 @@ free loopback port, flies with the fail-safes, prints progress, and writes REPOR
 LOG.csv. The exit status is 0 only if every unit landed within 2 cm of its target with no
 crash, collision, geofence breach, fault or fail-safe; 1 otherwise.
 
-With a ``mission`` in the swarm file, or faults given with ``--inject``, ``fly`` flies the
-mission with in-flight recovery (:mod:`flight.recovery`): the swarm file's reconfiguration
-first, then the mission; on a fault it holds, re-plans from where the swarm is, flies the
-recovery and resumes (exit 0 when every fault was recovered and the mission finished).
-``--no-recover`` keeps the stop-safely response (hold, land, exit 1). ``--plot`` draws the CM
-over mission time with the faults and recoveries marked.
+Recovery is the default response to a fault. With a ``mission`` in the swarm file, faults
+given with ``--inject``, or (backend ``sim``) a plain swarm file, taken as a mission with
+``hover: 0``, ``fly`` flies with in-flight recovery (:mod:`flight.recovery`, lock-step
+included): the swarm file's reconfiguration first, then the mission; on a fault it holds,
+re-plans from where the swarm is, flies the recovery and resumes (exit 0 when every fault
+was recovered and the mission finished). ``--no-recover`` keeps the stop-safely response
+(hold, land, exit 1); ``cflib``/``mavlink`` flights without a mission keep it too.
+``--plot`` draws the CM over mission time with the faults and recoveries marked.
 """
 
 from __future__ import annotations
