@@ -225,3 +225,34 @@ def test_unit_going_silent_mid_flight_makes_the_rest_fail_safe():
     assert "crash" not in kinds and "collision" not in kinds
     # every unit still heard is down; the silent one lands by itself (SITL heartbeat loss)
     assert all(p[2] < 0.05 for u, p in rep.final.items() if u != victim)
+
+
+def test_a_dropped_lockstep_tick_is_sent_again():
+    """Ticks go best effort: one lost on the way must not stall a lock-step flight (the
+    flight side re-sends the same tick while the SITL clock has not reached it)."""
+    from flight.backends import open_transport
+    from transformars.swarmfile import load_swarm
+
+    swarm = load_swarm(SWARM)
+    with start_sitl(SWARM, lockstep=True, seed=1) as sitl:
+        tr = open_transport("sim", swarm, connect=(sitl.endpoint,), swarm_key=sitl.swarm_key,
+                            lockstep=True, stall_timeout_s=10.0)
+        try:
+            tr.connect(timeout_s=30.0)
+            put = tr._put
+            ticks: list[float] = []
+
+            def lossy(key, msg, **kw):
+                if key == "tick":
+                    ticks.append(msg.until)
+                    if len(ticks) == 1:
+                        return 0  # the first tick never reaches the SITL
+                return put(key, msg, **kw)
+
+            tr._put = lossy
+            goal = tr.time() + 0.5
+            tr.wait_until(goal)  # LinkLostError after 10 s if the tick were not repeated
+            assert tr.time() >= goal - 1e-6
+            assert len(ticks) >= 2 and ticks[1] == ticks[0]
+        finally:
+            tr.close()
