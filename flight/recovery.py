@@ -422,7 +422,7 @@ def _sub_swarm(swarm: Any, state: FleetState, ids: Sequence[str]) -> Any:
 
 
 def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
-                  concurrent: bool = False) -> RecoveryPlan:
+                  concurrent: bool = False, shortest: bool = False) -> RecoveryPlan:
     """Re-plan the flying units from their current cells and faults; generate and dry-run.
 
     Parameters
@@ -435,6 +435,10 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
         Margin of the plan (default: the swarm file's).
     concurrent : bool
         Fly non-conflicting steps together (the trajectory generator's concurrent mode).
+    shortest : bool
+        The planner's ``shortest``: run every attempt for the shortest plan (as
+        ``transformars plan``: the swarm file's own reconfiguration); False (in flight,
+        after a fault): the first attempt whose plan verifies, faster.
 
     Returns
     -------
@@ -479,10 +483,10 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
                                                    sub.unit_type.spacing)
     except ImportError:
         pass
-    # in flight the first attempt whose plan verifies (shortest=False): faster than running
-    # every attempt for the shortest plan, and the swarm is hovering meanwhile
+    # after a fault, the first attempt whose plan verifies (shortest=False): faster than
+    # running every attempt for the shortest plan, and the swarm is hovering meanwhile
     pl = plan(sub.cells(), sub.faulty_mask(), sub.efficiencies(), sub.unit_type, target.cells,
-              params, ids=sub.ids, shortest=False, **kwargs)
+              params, ids=sub.ids, shortest=shortest, **kwargs)
     doc = plan_document(sub, pl)
     plan_s = _time.perf_counter() - w
     if not pl.steps:
@@ -1241,7 +1245,7 @@ class MissionRunner:
             return
         try:
             rp = plan_recovery(self.swarm, self.state, min_cm=self.params.min_cm,
-                                   concurrent=self.params.concurrent)
+                               concurrent=self.params.concurrent, shortest=True)
         except TransforMARSError as exc:
             raise _Landed(f"the swarm file's faults have no controllable plan: {exc}"
                           ) from None
