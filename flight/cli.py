@@ -164,7 +164,14 @@ def _fly_mission(args: argparse.Namespace, swarm: object, inject: list[str],
     mission = None
     if swarm.mission is None and not faults:
         from flight.mission import Mission
+        from flight.pipeline import prepare
 
+        # a plain flight: plan, generate and validate on the ground first, as without
+        # recovery (no plan or a failed dry run refuses to fly: nothing takes off)
+        t = prepare(args.swarm).timings
+        say(f"{swarm.name}: {len(swarm.units)} units; planned in {t['plan_s']:.2f} s, "
+            f"generated in {t['generate_s']:.2f} s, validated in {t['validate_s']:.2f} s "
+            f"(flown with in-flight recovery)")
         mission = Mission(hover_s=0.0)
     ex = ExecutorParams(contact_timeout_s=4.0)
     if args.tracking_bound is not None:
