@@ -65,6 +65,22 @@ def test_fly_rejects_bad_inject_text_with_status_2(capsys):
     assert "unknown unit 'u99'" in capsys.readouterr().err
 
 
+def test_a_plain_flight_without_a_plan_is_refused_before_anything_flies(tmp_path, capsys):
+    # recovery is fly's default for plain files too, but the plan is still made on the
+    # ground first: two dead units of four cannot hover, so nothing takes off
+    from transformars.cli import main
+
+    path = tmp_path / "dead.yaml"
+    path.write_text(SQUARE.replace("fault: [1]", "fault: unit").replace(
+        "{id: u2, cell: [1, 0]}", "{id: u2, cell: [1, 0], fault: unit}").replace(
+        "mission: {hover: 6}\n", ""))
+    report = tmp_path / "REPORT.json"
+    assert main(["fly", str(path), "--lockstep", "--report", str(report)]) == 1
+    err = capsys.readouterr().err
+    assert "cannot hover" in err and "Traceback" not in err
+    assert not report.exists()
+
+
 def test_heart_on_waypoints_recovers_from_a_unit_then_a_rotor_failure():
     # lock-step: repeatable and independent of the load on the machine (and faster here)
     rep = fly_mission(str(scenario_path("mission_heart_waypoints")), lockstep=True, seed=5)
