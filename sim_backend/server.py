@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import queue
 import signal
 import sys
@@ -488,6 +489,18 @@ def _setup_logging(log_file: str | None) -> logging.Handler:
     return handler
 
 
+SHUTDOWN_GRACE_S = 8.0
+"""Wall seconds a signalled server may take to close before the process exits regardless."""
+
+
+def _force_exit() -> None:
+    log.error("shutdown did not finish within %.0f s (transport close hung); exiting",
+              SHUTDOWN_GRACE_S)
+    for h in log.handlers:
+        h.flush()
+    os._exit(0)
+
+
 def run_server(swarm: Swarm, options: ServerOptions | None = None) -> int:
     """Run the SITL server for ``swarm`` until it is shut down; returns the exit status (0).
 
@@ -497,9 +510,18 @@ def run_server(swarm: Swarm, options: ServerOptions | None = None) -> int:
     handler = _setup_logging(options.log_file)
     server = SimServer(swarm, options)
     old = {}
+
+    def on_signal(*_: object) -> None:
+        server.stop()
+        # A stop must not depend on the transport library: should closing the Zenoh session
+        # hang (seen once on a loaded machine), leave anyway once SHUTDOWN_GRACE_S has passed.
+        timer = threading.Timer(SHUTDOWN_GRACE_S, _force_exit)
+        timer.daemon = True
+        timer.start()
+
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM):
-            old[sig] = signal.signal(sig, lambda *_: server.stop())
+            old[sig] = signal.signal(sig, on_signal)
     try:
         return server.run()
     finally:
