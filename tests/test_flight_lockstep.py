@@ -1,9 +1,12 @@
 """Lock-step flights repeat: the flight side's clock drives the SITL, so two runs of the same
-swarm file fly the same states at the same SITL times.
+swarm file fly the same motion at the same SITL times.
 
-The SITL's noise is off here (with ``--noise`` its random draws differ between runs), and the
-SITL publishes states best-effort (congestion control DROP), so a state may be missing from
-one run's log: the rows both runs have must be equal, and nearly all rows must be in both.
+The SITL alone repeats bit for bit under lock-step (tests/test_sim_server.py). A whole flight
+through the executor repeats to within a step: the executor reacts to the states it receives
+(docks confirmed, landings seen), the SITL publishes them best-effort (congestion control DROP)
+and a state that arrives one tick later shifts a reaction by one 10 ms step. So the two runs
+must reach the same final positions, report the same events at times within a few steps, and
+fly states that agree within 1 cm wherever both logs have a row.
 """
 
 from __future__ import annotations
@@ -27,9 +30,13 @@ def test_two_lockstep_runs_fly_the_same_states():
         assert rep.ok, rep.reason
         runs.append((rep, rec.rows()))
     (a, rows_a), (b, rows_b) = runs
-    assert a.final == b.final
-    assert abs(a.max_tracking_error - b.max_tracking_error) < 1e-3
-    assert [e.to_dict() for e in a.events] == [e.to_dict() for e in b.events]
+    for uid, pos in a.final.items():
+        assert max(abs(x - y) for x, y in zip(pos, b.final[uid])) < 1e-3, uid
+    assert abs(a.max_tracking_error - b.max_tracking_error) < 5e-3
+    ea = [(e.kind, tuple(e.units)) for e in a.events]
+    eb = [(e.kind, tuple(e.units)) for e in b.events]
+    assert ea == eb, (ea, eb)
+    assert all(abs(x.t - y.t) < 0.1 for x, y in zip(a.events, b.events))
     # the recorders start and stop at slightly different moments; in between, the same rows
     t0 = max(rows_a[0][0], rows_b[0][0])
     t1 = min(rows_a[-1][0], rows_b[-1][0])
@@ -37,4 +44,5 @@ def test_two_lockstep_runs_fly_the_same_states():
     by_b = {(r[0], r[1]): r for r in rows_b if t0 <= r[0] <= t1}
     both = by_a.keys() & by_b.keys()
     assert len(both) > 1000 and len(both) >= 0.95 * max(len(by_a), len(by_b))
-    assert all(by_a[k] == by_b[k] for k in both)
+    worst = max(max(abs(x - y) for x, y in zip(by_a[k][2:5], by_b[k][2:5])) for k in both)
+    assert worst < 0.01, f"lock-step runs differ by {worst:.4f} m"
