@@ -30,6 +30,7 @@ __all__ = [
     "UnitState",
     "TransportEvent",
     "Transport",
+    "BufferedTransport",
     "StateListener",
     "FAILSAFE_EVENTS",
 ]
@@ -352,3 +353,33 @@ class Transport(abc.ABC):
         In lock-step mode this is what advances the SITL. Raises LinkLostError when the link is
         lost while waiting (never waits forever).
         """
+
+
+class BufferedTransport(Transport):
+    """A Transport that keeps the latest states, the listeners, the pending events and the
+    link status under one lock, for backends whose receive threads fill them.
+
+    Subclasses set ``_lock`` (a threading lock), ``_states`` (dict id -> UnitState),
+    ``_listeners`` (list), ``_events`` (list of TransportEvent) and ``_status`` (LinkStatus).
+    """
+
+    def states(self) -> dict[str, UnitState]:
+        """The latest state of every unit heard so far (a copy)."""
+        with self._lock:
+            return dict(self._states)
+
+    def add_state_listener(self, listener: StateListener) -> None:
+        """Call ``listener(state)`` for every state received from now on (receive thread)."""
+        with self._lock:
+            self._listeners.append(listener)
+
+    def poll_events(self) -> list[TransportEvent]:
+        """Events received since the previous call, oldest first."""
+        with self._lock:
+            out, self._events = self._events, []
+        return out
+
+    def link_status(self) -> LinkStatus:
+        """UP, LOST (silent for longer than the backend's link timeout) or DISCONNECTED."""
+        with self._lock:
+            return self._status

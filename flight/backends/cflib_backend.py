@@ -77,10 +77,10 @@ import numpy as np
 
 from flight.errors import CommandRejectedError, FlightError, LinkLostError
 from flight.transport import (
+    BufferedTransport,
     EventKind,
     LinkStatus,
     StateListener,
-    Transport,
     TransportEvent,
     UnitState,
 )
@@ -219,7 +219,7 @@ class _Shim:
             self.link.send_packet(pk)
 
 
-class CflibTransport(Transport):
+class CflibTransport(BufferedTransport):
     """Crazyflies (real or the SITL's CRTP endpoints) through cflib.
 
     Parameters
@@ -1138,27 +1138,6 @@ class CflibTransport(Transport):
                 log.warning("emergency stop to %s: %s", lk.uid, exc)
 
     # ------------------------------------------------------------------ state, link, time
-    def states(self) -> dict[str, UnitState]:
-        """The latest state of every unit heard so far (a copy)."""
-        with self._lock:
-            return dict(self._states)
-
-    def add_state_listener(self, listener: StateListener) -> None:
-        """Call ``listener(state)`` for every state from now on (cflib's threads)."""
-        with self._lock:
-            self._listeners.append(listener)
-
-    def poll_events(self) -> list[TransportEvent]:
-        """Events since the previous call, oldest first."""
-        with self._lock:
-            out, self._events = self._events, []
-        return out
-
-    def link_status(self) -> LinkStatus:
-        """UP, LOST (a unit silent for longer than the link timeout) or DISCONNECTED."""
-        with self._lock:
-            return self._status
-
     def silence_s(self) -> float:
         """Wall s since the least recently heard unit was heard."""
         now = _time.monotonic()

@@ -64,10 +64,10 @@ import numpy as np
 
 from flight.errors import CommandRejectedError, LinkLostError
 from flight.transport import (
+    BufferedTransport,
     EventKind,
     LinkStatus,
     StateListener,
-    Transport,
     TransportEvent,
     UnitState,
 )
@@ -275,7 +275,7 @@ class _Link:
     setpoints_sent: int = 0
 
 
-class MavlinkTransport(Transport):
+class MavlinkTransport(BufferedTransport):
     """Transport to MAVLink vehicles (PX4 conventions) through pymavlink.
 
     Parameters
@@ -916,27 +916,6 @@ class MavlinkTransport(Transport):
                            0.0, 21196.0, 0, 0, 0, 0, 0)
 
     # ------------------------------------------------------------------ state, link, time
-    def states(self) -> dict[str, UnitState]:
-        """The latest state of every unit heard so far (a copy)."""
-        with self._lock:
-            return dict(self._states)
-
-    def add_state_listener(self, listener: StateListener) -> None:
-        """Call ``listener(state)`` for every LOCAL_POSITION_NED from now on (receive thread)."""
-        with self._lock:
-            self._listeners.append(listener)
-
-    def poll_events(self) -> list[TransportEvent]:
-        """Events since the previous call, oldest first."""
-        with self._lock:
-            out, self._events = self._events, []
-        return out
-
-    def link_status(self) -> LinkStatus:
-        """UP while any unit is heard; LOST once all are silent; DISCONNECTED."""
-        with self._lock:
-            return self._status
-
     def lost_units(self) -> tuple[str, ...]:
         """Units silent for longer than the link timeout."""
         with self._lock:

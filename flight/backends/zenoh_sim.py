@@ -39,10 +39,10 @@ import numpy as np
 
 from flight.errors import CommandRejectedError, LinkLostError, SitlStartError
 from flight.transport import (
+    BufferedTransport,
     EventKind,
     LinkStatus,
     StateListener,
-    Transport,
     TransportEvent,
     UnitState,
 )
@@ -128,7 +128,7 @@ def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
     return rows
 
 
-class ZenohSimTransport(Transport):
+class ZenohSimTransport(BufferedTransport):
     """Transport to a SITL server over Zenoh.
 
     Parameters
@@ -624,27 +624,6 @@ class ZenohSimTransport(Transport):
                                            float(duration_s)), counted=False)
 
     # ------------------------------------------------------------------ state, link, time
-    def states(self) -> dict[str, UnitState]:
-        """The latest state of every unit heard so far (a copy)."""
-        with self._lock:
-            return dict(self._states)
-
-    def add_state_listener(self, listener: StateListener) -> None:
-        """Call ``listener(state)`` for every state received from now on (Zenoh thread)."""
-        with self._lock:
-            self._listeners.append(listener)
-
-    def poll_events(self) -> list[TransportEvent]:
-        """Events received since the previous call, oldest first."""
-        with self._lock:
-            out, self._events = self._events, []
-        return out
-
-    def link_status(self) -> LinkStatus:
-        """UP, LOST (silent for more than ``link_timeout_s``) or DISCONNECTED."""
-        with self._lock:
-            return self._status
-
     def silence_s(self) -> float:
         """Wall seconds since the SITL was last heard."""
         with self._lock:
