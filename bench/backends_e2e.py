@@ -26,12 +26,14 @@ import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
+
+from sim_backend.launch import ChildProcess, start_child  # noqa: E402
+from sim_backend.ready import SitlKind  # noqa: E402
 
 
 def _cmd() -> list[str]:
@@ -51,33 +53,9 @@ def _with_uris(src: str, fmt: str, base: int, dst: str) -> str:
     return dst
 
 
-def _server(args: list[str], ready: tuple[str, ...]) -> subprocess.Popen:
-    proc = subprocess.Popen([*_cmd(), "sim", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    seen: list[str] = []
-    ok = threading.Event()
-
-    def read() -> None:
-        for line in proc.stdout:
-            seen.append(line)
-            if all(any(s.startswith(r) for s in seen) for r in ready):
-                ok.set()
-        ok.set()
-
-    threading.Thread(target=read, daemon=True).start()
-    ok.wait(90)
-    if proc.poll() is not None:
-        raise RuntimeError(f"sim exited: {''.join(seen)}")
-    return proc
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    proc.terminate()
-    try:
-        proc.wait(20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+def _server(args: list[str], ready: tuple[SitlKind, ...]) -> ChildProcess:
+    """``transformars sim ARGS`` as a child process, once it printed the ``ready`` lines."""
+    return start_child([*_cmd(), "sim", *args], ready, timeout_s=90.0)
 
 
 def _fly(swarm: str, backend: str, report: str, *extra: str) -> dict:
@@ -109,7 +87,7 @@ def main() -> int:
 
     import numpy as np
 
-    from sim_backend.crtp.launch import free_tcp_port, free_udp_ports
+    from sim_backend.launch import free_tcp_port, free_udp_ports
     from transformars.swarmfile import load_swarm
 
     n = len(load_swarm(a.swarm).units)
@@ -119,26 +97,26 @@ def main() -> int:
         runs["cflib"] = _fly(a.swarm, "cflib", os.path.join(tmp, "cflib.json"))
         runs["mavlink"] = _fly(a.swarm, "mavlink", os.path.join(tmp, "mavlink.json"))
     else:
-        base = free_udp_ports(n)
+        base = free_udp_ports(n, broadcast=True)
         udp = _with_uris(a.swarm, "udp://127.0.0.1:{}", base, os.path.join(tmp, "udp.yaml"))
         srv = _server([udp, "--listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--crtp",
                        "--crtp-base-port", str(base), "--crtp-latency", str(a.crtp_latency)],
-                      ("READY transformars-sim", "READY transformars-crtp"))
+                      (SitlKind.SERVER, SitlKind.CRTP))
         try:
             runs["cflib"] = _fly(udp, "cflib", os.path.join(tmp, "cflib.json"), "--no-sim")
         finally:
-            _stop(srv)
+            srv.stop(timeout_s=20.0)
         base = free_udp_ports(n)
         mav = _with_uris(a.swarm, "udpout:127.0.0.1:{}", base, os.path.join(tmp, "mav.yaml"))
         srv = _server([a.swarm, "--listen", f"tcp/127.0.0.1:{free_tcp_port()}", "--mavlink",
                        "--mavlink-base-port", str(base), "--mavlink-loss", str(a.mavlink_loss),
                        "--mavlink-latency", str(a.mavlink_latency)],
-                      ("READY transformars-sim", "READY transformars-mavlink"))
+                      (SitlKind.SERVER, SitlKind.MAVLINK))
         try:
             runs["mavlink"] = _fly(mav, "mavlink", os.path.join(tmp, "mavlink.json"),
                                    "--no-sim")
         finally:
-            _stop(srv)
+            srv.stop(timeout_s=20.0)
 
     print("| backend | exit | ok | target error m | max tracking error m | flight s | wall s |")
     print("| --- | --- | --- | --- | --- | --- | --- |")

@@ -48,13 +48,7 @@ def main() -> int:
 
     logging.basicConfig(level=logging.ERROR)
     from flight.pipeline import prepare
-    from sim_backend.crtp.bridge import crazyflie_swarm
-    from sim_backend.crtp.launch import (
-        free_udp_ports,
-        start_bridge_process,
-        start_sitl_process,
-        with_uris,
-    )
+    from sim_backend.crtp.launch import start_crtp_sitl
     from trajectories.uploads import split_uploads
 
     t = time.perf_counter()
@@ -66,15 +60,12 @@ def main() -> int:
     n_bytes = sum(up.n_bytes for v in uploads.values() for up in v)
     print(f"reconfiguration: {n_up} uploads, {n_bytes} bytes of Poly4D pieces in all")
 
-    sitl = start_sitl_process(crazyflie_swarm(prep.swarm))
-    base = free_udp_ports(len(prep.swarm.units))
-    bridge = start_bridge_process(sitl.swarm_file, sitl.endpoint, base, latency_s=args.latency)
-    swarm = with_uris(prep.swarm, base)
+    sim = start_crtp_sitl(prep.swarm, play_faults=False,
+                          bridge_args=["--latency", repr(float(args.latency))])
     try:
-        run(swarm, uploads, n_up, n_bytes, args.latency)
+        run(sim.swarm, uploads, n_up, n_bytes, args.latency)
     finally:
-        bridge.stop()
-        sitl.stop()
+        sim.stop()
     return 0
 
 

@@ -46,13 +46,7 @@ def main() -> int:
     from flight.backends.cflib_backend import CflibTransport
     from flight.executor import execute
     from flight.pipeline import fly_prepared, prepare
-    from sim_backend.crtp.bridge import crazyflie_swarm
-    from sim_backend.crtp.launch import (
-        free_udp_ports,
-        start_bridge_process,
-        start_sitl_process,
-        with_uris,
-    )
+    from sim_backend.crtp.launch import start_crtp_sitl
 
     prep = prepare(args.swarm)
     faulty = [u.id for u in prep.swarm.units if u.faulty]
@@ -62,12 +56,10 @@ def main() -> int:
     reports["zenoh"] = fly_prepared(prep, backend="sim", speed=args.speed)
     walls["zenoh"] = time.perf_counter() - t0
 
-    sitl = start_sitl_process(crazyflie_swarm(prep.swarm), speed=args.speed)
-    base = free_udp_ports(len(prep.swarm.units))
-    bridge = start_bridge_process(sitl.swarm_file, sitl.endpoint, base,
-                                  latency_s=args.latency)
+    sim = start_crtp_sitl(prep.swarm, speed=args.speed, play_faults=False,
+                          bridge_args=["--latency", repr(float(args.latency))])
     try:
-        tr = CflibTransport(with_uris(prep.swarm, base))
+        tr = CflibTransport(sim.swarm)
         t0 = time.perf_counter()
         tr.connect(timeout_s=60)
         try:
@@ -76,8 +68,7 @@ def main() -> int:
             tr.close()
         walls["cflib"] = time.perf_counter() - t0
     finally:
-        bridge.stop()
-        sitl.stop()
+        sim.stop()
 
     for name, rep in reports.items():
         te = "-" if rep.target_error is None else f"{rep.target_error:.4f} m"

@@ -17,38 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
-import subprocess
-import sys
 import tempfile
-import threading
 import time
 
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _free_udp_base(n: int) -> int:
-    import random
-
-    for _ in range(100):
-        base = random.randint(20000, 60000 - n)
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP range")
+from sim_backend.launch import free_udp_ports, start_endpoints, start_server
+from sim_backend.ready import SitlKind
 
 
 def grid_swarm(n: int, path: str) -> None:
@@ -63,23 +36,6 @@ def grid_swarm(n: int, path: str) -> None:
         f.write("\n".join(lines) + "\n")
 
 
-def _ready(proc: subprocess.Popen, prefix: str, timeout: float = 60.0) -> str:
-    box: list[str] = []
-
-    def read() -> None:
-        for line in proc.stdout:
-            if line.startswith(prefix):
-                box.append(line.strip())
-                return
-
-    th = threading.Thread(target=read, daemon=True)
-    th.start()
-    th.join(timeout)
-    if not box:
-        raise RuntimeError(f"no readiness line {prefix!r}")
-    return box[0]
-
-
 def run(n: int, rate: float, window: float) -> dict:
     """One measurement; returns the figures."""
     from flight.backends.mavlink_backend import create_transport
@@ -88,19 +44,11 @@ def run(n: int, rate: float, window: float) -> dict:
     tmp = tempfile.mkdtemp()
     path = os.path.join(tmp, f"grid{n}.yaml")
     grid_swarm(n, path)
-    ep = f"tcp/127.0.0.1:{_free_tcp_port()}"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sitl = subprocess.Popen([sys.executable, "-m", "sim_backend", path, "--listen", ep],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+    sitl = start_server(path)
     bridge = None
     try:
-        _ready(sitl, "READY transformars-sim")
-        base = _free_udp_base(n)
-        bridge = subprocess.Popen([sys.executable, "-m", "sim_backend.mavlink", path,
-                                   "--connect", ep, "--base-port", str(base), "--stats"],
-                                  stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                                  env=env)
-        _ready(bridge, "READY transformars-mavlink")
+        base = free_udp_ports(n)
+        bridge = start_endpoints(SitlKind.MAVLINK, path, sitl.endpoint, base, ["--stats"])
         swarm = load_swarm(path)
         tr = create_transport(swarm, base_port=base, setpoint_hz=rate)
         w0 = time.perf_counter()
@@ -123,9 +71,8 @@ def run(n: int, rate: float, window: float) -> dict:
             landing = f"refused: {exc}"
         total_sent = sum(tr.setpoints_sent().values())
         tr.close()
-        bridge.terminate()
-        out, _ = bridge.communicate(timeout=10)
-        stats = json.loads(out.strip().splitlines()[-1])
+        bridge.stop(timeout_s=10.0)
+        stats = json.loads(bridge.output_lines()[-1])
         got = sum(s["setpoints"] for s in stats.values())
         flown = sum(s["setpoints_flown"] for s in stats.values())
         per_unit = (s1 - s0) / (t1 - t0) / n
@@ -140,12 +87,8 @@ def run(n: int, rate: float, window: float) -> dict:
         }
     finally:
         for p in (bridge, sitl):
-            if p is not None and p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            if p is not None:
+                p.stop(timeout_s=10.0)
 
 
 def link_loss_latency(n: int = 9, trials: int = 3) -> list[float]:
@@ -161,44 +104,32 @@ def link_loss_latency(n: int = 9, trials: int = 3) -> list[float]:
     path = os.path.join(tmp, f"grid{n}.yaml")
     grid_swarm(n, path)
     out = []
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
     for _ in range(trials):
-        ep = f"tcp/127.0.0.1:{_free_tcp_port()}"
-        sitl = subprocess.Popen([sys.executable, "-m", "sim_backend", path, "--listen", ep],
-                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                                env=env)
+        sitl = start_server(path)
         bridge = None
         try:
-            _ready(sitl, "READY transformars-sim")
-            base = _free_udp_base(n)
-            bridge = subprocess.Popen([sys.executable, "-m", "sim_backend.mavlink", path,
-                                       "--connect", ep, "--base-port", str(base)],
-                                      stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                                      text=True, env=env)
-            _ready(bridge, "READY transformars-mavlink")
+            base = free_udp_ports(n)
+            bridge = start_endpoints(SitlKind.MAVLINK, path, sitl.endpoint, base)
             tr = create_transport(load_swarm(path), base_port=base)
             tr.connect(timeout_s=30)
             tr.wait_until(tr.time() + 1.0)
             tr.poll_events()
             w0 = time.perf_counter()
-            bridge.send_signal(signal.SIGSTOP)
+            bridge.proc.send_signal(signal.SIGSTOP)
             seen = None
             while seen is None and time.perf_counter() - w0 < 5.0:
                 if any(e.kind is EventKind.LINK_LOST for e in tr.poll_events()):
                     seen = time.perf_counter() - w0
                 time.sleep(0.005)
             out.append(float("nan") if seen is None else seen)
-            bridge.send_signal(signal.SIGCONT)
+            bridge.proc.send_signal(signal.SIGCONT)
             tr.close()
         finally:
             for p in (bridge, sitl):
-                if p is not None and p.poll() is None:
-                    p.send_signal(signal.SIGCONT)
-                    p.terminate()
-                    try:
-                        p.wait(10)
-                    except subprocess.TimeoutExpired:
-                        p.kill()
+                if p is not None:
+                    if p.alive():
+                        p.proc.send_signal(signal.SIGCONT)
+                    p.stop(timeout_s=10.0)
     return out
 
 

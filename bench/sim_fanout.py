@@ -23,7 +23,8 @@ import time
 import numpy as np
 
 from sim_backend import protocol as p
-from sim_backend.probe import Probe, free_port, start_server, stop_server
+from sim_backend.launch import free_tcp_port, start_server
+from sim_backend.probe import Probe
 from sim_backend.server import zenoh_config
 
 PUBLISHER = r"""
@@ -58,7 +59,7 @@ s.close()
 def raw_fanout(n: int, rate: float, seconds: float) -> tuple[int, int, float, float, float]:
     import zenoh
 
-    port = free_port()
+    port = free_tcp_port()
     pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(port), str(n), str(rate),
                             str(seconds)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                            text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
@@ -93,9 +94,8 @@ def raw_fanout(n: int, rate: float, seconds: float) -> tuple[int, int, float, fl
 def sitl_rate(seconds: float) -> tuple[float, float, float, float]:
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     swarm = os.path.join(root, "swarm_configs", "heart_11.yaml")
-    port = free_port()
-    proc = start_server(swarm, port, "--speed", "10", "--state-rate", "50")
-    probe = Probe(port, "heart_11")
+    sitl = start_server(swarm, ["--speed", "10", "--state-rate", "50"])
+    probe = Probe(sitl.endpoint, "heart_11")
     lat: list[float] = []
     import zenoh
 
@@ -117,7 +117,7 @@ def sitl_rate(seconds: float) -> tuple[float, float, float, float]:
     finally:
         extra.undeclare()
         probe.close()
-        stop_server(proc)
+        sitl.stop(timeout_s=20.0)
 
 
 def main() -> None:

@@ -1,11 +1,14 @@
 """Typed exceptions of the flight stack (all are :class:`TransforMARSError`).
 
+``SitlStartError`` is :class:`transformars.errors.SitlStartError` (the SITL's launcher in
+:mod:`sim_backend.launch` raises it, and ``sim_backend`` never imports ``flight``).
+
 The CLI turns each into one line on stderr and exit status 1, never a traceback.
 """
 
 from __future__ import annotations
 
-from transformars.errors import TransforMARSError, UnsupportedError
+from transformars.errors import SitlStartError, TransforMARSError, UnsupportedError
 
 __all__ = [
     "FlightError",
@@ -26,10 +29,6 @@ class BackendUnavailableError(UnsupportedError):
 
 class LinkLostError(FlightError):
     """The flight side stopped hearing the vehicles (or the SITL) within the link timeout."""
-
-
-class SitlStartError(FlightError):
-    """The embedded SITL process did not start or did not report ready in time."""
 
 
 class CommandRejectedError(FlightError):

@@ -1,84 +1,31 @@
 """A minimal Zenoh client of the SITL, for tests, benches and debugging.
 
-The flight package has the real transport; this probe only starts a server process, sends
-raw protocol messages and keeps the latest outputs it heard.
+The flight package has the real transport; this probe only sends raw protocol messages to a
+server (started with :func:`sim_backend.launch.start_server`) and keeps the latest outputs it
+heard.
 """
 
 from __future__ import annotations
 
-import os
-import queue
-import socket
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 
 from sim_backend import protocol as p
-from sim_backend.server import READY_PREFIX, zenoh_config
+from sim_backend.server import zenoh_config
 
-__all__ = ["free_port", "start_server", "stop_server", "Probe"]
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def start_server(swarm_path: str, port: int, *extra: str, timeout: float = 60.0
-                 ) -> subprocess.Popen:
-    """``python -m sim_backend`` in a child process; returns once it printed its READY line."""
-    err = tempfile.TemporaryFile(mode="w+")  # the event log; a pipe could fill up
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sim_backend", swarm_path, "--listen",
-         f"tcp/127.0.0.1:{port}", *extra],
-        stdout=subprocess.PIPE, stderr=err, text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )
-    proc.log_file = err
-    lines: queue.SimpleQueue = queue.SimpleQueue()
-    threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            line = lines.get(timeout=0.5)
-        except queue.Empty:
-            if proc.poll() is not None:
-                err.seek(0)
-                raise RuntimeError(f"server exited: {err.read()}") from None
-            continue
-        if line.startswith(READY_PREFIX):
-            return proc
-    proc.kill()
-    raise RuntimeError("server did not print its READY line")
-
-
-def stop_server(proc: subprocess.Popen, timeout: float = 20.0) -> int:
-    """SIGTERM the server, wait for it, close its pipes; returns its exit status."""
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    proc.stdout.close()
-    proc.log_file.close()
-    return proc.returncode
+__all__ = ["Probe"]
 
 
 class Probe:
     """Subscribes to the SITL's outputs and keeps the latest of each."""
 
-    def __init__(self, port: int, swarm: str) -> None:
-        """Connect to a SITL listening on ``tcp/127.0.0.1:port`` serving swarm ``swarm``."""
+    def __init__(self, endpoint: str, swarm: str) -> None:
+        """Connect to a SITL listening on ``endpoint`` (``tcp/127.0.0.1:PORT``) serving swarm
+        ``swarm``."""
         import zenoh
 
         self.swarm = swarm
-        self.session = zenoh.open(zenoh_config(connect=[f"tcp/127.0.0.1:{port}"]))
+        self.session = zenoh.open(zenoh_config(connect=[endpoint]))
         self.lock = threading.RLock()
         self.states: dict[str, p.State] = {}
         self.batch: p.StateBatch | None = None

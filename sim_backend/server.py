@@ -29,15 +29,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from sim_backend import protocol as p
+from sim_backend.ready import SitlKind
 from sim_backend.sim import Sim, SimOptions
 from sim_backend.world import WorldConfig
 from transformars.model import Swarm
 
-__all__ = ["ServerOptions", "SimServer", "run_server", "zenoh_config", "READY_PREFIX",
-           "DEFAULT_LISTEN"]
-
-READY_PREFIX = "READY transformars-sim"
-"""Start of the readiness line printed on stdout once the server is subscribed."""
+__all__ = ["ServerOptions", "SimServer", "run_server", "zenoh_config", "DEFAULT_LISTEN"]
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
@@ -359,7 +356,7 @@ class SimServer:
 
     def ready_line(self) -> str:
         """The readiness line."""
-        return (f"{READY_PREFIX} swarm={self.name} units={self.sim.n_units} "
+        return (f"{SitlKind.SERVER.prefix} swarm={self.name} units={self.sim.n_units} "
                 f"listen={','.join(self._listen) or '-'} "
                 f"connect={','.join(self._connect) or '-'} lockstep={int(self.lockstep)}")
 

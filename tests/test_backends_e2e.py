@@ -28,12 +28,14 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 import pytest
 import yaml
+
+from sim_backend.launch import ChildProcess, free_tcp_port, free_udp_ports, start_child
+from sim_backend.ready import SitlKind
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIO = os.path.join(ROOT, "swarm_configs", "mission_3x2_rotor_fault.yaml")
@@ -59,45 +61,9 @@ def _with_uris(tmp_path, fmt: str, base: int, name: str) -> str:
     return str(path)
 
 
-class _Server:
-    """``transformars sim ...`` as a child process, with the READY lines it printed."""
-
-    def __init__(self, args: list[str], ready: tuple[str, ...], timeout_s: float = 90.0):
-        self.proc = subprocess.Popen([*_cmd(), "sim", *args], stdout=subprocess.PIPE,
-                                     stderr=subprocess.PIPE, text=True,
-                                     env=dict(os.environ, PYTHONUNBUFFERED="1"))
-        self.lines: list[str] = []
-        self.stderr: list[str] = []
-        got = threading.Event()
-
-        def read() -> None:
-            for line in self.proc.stdout:
-                self.lines.append(line.strip())
-                if all(any(x.startswith(r) for x in self.lines) for r in ready):
-                    got.set()
-            got.set()
-
-        def drain() -> None:
-            for line in self.proc.stderr:
-                self.stderr.append(line)
-
-        threading.Thread(target=read, daemon=True).start()
-        threading.Thread(target=drain, daemon=True).start()
-        got.wait(timeout_s)
-        if not all(any(x.startswith(r) for x in self.lines) for r in ready):
-            self.stop()
-            raise AssertionError(f"sim did not print {ready}: {self.lines} "
-                                 f"{''.join(self.stderr[-20:])}")
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        return self.proc.returncode
+def _server(args: list[str], ready: tuple[SitlKind, ...]) -> ChildProcess:
+    """``transformars sim ARGS`` as a child process, once it printed the ``ready`` lines."""
+    return start_child([*_cmd(), "sim", *args], ready, timeout_s=90.0)
 
 
 def _fly(swarm: str, backend: str, report: str, *extra: str) -> dict:
@@ -119,17 +85,15 @@ def _fly(swarm: str, backend: str, report: str, *extra: str) -> dict:
 def _fly_against_sitl(tmp, backend: str, uri: str, protocol: str, *sim_args: str) -> dict:
     """``transformars sim SWARM_X --<protocol> ...`` on free ports, then ``fly SWARM_X
     --backend <backend> --no-sim`` against it; the report, with the server's exit status."""
-    from sim_backend.crtp.launch import free_tcp_port, free_udp_ports
-
-    base = free_udp_ports(6)
+    base = free_udp_ports(6, broadcast=True)
     swarm = _with_uris(tmp, uri, base, f"3x2_{backend}.yaml")
-    srv = _Server([swarm, "--listen", f"tcp/127.0.0.1:{free_tcp_port()}", f"--{protocol}",
+    srv = _server([swarm, "--listen", f"tcp/127.0.0.1:{free_tcp_port()}", f"--{protocol}",
                    f"--{protocol}-base-port", str(base), *sim_args],
-                  ("READY transformars-sim", f"READY transformars-{protocol}"))
+                  (SitlKind.SERVER, SitlKind[protocol.upper()]))
     try:
         rep = _fly(swarm, backend, str(tmp / f"{backend}.json"), "--no-sim")
     finally:
-        rep["_sim_exit"] = srv.stop()
+        rep["_sim_exit"] = srv.stop(timeout_s=20.0)
     return rep
 
 

@@ -15,6 +15,7 @@ from sim_backend.crtp.launch import CrtpSitl, crtp_sitl
 from trajectories.pieces import Piece
 from trajectories.poly4d import PIECE_BYTES, pack_poly4d, unpack_poly4d
 from transformars.swarmfile import load_swarm
+from transformars.vehicle_links.crtp import TRAJECTORY_MEMORY_BYTES
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 
@@ -114,7 +115,7 @@ def test_trajectory_upload_is_decoded_byte_for_byte(env: CrtpSitl) -> None:
     ps = pieces(7, seed=3)
     with sync_cf(env.swarm.units[2].uri, None) as scf:
         mem = scf.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)[0]
-        assert mem.size == F.TRAJECTORY_MEMORY_SIZE
+        assert mem.size == TRAJECTORY_MEMORY_BYTES
         mem.trajectory = [poly4d(p) for p in ps]
         assert mem.write_data_sync(start_addr=2048)
         scf.cf.high_level_commander.define_trajectory(4, 2048, len(ps))
@@ -135,7 +136,7 @@ def test_upload_past_the_memory_end_is_refused_as_the_firmware_does(env: CrtpSit
     from cflib.crazyflie.mem import MemoryElement
 
     ps = pieces(3, seed=5)
-    start = F.TRAJECTORY_MEMORY_SIZE - 2 * PIECE_BYTES  # room for two pieces only
+    start = TRAJECTORY_MEMORY_BYTES - 2 * PIECE_BYTES  # room for two pieces only
     fw = env.bridge.firmware["c1"]
     with sync_cf(env.swarm.units[0].uri, None) as scf:
         mem = scf.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)[0]
@@ -148,32 +149,24 @@ def test_upload_past_the_memory_end_is_refused_as_the_firmware_does(env: CrtpSit
 
 def test_the_bridge_command_serves_cflib_from_its_own_process() -> None:
     from sim_backend.crtp.__main__ import parse_silence
-    from sim_backend.crtp.bridge import crazyflie_swarm
-    from sim_backend.crtp.launch import (
-        free_udp_ports,
-        start_bridge_process,
-        start_sitl_process,
-        with_uris,
-    )
+    from sim_backend.crtp.launch import start_crtp_sitl
 
     assert parse_silence("c2@1.5") == ("c2", 1.5) and parse_silence("c3") == ("c3", 0.0)
     swarm = load_swarm(os.path.join(DATA, "cf_trio_udp.yaml"))
-    sitl = start_sitl_process(crazyflie_swarm(swarm))
+    sim = start_crtp_sitl(swarm, play_faults=False)
+    base, bridge = sim.base_port, sim.bridge
     try:
-        base = free_udp_ports(len(swarm.units))
-        bridge = start_bridge_process(sitl.swarm_file, sitl.endpoint, base)
         try:
             assert f"ports={base}-{base + 2}" in bridge.ready_line
             assert f"broadcast={base - 1}" in bridge.ready_line
-            uri = with_uris(swarm, base).units[1].uri
-            with sync_cf(uri, None) as scf:
+            with sync_cf(sim.swarm.units[1].uri, None) as scf:
                 assert scf.cf.platform.get_protocol_version() == F.PROTOCOL_VERSION
                 scf.wait_for_params()
                 assert float(scf.cf.param.get_value("hlCommander.vland")) == pytest.approx(0.5)
         finally:
             assert bridge.stop() == 0  # SIGTERM: a clean exit
     finally:
-        sitl.stop()
+        sim.stop()
 
 
 def test_a_broadcast_carries_a_group_mask_and_only_that_group_acts(env: CrtpSitl) -> None:
@@ -248,27 +241,22 @@ finally:
 def test_a_server_run_with_the_bridge_beside_it_serves_cflib() -> None:
     """What ``transformars sim SWARM --crtp`` does: the server in this process, the bridge
     as its child process connected to the server's listen endpoint."""
-    import subprocess
     import sys
 
-    from sim_backend.crtp.launch import free_tcp_port, free_udp_ports, with_uris
+    from sim_backend.crtp.launch import with_uris
+    from sim_backend.launch import free_tcp_port, free_udp_ports, start_child
+    from sim_backend.ready import SitlKind
 
     path = os.path.join(DATA, "cf_trio_udp.yaml")
     swarm = load_swarm(path)
-    base = free_udp_ports(len(swarm.units))
+    base = free_udp_ports(len(swarm.units), broadcast=True)
     endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    proc = subprocess.Popen([sys.executable, "-c", SERVER_WITH_CRTP, path, endpoint, str(base),
-                             "30"], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    srv = start_child([sys.executable, "-c", SERVER_WITH_CRTP, path, endpoint, str(base), "30"],
+                      (SitlKind.SERVER, SitlKind.CRTP))
     try:
-        lines = []
-        for line in proc.stdout:
-            lines.append(line)
-            if line.startswith("READY transformars-crtp"):
-                break
-        assert any(x.startswith("READY transformars-sim") for x in lines)
-        assert f"ports={base}-{base + 2}" in lines[-1] and f"connect={endpoint}" in lines[-1]
+        line = srv.ready_lines[SitlKind.CRTP]
+        assert f"ports={base}-{base + 2}" in line and f"connect={endpoint}" in line
         with sync_cf(with_uris(swarm, base).units[2].uri, None) as scf:
             assert scf.cf.platform.get_protocol_version() == F.PROTOCOL_VERSION
     finally:
-        proc.terminate()
-        assert proc.wait(30) == 0
+        assert srv.stop(timeout_s=30.0) == 0

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -31,46 +30,20 @@ from flight.errors import CommandRejectedError, LinkLostError
 from flight.executor import ExecutorParams, Outcome, execute
 from flight.transport import EventKind
 from sim_backend import protocol as P
-from sim_backend.mavlink import common as C
+from sim_backend.launch import free_udp_ports, start_server
 from sim_backend.mavlink.bridge import run_mavlink_bridge
 from trajectories.pieces import Piece, PiecewisePolynomial, hold_piece
 from trajectories.trajectory_set import TrajectorySet
 from transformars.swarmfile import load_swarm
+from transformars.vehicle_links import mavlink as C
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 PAIR = str(Path(__file__).parent / "data" / "mav_pair.yaml")
-READY = "READY transformars-sim"
 
 
 # ---------------------------------------------------------------------- helpers
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _free_udp_base(n: int) -> int:
-    """A base port with ``n`` consecutive free UDP ports on loopback."""
-    rng = np.random.default_rng()
-    for _ in range(50):
-        base = int(rng.integers(20000, 60000 - n))
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port range")
 
 
 class Observer:
@@ -120,16 +93,10 @@ class Observer:
 def sitl(swarm_path: str = PAIR, **bridge_options: object) -> Iterator[tuple]:
     """The SITL process, its MAVLink endpoints and an observer; yields (swarm, bridge,
     observer, base_port)."""
-    ep = f"tcp/127.0.0.1:{_free_tcp_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "sim_backend", swarm_path, "--listen", ep],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    box: list[str] = []
-    reader = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
-    reader.start()
-    reader.join(60)
-    assert box and box[0].startswith(READY), f"SITL did not start: {box}"
+    server = start_server(swarm_path)
+    ep = server.endpoint
     swarm = load_swarm(swarm_path)
-    base = _free_udp_base(len(swarm.units))
+    base = free_udp_ports(len(swarm.units))
     bridge = run_mavlink_bridge(swarm, ep, base_port=base, **bridge_options)
     obs = Observer(ep, swarm.name)
     try:
@@ -137,13 +104,7 @@ def sitl(swarm_path: str = PAIR, **bridge_options: object) -> Iterator[tuple]:
     finally:
         obs.close()
         bridge.stop()
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
+        server.stop(timeout_s=10.0)
 
 
 def _septic(p0: np.ndarray, p1: np.ndarray, yaw: float, T: float) -> Piece:
@@ -307,7 +268,7 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
 
 
 def test_arm_takeoff_setpoints_land_with_acks() -> None:
-    remote = _free_udp_base(2)
+    remote = free_udp_ports(2)
     with sitl(tcp=True, remote_base_port=remote) as (swarm, bridge, obs, base):
         # unit a over TCP, unit b with this side listening (udpin:), as a PX4 SITL talks
         uris = {"a": f"tcp:127.0.0.1:{base}", "b": f"udpin:127.0.0.1:{remote + 1}"}

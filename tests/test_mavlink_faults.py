@@ -27,12 +27,13 @@ from flight.backends.mavlink_backend import MavlinkTransport, create_transport
 from flight.errors import CommandRejectedError
 from flight.transport import EventKind, TransportEvent
 from sim_backend import protocol as P
-from sim_backend.mavlink import common as C
-from sim_backend.mavlink import esc as E
+from sim_backend.launch import free_udp_ports
 from sim_backend.mavlink.bridge import run_mavlink_bridge
-from sim_backend.mavlink.launch import free_udp_base, start_mavlink_sitl
+from sim_backend.mavlink.launch import start_mavlink_sitl
 from transformars.model import MARS_QUAD
 from transformars.swarmfile import load_swarm
+from transformars.vehicle_links import esc_info as E
+from transformars.vehicle_links import mavlink as C
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -447,7 +448,7 @@ def test_both_mode_gives_one_event_per_fault_and_a_real_vehicle_refuses(
         assert len(ev.faults()) == 2 and len(truth.faults()) == 2
 
         # a vehicle without the simulator's injection (as a real PX4) refuses, named
-        real = run_mavlink_bridge(swarm, sim.endpoint, base_port=free_udp_base(3),
+        real = run_mavlink_bridge(swarm, sim.endpoint, base_port=free_udp_ports(3),
                                   fault_injection=False)
         try:
             tr2 = create_transport(swarm, base_port=real.options.base_port)

@@ -13,8 +13,8 @@ import time
 import pytest
 
 from sim_backend import protocol as p
+from sim_backend.launch import start_server
 from sim_backend.probe import Probe as Client
-from sim_backend.probe import free_port, start_server, stop_server
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWARM = os.path.join(ROOT, "swarm_configs", "3x3_fault_pos8_unit.yaml")
@@ -23,13 +23,12 @@ NAME = "3x3_fault_pos8_unit"
 
 @pytest.fixture
 def server():
-    port = free_port()
-    proc = start_server(SWARM, port, "--speed", "4")
-    client = Client(port, NAME)
+    sitl = start_server(SWARM, ["--speed", "4"])
+    client = Client(sitl.endpoint, NAME)
     client.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
-    yield proc, client, port
+    yield sitl.proc, client, sitl.endpoint
     client.close()
-    stop_server(proc)
+    sitl.stop(timeout_s=20.0)
 
 
 def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server):
@@ -112,9 +111,8 @@ def test_injected_faults_reach_the_flight_transport_as_structured_data(server):
     from flight.backends.zenoh_sim import ZenohSimTransport
     from flight.recovery import fault_from_event
 
-    _, _, port = server
-    tr = ZenohSimTransport(NAME, [f"u{k}" for k in range(1, 10)],
-                           connect=[f"tcp/127.0.0.1:{port}"])
+    _, _, endpoint = server
+    tr = ZenohSimTransport(NAME, [f"u{k}" for k in range(1, 10)], connect=[endpoint])
     tr.connect(timeout_s=60.0)
     try:
         tr.inject_fault("u5", rotors=[2, 0])
@@ -142,7 +140,7 @@ FLIGHT_SCRIPT = textwrap.dedent("""
     import time
     from sim_backend.probe import Probe as Client
     from sim_backend import protocol as p
-    c = Client({port}, {name!r})
+    c = Client({endpoint!r}, {name!r})
     c.command(None, p.Arm())
     c.command(None, p.Takeoff(1.0, 1.0))
     print("flying", flush=True)
@@ -153,9 +151,9 @@ FLIGHT_SCRIPT = textwrap.dedent("""
 
 
 def test_units_land_by_themselves_when_the_flight_process_dies(server):
-    _, c, port = server
+    _, c, endpoint = server
     flight = subprocess.Popen(
-        [sys.executable, "-c", FLIGHT_SCRIPT.format(port=port, name=NAME)],
+        [sys.executable, "-c", FLIGHT_SCRIPT.format(endpoint=endpoint, name=NAME)],
         stdout=subprocess.PIPE, text=True,
     )
     try:
@@ -197,9 +195,8 @@ def _tick(c, until, timeout=30.0):
 
 
 def _lockstep_run(seed: int) -> tuple:
-    port = free_port()
-    proc = start_server(SWARM, port, "--lockstep", "--seed", str(seed), "--noise", "0.005")
-    c = Client(port, NAME)
+    sitl = start_server(SWARM, ["--lockstep", "--seed", str(seed), "--noise", "0.005"])
+    c = Client(sitl.endpoint, NAME)
     stop = threading.Event()
     beat = threading.Thread(target=_heartbeats, args=(c, stop), daemon=True)
     try:
@@ -222,7 +219,7 @@ def _lockstep_run(seed: int) -> tuple:
         if beat.is_alive():
             beat.join()
         c.close()
-        assert stop_server(proc) == 0
+        assert sitl.stop(timeout_s=20.0) == 0
 
 
 def test_lockstep_run_repeats_exactly_for_a_seed():
@@ -235,9 +232,8 @@ def test_lockstep_run_repeats_exactly_for_a_seed():
 
 
 def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_idle():
-    port = free_port()
-    proc = start_server(SWARM, port, "--lockstep", "--exit-on-idle", "0.5")
-    c = Client(port, NAME)
+    sitl = start_server(SWARM, ["--lockstep", "--exit-on-idle", "0.5"])
+    c = Client(sitl.endpoint, NAME)
     stop = threading.Event()
     beat = threading.Thread(target=_heartbeats, args=(c, stop), daemon=True)
     try:
@@ -259,13 +255,13 @@ def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_id
         c.wait(lambda c: all(s.mode == p.Mode.LANDED for s in c.states.values()),
                what="every unit landed without ticks")
         assert not c.clock.lockstep
-        assert proc.wait(timeout=60) == 0  # exits by itself once idle
+        assert sitl.proc.wait(timeout=60) == 0  # exits by itself once idle
     finally:
         stop.set()
         if beat.is_alive():
             beat.join()
         c.close()
-        stop_server(proc)
+        sitl.stop(timeout_s=20.0)
 
 
 def test_cli_refuses_a_bad_swarm_file_with_one_line(tmp_path):

@@ -21,6 +21,8 @@ import pytest
 import yaml
 
 from flight.backends.embedded import check_request, simulated_units, wants_sitl
+from sim_backend.launch import free_tcp_port, free_udp_ports, start_child
+from sim_backend.ready import SitlKind
 from transformars.errors import UnsupportedError
 from transformars.swarmfile import load_swarm
 
@@ -108,8 +110,6 @@ def test_cli_refuses_clearly(capsys, argv, code, needle):
 
 
 def test_a_crazyflie_that_does_not_answer_is_named_and_nothing_takes_off(tmp_path):
-    from sim_backend.crtp.launch import free_udp_ports
-
     base = free_udp_ports(3)  # nobody listens there
     doc = yaml.safe_load(open(TRIO))
     for k, u in enumerate(doc["units"]):
@@ -129,28 +129,19 @@ def test_a_crazyflie_that_does_not_answer_is_named_and_nothing_takes_off(tmp_pat
 
 
 def test_sim_crtp_opens_the_units_ports_and_frees_them_when_stopped():
-    from sim_backend.crtp.launch import free_tcp_port, free_udp_ports
-
-    base = free_udp_ports(6)
-    proc = subprocess.Popen([*_cmd(), "sim", SCENARIO, "--crtp", "--crtp-base-port", str(base),
-                             "--listen", f"tcp/127.0.0.1:{free_tcp_port()}"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    base = free_udp_ports(6, broadcast=True)
+    srv = start_child([*_cmd(), "sim", SCENARIO, "--crtp", "--crtp-base-port", str(base),
+                       "--listen", f"tcp/127.0.0.1:{free_tcp_port()}"],
+                      (SitlKind.SERVER, SitlKind.CRTP))
     try:
-        lines = []
-        while not any(x.startswith("READY transformars-crtp") for x in lines):
-            line = proc.stdout.readline()
-            assert line, f"sim --crtp exited: {lines}"
-            lines.append(line.strip())
-        ready = [x for x in lines if x.startswith("READY transformars-crtp")][0]
+        ready = srv.ready_lines[SitlKind.CRTP]
         assert f"ports={base}-{base + 5}" in ready and "units=6" in ready
         for k in range(6):  # taken by the bridge
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s, \
                     pytest.raises(OSError):
                 s.bind(("127.0.0.1", base + k))
     finally:
-        proc.terminate()
-        assert proc.wait(30) == 0
+        assert srv.stop(timeout_s=30.0) == 0
     deadline = time.monotonic() + 10
     for k in range(6):  # the bridge child is gone with the server
         while True:

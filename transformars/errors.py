@@ -12,6 +12,7 @@ __all__ = [
     "InfeasibleError",
     "UnsupportedError",
     "VerificationError",
+    "SitlStartError",
 ]
 
 
@@ -53,3 +54,8 @@ class UnsupportedError(TransforMARSError):
 
 class VerificationError(TransforMARSError):
     """A plan or a trajectory set failed an independent check."""
+
+
+class SitlStartError(TransforMARSError):
+    """A SITL process (server, CRTP or MAVLink endpoints) did not start or did not print its
+    readiness line in time; names the command and quotes its last words on stderr."""

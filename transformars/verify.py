@@ -31,9 +31,9 @@ from typing import Any
 import numpy as np
 
 from transformars.cm import controllability_margin
+from transformars.geofence import GridFence
 from transformars.grid import Cell, components, is_connected
 from transformars.model import BUILTIN_UNIT_TYPES, UnitType
-from transformars.planner import GridFence
 
 __all__ = ["VerificationReport", "verify_moves", "verify_plan", "unit_type_from_doc"]
 

@@ -104,22 +104,19 @@ from flight.transport import (
     TransportEvent,
     UnitState,
 )
+from transformars.vehicle_links.crtp import (
+    MOTOR_FULL_SCALE,
+    MOTOR_LOG_VARIABLES,
+    PIECE_BYTES,
+    TRAJECTORY_MEMORY_BYTES,
+)
+from transformars.vehicle_links.crtp import SupervisorInfo as _S
 
 __all__ = ["CflibTransport", "PreflightError", "create_transport", "default_cache_dir",
-           "supervisor_states", "MOTOR_LOG_VARIABLES", "MOTOR_FULL_SCALE"]
+           "supervisor_states"]
 
 log = logging.getLogger("flight.cflib")
 
-PIECE_BYTES = 132
-MEMORY_BYTES = 4096
-MOTOR_LOG_VARIABLES = ("motor.m1", "motor.m2", "motor.m3", "motor.m4")
-"""The Crazyflie's motor log: the actual PWM ratio of motors M1..M4, 0..65535."""
-MOTOR_FULL_SCALE = 65535.0
-"""Full-scale PWM ratio (``UINT16_MAX``)."""
-
-# supervisor.info bits (cflib.crazyflie.supervisor)
-_CAN_BE_ARMED, _IS_ARMED, _CAN_FLY, _IS_FLYING = 0x1, 0x2, 0x8, 0x10
-_IS_TUMBLED, _IS_LOCKED, _IS_CRASHED = 0x20, 0x40, 0x80
 
 _ERRNO_NAMES = {v: k for k, v in vars(_errno).items() if k.startswith("E") and isinstance(v, int)}
 _HL_NAMES = {0: "set_group_mask", 1: "takeoff", 2: "land", 3: "stop", 4: "go_to",
@@ -299,7 +296,7 @@ class CflibTransport(BufferedTransport):
         Log the motors and detect saturated rotors (off: no motor log block at all).
     """
 
-    trajectory_memory_bytes = MEMORY_BYTES
+    trajectory_memory_bytes = TRAJECTORY_MEMORY_BYTES
     scheduled_start = True  # starts are sent at their start time on the transport clock
     docking = False
 
@@ -597,7 +594,7 @@ class CflibTransport(BufferedTransport):
             watch = lk.motor_watch
             if watch is None:
                 return
-            found = watch.update(t, cmds, bool(lk.bits & _IS_FLYING))
+            found = watch.update(t, cmds, bool(lk.bits & _S.IS_FLYING))
             if found is not None:
                 self._fault_found(lk, found)
 
@@ -684,11 +681,11 @@ class CflibTransport(BufferedTransport):
         for lk in links:
             bits = lk.bits
             why = []
-            if bits & _IS_LOCKED:
+            if bits & _S.IS_LOCKED:
                 why.append("supervisor locked (reboot required)")
-            if bits & (_IS_CRASHED | _IS_TUMBLED):
+            if bits & (_S.IS_CRASHED | _S.IS_TUMBLED):
                 why.append("crashed or tumbled")
-            if not bits & _CAN_BE_ARMED and not bits & _IS_ARMED:
+            if not bits & _S.CAN_BE_ARMED and not bits & _S.IS_ARMED:
                 why.append(f"supervisor says it cannot be armed ({supervisor_states(bits)})")
             if lk.vbat is not None and lk.vbat < self.battery_min_v:
                 why.append(f"battery {lk.vbat:.2f} V below {self.battery_min_v:.2f} V")
@@ -763,7 +760,7 @@ class CflibTransport(BufferedTransport):
             lk.bits = bits
             st = UnitState(
                 unit=lk.uid, t=t, position=lk.pos.copy(), velocity=lk.vel.copy(), yaw=lk.yaw,
-                flying=bool(bits & _IS_FLYING), body=self._bodies.get(lk.uid, -1),
+                flying=bool(bits & _S.IS_FLYING), body=self._bodies.get(lk.uid, -1),
                 faulty=lk.faulty, cm=None, mode=self._mode(bits),
             )
             self._states[lk.uid] = st
@@ -783,26 +780,26 @@ class CflibTransport(BufferedTransport):
 
     @staticmethod
     def _mode(bits: int) -> str:
-        if bits & _IS_CRASHED:
+        if bits & _S.IS_CRASHED:
             return "crashed"
-        if bits & _IS_LOCKED:
+        if bits & _S.IS_LOCKED:
             return "locked"
-        if bits & _IS_FLYING:
+        if bits & _S.IS_FLYING:
             return "flying"
-        return "armed" if bits & _IS_ARMED else "idle"
+        return "armed" if bits & _S.IS_ARMED else "idle"
 
     def _note_bits(self, lk: _Link, bits: int, t: float) -> None:
-        if bits & (_IS_CRASHED | _IS_TUMBLED) and "crash" not in lk.reported:
+        if bits & (_S.IS_CRASHED | _S.IS_TUMBLED) and "crash" not in lk.reported:
             lk.reported.add("crash")
             self._events.append(TransportEvent(EventKind.CRASH, t, (lk.uid,),
                                                f"{lk.uid}'s supervisor reports a crash",
                                                {"supervisor": supervisor_states(bits)}))
-        if bits & _IS_LOCKED and "locked" not in lk.reported:
+        if bits & _S.IS_LOCKED and "locked" not in lk.reported:
             lk.reported.add("locked")
             self._events.append(TransportEvent(EventKind.OTHER, t, (lk.uid,),
                                                f"{lk.uid}'s supervisor is locked (emergency "
                                                "stop; reboot required)"))
-        if lk.bits & _IS_FLYING and not bits & _IS_FLYING:
+        if lk.bits & _S.IS_FLYING and not bits & _S.IS_FLYING:
             self._events.append(TransportEvent(EventKind.LANDED, t, (lk.uid,),
                                                f"{lk.uid} is on the ground"))
 

@@ -181,7 +181,7 @@ def start_embedded(backend: str, swarm: Any, *, speed: float = 1.0, seed: int | 
     ------
     UnsupportedError
         For MAVLink at a speed other than 1, or an unknown backend.
-    SitlStartError, RuntimeError
+    SitlStartError
         When a process does not start.
     """
     from transformars.errors import UnsupportedError

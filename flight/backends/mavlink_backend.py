@@ -51,14 +51,14 @@ What is exchanged (PX4 conventions, docs/mavlink.md):
   (so is a unit whose ``SYS_STATUS`` says its propulsion is unhealthy). Faults the swarm file
   declares are known from the start and not reported again.
 * **Fault injection** (simulation only): :meth:`MavlinkTransport.inject_fault` sends the
-  simulator's :data:`~sim_backend.mavlink.common.CMD_SIM_FAULT` (rotor bit mask, SITL time),
-  acknowledged like the dock command; a real vehicle's UNSUPPORTED raises
+  simulator's :data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT` (rotor bit mask,
+  SITL time), acknowledged like the dock command; a real vehicle's UNSUPPORTED raises
   :class:`~flight.errors.CommandRejectedError` naming the unit.
 * **Docking.** A MAVLink vehicle has no docking mechanism. :meth:`dock` / :meth:`undock` send
   the simulator's extension command (``MAV_CMD_USER_1``, see
-  :mod:`sim_backend.mavlink.common`), which the SITL endpoints map onto the SITL's dock; a real
-  vehicle answers ``MAV_RESULT_UNSUPPORTED``, which is recorded as a ``rejected`` event (the
-  executor then sees no merged body and fails safe).
+  :mod:`transformars.vehicle_links.mavlink`), which the SITL endpoints map onto the SITL's
+  dock; a real vehicle answers ``MAV_RESULT_UNSUPPORTED``, which is recorded as a
+  ``rejected`` event (the executor then sees no merged body and fails safe).
 
 The transport clock is the wall clock (``time.monotonic`` from :meth:`connect`), as for any
 real radio; :attr:`scheduled_start` holds because the streaming thread evaluates every
@@ -88,8 +88,8 @@ from flight.transport import (
     TransportEvent,
     UnitState,
 )
-from sim_backend.mavlink import common as C
 from transformars.rotor_numbering import PX4_QUAD_X_MOTOR_OF_ROTOR
+from transformars.vehicle_links import mavlink as C
 
 __all__ = ["MavlinkTransport", "create_transport", "default_uri", "check_uri", "Setpoint",
            "TrajectorySource", "hold_source", "goto_source"]
@@ -132,7 +132,7 @@ def _open_connection(uri: str) -> Any:
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
-    from sim_backend.mavlink import esc
+    from transformars.vehicle_links import esc_info as esc
 
     esc.install()  # ESC_INFO, which some pymavlink releases do not decode
 
@@ -992,7 +992,7 @@ class MavlinkTransport(BufferedTransport):
         """Simulation only: fail ``unit`` entirely (``rotors=None``) or the given model rotors,
         at transport time ``at_time`` (s; None: now).
 
-        Sends the simulator's :data:`~sim_backend.mavlink.common.CMD_SIM_FAULT` (``param1``
+        Sends the simulator's :data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT` (``param1``
         the rotor bit mask, 0 for the whole unit; ``param2`` the SITL time, the transport time
         mapped onto the vehicle's clock through the offset the states are stamped with) and
         waits for the acknowledgement (bounded: ``retries`` tries of ``ack_timeout_s`` plus

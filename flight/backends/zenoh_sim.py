@@ -17,7 +17,8 @@ heartbeat thread publishes :class:`~sim_backend.protocol.FlightHeartbeat` at
 ``link_timeout_s`` of wall clock marks the link LOST and queues a ``link_lost`` event with the
 measured silence.
 
-:func:`start_sitl` starts the SITL as a child process on a free loopback port and waits for its
+:func:`start_sitl` starts the SITL as a child process on a free loopback port (through the SITL's
+launcher, :mod:`sim_backend.launch`) and waits for its
 readiness line; :func:`create_transport` is the entry point of the backend registry.
 """
 
@@ -25,19 +26,14 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import socket
-import subprocess
-import sys
 import threading
 import time as _time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from flight.errors import CommandRejectedError, LinkLostError, SitlStartError
+from flight.errors import CommandRejectedError, LinkLostError
 from flight.transport import (
     BufferedTransport,
     EventKind,
@@ -47,13 +43,12 @@ from flight.transport import (
     UnitState,
 )
 from sim_backend import protocol as P
+from sim_backend.launch import ChildProcess, start_server
 
 __all__ = [
     "ZenohSimTransport",
     "event_from_sitl",
-    "SitlProcess",
     "start_sitl",
-    "free_port",
     "zenoh_config",
     "swarm_key_name",
     "create_transport",
@@ -97,13 +92,6 @@ def swarm_key_name(name: str) -> str:
     """A key-expression chunk for a swarm name (spaces and ``/*$?#@`` become ``_``)."""
     out = "".join("_" if (c in "/*$?#@ " or not c.isprintable()) else c for c in name.strip())
     return out or "swarm"
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def zenoh_config(
@@ -729,54 +717,6 @@ class ZenohSimTransport(BufferedTransport):
 # ---------------------------------------------------------------------- the SITL process
 
 
-@dataclass
-class SitlProcess:
-    """A SITL server running as a child process.
-
-    Attributes
-    ----------
-    proc : subprocess.Popen
-    endpoint : str
-        Where it listens, ``tcp/127.0.0.1:<port>``.
-    swarm_key : str
-        The swarm's chunk in the key expressions.
-    ready_line : str
-        The readiness line it printed.
-    """
-
-    proc: subprocess.Popen
-    endpoint: str
-    swarm_key: str
-    ready_line: str
-
-    def alive(self) -> bool:
-        """True while the process runs."""
-        return self.proc.poll() is None
-
-    def stop(self, timeout_s: float = 5.0) -> int | None:
-        """Terminate the process (SIGTERM, then SIGKILL after ``timeout_s``); its exit status."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout_s)
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream is not None:
-                try:
-                    stream.close()
-                except OSError:
-                    pass
-        return self.proc.returncode
-
-    def __enter__(self) -> SitlProcess:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()
-
-
 def start_sitl(
     swarm_path: str,
     *,
@@ -787,9 +727,12 @@ def start_sitl(
     ready_timeout_s: float = 60.0,
     attempts: int = 3,
     exit_on_idle_s: float | None = 5.0,
-) -> SitlProcess:
+) -> ChildProcess:
     """Start ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free port>`` and wait until
     it prints its readiness line (``READY transformars-sim swarm=... listen=...``); blocks.
+
+    Through the SITL's launcher (:func:`sim_backend.launch.start_server`); the returned
+    process has ``.endpoint`` (where it listens), ``.swarm_key`` and a bounded ``.stop()``.
 
     Parameters
     ----------
@@ -814,80 +757,15 @@ def start_sitl(
     Raises
     ------
     SitlStartError
-        If the process exits or stays silent; the message quotes its stderr.
+        If the process exits or stays silent; the message quotes its last stderr line.
     """
-    last = ""
-    for _ in range(max(1, attempts)):
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        cmd = [sys.executable, "-m", "sim_backend", str(swarm_path), "--listen", endpoint]
-        if lockstep:
-            cmd.append("--lockstep")
-        else:
-            cmd += ["--speed", repr(float(speed))]
-        if seed is not None:
-            cmd += ["--seed", str(int(seed))]
-        if exit_on_idle_s is not None:
-            cmd += ["--exit-on-idle", repr(float(exit_on_idle_s))]
-        cmd += list(extra_args)
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
-        )
-        line = _read_ready_line(proc, ready_timeout_s)
-        if line is not None:
-            key = _ready_field(line, "swarm")
-            if key is None:
-                proc.terminate()
-                raise SitlStartError(f"the SITL's readiness line names no swarm: {line!r}")
-            threading.Thread(target=_drain, args=(proc.stdout,), daemon=True).start()
-            threading.Thread(target=_drain, args=(proc.stderr,), daemon=True).start()
-            listen = (_ready_field(line, "listen") or "").split(",")[0]
-            return SitlProcess(proc, listen if listen not in ("", "-") else endpoint, key, line)
-        if proc.poll() is None:
-            proc.kill()
-        try:
-            _, err = proc.communicate(timeout=5)
-        except subprocess.TimeoutExpired:
-            err = ""
-        last = (err or "").strip().splitlines()[-1:] or ["(no output)"]
-        last = last[0]
-        if "address" not in last.lower() and "in use" not in last.lower():
-            break
-    raise SitlStartError(f"the SITL did not start for {swarm_path}: {last}")
-
-
-def _ready_field(line: str, name: str) -> str | None:
-    for tok in line.split():
-        if tok.startswith(name + "="):
-            return tok[len(name) + 1 :]
-    return None
-
-
-def _read_ready_line(proc: subprocess.Popen, timeout_s: float) -> str | None:
-    from sim_backend.server import READY_PREFIX
-
-    box: list[str] = []
-    done = threading.Event()
-
-    def reader() -> None:
-        for line in proc.stdout or ():
-            if line.startswith(READY_PREFIX):
-                box.append(line.strip())
-                break
-        done.set()
-
-    th = threading.Thread(target=reader, daemon=True)
-    th.start()
-    done.wait(timeout_s)
-    return box[0] if box else None
-
-
-def _drain(stream: Any) -> None:
-    try:
-        for _ in stream:
-            pass
-    except (OSError, ValueError):
-        pass
+    args = ["--lockstep"] if lockstep else ["--speed", repr(float(speed))]
+    if seed is not None:
+        args += ["--seed", str(int(seed))]
+    if exit_on_idle_s is not None:
+        args += ["--exit-on-idle", repr(float(exit_on_idle_s))]
+    return start_server(str(swarm_path), [*args, *extra_args], timeout_s=ready_timeout_s,
+                        attempts=attempts)
 
 
 def create_transport(swarm: Any, **options: Any) -> ZenohSimTransport:

@@ -57,6 +57,7 @@ from sim_backend.crtp.firmware import (
     hover_motor_ratio,
     split_header,
 )
+from sim_backend.ready import SitlKind
 from transformars.model import Swarm
 
 __all__ = [
@@ -66,13 +67,9 @@ __all__ = [
     "crazyflie_swarm",
     "PlayedFault",
     "played_faults_of",
-    "READY_PREFIX",
 ]
 
 log = logging.getLogger("sim_backend.crtp")
-
-READY_PREFIX = "READY transformars-crtp"
-"""The bridge's readiness line starts with this."""
 
 
 class BridgeError(RuntimeError):
@@ -373,7 +370,7 @@ class CrtpBridge:
     def ready_line(self) -> str:
         """The readiness line printed by the command-line entry."""
         b = self.broadcast_port if self.broadcast_port is not None else "-"
-        return (f"{READY_PREFIX} swarm={self.swarm_key} units={len(self.ids)} "
+        return (f"{SitlKind.CRTP.prefix} swarm={self.swarm_key} units={len(self.ids)} "
                 f"host={self.host} ports={self.port_range()} broadcast={b} "
                 f"connect={','.join(self.endpoints)} latency={self.latency_s:g}")
 

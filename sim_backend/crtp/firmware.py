@@ -63,14 +63,18 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_backend import protocol as P
+from transformars.vehicle_links.crtp import (
+    MOTOR_FULL_SCALE,
+    PIECE_BYTES,
+    TRAJECTORY_MEMORY_BYTES,
+    SupervisorInfo,
+)
 
 __all__ = [
     "PROTOCOL_VERSION",
-    "TRAJECTORY_MEMORY_SIZE",
     "TRAJECTORY_MEMORY_ID",
     "MEM_TYPE_TRAJ",
     "NUM_TRAJECTORY_DEFINITIONS",
-    "PIECE_BYTES",
     "LOG_TYPES",
     "LogVar",
     "ParamVar",
@@ -85,7 +89,6 @@ __all__ = [
     "LOG_TOC_NO_MOTORS",
     "LOG_TOC_NO_MOTORS_CRC",
     "MOTOR_LOG_NAMES",
-    "MOTOR_FULL_SCALE",
     "hover_motor_ratio",
 ]
 
@@ -95,14 +98,10 @@ PROTOCOL_VERSION = 12
 """CRTP protocol version reported (``CRTP_PROTOCOL_VERSION`` of the firmware)."""
 FIRMWARE_TAG = "2025.02+sitl"
 DEVICE_TYPE = "CF21SITL"
-TRAJECTORY_MEMORY_SIZE = 4096
-"""Bytes of the trajectory memory (``TRAJECTORY_MEMORY_SIZE``)."""
 TRAJECTORY_MEMORY_ID = 0
 """Memory id of the trajectory memory (the only memory listed)."""
 MEM_TYPE_TRAJ = 0x12
 NUM_TRAJECTORY_DEFINITIONS = 31
-PIECE_BYTES = 132
-"""One uncompressed Poly4D piece: 33 float32."""
 LOG_MAX_LEN = 26
 LOG_MAX_BLOCKS = 16
 LOG_MAX_OPS = 128
@@ -209,10 +208,6 @@ def _pos(k: int) -> Callable[[CrazyflieFirmware], float]:
 
 def _vel(k: int) -> Callable[[CrazyflieFirmware], float]:
     return lambda fw: fw.velocity[k]
-
-
-MOTOR_FULL_SCALE = 0xFFFF
-"""Full-scale motor PWM ratio (``UINT16_MAX``)."""
 
 
 def _motor(m: int) -> Callable[[CrazyflieFirmware], float]:
@@ -384,7 +379,7 @@ class CrazyflieFirmware:
         self._send = send_command
         self.vbat = float(vbat)
         self._sitl_ids = int(sitl_trajectory_ids)
-        self.memory = bytearray(TRAJECTORY_MEMORY_SIZE)
+        self.memory = bytearray(TRAJECTORY_MEMORY_BYTES)
         self.definitions: dict[int, TrajectoryDefinition] = {}
         self.started: list[StartedTrajectory] = []
         self.unsupported: Counter[str] = Counter()
@@ -488,26 +483,27 @@ class CrazyflieFirmware:
 
     def supervisor_bits(self) -> int:
         """The supervisor's info bit field (``supervisor.info``)."""
-        bits = 0
+        S = SupervisorInfo
+        bits = S(0)
         if self.can_arm:
-            bits |= 0x0001
+            bits |= S.CAN_BE_ARMED
         if self.arming:
-            bits |= 0x0002
+            bits |= S.IS_ARMED
         if self.can_fly:
-            bits |= 0x0008
+            bits |= S.CAN_FLY
         if self.is_flying:
-            bits |= 0x0010
+            bits |= S.IS_FLYING
         if self.crashed:
-            bits |= 0x0020 | 0x0080
+            bits |= S.IS_TUMBLED | S.IS_CRASHED
         if self.locked:
-            bits |= 0x0040
+            bits |= S.IS_LOCKED
         if self.mode in _FLYING_MODES:
-            bits |= 0x0100
+            bits |= S.HL_CONTROL_ACTIVE
         if self._hl_started and self.mode in (P.Mode.HOVER, P.Mode.LANDED):
-            bits |= 0x0200
+            bits |= S.HL_TRAJECTORY_FINISHED
         if self.mode in (P.Mode.IDLE, P.Mode.LANDED, P.Mode.FALLING, P.Mode.CRASHED):
-            bits |= 0x0400
-        return bits
+            bits |= S.HL_CONTROL_DISABLED
+        return int(bits)
 
     def tick(self, t: float) -> None:
         """Run the supervisor's timers at SITL time ``t`` (preflight and landed timeouts,
@@ -859,23 +855,23 @@ class CrazyflieFirmware:
                 if mem_id != TRAJECTORY_MEMORY_ID:
                     return [hd + bytes([2, mem_id])]
                 return [hd + struct.pack("<BBBI", 2, mem_id, MEM_TYPE_TRAJ,
-                                         TRAJECTORY_MEMORY_SIZE) + bytes(8)]
+                                         TRAJECTORY_MEMORY_BYTES) + bytes(8)]
             self._note(f"memory settings command {cmd}")
             return []
         if ch == 1:  # read
             mem_id, addr, n = struct.unpack_from("<BIB", d, 0)
             hd = bytes([header(PORT_MEM, 1)]) + d[:5]
-            if mem_id != TRAJECTORY_MEMORY_ID or addr + n > TRAJECTORY_MEMORY_SIZE:
+            if mem_id != TRAJECTORY_MEMORY_ID or addr + n > TRAJECTORY_MEMORY_BYTES:
                 return [hd + bytes([errno.EIO])]
             return [hd + b"\0" + bytes(self.memory[addr : addr + n])]
         if ch == 2:  # write
             mem_id, addr = struct.unpack_from("<BI", d, 0)
             chunk = d[5:]
             hd = bytes([header(PORT_MEM, 2)]) + d[:5]
-            if mem_id != TRAJECTORY_MEMORY_ID or addr + len(chunk) > TRAJECTORY_MEMORY_SIZE:
+            if mem_id != TRAJECTORY_MEMORY_ID or addr + len(chunk) > TRAJECTORY_MEMORY_BYTES:
                 log.info("%s: memory write of %d bytes at %d refused (EIO): past the end of "
                          "the %d-byte trajectory memory", self.unit, len(chunk), addr,
-                         TRAJECTORY_MEMORY_SIZE)
+                         TRAJECTORY_MEMORY_BYTES)
                 return [hd + bytes([errno.EIO])]
             self.memory[addr : addr + len(chunk)] = chunk
             return [hd + b"\0"]
@@ -981,7 +977,7 @@ class CrazyflieFirmware:
             self._note("compressed trajectory (not emulated): refused")
             return errno.ENOEXEC
         end = desc.offset + PIECE_BYTES * desc.n_pieces
-        if desc.n_pieces < 1 or end > TRAJECTORY_MEMORY_SIZE or desc.n_pieces > P.MAX_PIECES:
+        if desc.n_pieces < 1 or end > TRAJECTORY_MEMORY_BYTES or desc.n_pieces > P.MAX_PIECES:
             self._note("trajectory definition outside the memory: refused")
             return errno.ENOEXEC
         raw = bytes(self.memory[desc.offset : end])

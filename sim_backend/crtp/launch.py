@@ -1,102 +1,35 @@
-"""Start a SITL server process and a CRTP bridge beside it (for tests, benchmarks, scripts).
+"""Start a SITL server and a CRTP bridge beside it (for ``fly``, tests, benchmarks, scripts).
 
-:func:`start_sitl_process` runs ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free>``
-as a child process and waits for its readiness line; :func:`crtp_sitl` does that for the
-Crazyflie view of a swarm (:func:`~sim_backend.crtp.bridge.crazyflie_swarm`: no rotor faults)
-and starts a :class:`~sim_backend.crtp.bridge.CrtpBridge` in this process on free UDP ports,
-so that a test can read the firmware objects (the raw trajectory memory) directly.
+Built on the one launcher, :mod:`sim_backend.launch`. :func:`crtp_sitl` starts a SITL server
+process for the Crazyflie view of a swarm (:func:`~sim_backend.crtp.bridge.crazyflie_swarm`:
+no rotor faults) and a :class:`~sim_backend.crtp.bridge.CrtpBridge` in this process on free UDP
+ports, so that a test can read the firmware objects (the raw trajectory memory) directly.
 :func:`start_crtp_sitl` starts both as child processes (what ``fly --backend cflib`` runs for
-a simulated swarm), the bridge playing the swarm's ``mission.faults`` in the motor logs.
+a simulated swarm), the bridge playing the swarm's ``mission.faults`` in the motor logs;
+:func:`bridge_beside_server` starts the bridge process for a server this process runs
+(``transformars sim --crtp``).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
-import time
 from collections.abc import Sequence
 from typing import Any
 
 import yaml
 
 from sim_backend.crtp.bridge import BridgeError, CrtpBridge, crazyflie_swarm, played_faults_of
+from sim_backend.launch import ChildProcess, free_udp_ports, start_endpoints, start_server
+from sim_backend.ready import SitlKind
+from transformars.errors import SitlStartError
 from transformars.model import Swarm
 
-__all__ = ["SitlProcess", "start_sitl_process", "free_tcp_port", "free_udp_ports",
-           "CrtpSitl", "crtp_sitl", "with_uris", "start_bridge_process", "BridgeBesideServer",
+__all__ = ["CrtpSitl", "crtp_sitl", "with_uris", "start_bridge_process", "BridgeBesideServer",
            "bridge_beside_server", "CrtpSitlProcesses", "start_crtp_sitl"]
-
-SITL_READY = "READY transformars-sim"
-BRIDGE_READY = "READY transformars-crtp"
-
-
-def free_tcp_port() -> int:
-    """A loopback TCP port that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_ports(n: int, attempts: int = 200) -> int:
-    """A base port such that ``base - 1 .. base + n - 1`` are free loopback UDP ports."""
-    import random
-
-    rng = random.Random(os.getpid() ^ int(time.time() * 1000))
-    for _ in range(attempts):
-        base = rng.randrange(20000, 60000 - n)
-        socks = []
-        try:
-            for p in range(base - 1, base + n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise OSError(f"no {n + 1} consecutive free UDP ports found")
-
-
-@dataclasses.dataclass
-class SitlProcess:
-    """A SITL server child process (``endpoint`` is where it listens)."""
-
-    proc: subprocess.Popen
-    endpoint: str
-    ready_line: str
-    swarm_file: str | None = None
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, timeout_s: float = 5.0) -> int | None:
-        """SIGTERM, then SIGKILL; the exit status."""
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout_s)
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream is not None:
-                try:
-                    stream.close()
-                except OSError:
-                    pass
-        if self.swarm_file:
-            try:
-                os.unlink(self.swarm_file)
-            except OSError:
-                pass
-        return self.proc.returncode
 
 
 def _write_swarm(swarm: Swarm) -> str:
@@ -108,82 +41,33 @@ def _write_swarm(swarm: Swarm) -> str:
     return path
 
 
-def _start(cmd: list[str], ready: str, timeout_s: float) -> tuple[subprocess.Popen, str]:
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    box: list[str] = []
-    done = threading.Event()
-
-    def reader() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            if line.startswith(ready) and not box:
-                box.append(line.strip())
-                done.set()
-        done.set()
-
-    threading.Thread(target=reader, daemon=True).start()
-    threading.Thread(target=_drain, args=(proc.stderr,), daemon=True).start()
-    done.wait(timeout_s)
-    if not box:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait(5)
-        raise RuntimeError(f"{' '.join(cmd)} did not start (exit {proc.returncode})")
-    return proc, box[0]
+def _start_crazyflie_server(swarm: Swarm, speed: float, extra_args: Sequence[str]
+                            ) -> tuple[ChildProcess, str]:
+    """A SITL server of ``crazyflie_swarm(swarm)`` (from a temporary swarm file, removed when
+    it stops) and that file's path."""
+    path = _write_swarm(crazyflie_swarm(swarm))
+    try:
+        return start_server(path, ["--speed", repr(float(speed)), *extra_args],
+                            remove_on_stop=(path,)), path
+    except BaseException:
+        os.unlink(path)
+        raise
 
 
 def start_bridge_process(swarm_file: str, endpoint: str, base_port: int, *,
                          latency_s: float = 0.0, extra_args: Sequence[str] = (),
-                         ready_timeout_s: float = 60.0) -> SitlProcess:
+                         ready_timeout_s: float = 60.0) -> ChildProcess:
     """Run ``python -m sim_backend.crtp SWARM --connect ENDPOINT`` as a child process (the
-    bridge in its own process, as ``transformars sim --crtp`` runs it) and wait until ready."""
-    cmd = [sys.executable, "-m", "sim_backend.crtp", swarm_file, "--connect", endpoint,
-           "--base-port", str(int(base_port)), "--latency", repr(float(latency_s)),
-           *extra_args]
-    proc, line = _start(cmd, BRIDGE_READY, ready_timeout_s)
-    return SitlProcess(proc, endpoint, line)
-
-
-def start_sitl_process(swarm: Swarm | str, *, speed: float = 1.0,
-                       extra_args: Sequence[str] = (), ready_timeout_s: float = 60.0
-                       ) -> SitlProcess:
-    """Start ``python -m sim_backend`` on a free loopback port and wait until it is ready.
-
-    Parameters
-    ----------
-    swarm : Swarm or str
-        A swarm (written to a temporary file) or a swarm-file path.
-    speed : float
-        SITL seconds per wall second.
-    extra_args : sequence of str
-        More ``sim`` options.
+    bridge in its own process, as ``transformars sim --crtp`` runs it) and wait until ready.
 
     Raises
     ------
-    RuntimeError
-        When it exits or prints no readiness line in time.
+    SitlStartError
+        When it does not start (its ports taken meanwhile among others).
     """
-    path = swarm if isinstance(swarm, str) else _write_swarm(swarm)
-    tmp = None if isinstance(swarm, str) else path
-    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
-    cmd = [sys.executable, "-m", "sim_backend", path, "--listen", endpoint, "--speed",
-           repr(float(speed)), *extra_args]
-    try:
-        proc, line = _start(cmd, SITL_READY, ready_timeout_s)
-    except RuntimeError:
-        if tmp:
-            os.unlink(tmp)
-        raise
-    return SitlProcess(proc, endpoint, line, tmp)
-
-
-def _drain(stream: Any) -> None:
-    try:
-        for _ in stream:
-            pass
-    except (OSError, ValueError):
-        pass
+    return start_endpoints(SitlKind.CRTP, swarm_file, endpoint, base_port,
+                           ["--latency", repr(float(latency_s)), *extra_args],
+                           timeout_s=ready_timeout_s)
 
 
 def with_uris(swarm: Swarm, base_port: int, host: str = "127.0.0.1") -> Swarm:
@@ -197,7 +81,7 @@ def with_uris(swarm: Swarm, base_port: int, host: str = "127.0.0.1") -> Swarm:
 class CrtpSitl:
     """A SITL process and its CRTP bridge; ``swarm`` has the bridge's URIs."""
 
-    sitl: SitlProcess
+    sitl: ChildProcess
     bridge: CrtpBridge
     swarm: Swarm
 
@@ -226,9 +110,9 @@ def crtp_sitl(swarm: Swarm, *, speed: float = 1.0, sitl_args: Sequence[str] = ()
     if play_faults and "played_faults" not in bridge_options:
         bridge_options["played_faults"] = played_faults_of(swarm)
     for attempt in range(attempts):
-        sitl = start_sitl_process(crazyflie_swarm(swarm), speed=speed, extra_args=sitl_args)
+        sitl, _ = _start_crazyflie_server(swarm, speed, sitl_args)
         try:
-            base = fixed_base or free_udp_ports(len(swarm.units))
+            base = fixed_base or free_udp_ports(len(swarm.units), broadcast=True)
             bridge = CrtpBridge(swarm, sitl.endpoint, base_port=base, **bridge_options)
             bridge.start()
         except (BridgeError, OSError):
@@ -255,7 +139,7 @@ class CrtpSitlProcesses:
         The swarm with the bridge's ``udp://127.0.0.1:PORT`` URIs (give it to the transport).
     description : str
         One line naming the SITL endpoint and the UDP ports.
-    sitl, bridge : SitlProcess
+    sitl, bridge : sim_backend.launch.ChildProcess
         The two child processes.
     base_port : int
         UDP port of the first unit (the broadcast endpoint is ``base_port - 1``).
@@ -265,8 +149,8 @@ class CrtpSitlProcesses:
 
     swarm: Swarm
     description: str
-    sitl: SitlProcess
-    bridge: SitlProcess
+    sitl: ChildProcess
+    bridge: ChildProcess
     base_port: int
     played_file: str | None = None
     _stopped: bool = False
@@ -329,7 +213,7 @@ def start_crtp_sitl(swarm: Swarm, *, speed: float = 1.0, extra_args: Sequence[st
 
     Raises
     ------
-    RuntimeError
+    SitlStartError
         When a process does not start (the bridge is tried once more on new ports if its
         ports were taken meanwhile).
     """
@@ -338,20 +222,9 @@ def start_crtp_sitl(swarm: Swarm, *, speed: float = 1.0, extra_args: Sequence[st
         played_file = _write_swarm(swarm)
     sitl = None
     try:
-        sitl = start_sitl_process(crazyflie_swarm(swarm), speed=speed, extra_args=extra_args)
-        bridge = None
-        for attempt in range(2):
-            base = free_udp_ports(len(swarm.units))
-            extra = (["--play-faults", played_file] if played_file else []) + list(bridge_args)
-            try:
-                bridge = start_bridge_process(sitl.swarm_file or "", sitl.endpoint, base,
-                                              extra_args=extra)
-                break
-            except RuntimeError:
-                # a port taken between choosing and binding it: once more on new ports
-                if attempt == 1 or not sitl.alive():
-                    raise
-        assert bridge is not None
+        sitl, served_file = _start_crazyflie_server(swarm, speed, extra_args)
+        extra = (["--play-faults", played_file] if played_file else []) + list(bridge_args)
+        base, bridge = _start_bridge_on_free_ports(sitl, served_file, len(swarm.units), extra)
     except BaseException:
         if sitl is not None:
             sitl.stop()
@@ -366,15 +239,31 @@ def start_crtp_sitl(swarm: Swarm, *, speed: float = 1.0, extra_args: Sequence[st
     return CrtpSitlProcesses(with_uris(swarm, base), desc, sitl, bridge, base, played_file)
 
 
+def _start_bridge_on_free_ports(sitl: ChildProcess, swarm_file: str, n_units: int,
+                                extra: Sequence[str]) -> tuple[int, ChildProcess]:
+    """The bridge process on free UDP ports (tried again once on new ports: a port may be
+    taken between choosing and binding it); its base port and the process."""
+    attempt = 0
+    while True:
+        attempt += 1
+        base = free_udp_ports(n_units, broadcast=True)
+        try:
+            return base, start_bridge_process(swarm_file, sitl.endpoint, base, extra_args=extra)
+        except SitlStartError:
+            if attempt >= 2 or not sitl.alive():
+                raise
+
+
 class BridgeBesideServer:
     """A bridge child process started in the background for a server about to run.
 
-    :meth:`stop` ends it; :attr:`process` is the :class:`SitlProcess` once it is ready (None
-    before), :attr:`error` what went wrong if it could not start.
+    :meth:`stop` ends it; :attr:`process` is the
+    :class:`~sim_backend.launch.ChildProcess` once it is ready (None before), :attr:`error`
+    what went wrong if it could not start.
     """
 
     def __init__(self, cmd_args: dict[str, Any]) -> None:
-        self.process: SitlProcess | None = None
+        self.process: ChildProcess | None = None
         self.error: BaseException | None = None
         self._args = cmd_args
         self._stopped = threading.Event()

@@ -20,14 +20,15 @@ Accepted
     ``NAV_TAKEOFF`` (param7: height above the local origin, m; climb at ``MPC_TKO_SPEED``),
     ``NAV_LAND`` (param7: ground height, NaN for the unit's start height; descent at
     ``MPC_LAND_SPEED``), ``DO_SET_MODE`` (PX4 custom main / sub mode: offboard, hold, land,
-    position), the simulator's dock command (:data:`~sim_backend.mavlink.common.CMD_SIM_DOCK`)
-    and fault injection (:data:`~sim_backend.mavlink.common.CMD_SIM_FAULT`, mapped to the
+    position), the simulator's dock command
+    (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_DOCK`) and fault injection
+    (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT`, mapped to the
     SITL's :class:`~sim_backend.protocol.InjectFault`; UNSUPPORTED with
     ``fault_injection=False``, as on a real vehicle);
     ``SET_MODE``; ``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_LOCAL_NED`` (position,
     velocity, acceleration and yaw, each honouring its ``type_mask`` bits);
     ``PARAM_SET``, ``PARAM_REQUEST_READ``, ``PARAM_REQUEST_LIST`` for
-    :data:`~sim_backend.mavlink.common.PX4_PARAMS`; ``TIMESYNC``. Anything else is counted.
+    :data:`~transformars.vehicle_links.mavlink.PX4_PARAMS`; ``TIMESYNC``. Anything else is counted.
     Unknown commands are answered ``MAV_RESULT_UNSUPPORTED``, as an autopilot does. A
     retransmitted ``COMMAND_LONG`` (``confirmation`` > 0, same parameters within 3 s) is
     answered with the first copy's result and not carried out twice.
@@ -90,19 +91,16 @@ from typing import Any
 import numpy as np
 
 from sim_backend import protocol as P
-from sim_backend.mavlink import common as C
-from sim_backend.mavlink import esc as E
+from sim_backend.ready import SitlKind
+from transformars.vehicle_links import esc_info as E
+from transformars.vehicle_links import mavlink as C
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-__all__ = ["BridgeOptions", "MavlinkBridge", "run_mavlink_bridge", "READY_PREFIX",
-           "BridgeStats"]
+__all__ = ["BridgeOptions", "MavlinkBridge", "run_mavlink_bridge", "BridgeStats"]
 
 log = logging.getLogger("sim_backend.mavlink")
-
-READY_PREFIX = "READY transformars-mavlink"
-"""Start of the readiness line: ``READY transformars-mavlink swarm=<name> ports=<a>-<b> ...``."""
 
 M = mavlink2
 _SIM_DEAD_S = 1.0
@@ -144,7 +142,7 @@ class BridgeOptions:
         If set, vehicle k sends to ``127.0.0.1:(remote_base_port + k)`` until a ground station
         talks to it (so that a ``udpin:`` ground station hears it first, as PX4 SITL does).
     params : mapping of str to float
-        Overrides of :data:`~sim_backend.mavlink.common.PX4_PARAMS`.
+        Overrides of :data:`~transformars.vehicle_links.mavlink.PX4_PARAMS`.
     tcp : bool
         Also listen on TCP ``host:(base_port + k)`` for ``tcp:`` ground stations (latency
         applies to TCP too; loss does not, TCP resends).
@@ -450,7 +448,7 @@ class MavlinkBridge:
     def ready_line(self) -> str:
         """The readiness line."""
         o = self.options
-        return (f"{READY_PREFIX} swarm={self.name} units={len(self.ids)} host={o.host} "
+        return (f"{SitlKind.MAVLINK.prefix} swarm={self.name} units={len(self.ids)} host={o.host} "
                 f"ports={o.base_port}-{o.base_port + len(self.ids) - 1} "
                 f"sitl={','.join(self._endpoints)}")
 

@@ -1,73 +1,22 @@
 """Start a SITL and its MAVLink endpoints as child processes (for ``fly``, tests and benches).
 
 :func:`start_mavlink_sitl` runs ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free>``
-and ``python -m sim_backend.mavlink SWARM --connect <that> --base-port <free range>``, waits for
-both readiness lines and returns a :class:`MavlinkSitl` whose :attr:`~MavlinkSitl.base_port`
-goes to the MAVLink transport (``create_transport(swarm, base_port=...)``).
+and ``python -m sim_backend.mavlink SWARM --connect <that> --base-port <free range>`` through
+the one launcher (:mod:`sim_backend.launch`), waits for both readiness lines and returns a
+:class:`MavlinkSitl` whose :attr:`~MavlinkSitl.base_port` goes to the MAVLink transport
+(``create_transport(swarm, base_port=...)``).
 """
 
 from __future__ import annotations
 
-import os
-import random
-import socket
-import subprocess
-import sys
-import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-__all__ = ["MavlinkSitl", "start_mavlink_sitl", "free_udp_base", "SITL_READY", "BRIDGE_READY"]
+from sim_backend.launch import ChildProcess, free_udp_ports, start_endpoints, start_server
+from sim_backend.ready import SitlKind
+from transformars.vehicle_links.mavlink import FAULT_TELEMETRY
 
-SITL_READY = "READY transformars-sim"
-BRIDGE_READY = "READY transformars-mavlink"
-
-
-def free_udp_base(n: int, host: str = "127.0.0.1") -> int:
-    """A port with ``n`` consecutive UDP ports free on ``host`` a moment ago."""
-    for _ in range(200):
-        base = random.randint(20000, 60000 - n)
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise OSError(f"no {n} consecutive free UDP ports on {host}")
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _wait_line(proc: subprocess.Popen, prefix: str, timeout_s: float) -> str | None:
-    box: list[str] = []
-
-    def read() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            if line.startswith(prefix):
-                box.append(line.strip())
-                break
-        # keep draining so that the child never blocks on a full pipe
-        for _ in proc.stdout:
-            pass
-
-    threading.Thread(target=read, daemon=True).start()
-    deadline = threading.Event()
-    for _ in range(int(timeout_s / 0.05)):
-        if box or proc.poll() is not None:
-            break
-        deadline.wait(0.05)
-    return box[0] if box else None
+__all__ = ["MavlinkSitl", "start_mavlink_sitl"]
 
 
 @dataclass
@@ -76,28 +25,25 @@ class MavlinkSitl:
 
     Attributes
     ----------
-    sitl, bridge : subprocess.Popen
+    sitl, bridge : sim_backend.launch.ChildProcess
     endpoint : str
         The SITL's Zenoh endpoint.
     base_port : int
         UDP port of the first unit's MAVLink endpoint.
     """
 
-    sitl: subprocess.Popen
-    bridge: subprocess.Popen
+    sitl: ChildProcess
+    bridge: ChildProcess
     endpoint: str
     base_port: int
 
     def stop(self, timeout_s: float = 10.0) -> None:
-        """Terminate both processes (bridge first)."""
-        for p in (self.bridge, self.sitl):
-            if p.poll() is None:
-                p.terminate()
-                try:
-                    p.wait(timeout_s)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait(timeout_s)
+        """Stop both processes, the endpoints first (each SIGTERM, then SIGKILL after
+        ``timeout_s``)."""
+        try:
+            self.bridge.stop(timeout_s)
+        finally:
+            self.sitl.stop(timeout_s)
 
     def __enter__(self) -> MavlinkSitl:
         return self
@@ -136,31 +82,19 @@ def start_mavlink_sitl(
     ------
     ValueError
         For an unknown ``fault_telemetry``.
-    flight.errors.SitlStartError
+    transformars.errors.SitlStartError
         If a process exits or stays silent.
     """
-    from flight.errors import SitlStartError
-
-    if fault_telemetry not in ("both", "sim", "esc"):
+    if fault_telemetry not in FAULT_TELEMETRY:
         raise ValueError(f"fault_telemetry must be 'both', 'sim' or 'esc', not "
                          f"{fault_telemetry!r}")
-
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    ep = f"tcp/127.0.0.1:{_free_tcp_port()}"
-    sitl = subprocess.Popen([sys.executable, "-m", "sim_backend", str(swarm_path), "--listen",
-                             ep, *sitl_args], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True, env=env)
-    if _wait_line(sitl, SITL_READY, ready_timeout_s) is None:
-        sitl.kill()
-        raise SitlStartError(f"the SITL did not start for {swarm_path}")
-    base = free_udp_base(n_units)
-    bridge = subprocess.Popen([sys.executable, "-m", "sim_backend.mavlink", str(swarm_path),
-                               "--connect", ep, "--base-port", str(base),
-                               "--fault-telemetry", fault_telemetry, *bridge_args],
-                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                              env=env)
-    if _wait_line(bridge, BRIDGE_READY, ready_timeout_s) is None:
-        bridge.kill()
-        sitl.terminate()
-        raise SitlStartError(f"the MAVLink endpoints did not start for {swarm_path}")
-    return MavlinkSitl(sitl, bridge, ep, base)
+    sitl = start_server(str(swarm_path), sitl_args, timeout_s=ready_timeout_s)
+    try:
+        base = free_udp_ports(n_units)
+        bridge = start_endpoints(SitlKind.MAVLINK, str(swarm_path), sitl.endpoint, base,
+                                 ["--fault-telemetry", fault_telemetry, *bridge_args],
+                                 timeout_s=ready_timeout_s)
+    except BaseException:
+        sitl.stop()
+        raise
+    return MavlinkSitl(sitl, bridge, sitl.endpoint, base)

@@ -1,8 +1,8 @@
 """What both MAVLink sides agree on: frames, PX4 modes, and the simulator's small extensions.
 
 Imported by the SITL's MAVLink endpoints (:mod:`sim_backend.mavlink.bridge`) and by the flight
-side's backend (:mod:`flight.backends.mavlink_backend`); pure Python, no pymavlink or Zenoh
-import.
+side's backend (:mod:`flight.backends.mavlink_backend`), which also flies real PX4 vehicles, so
+it lives in neither; pure Python, no pymavlink or Zenoh import.
 
 Frames
 ------
