@@ -17,9 +17,9 @@ heartbeat thread publishes :class:`~sim_backend.protocol.FlightHeartbeat` at
 ``link_timeout_s`` of wall clock marks the link LOST and queues a ``link_lost`` event with the
 measured silence.
 
-:func:`start_sitl` starts the SITL as a child process on a free loopback port (through the SITL's
-launcher, :mod:`sim_backend.launch`) and waits for its
-readiness line; :func:`create_transport` is the entry point of the backend registry.
+:func:`start_sitl` starts the SITL as a child process on a free loopback port and waits for its
+readiness line (through the SITL's one launcher, :mod:`sim_backend.launch`);
+:func:`create_transport` is the entry point of the backend registry.
 """
 
 from __future__ import annotations
