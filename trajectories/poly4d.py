@@ -13,11 +13,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from trajectories.pieces import Piece
+from transformars.vehicle_links.crtp import PIECE_BYTES
 
 __all__ = ["PIECE_BYTES", "pack_poly4d", "unpack_poly4d"]
-
-PIECE_BYTES = 132
-"""Bytes of one uncompressed Poly4D piece."""
 
 _DTYPE = np.dtype("<f4")
 

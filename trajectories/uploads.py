@@ -18,11 +18,12 @@ import numpy as np
 
 from trajectories.pieces import Piece, PiecewisePolynomial
 from trajectories.poly4d import PIECE_BYTES
+from transformars.vehicle_links.crtp import TRAJECTORY_MEMORY_BYTES
 
 __all__ = ["MEMORY_BYTES", "Upload", "pieces_per_half", "split_uploads"]
 
-MEMORY_BYTES = 4096
-"""Trajectory memory of a Crazyflie 2.x, bytes."""
+MEMORY_BYTES = TRAJECTORY_MEMORY_BYTES
+"""Trajectory memory of a Crazyflie 2.x, bytes (the default budget of an upload set)."""
 
 _REST_TOL = 1e-9
 

@@ -88,6 +88,7 @@ from flight.transport import (
     TransportEvent,
     UnitState,
 )
+from trajectories.poly4d import PIECE_BYTES
 from transformars.rotor_numbering import PX4_QUAD_X_MOTOR_OF_ROTOR
 from transformars.vehicle_links import mavlink as C
 
@@ -95,7 +96,6 @@ __all__ = ["MavlinkTransport", "create_transport", "default_uri", "check_uri", "
            "TrajectorySource", "hold_source", "goto_source"]
 
 _MAVLINK_PREFIXES = ("udpout:", "udpin:", "udp:", "udpbcast:", "tcp:", "tcpin:", "serial:")
-_PIECE_BYTES = 132
 _GCS_SYSID, _GCS_COMPID = 255, 190
 
 _SIM_EVENTS: dict[str, EventKind] = {
@@ -930,7 +930,7 @@ class MavlinkTransport(BufferedTransport):
         n = len(pieces)
         if n == 0:
             raise CommandRejectedError(f"an upload to {unit} holds at least one piece")
-        if byte_offset < 0 or byte_offset + n * _PIECE_BYTES > self.trajectory_memory_bytes:
+        if byte_offset < 0 or byte_offset + n * PIECE_BYTES > self.trajectory_memory_bytes:
             raise CommandRejectedError(
                 f"{n} pieces at byte {byte_offset} do not fit {unit}'s "
                 f"{self.trajectory_memory_bytes}-byte trajectory store")

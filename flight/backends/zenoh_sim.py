@@ -44,6 +44,8 @@ from flight.transport import (
 )
 from sim_backend import protocol as P
 from sim_backend.launch import ChildProcess, start_server
+from trajectories.poly4d import PIECE_BYTES
+from transformars.vehicle_links.crtp import TRAJECTORY_MEMORY_BYTES
 
 __all__ = [
     "ZenohSimTransport",
@@ -55,7 +57,6 @@ __all__ = [
     "piece_rows",
 ]
 
-_PIECE_BYTES = 132
 
 _EVENT_MAP: dict[int, EventKind] = {
     P.EventKind.COLLISION: EventKind.COLLISION,
@@ -164,7 +165,7 @@ class ZenohSimTransport(BufferedTransport):
 
     scheduled_start = True
     docking = True
-    trajectory_memory_bytes = 4096  # as on a Crazyflie (31 pieces of 132 bytes)
+    trajectory_memory_bytes = TRAJECTORY_MEMORY_BYTES  # as on a Crazyflie (31 pieces)
 
     def __init__(
         self,
@@ -549,7 +550,7 @@ class ZenohSimTransport(BufferedTransport):
             raise CommandRejectedError(
                 f"an upload to {u} holds 1..{P.MAX_PIECES} pieces, got {n}"
             )
-        if byte_offset < 0 or byte_offset + n * _PIECE_BYTES > self.trajectory_memory_bytes:
+        if byte_offset < 0 or byte_offset + n * PIECE_BYTES > self.trajectory_memory_bytes:
             raise CommandRejectedError(
                 f"{n} pieces at byte {byte_offset} do not fit {u}'s "
                 f"{self.trajectory_memory_bytes}-byte trajectory memory"
