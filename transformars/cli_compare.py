@@ -26,8 +26,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def compare(swarm: object, *, c1: float | None = None, c2: float | None = None,
-            min_cm: float | None = None, clearance_rule: str = "relocation"
-            ) -> tuple[list[dict], list[object]]:
+            min_cm: float | None = None, clearance_rule: str = "relocation",
+            limits: object | None = None) -> tuple[list[dict], list[object]]:
     """Plan ``swarm`` with every method; returns (table rows, the plans made)."""
     from transformars.errors import InfeasibleError, UnsupportedError
     from transformars.planner import METHODS, plan_swarm
@@ -38,7 +38,7 @@ def compare(swarm: object, *, c1: float | None = None, c2: float | None = None,
                "min_cm": None, "mean_cm": None, "path_length": None, "safe": None}
         try:
             p = plan_swarm(swarm, method=method, c1=c1, c2=c2, min_cm=min_cm,
-                           clearance_rule=clearance_rule)
+                           clearance_rule=clearance_rule, limits=limits)
         except UnsupportedError as exc:
             row.update(supported=False, reason=str(exc))
         except InfeasibleError as exc:
@@ -62,11 +62,12 @@ def run(args: argparse.Namespace) -> int:
     """Print the comparison; 0 when TransforMARS gave a verified plan."""
     import json
 
+    from transformars.cli_target import limits_from_args
     from transformars.swarmfile import load_swarm
 
     swarm = load_swarm(args.swarm)
     rows, plans = compare(swarm, c1=args.c1, c2=args.c2, min_cm=args.min_cm,
-                          clearance_rule=args.clearance_rule)
+                          clearance_rule=args.clearance_rule, limits=limits_from_args(args))
     if args.json:
         print(json.dumps(rows, indent=2))
     else:

@@ -29,6 +29,9 @@ def add_planner_options(parser: argparse.ArgumentParser) -> None:
                         default="relocation", dest="clearance_rule",
                         help="where blockers wait: vacant target cells (the path-clearance "
                         "relocation rule, default) or the same row outside the target")
+    from transformars.cli_target import add_search_options
+
+    add_search_options(parser)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -70,13 +73,14 @@ def run(args: argparse.Namespace) -> int:
     """Plan, print, write; returns 0, or 1 when the plan fails verification."""
     import sys
 
+    from transformars.cli_target import limits_from_args
     from transformars.plan_io import plan_document, write_plan
     from transformars.planner import plan_swarm
     from transformars.swarmfile import load_swarm
 
     swarm = load_swarm(args.swarm)
     p = plan_swarm(swarm, method=args.method, c1=args.c1, c2=args.c2, min_cm=args.min_cm,
-                   clearance_rule=args.clearance_rule)
+                   clearance_rule=args.clearance_rule, limits=limits_from_args(args))
     print(f"{swarm.name}: {args.method} plan for {len(swarm.units)} units "
           f"({sum(swarm.faulty_mask())} faulty)")
     print(format_table(p))

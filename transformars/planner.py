@@ -56,6 +56,7 @@ import numpy as np
 from transformars.errors import InfeasibleError
 from transformars.grid import Cell, components, is_connected
 from transformars.model import FlightParams, PlannerParams, Swarm, UnitType
+from transformars.placement_search import SearchLimits
 
 __all__ = ["METHODS", "CLEARANCE_RULES", "BEST_OF_MAX_UNITS", "GridFence", "PlanStep", "VmcsInfo",
            "Plan", "plan", "plan_swarm"]
@@ -493,8 +494,12 @@ def plan_swarm(
     min_cm: float | None = None,
     clearance_rule: str | None = None,
     geofence: GridFence | None = None,
+    limits: SearchLimits | None = None,
 ) -> Plan:
     """Plan a loaded swarm file to its optimal target (:func:`transformars.target`).
+
+    ``limits`` bounds the target search (default :class:`SearchLimits`: 5 s, 2 GiB); when
+    it stops early the plan goes to the best placement found.
 
     The keyword arguments override the swarm file's ``planner`` section; ``clearance_rule``
     defaults to ``"relocation"``. ``geofence`` None (the default) keeps to the swarm file's
@@ -509,7 +514,7 @@ def plan_swarm(
         c2=params.c2 if c2 is None else float(c2),
         min_cm=params.min_cm if min_cm is None else float(min_cm),
     )
-    target = target_for_swarm(swarm)
+    target = target_for_swarm(swarm, limits=limits)
     return plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
                 target.cells, params, ids=swarm.ids, method=method,
                 clearance_rule=clearance_rule or "relocation",

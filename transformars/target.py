@@ -11,40 +11,31 @@ whole. Three target specifications:
     Search the shapes of n cells too: exhaustively over every fixed polyomino up to
     :data:`FREE_EXACT_MAX_UNITS` units, by a stated heuristic beyond (see :func:`free_shape`).
 
-The placement search is exact. Every candidate normal ``xi`` gives an upper bound ``h(xi)`` on
-the CM, and ``h`` is affine in the rotor efficiencies inside its two absolute values, so the
-bound of one normal is cheap to evaluate for every placement at once. The search keeps a small
-active set of normals: bound every placement with it, evaluate the best-bounded placement
-exactly (:func:`transformars.cm.margin_and_normal`), and either stop (its exact CM reaches its
-bound, so no other placement can beat it) or add the normal that bound it to the active set.
-A handful of rounds settles a search over tens of thousands of placements.
-
-Ties are broken deterministically: the first placement in lexicographic order of the faulty
-units' cell indices (shape cells sorted by (i, j)) among those within 1e-9 of the best CM.
+The placement on a given shape is :func:`transformars.placement_search.best_placement`: an
+anytime cutting-plane search that returns the best placement found with a proven upper bound
+and stops at a time limit, a memory bound or a round budget (:class:`SearchLimits`). Ties are
+broken deterministically (see there).
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
-from dataclasses import dataclass
-from itertools import combinations, permutations
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from transformars.cm import (
-    allocation_matrix,
-    controllability_margin,
-    margin_and_normal,
-    projection_margin,
-)
+from transformars.cm import controllability_margin
 from transformars.errors import InfeasibleError
 from transformars.grid import GRID_SYMMETRIES, Cell, is_connected, neighbours, transform_cell
 from transformars.model import Swarm, UnitType
+from transformars.placement_search import Placement, SearchLimits, best_placement, yaw_bound
 
 __all__ = [
     "Target",
     "Placement",
+    "SearchLimits",
     "FREE_EXACT_MAX_UNITS",
     "best_placement",
     "fixed_polyominoes",
@@ -72,191 +63,29 @@ class Target:
     exact : bool
         True when the search proved optimality.
     method : str
-        ``"exhaustive"`` (every placement bounded and the best proved), ``"active-set"``
-        (the same search on the given shape), or ``"heuristic"`` (free shapes beyond
-        :data:`FREE_EXACT_MAX_UNITS`).
+        ``"exhaustive"`` (free shapes: every polyomino bounded and the best proved),
+        ``"active-set"`` (the given shape, placements enumerated), ``"milp"`` (the given
+        shape, too many placements to enumerate: :mod:`transformars.placement_search`), or
+        ``"heuristic"`` (free shapes beyond :data:`FREE_EXACT_MAX_UNITS`).
+    bound : float
+        Proven upper bound on the CM of every target the specification allows (``>= cm``).
+    status : str
+        Why the search stopped: ``"optimal"``, ``"time-limit"``, ``"memory-limit"``,
+        ``"round-limit"``, or ``"heuristic"`` (free shapes beyond the exhaustive size; the
+        bound is then the shape-independent yaw bound).
     """
 
     cells: tuple[Cell, ...]
     cm: float
     exact: bool
     method: str
+    bound: float
+    status: str
 
-
-@dataclass(frozen=True)
-class Placement:
-    """Best cells for the faulty units on one shape.
-
-    Attributes
-    ----------
-    shape : tuple of (int, int)
-        The shape's cells, sorted.
-    fault_cells : tuple of (int, int)
-        Cell of each faulty unit, in the order the efficiencies were given.
-    cm : float
-        The CM of the shape with the faulty units there.
-    rounds : int
-        Exact CM evaluations the search needed.
-    candidates : int
-        Placements considered.
-    """
-
-    shape: tuple[Cell, ...]
-    fault_cells: tuple[Cell, ...]
-    cm: float
-    rounds: int
-    candidates: int
-
-
-def _placements(n_cells: int, patterns: np.ndarray) -> np.ndarray:
-    """All injective maps of the faulty units to cell indices, lexicographic, shape (M, nf).
-
-    Faulty units with identical efficiency patterns are interchangeable: only increasing
-    index tuples are kept among them.
-    """
-    nf = len(patterns)
-    if nf == 0:
-        return np.zeros((1, 0), dtype=np.int64)
-    # group identical patterns
-    groups: list[list[int]] = []
-    for f in range(nf):
-        for g in groups:
-            if np.array_equal(patterns[g[0]], patterns[f]):
-                g.append(f)
-                break
-        else:
-            groups.append([f])
-    if len(groups) == 1:
-        arr = np.array(list(combinations(range(n_cells), nf)), dtype=np.int64)
-        return arr.reshape(-1, nf)
-    arr = np.array(list(permutations(range(n_cells), nf)), dtype=np.int64).reshape(-1, nf)
-    keep = np.ones(len(arr), dtype=bool)
-    for g in groups:
-        for a, b in zip(g, g[1:]):
-            keep &= arr[:, a] < arr[:, b]
-    return arr[keep]
-
-
-def best_placement(
-    shape: Sequence[Cell], fault_efficiency: np.ndarray, unit_type: UnitType,
-    prefer: Sequence[Cell] | None = None,
-) -> Placement:
-    """Cells of the faulty units on ``shape`` that maximise the CM (exact active-set search).
-
-    Among placements within 1e-9 of the best CM, the one with the smallest total grid distance
-    from ``prefer`` (the faulty units' current cells, when given) wins, then the first in
-    lexicographic order: an assembly whose faulty units already sit on optimal cells keeps
-    them there.
-
-    Parameters
-    ----------
-    shape : sequence of (int, int)
-        The target shape's cells (n of them, distinct).
-    fault_efficiency : array_like, shape (nf, n_rotors)
-        Effective rotor efficiencies of the faulty units (all other units healthy).
-    unit_type : UnitType
-
-    Returns
-    -------
-    Placement
-    """
-    cells = sorted(tuple(int(v) for v in c) for c in shape)
-    n, nr = len(cells), unit_type.n_rotors
-    pat = np.asarray(fault_efficiency, dtype=float).reshape(-1, nr)
-    nf = len(pat)
-    if nf > n:
-        raise InfeasibleError(f"{nf} faulty units do not fit in a shape of {n} cells")
-    cand = _placements(n, pat)
-    carr = np.array(cells, dtype=int)
-
-    def eta_of(row: np.ndarray) -> np.ndarray:
-        eta = np.ones((n, nr))
-        eta[row] = pat
-        return eta
-
-    if nf == 0:
-        cm = controllability_margin(carr, np.ones((n, nr)), unit_type)
-        return Placement(tuple(cells), (), cm, 1, 1)
-
-    F2 = 0.5 * unit_type.max_rotor_thrust
-    W = n * unit_type.weight
-    B1 = allocation_matrix(carr, np.ones((n, nr)), unit_type)  # healthy columns (4, R)
-    deficit = 1.0 - pat  # (nf, nr)
-    # Per active normal: base sums and per (fault, cell) decrements of the two affine parts.
-    abs_base: list[float] = []
-    lin_base: list[float] = []
-    g_part: list[float] = []
-    d_abs: list[np.ndarray] = []
-    d_lin: list[np.ndarray] = []
-
-    def add_normal(xi: np.ndarray) -> np.ndarray:
-        p = (xi @ B1).reshape(n, nr)  # (n cells, nr)
-        abs_base.append(F2 * np.abs(p).sum())
-        lin_base.append(F2 * p.sum())
-        g_part.append(xi[0] * W)
-        da = F2 * deficit @ np.abs(p).T  # (nf, n)
-        dl = F2 * deficit @ p.T
-        d_abs.append(da)
-        d_lin.append(dl)
-        fi = np.arange(nf)[None, :]
-        a = abs_base[-1] - da[fi, cand].sum(axis=1)
-        lin = lin_base[-1] - dl[fi, cand].sum(axis=1) - g_part[-1]
-        return a - np.abs(lin)
-
-    k = unit_type.yaw_torque_coeff
-    ub = np.full(len(cand), np.inf)
-    for s in (1.0, -1.0):
-        ub = np.minimum(ub, add_normal(np.array([-s * k, 0, 0, 1.0]) / np.hypot(k, 1.0)))
-    exact: dict[int, float] = {}
-    rounds = 0
-    while True:
-        top = float(ub.max())
-        # first placement whose bound is within the tie tolerance of the best bound
-        i = int(np.flatnonzero(ub >= top - _TIE)[0])
-        if i not in exact:
-            rounds += 1
-            val, xi = _h_min(carr, eta_of(cand[i]), unit_type)
-            exact[i] = val
-            ub = np.minimum(ub, add_normal(xi))
-            ub[i] = min(ub[i], val)
-        if exact[i] >= top - _TIE:
-            break
-    best_val = exact[i]
-    sigma = list(range(nf))  # slot f of a placement goes to faulty unit sigma[f]
-    if prefer is not None:
-        pref = np.array(prefer, dtype=int).reshape(nf, 2)
-        # identical fault patterns are interchangeable: measure the best matching of them
-        perms = [q for q in permutations(range(nf))
-                 if all(np.array_equal(pat[f], pat[q[f]]) for f in range(nf))]
-        per = np.stack([np.abs(carr[cand] - pref[list(q)][None]).sum(axis=(1, 2))
-                        for q in perms])
-        dist = per.min(axis=0)
-        for j in sorted(np.flatnonzero(ub >= best_val - _TIE), key=lambda q: (dist[q], q)):
-            if ub[j] < best_val - _TIE:
-                continue
-            if j not in exact:
-                rounds += 1
-                val, xi = _h_min(carr, eta_of(cand[j]), unit_type)
-                exact[j] = val
-                ub = np.minimum(ub, add_normal(xi))
-            if exact[j] >= best_val - _TIE:
-                i = j
-                break
-        best_val = exact[i]
-        sigma = list(perms[int(per[:, i].argmin())])
-    cm = best_val if best_val > _TIE else projection_margin(
-        allocation_matrix(carr, eta_of(cand[i]), unit_type),
-        np.array([W, 0, 0, 0.0]), unit_type.max_rotor_thrust)
-    fault_cells: list[Cell] = [cells[0]] * nf
-    for f in range(nf):
-        fault_cells[sigma[f]] = cells[cand[i][f]]
-    return Placement(tuple(cells), tuple(fault_cells), float(cm), rounds, len(cand))
-
-
-def _h_min(cells: np.ndarray, eta: np.ndarray, unit_type: UnitType) -> tuple[float, np.ndarray]:
-    """Upper bound used by the search: the facet minimum (the CM when positive)."""
-    val, xi = margin_and_normal(cells, eta, unit_type)
-    return val, xi
+    @property
+    def gap(self) -> float:
+        """``bound - cm``, >= 0; 0 when proven optimal."""
+        return max(0.0, self.bound - self.cm)
 
 
 def _normalise(shape: Sequence[Cell]) -> tuple[Cell, ...]:
@@ -299,6 +128,7 @@ def _canonical(shape: Sequence[Cell]) -> tuple[Cell, ...]:
 def free_shape(
     n_units: int, fault_efficiency: np.ndarray, unit_type: UnitType,
     start_shape: Sequence[Cell] | None = None, *, max_rounds: int = 30,
+    limits: SearchLimits | None = None,
 ) -> tuple[Placement, bool]:
     """Best shape of n cells and placement of the faulty units; returns (placement, exact).
 
@@ -310,8 +140,22 @@ def free_shape(
     start from the given shape and from compact shapes (the n cells nearest to a few centre
     points), then hill-climb by moving one boundary cell to another free neighbouring cell
     while the CM improves (at most ``max_rounds`` moves), pruning moves whose healthy CM does
-    not beat the current best. Not guaranteed optimal.
+    not beat the current best. Not guaranteed optimal. ``limits`` is the budget of the whole
+    search (each placement search gets what remains; the hill-climb stops when time is up).
     """
+    limits = SearchLimits() if limits is None else limits
+    t0 = time.monotonic()
+
+    def left() -> SearchLimits:
+        if limits.time_limit_s is None:
+            return limits
+        return replace(limits, time_limit_s=max(0.0, limits.time_limit_s
+                                                - (time.monotonic() - t0)))
+
+    def out_of_time() -> bool:
+        lim = left().time_limit_s
+        return lim is not None and lim <= 0.0
+
     pat = np.asarray(fault_efficiency, dtype=float).reshape(-1, unit_type.n_rotors)
     healthy_cache: dict[tuple[Cell, ...], float] = {}
 
@@ -335,14 +179,20 @@ def free_shape(
 
         order = sorted(range(len(shapes)), key=pref)
         best: Placement | None = None
+        exact = True
         for q in order:
             if best is not None and bounds[q] <= best.cm + _TIE:
                 break
-            p = best_placement(shapes[q], pat, unit_type)
+            p = best_placement(shapes[q], pat, unit_type, limits=left())
+            exact = exact and p.exact
             if best is None or p.cm > best.cm + _TIE:
                 best = p
-        assert best is not None
-        return best, True
+            if out_of_time():
+                exact = False
+                break
+        if best is None:
+            raise InfeasibleError(f"no polyomino of {n_units} cells")
+        return best, exact
 
     starts: list[tuple[Cell, ...]] = []
     if start_shape is not None:
@@ -352,9 +202,12 @@ def free_shape(
         pts = [(i, j) for i in range(-side, side + 1) for j in range(-side, side + 1)]
         pts.sort(key=lambda c: ((c[0] - cx) ** 2 + (c[1] - cy) ** 2, c))
         starts.append(_normalise(pts[:n_units]))
-    best = max((best_placement(s, pat, unit_type) for s in dict.fromkeys(starts)),
+    best = max((best_placement(s, pat, unit_type, limits=left())
+                for s in dict.fromkeys(starts)),
                key=lambda p: (p.cm, [-v for c in p.shape for v in c]))
     for _ in range(max_rounds):
+        if out_of_time():
+            break
         shape = set(best.shape)
         improved: Placement | None = None
         moves: list[tuple[Cell, ...]] = []
@@ -367,7 +220,9 @@ def free_shape(
         for m in sorted(set(moves)):
             if healthy(m) <= best.cm + _TIE:
                 continue
-            p = best_placement(m, pat, unit_type)
+            if out_of_time():
+                break
+            p = best_placement(m, pat, unit_type, limits=left())
             if p.cm > (improved.cm if improved else best.cm) + _TIE:
                 improved = p
         if improved is None:
@@ -397,9 +252,10 @@ def _best_offset(shape: Sequence[Cell], current: Sequence[Cell]) -> tuple[int, i
 
 def optimal_target(
     cells: np.ndarray | Sequence[Cell], efficiency: np.ndarray, faulty: Sequence[bool],
-    unit_type: UnitType, spec: str | Sequence[Cell] = "same_shape",
+    unit_type: UnitType, spec: str | Sequence[Cell] = "same_shape", *,
+    limits: SearchLimits | None = None,
 ) -> Target:
-    """The optimal target configuration of a MARS (paper III-A).
+    """The optimal target configuration of a MARS (paper III-A), with a proven bound.
 
     Parameters
     ----------
@@ -411,12 +267,16 @@ def optimal_target(
     unit_type : UnitType
     spec : "same_shape", "free" or a sequence of n cells
         The target specification (module docstring).
+    limits : SearchLimits, optional
+        Time, memory and round budget of the search (default: 5 s, 2 GiB, no round limit);
+        when it runs out, the best placement found is returned with its bound and status.
 
     Returns
     -------
     Target
-        Faulty units on their optimal cells; normal units on the remaining cells, assigned
-        by minimum total grid (Manhattan) distance with scipy's linear_sum_assignment.
+        Faulty units on their best cells found (optimal when ``status == "optimal"``);
+        normal units on the remaining cells, assigned by minimum total grid (Manhattan)
+        distance with scipy's linear_sum_assignment.
 
     Raises
     ------
@@ -429,12 +289,17 @@ def optimal_target(
     fidx = [k for k in range(n) if faulty[k]]
     pat = eff[fidx]
     if isinstance(spec, str) and spec == "free":
-        placement, exact = free_shape(n, pat, unit_type, start_shape=cur)
+        placement, exact = free_shape(n, pat, unit_type, start_shape=cur, limits=limits)
         off = _best_offset(placement.shape, cur)
         shape = [(c[0] + off[0], c[1] + off[1]) for c in placement.shape]
         fcells = [(c[0] + off[0], c[1] + off[1]) for c in placement.fault_cells]
         method = "exhaustive" if exact else "heuristic"
         cm = placement.cm
+        if exact:
+            bound, status = cm, "optimal"
+        else:
+            bound, status = max(cm, yaw_bound(eff, unit_type)), (
+                "heuristic" if n > FREE_EXACT_MAX_UNITS else "time-limit")
     else:
         if isinstance(spec, str):
             if spec != "same_shape":
@@ -447,8 +312,11 @@ def optimal_target(
                 f"the target shape needs {n} distinct cells, got {len(set(shape))}")
         if not is_connected(shape):
             raise InfeasibleError("the target shape is not one 4-connected assembly")
-        placement = best_placement(shape, pat, unit_type, prefer=[cur[k] for k in fidx])
-        fcells, exact, method, cm = list(placement.fault_cells), True, "active-set", placement.cm
+        placement = best_placement(shape, pat, unit_type, prefer=[cur[k] for k in fidx],
+                                   limits=limits)
+        fcells, exact, cm = list(placement.fault_cells), placement.exact, placement.cm
+        method = "active-set" if placement.method == "enumeration" else "milp"
+        bound, status = placement.bound, placement.status
     out: list[Cell | None] = [None] * n
     for k, c in zip(fidx, fcells):
         out[k] = c
@@ -460,10 +328,11 @@ def optimal_target(
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols):
             out[normals[r]] = free_cells[c]
-    return Target(tuple(out), float(cm), exact, method)  # type: ignore[arg-type]
+    return Target(tuple(out), float(cm), exact, method,  # type: ignore[arg-type]
+                  float(bound), status)
 
 
-def target_for_swarm(swarm: Swarm) -> Target:
+def target_for_swarm(swarm: Swarm, *, limits: SearchLimits | None = None) -> Target:
     """:func:`optimal_target` of a loaded swarm file, with its ``target`` specification."""
     return optimal_target(swarm.cells(), swarm.efficiencies(), list(swarm.faulty_mask()),
-                          swarm.unit_type, swarm.target)
+                          swarm.unit_type, swarm.target, limits=limits)
