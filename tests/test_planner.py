@@ -133,8 +133,10 @@ def test_duplicate_ids_are_refused():
 
 
 
-def _attempts(swarm):
+def _attempts(swarm, vmcs_choice="fewest-moves", at_target=True):
     """(steps, path length) of every engine attempt on a swarm that passes verification."""
+    from dataclasses import replace as _replace
+
     from transformars.baselines import strategy_for
     from transformars.cm import controllability_margin
     from transformars.engine import Stuck, run_engine
@@ -149,7 +151,9 @@ def _attempts(swarm):
     for variant in range(6):
         try:
             r = run_engine(cells, faulty, eff, swarm.unit_type, target, swarm.planner,
-                           strategy_for("transformars", "relocation"), target_cm=tcm,
+                           _replace(strategy_for("transformars", "relocation"),
+                                    vmcs_choice=vmcs_choice, vmcs_at_target=at_target),
+                           target_cm=tcm,
                            variant=variant)
         except Stuck:
             continue
@@ -167,24 +171,74 @@ def _unfenced(name):
     return replace(swarm, flight=replace(swarm.flight, geofence=None))
 
 
-def test_vmcs_placement_takes_the_safe_shape_with_fewest_moves():
+def test_vmcs_placement_by_fewest_moves_takes_the_safe_shape_with_fewest_moves():
     # rotor fault at position 8: the best-CM pair (0.7875) would put two blockers in the way,
     # a pair with CM 0.7081 (still above min_cm) needs one: 3 steps instead of 5
     swarm = _unfenced("3x3_fault_pos8_rotor.yaml")
-    p = plan_swarm(swarm)
+    p = plan_swarm(swarm, vmcs_choice="fewest-moves")
     assert p.verified and len(p.steps) == 3
     assert p.vmcs[0].cm == pytest.approx(0.7081, abs=1e-4)
     assert p.min_cm > swarm.planner.min_cm
     att = _attempts(swarm)
-    assert att[0] == (3, p.path_length)  # fewest moves first: the default attempt
+    assert att[0] == (3, p.path_length)  # fewest moves first: the option's first attempt
     assert att[1][0] == 5  # best CM first (Algorithm 1 to the letter): two steps more
+
+
+def test_default_vmcs_is_algorithm_1s_best_cm():
+    # Algorithm 1, lines 3-7: the fewest normal units (k = 1, a pair), then the highest CM
+    swarm = _unfenced("3x3_fault_pos8_rotor.yaml")
+    p = plan_swarm(swarm)
+    assert p.verified and p.vmcs_choice == "algorithm1"
+    assert len(p.vmcs) == 1 and len(p.vmcs[0].units) == 2
+    assert p.vmcs[0].cm == pytest.approx(0.7875, abs=1e-4)
+
+
+def test_default_uses_an_attached_mcs_that_already_holds_the_faulty_unit():
+    # Algorithm 2, line 6: the bottom row (u7, u8, u9) already is a line of three with the
+    # dead unit in the middle, so no unit moves to build the VMCS: it is those three
+    swarm = _unfenced("3x3_fault_pos8_unit.yaml")
+    p = plan_swarm(swarm)
+    assert p.verified
+    assert sorted(p.vmcs[0].units) == ["u7", "u8", "u9"]
+    assert not any(s.kind == "vmcs" for s in p.steps)
+    assert p.vmcs[0].cm == pytest.approx(1.3736, abs=1e-4)
+
+
+def test_no_vmcs_for_a_faulty_unit_already_on_its_target():
+    # our reading (not the paper's text): the rotor-faulty unit sits on its target cell and
+    # the dead one must move; only the dead one gets a VMCS when that plan verifies
+    import numpy as np
+
+    from transformars.model import MARS_QUAD, PlannerParams
+    from transformars.planner import plan
+
+    cells = [(i, j) for j in range(3) for i in range(4)]
+    eff = np.ones((12, 4))
+    eff[0] = 0.0  # dead, corner (0, 0)
+    eff[5, 1] = 0.0  # one rotor, inner cell (1, 1)
+    faulty = [k in (0, 5) for k in range(12)]
+    target = list(cells)
+    target[0], target[6] = cells[6], cells[0]  # the dead unit to (2, 1), u6 to the corner
+    p = plan(cells, faulty, eff, MARS_QUAD, target, PlannerParams(), ids=[f"u{k}" for k in
+                                                                          range(12)])
+    assert p.verified
+    assert [v.faulty for v in p.vmcs] == ["u0"]
 
 
 @pytest.mark.parametrize("name", ["heart_11.yaml", "cf21_lab.yaml", "triangle_9.yaml"])
 def test_plan_is_the_shortest_verified_attempt(name):
     swarm = _unfenced(name)
-    p = plan_swarm(swarm)
+    p = plan_swarm(swarm, vmcs_choice="fewest-moves")
     att = _attempts(swarm)
+    assert p.verified
+    assert (len(p.steps), p.path_length) == min(att.values())
+    # the default: the shortest attempt of the first stage that has a verified one
+    p = plan_swarm(swarm)
+    for choice, at_target in (("attached-first", False), ("attached-first", True),
+                              ("best-cm", True)):
+        att = _attempts(swarm, choice, at_target)
+        if att:
+            break
     assert p.verified
     assert (len(p.steps), p.path_length) == min(att.values())
 

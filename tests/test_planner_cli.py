@@ -75,6 +75,7 @@ def test_options_override_the_swarm_file(tmp_path):
     doc = read_plan(out)
     # the scenario's geofence: cells keep half a spacing plus the clearance inside it
     assert doc["planner"] == {"c1": 4.0, "c2": -0.1, "min_cm": 0.5, "clearance_rule": "same-row",
+                              "vmcs_choice": "algorithm1",
                               "geofence_margin": pytest.approx(0.53 / 2 + 0.05)}
     assert doc["metrics"]["min_cm"] > 0.5
 

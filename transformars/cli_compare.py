@@ -27,7 +27,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def compare(swarm: object, *, c1: float | None = None, c2: float | None = None,
             min_cm: float | None = None, clearance_rule: str = "relocation",
-            limits: object | None = None) -> tuple[list[dict], list[object]]:
+            limits: object | None = None, vmcs_choice: str = "algorithm1"
+            ) -> tuple[list[dict], list[object]]:
     """Plan ``swarm`` with every method; returns (table rows, the plans made)."""
     from transformars.errors import InfeasibleError, UnsupportedError
     from transformars.planner import METHODS, plan_swarm
@@ -35,17 +36,20 @@ def compare(swarm: object, *, c1: float | None = None, c2: float | None = None,
     rows, plans = [], []
     for method in METHODS:
         row = {"method": method, "supported": True, "reason": None, "steps": None,
-               "min_cm": None, "mean_cm": None, "path_length": None, "safe": None}
+               "operations": None, "min_cm": None, "mean_cm": None,
+               "mean_cm_all_states": None, "path_length": None, "safe": None}
         try:
             p = plan_swarm(swarm, method=method, c1=c1, c2=c2, min_cm=min_cm,
-                           clearance_rule=clearance_rule, limits=limits)
+                           clearance_rule=clearance_rule, limits=limits,
+                           vmcs_choice=vmcs_choice)
         except UnsupportedError as exc:
             row.update(supported=False, reason=str(exc))
         except InfeasibleError as exc:
             row.update(reason=str(exc), safe=False)
         else:
             m = p.metrics
-            row.update(steps=m["steps"], min_cm=m["min_cm"], mean_cm=m["mean_cm"],
+            row.update(steps=m["steps"], operations=m["operations"], min_cm=m["min_cm"],
+                       mean_cm=m["mean_cm"], mean_cm_all_states=m["mean_cm_all_states"],
                        path_length=m["path_length"], safe=p.verified)
             if not p.verified:
                 row["reason"] = "; ".join(p.violations[:2])
@@ -67,20 +71,22 @@ def run(args: argparse.Namespace) -> int:
 
     swarm = load_swarm(args.swarm)
     rows, plans = compare(swarm, c1=args.c1, c2=args.c2, min_cm=args.min_cm,
-                          clearance_rule=args.clearance_rule, limits=limits_from_args(args))
+                          clearance_rule=args.clearance_rule, limits=limits_from_args(args),
+                          vmcs_choice=args.vmcs_choice)
     if args.json:
         print(json.dumps(rows, indent=2))
     else:
         print(f"{swarm.name}: {len(swarm.units)} units, {sum(swarm.faulty_mask())} faulty")
-        print(f"{'method':<13} {'supported':<9} {'steps':>5} {'min CM':>8} {'mean CM':>8} "
-              f"{'path':>5}  all states controllable")
+        print(f"{'method':<13} {'supported':<9} {'steps':>5} {'ops':>4} {'min CM':>8} "
+              f"{'mean CM':>8} {'mean all':>8} {'path':>5}  all states controllable")
         for r in rows:
             sup = "yes" if r["supported"] else "no"
             safe = {True: "yes", False: "NO", None: "-"}[r["safe"]]
             steps = "-" if r["steps"] is None else str(r["steps"])
             path = "-" if r["path_length"] is None else str(r["path_length"])
-            print(f"{r['method']:<13} {sup:<9} {steps:>5} {_f(r['min_cm']):>8} "
-                  f"{_f(r['mean_cm']):>8} {path:>5}  {safe}")
+            ops = "-" if r["operations"] is None else str(r["operations"])
+            print(f"{r['method']:<13} {sup:<9} {steps:>5} {ops:>4} {_f(r['min_cm']):>8} "
+                  f"{_f(r['mean_cm']):>8} {_f(r['mean_cm_all_states']):>8} {path:>5}  {safe}")
             if r["reason"]:
                 print(f"{'':<13} {r['reason']}")
     if args.plot and plans:

@@ -29,6 +29,11 @@ def add_planner_options(parser: argparse.ArgumentParser) -> None:
                         default="relocation", dest="clearance_rule",
                         help="where blockers wait: vacant target cells (the path-clearance "
                         "relocation rule, default) or the same row outside the target")
+    parser.add_argument("--vmcs-choice", choices=("algorithm1", "fewest-moves"),
+                        default="algorithm1", dest="vmcs_choice",
+                        help="VMCS placement: Algorithm 2 line 6's attached subassembly, else "
+                        "Algorithm 1's best-CM VMCS (default), or the fewest construction "
+                        "moves first")
     from transformars.cli_target import add_search_options
 
     add_search_options(parser)
@@ -62,8 +67,10 @@ def format_table(plan: object) -> str:
         rows.append(f"{k:>4}  {s.kind:<9}  {units:<24}  {s.path_length:>4}  "
                     f"{_cm(s.transit_cm):>10}  {_cm(s.cm):>9}")
     m = plan.metrics
-    rows.append(f"total: {m['steps']} steps, path length {m['path_length']} grid moves, "
-                f"min CM {_cm(m['min_cm'])}, mean CM {_cm(m['mean_cm'])}, "
+    rows.append(f"total: {m['steps']} steps ({m['operations']} detach and attach "
+                f"operations), path length {m['path_length']} grid moves, "
+                f"min CM {_cm(m['min_cm'])}, mean CM {_cm(m['mean_cm'])} (after steps; "
+                f"{_cm(m['mean_cm_all_states'])} over all states), "
                 f"initial CM {_cm(plan.initial_cm)}, target CM {_cm(plan.target_cm)}")
     rows.append("verified: yes" if plan.verified else "verified: NO")
     return "\n".join(rows)
@@ -80,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
 
     swarm = load_swarm(args.swarm)
     p = plan_swarm(swarm, method=args.method, c1=args.c1, c2=args.c2, min_cm=args.min_cm,
-                   clearance_rule=args.clearance_rule, limits=limits_from_args(args))
+                   clearance_rule=args.clearance_rule, limits=limits_from_args(args),
+                   vmcs_choice=args.vmcs_choice)
     print(f"{swarm.name}: {args.method} plan for {len(swarm.units)} units "
           f"({sum(swarm.faulty_mask())} faulty)")
     print(format_table(p))

@@ -82,7 +82,7 @@ from transformars.vmcs import VmcsShape, polyominoes_containing_origin, vmcs_sha
 
 __all__ = [
     "Strategy", "RawStep", "VmcsRecord", "EngineResult", "Stuck", "World", "run_engine",
-    "variant_order", "required_normals",
+    "variant_order", "required_normals", "VMCS_CHOICES",
 ]
 
 SOFT_COST = 60
@@ -131,6 +131,20 @@ class Strategy:
     group_blockers : bool
         Move blockers that touch each other together, as one subassembly (a disassembly into
         subassemblies, ref [10]), instead of one unit at a time.
+    vmcs_choice : str
+        How a ``virtual`` VMCS is placed. ``"attached-first"``: as written, an attached
+        minimum controllable subassembly that already holds the faulty unit first
+        (Algorithm 2, line 6: no unit moves), else Algorithm 1's VMCS, the highest CM among
+        the members of the smallest ``C_k`` (lines 3-7), placed on target cells where it
+        can be, then by the fewest moves. ``"best-cm"``: Algorithm 1's VMCS without line 6.
+        ``"fewest-moves"``: the fewest construction moves first (fills plus units on its
+        image at the target), the best CM second, and the CM first in the odd attempts (a
+        weaker pair can need fewer steps: 3 against 5 on the 3x3 rotor fault).
+    vmcs_at_target : bool
+        Whether a faulty unit already on its target cell gets a VMCS (``virtual`` only).
+        Without one it stays where it is and every move keeps its piece above the margin,
+        which can leave no admissible move (the 3x2 with two dead units: the other VMCS
+        cannot leave without splitting it off with a single partner).
     """
 
     name: str
@@ -140,6 +154,12 @@ class Strategy:
     assembly: str = "conflict-free"
     fill_objective: str = "5a"
     group_blockers: bool = False
+    vmcs_choice: str = "attached-first"
+    vmcs_at_target: bool = True
+
+
+VMCS_CHOICES = ("attached-first", "best-cm", "fewest-moves")
+"""Values of :attr:`Strategy.vmcs_choice`."""
 
 
 @dataclass(frozen=True)
@@ -381,6 +401,10 @@ def _choose_shape(ctx: _Ctx, f: int, shapes: Sequence[VmcsShape],
         moves = fills + blockers
         if ctx.strategy.vmcs == "single":
             key = (fills, not fits, -round(s.cm, 9), s.cells)  # an attached unit first
+        elif ctx.strategy.vmcs == "virtual" and ctx.strategy.vmcs_choice != "fewest-moves":
+            # Alg. 2 l. 6: attached units that already form one; else Alg. 1's best CM
+            attached = fills == 0 and ctx.strategy.vmcs_choice == "attached-first"
+            key = (not attached, -round(s.cm, 9), not fits, moves, s.cells)
         elif ctx.variant % 2 == 0 and ctx.strategy.vmcs == "virtual":
             key = (not fits, moves, -round(s.cm, 9), s.cells)
         else:
@@ -1080,6 +1104,11 @@ def run_engine(
     ctx.faulty_targets = {tgt[k] for k in range(world.n) if world.faulty[k]}
     fidx = [k for k in range(world.n) if world.faulty[k]]
     order = list(variant_order(world.cells, world.faulty, tgt, variant))
+    if strategy.vmcs == "virtual" and not strategy.vmcs_at_target:
+        # our reading, not the paper's text: a faulty unit already on its target cell needs
+        # no transfer, so no VMCS is built for it (it stays fixed; every move keeps its piece
+        # above the margin)
+        order = [f for f in order if world.cells[f] != tgt[f]]
     pending = order
     while pending:
         # a faulty unit walled in by other faulty units gets its VMCS once they have gone

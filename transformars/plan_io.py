@@ -87,7 +87,7 @@ def plan_document(swarm: Swarm, plan: Any) -> dict:
                       "cm": _r(s.cm)})
     m = plan.metrics
     planner = {"c1": plan.params.c1, "c2": plan.params.c2, "min_cm": plan.params.min_cm,
-               "clearance_rule": plan.clearance_rule}
+               "clearance_rule": plan.clearance_rule, "vmcs_choice": plan.vmcs_choice}
     fence = getattr(plan, "geofence", None)
     if fence is not None:
         planner["geofence_margin"] = _r(fence.margin)
@@ -118,7 +118,9 @@ def plan_document(swarm: Swarm, plan: Any) -> dict:
                  for v in plan.vmcs],
         "steps": steps,
         "metrics": {"steps": m["steps"], "min_cm": _r(m["min_cm"]),
-                    "mean_cm": _r(m["mean_cm"]), "path_length": m["path_length"]},
+                    "mean_cm": _r(m["mean_cm"]), "path_length": m["path_length"],
+                    "mean_cm_all_states": _r(m["mean_cm_all_states"]),
+                    "operations": m["operations"]},
     }
 
 

@@ -67,6 +67,9 @@ METHODS: tuple[str, ...] = ("transformars", "gandhi2020", "huang2025")
 CLEARANCE_RULES: tuple[str, ...] = ("relocation", "same-row")
 """Where blockers wait: the path-clearance relocation rule, or the same row outside."""
 
+PLAN_VMCS_CHOICES: tuple[str, ...] = ("algorithm1", "fewest-moves")
+"""How the VMCS are chosen (:func:`plan`'s ``vmcs_choice``)."""
+
 _ATTEMPTS = 6
 
 BEST_OF_MAX_UNITS = 30
@@ -219,6 +222,8 @@ class Plan:
         Which planning attempt produced it (0 = the first).
     geofence : GridFence or None
         The fence the plan keeps to (None: none).
+    vmcs_choice : str
+        How the VMCS were placed (:data:`transformars.engine.VMCS_CHOICES`).
     """
 
     method: str
@@ -239,6 +244,7 @@ class Plan:
     violations: tuple[str, ...] = ()
     attempt: int = 0
     geofence: GridFence | None = None
+    vmcs_choice: str = "algorithm1"
 
     @property
     def path_length(self) -> int:
@@ -262,10 +268,26 @@ class Plan:
         return float(np.mean(vals)) if vals else None
 
     @property
+    def mean_cm_all_states(self) -> float | None:
+        """The paper's mean: over the initial CM, every step's transit CM and every step's CM
+        after it (None values, states without a faulty piece, left out)."""
+        vals = [self.initial_cm] + [v for s in self.steps for v in (s.transit_cm, s.cm)]
+        vals = [v for v in vals if v is not None]
+        return float(np.mean(vals)) if vals else None
+
+    @property
+    def operations(self) -> int:
+        """Disassembly and assembly operations, counted separately: each step detaches its
+        group (1) and docks it (1), so two per step."""
+        return 2 * len(self.steps)
+
+    @property
     def metrics(self) -> dict:
-        """``{"steps", "min_cm", "mean_cm", "path_length"}``."""
+        """``{"steps", "min_cm", "mean_cm", "path_length", "mean_cm_all_states",
+        "operations"}``."""
         return {"steps": len(self.steps), "min_cm": self.min_cm, "mean_cm": self.mean_cm,
-                "path_length": self.path_length}
+                "path_length": self.path_length,
+                "mean_cm_all_states": self.mean_cm_all_states, "operations": self.operations}
 
 
 def _norm_cells(cells: object, n: int | None, what: str) -> list[Cell]:
@@ -349,6 +371,7 @@ def plan(
     clearance_rule: str = "relocation",
     geofence: GridFence | None = None,
     shortest: bool = True,
+    vmcs_choice: str = "algorithm1",
 ) -> Plan:
     """Plan the reconfiguration of a MARS (Algorithm 2, or a baseline).
 
@@ -377,6 +400,16 @@ def plan(
         Run every attempt and return the shortest verified plan (up to
         :data:`BEST_OF_MAX_UNITS` units); False: the first attempt whose plan verifies
         (faster, for re-planning in flight).
+    vmcs_choice : str
+        ``"algorithm1"`` (default) or ``"fewest-moves"`` (the VMCS placement with the fewest
+        construction moves first, CM first in every other attempt; the faulty units on their
+        target cells get a VMCS too), see :class:`transformars.engine.Strategy`.
+        ``"algorithm1"`` runs stages until one gives a verified plan: (1) Algorithm 2 line
+        6's attached subassembly when there is one, else Algorithm 1's best-CM VMCS, with no
+        VMCS for a faulty unit already on its target cell (our reading, not the paper's
+        text); (2) the same with a VMCS for those units too (they need one when the others'
+        moves would split them off); (3) Algorithm 1's VMCS without line 6. TransforMARS
+        only; the baselines keep their own rules.
 
     Returns
     -------
@@ -395,10 +428,13 @@ def plan(
     """
     from transformars.astar import CellRegion
     from transformars.baselines import check_supported, strategy_for
-    from transformars.engine import Stuck, required_normals, run_engine, variant_order
+    from transformars.engine import required_normals
 
     if method not in METHODS:
         raise InfeasibleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if vmcs_choice not in PLAN_VMCS_CHOICES:
+        raise InfeasibleError(f"unknown VMCS choice {vmcs_choice!r}; choose one of "
+                              f"{', '.join(PLAN_VMCS_CHOICES)}")
     if clearance_rule not in CLEARANCE_RULES:
         raise InfeasibleError(f"unknown clearance rule {clearance_rule!r}; choose one of "
                               f"{', '.join(CLEARANCE_RULES)}")
@@ -431,12 +467,12 @@ def plan(
         efficiency=tuple(tuple(float(v) for v in row) for row in eff), unit_type=unit_type,
         params=params, clearance_rule=clearance_rule, requested_target=tuple(tgt),
         target=tuple(cur), initial_cm=initial_cm, target_cm=target_cm, steps=(),
-        geofence=geofence,
+        geofence=geofence, vmcs_choice=vmcs_choice,
     )
     if _reached(cur, fl, tgt):
         return _verified(base)
-    strategy = strategy_for(method, clearance_rule)
-    if strategy.enforce_safety and strategy.vmcs == "virtual":
+    base_strategy = strategy_for(method, clearance_rule)
+    if base_strategy.enforce_safety and base_strategy.vmcs == "virtual":
         need = required_normals(eff, fl, unit_type, mu)
         n_normal = n - sum(fl)
         if sum(need) > n_normal:
@@ -444,9 +480,40 @@ def plan(
                 f"too few normal units for a VMCS: the {sum(fl)} faulty units need "
                 f"{sum(need)} normal units ({'+'.join(map(str, need))}), the MARS has "
                 f"{n_normal}")
+    if method != "transformars":
+        stages = [base_strategy]
+    elif vmcs_choice == "fewest-moves":
+        stages = [replace(base_strategy, vmcs_choice="fewest-moves")]
+    else:
+        stages = [replace(base_strategy, vmcs_choice="attached-first", vmcs_at_target=False),
+                  replace(base_strategy, vmcs_choice="attached-first"),
+                  replace(base_strategy, vmcs_choice="best-cm")]
+    first_reason = None
+    cache: dict[tuple, float] = {}  # CMs of pieces, shared by the attempts
+    for strategy in stages:
+        found, reason = _run_attempts(base, strategy, cur, fl, eff, unit_type, tgt, params,
+                                      ids, target_cm, region, cache, shortest)
+        if found is not None:
+            return found
+        first_reason = first_reason or reason
+    where = "" if geofence is None else f" inside {geofence.describe()}"
+    raise InfeasibleError(f"{method}: no safe reconfiguration found{where}: {first_reason}")
+
+
+def _run_attempts(base: Plan, strategy: object, cur: list[Cell], fl: list[bool],
+                  eff: np.ndarray, unit_type: UnitType, tgt: list[Cell],
+                  params: PlannerParams, ids: list[str], target_cm: float | None,
+                  region: object, cache: dict, shortest: bool) -> tuple[Plan | None, str | None]:
+    """The attempts of one stage; returns (the preferred verified plan or None, a reason).
+
+    A baseline's single attempt is returned verified or not.
+    """
+    from transformars.engine import Stuck, run_engine, variant_order
+
+    n = len(ids)
+    method = base.method
     first_reason = None
     attempts = _ATTEMPTS if method == "transformars" else 1
-    cache: dict[tuple, float] = {}  # CMs of pieces, shared by the attempts
     seen: set[tuple] = set()
     cands: list[Plan] = []
     for attempt in range(attempts):
@@ -454,9 +521,10 @@ def plan(
             # a large MARS: the first plan that verifies
             cand = _verified(cands.pop(0))
             if cand.verified:
-                return cand
+                return cand, None
             first_reason = first_reason or "; ".join(cand.violations[:3])
-        sig = (variant_order(cur, fl, tgt, attempt), attempt % 2)
+        parity = attempt % 2 if strategy.vmcs_choice == "fewest-moves" else 0
+        sig = (variant_order(cur, fl, tgt, attempt), parity)
         if sig in seen:
             continue  # the same faulty-unit order and VMCS preference as an earlier attempt
         seen.add(sig)
@@ -474,15 +542,14 @@ def plan(
         cands.append(replace(base, target=tuple(res.cells), steps=steps, vmcs=vm,
                              attempt=attempt))
     if method != "transformars" and cands:
-        return _verified(cands[0])
+        return _verified(cands[0]), None
     # the shortest plan that passes verification (verified in order of preference)
     for cand in sorted(cands, key=_preference):
         cand = _verified(cand)
         if cand.verified:
-            return cand
+            return cand, None
         first_reason = first_reason or "; ".join(cand.violations[:3])
-    where = "" if geofence is None else f" inside {geofence.describe()}"
-    raise InfeasibleError(f"{method}: no safe reconfiguration found{where}: {first_reason}")
+    return None, first_reason
 
 
 def plan_swarm(
@@ -495,6 +562,7 @@ def plan_swarm(
     clearance_rule: str | None = None,
     geofence: GridFence | None = None,
     limits: SearchLimits | None = None,
+    vmcs_choice: str = "algorithm1",
 ) -> Plan:
     """Plan a loaded swarm file to its optimal target (:func:`transformars.target`).
 
@@ -518,4 +586,5 @@ def plan_swarm(
     return plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
                 target.cells, params, ids=swarm.ids, method=method,
                 clearance_rule=clearance_rule or "relocation",
-                geofence=geofence if geofence is not None else GridFence.for_swarm(swarm))
+                geofence=geofence if geofence is not None else GridFence.for_swarm(swarm),
+                vmcs_choice=vmcs_choice)
