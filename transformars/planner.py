@@ -500,6 +500,16 @@ def plan(
     raise InfeasibleError(f"{method}: no safe reconfiguration found{where}: {first_reason}")
 
 
+def _result_fields(res: object, ids: list[str]) -> dict:
+    """``target``, ``steps`` and ``vmcs`` of a :class:`Plan` from an engine result."""
+    steps = tuple(
+        PlanStep(s.kind, tuple(ids[k] for k in s.units), s.path, s.transit_cm, s.cm)
+        for s in res.steps)
+    vm = tuple(VmcsInfo(ids[v.faulty], tuple(ids[k] for k in v.units), v.cm)
+               for v in res.vmcs)
+    return {"target": tuple(res.cells), "steps": steps, "vmcs": vm}
+
+
 def _run_attempts(base: Plan, strategy: object, cur: list[Cell], fl: list[bool],
                   eff: np.ndarray, unit_type: UnitType, tgt: list[Cell],
                   params: PlannerParams, ids: list[str], target_cm: float | None,
@@ -512,6 +522,16 @@ def _run_attempts(base: Plan, strategy: object, cur: list[Cell], fl: list[bool],
 
     n = len(ids)
     method = base.method
+    if method == "huang2025":
+        from transformars.huang2025 import plan_moves
+
+        try:
+            res, moved_target = plan_moves(cur, fl, eff, unit_type, tgt, params, region=region,
+                                           cache=cache)
+        except Stuck as exc:
+            return None, str(exc)
+        return _verified(replace(base, requested_target=tuple(moved_target),
+                                 **_result_fields(res, ids))), None
     first_reason = None
     attempts = _ATTEMPTS if method == "transformars" else 1
     seen: set[tuple] = set()
@@ -534,13 +554,7 @@ def _run_attempts(base: Plan, strategy: object, cur: list[Cell], fl: list[bool],
         except Stuck as exc:
             first_reason = first_reason or str(exc)
             continue
-        steps = tuple(
-            PlanStep(s.kind, tuple(ids[k] for k in s.units), s.path, s.transit_cm, s.cm)
-            for s in res.steps)
-        vm = tuple(VmcsInfo(ids[v.faulty], tuple(ids[k] for k in v.units), v.cm)
-                   for v in res.vmcs)
-        cands.append(replace(base, target=tuple(res.cells), steps=steps, vmcs=vm,
-                             attempt=attempt))
+        cands.append(replace(base, attempt=attempt, **_result_fields(res, ids)))
     if method != "transformars" and cands:
         return _verified(cands[0]), None
     # the shortest plan that passes verification (verified in order of preference)
