@@ -255,3 +255,25 @@ def test_first_verified_attempt_on_request():
     assert first.verified and best.verified
     assert first.attempt == 0 and best.attempt > 0
     assert len(best.steps) < len(first.steps)
+
+
+def test_ties_are_broken_by_plan_quality():
+    # the 3x2 with two dead units has placements of equal CM (within 1e-9): every one is
+    # planned and the shortest plan wins, not the lexicographically first placement
+    from transformars.planner import TIE_PLAN_MAX, plan
+    from transformars.target import target_candidates_for_swarm
+
+    swarm = _unfenced("3x2_two_faults.yaml")
+    targets, complete = target_candidates_for_swarm(swarm, max_ties=TIE_PLAN_MAX)
+    assert complete and len(targets) > 1
+    assert len({t.cm for t in targets}) >= 1
+    assert max(t.cm for t in targets) - min(t.cm for t in targets) <= 1e-9
+    lengths = []
+    for t in targets:
+        p = plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
+                 t.cells, swarm.planner, ids=swarm.ids)
+        lengths.append((len(p.steps), p.path_length))
+    chosen = plan_swarm(swarm)
+    assert chosen.verified
+    assert (len(chosen.steps), chosen.path_length) == min(lengths)
+    assert min(lengths) < lengths[0]  # the first placement alone would plan longer

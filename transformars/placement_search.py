@@ -48,7 +48,7 @@ import os
 import resource
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from itertools import combinations, permutations
 
 import numpy as np
@@ -90,6 +90,9 @@ MILP_OPTIMALITY_RTOL = 1e-6
 """Relative gap the MILP path counts as proven optimal (HiGHS's feasibility tolerance)."""
 
 _TIE = 1e-9
+
+_TIE_EVALUATIONS = 64
+"""Most exact evaluations spent listing tied placements beyond the first."""
 
 
 @dataclass(frozen=True)
@@ -138,6 +141,11 @@ class Placement:
         ``"enumeration"`` or ``"milp"`` (module docstring).
     elapsed_s : float
         Wall-clock time of the search, s.
+    ties : tuple of tuple of (int, int)
+        Other placements whose CM equals ``cm`` within 1e-9 (``fault_cells`` each), nearest
+        to the current cells first; at most ``max_ties`` (:func:`best_placement`).
+    ties_complete : bool
+        True when ``ties`` lists every tied placement.
     """
 
     shape: tuple[Cell, ...]
@@ -149,6 +157,8 @@ class Placement:
     status: str
     method: str
     elapsed_s: float = field(compare=False)
+    ties: tuple[tuple[Cell, ...], ...] = ()
+    ties_complete: bool = False
 
     @property
     def gap(self) -> float:
@@ -289,7 +299,7 @@ class _Budget:
 def best_placement(
     shape: Sequence[Cell], fault_efficiency: np.ndarray, unit_type: UnitType,
     prefer: Sequence[Cell] | None = None, *, limits: SearchLimits | None = None,
-    method: str = "auto",
+    method: str = "auto", max_ties: int = 0,
 ) -> Placement:
     """Cells of the faulty units on ``shape`` that maximise the CM, with a proven bound.
 
@@ -313,6 +323,9 @@ def best_placement(
     method : "auto", "enumeration" or "milp"
         ``auto`` enumerates up to :data:`ENUMERATE_MAX_PLACEMENTS` placements (and a quarter
         of the memory bound), else the MILP.
+    max_ties : int
+        List up to this many other tied placements in ``Placement.ties`` (enumeration with
+        ``prefer`` only; the MILP path lists none and says the list is incomplete).
 
     Returns
     -------
@@ -339,8 +352,9 @@ def best_placement(
     if method not in ("enumeration", "milp"):
         raise ValueError(f"unknown placement search method {method!r}")
     geo = _Geometry(carr, pat, unit_type)
-    search = _enumerate if method == "enumeration" else _milp_search
-    return search(geo, cells, prefer, budget, count)
+    if method == "enumeration":
+        return _enumerate(geo, cells, prefer, budget, count, max_ties)
+    return _milp_search(geo, cells, prefer, budget, count)
 
 
 class _Geometry:
@@ -383,7 +397,7 @@ class _Geometry:
 
 
 def _enumerate(geo: _Geometry, cells: list[Cell], prefer: Sequence[Cell] | None,
-               budget: _Budget, count: int) -> Placement:
+               budget: _Budget, count: int, max_ties: int = 0) -> Placement:
     """The active-set search over every placement held in one array."""
     nf = geo.nf
     cand = _placements(geo.n, geo.patterns)
@@ -428,18 +442,39 @@ def _enumerate(geo: _Geometry, cells: list[Cell], prefer: Sequence[Cell] | None,
         per = np.stack([np.abs(carr[cand] - pref[list(q)][None]).sum(axis=(1, 2))
                         for q in perms])
         dist = per.min(axis=0)
+        tied: list[int] = []
+        complete = True
+        spent = 0
         for j in sorted(np.flatnonzero(ub >= best_val - _TIE), key=lambda q: (dist[q], q)):
             if ub[j] < best_val - _TIE:
                 continue
             if j not in exact:
+                if tied and spent >= _TIE_EVALUATIONS:
+                    complete = False
+                    break
                 val, xi = budget.evaluate(geo.cells, geo.eta(cand[j]), geo.unit_type)
+                spent += 1
                 exact[j] = val
                 ub = np.minimum(ub, bound_of(xi))
             if exact[j] >= best_val - _TIE:
-                i = j
-                break
+                tied.append(j)
+                if len(tied) > max_ties:
+                    complete = max_ties == 0 and complete
+                    break
+        i = tied[0]
         best_val = exact[i]
         sigma = list(perms[int(per[:, i].argmin())])
+        others = []
+        for j in tied[1:max_ties + 1]:
+            sj = list(perms[int(per[:, j].argmin())])
+            fc: list[Cell] = [cells[0]] * nf
+            for f in range(nf):
+                fc[sj[f]] = cells[int(cand[j][f])]
+            others.append(tuple(fc))
+        res = _result(geo, cells, cand[i], sigma, best_val, best_val, budget, "enumeration",
+                      count)
+        return replace(res, ties=tuple(others),
+                       ties_complete=complete and len(tied) <= max_ties)
     return _result(geo, cells, cand[i], sigma, best_val, best_val, budget, "enumeration",
                    count)
 

@@ -72,6 +72,9 @@ PLAN_VMCS_CHOICES: tuple[str, ...] = ("algorithm1", "fewest-moves")
 
 _ATTEMPTS = 6
 
+TIE_PLAN_MAX = 4
+"""Most tied target placements besides the first that :func:`plan_swarm` plans each of."""
+
 BEST_OF_MAX_UNITS = 30
 """Up to this many units every attempt runs and the shortest verified plan is returned; a
 larger MARS takes the first verified one (each attempt costs seconds there)."""
@@ -583,12 +586,18 @@ def plan_swarm(
     ``limits`` bounds the target search (default :class:`SearchLimits`: 5 s, 2 GiB); when
     it stops early the plan goes to the best placement found.
 
+    Ties by plan quality: when up to :data:`TIE_PLAN_MAX` other placements have the same CM
+    (within 1e-9) and the search listed them all, each is planned and the plan with the
+    fewest steps, then the shortest path, wins (then the nearest placement). With more ties
+    (or a search that could not list them: the MILP path, free shapes) the proxy decides:
+    the placement nearest to the faulty units' current cells (total grid distance).
+
     The keyword arguments override the swarm file's ``planner`` section; ``clearance_rule``
     defaults to ``"relocation"``. ``geofence`` None (the default) keeps to the swarm file's
     ``flight.geofence`` when it has one (:meth:`GridFence.for_swarm`); to plan without a
     fence, give a swarm whose ``flight.geofence`` is None.
     """
-    from transformars.target import target_for_swarm
+    from transformars.target import target_candidates_for_swarm
 
     params = swarm.planner
     params = PlannerParams(
@@ -596,9 +605,27 @@ def plan_swarm(
         c2=params.c2 if c2 is None else float(c2),
         min_cm=params.min_cm if min_cm is None else float(min_cm),
     )
-    target = target_for_swarm(swarm, limits=limits)
-    return plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
-                target.cells, params, ids=swarm.ids, method=method,
-                clearance_rule=clearance_rule or "relocation",
-                geofence=geofence if geofence is not None else GridFence.for_swarm(swarm),
-                vmcs_choice=vmcs_choice)
+    targets, complete = target_candidates_for_swarm(swarm, limits=limits,
+                                                    max_ties=TIE_PLAN_MAX)
+    if not complete:
+        targets = targets[:1]
+    fence = geofence if geofence is not None else GridFence.for_swarm(swarm)
+    best: Plan | None = None
+    first_error: InfeasibleError | None = None
+    for target in targets:
+        try:
+            p = plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
+                     target.cells, params, ids=swarm.ids, method=method,
+                     clearance_rule=clearance_rule or "relocation", geofence=fence,
+                     vmcs_choice=vmcs_choice)
+        except InfeasibleError as exc:
+            if len(targets) == 1:
+                raise
+            first_error = first_error or exc
+            continue
+        key = (not p.verified, len(p.steps), p.path_length)
+        if best is None or key < (not best.verified, len(best.steps), best.path_length):
+            best = p
+    if best is None:
+        raise first_error  # type: ignore[misc]
+    return best

@@ -41,6 +41,8 @@ __all__ = [
     "fixed_polyominoes",
     "free_shape",
     "optimal_target",
+    "target_candidates",
+    "target_candidates_for_swarm",
     "target_for_swarm",
 ]
 
@@ -257,6 +259,22 @@ def optimal_target(
 ) -> Target:
     """The optimal target configuration of a MARS (paper III-A), with a proven bound.
 
+    See :func:`target_candidates` (this is its first target) for the parameters.
+    """
+    return target_candidates(cells, efficiency, faulty, unit_type, spec, limits=limits)[0][0]
+
+
+def target_candidates(
+    cells: np.ndarray | Sequence[Cell], efficiency: np.ndarray, faulty: Sequence[bool],
+    unit_type: UnitType, spec: str | Sequence[Cell] = "same_shape", *,
+    limits: SearchLimits | None = None, max_ties: int = 0,
+) -> tuple[list[Target], bool]:
+    """The optimal target and up to ``max_ties`` others of equal CM (within 1e-9).
+
+    Returns (targets, complete): the first is :func:`optimal_target`'s, the others in
+    order of total grid distance of the faulty units from their current cells; complete is
+    True when every tied placement is listed (given shapes searched by enumeration only).
+
     Parameters
     ----------
     cells : array_like, shape (n, 2)
@@ -270,11 +288,13 @@ def optimal_target(
     limits : SearchLimits, optional
         Time, memory and round budget of the search (default: 5 s, 2 GiB, no round limit);
         when it runs out, the best placement found is returned with its bound and status.
+    max_ties : int
+        Most tied targets to list besides the first.
 
     Returns
     -------
-    Target
-        Faulty units on their best cells found (optimal when ``status == "optimal"``);
+    (list of Target, bool)
+        Each: faulty units on their best cells found (optimal when ``status == "optimal"``);
         normal units on the remaining cells, assigned by minimum total grid (Manhattan)
         distance with scipy's linear_sum_assignment.
 
@@ -313,10 +333,23 @@ def optimal_target(
         if not is_connected(shape):
             raise InfeasibleError("the target shape is not one 4-connected assembly")
         placement = best_placement(shape, pat, unit_type, prefer=[cur[k] for k in fidx],
-                                   limits=limits)
+                                   limits=limits, max_ties=max_ties)
         fcells, exact, cm = list(placement.fault_cells), placement.exact, placement.cm
         method = "active-set" if placement.method == "enumeration" else "milp"
         bound, status = placement.bound, placement.status
+    placements = [fcells] + ([list(t) for t in placement.ties] if not (
+        isinstance(spec, str) and spec == "free") else [])
+    complete = bool(placement.ties_complete) and not (isinstance(spec, str) and spec == "free")
+    targets = [Target(_assign(cur, shape, fidx, fc, faulty), float(cm), exact, method,
+                      float(bound), status) for fc in placements]
+    return targets, complete
+
+
+def _assign(cur: list[Cell], shape: Sequence[Cell], fidx: list[int], fcells: Sequence[Cell],
+            faulty: Sequence[bool]) -> tuple[Cell, ...]:
+    """Target cells: faulty units on ``fcells``, normal units on the rest by (6)-like
+    minimum total grid distance (scipy's linear_sum_assignment)."""
+    n = len(cur)
     out: list[Cell | None] = [None] * n
     for k, c in zip(fidx, fcells):
         out[k] = c
@@ -328,8 +361,14 @@ def optimal_target(
         rows, cols = linear_sum_assignment(cost)
         for r, c in zip(rows, cols):
             out[normals[r]] = free_cells[c]
-    return Target(tuple(out), float(cm), exact, method,  # type: ignore[arg-type]
-                  float(bound), status)
+    return tuple(out)  # type: ignore[arg-type]
+
+
+def target_candidates_for_swarm(swarm: Swarm, *, limits: SearchLimits | None = None,
+                                max_ties: int = 0) -> tuple[list[Target], bool]:
+    """:func:`target_candidates` of a loaded swarm file, with its ``target`` specification."""
+    return target_candidates(swarm.cells(), swarm.efficiencies(), list(swarm.faulty_mask()),
+                             swarm.unit_type, swarm.target, limits=limits, max_ties=max_ties)
 
 
 def target_for_swarm(swarm: Swarm, *, limits: SearchLimits | None = None) -> Target:
