@@ -3,9 +3,12 @@
 Run:  /work/venv/bin/python bench/reproduce_paper.py
 
 Each line prints what the paper reports and what this implementation measures on our
-scenario files (swarm_configs/). The paper does not give its fault positions for every
-figure nor its exact baseline implementations, so the numbers are counterparts, not
-replications; percentages are (ours - theirs) / |theirs|.
+scenario files (swarm_configs/). Both counts are printed: steps (one group move each, as
+PLAN.json counts them) and operations (detach and attach counted separately, two per step);
+and both means: ``mean_cm`` (after every step) and ``mean_cm_all_states`` (the paper's:
+the initial CM, every transit CM and every after-step CM). The paper does not give its fault
+positions for every figure, so the numbers are counterparts, not replications; percentages
+are (ours - theirs) / |theirs|.
 """
 
 from __future__ import annotations
@@ -32,8 +35,22 @@ def row(label, paper, ours):
 
 def summary(p):
     m = p.metrics
-    return (f"{m['steps']} steps, min CM {m['min_cm']:.4f}, mean CM {m['mean_cm']:.4f}, "
-            f"path {m['path_length']}, {'verified' if p.verified else 'NOT verified'}")
+    return (f"{m['steps']} steps ({m['operations']} operations), min CM {m['min_cm']:.4f}, "
+            f"mean CM {m['mean_cm']:.4f} after steps / {m['mean_cm_all_states']:.4f} all "
+            f"states, path {m['path_length']}, {'verified' if p.verified else 'NOT verified'}")
+
+
+def means(label, paper, ours, theirs):
+    """The mean-CM comparison under both definitions."""
+    row(label, paper, f"{pct(ours.mean_cm_all_states, theirs.mean_cm_all_states):+.2f} % "
+        f"over all states, {pct(ours.mean_cm, theirs.mean_cm):+.2f} % after steps")
+
+
+def counts(label, paper, ours, theirs):
+    """The step comparison: steps and operations (the same ratio; both printed)."""
+    row(label, paper, f"{pct(len(ours.steps), len(theirs.steps)):+.2f} % "
+        f"({len(ours.steps)} vs {len(theirs.steps)} steps, {ours.operations} vs "
+        f"{theirs.operations} operations)")
 
 
 def fill_scores(swarm, plan):
@@ -69,14 +86,15 @@ def fill_scores(swarm, plan):
 def main():
     print("Fig. 3: 3x2 with two whole-unit faults (3x2_two_faults.yaml)")
     p = plan_swarm(load("3x2_two_faults.yaml"))
-    row("steps", "4", str(len(p.steps)))
+    row("steps", "4", f"{len(p.steps)} ({p.operations} operations)")
     row("minimum CM over the sequence", "1.3736", f"{p.min_cm:.4f}")
 
     print("Fig. 6: 3x2 with a fault at position 3, against [10] (3x2_fault_pos3.yaml)")
     s = load("3x2_fault_pos3.yaml")
     ours, ref10 = plan_swarm(s), plan_swarm(s, method="huang2025")
-    row("steps, ours vs [10]", "same", f"{len(ours.steps)} vs {len(ref10.steps)}")
-    row("mean CM, ours vs [10]", "-11.52 %", f"{pct(ours.mean_cm, ref10.mean_cm):+.2f} %")
+    row("steps, ours vs [10]", "same", f"{len(ours.steps)} vs {len(ref10.steps)} steps, "
+        f"{ours.operations} vs {ref10.operations} operations")
+    means("mean CM, ours vs [10]", "-11.52 %", ours, ref10)
     print(f"    ours: {summary(ours)}\n    [10]: {summary(ref10)}")
 
     for variant, name in (("rotor", "3x3_fault_pos8_rotor.yaml"),
@@ -86,10 +104,10 @@ def main():
         ours = plan_swarm(s)
         ref9 = plan_swarm(s, method="gandhi2020")
         ref10 = plan_swarm(s, method="huang2025")
-        row("mean CM vs [9]", "+78.03 % (up to)", f"{pct(ours.mean_cm, ref9.mean_cm):+.2f} %")
-        row("mean CM vs [10]", "-20.50 %", f"{pct(ours.mean_cm, ref10.mean_cm):+.2f} %")
-        row("steps vs [10]", "+16.67 %", f"{pct(len(ours.steps), len(ref10.steps)):+.2f} %")
-        row("steps vs [9]", "-36.36 %", f"{pct(len(ours.steps), len(ref9.steps)):+.2f} %")
+        means("mean CM vs [9]", "+78.03 % (up to)", ours, ref9)
+        means("mean CM vs [10]", "-20.50 %", ours, ref10)
+        counts("steps vs [10]", "+16.67 %", ours, ref10)
+        counts("steps vs [9]", "-36.36 %", ours, ref9)
         print(f"    ours: {summary(ours)}\n    [9]:  {summary(ref9)}\n    [10]: {summary(ref10)}")
 
     print("Fig. 4: 3x3 hollow square, c1 = 2 against c1 = 4 (hollow_3x3.yaml, c2 = -0.1)")
@@ -99,11 +117,11 @@ def main():
     row("steps, c1=2 vs c1=4", "c1=4 fewer", f"{len(a.steps)} vs {len(b.steps)}")
     fill_scores(s, a)
 
-
     print("Fig. 5: 11-unit heart with and without the relocation rule (heart_11.yaml)")
     s = load("heart_11.yaml")
     rel, row_rule = plan_swarm(s), plan_swarm(s, clearance_rule="same-row")
-    row("steps, relocation vs same-row", "8 vs 11", f"{len(rel.steps)} vs {len(row_rule.steps)}")
+    row("steps, relocation vs same-row", "8 vs 11", f"{len(rel.steps)} vs {len(row_rule.steps)}"
+        f" ({rel.operations} vs {row_rule.operations} operations)")
     row("path length, relocation vs same-row (per group)", "34 vs 46",
         f"{rel.path_length} vs {row_rule.path_length}")
 

@@ -19,7 +19,10 @@ The phases of Algorithm 2, with the choices the paper leaves open (see
    (Algorithm 1, :func:`transformars.vmcs.vmcs_shapes`) is placed around the faulty unit's
    current cell. Placements that would cover another faulty unit or a unit already given to
    another VMCS are skipped, and so are those whose image at the faulty unit's target would
-   overlap another VMCS's image or another faulty unit's target; among the rest, a placement
+   overlap another VMCS's image or another faulty unit's target. By default
+   (:attr:`Strategy.vmcs_choice` ``"attached-first"``) the paper's order: an attached member
+   of ``C_k`` (Algorithm 2, line 6), else the best CM, then on target cells, then the fewest
+   moves. With ``"fewest-moves"`` (the order described next): among the rest, a placement
    whose image lies on target cells is preferred (so that the VMCS lands on its final
    cells), then the fewest moves it implies (vacant cells to fill plus units standing on its
    image, each of which must be cleared), then the best CM. Every member of ``C_k`` here
