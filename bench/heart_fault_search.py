@@ -1,6 +1,6 @@
 """Which fault placements on the 11-unit heart reproduce the paper's Fig. 5 (Sec. V-A-3)?
 
-Run:  python bench/heart_fault_search.py [--max-faults 2] [--out heart_search.csv]
+Run:  python bench/heart_fault_search.py [--min-faults 1] [--max-faults 2] [--out FILE.csv]
 
 The paper reports, for its heart with the path-clearance relocation rule against same-row
 waiting (both TransforMARS), 8 against 11 steps and 34 against 46 unit distances, without
@@ -37,6 +37,7 @@ def unit_moves(p: object) -> int:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--min-faults", type=int, default=1)
     ap.add_argument("--max-faults", type=int, default=2)
     ap.add_argument("--out", default="heart_search.csv")
     args = ap.parse_args()
@@ -45,7 +46,7 @@ def main() -> None:
     clean = tuple(replace(u, fault="none", efficiency=(1.0,) * 4) for u in base.units)
     rows = []
     cases = []
-    for nf in range(1, args.max_faults + 1):
+    for nf in range(args.min_faults, args.max_faults + 1):
         kinds = KINDS if nf <= 2 else ["unit"]
         for where in combinations(range(len(clean)), nf):
             for what in product(kinds, repeat=nf):

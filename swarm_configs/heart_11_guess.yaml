@@ -1,5 +1,6 @@
 # 11-unit heart with two faulty units (paper Fig. 5, Sec. V-A-3: arbitrary shape, multiple
-# faults). Rows from the top: .X.X. / XXXXX / .XXX. / ..X.. (cells (1,3) (3,3); (0..4,2);
+# faults): the first guess at the paper's fault positions, kept for comparison; heart_11.yaml
+# holds the placement inferred from the paper's step counts (see its header). Rows from the top: .X.X. / XXXXX / .XXX. / ..X.. (cells (1,3) (3,3); (0..4,2);
 # (1..3,1); (2,0)). The paper does not say where the faults were; we fail No. 1 (the left lobe,
 # cell (1, 3)) as a whole and rotor 1 (at 135 degrees from +x) of No. 11 (the bottom tip,
 # cell (2, 0)). Both sit off the cells of the optimal same-shape configuration (CM 9.4563), so

@@ -16,7 +16,7 @@ from transformars.swarmfile import load_swarm, loads_swarm, swarm_to_dict
 
 EXPECTED = {
     "3x2_two_faults", "3x2_fault_pos3", "3x3_fault_pos8_rotor", "3x3_fault_pos8_unit",
-    "hollow_3x3", "heart_11", "triangle_9", "cf21_lab",
+    "hollow_3x3", "heart_11", "heart_11_guess", "triangle_9", "cf21_lab",
 }
 PATHS = scenario_paths()
 IDS = [p.stem for p in PATHS]
@@ -154,6 +154,7 @@ def shape_rows(swarm) -> list[str]:
 
 @pytest.mark.parametrize("stem,rows", [
     ("heart_11", [".X.X.", "XXXXX", ".XXX.", "..X.."]),
+    ("heart_11_guess", [".X.X.", "XXXXX", ".XXX.", "..X.."]),
     ("triangle_9", ["..X..", ".XXX.", "XXXXX"]),
     ("cf21_lab", ["..X..", ".XXX.", "XXXXX"]),
 ])
