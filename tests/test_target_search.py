@@ -160,3 +160,14 @@ def test_ten_by_ten_with_nine_dead_units_returns_within_its_budget_and_memory():
     eff = np.ones((100, 4))
     eff[:9] = 0.0
     assert doc["cm"] >= 83.89 and doc["bound"] <= yaw_bound(eff, MARS_QUAD) + 1e-6
+
+
+def test_a_search_over_its_memory_bound_stops_with_its_status():
+    # a bound below what any process holds: the search stops after its one evaluation and
+    # says why, with a bound that is still proven
+    pat = np.array([[0, 0, 0, 0], [1, 0.5, 0, 1]], dtype=float)
+    for method in ("enumeration", "milp"):
+        p = best_placement(HEART, pat, MARS_QUAD, method=method,
+                           limits=SearchLimits(time_limit_s=None, memory_limit_bytes=1))
+        assert p.status == "memory-limit" and p.rounds == 1
+        assert p.bound >= brute(HEART, pat.tolist()) - 1e-6 * 10
