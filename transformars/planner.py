@@ -56,6 +56,7 @@ from transformars.errors import InfeasibleError
 from transformars.geofence import GridFence
 from transformars.grid import Cell, components, is_connected
 from transformars.model import PlannerParams, Swarm, UnitType
+from transformars.placement_search import SearchLimits
 
 __all__ = ["METHODS", "CLEARANCE_RULES", "BEST_OF_MAX_UNITS", "GridFence", "PlanStep", "VmcsInfo",
            "Plan", "plan", "plan_swarm"]
@@ -66,7 +67,13 @@ METHODS: tuple[str, ...] = ("transformars", "gandhi2020", "huang2025")
 CLEARANCE_RULES: tuple[str, ...] = ("relocation", "same-row")
 """Where blockers wait: the path-clearance relocation rule, or the same row outside."""
 
+PLAN_VMCS_CHOICES: tuple[str, ...] = ("algorithm1", "fewest-moves")
+"""How the VMCS are chosen (:func:`plan`'s ``vmcs_choice``)."""
+
 _ATTEMPTS = 6
+
+TIE_PLAN_MAX = 4
+"""Most tied target placements besides the first that :func:`plan_swarm` plans each of."""
 
 BEST_OF_MAX_UNITS = 30
 """Up to this many units every attempt runs and the shortest verified plan is returned; a
@@ -146,6 +153,8 @@ class Plan:
         Which planning attempt produced it (0 = the first).
     geofence : GridFence or None
         The fence the plan keeps to (None: none).
+    vmcs_choice : str
+        How the VMCS were placed (:data:`transformars.engine.VMCS_CHOICES`).
     """
 
     method: str
@@ -166,6 +175,7 @@ class Plan:
     violations: tuple[str, ...] = ()
     attempt: int = 0
     geofence: GridFence | None = None
+    vmcs_choice: str = "algorithm1"
 
     @property
     def path_length(self) -> int:
@@ -189,10 +199,26 @@ class Plan:
         return float(np.mean(vals)) if vals else None
 
     @property
+    def mean_cm_all_states(self) -> float | None:
+        """The paper's mean: over the initial CM, every step's transit CM and every step's CM
+        after it (None values, states without a faulty piece, left out)."""
+        vals = [self.initial_cm] + [v for s in self.steps for v in (s.transit_cm, s.cm)]
+        vals = [v for v in vals if v is not None]
+        return float(np.mean(vals)) if vals else None
+
+    @property
+    def operations(self) -> int:
+        """Disassembly and assembly operations, counted separately: each step detaches its
+        group (1) and docks it (1), so two per step."""
+        return 2 * len(self.steps)
+
+    @property
     def metrics(self) -> dict:
-        """``{"steps", "min_cm", "mean_cm", "path_length"}``."""
+        """``{"steps", "min_cm", "mean_cm", "path_length", "mean_cm_all_states",
+        "operations"}``."""
         return {"steps": len(self.steps), "min_cm": self.min_cm, "mean_cm": self.mean_cm,
-                "path_length": self.path_length}
+                "path_length": self.path_length,
+                "mean_cm_all_states": self.mean_cm_all_states, "operations": self.operations}
 
 
 def _norm_cells(cells: object, n: int | None, what: str) -> list[Cell]:
@@ -276,6 +302,7 @@ def plan(
     clearance_rule: str = "relocation",
     geofence: GridFence | None = None,
     shortest: bool = True,
+    vmcs_choice: str = "algorithm1",
 ) -> Plan:
     """Plan the reconfiguration of a MARS (Algorithm 2, or a baseline).
 
@@ -304,6 +331,16 @@ def plan(
         Run every attempt and return the shortest verified plan (up to
         :data:`BEST_OF_MAX_UNITS` units); False: the first attempt whose plan verifies
         (faster, for re-planning in flight).
+    vmcs_choice : str
+        ``"algorithm1"`` (default) or ``"fewest-moves"`` (the VMCS placement with the fewest
+        construction moves first, CM first in every other attempt; the faulty units on their
+        target cells get a VMCS too), see :class:`transformars.engine.Strategy`.
+        ``"algorithm1"`` runs stages until one gives a verified plan: (1) Algorithm 2 line
+        6's attached subassembly when there is one, else Algorithm 1's best-CM VMCS, with no
+        VMCS for a faulty unit already on its target cell (our reading, not the paper's
+        text); (2) the same with a VMCS for those units too (they need one when the others'
+        moves would split them off); (3) Algorithm 1's VMCS without line 6. TransforMARS
+        only; the baselines keep their own rules.
 
     Returns
     -------
@@ -322,10 +359,13 @@ def plan(
     """
     from transformars.astar import CellRegion
     from transformars.baselines import check_supported, strategy_for
-    from transformars.engine import Stuck, required_normals, run_engine, variant_order
+    from transformars.engine import required_normals
 
     if method not in METHODS:
         raise InfeasibleError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    if vmcs_choice not in PLAN_VMCS_CHOICES:
+        raise InfeasibleError(f"unknown VMCS choice {vmcs_choice!r}; choose one of "
+                              f"{', '.join(PLAN_VMCS_CHOICES)}")
     if clearance_rule not in CLEARANCE_RULES:
         raise InfeasibleError(f"unknown clearance rule {clearance_rule!r}; choose one of "
                               f"{', '.join(CLEARANCE_RULES)}")
@@ -358,12 +398,12 @@ def plan(
         efficiency=tuple(tuple(float(v) for v in row) for row in eff), unit_type=unit_type,
         params=params, clearance_rule=clearance_rule, requested_target=tuple(tgt),
         target=tuple(cur), initial_cm=initial_cm, target_cm=target_cm, steps=(),
-        geofence=geofence,
+        geofence=geofence, vmcs_choice=vmcs_choice,
     )
     if _reached(cur, fl, tgt):
         return _verified(base)
-    strategy = strategy_for(method, clearance_rule)
-    if strategy.enforce_safety and strategy.vmcs == "virtual":
+    base_strategy = strategy_for(method, clearance_rule)
+    if base_strategy.enforce_safety and base_strategy.vmcs == "virtual":
         need = required_normals(eff, fl, unit_type, mu)
         n_normal = n - sum(fl)
         if sum(need) > n_normal:
@@ -371,9 +411,60 @@ def plan(
                 f"too few normal units for a VMCS: the {sum(fl)} faulty units need "
                 f"{sum(need)} normal units ({'+'.join(map(str, need))}), the MARS has "
                 f"{n_normal}")
+    if method != "transformars":
+        stages = [base_strategy]
+    elif vmcs_choice == "fewest-moves":
+        stages = [replace(base_strategy, vmcs_choice="fewest-moves")]
+    else:
+        stages = [replace(base_strategy, vmcs_choice="attached-first", vmcs_at_target=False),
+                  replace(base_strategy, vmcs_choice="attached-first"),
+                  replace(base_strategy, vmcs_choice="best-cm")]
+    first_reason = None
+    cache: dict[tuple, float] = {}  # CMs of pieces, shared by the attempts
+    for strategy in stages:
+        found, reason = _run_attempts(base, strategy, cur, fl, eff, unit_type, tgt, params,
+                                      ids, target_cm, region, cache, shortest)
+        if found is not None:
+            return found
+        first_reason = first_reason or reason
+    where = "" if geofence is None else f" inside {geofence.describe()}"
+    raise InfeasibleError(f"{method}: no safe reconfiguration found{where}: {first_reason}")
+
+
+def _result_fields(res: object, ids: list[str]) -> dict:
+    """``target``, ``steps`` and ``vmcs`` of a :class:`Plan` from an engine result."""
+    steps = tuple(
+        PlanStep(s.kind, tuple(ids[k] for k in s.units), s.path, s.transit_cm, s.cm)
+        for s in res.steps)
+    vm = tuple(VmcsInfo(ids[v.faulty], tuple(ids[k] for k in v.units), v.cm)
+               for v in res.vmcs)
+    return {"target": tuple(res.cells), "steps": steps, "vmcs": vm}
+
+
+def _run_attempts(base: Plan, strategy: object, cur: list[Cell], fl: list[bool],
+                  eff: np.ndarray, unit_type: UnitType, tgt: list[Cell],
+                  params: PlannerParams, ids: list[str], target_cm: float | None,
+                  region: object, cache: dict, shortest: bool) -> tuple[Plan | None, str | None]:
+    """The attempts of one stage; returns (the preferred verified plan or None, a reason).
+
+    A baseline's single attempt is returned verified or not.
+    """
+    from transformars.engine import Stuck, run_engine, variant_order
+
+    n = len(ids)
+    method = base.method
+    if method == "huang2025":
+        from transformars.huang2025 import plan_moves
+
+        try:
+            res, moved_target = plan_moves(cur, fl, eff, unit_type, tgt, params, region=region,
+                                           cache=cache)
+        except Stuck as exc:
+            return None, str(exc)
+        return _verified(replace(base, requested_target=tuple(moved_target),
+                                 **_result_fields(res, ids))), None
     first_reason = None
     attempts = _ATTEMPTS if method == "transformars" else 1
-    cache: dict[tuple, float] = {}  # CMs of pieces, shared by the attempts
     seen: set[tuple] = set()
     cands: list[Plan] = []
     for attempt in range(attempts):
@@ -381,9 +472,10 @@ def plan(
             # a large MARS: the first plan that verifies
             cand = _verified(cands.pop(0))
             if cand.verified:
-                return cand
+                return cand, None
             first_reason = first_reason or "; ".join(cand.violations[:3])
-        sig = (variant_order(cur, fl, tgt, attempt), attempt % 2)
+        parity = attempt % 2 if strategy.vmcs_choice == "fewest-moves" else 0
+        sig = (variant_order(cur, fl, tgt, attempt), parity)
         if sig in seen:
             continue  # the same faulty-unit order and VMCS preference as an earlier attempt
         seen.add(sig)
@@ -393,23 +485,16 @@ def plan(
         except Stuck as exc:
             first_reason = first_reason or str(exc)
             continue
-        steps = tuple(
-            PlanStep(s.kind, tuple(ids[k] for k in s.units), s.path, s.transit_cm, s.cm)
-            for s in res.steps)
-        vm = tuple(VmcsInfo(ids[v.faulty], tuple(ids[k] for k in v.units), v.cm)
-                   for v in res.vmcs)
-        cands.append(replace(base, target=tuple(res.cells), steps=steps, vmcs=vm,
-                             attempt=attempt))
+        cands.append(replace(base, attempt=attempt, **_result_fields(res, ids)))
     if method != "transformars" and cands:
-        return _verified(cands[0])
+        return _verified(cands[0]), None
     # the shortest plan that passes verification (verified in order of preference)
     for cand in sorted(cands, key=_preference):
         cand = _verified(cand)
         if cand.verified:
-            return cand
+            return cand, None
         first_reason = first_reason or "; ".join(cand.violations[:3])
-    where = "" if geofence is None else f" inside {geofence.describe()}"
-    raise InfeasibleError(f"{method}: no safe reconfiguration found{where}: {first_reason}")
+    return None, first_reason
 
 
 def plan_swarm(
@@ -421,15 +506,26 @@ def plan_swarm(
     min_cm: float | None = None,
     clearance_rule: str | None = None,
     geofence: GridFence | None = None,
+    limits: SearchLimits | None = None,
+    vmcs_choice: str = "algorithm1",
 ) -> Plan:
     """Plan a loaded swarm file to its optimal target (:func:`transformars.target`).
+
+    ``limits`` bounds the target search (default :class:`SearchLimits`: 5 s, 2 GiB); when
+    it stops early the plan goes to the best placement found.
+
+    Ties by plan quality: when up to :data:`TIE_PLAN_MAX` other placements have the same CM
+    (within 1e-9) and the search listed them all, each is planned and the plan with the
+    fewest steps, then the shortest path, wins (then the nearest placement). With more ties
+    (or a search that could not list them: the MILP path, free shapes) the proxy decides:
+    the placement nearest to the faulty units' current cells (total grid distance).
 
     The keyword arguments override the swarm file's ``planner`` section; ``clearance_rule``
     defaults to ``"relocation"``. ``geofence`` None (the default) keeps to the swarm file's
     ``flight.geofence`` when it has one (:meth:`GridFence.for_swarm`); to plan without a
     fence, give a swarm whose ``flight.geofence`` is None.
     """
-    from transformars.target import target_for_swarm
+    from transformars.target import target_candidates_for_swarm
 
     params = swarm.planner
     params = PlannerParams(
@@ -437,8 +533,27 @@ def plan_swarm(
         c2=params.c2 if c2 is None else float(c2),
         min_cm=params.min_cm if min_cm is None else float(min_cm),
     )
-    target = target_for_swarm(swarm)
-    return plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
-                target.cells, params, ids=swarm.ids, method=method,
-                clearance_rule=clearance_rule or "relocation",
-                geofence=geofence if geofence is not None else GridFence.for_swarm(swarm))
+    targets, complete = target_candidates_for_swarm(swarm, limits=limits,
+                                                    max_ties=TIE_PLAN_MAX)
+    if not complete:
+        targets = targets[:1]
+    fence = geofence if geofence is not None else GridFence.for_swarm(swarm)
+    best: Plan | None = None
+    first_error: InfeasibleError | None = None
+    for target in targets:
+        try:
+            p = plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
+                     target.cells, params, ids=swarm.ids, method=method,
+                     clearance_rule=clearance_rule or "relocation", geofence=fence,
+                     vmcs_choice=vmcs_choice)
+        except InfeasibleError as exc:
+            if len(targets) == 1:
+                raise
+            first_error = first_error or exc
+            continue
+        key = (not p.verified, len(p.steps), p.path_length)
+        if best is None or key < (not best.verified, len(best.steps), best.path_length):
+            best = p
+    if best is None:
+        raise first_error  # type: ignore[misc]
+    return best
