@@ -1,6 +1,6 @@
 # Mission: the 3x2 of the paper's Fig. 6 with unit No. 3 dead (as 3x2_fault_pos3.yaml), which
 # first reconfigures for that fault in the air, then loses rotor 0 of No. 1 while hovering
-# (mission t = 24 s) and reconfigures again (4 steps), then hovers and lands. Small enough to fly through every
+# (mission t = 24 s) and reconfigures again (2 steps), then hovers and lands. Small enough to fly through every
 # backend in the end-to-end test (tests/test_backends_e2e.py): on the CRTP and MAVLink
 # endpoints the second fault reaches the flight side only as telemetry (a motor pinned at
 # full command, an ESC failure report), as on real vehicles.

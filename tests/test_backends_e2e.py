@@ -36,6 +36,8 @@ import yaml
 
 from sim_backend.launch import ChildProcess, free_tcp_port, free_udp_ports, start_child
 from sim_backend.ready import SitlKind
+from transformars.planner import plan_swarm
+from transformars.swarmfile import load_swarm
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIO = os.path.join(ROOT, "swarm_configs", "mission_3x2_rotor_fault.yaml")
@@ -117,7 +119,9 @@ def test_each_backend_recovers_from_the_fault_and_lands_the_recovered_formation(
     assert not bad, bad
     (f,) = rep["faults"]
     assert (f["unit"], f["fault"], f["phase"]) == ("u1", [0], "mission")
-    assert f["decision"] == "recover" and f["resumed"] and f["steps"] == 4
+    # Algorithm 1 as written (the fewest normal units, then the highest CM) recovers the
+    # 3x2 from rotor 0 of u1 in 2 steps
+    assert f["decision"] == "recover" and f["resumed"] and f["steps"] == 2
     assert f["measured_min_cm"] > 0 and rep["min_faulty_cm"] > 0
     # every unit landed on its cell of the recovered formation (the report's target, the
     # grid cells the second plan ends on), within 2 cm
@@ -155,6 +159,9 @@ def test_the_cflib_run_went_through_cflib_and_the_mavlink_run_through_its_endpoi
     cf = [e for e in runs["cflib"]["events"] if e["kind"] in ("dock", "undock")]
     assert cf and all("emulated" in e["detail"] for e in cf)
     assert not any("emulated" in e["detail"] for e in runs["sim"]["events"])
-    # every step of both plans flown on each backend
+    # every step of both plans (the initial reconfiguration and the recovery) flown on each
+    # backend
+    initial = len(plan_swarm(load_swarm(SCENARIO)).steps)
     for rep in runs.values():
-        assert rep["steps_done"] == rep["steps_total"] > 4
+        (f,) = rep["faults"]
+        assert rep["steps_done"] == rep["steps_total"] == initial + f["steps"]
