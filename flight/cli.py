@@ -42,10 +42,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="embedded SITL: position measurement noise (std. dev.), m")
     parser.add_argument("--sim-latency", type=float, default=None, metavar="S",
                         help="embedded SITL: one-way link latency, s")
+    parser.add_argument("--physics", choices=("point", "rigid"), default="point",
+                        help="embedded SITL: point-mass (default) or rigid-body dynamics")
     parser.add_argument("--report", metavar="REPORT.json", default=None,
                         help="write the flight report (JSON) here")
     parser.add_argument("--log", metavar="LOG.csv", default=None,
-                        help="write the measured states (t,unit,x,y,z,vx,vy,vz) here")
+                        help="write the measured states (t,unit,x,y,z,vx,vy,vz,roll,pitch,yaw)")
     parser.add_argument("--connect", metavar="ENDPOINT", action="append", default=[],
                         help="fly against a SITL already running at ENDPOINT "
                              "(e.g. tcp/127.0.0.1:7447) instead of starting one")
@@ -117,6 +119,8 @@ def run(args: argparse.Namespace) -> int:
         sitl_args += ["--noise", repr(float(args.sim_noise))]
     if args.sim_latency is not None:
         sitl_args += ["--latency", repr(float(args.sim_latency))]
+    if args.physics != "point":
+        sitl_args += ["--physics", args.physics]
     inject = list(getattr(args, "inject", None) or [])
     if inject or not args.no_recover:
         from transformars.swarmfile import load_swarm

@@ -2,9 +2,10 @@
 
 A :class:`StateRecorder` is a transport state listener that keeps every state it is handed
 (the SITL publishes 50 Hz of SITL time by default) and writes them as CSV with the header
-``t,unit,x,y,z,vx,vy,vz``: ``t`` in transport-clock seconds, positions in m (world frame),
-velocities in m/s. :func:`write_outputs` writes REPORT.json and LOG.csv of a finished flight,
-:func:`verdict_line` is the last line ``fly`` prints.
+``t,unit,x,y,z,vx,vy,vz,roll,pitch,yaw``: ``t`` in transport-clock seconds, positions in m
+(world frame), velocities in m/s, attitude in rad (roll and pitch 0 where the vehicle does not
+report them, as the point-mass SITL). :func:`write_outputs` writes REPORT.json and LOG.csv of a
+finished flight, :func:`verdict_line` is the last line ``fly`` prints.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from flight.transport import UnitState
 
 __all__ = ["LOG_HEADER", "StateRecorder", "read_log", "write_outputs", "verdict_line"]
 
-LOG_HEADER = ("t", "unit", "x", "y", "z", "vx", "vy", "vz")
+LOG_HEADER = ("t", "unit", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")
 """Columns of LOG.csv."""
 
 
@@ -35,7 +36,8 @@ class StateRecorder:
         """Record one state (a repeat of the unit's last measurement time is skipped)."""
         p, v = state.position, state.velocity
         row = (float(state.t), state.unit, float(p[0]), float(p[1]), float(p[2]),
-               float(v[0]), float(v[1]), float(v[2]))
+               float(v[0]), float(v[1]), float(v[2]), float(state.roll), float(state.pitch),
+               float(state.yaw))
         with self._lock:
             if self._last_t.get(state.unit) == row[0]:
                 return
@@ -47,7 +49,8 @@ class StateRecorder:
             return len(self._rows)
 
     def rows(self) -> list[tuple]:
-        """The recorded rows ``(t, unit, x, y, z, vx, vy, vz)`` sorted by time then unit."""
+        """The recorded rows ``(t, unit, x, y, z, vx, vy, vz, roll, pitch, yaw)`` sorted by time
+        then unit."""
         with self._lock:
             rows = list(self._rows)
         rows.sort(key=lambda r: (r[0], r[1]))

@@ -826,7 +826,7 @@ def configure(parser: Any) -> None:
     parser.add_argument("--report", metavar="REPORT.json", default=None,
                         help="write the mission report (JSON) here")
     parser.add_argument("--log", metavar="LOG.csv", default=None,
-                        help="write the measured states (t,unit,x,y,z,vx,vy,vz) here")
+                        help="write the measured states (t,unit,x,y,z,vx,vy,vz,roll,pitch,yaw)")
     parser.add_argument("--plot", metavar="FIG.png", default=None,
                         help="draw the CM over mission time with the faults and recoveries")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")

@@ -123,6 +123,8 @@ class UnitState:
         Controllability margin of the unit's body as the vehicle computes it (SITL), or None.
     mode : str
         What the unit's setpoint source does (``idle``, ``takeoff``, ``trajectory``, ...).
+    roll, pitch : float
+        Attitude of the unit's body, rad (0 where the vehicle does not report it).
     """
 
     unit: str
@@ -135,6 +137,8 @@ class UnitState:
     faulty: bool = False
     cm: float | None = None
     mode: str = ""
+    roll: float = 0.0
+    pitch: float = 0.0
 
 
 @dataclass(frozen=True)

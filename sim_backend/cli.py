@@ -46,6 +46,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="position measurement noise (standard deviation), m")
     parser.add_argument("--dt", type=float, default=0.01, metavar="S",
                         help="integration step, s (default 0.01)")
+    parser.add_argument("--physics", choices=("point", "rigid"), default="point",
+                        help="body dynamics: point masses whose airworthiness is CM > 0 "
+                             "(default; fast) or 6-DoF rigid bodies, rotor by rotor, with an "
+                             "SE(3) controller and control allocation (docs/sim.md)")
+    parser.add_argument("--wind", type=float, nargs=3, default=(0.0, 0.0, 0.0),
+                        metavar=("VX", "VY", "VZ"), help="mean wind, m/s (rigid physics)")
+    parser.add_argument("--gust", type=_positive_or_zero, default=0.0, metavar="S",
+                        help="gust strength: standard deviation per axis of a seeded "
+                             "Ornstein-Uhlenbeck wind of 1 s correlation time, m/s (rigid)")
     parser.add_argument("--state-rate", type=float, default=50.0, metavar="HZ",
                         help="states published per SITL second (default 50)")
     parser.add_argument("--no-unit-states", action="store_true",
@@ -86,6 +95,7 @@ def options_from_args(args: argparse.Namespace) -> object:
         speed=args.speed, listen=tuple(args.listen), connect=tuple(args.connect),
         zenoh_config=args.zenoh_config, lockstep=args.lockstep, seed=args.seed,
         latency=args.latency, noise=args.noise, dt=args.dt, state_rate=args.state_rate,
+        physics=args.physics, wind=tuple(args.wind), gust=args.gust,
         unit_states=not args.no_unit_states, duration=args.duration,
         exit_on_idle=args.exit_on_idle, log_file=args.log,
     )

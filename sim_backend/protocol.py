@@ -96,9 +96,10 @@ __all__ = [
     "decode_control",
 ]
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 """Version byte of every message; a receiver rejects any other value (2: Dock and Undock
-carry ``at_time``; 3: Event carries ``rotor_mask``)."""
+carry ``at_time``; 3: Event carries ``rotor_mask``; 4: State carries ``roll`` and
+``pitch``)."""
 
 WHOLE_UNIT_MASK = 0xFFFF
 """``Event.rotor_mask`` of a whole-unit FAULT event."""
@@ -846,7 +847,7 @@ class Shutdown:
         return cls()
 
 
-_STATE_BODY = struct.Struct("<3f3fffIHB")
+_STATE_BODY = struct.Struct("<3f3fffIHBff")
 
 
 @dataclass(frozen=True)
@@ -868,9 +869,12 @@ class State:
         Id of the rigid body the unit belongs to (units with the same id fly docked).
     flags : StateFlags
     mode : Mode
+    roll, pitch : float
+        Attitude of the unit's body (ZYX Euler angles with ``yaw``), rad; 0 under point
+        physics.
 
     Payload: ``unit str, t f64`` then ``px py pz vx vy vz yaw cm`` (8 f32), ``body u32,
-    flags u16, mode u8``.
+    flags u16, mode u8``, ``roll pitch`` (2 f32).
     """
 
     unit: str
@@ -882,6 +886,8 @@ class State:
     yaw: float = 0.0
     cm: float = 0.0
     mode: Mode = Mode.IDLE
+    roll: float = 0.0
+    pitch: float = 0.0
     TYPE = MsgType.STATE
     _T = struct.Struct("<d")
 
@@ -890,7 +896,8 @@ class State:
 
     def _pack_body(self) -> bytes:
         return _STATE_BODY.pack(
-            *self.pos, *self.vel, self.yaw, self.cm, self.body, int(self.flags), int(self.mode)
+            *self.pos, *self.vel, self.yaw, self.cm, self.body, int(self.flags), int(self.mode),
+            self.roll, self.pitch,
         )
 
     @classmethod
@@ -901,7 +908,7 @@ class State:
         except ValueError:
             raise ProtocolError("value", f"unknown mode {v[10]}") from None
         return cls(unit, t, tuple(v[0:3]), tuple(v[3:6]), v[8], StateFlags(v[9]), v[6], v[7],
-                   mode)
+                   mode, v[11], v[12])
 
     @classmethod
     def _unpack(cls, r: _Reader) -> State:

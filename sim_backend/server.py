@@ -88,8 +88,15 @@ class ServerOptions:
         Print the readiness line on stdout.
     heartbeat_timeout, failsafe_hold : float
         Link watchdog (see :class:`~sim_backend.sim.SimOptions`).
+    physics : str
+        ``point`` or ``rigid`` body dynamics.
+    wind : tuple of 3 float
+        Mean wind, m/s (rigid physics).
+    gust : float
+        Gust strength, m/s (rigid physics).
     world : WorldConfig or None
-        Full physics configuration (overrides ``dt``, ``noise`` and ``seed`` when given).
+        Full physics configuration (overrides ``dt``, ``noise``, ``seed``, ``physics``,
+        ``wind`` and ``gust`` when given).
     """
 
     speed: float = 1.0
@@ -111,6 +118,9 @@ class ServerOptions:
     print_ready: bool = True
     heartbeat_timeout: float = 0.5
     failsafe_hold: float = 0.5
+    physics: str = "point"
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust: float = 0.0
     world: WorldConfig | None = field(default=None)
 
     def __post_init__(self) -> None:
@@ -192,7 +202,8 @@ class SimServer:
         import zenoh
 
         self.options = o = options or ServerOptions()
-        wc = o.world or WorldConfig(dt=o.dt, noise=o.noise, seed=o.seed)
+        wc = o.world or WorldConfig(dt=o.dt, noise=o.noise, seed=o.seed, physics=o.physics,
+                                    wind=tuple(o.wind), gust=o.gust)
         self.sim = Sim(swarm, wc, SimOptions(latency=o.latency,
                                              heartbeat_timeout=o.heartbeat_timeout,
                                              failsafe_hold=o.failsafe_hold))

@@ -50,6 +50,10 @@ class SimOptions:
         Inject the swarm file's ``mission.faults`` (times from the first take-off).
     event_log_size : int
         Events kept in :attr:`Sim.event_log`.
+    fault_declare_delay : float
+        Rigid physics: SITL seconds from a fault to its declaration (the FAULT event), before
+        which the body's controller does not know it and keeps allocating to the failed rotors
+        (point physics has no allocation: the event comes at once).
     """
 
     latency: float = 0.0
@@ -58,12 +62,16 @@ class SimOptions:
     failsafe_land_speed: float = 0.3
     mission_faults: bool = True
     event_log_size: int = 10000
+    fault_declare_delay: float = 0.1
 
     def __post_init__(self) -> None:
         if self.latency < 0 or not math.isfinite(self.latency):
             raise ValueError(f"latency must be >= 0 s, got {self.latency}")
         if self.heartbeat_timeout <= 0 or self.failsafe_hold < 0:
             raise ValueError("heartbeat_timeout must be > 0 s and failsafe_hold >= 0 s")
+        if not (self.fault_declare_delay >= 0 and math.isfinite(self.fault_declare_delay)):
+            raise ValueError(f"fault_declare_delay must be >= 0 s, got "
+                             f"{self.fault_declare_delay}")
         if self.failsafe_land_speed <= 0:
             raise ValueError("failsafe_land_speed must be > 0 m/s")
 
@@ -100,8 +108,9 @@ class _Memory:
 _FLYING = W.FLYING_MODES
 
 _STATE_DTYPE = np.dtype([("pos", "<f4", (3,)), ("vel", "<f4", (3,)), ("yaw", "<f4"),
-                         ("cm", "<f4"), ("body", "<u4"), ("flags", "<u2"), ("mode", "u1")])
-"""One State record after its id and time (protocol ``<3f3fffIHB``, 39 bytes, packed)."""
+                         ("cm", "<f4"), ("body", "<u4"), ("flags", "<u2"), ("mode", "u1"),
+                         ("roll", "<f4"), ("pitch", "<f4")])
+"""One State record after its id and time (protocol ``<3f3fffIHBff``, 47 bytes, packed)."""
 
 
 class Sim:
@@ -186,7 +195,7 @@ class Sim:
 
     def faulty(self) -> np.ndarray:
         """Units with a declared or injected fault, shape (n,)."""
-        return self._declared_faulty | (self.world.eff < 1.0).any(axis=1)
+        return self._declared_faulty | (self.world.known < 1.0).any(axis=1)
 
     def unit_cm(self) -> np.ndarray:
         """CM of each unit's body, shape (n,) (NaN: large healthy body, not computed)."""
@@ -276,6 +285,10 @@ class Sim:
                     ))
             elif kind == "fault":
                 self._apply_fault(*payload)
+            elif kind == "declare":
+                k, text, failed = payload
+                self.world = W.declare_faults(self.world, k)
+                self._emit(EventKind.FAULT, [k], text, rotor_mask=failed)
             elif kind == "silence":
                 uid, duration = payload
                 k = self.index(uid)
@@ -327,14 +340,19 @@ class Sim:
         before = float(self.world.bcm[self.world.ubody[k]])
         old_eff = tuple(float(e) for e in self.world.eff[k])
         eff = effective_efficiency(fault, old_eff, n_r)
-        self.world = W.set_efficiency(self.world, k, np.array(eff))
+        delay = self.options.fault_declare_delay
+        later = self.world.config.physics == "rigid" and delay > 0
+        self.world = W.set_efficiency(self.world, k, np.array(eff), declared=not later)
         after = float(self.world.bcm[self.world.ubody[k]])
         if kind is p.FaultKind.UNIT:
             failed = p.WHOLE_UNIT_MASK
         else:  # the rotors this fault stopped (one that had failed already is no news)
             failed = sum(1 << r for r in range(n_r) if old_eff[r] > 0.0 and eff[r] == 0.0)
-        self._emit(EventKind.FAULT, [k], f"{uid}: {what}; body CM {before:.4f} -> {after:.4f}",
-                   rotor_mask=failed)
+        text = f"{uid}: {what}; body CM {before:.4f} -> {after:.4f}"
+        if later:  # the controller learns of it when the SITL declares it
+            self._schedule(self.t + delay, "declare", (k, text, failed))
+            return
+        self._emit(EventKind.FAULT, [k], text, rotor_mask=failed)
 
     def _schedule_mission_faults(self) -> None:
         mission = self.swarm.mission or {}
@@ -442,7 +460,7 @@ class Sim:
             if bad:
                 return bad
             cm = float(w.bcm[w.ubody[k]])
-            if cm <= 0:
+            if cm <= 0 and w.config.physics == "point":  # rigid bodies: the physics decides
                 return CommandResult(False, f"body CM {cm:.4f} <= 0: cannot take off")
             p0, _, _ = self._setpoint4(k)
             goal = np.r_[p0[0:2], msg.height, p0[3]]
@@ -495,7 +513,7 @@ class Sim:
                 return bad
             if not self._flying(k):
                 cm = float(w.bcm[w.ubody[k]])
-                if cm <= 0:
+                if cm <= 0 and w.config.physics == "point":
                     return CommandResult(False, f"body CM {cm:.4f} <= 0: cannot take off")
             self.world = W.set_stream(self.world, [k], np.r_[msg.pos, msg.vel, msg.acc, msg.yaw])
             self.failsafe[k] = False
@@ -697,15 +715,16 @@ class Sim:
     def _snapshot(self) -> None:
         w = self.world
         ub = w.ubody
+        rp = W.attitudes(w)[:, :2] if w.config.physics == "rigid" else np.zeros((w.n_units, 2))
         self._history.append((w.t, w.meas_pos.copy(), w.meas_vel.copy(), w.byaw[ub].copy(),
                               w.bcm[ub].copy(), w.bid[ub].copy(), self._flags(),
-                              w.mode.copy()))
+                              w.mode.copy(), rp))
 
     def measured(self) -> tuple:
         """The measured snapshot the link delivers now (``latency`` s old).
 
         Returns ``(t, pos (n, 3), vel (n, 3), yaw (n,), cm (n,), body id (n,), flags (n,),
-        mode (n,))``.
+        mode (n,), roll and pitch (n, 2))``.
         """
         if self.options.latency == 0:
             self._snapshot()
@@ -718,7 +737,7 @@ class Sim:
 
     def states(self, include_silenced: bool = False) -> list[p.State]:
         """Measured states of every unit as protocol messages (silenced units left out)."""
-        t, pos, vel, yaw, cm, bid, flags, mode = self.measured()
+        t, pos, vel, yaw, cm, bid, flags, mode, rp = self.measured()
         out = []
         for k, uid in enumerate(self.ids):
             if self.silenced[k] and not include_silenced:
@@ -727,7 +746,7 @@ class Sim:
                 uid, t, (float(pos[k, 0]), float(pos[k, 1]), float(pos[k, 2])),
                 (float(vel[k, 0]), float(vel[k, 1]), float(vel[k, 2])), int(bid[k]) & 0xFFFFFFFF,
                 StateFlags(int(flags[k]) & 0xFFFF), float(yaw[k]),
-                float(cm[k]), Mode(int(mode[k])),
+                float(cm[k]), Mode(int(mode[k])), float(rp[k, 0]), float(rp[k, 1]),
             ))
         return out
 
@@ -738,7 +757,7 @@ class Sim:
         out), built with numpy for large swarms. The batch has header ``seq``, unit k of the
         list ``seq + 1 + k``.
         """
-        t, pos, vel, yaw, cm, bid, flags, mode = self.measured()
+        t, pos, vel, yaw, cm, bid, flags, mode, rp = self.measured()
         keep = np.nonzero(~self.silenced)[0]
         rec = np.zeros(len(keep), dtype=_STATE_DTYPE)
         rec["pos"] = pos[keep]
@@ -748,6 +767,8 @@ class Sim:
         rec["body"] = bid[keep] & 0xFFFFFFFF
         rec["flags"] = flags[keep] & 0xFFFF
         rec["mode"] = mode[keep]
+        rec["roll"] = rp[keep, 0]
+        rec["pitch"] = rp[keep, 1]
         raw = rec.tobytes()
         size = _STATE_DTYPE.itemsize
         bodies = [raw[i * size:(i + 1) * size] for i in range(len(keep))]

@@ -1,8 +1,13 @@
-"""The SITL world: point-mass rigid bodies of docked units, stepped by a pure vectorized function.
+"""The SITL world: bodies of docked units, stepped by a pure vectorized function.
 
-A *body* is one 4-connected piece of docked units flying as a rigid subassembly. It is a point
-mass (mass = its units' mass) with a yaw angle; unit ``u`` of body ``b`` sits at
-``pos[b] + R(yaw[b]) @ offset[u]``, ``offset = (cell - mean cell of the body) * spacing``.
+A *body* is one 4-connected piece of docked units flying as a rigid subassembly, with a
+position (its centre of mass), velocity, attitude ``R`` and angular velocity; unit ``u`` of body
+``b`` sits at ``pos[b] + R[b] @ (offset[u], 0)``, ``offset = (cell - mean cell of the body) *
+spacing``. How bodies move is the business of a dynamics model behind one interface
+(:mod:`sim_backend.dynamics`), chosen by ``WorldConfig.physics``: ``point`` (a point mass with a
+yaw angle, airworthy while its CM is positive: :mod:`sim_backend.dynamics_point`) or ``rigid``
+(a 6-DoF rigid body rotor by rotor with an SE(3) controller and control allocation:
+:mod:`sim_backend.dynamics_rigid`). What follows describes the common part and the point model.
 
 Every unit runs its own setpoint source (the "firmware" side: take-off, land and go-to plans as
 smooth 7th-order pieces, uploaded Poly4D trajectories, streamed setpoints, hold). A body flies
@@ -35,8 +40,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from sim_backend import dynamics_point, dynamics_rigid
+from sim_backend.control import cross_rows, physical_columns
+from sim_backend.dynamics import PHYSICS, BodyTargets, Dynamics, yaw_rotation
+from sim_backend.dynamics_rigid import body_inertia
 from sim_backend.protocol import EventKind, Mode
-from transformars.cm import controllability_margin
+from transformars.cm import allocation_matrix, controllability_margin
 from transformars.grid import components
 from transformars.model import Swarm, UnitType
 
@@ -60,8 +69,12 @@ __all__ = [
     "dock",
     "undock",
     "set_efficiency",
+    "declare_faults",
+    "attitudes",
     "DockRejected",
 ]
+
+_DYNAMICS: dict[str, Dynamics] = {"point": dynamics_point.advance, "rigid": dynamics_rigid.advance}
 
 FLYING_MODES = np.array(
     [m in (Mode.TAKEOFF, Mode.HOVER, Mode.GO_TO, Mode.TRAJECTORY, Mode.STREAM, Mode.LANDING)
@@ -118,6 +131,24 @@ class WorldConfig:
     cm_max_units : int
         Bodies of more units than this without a faulty (or stopped) unit skip the exact CM
         (reported NaN): a healthy assembly always hovers (its CM is positive).
+    physics : str
+        ``point`` or ``rigid`` (:data:`sim_backend.dynamics.PHYSICS`).
+    wind : tuple of 3 float
+        Mean wind, m/s (rigid physics).
+    gust : float
+        Standard deviation of the gust per axis, m/s (seeded; rigid physics).
+    gust_time : float
+        Correlation time of the gust, s.
+    drag : float
+        Linear drag per unit mass, 1/s (rigid physics: ``-drag M (v - wind)``).
+    att_noise, gyro_noise : float
+        Standard deviations of the attitude (rad) and angular-rate (rad/s) measurement noise
+        seen by the rigid bodies' controllers.
+    att_freq, att_damping, max_tilt : float
+        Attitude loop of the rigid bodies' SE(3) controller: natural frequency rad/s, damping
+        ratio, largest commanded tilt rad (:class:`sim_backend.control.AttitudeGains`).
+    tumble_angle : float
+        A rigid body tilted more than this has tumbled: its motors stop, it falls, rad.
     """
 
     dt: float = 0.01
@@ -137,8 +168,27 @@ class WorldConfig:
     collision_height: float = 0.2
     geofence: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
     cm_max_units: int = 64
+    physics: str = "point"
+    wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust: float = 0.0
+    gust_time: float = 1.0
+    drag: float = 0.1
+    att_noise: float = 0.0
+    gyro_noise: float = 0.0
+    att_freq: float = 14.0
+    att_damping: float = 0.9
+    max_tilt: float = 0.35
+    tumble_angle: float = 1.0
 
     def __post_init__(self) -> None:
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics is one of {', '.join(PHYSICS)}, got {self.physics!r}")
+        if len(self.wind) != 3 or not all(math.isfinite(float(v)) for v in self.wind):
+            raise ValueError(f"wind is a vector of 3 finite numbers (m/s), got {self.wind!r}")
+        if self.gust < 0 or self.gust_time <= 0 or self.drag < 0:
+            raise ValueError("gust must be >= 0 m/s, gust_time > 0 s and drag >= 0 1/s")
+        if self.att_noise < 0 or self.gyro_noise < 0:
+            raise ValueError("attitude and gyro noise must be >= 0")
         if not (self.dt > 0 and math.isfinite(self.dt)):
             raise ValueError(f"integration step dt must be > 0 s, got {self.dt}")
         if self.kp <= 0 or self.kd <= 0:
@@ -266,6 +316,23 @@ class World:
     colliding : frozenset of (int, int)
         Unit pairs whose footprints overlap now.
     next_body_id : int
+    brot : ndarray (B, 3, 3)
+        Body attitude, body to world (point physics: the yaw rotation).
+    bomega : ndarray (B, 3)
+        Body angular velocity, body frame, rad/s.
+    binertia, binertia_inv : ndarray (B, 3, 3)
+        Inertia about the body's centre of mass (body frame), kg m^2, and its inverse.
+    motor : ndarray (n, n_rotors)
+        Rotor thrust state before the efficiency, N (point physics: the reported share).
+    cmd : ndarray (n, n_rotors)
+        Rotor thrust commands the body's controller allocated, N.
+    known : ndarray (n, n_rotors)
+        Rotor efficiencies as the body's controller believes them: declared faults only.
+    rcol : ndarray (n, n_rotors, 4)
+        Wrench ``[1, y, -x, s k_u]`` of each rotor per newton, about its body's centre of
+        mass (from :func:`transformars.cm.allocation_matrix`).
+    wind : ndarray (3,)
+        Gust part of the wind, m/s.
     plans : Plans
         Setpoint plans (mutable, shared between successive worlds).
     """
@@ -295,6 +362,15 @@ class World:
     outside: np.ndarray
     colliding: frozenset
     next_body_id: int
+    brot: np.ndarray
+    bomega: np.ndarray
+    binertia: np.ndarray
+    binertia_inv: np.ndarray
+    motor: np.ndarray
+    cmd: np.ndarray
+    known: np.ndarray
+    rcol: np.ndarray
+    wind: np.ndarray
     plans: Plans = field(repr=False)
 
     @property
@@ -337,19 +413,35 @@ def _wrap(a: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+def _unit_arms(world: World) -> np.ndarray:
+    """Unit centres relative to their body's centre of mass, world frame, shape (n, 3), m."""
+    R = world.brot[world.ubody]
+    return R[:, :, 0] * world.offset[:, 0:1] + R[:, :, 1] * world.offset[:, 1:2]
+
+
 def unit_positions(world: World) -> np.ndarray:
     """True world positions of the unit centres, shape (n, 3), m."""
-    b = world.ubody
-    r = _rot(world.byaw[b], world.offset)
-    p = world.bpos[b].copy()
-    p[:, :2] += r
-    return p
+    return world.bpos[world.ubody] + _unit_arms(world)
 
 
 def unit_velocities(world: World) -> np.ndarray:
-    """True unit velocities, shape (n, 3), m/s (bodies do not spin in the point-mass model
-    except for yaw tracking, whose small rate is neglected here)."""
-    return world.bvel[world.ubody].copy()
+    """True unit velocities, shape (n, 3), m/s (the point-mass model's small yaw rate is
+    neglected; rigid bodies add ``omega x r``)."""
+    v = world.bvel[world.ubody]
+    if world.config.physics == "point":
+        return v.copy()
+    b = world.ubody
+    w = np.einsum("nij,nj->ni", world.brot[b], world.bomega[b])
+    return v + cross_rows(w, _unit_arms(world))
+
+
+def attitudes(world: World) -> np.ndarray:
+    """Roll, pitch, yaw (ZYX Euler angles, rad) of each unit's body, shape (n, 3)."""
+    R = world.brot[world.ubody]
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    pitch = -np.arcsin(np.clip(R[:, 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    return np.stack([roll, pitch, yaw], axis=1)
 
 
 def unit_yaws(world: World) -> np.ndarray:
@@ -397,11 +489,13 @@ def _rebuild(
     world: World, groups: list[np.ndarray], *, keep_ids: dict[int, int] | None = None,
     cells: np.ndarray | None = None, bpos: np.ndarray | None = None,
     bvel: np.ndarray | None = None, byaw: np.ndarray | None = None,
+    brot: np.ndarray | None = None, bomega: np.ndarray | None = None,
 ) -> World:
     """A world with the bodies ``groups`` (unit index arrays), keeping unit positions.
 
     Unless given, each new body takes the centroid of its units' current positions, the
-    velocity and yaw of the body its first unit was in.
+    velocity, attitude and angular velocity of the body its first unit was in (``byaw``
+    given: that yaw, level). Mass properties and rotor columns are recomputed.
     """
     ut = world.unit_type
     n = world.n_units
@@ -413,6 +507,10 @@ def _rebuild(
     nbpos, nbvel, nbyaw = np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(B)
     bid = np.empty(B, dtype=int)
     bcm, bthrust, bcount = np.empty(B), np.empty(B), np.empty(B, dtype=int)
+    nrot, nom = np.empty((B, 3, 3)), np.zeros((B, 3))
+    J = np.empty((B, 3, 3))
+    rcol = np.empty((n, ut.n_rotors, 4))
+    j_unit = ut.unit_inertia()
     next_id = world.next_body_id
     eff = _motor_eff(world.eff, world.estop)
     for b, g in enumerate(groups):
@@ -423,6 +521,19 @@ def _rebuild(
         old = world.ubody[g[0]]
         nbyaw[b] = world.byaw[old] if byaw is None else byaw[b]
         nbvel[b] = world.bvel[old] if bvel is None else bvel[b]
+        if brot is not None:
+            nrot[b] = brot[b]
+        elif byaw is not None:
+            nrot[b] = yaw_rotation(np.array(nbyaw[b]))
+        else:
+            nrot[b] = world.brot[old]
+        nom[b] = world.bomega[old] if bomega is None else bomega[b]
+        if brot is not None:
+            nbyaw[b] = math.atan2(nrot[b, 1, 0], nrot[b, 0, 0])
+        J[b] = body_inertia(offset[g], ut.mass, j_unit)
+        rcol[g] = physical_columns(
+            allocation_matrix(cell[g], np.ones(len(g) * ut.n_rotors), ut)
+        ).reshape(len(g), ut.n_rotors, 4)
         if bpos is None:
             nbpos[b] = upos[g].mean(axis=0)
         else:
@@ -437,7 +548,8 @@ def _rebuild(
         bcount[b] = len(g)
     return replace(
         world, cell=cell, ubody=ubody, offset=offset, bpos=nbpos, bvel=nbvel, byaw=nbyaw,
-        bid=bid, bcm=bcm, bthrust=bthrust, bcount=bcount, next_body_id=next_id,
+        bid=bid, bcm=bcm, bthrust=bthrust, bcount=bcount, next_body_id=next_id, brot=nrot,
+        bomega=nom, binertia=J, binertia_inv=np.linalg.inv(J), rcol=rcol,
     )
 
 
@@ -489,7 +601,11 @@ def make_world(swarm: Swarm, config: WorldConfig | None = None) -> World:
         meas_pos=pos0.copy(), meas_vel=np.zeros((n, 3)), bpos=pos0.copy(),
         bvel=np.zeros((n, 3)), byaw=np.zeros(n), bid=np.arange(n), bcm=np.zeros(n),
         bthrust=np.zeros(n), bcount=np.ones(n, dtype=int), outside=np.zeros(n, dtype=bool),
-        colliding=frozenset(), next_body_id=0, plans=plans,
+        colliding=frozenset(), next_body_id=0, brot=yaw_rotation(np.zeros(n)),
+        bomega=np.zeros((n, 3)), binertia=np.zeros((n, 3, 3)), binertia_inv=np.zeros((n, 3, 3)),
+        motor=np.zeros((n, ut.n_rotors)), cmd=np.zeros((n, ut.n_rotors)),
+        known=swarm.efficiencies().astype(float), rcol=np.zeros((n, ut.n_rotors, 4)),
+        wind=np.zeros(3), plans=plans,
     )
     return _rebuild(w, groups)
 
@@ -742,7 +858,6 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     h = cfg.dt if dt is None else float(dt)
     t = world.t
     n, B = world.n_units, world.n_bodies
-    g = ut.gravity
     events: list[WorldEvent] = []
     mode = world.mode.copy()
     ub = world.ubody
@@ -779,7 +894,8 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     # 2. measurements
     npos, nvel = _noise(world, n)
     meas_pos = upos + npos
-    meas_vel = world.bvel[ub] + nvel
+    meas_vel = unit_velocities(world) + nvel
+    arms = _unit_arms(world)
 
     # 3. body setpoints: mean over active units of (unit setpoint - offset); body
     #    measurements: mean of all its units' measured positions minus offsets
@@ -792,8 +908,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     X[:, 1:3] -= r
     X[:, 10] = _wrap(sp[:, 9] - world.byaw[ub])
     X[:, 1:11] *= w_act[:, None]
-    X[:, 11:14] = meas_pos
-    X[:, 11:13] -= r
+    X[:, 11:14] = meas_pos - arms
     X[:, 14:17] = meas_vel
     sums = _body_sums(ub, X, B)
     cnt = sums[:, 0]
@@ -807,30 +922,17 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     bmeas = sums[:, 11:14] / bcnt
     bmeasv = sums[:, 14:17] / bcnt
 
-    # 4. control with the thrust bound
-    airworthy = ~(world.bcm <= 0.0)  # NaN (not computed, healthy) counts as airworthy
-    flying = powered & airworthy
-    a_cmd = bspa + cfg.kp * (bsp - bmeas) + cfg.kd * (bspv - bmeasv)
-    M = world.bcount * ut.mass
-    F = M[:, None] * (a_cmd + np.array([0.0, 0.0, g]))
-    Tm = world.bthrust
-    Fz = np.clip(F[:, 2], 0.0, Tm)
-    fh_max = np.sqrt(np.maximum(Tm**2 - Fz**2, 0.0))
-    fh = np.hypot(F[:, 0], F[:, 1])
-    k = np.where(fh > fh_max, fh_max / np.maximum(fh, 1e-12), 1.0)
-    acc = np.zeros((B, 3))
-    acc[:, 0] = F[:, 0] * k / M
-    acc[:, 1] = F[:, 1] * k / M
-    acc[:, 2] = Fz / M - g
-    acc[~flying] = (0.0, 0.0, -g)
+    # 4. control and integration: the dynamics model
+    targets = BodyTargets(pos=bsp, vel=bspv, acc=bspa, yaw_err=byaw_err, meas_pos=bmeas,
+                          meas_vel=bmeasv, powered=powered, unit_active=active)
+    motion = _DYNAMICS[cfg.physics](world, targets, h)
+    flying = motion.flying
+    airworthy = ~(world.bcm <= 0.0)  # for the crash message only
+    bpos, bvel, brot, bomega = motion.pos, motion.vel, motion.rot, motion.omega
+    byaw = np.arctan2(brot[:, 1, 0], brot[:, 0, 0])
 
-    # 5. integrate (semi-implicit Euler)
-    bvel = world.bvel + acc * h
-    bpos = world.bpos + bvel * h
-    yaw_rate = np.clip(cfg.yaw_gain * byaw_err, -cfg.max_yaw_rate, cfg.max_yaw_rate)
-    byaw = _wrap(world.byaw + np.where(flying, yaw_rate, 0.0) * h)
-
-    # 6. the ground
+    # 5. the ground (a rigid body resting on it is held level, at rest)
+    rigid = cfg.physics == "rigid"
     below = bpos[:, 2] <= cfg.ground_z
     if below.any():
         impact = -bvel[:, 2]
@@ -845,19 +947,29 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
             ))
         bpos[below, 2] = cfg.ground_z
         bvel[below] = 0.0
+        if rigid:
+            brot = brot.copy()
+            brot[below] = yaw_rotation(byaw[below])
+            bomega = bomega.copy()
+            bomega[below] = 0.0
         # an unpowered body that came down softly rests there, motors off
         rest = below & ~crash
         fall_units = rest[ub] & (mode == Mode.FALLING)
         mode[fall_units] = int(Mode.IDLE)
     # units of an airborne body that cannot fly are falling
     air = bpos[:, 2] > cfg.ground_z + AIRBORNE_HEIGHT
-    falling = (air & ~flying)[ub] & (mode != Mode.CRASHED)
+    lost = ~flying
+    if rigid:  # tumbled: the firmware stops the motors (as the Crazyflie supervisor does)
+        lost = lost | (brot[:, 2, 2] < math.cos(cfg.tumble_angle))
+    falling = (air & lost)[ub] & (mode != Mode.CRASHED)
     mode[falling] = int(Mode.FALLING)
 
     new = replace(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
-                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw)
+                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw,
+                  brot=brot, bomega=bomega, motor=motion.motor, cmd=motion.cmd,
+                  wind=motion.wind)
 
-    # 7. collisions and the geofence, on the new positions
+    # 6. collisions and the geofence, on the new positions
     pos = unit_positions(new)
     if B > 1 and air.any():
         pairs = _pairs_within(pos, ut.spacing - cfg.collision_tolerance, cfg.collision_height)
@@ -957,6 +1069,14 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
                 f"{world.ids[v]} is turned {dyaw:.3f} rad from {world.ids[unit]} (at most "
                 f"{cfg.dock_yaw_tolerance} rad to dock)"
             )
+        # rigid attachment once aligned: the two attitudes within the same tolerance
+        rel = world.brot[base].T @ world.brot[bv]
+        dang = math.acos(max(-1.0, min(1.0, (float(np.trace(rel)) - 1.0) / 2.0)))
+        if dang > cfg.dock_yaw_tolerance:
+            raise DockRejected(
+                f"{world.ids[v]} and {world.ids[unit]} are tilted {dang:.3f} rad from each "
+                f"other (at most {cfg.dock_yaw_tolerance} rad to dock)"
+            )
         mv = np.nonzero(ub == bv)[0]
         new_cells = cells[unit] + _AXES[a] + (world.cell[mv] - world.cell[v])
         clash = occupied.intersection(map(tuple, new_cells))
@@ -983,7 +1103,7 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
     new_pos = bp.mean(axis=0)
     # average height of the merged units
     new_pos[2] = float(pos[allm, 2].mean())
-    groups, gpos, gvel, gyaw = [], [], [], []
+    groups, gpos, gvel, grot, gom = [], [], [], [], []
     keep: dict[int, int] = {}
     for b, m in enumerate(body_members(world)):
         if b in merged_bodies[1:]:
@@ -992,14 +1112,17 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
             groups.append(np.sort(allm))
             gpos.append(new_pos)
             gvel.append(vel)
+            gom.append((world.bomega[merged_bodies] * masses[:, None]).sum(axis=0)
+                       / masses.sum())
         else:
             keep[len(groups)] = int(world.bid[b])
             groups.append(m)
             gpos.append(world.bpos[b])
             gvel.append(world.bvel[b])
-        gyaw.append(world.byaw[b])
+            gom.append(world.bomega[b])
+        grot.append(world.brot[b])  # the merged body: the base body's attitude
     new = _rebuild(world, groups, keep_ids=keep, cells=cells, bpos=np.array(gpos),
-                   bvel=np.array(gvel), byaw=np.array(gyaw))
+                   bvel=np.array(gvel), brot=np.array(grot), bomega=np.array(gom))
     ev = WorldEvent(EventKind.DOCK, world.t, tuple(int(u) for u in np.sort(allm)),
                     f"docked {len(allm)} units into body {int(new.bid[new.ubody[unit]])}")
     return new, [ev]
@@ -1043,8 +1166,25 @@ def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[Wor
     return new, [ev]
 
 
-def set_efficiency(world: World, unit: int, efficiency: np.ndarray) -> World:
-    """The world with unit ``unit``'s rotor efficiencies replaced (a fault); CMs recomputed."""
+def set_efficiency(world: World, unit: int, efficiency: np.ndarray, *,
+                   declared: bool = True) -> World:
+    """The world with unit ``unit``'s rotor efficiencies replaced (a fault); CMs recomputed.
+
+    ``declared``: the body's controller knows it at once (else only after
+    :func:`declare_faults`; until then it keeps allocating to the failed rotors).
+    """
     eff = world.eff.copy()
     eff[unit] = efficiency
-    return _refresh_margins(replace(world, eff=eff))
+    known = world.known
+    if declared:
+        known = known.copy()
+        known[unit] = efficiency
+    return _refresh_margins(replace(world, eff=eff, known=known))
+
+
+def declare_faults(world: World, unit: int) -> World:
+    """The world in which unit ``unit``'s controller knows its true rotor efficiencies (a
+    declared fault: the allocation excludes its failed rotors from now on)."""
+    known = world.known.copy()
+    known[unit] = world.eff[unit]
+    return replace(world, known=known)

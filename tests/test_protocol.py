@@ -76,7 +76,7 @@ def test_per_type_helpers_round_trip_and_refuse_other_types():
 
 def test_state_is_compact():
     # a state stream at 100 Hz for 1000 units must stay small
-    assert len(p.encode(STATE)) <= 64
+    assert len(p.encode(STATE)) <= 72  # 66 bytes: version 4 added roll and pitch (8 bytes)
     assert len(p.encode(p.Takeoff(1.0, 2.0))) == 16
 
 
@@ -130,9 +130,9 @@ def test_non_finite_and_bad_values_are_rejected_on_decode():
         p.decode(hdr + struct.pack("<ff", 1.0, 0.0))
     hdr_s = p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, p.MsgType.STATE, 0)
     state = p.encode(STATE)
-    # unknown mode byte
+    # unknown mode byte (followed by roll and pitch, 2 f32, since version 4)
     with pytest.raises(p.ProtocolError):
-        p.decode(state[:-1] + b"\xff")
+        p.decode(state[:-9] + b"\xff" + state[-8:])
     # a unit id that is not UTF-8
     with pytest.raises(p.ProtocolError):
         p.decode(hdr_s + b"\x02\xff\xfe" + state[8 + 3:])
@@ -194,9 +194,9 @@ def test_module_does_not_import_zenoh():
     assert out.stdout.strip() == "False"
 
 
-def test_protocol_version_is_3():
-    assert p.PROTOCOL_VERSION == 3
-    assert p.encode(p.Stop())[2] == 3
+def test_protocol_version_is_4():
+    assert p.PROTOCOL_VERSION == 4
+    assert p.encode(p.Stop())[2] == 4
 
 
 def test_event_rotor_mask_is_a_trailing_u16_and_names_the_failed_rotors():

@@ -82,7 +82,7 @@ def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
         assert rep["steps_done"] == rep["steps_total"] and {"dock", "undock"} <= kinds
     # LOG.csv: the promised header and at least 10 Hz of measured states per unit
     lines = log.read_text().splitlines()
-    assert lines[0] == "t,unit,x,y,z,vx,vy,vz"
+    assert lines[0] == "t,unit,x,y,z,vx,vy,vz,roll,pitch,yaw"
     times = defaultdict(list)
     for line in lines[1:]:
         t, unit, *_ = line.split(",")

@@ -55,6 +55,12 @@ class UnitType:
         Yaw torque / thrust ratio k_u, m.
     gravity : float
         Gravitational acceleration, m/s^2.
+    inertia : tuple of 3 float or None
+        Principal moments of inertia (Ixx, Iyy, Izz) of one unit about its centre, kg m^2;
+        None: the estimate of :meth:`unit_inertia`.
+    motor_time_constant : float
+        Time constant of the first-order response of a rotor's thrust to its command, s
+        (rigid-body SITL).
     """
 
     name: str
@@ -66,6 +72,8 @@ class UnitType:
     max_rotor_thrust: float
     yaw_torque_coeff: float
     gravity: float = GRAVITY
+    inertia: tuple[float, float, float] | None = None
+    motor_time_constant: float = 0.04
 
     @property
     def n_rotors(self) -> int:
@@ -76,6 +84,17 @@ class UnitType:
         """Rotor positions relative to the unit centre, shape (n_rotors, 2), m."""
         th = np.deg2rad(np.asarray(self.rotor_angles_deg, dtype=float))
         return self.arm_length * np.stack([np.cos(th), np.sin(th)], axis=1)
+
+    def unit_inertia(self) -> np.ndarray:
+        """Principal moments of inertia (Ixx, Iyy, Izz) of one unit about its centre, kg m^2.
+
+        The declared :attr:`inertia`, else an estimate: a uniform thin square plate of side
+        ``spacing`` and the unit's mass, ``Ixx = Iyy = m w^2 / 12``, ``Izz = m w^2 / 6``.
+        """
+        if self.inertia is not None:
+            return np.asarray(self.inertia, dtype=float)
+        i = self.mass * self.spacing**2 / 12.0
+        return np.array([i, i, 2.0 * i])
 
     @property
     def weight(self) -> float:
@@ -92,6 +111,12 @@ MARS_QUAD = UnitType(
     rotor_spins=(1, -1, 1, -1),
     max_rotor_thrust=5.125,
     yaw_torque_coeff=0.1,
+    # Stated estimate (the paper prints none): a 0.925 kg quadrotor of 0.34 m rotor diagonal
+    # (a 330-450 mm class frame), Ixx = Iyy = 0.0075, Izz = 0.013 kg m^2, the figures usually
+    # identified for frames of that size and mass.
+    inertia=(0.0075, 0.0075, 0.013),
+    # Stated estimate: 8 to 9 inch propellers on 900-1000 kV motors answer in 30-50 ms.
+    motor_time_constant=0.04,
 )
 """The paper's simulated module (Huang et al., ICRA 2025 public model)."""
 
@@ -113,6 +138,13 @@ CF21 = UnitType(
     max_rotor_thrust=0.15,
     # Förster (2015): torque/thrust ratio about 0.006 m.
     yaw_torque_coeff=0.006,
+    # Förster (2015), identified for the Crazyflie 2.0 (27 g): Ixx 1.657e-5, Iyy 1.666e-5,
+    # Izz 2.926e-5 kg m^2; a deck on top adds little about the centre, so kept as they are.
+    inertia=(1.657171e-5, 1.6655602e-5, 2.9261652e-5),
+    # Stated estimate: the 7x16 mm brushed motors with 45 mm propellers reach a thrust step
+    # in a few tens of ms (Förster 2015 fits the rotor speed with a time constant of that
+    # order); 0.03 s.
+    motor_time_constant=0.03,
 )
 """Bitcraze Crazyflie 2.1, the paper's real-world unit (flown without docking)."""
 

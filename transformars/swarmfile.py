@@ -73,9 +73,10 @@ UNIT_KEYS: tuple[str, ...] = ("id", "cell", "uri", "fault", "efficiency")
 
 UNIT_TYPE_KEYS: tuple[str, ...] = (
     "mass", "spacing", "arm_length", "rotor_angles_deg", "rotor_spins", "max_rotor_thrust",
-    "yaw_torque_coeff", "gravity",
+    "yaw_torque_coeff", "gravity", "inertia", "motor_time_constant",
 )
-"""Keys of a custom unit type; all but ``gravity`` are required."""
+"""Keys of a custom unit type; all but ``gravity``, ``inertia`` (Ixx, Iyy, Izz kg m^2) and
+``motor_time_constant`` (s) are required."""
 
 PLANNER_KEYS: tuple[str, ...] = ("c1", "c2", "min_cm")
 """Keys of the ``planner`` section."""
@@ -332,7 +333,7 @@ class _Reader:
 
 
 def _unit_type(rd: _Reader, name: str, node: Node, field: str) -> UnitType:
-    m = rd.mapping(node, field, UNIT_TYPE_KEYS, required=UNIT_TYPE_KEYS[:-1],
+    m = rd.mapping(node, field, UNIT_TYPE_KEYS, required=UNIT_TYPE_KEYS[:7],
                    what="a unit type (mapping of mass, spacing, ...)")
     mass = rd.number(m["mass"], _join(field, "mass"), gt=0.0, unit="kg")
     spacing = rd.number(m["spacing"], _join(field, "spacing"), gt=0.0, unit="m")
@@ -362,9 +363,23 @@ def _unit_type(rd: _Reader, name: str, node: Node, field: str) -> UnitType:
     gravity = GRAVITY
     if not _is_null(m.get("gravity")):
         gravity = rd.number(m["gravity"], _join(field, "gravity"), gt=0.0, unit="m/s^2")
+    inertia = None
+    if not _is_null(m.get("inertia")):
+        f_in = _join(field, "inertia")
+        in_nodes = rd.seq(m["inertia"], f_in, what="a list of 3 moments (Ixx, Iyy, Izz)")
+        if len(in_nodes) != 3:
+            rd.fail(m["inertia"], f_in, f"needs 3 moments (Ixx, Iyy, Izz), kg m^2; got "
+                                        f"{len(in_nodes)}")
+        inertia = tuple(rd.number(v, f"{f_in}[{k}]", gt=0.0, unit="kg m^2")
+                        for k, v in enumerate(in_nodes))
+    tau = UnitType.motor_time_constant
+    if not _is_null(m.get("motor_time_constant")):
+        tau = rd.number(m["motor_time_constant"], _join(field, "motor_time_constant"), gt=0.0,
+                        unit="s")
     return UnitType(name=name, mass=mass, spacing=spacing, arm_length=arm,
                     rotor_angles_deg=angles, rotor_spins=tuple(spins), max_rotor_thrust=thrust,
-                    yaw_torque_coeff=k_u, gravity=gravity)
+                    yaw_torque_coeff=k_u, gravity=gravity, inertia=inertia,
+                    motor_time_constant=tau)
 
 
 def _unit_types(rd: _Reader, node: Node | None) -> dict[str, UnitType]:
@@ -728,6 +743,10 @@ def swarm_to_dict(swarm: Swarm) -> dict:
         }
         if ut.gravity != GRAVITY:
             spec["gravity"] = ut.gravity
+        if ut.inertia is not None:
+            spec["inertia"] = list(ut.inertia)
+        if ut.motor_time_constant != UnitType.motor_time_constant:
+            spec["motor_time_constant"] = ut.motor_time_constant
         out["unit_types"] = {ut.name: spec}
     elif builtin != ut:
         raise ValueError(f"unit type {ut.name!r} differs from the built-in type of that name; "

@@ -163,7 +163,7 @@ def start_embedded(backend: str, swarm: Any, *, speed: float = 1.0, seed: int | 
     seed : int or None
         SITL noise seed.
     sitl_args : sequence of str
-        More ``python -m sim_backend`` options (``--noise``, ``--latency``).
+        More ``python -m sim_backend`` options (``--noise``, ``--latency``, ``--physics``).
     endpoint_args : sequence of str
         More options of the endpoint process (``python -m sim_backend.crtp`` or
         ``python -m sim_backend.mavlink``).

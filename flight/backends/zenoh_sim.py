@@ -428,6 +428,8 @@ class ZenohSimTransport(BufferedTransport):
             faulty=bool(f & P.StateFlags.FAULTY),
             cm=float(s.cm),
             mode=P.Mode(s.mode).name.lower(),
+            roll=float(s.roll),
+            pitch=float(s.pitch),
         )
 
     def _heartbeat_loop(self) -> None:
