@@ -6,7 +6,10 @@ sparse grid, so collision checks see every pair candidate). The units are flying
 measured. Prints the pure ``world.step`` rate, the full ``Sim.advance`` rate (firmware,
 scheduler, state snapshots included) and the real-time factor at dt = 0.01 s (100 Hz).
 
-    /work/venv/bin/python bench/sim_steps.py [--steps N]
+    python bench/sim_steps.py [--steps N] [--physics point|rigid] [--dt S]
+
+``--physics rigid`` (default dt 0.002 s, 500 Hz) measures the rigid-body model (goals: 100 units
+at least 2x real time, 1000 units at least 0.5x).
 """
 
 from __future__ import annotations
@@ -29,8 +32,8 @@ def swarm(n: int, sparse: bool) -> Swarm:
     return Swarm(name="bench", unit_type=MARS_QUAD, units=units)
 
 
-def flying_sim(n: int, sparse: bool) -> Sim:
-    sim = Sim(swarm(n, sparse))
+def flying_sim(n: int, sparse: bool, config: W.WorldConfig) -> Sim:
+    sim = Sim(swarm(n, sparse), config)
     for u in sim.ids:
         sim.arm(u)
         sim.takeoff(u, 1.0, 1.0)
@@ -50,12 +53,18 @@ def rate(fn, steps: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=300)
+    ap.add_argument("--physics", choices=("point", "rigid"), default="point")
+    ap.add_argument("--dt", type=float, default=None,
+                    help="integration step, s (default 0.01 point, 0.002 rigid: 500 Hz)")
     args = ap.parse_args()
+    dt = args.dt if args.dt is not None else (0.01 if args.physics == "point" else 0.002)
+    hz = f"x real time @{1 / dt:.0f} Hz"
+    print(f"physics {args.physics}")
     print(f"{'units':>6} {'layout':>8} {'bodies':>6} {'world.step/s':>13} {'Sim.advance/s':>14} "
-          f"{'x real time @100 Hz':>20}")
+          f"{hz:>20}")
     for n in (10, 100, 1000):
         for sparse in (False, True):
-            sim = flying_sim(n, sparse)
+            sim = flying_sim(n, sparse, W.WorldConfig(physics=args.physics, dt=dt))
             holder = {"w": sim.world}
 
             def pure(k, holder=holder):

@@ -48,6 +48,12 @@ class AttitudeGains:
         Damping ratio of the attitude loop (kW = 2 J att_damping att_freq).
     max_tilt : float
         Largest tilt of the wanted force from the vertical, rad.
+    att_integral_time : float
+        Integral time of the attitude loop, s (an integral of ``e_R`` with the gain
+        ``J att_freq^2 / att_integral_time``, as the firmware's attitude PID has one): it
+        drives a rotor whose thrust does not come to full command.
+    att_integral_limit : float
+        Bound of each component of that integral, rad s (anti-windup).
     """
 
     kp: float = 25.0
@@ -55,6 +61,8 @@ class AttitudeGains:
     att_freq: float = 14.0
     att_damping: float = 0.9
     max_tilt: float = 0.35
+    att_integral_time: float = 0.5
+    att_integral_limit: float = 0.2
 
 
 def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -77,7 +85,8 @@ def se3_wrench(
     R: np.ndarray, omega: np.ndarray, J: np.ndarray, mass: np.ndarray,
     pos: np.ndarray, vel: np.ndarray, pos_d: np.ndarray, vel_d: np.ndarray,
     acc_d: np.ndarray, yaw_d: np.ndarray, gravity: float, gains: AttitudeGains,
-) -> tuple[np.ndarray, np.ndarray]:
+    integral: np.ndarray, h: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The wanted thrust and torque of every body (Lee, Leok, McClamroch 2010).
 
     Parameters
@@ -99,6 +108,10 @@ def se3_wrench(
     gravity : float
         m/s^2.
     gains : AttitudeGains
+    integral : ndarray (B, 3)
+        Integral of the attitude error so far, rad s.
+    h : float
+        Control period, s.
 
     Returns
     -------
@@ -106,6 +119,8 @@ def se3_wrench(
         N along the body's z axis.
     torque : ndarray (B, 3)
         N m, body frame.
+    integral : ndarray (B, 3)
+        The integral after this period.
     """
     g = gains
     F = mass[:, None] * (g.kp * (pos_d - pos) + g.kd * (vel_d - vel) + acc_d + gravity * _E3)
@@ -124,9 +139,11 @@ def se3_wrench(
     thrust = np.einsum("bi,bi->b", F, R[:, :, 2])
     eR = vee_error(R, Rd)
     Jw = np.einsum("bij,bj->bi", J, omega)
-    ang = -(g.att_freq**2) * eR - 2.0 * g.att_damping * g.att_freq * omega
+    integral = np.clip(integral + eR * h, -g.att_integral_limit, g.att_integral_limit)
+    ang = -(g.att_freq**2) * (eR + integral / g.att_integral_time) \
+        - 2.0 * g.att_damping * g.att_freq * omega
     torque = np.einsum("bij,bj->bi", J, ang) + cross_rows(omega, Jw)
-    return thrust, torque
+    return thrust, torque, integral
 
 
 def physical_columns(B_paper: np.ndarray) -> np.ndarray:
@@ -188,15 +205,20 @@ def _rpi(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, nb: int, f_max: f
     return np.clip(f, 0.0, f_max) * usable, free
 
 
-def _tilt_miss(wrench: np.ndarray, cols: np.ndarray, f: np.ndarray, rb: np.ndarray,
-               nb: int) -> np.ndarray:
-    """Per-body roll/pitch torque error of the commands ``f``, N m, shape (B,)."""
-    got = _body_sum(cols[:, 1:3] * f[:, None], rb, nb)
-    return np.hypot(*(got - wrench[:, 1:3]).T)
+def _miss(wrench: np.ndarray, cols: np.ndarray, f: np.ndarray, rb: np.ndarray,
+          nb: int) -> np.ndarray:
+    """Per-body error in thrust, roll and pitch torque of the commands ``f``, shape (B,)."""
+    got = _body_sum(cols[:, :3] * f[:, None], rb, nb)
+    return np.abs(got - wrench[:, :3]).sum(axis=1)
+
+
+TILT_WEIGHT = 100.0
+"""Weight of the roll and pitch torque rows against the thrust row (per N m against per N) in
+the bounded least squares of a body whose wrench the pseudo-inverse rounds cannot give."""
 
 
 def allocate(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, f_max: float,
-             rounds: int = 4, thrust_steps: int = 5) -> np.ndarray:
+             rounds: int = 4) -> np.ndarray:
     """Rotor thrust commands for the wanted wrench of every body, tilt and thrust first.
 
     Parameters
@@ -212,42 +234,38 @@ def allocate(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, f_max: float,
         Largest command, N.
     rounds : int
         Redistribution rounds.
-    thrust_steps : int
-        Bisection steps on the thrust of a body whose roll/pitch torque cannot be given with
-        the wanted thrust: the thrust yields (down to half of it), the torque that keeps the
-        body level does not.
 
     Returns
     -------
     ndarray (N,)
         Commands in ``[0, f_max]`` (0 for rotors with a zero column).
+
+    Notes
+    -----
+    A body whose thrust, roll and pitch the redistribution rounds miss (near or past the edge
+    of what its rotors can give) is solved exactly as a bounded least squares
+    (``scipy.optimize.lsq_linear``, BVLS) over its rotors, the roll and pitch rows weighted
+    :data:`TILT_WEIGHT` times the thrust row: feasible wrenches come out exact, infeasible
+    ones keep the body level before they keep its thrust.
     """
     nb = len(wrench)
     usable = np.any(cols != 0.0, axis=1)
     f, free = _rpi(wrench, cols, rb, nb, f_max, rounds)
-    scale_t = np.maximum(np.abs(wrench[:, 1:3]).sum(axis=1), 1e-3 * np.abs(wrench[:, 0]))
-    bad = np.nonzero(_tilt_miss(wrench, cols, f, rb, nb) > 1e-3 * scale_t + 1e-9)[0]
-    if len(bad) and thrust_steps > 0:
-        # the bodies that miss their tilt torque, on their own: bisect their thrust
-        sel = np.zeros(nb, dtype=bool)
-        sel[bad] = True
-        rsel = sel[rb]
-        remap = np.full(nb, -1)
-        remap[bad] = np.arange(len(bad))
-        sub_rb, sub_cols = remap[rb[rsel]], cols[rsel]
-        lo, hi = np.full(len(bad), 0.5), np.ones(len(bad))
-        sub_w = wrench[bad].copy()
-        best_f, best_free = f[rsel], free[rsel]
-        for _ in range(thrust_steps):
-            mid = 0.5 * (lo + hi)
-            sub_w[:, 0] = wrench[bad, 0] * mid
-            fs, frs = _rpi(sub_w, sub_cols, sub_rb, len(bad), f_max, rounds)
-            ok = _tilt_miss(sub_w, sub_cols, fs, sub_rb, len(bad)) <= 1e-3 * scale_t[bad] + 1e-9
-            lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-            take = ok[sub_rb]
-            best_f, best_free = np.where(take, fs, best_f), np.where(take, frs, best_free)
-        f, free = f.copy(), free.copy()
-        f[rsel], free[rsel] = best_f, best_free
+    tol = 1e-6 * (np.abs(wrench[:, :3]).sum(axis=1) + 1e-9)
+    bad = np.nonzero(_miss(wrench, cols, f, rb, nb) > tol)[0]
+    if len(bad):
+        from scipy.optimize import lsq_linear
+
+        wts = np.array([1.0, TILT_WEIGHT, TILT_WEIGHT])
+        f = f.copy()
+        for b in bad:
+            idx = np.nonzero((rb == b) & usable)[0]
+            if len(idx) == 0:
+                continue
+            A = cols[idx, :3].T * wts[:, None]
+            res = lsq_linear(A, wrench[b, :3] * wts, bounds=(0.0, f_max), method="bvls")
+            f[idx] = np.clip(res.x, 0.0, f_max)
+        free = usable & (f > 1e-9) & (f < f_max - 1e-9)
     # yaw last: move along the yaw column's component in the null space of the first three
     # rows of the rotors still free, as far as the bounds allow
     eye = np.eye(3)

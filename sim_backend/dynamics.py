@@ -82,6 +82,8 @@ class BodyMotion:
         powered); a body that is not falls.
     wind : ndarray (3,)
         Gust part of the wind after the step, m/s.
+    att_integral : ndarray (B, 3)
+        The controller's attitude-error integral after the step, rad s (0: none).
     """
 
     pos: np.ndarray
@@ -92,6 +94,7 @@ class BodyMotion:
     cmd: np.ndarray
     flying: np.ndarray
     wind: np.ndarray
+    att_integral: np.ndarray
 
 
 Dynamics = Callable[["World", BodyTargets, float], BodyMotion]

@@ -67,4 +67,4 @@ def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     share = np.where(flying & (n_on > 0), np.hypot(Fz, fh * k) / np.maximum(n_on, 1), 0.0)
     cmd = np.where(on, np.minimum(share[ub][:, None], ut.max_rotor_thrust), 0.0)
     return BodyMotion(pos=bpos, vel=bvel, rot=yaw_rotation(byaw), omega=omega, motor=cmd,
-                      cmd=cmd, flying=flying, wind=world.wind)
+                      cmd=cmd, flying=flying, wind=world.wind, att_integral=world.binteg)

@@ -108,9 +108,10 @@ def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     yaw = np.arctan2(Rm[:, 1, 0], Rm[:, 0, 0])
     gains = AttitudeGains(kp=cfg.kp, kd=cfg.kd, att_freq=cfg.att_freq,
                           att_damping=cfg.att_damping, max_tilt=cfg.max_tilt)
-    thrust, torque = se3_wrench(Rm, Wm, world.binertia, M, targets.meas_pos, targets.meas_vel,
-                                targets.pos, targets.vel, targets.acc, yaw + targets.yaw_err,
-                                g, gains)
+    integ = np.where(targets.powered[:, None], world.binteg, 0.0)
+    thrust, torque, integ = se3_wrench(
+        Rm, Wm, world.binertia, M, targets.meas_pos, targets.meas_vel, targets.pos,
+        targets.vel, targets.acc, yaw + targets.yaw_err, g, gains, integ, h)
     wrench = np.concatenate([thrust[:, None], torque], axis=1)
     on = targets.unit_active[:, None] & np.ones((1, r), dtype=bool)
     believed = (world.known * on).reshape(-1)
@@ -142,4 +143,4 @@ def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     omega = W + dW * h
     rot = R @ rodrigues(omega * h)
     return BodyMotion(pos=pos, vel=vel, rot=rot, omega=omega, motor=motor, cmd=cmd,
-                      flying=targets.powered, wind=gust)
+                      flying=targets.powered, wind=gust, att_integral=integ)

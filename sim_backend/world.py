@@ -121,6 +121,9 @@ class WorldConfig:
         Largest relative speed of two bodies to dock, m/s.
     dock_yaw_tolerance : float
         Largest yaw difference of two bodies to dock, rad.
+    dock_tilt_tolerance : float
+        Largest angle between two bodies' attitudes to dock, rad (rigid physics; a piece at
+        the edge of its margin hovers a little tilted).
     collision_tolerance : float
         Two units of different bodies collide when their centres are closer than one spacing
         minus this in the horizontal plane, m ...
@@ -164,6 +167,7 @@ class WorldConfig:
     dock_tolerance: float = 0.04
     dock_speed: float = 0.1
     dock_yaw_tolerance: float = 0.05
+    dock_tilt_tolerance: float = 0.12
     collision_tolerance: float = 0.03
     collision_height: float = 0.2
     geofence: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
@@ -333,6 +337,8 @@ class World:
         mass (from :func:`transformars.cm.allocation_matrix`).
     wind : ndarray (3,)
         Gust part of the wind, m/s.
+    binteg : ndarray (B, 3)
+        Attitude-error integral of each rigid body's controller, rad s (new bodies start at 0).
     plans : Plans
         Setpoint plans (mutable, shared between successive worlds).
     """
@@ -371,6 +377,7 @@ class World:
     known: np.ndarray
     rcol: np.ndarray
     wind: np.ndarray
+    binteg: np.ndarray
     plans: Plans = field(repr=False)
 
     @property
@@ -550,6 +557,7 @@ def _rebuild(
         world, cell=cell, ubody=ubody, offset=offset, bpos=nbpos, bvel=nbvel, byaw=nbyaw,
         bid=bid, bcm=bcm, bthrust=bthrust, bcount=bcount, next_body_id=next_id, brot=nrot,
         bomega=nom, binertia=J, binertia_inv=np.linalg.inv(J), rcol=rcol,
+        binteg=np.zeros((B, 3)),
     )
 
 
@@ -605,7 +613,7 @@ def make_world(swarm: Swarm, config: WorldConfig | None = None) -> World:
         bomega=np.zeros((n, 3)), binertia=np.zeros((n, 3, 3)), binertia_inv=np.zeros((n, 3, 3)),
         motor=np.zeros((n, ut.n_rotors)), cmd=np.zeros((n, ut.n_rotors)),
         known=swarm.efficiencies().astype(float), rcol=np.zeros((n, ut.n_rotors, 4)),
-        wind=np.zeros(3), plans=plans,
+        wind=np.zeros(3), binteg=np.zeros((n, 3)), plans=plans,
     )
     return _rebuild(w, groups)
 
@@ -934,6 +942,12 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     # 5. the ground (a rigid body resting on it is held level, at rest)
     rigid = cfg.physics == "rigid"
     below = bpos[:, 2] <= cfg.ground_z
+    if rigid:  # the lowest unit centre touches the ground (a tilted body: its low edge)
+        R = brot[ub]
+        low_z = bpos[ub, 2] + R[:, 2, 0] * world.offset[:, 0] + R[:, 2, 1] * world.offset[:, 1]
+        lowest = np.full(B, np.inf)
+        np.minimum.at(lowest, ub, low_z)
+        below = lowest <= cfg.ground_z
     if below.any():
         impact = -bvel[:, 2]
         crash = below & (impact > cfg.crash_speed)
@@ -967,7 +981,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     new = replace(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
                   meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw,
                   brot=brot, bomega=bomega, motor=motion.motor, cmd=motion.cmd,
-                  wind=motion.wind)
+                  wind=motion.wind, binteg=motion.att_integral)
 
     # 6. collisions and the geofence, on the new positions
     pos = unit_positions(new)
@@ -1072,10 +1086,10 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
         # rigid attachment once aligned: the two attitudes within the same tolerance
         rel = world.brot[base].T @ world.brot[bv]
         dang = math.acos(max(-1.0, min(1.0, (float(np.trace(rel)) - 1.0) / 2.0)))
-        if dang > cfg.dock_yaw_tolerance:
+        if dang > cfg.dock_tilt_tolerance:
             raise DockRejected(
                 f"{world.ids[v]} and {world.ids[unit]} are tilted {dang:.3f} rad from each "
-                f"other (at most {cfg.dock_yaw_tolerance} rad to dock)"
+                f"other (at most {cfg.dock_tilt_tolerance} rad to dock)"
             )
         mv = np.nonzero(ub == bv)[0]
         new_cells = cells[unit] + _AXES[a] + (world.cell[mv] - world.cell[v])

@@ -95,6 +95,37 @@ def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
         assert np.max(np.diff(ts)) <= 0.5, unit
 
 
+RIGID_NOT_YET = {
+    # pieces whose margin is a few per cent of their weight cannot follow the planned moves
+    # as rigid bodies yet (tracking error past the 0.25 m bound, or a dock refused as not
+    # adjacent): issue 13, open
+    "cf21_lab": "cf21 pieces' CM is ~2% of their weight: tracking error 0.19 m, dock refused",
+    "hollow_3x3": "a low-CM piece's tracking error 0.28 m passes the 0.25 m bound at 9.5 s",
+}
+RIGID = [pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=RIGID_NOT_YET[b]))
+         if (b := os.path.basename(p)[:-5]) in RIGID_NOT_YET else p for p in NOMINAL]
+
+
+@pytest.mark.parametrize("path", RIGID, ids=[os.path.basename(p)[:-5] for p in NOMINAL])
+def test_swarm_file_flies_its_reconfiguration_with_rigid_body_physics(path, tmp_path):
+    # the same flight, every piece a 6-DoF rigid body under its SE(3) controller: the faulty
+    # pieces hold because their CM is positive, not because a rule says so
+    proc, rep = _fly(path, tmp_path, "--physics", "rigid")
+    assert proc.returncode == 0, (rep["reason"], proc.stderr[-2000:])
+    assert rep["ok"] is True and rep["outcome"] == "completed"
+    assert [e for e in rep["events"] if e["kind"] in BAD_KINDS] == []
+    for u, p in rep["final"].items():
+        assert np.linalg.norm(np.subtract(p, rep["target"][u])) <= 0.02, u
+    if rep["steps_total"]:
+        kinds = {e["kind"] for e in rep["events"]}
+        assert rep["steps_done"] == rep["steps_total"] and {"dock", "undock"} <= kinds
+    # attitude from LOG.csv: never more than 0.6 rad of |roll| + |pitch|, and it did tilt
+    # (the columns carry the rigid bodies' attitude, not the point model's zeros)
+    rows = [line.split(",") for line in (tmp_path / "LOG.csv").read_text().splitlines()[1:]]
+    tilt = np.array([abs(float(r[8])) + abs(float(r[9])) for r in rows])
+    assert tilt.max() < 0.6 and tilt.max() > 1e-3
+
+
 @pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
 def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
     proc, rep = _fly(path, tmp_path)

@@ -1,0 +1,206 @@
+"""Rigid-body physics (``--physics rigid``): the controllability margin made physical.
+
+A body hovers level when its rotors can give its hover wrench (CM > 0), and tilts and falls
+when they cannot (CM < 0), by the physics alone; a failed rotor that the controller does not
+know of yet is driven to full command, and once the fault is declared the allocation leaves it
+out. Every run is noise- and wind-free (the defaults), so it is deterministic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim_backend import world as W
+from sim_backend.control import allocate, physical_columns
+from sim_backend.protocol import EventKind, Mode
+from sim_backend.sim import Sim, SimOptions
+from transformars.cm import allocation_matrix, controllability_margin
+from transformars.model import CF21, MARS_QUAD, Swarm, Unit
+
+RIGID = W.WorldConfig(physics="rigid", dt=0.005)
+
+
+def _swarm(cells, dead=(), unit_type=MARS_QUAD):
+    units = tuple(
+        Unit(id=f"u{k}", cell=c, fault="unit" if k in dead else "none",
+             efficiency=(0.0,) * 4 if k in dead else (1.0,) * 4)
+        for k, c in enumerate(cells))
+    return Swarm(name="t", unit_type=unit_type, units=units)
+
+
+def _hovering(cells, dead=(), unit_type=MARS_QUAD, height=1.0):
+    """A world whose one body hovers (HOVER at its place) at ``height`` m, at rest, level."""
+    w = W.make_world(_swarm(cells, dead, unit_type), RIGID)
+    n = w.n_units
+    bpos = w.bpos.copy()
+    bpos[:, 2] = height
+    w = W.set_mode(w, np.arange(n), Mode.HOVER, armed=True)
+    from dataclasses import replace
+
+    w = replace(w, bpos=bpos)
+    goal = np.zeros((n, 4))
+    goal[:, :3] = W.unit_positions(w)
+    w = W.set_hold(w, np.arange(n), goal)
+    # motors at their hover commands (as after a take-off): the allocation of the hover wrench
+    cols = (w.rcol * w.known[:, :, None]).reshape(-1, 4)
+    hover = np.array([[n * unit_type.weight, 0.0, 0.0, 0.0]])
+    f = allocate(hover, cols, np.zeros(len(cols), dtype=int), unit_type.max_rotor_thrust)
+    return replace(w, motor=f.reshape(n, -1))
+
+
+def _run(w, seconds):
+    tilt, lowest = 0.0, np.inf
+    for _ in range(int(round(seconds / w.config.dt))):
+        w, _ = W.step(w)
+        rp = W.attitudes(w)[:, :2]
+        tilt = max(tilt, float(np.abs(rp).sum(axis=1).max()))
+        lowest = min(lowest, float(w.bpos[:, 2].min()))
+    return w, tilt, lowest
+
+
+@pytest.mark.parametrize("unit_type", [MARS_QUAD, CF21], ids=["mars_quad", "cf21"])
+def test_a_single_healthy_unit_takes_off_and_hovers_level(unit_type):
+    sim = Sim(_swarm([(0, 0)], unit_type=unit_type), RIGID)
+    assert sim.arm("u0").ok and sim.takeoff("u0", 1.0, 2.0).ok
+    sim.run_until(6.0)
+    w = sim.world
+    # symmetric rotors, no wind, no noise: nothing tilts it (only rounding: 1e-9 rad)
+    assert np.abs(W.attitudes(w)[0, :2]).max() < 1e-9
+    assert abs(w.bpos[0, 2] - 1.0) < 1e-3  # the 7th-order take-off has settled
+    # each rotor carries a quarter of the weight
+    np.testing.assert_allclose(w.cmd[0], unit_type.weight / 4, rtol=1e-3)
+
+
+def test_a_1x2_piece_with_a_dead_unit_cannot_hover_and_falls():
+    cells = [(0, 0), (1, 0)]
+    eff = np.array([[0.0] * 4, [1.0] * 4])
+    assert controllability_margin(cells, eff, MARS_QUAD) < 0
+    w0 = _hovering(cells, dead=(0,))
+    w, tilt, lowest = _run(w0, 0.25)
+    # no rule grounds it: the live unit's rotors cannot balance the dead one's weight about
+    # the centre of mass, so the allocation (attitude before thrust) cuts the thrust and the
+    # piece falls, nearly level, far faster than any descent it was asked for (it holds)
+    assert w.bvel[0, 2] < -1.5
+    w, tilt, lowest = _run(w, 1.0)
+    assert lowest == 0.0 and (w.mode == Mode.CRASHED).all()
+
+
+@pytest.mark.parametrize("cells, dead, cm", [
+    ([(0, 0), (1, 0), (2, 0)], (1,), 1.3736),              # the paper's minimum VMCS
+    ([(0, 0), (1, 0), (0, 1), (1, 1)], (0,), 0.3061),      # the smallest positive CM
+    ([(i, j) for i in range(3) for j in range(2)], (0,), 3.4264),
+])
+def test_a_piece_with_positive_cm_holds_its_hover(cells, dead, cm):
+    eff = np.ones((len(cells), 4))
+    eff[list(dead)] = 0.0
+    assert controllability_margin(cells, eff, MARS_QUAD) == pytest.approx(cm, abs=1e-4)
+    w0 = _hovering(cells, dead)
+    w, tilt, lowest = _run(w0, 3.0)
+    # it starts exactly at its hover goal, so the only motion is the settling of the motor
+    # shares (1 cm, 0.05 rad are far above that and far below a fall)
+    assert tilt < 0.05
+    assert np.abs(W.unit_positions(w) - W.unit_positions(w0)).max() < 0.01
+    assert (w.mode == Mode.HOVER).all()
+
+
+def test_a_piece_with_positive_cm_takes_off_and_flies_a_move():
+    cells = [(0, 0), (1, 0), (2, 0)]  # dead middle, CM 1.37: the paper's minimum VMCS
+    sim = Sim(_swarm(cells, dead=(1,)), RIGID)
+    for u in sim.ids:
+        assert sim.arm(u).ok and sim.takeoff(u, 1.0, 2.0).ok
+    sim.run_until(4.0)
+    for u in sim.ids:
+        assert sim.go_to(u, (1.0, 0.5, 0.0), 0.0, 3.0, relative=True).ok
+    tilt = 0.0
+    for _ in range(400):
+        sim.advance(5)
+        tilt = max(tilt, float(np.abs(W.attitudes(sim.world)[:, :2]).sum(axis=1).max()))
+    start = np.array([0.53, 0.0, 1.0])
+    assert np.linalg.norm(sim.world.bpos[0] - start - (1.0, 0.5, 0.0)) < 0.01
+    assert tilt < 0.6
+
+
+def test_an_undeclared_failed_rotor_is_driven_up_and_the_rest_of_its_unit_compensates():
+    fmax = MARS_QUAD.max_rotor_thrust
+    hover = MARS_QUAD.weight / 4
+    # a single unit (a Crazyflie in the paper's flights): its failed rotor is pinned at full
+    # command within 0.1 s (the allocation over 4 rotors and 3 rows has leverage 3/4 on it)
+    w = W.set_efficiency(_hovering([(0, 0)]), 0, np.array([0.0, 1.0, 1.0, 1.0]),
+                         declared=False)
+    w1, _, _ = _run(w, 0.1)
+    assert w1.cmd[0, 0] == pytest.approx(fmax)
+    # a 1x2 piece: the failed rotor rises far above its hover share and the remaining rotors
+    # of its unit rise toward saturation with it, the piece still holding
+    w = W.set_efficiency(_hovering([(0, 0), (1, 0)]), 0, np.array([0.0, 1.0, 1.0, 1.0]),
+                         declared=False)
+    w1, tilt, _ = _run(w, 0.2)
+    assert w1.cmd[0, 0] > 1.8 * hover
+    assert w1.cmd[0, 1] > 1.3 * hover and w1.cmd[0, 2] > 1.3 * hover
+    assert tilt < 0.3
+    # declared: the allocation leaves rotor 0 out, and the piece (CM > 0) holds
+    w2, tilt, _ = _run(W.declare_faults(w1, 0), 3.0)
+    assert w2.cmd[0, 0] == 0.0
+    assert tilt < 0.5 and (w2.mode == Mode.HOVER).all()  # the bound of the scenarios: 0.6
+    assert abs(w2.bpos[0, 2] - 1.0) < 0.05
+
+
+def test_the_sim_declares_a_fault_after_its_delay_and_the_event_comes_then():
+    sim = Sim(_swarm([(i, 0) for i in range(3)]), RIGID, SimOptions(fault_declare_delay=0.2))
+    for u in sim.ids:
+        sim.arm(u)
+        sim.takeoff(u, 1.0, 2.0)
+    sim.run_until(4.0)
+    sim.pop_events()
+    sim.inject_fault("u1", [0])
+    sim.run_until(4.1)
+    assert not [e for e in sim.pop_events() if e.kind == EventKind.FAULT]
+    assert sim.world.cmd[1, 0] > 0.0 and not sim.faulty()[1]
+    sim.run_until(4.3)
+    faults = [e for e in sim.pop_events() if e.kind == EventKind.FAULT]
+    assert len(faults) == 1 and faults[0].t == pytest.approx(4.2, abs=sim.dt)
+    assert sim.faulty()[1]
+    sim.run_until(4.4)
+    assert sim.world.cmd[1, 0] == 0.0
+
+
+def test_allocation_gives_a_feasible_wrench_exactly_and_yaw_last():
+    cells = [(0, 0), (1, 0), (0, 1), (1, 1)]
+    eff = np.ones((4, 4))
+    eff[0] = 0.0
+    cols = physical_columns(allocation_matrix(cells, eff.reshape(-1), MARS_QUAD))
+    rb = np.zeros(16, dtype=int)
+    fmax = MARS_QUAD.max_rotor_thrust
+    hover = np.array([4 * MARS_QUAD.weight, 0.0, 0.0, 0.0])
+    f = allocate(hover[None], cols, rb, fmax)
+    assert ((f >= 0) & (f <= fmax)).all()
+    np.testing.assert_allclose(cols.T @ f, hover, atol=1e-6)  # linear solves: 1e-6 N
+    # a yaw demand the rotors cannot add to the hover: thrust, roll and pitch are kept
+    big_yaw = hover + (0.0, 0.0, 0.0, 5.0)
+    f = allocate(big_yaw[None], cols, rb, fmax)
+    np.testing.assert_allclose((cols.T @ f)[:3], hover[:3], atol=1e-6)
+    assert 0.0 < (cols.T @ f)[3] < 5.0
+
+
+def test_docked_inertia_is_own_plus_parallel_axis():
+    w = W.make_world(_swarm([(0, 0), (1, 0)]), RIGID)
+    J = w.binertia[0]
+    j = MARS_QUAD.unit_inertia()
+    d = MARS_QUAD.spacing / 2
+    m = MARS_QUAD.mass
+    np.testing.assert_allclose(np.diag(J), [2 * j[0], 2 * (j[1] + m * d * d),
+                                            2 * (j[2] + m * d * d)])
+    assert J[0, 1] == 0.0
+
+
+def test_rigid_lockstep_runs_repeat_exactly():
+    def run():
+        sim = Sim(_swarm([(0, 0), (1, 0)]), W.WorldConfig(physics="rigid"))
+        for u in sim.ids:
+            sim.arm(u)
+            sim.takeoff(u, 1.0, 1.5)
+        sim.run_until(2.5)
+        return sim.world.bpos.copy(), sim.world.brot.copy()
+
+    a, b = run(), run()
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
