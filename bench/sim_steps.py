@@ -4,7 +4,9 @@ real time on one core).
 Two layouts per size: one docked body (a near-square block) and every unit its own body (a
 sparse grid, so collision checks see every pair candidate). The units are flying a go-to while
 measured. Prints the pure ``world.step`` rate, the full ``Sim.advance`` rate (firmware,
-scheduler, state snapshots included) and the real-time factor at dt = 0.01 s (100 Hz).
+scheduler, state snapshots included) and the real-time factor at the step (dt = 0.01 s, 100 Hz,
+by default), from wall time and from this process's CPU time (one core's worth when the
+machine is shared).
 
     python bench/sim_steps.py [--steps N] [--physics point|rigid] [--dt S]
 
@@ -43,11 +45,13 @@ def flying_sim(n: int, sparse: bool, config: W.WorldConfig) -> Sim:
     return sim
 
 
-def rate(fn, steps: int) -> float:
+def rate(fn, steps: int) -> tuple[float, float]:
+    """Steps per wall second and per CPU second of this process (the CPU figure is what one
+    core gives when the machine is shared)."""
     fn(5)  # warm up
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     fn(steps)
-    return steps / (time.perf_counter() - t)
+    return steps / (time.perf_counter() - t), steps / max(time.process_time() - c, 1e-9)
 
 
 def main() -> None:
@@ -61,7 +65,7 @@ def main() -> None:
     hz = f"x real time @{1 / dt:.0f} Hz"
     print(f"physics {args.physics}")
     print(f"{'units':>6} {'layout':>8} {'bodies':>6} {'world.step/s':>13} {'Sim.advance/s':>14} "
-          f"{hz:>20}")
+          f"{hz:>20} {'(CPU time)':>10}")
     for n in (10, 100, 1000):
         for sparse in (False, True):
             sim = flying_sim(n, sparse, W.WorldConfig(physics=args.physics, dt=dt))
@@ -73,11 +77,12 @@ def main() -> None:
                     w, _ = W.step(w)
                 holder["w"] = w
 
-            r_pure = rate(pure, args.steps)
-            r_sim = rate(sim.advance, args.steps)
+            r_pure, _ = rate(pure, args.steps)
+            r_sim, c_sim = rate(sim.advance, args.steps)
             assert np.isfinite(sim.positions()).all()
             print(f"{n:>6} {'sparse' if sparse else 'docked':>8} {sim.world.n_bodies:>6} "
-                  f"{r_pure:>13.0f} {r_sim:>14.0f} {r_sim * sim.dt:>20.1f}")
+                  f"{r_pure:>13.0f} {r_sim:>14.0f} {r_sim * sim.dt:>20.1f} "
+                  f"{c_sim * sim.dt:>10.1f}")
 
 
 if __name__ == "__main__":

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AttitudeGains", "cross_rows", "se3_wrench", "physical_columns", "allocate", "vee_error"]
+__all__ = ["AttitudeGains", "cross_rows", "se3_wrench", "physical_columns", "gram_inverse",
+           "allocate", "vee_error"]
 
 _E3 = np.array([0.0, 0.0, 1.0])
 
@@ -217,9 +218,25 @@ TILT_WEIGHT = 100.0
 the bounded least squares of a body whose wrench the pseudo-inverse rounds cannot give."""
 
 
+def gram_inverse(cols: np.ndarray, rb: np.ndarray, n_bodies: int) -> np.ndarray:
+    """Inverse of each body's ``C C^T`` over its rotor columns (lightly regularized), (B, 4, 4).
+
+    The minimum-norm command of a wrench ``u`` is then ``f_k = c_k . (G_b^-1 u_b)``; it depends
+    only on the columns, so a caller may keep it while they do not change.
+    """
+    G = _gram(cols, rb, n_bodies, 4)
+    G += (1e-9 * (np.trace(G, axis1=1, axis2=2) + 1e-12))[:, None, None] * np.eye(4)
+    return np.linalg.inv(G)
+
+
 def allocate(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, f_max: float,
-             rounds: int = 4) -> np.ndarray:
+             rounds: int = 4, gram_inv: np.ndarray | None = None) -> np.ndarray:
     """Rotor thrust commands for the wanted wrench of every body, tilt and thrust first.
+
+    With ``gram_inv`` (:func:`gram_inverse` of the same columns) the minimum-norm command is
+    tried first, and the bodies whose command it leaves within ``[0, f_max]`` keep it (the
+    wrench exactly, yaw included); the others, and every body without ``gram_inv``, go through
+    the priorities below.
 
     Parameters
     ----------
@@ -242,12 +259,32 @@ def allocate(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, f_max: float,
 
     Notes
     -----
+    The priorities: a redistributed pseudo-inverse over thrust, roll and pitch, then yaw.
     A body whose thrust, roll and pitch the redistribution rounds miss (near or past the edge
     of what its rotors can give) is solved exactly as a bounded least squares
     (``scipy.optimize.lsq_linear``, BVLS) over its rotors, the roll and pitch rows weighted
     :data:`TILT_WEIGHT` times the thrust row: feasible wrenches come out exact, infeasible
     ones keep the body level before they keep its thrust.
     """
+    nb = len(wrench)
+    if gram_inv is not None:
+        f = np.einsum("ni,ni->n", cols, np.einsum("bij,bj->bi", gram_inv, wrench)[rb])
+        out = (f < 0.0) | (f > f_max)
+        if not out.any():
+            return f
+        bad = np.bincount(rb, weights=out, minlength=nb) > 0
+        sel = bad[rb]
+        remap = np.full(nb, -1)
+        remap[bad] = np.arange(int(bad.sum()))
+        f = f.copy()
+        f[sel] = _prioritized(wrench[bad], cols[sel], remap[rb[sel]], f_max, rounds)
+        return f
+    return _prioritized(wrench, cols, rb, f_max, rounds)
+
+
+def _prioritized(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, f_max: float,
+                 rounds: int) -> np.ndarray:
+    """:func:`allocate` with its priorities (thrust, roll and pitch; then yaw)."""
     nb = len(wrench)
     usable = np.any(cols != 0.0, axis=1)
     f, free = _rpi(wrench, cols, rb, nb, f_max, rounds)

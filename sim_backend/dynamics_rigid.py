@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim_backend.control import AttitudeGains, allocate, cross_rows, se3_wrench
+from sim_backend.control import AttitudeGains, allocate, cross_rows, gram_inverse, se3_wrench
 from sim_backend.dynamics import BodyMotion, BodyTargets
 
 if TYPE_CHECKING:
@@ -85,6 +85,24 @@ def wind_step(gust: np.ndarray, strength: float, time_constant: float, h: float,
     return a * gust + strength * np.sqrt(1.0 - a * a) * rng.normal(0.0, 1.0, 3)
 
 
+_GRAM_MEMO: dict[int, tuple] = {}
+
+
+def _memo_gram_inverse(world: World, believed: np.ndarray, cols: np.ndarray, rb: np.ndarray,
+                       n_bodies: int) -> np.ndarray:
+    """:func:`sim_backend.control.gram_inverse`, remembered while the bodies (the world's
+    ``rcol`` array, rebuilt on every topology change) and the believed rotors are the same."""
+    key = believed.tobytes()
+    hit = _GRAM_MEMO.get(id(world.rcol))
+    if hit is not None and hit[0] is world.rcol and hit[1] == key:
+        return hit[2]
+    Q = gram_inverse(cols, rb, n_bodies)
+    if len(_GRAM_MEMO) >= 16:
+        _GRAM_MEMO.clear()
+    _GRAM_MEMO[id(world.rcol)] = (world.rcol, key, Q)
+    return Q
+
+
 def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     """One step of ``h`` s of every body (pure; see the module docstring)."""
     cfg = world.config
@@ -113,20 +131,20 @@ def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
         Rm, Wm, world.binertia, M, targets.meas_pos, targets.meas_vel, targets.pos,
         targets.vel, targets.acc, yaw + targets.yaw_err, g, gains, integ, h)
     wrench = np.concatenate([thrust[:, None], torque], axis=1)
-    on = targets.unit_active[:, None] & np.ones((1, r), dtype=bool)
+    on = targets.unit_active[:, None]
     believed = (world.known * on).reshape(-1)
     cols = world.rcol.reshape(-1, 4) * believed[:, None]
     rb = np.repeat(ub, r)
-    cmd = allocate(wrench, cols, rb, ut.max_rotor_thrust).reshape(n, r)
+    Q = _memo_gram_inverse(world, believed, cols, rb, B)
+    cmd = allocate(wrench, cols, rb, ut.max_rotor_thrust, gram_inv=Q).reshape(n, r)
     cmd = np.where(targets.powered[ub][:, None] & on, cmd, 0.0)
 
     # the motors and the rotors
     a = 1.0 - np.exp(-h / ut.motor_time_constant)
     motor = world.motor + a * (cmd - world.motor)
-    f = (world.eff * motor).reshape(-1)
-    rc = world.rcol.reshape(-1, 4)
-    wsum = np.bincount(np.repeat(rb, 4) * 4 + np.tile(np.arange(4), n * r),
-                       weights=(rc * f[:, None]).ravel(), minlength=B * 4).reshape(B, 4)
+    uw = np.einsum("nrk,nr->nk", world.rcol, world.eff * motor)  # wrench of each unit
+    wsum = np.bincount((ub[:, None] * 4 + np.arange(4)).ravel(), weights=uw.ravel(),
+                       minlength=B * 4).reshape(B, 4)
     T, tau = wsum[:, 0], wsum[:, 1:]
 
     # translation
