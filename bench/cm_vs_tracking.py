@@ -1,9 +1,9 @@
 """Does a higher controllability margin track better? Rigid-body SITL, the same seeded gusts.
 
 Pieces of mars_quad units whose CM spans about 0.3 to 9 (faulty and healthy) each start in
-hover at 1 m, hold it for 4 s, fly a 1 m move along x in 2.5 s (a smooth 7th-order go-to) and
+hover at 1 m, hold it for 4 s, fly a 1 m move along x in 1.6 s (a smooth 7th-order go-to) and
 hold again for 3.5 s, under the same wind: a 0.5 m/s mean along x plus a seeded gust of
-1 m/s per axis (Ornstein-Uhlenbeck, 1 s correlation), 500 Hz physics. Printed per piece: CM,
+1.5 m/s per axis (Ornstein-Uhlenbeck, 1 s correlation), 500 Hz physics. Printed per piece: CM,
 RMS position error of the centre of mass against its setpoint (hover and move), worst tilt
 (|roll| + |pitch|), the time some live rotor's command sat at full thrust, and whether the
 piece stayed up.
@@ -25,8 +25,9 @@ from transformars.cm import controllability_margin
 from transformars.model import MARS_QUAD, Swarm, Unit
 
 DT = 0.002
-HOVER_S, MOVE_S, SETTLE_S = 4.0, 2.5, 3.5
-WIND, GUST, SEED = (0.5, 0.0, 0.0), 1.0, 11
+HOVER_S, MOVE_S, SETTLE_S = 4.0, 1.6, 3.5
+WIND, GUST, SEED = (0.5, 0.0, 0.0), 1.5, 11
+SQ3 = [(i, j) for i in range(3) for j in range(3)]  # unit k at cell (k // 3, k % 3)
 
 PIECES = [  # (name, cells, dead unit indices)
     ("2x2, dead corner", [(0, 0), (1, 0), (0, 1), (1, 1)], (0,)),
@@ -37,9 +38,17 @@ PIECES = [  # (name, cells, dead unit indices)
     ("3x2, dead corner", [(i, j) for i in range(3) for j in range(2)], (0,)),
     ("1x3", [(0, 0), (1, 0), (2, 0)], ()),
     ("3x2", [(i, j) for i in range(3) for j in range(2)], ()),
-    ("3x3, dead centre", [(i, j) for i in range(3) for j in range(3)], (4,)),
-    ("3x3", [(i, j) for i in range(3) for j in range(3)], ()),
+    ("3x3, dead corner and edge", SQ3, (0, 1)),
+    ("3x3, dead adjacent corners", SQ3, (0, 2)),
+    ("3x3, dead centre and corner", SQ3, (4, 0)),
+    ("3x3, dead opposite corners", SQ3, (0, 8)),
+    ("3x3, dead corner", SQ3, (0,)),
+    ("3x3, dead edge", SQ3, (1,)),
+    ("3x3, dead centre", SQ3, (4,)),
+    ("3x3", SQ3, ()),
 ]
+"""Pieces of 1 to 9 units; the nine 3x3 pieces differ only in where their dead units are, so
+among them the CM is the one thing that changes."""
 
 
 def hovering_world(cells, dead) -> W.World:
@@ -110,16 +119,23 @@ def main() -> None:
         print(f"| {name} | {len(cells)} | {cm:.3f} | {r['rms_hover']:.4f} | {r['rms_move']:.4f} "
               f"| {r['tilt']:.3f} | {r['sat']:.2f} | {up} |", flush=True)
     cms = np.array([c for c, _ in rows])
-    flown = [(c, r) for c, r in rows if r["up"]]
-    if len(flown) >= 3:
-        from scipy.stats import spearmanr
+    from scipy.stats import spearmanr
 
-        c = [c for c, _ in flown]
-        rho_m = spearmanr(c, [r["rms_move"] for _, r in flown]).statistic
-        rho_h = spearmanr(c, [r["rms_hover"] for _, r in flown]).statistic
-        print(f"Spearman rank correlation with CM over the {len(flown)} pieces that stayed up: "
-              f"RMS hover error {rho_h:+.2f}, RMS move error {rho_m:+.2f} (negative: a higher "
-              f"CM tracks better)")
+    for label, pick in (("all pieces that stayed up", lambda k: True),
+                        ("the 3x3 pieces (same units, dead ones moved)",
+                         lambda k: len(PIECES[k][1]) == 9)):
+        sel = [k for k in range(len(rows)) if pick(k) and rows[k][1]["up"]]
+        if len(sel) < 3:
+            continue
+        c = [rows[k][0] for k in sel]
+        out = []
+        for key in ("rms_hover", "rms_move", "tilt", "sat"):
+            vals = [rows[k][1][key] for k in sel]
+            spread = max(vals) - min(vals)
+            rho = spearmanr(c, vals).statistic if spread > 1e-6 * max(1.0, max(vals)) else 0.0
+            out.append(f"{key} {rho:+.2f}")
+        print(f"Spearman rank correlation with CM, {label} ({len(sel)}): {', '.join(out)} "
+              f"(negative: a higher CM does better; 0: no spread)")
     print(f"CM span {cms.min():.3f} .. {cms.max():.3f}; {time.perf_counter() - t0:.0f} s wall")
 
 

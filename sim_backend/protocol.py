@@ -98,8 +98,8 @@ __all__ = [
 
 PROTOCOL_VERSION = 4
 """Version byte of every message; a receiver rejects any other value (2: Dock and Undock
-carry ``at_time``; 3: Event carries ``rotor_mask``; 4: State carries ``roll`` and
-``pitch``)."""
+carry ``at_time``; 3: Event carries ``rotor_mask``; 4: State carries ``roll``, ``pitch`` and
+``rotor_cmd``)."""
 
 WHOLE_UNIT_MASK = 0xFFFF
 """``Event.rotor_mask`` of a whole-unit FAULT event."""
@@ -201,6 +201,7 @@ class StateFlags(IntFlag):
     EMERGENCY_STOPPED = 256
     SILENCED = 512  # unit's link cut by fault injection (no state seen normally)
     DOCKED = 1024  # in a body of two or more units
+    ROTOR_COMMANDS = 2048  # State.rotor_cmd carries the allocated rotor commands (rigid)
 
 
 class EventKind(IntEnum):
@@ -847,7 +848,9 @@ class Shutdown:
         return cls()
 
 
-_STATE_BODY = struct.Struct("<3f3fffIHBff")
+_STATE_BODY = struct.Struct("<3f3fffIHBff4H")
+ROTOR_CMD_SCALE = 65535
+"""``State.rotor_cmd`` on the wire: u16, command / max rotor thrust times this."""
 
 
 @dataclass(frozen=True)
@@ -872,9 +875,13 @@ class State:
     roll, pitch : float
         Attitude of the unit's body (ZYX Euler angles with ``yaw``), rad; 0 under point
         physics.
+    rotor_cmd : tuple of 4 float
+        Thrust command the body's controller allocated to the unit's rotors 0..3, as a
+        fraction of the rotor's maximum thrust (0..1); valid when ``flags`` has
+        ``ROTOR_COMMANDS`` (rigid physics), else 0.
 
     Payload: ``unit str, t f64`` then ``px py pz vx vy vz yaw cm`` (8 f32), ``body u32,
-    flags u16, mode u8``, ``roll pitch`` (2 f32).
+    flags u16, mode u8``, ``roll pitch`` (2 f32), ``rotor_cmd`` (4 u16, fraction x 65535).
     """
 
     unit: str
@@ -888,6 +895,7 @@ class State:
     mode: Mode = Mode.IDLE
     roll: float = 0.0
     pitch: float = 0.0
+    rotor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     TYPE = MsgType.STATE
     _T = struct.Struct("<d")
 
@@ -898,6 +906,7 @@ class State:
         return _STATE_BODY.pack(
             *self.pos, *self.vel, self.yaw, self.cm, self.body, int(self.flags), int(self.mode),
             self.roll, self.pitch,
+            *(int(round(min(max(c, 0.0), 1.0) * ROTOR_CMD_SCALE)) for c in self.rotor_cmd),
         )
 
     @classmethod
@@ -908,7 +917,7 @@ class State:
         except ValueError:
             raise ProtocolError("value", f"unknown mode {v[10]}") from None
         return cls(unit, t, tuple(v[0:3]), tuple(v[3:6]), v[8], StateFlags(v[9]), v[6], v[7],
-                   mode, v[11], v[12])
+                   mode, v[11], v[12], tuple(c / ROTOR_CMD_SCALE for c in v[13:17]))
 
     @classmethod
     def _unpack(cls, r: _Reader) -> State:

@@ -109,8 +109,8 @@ _FLYING = W.FLYING_MODES
 
 _STATE_DTYPE = np.dtype([("pos", "<f4", (3,)), ("vel", "<f4", (3,)), ("yaw", "<f4"),
                          ("cm", "<f4"), ("body", "<u4"), ("flags", "<u2"), ("mode", "u1"),
-                         ("roll", "<f4"), ("pitch", "<f4")])
-"""One State record after its id and time (protocol ``<3f3fffIHBff``, 47 bytes, packed)."""
+                         ("roll", "<f4"), ("pitch", "<f4"), ("rotor_cmd", "<u2", (4,))])
+"""One State record after its id and time (protocol ``<3f3fffIHBff4H``, 55 bytes, packed)."""
 
 
 class Sim:
@@ -710,21 +710,28 @@ class Sim:
         f |= np.where(w.estop, int(StateFlags.EMERGENCY_STOPPED), 0)
         f |= np.where(self.silenced, int(StateFlags.SILENCED), 0)
         f |= np.where(w.bcount[ub] > 1, int(StateFlags.DOCKED), 0)
+        if w.config.physics == "rigid":
+            f |= int(StateFlags.ROTOR_COMMANDS)
         return f
 
     def _snapshot(self) -> None:
         w = self.world
         ub = w.ubody
-        rp = W.attitudes(w)[:, :2] if w.config.physics == "rigid" else np.zeros((w.n_units, 2))
+        rigid = w.config.physics == "rigid"
+        rp = W.attitudes(w)[:, :2] if rigid else np.zeros((w.n_units, 2))
+        rc = np.zeros((w.n_units, 4))
+        if rigid:  # the first four rotors' allocated commands, as fractions of full thrust
+            k = min(4, w.cmd.shape[1])
+            rc[:, :k] = w.cmd[:, :k] / w.unit_type.max_rotor_thrust
         self._history.append((w.t, w.meas_pos.copy(), w.meas_vel.copy(), w.byaw[ub].copy(),
                               w.bcm[ub].copy(), w.bid[ub].copy(), self._flags(),
-                              w.mode.copy(), rp))
+                              w.mode.copy(), rp, rc))
 
     def measured(self) -> tuple:
         """The measured snapshot the link delivers now (``latency`` s old).
 
         Returns ``(t, pos (n, 3), vel (n, 3), yaw (n,), cm (n,), body id (n,), flags (n,),
-        mode (n,), roll and pitch (n, 2))``.
+        mode (n,), roll and pitch (n, 2), rotor commands (n, 4) as fractions of full thrust)``.
         """
         if self.options.latency == 0:
             self._snapshot()
@@ -737,7 +744,7 @@ class Sim:
 
     def states(self, include_silenced: bool = False) -> list[p.State]:
         """Measured states of every unit as protocol messages (silenced units left out)."""
-        t, pos, vel, yaw, cm, bid, flags, mode, rp = self.measured()
+        t, pos, vel, yaw, cm, bid, flags, mode, rp, rc = self.measured()
         out = []
         for k, uid in enumerate(self.ids):
             if self.silenced[k] and not include_silenced:
@@ -747,6 +754,7 @@ class Sim:
                 (float(vel[k, 0]), float(vel[k, 1]), float(vel[k, 2])), int(bid[k]) & 0xFFFFFFFF,
                 StateFlags(int(flags[k]) & 0xFFFF), float(yaw[k]),
                 float(cm[k]), Mode(int(mode[k])), float(rp[k, 0]), float(rp[k, 1]),
+                tuple(float(c) for c in rc[k]),
             ))
         return out
 
@@ -757,7 +765,7 @@ class Sim:
         out), built with numpy for large swarms. The batch has header ``seq``, unit k of the
         list ``seq + 1 + k``.
         """
-        t, pos, vel, yaw, cm, bid, flags, mode, rp = self.measured()
+        t, pos, vel, yaw, cm, bid, flags, mode, rp, rc = self.measured()
         keep = np.nonzero(~self.silenced)[0]
         rec = np.zeros(len(keep), dtype=_STATE_DTYPE)
         rec["pos"] = pos[keep]
@@ -769,6 +777,7 @@ class Sim:
         rec["mode"] = mode[keep]
         rec["roll"] = rp[keep, 0]
         rec["pitch"] = rp[keep, 1]
+        rec["rotor_cmd"] = np.rint(np.clip(rc[keep], 0.0, 1.0) * p.ROTOR_CMD_SCALE)
         raw = rec.tobytes()
         size = _STATE_DTYPE.itemsize
         bodies = [raw[i * size:(i + 1) * size] for i in range(len(keep))]

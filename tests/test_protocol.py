@@ -76,7 +76,7 @@ def test_per_type_helpers_round_trip_and_refuse_other_types():
 
 def test_state_is_compact():
     # a state stream at 100 Hz for 1000 units must stay small
-    assert len(p.encode(STATE)) <= 72  # 66 bytes: version 4 added roll and pitch (8 bytes)
+    assert len(p.encode(STATE)) <= 80  # 74 bytes: version 4 added roll, pitch, rotor_cmd (16)
     assert len(p.encode(p.Takeoff(1.0, 2.0))) == 16
 
 
@@ -130,9 +130,9 @@ def test_non_finite_and_bad_values_are_rejected_on_decode():
         p.decode(hdr + struct.pack("<ff", 1.0, 0.0))
     hdr_s = p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, p.MsgType.STATE, 0)
     state = p.encode(STATE)
-    # unknown mode byte (followed by roll and pitch, 2 f32, since version 4)
+    # unknown mode byte (followed by roll, pitch and rotor_cmd since version 4)
     with pytest.raises(p.ProtocolError):
-        p.decode(state[:-9] + b"\xff" + state[-8:])
+        p.decode(state[:-17] + b"\xff" + state[-16:])
     # a unit id that is not UTF-8
     with pytest.raises(p.ProtocolError):
         p.decode(hdr_s + b"\x02\xff\xfe" + state[8 + 3:])

@@ -204,3 +204,41 @@ def test_rigid_lockstep_runs_repeat_exactly():
 
     a, b = run(), run()
     assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_states_carry_attitude_and_the_allocated_rotor_commands_on_the_wire():
+    from sim_backend import protocol as p
+
+    sim = Sim(_swarm([(0, 0), (1, 0), (2, 0)], dead=(1,)), RIGID)
+    for u in sim.ids:
+        sim.arm(u)
+        sim.takeoff(u, 1.0, 2.0)
+    sim.run_until(1.0)  # climbing: thrust above hover, a small tilt
+    states = sim.states()
+    batch, singles = sim.encode_states(seq=3)
+    assert batch == p.encode(p.StateBatch(states[0].t, tuple(states)), 3)  # the fast path
+    w = sim.world
+    fmax = MARS_QUAD.max_rotor_thrust
+    for k, (st, (_, data)) in enumerate(zip(states, singles)):
+        got = p.decode(data)
+        assert got.flags & p.StateFlags.ROTOR_COMMANDS
+        # u16 on the wire: within half a step of 1/65535 of full thrust
+        np.testing.assert_allclose(got.rotor_cmd, w.cmd[k] / fmax, atol=0.5 / 65535 + 1e-12)
+        rp = W.attitudes(w)[k, :2]
+        np.testing.assert_allclose((got.roll, got.pitch), rp, atol=1e-6)  # float32
+    assert states[1].rotor_cmd == (0.0, 0.0, 0.0, 0.0)  # the dead unit: nothing allocated
+
+
+def test_the_emulated_crazyflie_motor_log_reads_the_allocated_commands():
+    from sim_backend import protocol as p
+    from sim_backend.crtp import firmware as F
+    from transformars.rotor_numbering import CRAZYFLIE_MOTOR_OF_ROTOR, motor_of_rotor
+
+    fw = F.CrazyflieFirmware("u1", lambda cmd: None)
+    cmd = (0.9, 0.2, 0.4, 0.6)
+    fw.on_state(p.State("u1", 1.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 0,
+                        p.StateFlags.ROTOR_COMMANDS | p.StateFlags.AIRBORNE | p.StateFlags.ARMED,
+                        mode=p.Mode.HOVER, rotor_cmd=cmd))
+    for rotor, c in enumerate(cmd):
+        m = motor_of_rotor(rotor, CRAZYFLIE_MOTOR_OF_ROTOR)
+        assert fw.motor_pwm(m) == round(c * F.MOTOR_FULL_SCALE)

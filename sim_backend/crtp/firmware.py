@@ -36,8 +36,10 @@ Behaviour follows bitcraze/crazyflie-firmware (CRTP protocol version 12), read f
 Motor log (``motor.m1`` .. ``motor.m4``, ``uint16_t`` as ``motors.c`` declares them, the PWM
 ratio 0..65535 the motors get): 0 while the motors are off; while they run, the hover command
 of the unit type (``hover_ratio``, :func:`hover_motor_ratio`: the share of full thrust each
-rotor gives to hold the unit's weight), and 65535 on a motor failed by :meth:`fail_motors`
-(what the attitude loop does to a motor whose propeller is gone: it asks for more and more).
+rotor gives to hold the unit's weight) or, from a rigid-body SITL (``--physics rigid``; states
+with ``ROTOR_COMMANDS``), the command its allocation gave the rotor, and 65535 on a motor failed
+by :meth:`fail_motors` (what the attitude loop does to a motor whose propeller is gone: it asks
+for more and more).
 A firmware built without them (``motor_log=False``) lists a TOC without the ``motor`` group,
 with its own CRC.
 
@@ -63,6 +65,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_backend import protocol as P
+from transformars.rotor_numbering import CRAZYFLIE_MOTOR_OF_ROTOR, rotor_of_motor
 
 __all__ = [
     "PROTOCOL_VERSION",
@@ -411,6 +414,7 @@ class CrazyflieFirmware:
         self.yaw = 0.0
         self.flags = P.StateFlags.NONE
         self.mode = P.Mode.IDLE
+        self.rotor_cmd = (0.0, 0.0, 0.0, 0.0)  # allocated commands (rigid SITL), fraction
         # supervisor
         self.arming = False  # isArmingActivated
         self.locked = False
@@ -433,6 +437,7 @@ class CrazyflieFirmware:
         self.yaw = float(st.yaw)
         self.flags = P.StateFlags(st.flags)
         self.mode = P.Mode(st.mode)
+        self.rotor_cmd = tuple(float(c) for c in st.rotor_cmd)
 
     @property
     def crashed(self) -> bool:
@@ -484,6 +489,10 @@ class CrazyflieFirmware:
         now = self.state_t if self.have_state else self.t
         if failed is not None and now + 1e-9 >= failed:
             return MOTOR_FULL_SCALE
+        if self.have_state and self.flags & P.StateFlags.ROTOR_COMMANDS:
+            # rigid-body SITL: the command its allocation gave the rotor of this motor
+            rotor = rotor_of_motor(int(motor), CRAZYFLIE_MOTOR_OF_ROTOR)
+            return int(round(min(max(self.rotor_cmd[rotor], 0.0), 1.0) * MOTOR_FULL_SCALE))
         return int(round(self.hover_ratio * MOTOR_FULL_SCALE))
 
     def supervisor_bits(self) -> int:

@@ -92,6 +92,7 @@ import numpy as np
 from sim_backend import protocol as P
 from sim_backend.mavlink import common as C
 from sim_backend.mavlink import esc as E
+from transformars.rotor_numbering import motor_of_rotor
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
@@ -1028,7 +1029,11 @@ class MavlinkBridge:
         if s is None or v.silent or (v.peer is None and not v.tcp_clients):
             return
         ms = int(s.t * 1000.0) & 0xFFFFFFFF
-        v.mav.attitude_send(ms, 0.0, 0.0, C.yaw_enu_to_ned(s.yaw), 0.0, 0.0, 0.0)
+        # FLU to FRD: roll keeps its sign, pitch changes it
+        v.mav.attitude_send(ms, float(s.roll), -float(s.pitch), C.yaw_enu_to_ned(s.yaw),
+                            0.0, 0.0, 0.0)
+        if s.flags & P.StateFlags.ROTOR_COMMANDS:  # rigid SITL: the allocated commands
+            self._send_actuator_outputs(v, s)
         v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self._landed_state(v))
         v.mav.named_value_int_send(ms, C.NV_BODY.encode(), int(s.body) & 0x7FFFFFFF)
         flags = int(s.flags)
@@ -1038,6 +1043,16 @@ class MavlinkBridge:
         v.mav.named_value_float_send(ms, C.NV_CM.encode(), float(s.cm))
         if self.options.fault_telemetry != "sim":
             self._send_esc_info(v, s)
+
+    def _send_actuator_outputs(self, v: _Vehicle, s: P.State) -> None:
+        """SERVO_OUTPUT_RAW: the rotors' allocated commands as PWM 1000..2000 us on the
+        vehicle's outputs (ESC numbering), as PX4 reports its actuator outputs."""
+        pwm = [0] * 8
+        for rotor, frac in enumerate(s.rotor_cmd[:len(self.esc_numbering)]):
+            out = motor_of_rotor(rotor, self.esc_numbering) - 1
+            if 0 <= out < 8:
+                pwm[out] = int(round(1000.0 + 1000.0 * min(max(frac, 0.0), 1.0)))
+        v.mav.servo_output_raw_send(int(max(s.t, 0.0) * 1e6) & 0xFFFFFFFF, 0, *pwm)
 
     def _send_esc_info(self, v: _Vehicle, s: P.State) -> None:
         """ESC_INFO of every ESC of the unit (4 per message), failed rotors flagged."""
