@@ -434,12 +434,16 @@ def unit_positions(world: World) -> np.ndarray:
 def unit_velocities(world: World) -> np.ndarray:
     """True unit velocities, shape (n, 3), m/s (the point-mass model's small yaw rate is
     neglected; rigid bodies add ``omega x r``)."""
+    return _unit_velocities(world, _unit_arms(world))
+
+
+def _unit_velocities(world: World, arms: np.ndarray) -> np.ndarray:
     v = world.bvel[world.ubody]
     if world.config.physics == "point":
         return v.copy()
     b = world.ubody
     w = np.einsum("nij,nj->ni", world.brot[b], world.bomega[b])
-    return v + cross_rows(w, _unit_arms(world))
+    return v + cross_rows(w, arms)
 
 
 def attitudes(world: World) -> np.ndarray:
@@ -869,7 +873,8 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     events: list[WorldEvent] = []
     mode = world.mode.copy()
     ub = world.ubody
-    upos = unit_positions(world)
+    arms = _unit_arms(world)
+    upos = world.bpos[ub] + arms
 
     # 1. unit setpoints at t
     sp = np.zeros((n, 10))
@@ -902,8 +907,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     # 2. measurements
     npos, nvel = _noise(world, n)
     meas_pos = upos + npos
-    meas_vel = unit_velocities(world) + nvel
-    arms = _unit_arms(world)
+    meas_vel = _unit_velocities(world, arms) + nvel
 
     # 3. body setpoints: mean over active units of (unit setpoint - offset); body
     #    measurements: mean of all its units' measured positions minus offsets

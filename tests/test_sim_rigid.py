@@ -219,7 +219,7 @@ def test_states_carry_attitude_and_the_allocated_rotor_commands_on_the_wire():
     assert batch == p.encode(p.StateBatch(states[0].t, tuple(states)), 3)  # the fast path
     w = sim.world
     fmax = MARS_QUAD.max_rotor_thrust
-    for k, (st, (_, data)) in enumerate(zip(states, singles)):
+    for k, (_, data) in enumerate(singles):
         got = p.decode(data)
         assert got.flags & p.StateFlags.ROTOR_COMMANDS
         # u16 on the wire: within half a step of 1/65535 of full thrust
