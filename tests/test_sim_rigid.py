@@ -242,3 +242,52 @@ def test_the_emulated_crazyflie_motor_log_reads_the_allocated_commands():
     for rotor, c in enumerate(cmd):
         m = motor_of_rotor(rotor, CRAZYFLIE_MOTOR_OF_ROTOR)
         assert fw.motor_pwm(m) == round(c * F.MOTOR_FULL_SCALE)
+
+
+CUSTOM = """unit_type: big
+unit_types:
+  big:
+    mass: 1.2
+    spacing: 0.6
+    arm_length: 0.2
+    rotor_angles_deg: [45, 135, 225, 315]
+    rotor_spins: [1, -1, 1, -1]
+    max_rotor_thrust: 6.0
+    yaw_torque_coeff: 0.05
+{extra}units:
+  - {{id: u1, cell: [0, 0]}}
+"""
+
+
+def test_a_custom_unit_type_may_give_inertia_and_motor_time_constant_else_an_estimate():
+    from transformars.errors import SwarmFileError
+    from transformars.swarmfile import loads_swarm, swarm_to_dict
+
+    s = loads_swarm(CUSTOM.format(extra="    inertia: [0.01, 0.012, 0.02]\n"
+                                        "    motor_time_constant: 0.05\n"))
+    np.testing.assert_allclose(s.unit_type.unit_inertia(), [0.01, 0.012, 0.02])
+    assert s.unit_type.motor_time_constant == 0.05
+    again = loads_swarm(__import__("yaml").safe_dump(swarm_to_dict(s)))
+    assert again.unit_type == s.unit_type  # written back as it was read
+    # none given: a flat square plate of side spacing, I = m w^2 / 12 (Izz twice that)
+    est = loads_swarm(CUSTOM.format(extra="")).unit_type.unit_inertia()
+    np.testing.assert_allclose(est, [1.2 * 0.36 / 12, 1.2 * 0.36 / 12, 1.2 * 0.36 / 6])
+    with pytest.raises(SwarmFileError, match="inertia"):
+        loads_swarm(CUSTOM.format(extra="    inertia: [0.01, 0.02]\n"))
+    with pytest.raises(SwarmFileError, match="inertia"):
+        loads_swarm(CUSTOM.format(extra="    inertia: [0.01, -0.02, 0.03]\n"))
+
+
+def test_sim_command_line_selects_the_physics_and_the_wind():
+    import argparse
+
+    from sim_backend.cli import configure, options_from_args
+
+    ap = argparse.ArgumentParser()
+    configure(ap)
+    o = options_from_args(ap.parse_args(["s.yaml", "--physics", "rigid", "--wind", "1", "0",
+                                         "0", "--gust", "0.5"]))
+    assert (o.physics, o.wind, o.gust) == ("rigid", (1.0, 0.0, 0.0), 0.5)
+    assert options_from_args(ap.parse_args(["s.yaml"])).physics == "point"  # the default
+    with pytest.raises(SystemExit):
+        ap.parse_args(["s.yaml", "--physics", "soft"])
