@@ -26,6 +26,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import lsq_linear
 
 __all__ = ["AttitudeGains", "cross_rows", "se3_wrench", "physical_columns", "gram_inverse",
            "allocate", "vee_error"]
@@ -291,8 +292,6 @@ def _prioritized(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, f_max: fl
     tol = 1e-6 * (np.abs(wrench[:, :3]).sum(axis=1) + 1e-9)
     bad = np.nonzero(_miss(wrench, cols, f, rb, nb) > tol)[0]
     if len(bad):
-        from scipy.optimize import lsq_linear
-
         wts = np.array([1.0, TILT_WEIGHT, TILT_WEIGHT])
         f = f.copy()
         for b in bad:

@@ -29,6 +29,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from sim_backend import protocol as p
+from sim_backend.dynamics import PHYSICS
 from sim_backend.sim import Sim, SimOptions
 from sim_backend.world import WorldConfig
 from transformars.model import Swarm
@@ -131,6 +132,8 @@ class ServerOptions:
             object.__setattr__(self, "speed", 0.0)
         if self.state_rate <= 0 or self.heartbeat_rate <= 0 or self.link_rate <= 0:
             raise ValueError("publication rates must be > 0 Hz")
+        if self.physics not in PHYSICS:
+            raise ValueError(f"physics is one of {', '.join(PHYSICS)}, got {self.physics!r}")
 
 
 def zenoh_config(listen: Sequence[str] = (), connect: Sequence[str] = (),
