@@ -24,13 +24,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-if TYPE_CHECKING:  # the world imports this module; only the annotation needs it
-    from sim_backend.world import World
+from sim_backend.world_state import PHYSICS  # the model names, ``point`` the default
+
+if TYPE_CHECKING:  # only the annotations need the world's state
+    from sim_backend.world_state import World
 
 __all__ = ["PHYSICS", "BodyTargets", "BodyMotion", "Dynamics", "yaw_rotation"]
 
-PHYSICS = ("point", "rigid")
-"""Names of the dynamics models (``WorldConfig.physics``); ``point`` is the default."""
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import numpy as np
 from sim_backend.dynamics import BodyMotion, BodyTargets, yaw_rotation
 
 if TYPE_CHECKING:
-    from sim_backend.world import World
+    from sim_backend.world_state import World
 
 __all__ = ["advance"]
 

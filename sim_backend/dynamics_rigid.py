@@ -31,7 +31,7 @@ from sim_backend.control import AttitudeGains, allocate, cross_rows, gram_invers
 from sim_backend.dynamics import BodyMotion, BodyTargets
 
 if TYPE_CHECKING:
-    from sim_backend.world import World
+    from sim_backend.world_state import World
 
 __all__ = ["advance", "body_inertia", "rodrigues", "wind_step"]
 
