@@ -153,6 +153,11 @@ def main() -> int:
             print(f"    {e['kind']}: {e['detail']}")
         if not r.get("ok"):
             print(f"    {r.get('reason')}")
+        for f in r.get("faults", ()):  # the timing figures tests/test_backends_e2e.py leaves out
+            print(f"    fault {f['unit']} {f['fault']} ({f.get('signature')}) at mission t = "
+                  f"{f['mission_t']:.3f} s, phase {f['phase']}: detected after "
+                  f"{f.get('detection_latency_s', float('nan')):.3f} s, first move after "
+                  f"{f.get('first_move_latency_s', float('nan')):.3f} s (transport clock)")
     ok = all(r.get("ok") for r in runs.values())
     for x, y in itertools.combinations(runs, 2):
         fx, fy = runs[x]["final"], runs[y]["final"]

@@ -3,7 +3,12 @@
 ``swarm_configs/mission_3x2_rotor_fault.yaml`` (six MARS quads, a dead unit the swarm first
 reconfigures for in the air, then rotor 0 of u1 failing while it hovers: a 4-step recovery)
 is flown three times with ``transformars fly SWARM --backend X --report R.json`` as a
-subprocess, one run after the other:
+subprocess, one run after the other. The file fails the rotor at mission t = 24 s, 0.8 s of
+SITL time after the first reconfiguration ends in lock-step; on the free-running endpoints the
+flight side's planning and uploads in the air add to that (about 1.7 s of SITL time at speed 3
+on a loaded 2-core machine), so the fault would fall in the reconfiguration or the hover
+depending on the machine. The runs fly a copy that fails it at 28 s and hovers 8 s: in the
+hover for any such delay up to 4.8 s, which holds at a 4x slow-down. The three runs:
 
 1. ``--backend sim --lockstep``: the embedded SITL over Zenoh; the fault is the SITL's event;
 2. ``--backend cflib --no-sim`` against ``transformars sim SWARM_UDP --crtp --speed 3``:
@@ -35,12 +40,15 @@ import numpy as np
 import pytest
 import yaml
 
+pytestmark = pytest.mark.integration  # every test here starts processes
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIO = os.path.join(ROOT, "swarm_configs", "mission_3x2_rotor_fault.yaml")
 TRANSFORMARS = [sys.executable, "-m", "transformars.cli"]
 FLY_TIMEOUT_S = 150.0
 HARMLESS = {"dock", "undock", "landed", "takeoff", "armed", "disarmed", "fault"}
 SIGNATURE = {"sim": "simulator", "cflib": "motor_saturation", "mavlink": "esc_failure"}
+FAULT_T, HOVER_S = 28.0, 8.0  # the copy's fault time and hover (the file's: 24 s, 4 s)
 
 
 def _cmd() -> list[str]:
@@ -48,12 +56,16 @@ def _cmd() -> list[str]:
     return [exe] if os.path.exists(exe) else TRANSFORMARS
 
 
-def _with_uris(tmp_path, fmt: str, base: int, name: str) -> str:
-    """The scenario file with unit k addressed as ``fmt.format(base + k)``."""
+def _with_uris(tmp_path, fmt: str | None, base: int, name: str) -> str:
+    """The scenario file with the fault at FAULT_T, HOVER_S of hover and unit k addressed as
+    ``fmt.format(base + k)`` (None: no addresses)."""
     with open(SCENARIO) as fh:
         doc = yaml.safe_load(fh)
+    (fault,) = doc["mission"]["faults"]
+    fault["t"], doc["mission"]["hover"] = FAULT_T, HOVER_S
     for k, u in enumerate(doc["units"]):
-        u["uri"] = fmt.format(base + k)
+        if fmt is not None:
+            u["uri"] = fmt.format(base + k)
     path = tmp_path / name
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return str(path)
@@ -137,7 +149,8 @@ def _fly_against_sitl(tmp, backend: str, uri: str, protocol: str, *sim_args: str
 def runs(tmp_path_factory) -> dict[str, dict]:
     tmp = tmp_path_factory.mktemp("e2e")
     return {
-        "sim": _fly(SCENARIO, "sim", str(tmp / "sim.json"), "--lockstep"),
+        "sim": _fly(_with_uris(tmp, None, 0, "3x2_sim.yaml"), "sim", str(tmp / "sim.json"),
+                    "--lockstep"),
         "cflib": _fly_against_sitl(tmp, "cflib", "udp://127.0.0.1:{}", "crtp", "--speed", "3"),
         "mavlink": _fly_against_sitl(tmp, "mavlink", "udpout:127.0.0.1:{}", "mavlink",
                                      "--mavlink-fault-telemetry", "esc"),
@@ -166,11 +179,22 @@ def test_each_backend_recovers_from_the_fault_and_lands_the_recovered_formation(
 def test_each_backend_detects_the_fault_by_its_own_signature(runs, backend):
     (f,) = runs[backend]["faults"]
     assert f["signature"] == SIGNATURE[backend]
-    # the swarm file fails the rotor at mission t = 24 s; the CRTP endpoints play it from
-    # their first take-off command, the MAVLink ones report it in their next ESC_INFO
-    assert 23.9 <= f["mission_t"] <= 24.6, f
-    assert 0.0 <= f["detection_latency_s"] < 1.0
-    assert 0.0 < f["first_move_latency_s"] < 2.0
+    # the copy fails the rotor at mission t = 28 s. Lock-step: the SITL's event, at
+    # that time exactly. The CRTP endpoints play it from their first take-off command (mission
+    # time 0 on the SITL clock a link's latency after ours) and the flight side stamps the
+    # onset with the first motor log sample at or after it; the MAVLink endpoints report it
+    # in their next ESC_INFO. Those reports come every 0.05-0.5 s of wall clock (0.15 s of
+    # SITL time at speed 3): 1 s after the fault holds at a 4x slow-down.
+    if backend == "sim":
+        assert f["mission_t"] == pytest.approx(FAULT_T, abs=1e-6), f
+    else:
+        assert FAULT_T - 0.1 <= f["mission_t"] <= FAULT_T + 1.0, f
+    # a motor-saturation fault is confirmed only after the motor stayed at full command for
+    # the signature's hold (0.25 s); the others are reported as they happen. How long
+    # detection and the first recovery move took is a figure: bench/backends_e2e.py
+    hold = 0.25 - 1e-6 if backend == "cflib" else 0.0
+    assert f["detection_latency_s"] >= hold, f
+    assert f["first_move_latency_s"] > f["detection_latency_s"], f
 
 
 def test_the_three_backends_land_the_units_at_the_same_places(runs):

@@ -6,22 +6,24 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
 
 import numpy as np
 import pytest
+from conftest import crtp_sitl, poll_until
 
 from flight.backends.cflib_backend import CflibTransport, PreflightError
 from flight.errors import CommandRejectedError, LinkLostError
 from flight.executor import Outcome, execute
 from flight.transport import EventKind, LinkStatus
 from sim_backend import protocol as P
-from sim_backend.crtp.launch import CrtpSitl, crtp_sitl
+from sim_backend.crtp.launch import CrtpSitl
 from trajectories.pieces import Piece, PiecewisePolynomial, hold_piece
 from trajectories.poly4d import pack_poly4d
 from trajectories.trajectory_set import TrajectorySet
 from trajectories.uploads import split_uploads
 from transformars.swarmfile import load_swarm
+
+pytestmark = pytest.mark.integration  # every test here starts processes
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 TRIO = os.path.join(DATA, "cf_trio_udp.yaml")
@@ -59,15 +61,6 @@ def hand_made_set(swarm: object, height: float = 0.4, shift: float = 0.3,
 def toc_cache(tmp_path_factory: pytest.TempPathFactory) -> str:
     """One cflib TOC cache for the module (the first connection fills it)."""
     return str(tmp_path_factory.mktemp("cflib-toc"))
-
-
-def wait_for(cond: Callable[[], bool], timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.05)
-    return cond()
 
 
 def airborne(env: CrtpSitl) -> list[str]:
@@ -152,15 +145,15 @@ def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(toc_cache:
                                       .pieces * 11, 0)  # 33 pieces: past 4096 bytes
             # high-level commands before arming are refused by the supervisor (EBUSY)
             tr3.takeoff(["c1"], 0.5, 1.0)
-            assert wait_for(lambda: any(e.kind is EventKind.REJECTED and "EBUSY" in e.detail
+            poll_until(lambda: any(e.kind is EventKind.REJECTED and "EBUSY" in e.detail
                                         for e in tr3.poll_events()), 5.0)
             assert not airborne(env)
             tr3.emergency_stop()  # supervisor emergency stop: every unit locked
-            assert wait_for(lambda: all(fw.locked for fw in env.bridge.firmware.values()), 5.0)
+            poll_until(lambda: all(fw.locked for fw in env.bridge.firmware.values()), 5.0)
             tr3.poll_events()
             # the endpoints go away (the bridge stops): every link is lost, reported once
             env.bridge.stop()
-            assert wait_for(lambda: tr3.link_status() is LinkStatus.LOST, 10.0)
+            poll_until(lambda: tr3.link_status() is LinkStatus.LOST, 10.0)
             lost = [e for e in tr3.poll_events() if e.kind is EventKind.LINK_LOST]
             assert lost and lost[-1].units == ()
             assert set(lost[-1].data["units"]) <= set(env.swarm.ids)
@@ -195,7 +188,7 @@ def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(toc_cache:
                 tr.stop(["c1", "c3"])  # c3 is named; c1 (still reached) gets its hold
             # the ground side lands the units it still reaches; c3 holds on its own plan,
             # as a Crazyflie that lost its radio does
-            assert wait_for(lambda: not {"c1", "c2"} & set(airborne(env)), 20.0)
+            poll_until(lambda: not {"c1", "c2"} & set(airborne(env)), 20.0)
             assert env.bridge.firmware["c3"].is_flying
             assert env.bridge.firmware["c3"].mode in (P.Mode.TRAJECTORY, P.Mode.HOVER)
         finally:

@@ -15,13 +15,14 @@ from typing import Any
 
 import pytest
 import yaml
+from conftest import crtp_sitl, poll_until
 
 from flight.backends.cflib_backend import CflibTransport
 from flight.transport import EventKind, TransportEvent, UnitState
 from sim_backend import protocol as P
 from sim_backend.crtp import firmware as F
 from sim_backend.crtp.bridge import crazyflie_swarm, played_faults_of
-from sim_backend.crtp.launch import crtp_sitl, start_crtp_sitl
+from sim_backend.crtp.launch import start_crtp_sitl
 from transformars.rotor_numbering import CRAZYFLIE_MOTOR_OF_ROTOR
 from transformars.swarmfile import load_swarm
 
@@ -48,15 +49,6 @@ def write_swarm(tmp: Any, name: str, extra_units: list[dict], faults: list[dict]
     with open(path, "w") as fh:
         yaml.safe_dump(doc, fh, sort_keys=False)
     return path
-
-
-def wait_for(cond: Callable[[], bool], timeout_s: float) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return cond()
 
 
 @dataclass
@@ -108,7 +100,8 @@ def hover_flight(swarm: Any, cache: str, *, hover_until: float,
         out.detection = {u: tr.motor_detection(u) for u in ids}
         out.notes = {u: tr.motor_note(u) for u in ids}
         watched = [u for u in ids if out.detection[u]]
-        assert wait_for(lambda: all(tr.motor_commands(u) is not None for u in watched), 5.0)
+        poll_until(lambda: all(tr.motor_commands(u) is not None for u in watched), 5.0,
+                   "the first motor log samples")
         out.on_ground = {u: tr.motor_commands(u) for u in ids}
         tr.arm(ids)
         out.t_cmd = tr.time()
@@ -222,6 +215,7 @@ def test_the_sitl_behind_crtp_gets_no_mission_faults_and_the_bridge_plays_them(
 
 # ---------------------------------------------------------------- one flight, several checks
 
+@pytest.mark.integration
 def test_a_played_rotor_fault_is_detected_once_from_the_motor_log(quartet_flight: Flight
                                                                   ) -> None:
     fl = quartet_flight
@@ -242,6 +236,7 @@ def test_a_played_rotor_fault_is_detected_once_from_the_motor_log(quartet_flight
     assert last[1:] == pytest.approx([hover] * 3, abs=1.0 / 65535)
 
 
+@pytest.mark.integration
 def test_healthy_units_read_the_hover_command_and_nothing_on_the_ground(
         quartet_flight: Flight) -> None:
     fl = quartet_flight
@@ -254,6 +249,7 @@ def test_healthy_units_read_the_hover_command_and_nothing_on_the_ground(
     assert not fl.faults("c2") and not fl.final["c2"].faulty
 
 
+@pytest.mark.integration
 def test_inject_fault_plays_the_fault_at_its_time(quartet_flight: Flight) -> None:
     fl = quartet_flight
     (ev,) = fl.faults("c3")
@@ -267,6 +263,7 @@ def test_inject_fault_plays_the_fault_at_its_time(quartet_flight: Flight) -> Non
     assert fl.hover["c3"][-1] == pytest.approx([hover] * 4, abs=1.0 / 65535)
 
 
+@pytest.mark.integration
 def test_a_firmware_without_motor_log_only_disables_the_signature(quartet_flight: Flight
                                                                   ) -> None:
     fl = quartet_flight
@@ -284,6 +281,7 @@ def test_a_firmware_without_motor_log_only_disables_the_signature(quartet_flight
 
 # ---------------------------------------------------------------- child processes
 
+@pytest.mark.integration
 def test_start_crtp_sitl_plays_a_whole_unit_fault_seen_as_unit(tmp_path: Any,
                                                                toc_cache: str) -> None:
     path = write_swarm(tmp_path, "cf_trio_unit", [],

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.integration  # every test here starts processes
+
 SWARM = textwrap.dedent("""\
     name: three by two
     unit_type: mars_quad

@@ -4,17 +4,19 @@ real cflib, real UDP on loopback, a real SITL process behind the bridge (over Ze
 from __future__ import annotations
 
 import os
-import time
 from collections.abc import Iterator
 
 import numpy as np
 import pytest
+from conftest import crtp_sitl, poll_until
 
 from sim_backend.crtp import firmware as F
-from sim_backend.crtp.launch import CrtpSitl, crtp_sitl
+from sim_backend.crtp.launch import CrtpSitl
 from trajectories.pieces import Piece
 from trajectories.poly4d import PIECE_BYTES, pack_poly4d, unpack_poly4d
 from transformars.swarmfile import load_swarm
+
+pytestmark = pytest.mark.integration  # every test here starts processes
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 
@@ -69,10 +71,7 @@ def test_cflib_connects_reads_the_tocs_and_caches_them(env: CrtpSitl, tmp_path: 
         assert ptoc["firmware"]["revision0"].get_readable_access() == "RO"
         assert float(cf.param.get_value("hlCommander.vtoff")) == pytest.approx(0.5)
         cf.param.set_value("hlCommander.groupmask", 5)
-        deadline = time.monotonic() + 5
-        while env.bridge.firmware["c1"].group_mask != 5 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert env.bridge.firmware["c1"].group_mask == 5
+        poll_until(lambda: env.bridge.firmware["c1"].group_mask == 5, 5.0, "the group mask")
         assert "Can be armed" in cf.supervisor.read_state_list()
     assert env.bridge.firmware["c1"].toc_item_requests["log"] == len(F.LOG_TOC)
     assert env.bridge.firmware["c1"].toc_item_requests["param"] == len(F.PARAM_TOC)
@@ -118,10 +117,8 @@ def test_trajectory_upload_is_decoded_byte_for_byte(env: CrtpSitl) -> None:
         mem.trajectory = [poly4d(p) for p in ps]
         assert mem.write_data_sync(start_addr=2048)
         scf.cf.high_level_commander.define_trajectory(4, 2048, len(ps))
-        deadline = time.monotonic() + 5
         fw = env.bridge.firmware["c3"]
-        while 4 not in fw.definitions and time.monotonic() < deadline:
-            time.sleep(0.02)
+        poll_until(lambda: 4 in fw.definitions, 5.0, "trajectory 4 defined")
     raw = bytes(fw.memory[2048 : 2048 + PIECE_BYTES * len(ps)])
     assert raw == pack_poly4d(ps)
     back = unpack_poly4d(raw)
@@ -205,23 +202,14 @@ def test_a_broadcast_carries_a_group_mask_and_only_that_group_acts(env: CrtpSitl
             s2.cf.param.set_value("hlCommander.groupmask", 0b10)
             for s in (s1, s2):
                 s.cf.supervisor.send_arming_request(True)
-            deadline = time.monotonic() + 5
-            while time.monotonic() < deadline and not (
-                    fw["c1"].arming and fw["c2"].arming and fw["c1"].group_mask == 1
-                    and fw["c2"].group_mask == 2):
-                time.sleep(0.02)
-            assert fw["c1"].arming and fw["c2"].arming
+            poll_until(lambda: fw["c1"].arming and fw["c2"].arming and fw["c1"].group_mask == 1
+                       and fw["c2"].group_mask == 2, 5.0, "both armed with their group masks")
             bcast.takeoff(0.3, 1.0, group_mask=0b01)  # group 1 only: c1
-            deadline = time.monotonic() + 10
-            while not fw["c1"].position[2] > 0.2 and time.monotonic() < deadline:
-                time.sleep(0.05)
-            assert fw["c1"].is_flying and fw["c1"].position[2] > 0.2
+            poll_until(lambda: fw["c1"].position[2] > 0.2, 10.0, "c1 above 0.2 m")
+            assert fw["c1"].is_flying
             assert not fw["c2"].is_flying and fw["c2"].position[2] < 0.01
             bcast.land(0.0, 1.0, group_mask=0)  # everyone
-            deadline = time.monotonic() + 10
-            while fw["c1"].is_flying and time.monotonic() < deadline:
-                time.sleep(0.05)
-            assert not fw["c1"].is_flying
+            poll_until(lambda: not fw["c1"].is_flying, 10.0, "c1 landed")
             for s in (s1, s2):
                 s.cf.supervisor.send_arming_request(False)
                 s.cf.param.set_value("hlCommander.groupmask", 0)
@@ -235,6 +223,7 @@ from sim_backend.crtp.bridge import crazyflie_swarm
 from sim_backend.crtp.launch import bridge_beside_server
 from sim_backend.server import ServerOptions, run_server
 from transformars.swarmfile import load_swarm
+
 path, endpoint, base = sys.argv[1], sys.argv[2], int(sys.argv[3])
 options = ServerOptions(listen=(endpoint,), duration=float(sys.argv[4]))
 bridge = bridge_beside_server(path, options, base_port=base)

@@ -2,11 +2,14 @@
 
 * the flight process is killed mid-flight: the units stop hearing its heartbeat, hold, and
   land by themselves;
-* the SITL is killed mid-flight: the flight side reports the lost link (its watchdog measured
-  less than 1 s of silence) and exits non-zero;
+* the SITL is killed mid-flight: the flight side reports the lost link (once its watchdog
+  measured its timeout of silence) and exits non-zero;
 * a fault is injected on a unit mid-flight: by default ``fly`` recovers from it (re-plans from
   where the swarm is and lands on the new targets); with ``--no-recover`` it reports it, holds,
   lands every unit, and the flight does not count as a success.
+
+No assertion reads the wall clock: how soon the watchdog noticed is a figure
+(``bench/failsafe_silence.py``); here it must have waited for its timeout and reported.
 
 An observer watches the SITL over Zenoh with a bare subscriber (it sends no heartbeat, so it
 cannot keep the units' link alive).
@@ -14,21 +17,25 @@ cannot keep the units' link alive).
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import signal
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
+from conftest import poll_until
 
-from flight.backends.zenoh_sim import start_sitl, zenoh_config
+from flight.backends.zenoh_sim import ZenohSimTransport, start_sitl, zenoh_config
 from sim_backend import protocol as P
+
+pytestmark = pytest.mark.integration  # every test here starts processes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWARM = os.path.join(ROOT, "swarm_configs", "3x2_fault_pos3.yaml")
+LINK_TIMEOUT_S = inspect.signature(ZenohSimTransport).parameters["link_timeout_s"].default
 
 
 class Observer:
@@ -56,15 +63,16 @@ class Observer:
                 self.events.append(msg)
 
     def wait_for(self, pred, timeout_s: float, what: str) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
+        """Poll ``pred(self)`` under the lock (``timeout_s``: a hang guard)."""
+
+        def holds() -> bool:
             with self.lock:
-                if pred(self):
-                    return
-            time.sleep(0.02)
-        with self.lock:
-            kinds = [e.kind.name for e in self.events]
-        raise AssertionError(f"timed out waiting for {what}; events so far: {kinds}")
+                return pred(self)
+
+        try:
+            poll_until(holds, timeout_s, what)
+        except AssertionError as exc:
+            raise AssertionError(f"{exc}; events so far: {self.kinds()}") from None
 
     def kinds(self) -> list[P.EventKind]:
         with self.lock:
@@ -110,7 +118,7 @@ def test_killed_flight_process_leaves_the_units_to_land_by_themselves():
             assert s.pos[2] < 0.05 and not (s.flags & P.StateFlags.CRASHED)
 
 
-def test_killed_sitl_is_reported_as_a_lost_link_within_a_second(tmp_path):
+def test_killed_sitl_is_reported_as_a_lost_link_by_the_watchdog(tmp_path):
     report = tmp_path / "REPORT.json"
     with start_sitl(SWARM, speed=2.0, exit_on_idle_s=None) as sitl:
         obs = Observer(sitl.endpoint, sitl.swarm_key)
@@ -129,30 +137,44 @@ def test_killed_sitl_is_reported_as_a_lost_link_within_a_second(tmp_path):
     assert rep["ok"] is False and rep["outcome"] == "link_lost"
     lost = [e for e in rep["events"] if e["kind"] == "link_lost"]
     assert lost, rep["events"]
-    # the watchdog noticed the silence well within one second of wall clock
-    assert lost[0]["data"]["silence_s"] < 1.0
+    # the watchdog waited for its timeout of silence (it did not take a slow state for a lost
+    # link); how soon after that it noticed is bench/failsafe_silence.py's figure
+    assert lost[0]["data"]["silence_s"] >= LINK_TIMEOUT_S
     assert "link" in err.lower()
 
 
-def _inject_rotor_fault(endpoint: str, swarm: str, unit: str) -> None:
-    """Fail rotor 0 of ``unit`` now, as the SITL's control key takes it (InjectFault), from a
-    session of the test's own (not the flight side's)."""
-    import zenoh
+# mission time of the SITL's fault: in the middle of the first step, while the first group
+# is away, both for the plain flight (--no-recover: the ground plan, its take-off included)
+# and for the recovery runner (take-off, then the reconfiguration for the file's dead unit:
+# in lock-step its first step runs from mission t = 3.8 s to 17.1 s)
+INJECT_T = 10.0
 
-    session = zenoh.open(zenoh_config(connect=[endpoint]))
-    try:
-        session.put(P.sim_control_key(swarm),
-                    P.encode(P.InjectFault(unit, P.FaultKind.ROTORS, 0b1, -1.0), 1))
-    finally:
-        session.close()
+
+def _sitl_copy_failing(tmp_path, unit: str, t: float) -> str:
+    """SWARM for the SITL only: the same swarm (same name, so the same key space) whose
+    mission fails rotor 0 of ``unit`` at mission time ``t`` (the SITL plays it on its clock
+    from the first take-off command; the flight side flies SWARM and knows nothing of it)."""
+    import yaml
+
+    from transformars.swarmfile import load_swarm
+
+    with open(SWARM) as fh:
+        doc = yaml.safe_load(fh)
+    doc["name"] = load_swarm(SWARM).name
+    doc["mission"] = {"hover": 0.0, "faults": [{"t": t, "unit": unit, "fault": [0]}]}
+    path = tmp_path / "sitl_side.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return str(path)
 
 
 @pytest.mark.parametrize("recover", [True, False], ids=["recovers", "no-recover"])
 def test_fault_injected_mid_flight_of_a_plain_flight(recover, tmp_path):
     """A swarm file without a mission, flown by ``fly``; the SITL fails a rotor of a unit of
-    the big body while the first group is away. By default ``fly`` recovers (re-plans from
-    where the swarm is, flies it, lands on the new targets, exit 0); with ``--no-recover`` it
-    stops safely (the fault reported, hold, every unit down, exit 1)."""
+    the big body while the first group is away, behind the flight side's back (the SITL's
+    own scheduled fault: on the transport clock, so at the same SITL time whatever the load).
+    By default ``fly`` recovers (re-plans from where the swarm is, flies it, lands on the new
+    targets, exit 0); with ``--no-recover`` it stops safely (the fault reported, hold, every
+    unit down, exit 1)."""
     from flight.pipeline import prepare
 
     prep = prepare(SWARM)
@@ -160,27 +182,23 @@ def test_fault_injected_mid_flight_of_a_plain_flight(recover, tmp_path):
     # a healthy unit that stays in the big body during the first step
     victim = next(u.id for u in prep.swarm.units
                   if not u.faulty and u.id not in step["units"])
+    assert step["t0"] < INJECT_T < step["t1"]  # the plain flight's first step
     report = tmp_path / "REPORT.json"
     extra = ["--lockstep", "--seed", "3", "--report", str(report)]
     if not recover:
         extra.append("--no-recover")
-    with start_sitl(SWARM, lockstep=True, seed=3, exit_on_idle_s=None) as sitl:
-        obs = Observer(sitl.endpoint, sitl.swarm_key)
-        fly = subprocess.Popen(_fly_cmd(sitl.endpoint, *extra), stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
-        try:
-            obs.wait_for(_undocked, 120.0, "the first undock")
-            _inject_rotor_fault(sitl.endpoint, sitl.swarm_key, victim)
-            _, err = fly.communicate(timeout=240)
-        finally:
-            if fly.poll() is None:
-                fly.kill()
-            obs.close()
+    sitl_swarm = _sitl_copy_failing(tmp_path, victim, INJECT_T)
+    with start_sitl(sitl_swarm, lockstep=True, seed=3, exit_on_idle_s=None) as sitl:
+        fly = subprocess.run(_fly_cmd(sitl.endpoint, *extra), capture_output=True, text=True,
+                             timeout=240)
+    err = fly.stderr
     assert "Traceback" not in err
     rep = json.loads(report.read_text())
     kinds = [e["kind"] for e in rep["events"]]
     fault = next(e for e in rep["events"] if e["kind"] == "fault")
     assert victim in fault["units"]
+    # mid-step: the first group's undock came before the fault
+    assert kinds.index("undock") < kinds.index("fault")
     assert "crash" not in kinds and "collision" not in kinds
     assert all(p[2] < 0.05 for p in rep["final"].values())
     if recover:
@@ -189,6 +207,7 @@ def test_fault_injected_mid_flight_of_a_plain_flight(recover, tmp_path):
         assert "failsafe" not in kinds
         (f,) = rep["faults"]
         assert f["unit"] == victim and f["fault"] == [0]
+        assert f["mission_t"] == pytest.approx(INJECT_T, abs=1e-6)  # the SITL's clock
         assert f["decision"] == "recover" and f["resumed"] and f["steps"] >= 1
         # the faulty units were only ever carried by controllable bodies, and the swarm
         # landed on the targets of the re-plan
@@ -218,7 +237,7 @@ def test_unit_going_silent_mid_flight_makes_the_rest_fail_safe():
     assert rep.ok is False and rep.outcome.value == "failsafe"
     lost = [e for e in rep.events if e.kind.value == "link_lost"]
     assert lost and lost[0].units == (victim,)
-    assert lost[0].data["silence_s"] < 1.0
+    assert lost[0].data["silence_s"] >= LINK_TIMEOUT_S  # silent for the watchdog's timeout
     kinds = [e.kind.value for e in rep.events]
     # (the SITL also announces the cut as a fault event, which may start the fail-safe first)
     assert "failsafe" in kinds

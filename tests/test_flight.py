@@ -137,7 +137,15 @@ def test_shipped_figure8_csv_is_the_generated_one_and_rests_at_its_ends():
     shipped = read_csv(CSV_PATH)
     made = figure8_trajectory()
     t = np.linspace(0.0, made.duration, 801)
-    np.testing.assert_allclose(shipped.evaluate(t), made.evaluate(t), atol=1e-12)
+    # The CSV holds the coefficients exactly (repr), but regenerating them is not bit-exact
+    # across numpy builds (SIMD pow and sin differ by ULPs), and the script amplifies those:
+    # the smoothstep s sums terms up to 84, so s carries ~209 eps = 2.3e-14, and the offsets
+    # (0.5 sin 2 pi s, 0.25 sin 4 pi s) carry df <= pi * 2.3e-14 = 7e-14 m; the central
+    # difference for the jerk divides by 2 h^3 = 2e-9 s^3 with weights summing to 6, so
+    # d(jerk) <= 3 df / h^3 = 2e-4 m/s^3; the Hermite basis of a jerk condition on a 1 s piece
+    # peaks at 1.4e-3 s^3, at both ends: dx <= 2 * 1.4e-3 * 2e-4 = 6e-7 m. Seen: 1.6e-8 m
+    # (numpy 2.4.6, scipy 1.17.1). A micrometre is still far below any flight tolerance.
+    np.testing.assert_allclose(shipped.evaluate(t), made.evaluate(t), rtol=0, atol=1e-6)
     for d in (0, 1, 2):
         np.testing.assert_allclose(made.evaluate(0.0, d), 0.0, atol=1e-6)
         np.testing.assert_allclose(made.evaluate(made.duration, d), 0.0, atol=1e-6)

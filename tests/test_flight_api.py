@@ -25,6 +25,7 @@ def _script(name: str):
     return mod
 
 
+@pytest.mark.integration
 def test_api_flies_a_docked_assembly_by_unit_and_by_group():
     with Swarm.from_file(SWARM, backend="sim", lockstep=True, seed=2) as swarm:
         assert list(swarm.units) == [u.id for u in swarm.model.units]
@@ -67,6 +68,7 @@ def test_api_refuses_what_a_backend_cannot_fly_before_starting_anything():
         Swarm.from_file(SWARM, backend="mavlink", lockstep=True)
 
 
+@pytest.mark.integration
 def test_hello_script_flies_crazyflies_through_cflib_on_the_sitl():
     # the same script, only the backend changed: the file's loopback udp:// addresses make
     # the API start the SITL and its CRTP endpoints, and cflib flies them
@@ -74,14 +76,17 @@ def test_hello_script_flies_crazyflies_through_cflib_on_the_sitl():
     assert _script("hello").main([trio, "--backend", "cflib"]) == 0
 
 
+@pytest.mark.integration
 def test_hello_script_takes_off_and_lands():
     assert _script("hello").main([SWARM, "--lockstep"]) == 0
 
 
+@pytest.mark.integration
 def test_figure8_script_flies_the_csv_and_comes_back():
     assert _script("figure8").main([SWARM, "--lockstep"]) == 0
 
 
+@pytest.mark.integration
 def test_reconfigure_script_flies_the_whole_mission(tmp_path):
     import json
 

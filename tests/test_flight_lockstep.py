@@ -14,9 +14,13 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 from flight.log import StateRecorder
 from flight.pipeline import fly_prepared, prepare
 from flight.transport import EventKind
+
+pytestmark = pytest.mark.integration  # every test here starts processes
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWARM = os.path.join(ROOT, "swarm_configs", "3x2_two_faults.yaml")

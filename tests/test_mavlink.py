@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import free_udp_base, poll_until, zenoh_sitl
 
 from flight.backends.mavlink_backend import (
     MavlinkTransport,
@@ -45,32 +45,6 @@ READY = "READY transformars-sim"
 
 
 # ---------------------------------------------------------------------- helpers
-
-
-def _free_tcp_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _free_udp_base(n: int) -> int:
-    """A base port with ``n`` consecutive free UDP ports on loopback."""
-    rng = np.random.default_rng()
-    for _ in range(50):
-        base = int(rng.integers(20000, 60000 - n))
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port range")
 
 
 class Observer:
@@ -120,30 +94,17 @@ class Observer:
 def sitl(swarm_path: str = PAIR, **bridge_options: object) -> Iterator[tuple]:
     """The SITL process, its MAVLink endpoints and an observer; yields (swarm, bridge,
     observer, base_port)."""
-    ep = f"tcp/127.0.0.1:{_free_tcp_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "sim_backend", swarm_path, "--listen", ep],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    box: list[str] = []
-    reader = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
-    reader.start()
-    reader.join(60)
-    assert box and box[0].startswith(READY), f"SITL did not start: {box}"
-    swarm = load_swarm(swarm_path)
-    base = _free_udp_base(len(swarm.units))
-    bridge = run_mavlink_bridge(swarm, ep, base_port=base, **bridge_options)
-    obs = Observer(ep, swarm.name)
-    try:
-        yield swarm, bridge, obs, base
-    finally:
-        obs.close()
-        bridge.stop()
-        proc.terminate()
+    with zenoh_sitl(swarm_path, exit_on_idle_s=None) as sim:
+        ep = sim.endpoint
+        swarm = load_swarm(swarm_path)
+        base = free_udp_base(len(swarm.units))
+        bridge = run_mavlink_bridge(swarm, ep, base_port=base, **bridge_options)
+        obs = Observer(ep, swarm.name)
         try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
+            yield swarm, bridge, obs, base
+        finally:
+            obs.close()
+            bridge.stop()
 
 
 def _septic(p0: np.ndarray, p1: np.ndarray, yaw: float, T: float) -> Piece:
@@ -168,17 +129,6 @@ def hop_set(swarm: object, dx: float = 0.3, height: float = 0.5) -> TrajectorySe
             [hold_piece([*p0, 0.0], 0.5), _septic(p0, p1, 0.0, 2.0),
              hold_piece([*p1, 0.0], 0.5)])
     return TrajectorySet(trajs, {})
-
-
-def _eventually(cond: object, timeout_s: float = 10.0) -> bool:
-    """Poll ``cond()`` until true or ``timeout_s`` (a bound for a loaded machine, not a
-    timing assertion)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return bool(cond())
 
 
 def _connect(swarm: object, base: int, **kw: object) -> MavlinkTransport:
@@ -243,14 +193,15 @@ def test_goto_source_is_rest_to_rest() -> None:
 # ---------------------------------------------------------------------- endpoints
 
 
+@pytest.mark.integration
 def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
     with sitl() as (swarm, bridge, obs, base):
         conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{base + 1}", source_system=255,
                                           source_component=190, dialect="common")
         try:
             got: dict[str, object] = {}
-            deadline = time.monotonic() + 10
-            while len(got) < 4 and time.monotonic() < deadline:
+
+            def heard_all() -> bool:
                 conn.mav.heartbeat_send(6, 8, 0, 0, 4)
                 m = conn.recv_match(blocking=True, timeout=0.2)
                 while m is not None:
@@ -258,13 +209,16 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
                                         "NAMED_VALUE_INT"):
                         got[m.get_type()] = m
                     m = conn.recv_match(blocking=False)
+                return len(got) >= 4
+
+            poll_until(heard_all, 10.0, "the four message types", interval_s=0.0)
             hb = got["HEARTBEAT"]
             assert hb.type == mavutil.mavlink.MAV_TYPE_QUADROTOR
             assert hb.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4
             assert hb.get_srcSystem() == 2  # unit k is system k + 1
             assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             lp = got["LOCAL_POSITION_NED"]
-            assert _eventually(lambda: "b" in obs.latest())
+            assert poll_until(lambda: "b" in obs.latest())
             sitl_b = obs.latest()["b"]
             assert (lp.x, lp.y, lp.z) == pytest.approx(
                 (sitl_b.pos[1], sitl_b.pos[0], -sitl_b.pos[2]), abs=1e-5)
@@ -292,7 +246,7 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
             pv = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=2.0)
             assert pv is not None and pv.param_id == "MPC_TKO_SPEED"
             assert pv.param_value == pytest.approx(0.8)
-            assert _eventually(lambda: any(u == "b" and isinstance(m, P.Arm) and m.armed
+            assert poll_until(lambda: any(u == "b" and isinstance(m, P.Arm) and m.armed
                                            for u, m in obs.commands))
             # a retransmission (confirmation 1) is answered again but not carried out twice
             conn.mav.command_long_send(2, 1, R.MAV_CMD_COMPONENT_ARM_DISARM, 1, 1, 0, 0, 0, 0,
@@ -306,8 +260,9 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
             conn.close()
 
 
+@pytest.mark.integration
 def test_arm_takeoff_setpoints_land_with_acks() -> None:
-    remote = _free_udp_base(2)
+    remote = free_udp_base(2)
     with sitl(tcp=True, remote_base_port=remote) as (swarm, bridge, obs, base):
         # unit a over TCP, unit b with this side listening (udpin:), as a PX4 SITL talks
         uris = {"a": f"tcp:127.0.0.1:{base}", "b": f"udpin:127.0.0.1:{remote + 1}"}
@@ -337,7 +292,7 @@ def test_arm_takeoff_setpoints_land_with_acks() -> None:
             assert last.vel == pytest.approx((0, 0, 0), abs=1e-5)
             moving = sps[len(sps) // 3]
             assert np.linalg.norm(moving.vel) > 0.01  # velocity feed-forward is streamed
-            assert _eventually(lambda: tr.states()["a"].mode == "offboard")  # 1 Hz heartbeat
+            assert poll_until(lambda: tr.states()["a"].mode == "offboard")  # 1 Hz heartbeat
             # one docked body: its centre goes to the goals' centre, it turns to yaw 0.3 rad
             def arrived() -> bool:
                 st = tr.states()
@@ -345,20 +300,21 @@ def test_arm_takeoff_setpoints_land_with_acks() -> None:
                 return bool(np.linalg.norm(centre - (goal + goal_b) / 2) < 0.03
                             and abs(st["a"].yaw - 0.3) < 0.03)
 
-            assert _eventually(arrived)
+            assert poll_until(arrived)
             sent = tr.setpoints_sent()
             assert sent["a"] >= len(sps)
             tr.land(["a", "b"], 0.0, 1.5)
             tr.wait_until(tr.time() + 1.5)
-            assert _eventually(lambda: not any(s.flying for s in tr.states().values()))
+            assert poll_until(lambda: not any(s.flying for s in tr.states().values()))
             tr.arm(["a", "b"], False)  # acknowledged: the SITL has applied it
-            assert _eventually(lambda: not obs.latest()["a"].flags & P.StateFlags.ARMED)
+            assert poll_until(lambda: not obs.latest()["a"].flags & P.StateFlags.ARMED)
             assert not [e for e in tr.poll_events() if e.kind in (
                 EventKind.CRASH, EventKind.COLLISION, EventKind.LINK_LOST)]
         finally:
             tr.close()
 
 
+@pytest.mark.integration
 def test_unit_not_answering_at_start_is_named_and_nothing_takes_off() -> None:
     # through the command line: python -m sim_backend.mavlink ... --silence b@0
     from sim_backend.mavlink.launch import start_mavlink_sitl
@@ -376,7 +332,7 @@ def test_unit_not_answering_at_start_is_named_and_nothing_takes_off() -> None:
             assert "nothing was armed" in msg
             with pytest.raises(LinkLostError):
                 tr.arm(["a"])  # closed: no command can go out
-            assert _eventually(lambda: len(obs.latest()) == 2)
+            assert poll_until(lambda: len(obs.latest()) == 2)
             assert not obs.ever("a", P.StateFlags.ARMED)
             assert not obs.ever("b", P.StateFlags.ARMED)
             assert not obs.ever("a", P.StateFlags.AIRBORNE)
@@ -385,12 +341,13 @@ def test_unit_not_answering_at_start_is_named_and_nothing_takes_off() -> None:
             obs.close()
 
 
+@pytest.mark.integration
 def test_unit_lost_before_take_off_is_named_and_nothing_takes_off() -> None:
     with sitl() as (swarm, bridge, obs, base):
         tr = _connect(swarm, base)
         try:
             bridge.silence("b")
-            assert _eventually(lambda: tr.lost_units() == ("b",))
+            assert poll_until(lambda: tr.lost_units() == ("b",))
             report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=2.0))
         finally:
             tr.close()
@@ -401,6 +358,7 @@ def test_unit_lost_before_take_off_is_named_and_nothing_takes_off() -> None:
         assert not [m for _, m in obs.commands if isinstance(m, (P.Arm, P.Takeoff))]
 
 
+@pytest.mark.integration
 def test_vehicles_land_on_their_own_when_the_flight_side_goes_away() -> None:
     with sitl() as (swarm, bridge, obs, base):
         tr = _connect(swarm, base)
@@ -411,7 +369,7 @@ def test_vehicles_land_on_their_own_when_the_flight_side_goes_away() -> None:
         tr.wait_until(tr.time() + 0.3)
         assert all(s.flying for s in tr.states().values())
         tr.close()  # as if the flight process died: no setpoint, no heartbeat any more
-        assert _eventually(lambda: all(
+        assert poll_until(lambda: all(
             not s.flags & P.StateFlags.AIRBORNE and not s.flags & P.StateFlags.ARMED
             for s in obs.latest().values()), 20.0)
         for u in "ab":  # PX4's offboard loss: hold, then land (then disarm), by the vehicle
@@ -420,6 +378,7 @@ def test_vehicles_land_on_their_own_when_the_flight_side_goes_away() -> None:
             assert seq[-3:] == ["Stop", "Land", "Arm"], seq
 
 
+@pytest.mark.integration
 def test_endpoint_command_line_rejects_bad_options() -> None:
     for args, text in ((["--silence", "nobody@1"], "nobody"), (["--loss", "1.5"], "loss")):
         res = subprocess.run([sys.executable, "-m", "sim_backend.mavlink", PAIR, "--connect",
@@ -438,6 +397,7 @@ def _fly_hop(swarm: object, base: int, **params: object) -> tuple:
         tr.close()
 
 
+@pytest.mark.integration
 def test_ten_percent_packet_loss_still_flies() -> None:
     with sitl(loss=0.10, seed=3) as (swarm, bridge, obs, base):
         report, _, _ = _fly_hop(swarm, base, target_tolerance_m=0.02)
@@ -453,6 +413,7 @@ def test_ten_percent_packet_loss_still_flies() -> None:
             assert not any(s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values())
 
 
+@pytest.mark.integration
 def test_hundred_ms_latency_still_flies() -> None:
     with sitl(latency_s=0.1) as (swarm, bridge, obs, base):
         report, rtt, _ = _fly_hop(swarm, base, target_tolerance_m=0.02)
@@ -462,6 +423,7 @@ def test_hundred_ms_latency_still_flies() -> None:
         assert report.max_tracking_error < 0.25
 
 
+@pytest.mark.integration
 def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
     # unit a's endpoint goes silent 4 s of SITL time after start: during the move
     with sitl(silent_units={"a": 1e9}) as (swarm, bridge, obs, base):
@@ -487,11 +449,8 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
         assert any(e.kind is EventKind.FAILSAFE for e in report.events), why
         # the silent vehicle fails safe on its own (offboard loss: hold, then land) and the
         # rest is landed by the executor: nobody stays in the air
-        deadline = time.monotonic() + 15
-        while time.monotonic() < deadline and any(
-                s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values()):
-            time.sleep(0.1)
-        assert not any(s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values())
+        poll_until(lambda: not any(s.flags & P.StateFlags.AIRBORNE
+                                   for s in obs.latest().values()), 15.0, "every unit down")
         stops = [m for u, m in obs.commands if u == "a" and isinstance(m, (P.Stop, P.Land))]
         assert stops  # the vehicle's own hold / land, sent by its endpoint
 

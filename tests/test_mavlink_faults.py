@@ -15,13 +15,13 @@ import os
 import sys
 import textwrap
 import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import poll_until
 
 from flight.backends.mavlink_backend import MavlinkTransport, create_transport
 from flight.errors import CommandRejectedError
@@ -50,16 +50,6 @@ def px4_motor_at(rotor: int) -> int:
     """The PX4 motor that sits where model rotor ``rotor`` of the unit model is."""
     x, y = MARS_QUAD.rotor_offsets()[rotor]
     return PX4_QUAD_X_BY_POSITION[("front" if x > 0 else "back", "left" if y > 0 else "right")]
-
-
-def _eventually(cond: object, timeout_s: float = 10.0) -> bool:
-    """Poll ``cond()`` until true or ``timeout_s`` (a bound for a loaded machine)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if cond():
-            return True
-        time.sleep(0.02)
-    return bool(cond())
 
 
 class WireReader:
@@ -339,16 +329,17 @@ def _hover(tr: MavlinkTransport, units: list[str], height: float = 0.5) -> None:
     tr.wait_until(tr.time() + 1.5)
     tr.stop(units)
     tr.wait_until(tr.time() + 0.3)
-    assert _eventually(lambda: all(tr.states()[u].flying for u in units))
+    assert poll_until(lambda: all(tr.states()[u].flying for u in units))
 
 
 def _reports_after(tr: MavlinkTransport, unit: str, n: int) -> bool:
     """Wait until ``n`` more ESC_INFO reports of ``unit`` arrived."""
     lk = tr._links[unit]
     start = lk.esc_reports
-    return _eventually(lambda: lk.esc_reports >= start + n)
+    return poll_until(lambda: lk.esc_reports >= start + n)
 
 
+@pytest.mark.integration
 def test_esc_mode_faults_are_learnt_from_esc_telemetry_alone() -> None:
     with mavlink_sitl(PAIR, "esc") as (sim, swarm, tr, truth):
         wire = WireReader(sim.base_port)  # unit a's vehicle, on its TCP port
@@ -356,14 +347,14 @@ def test_esc_mode_faults_are_learnt_from_esc_telemetry_alone() -> None:
         try:
             _hover(tr, ["a", "b"])
             assert not any(s.faulty for s in tr.states().values())
-            assert _eventually(lambda: len(wire.of("ESC_INFO")) >= 2)
+            assert poll_until(lambda: len(wire.of("ESC_INFO")) >= 2)
             assert all(not any(m.failure_flags) for m in wire.of("ESC_INFO"))
 
             # a rotor fault, scheduled 0.8 s ahead on the transport clock
             sitl_now = truth.t
             tr.inject_fault("a", rotors=[1], at_time=tr.time() + 0.8)
-            assert _eventually(lambda: len(ev.faults("a")) == 1)
-            assert _eventually(lambda: tr.states()["a"].faulty)
+            assert poll_until(lambda: len(ev.faults("a")) == 1)
+            assert poll_until(lambda: tr.states()["a"].faulty)
             assert not tr.states()["b"].faulty
             (f1,) = truth.faults()
             # the SITL failed it when asked, on its own clock, not at once
@@ -371,11 +362,11 @@ def test_esc_mode_faults_are_learnt_from_esc_telemetry_alone() -> None:
             assert _reports_after(tr, "a", 4)  # the ESC keeps reporting: no new event
             # another rotor of the same unit is a new fault; the whole of b another one
             tr.inject_fault("a", rotors=[2])
-            assert _eventually(lambda: len(ev.faults("a")) == 2)
+            assert poll_until(lambda: len(ev.faults("a")) == 2)
             tr.inject_fault("b")
-            assert _eventually(lambda: len(ev.faults("b")) == 1)
+            assert poll_until(lambda: len(ev.faults("b")) == 1)
             assert _reports_after(tr, "a", 3) and _reports_after(tr, "b", 3)
-            assert _eventually(lambda: tr.states()["b"].faulty)
+            assert poll_until(lambda: tr.states()["b"].faulty)
 
             faults = ev.faults()
             assert [(e.units, e.data["fault"], e.data["signature"]) for e in faults] == [
@@ -400,7 +391,7 @@ def test_esc_mode_faults_are_learnt_from_esc_telemetry_alone() -> None:
                                       m.onboard_control_sensors_enabled & prop
                                       for m in sys_status)
             assert sys_status[0].onboard_control_sensors_health & prop  # healthy at first
-            assert _eventually(lambda: not wire.of("SYS_STATUS")[-1]
+            assert poll_until(lambda: not wire.of("SYS_STATUS")[-1]
                                .onboard_control_sensors_health & prop, 5.0)
         finally:
             wire.close()
@@ -421,6 +412,7 @@ flight:
 """
 
 
+@pytest.mark.integration
 def test_both_mode_gives_one_event_per_fault_and_a_real_vehicle_refuses(
         tmp_path: Path) -> None:
     path = tmp_path / "trio.yaml"
@@ -430,14 +422,14 @@ def test_both_mode_gives_one_event_per_fault_and_a_real_vehicle_refuses(
         # c's declared fault is on the wire from the start, and known: no event, faulty
         assert _reports_after(tr, "c", 2)
         assert tr._links["c"].esc.failed == {3}
-        assert _eventually(lambda: tr.states()["c"].faulty)
+        assert poll_until(lambda: tr.states()["c"].faulty)
         assert not ev.faults()
         for unit, rotors, want in (("a", [0], [0]), ("b", None, "unit")):
             tr.inject_fault(unit, rotors=rotors)
             # both reports arrive: the simulator's text and the ESC failure flags
-            assert _eventually(lambda u=unit: any(
+            assert poll_until(lambda u=unit: any(
                 t.startswith(f"sim:fault {u}:") for _, _, t in tr.texts))
-            assert _eventually(lambda u=unit: bool(tr._links[u].esc.failed))
+            assert poll_until(lambda u=unit: bool(tr._links[u].esc.failed))
             assert _reports_after(tr, unit, 3)
             got = ev.faults(unit)
             assert len(got) == 1, [e.to_dict() for e in got]

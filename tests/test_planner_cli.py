@@ -120,6 +120,7 @@ def test_plot_draws_one_or_several_methods(tmp_path):
     assert many.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.integration
 def test_plan_bytes_do_not_depend_on_the_hash_seed(tmp_path):
     import subprocess
     import sys

@@ -183,6 +183,7 @@ def test_keys():
             p.clock_key(bad)
 
 
+@pytest.mark.integration
 def test_module_does_not_import_zenoh():
     import subprocess
     import sys

@@ -38,6 +38,7 @@ def _recovered(d: dict, n_faults: int) -> None:
     assert d["target_error"] <= 0.02
 
 
+@pytest.mark.integration
 def test_3x3_hovering_recovers_from_a_whole_unit_failure_cli(tmp_path):
     report, plot = tmp_path / "REPORT.json", tmp_path / "cm.png"
     proc = subprocess.run(
@@ -82,6 +83,7 @@ def test_a_plain_flight_without_a_plan_is_refused_before_anything_flies(tmp_path
     assert not report.exists()
 
 
+@pytest.mark.integration
 def test_heart_on_waypoints_recovers_from_a_unit_then_a_rotor_failure():
     # lock-step: repeatable and independent of the load on the machine (and faster here)
     rep = fly_mission(str(scenario_path("mission_heart_waypoints")), lockstep=True, seed=5)
@@ -112,6 +114,7 @@ mission: {hover: 6}
 """
 
 
+@pytest.mark.integration
 def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp_path):
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE)
@@ -128,6 +131,7 @@ def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down, gently
 
 
+@pytest.mark.integration
 def test_no_recover_stops_safely_on_the_fault(tmp_path):
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE.replace("fault: [1]", "fault: none"))
@@ -139,6 +143,7 @@ def test_no_recover_stops_safely_on_the_fault(tmp_path):
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())
 
 
+@pytest.mark.integration
 def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     # No. 8 dies at 6 s; during its recovery (about 45 s of moves) rotor 1 of No. 2 fails:
     # the move in progress is finished, then the flight re-plans from the pieces in the air
@@ -156,6 +161,7 @@ def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     assert d["target_error"] <= 0.02
 
 
+@pytest.mark.integration
 def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tmp_path):
     # rotor 0 of u1 failed (the square hovers, CM 3.27); then u2 next to it dies: CM -0.46
     path = tmp_path / "square.yaml"
@@ -172,6 +178,7 @@ def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tm
     assert "crash" in _kinds(d)
 
 
+@pytest.mark.integration
 def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp_path):
     # the telemetry signature of a unit that does not follow its setpoint, on the real SITL:
     # at mission t = 8 s (hovering), behind the flight side's back, corner No. 9 is released

@@ -11,6 +11,7 @@ import threading
 import time
 
 import pytest
+from conftest import poll_until
 
 from sim_backend import protocol as p
 from sim_backend.probe import Probe as Client
@@ -32,6 +33,7 @@ def server():
     stop_server(proc)
 
 
+@pytest.mark.integration
 def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server):
     proc, c, _ = server
     good = p.encode(p.Takeoff(1.0, 2.0))
@@ -69,6 +71,7 @@ def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server
     assert ("u1", p.MsgType.TAKEOFF, p.AckStatus.OK) in oks
 
 
+@pytest.mark.integration
 def test_refused_commands_are_acked_with_the_reason(server):
     _, c, _ = server
     c.command("u1", p.GoTo(1, 1, 1, 0, 1.0), seq=42)  # not armed
@@ -78,6 +81,7 @@ def test_refused_commands_are_acked_with_the_reason(server):
     c.wait(lambda c: c.heartbeat.rejected >= 1, what="the rejected count")
 
 
+@pytest.mark.integration
 def test_fault_injection_and_shutdown_over_the_wire(server):
     proc, c, _ = server
     c.command(None, p.Arm())
@@ -98,14 +102,16 @@ def _fault_events(tr, n: int, timeout: float = 60.0) -> list:
     from flight.transport import EventKind
 
     got: list = []
-    deadline = time.monotonic() + timeout
-    while len(got) < n:
-        got += [e for e in tr.poll_events() if e.kind is EventKind.FAULT]
-        assert time.monotonic() < deadline, f"only {len(got)} of {n} fault events: {got}"
-        time.sleep(0.02)
+
+    def enough() -> bool:
+        got.extend(e for e in tr.poll_events() if e.kind is EventKind.FAULT)
+        return len(got) >= n
+
+    poll_until(enough, timeout, f"{n} fault events")
     return got
 
 
+@pytest.mark.integration
 def test_injected_faults_reach_the_flight_transport_as_structured_data(server):
     """Through the real Zenoh transport: each FAULT event says which rotors failed in
     ``data["fault"]`` (from the wire's rotor mask, not its text), "unit" for a whole unit."""
@@ -152,6 +158,7 @@ FLIGHT_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.integration
 def test_units_land_by_themselves_when_the_flight_process_dies(server):
     _, c, port = server
     flight = subprocess.Popen(
@@ -225,6 +232,7 @@ def _lockstep_run(seed: int) -> tuple:
         assert stop_server(proc) == 0
 
 
+@pytest.mark.integration
 def test_lockstep_run_repeats_exactly_for_a_seed():
     a = _lockstep_run(7)
     b = _lockstep_run(7)
@@ -234,6 +242,7 @@ def test_lockstep_run_repeats_exactly_for_a_seed():
     assert min(z) > 0.9
 
 
+@pytest.mark.integration
 def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_idle():
     port = free_port()
     proc = start_server(SWARM, port, "--lockstep", "--exit-on-idle", "0.5")
@@ -268,6 +277,7 @@ def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_id
         stop_server(proc)
 
 
+@pytest.mark.integration
 def test_cli_refuses_a_bad_swarm_file_with_one_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nunit_type: mars_quad\nunits: 3\n")
@@ -292,6 +302,7 @@ def test_cli_options_reach_the_server_options():
     assert o.listen == ("tcp/127.0.0.1:1",) and o.noise == 0.01
 
 
+@pytest.mark.integration
 def test_cli_refuses_a_bad_zenoh_configuration_with_one_line(tmp_path):
     bad = tmp_path / "zenoh.json5"
     bad.write_text("{ mode: ")

@@ -59,6 +59,7 @@ def test_there_are_scenarios_to_fly():
     assert len(NOMINAL) >= 5
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("path", NOMINAL, ids=[os.path.basename(p)[:-5] for p in NOMINAL])
 def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
     proc, rep = _fly(path, tmp_path)
@@ -95,6 +96,7 @@ def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
         assert np.max(np.diff(ts)) <= 0.5, unit
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
 def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
     proc, rep = _fly(path, tmp_path)
@@ -114,6 +116,7 @@ def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
     assert all(p[2] < 0.05 for p in rep["final"].values())
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
 def test_fault_in_flight_without_recovery_stops_safely(path, tmp_path):
     proc, rep = _fly(path, tmp_path, "--no-recover")

@@ -15,10 +15,10 @@ import os
 import socket
 import subprocess
 import sys
-import time
 
 import pytest
 import yaml
+from conftest import poll_until
 
 from flight.backends.embedded import check_request, simulated_units, wants_sitl
 from transformars.errors import UnsupportedError
@@ -107,6 +107,7 @@ def test_cli_refuses_clearly(capsys, argv, code, needle):
     assert "Traceback" not in err
 
 
+@pytest.mark.integration
 def test_a_crazyflie_that_does_not_answer_is_named_and_nothing_takes_off(tmp_path):
     from sim_backend.crtp.launch import free_udp_ports
 
@@ -128,6 +129,7 @@ def test_a_crazyflie_that_does_not_answer_is_named_and_nothing_takes_off(tmp_pat
         assert f"{u} (udp://127.0.0.1:{base + k}" in last
 
 
+@pytest.mark.integration
 def test_sim_crtp_opens_the_units_ports_and_frees_them_when_stopped():
     from sim_backend.crtp.launch import free_tcp_port, free_udp_ports
 
@@ -151,18 +153,19 @@ def test_sim_crtp_opens_the_units_ports_and_frees_them_when_stopped():
     finally:
         proc.terminate()
         assert proc.wait(30) == 0
-    deadline = time.monotonic() + 10
+    def free(port: int) -> bool:
+        try:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+        return True
+
     for k in range(6):  # the bridge child is gone with the server
-        while True:
-            try:
-                with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-                    s.bind(("127.0.0.1", base + k))
-                break
-            except OSError:
-                assert time.monotonic() < deadline, f"port {base + k} still taken"
-                time.sleep(0.2)
+        poll_until(lambda k=k: free(base + k), 10.0, f"port {base + k} free again")
 
 
+@pytest.mark.integration
 def test_fly_cflib_on_a_loopback_file_starts_its_own_sitl_and_lands(tmp_path):
     # cf_trio_udp.yaml names udp://127.0.0.1:19850..52: simulated, so fly starts the SITL and
     # its CRTP endpoints on free ports (not the file's, which another run may hold)

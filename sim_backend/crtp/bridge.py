@@ -273,7 +273,10 @@ class CrtpBridge:
     def _sender(self, uid: str) -> Any:
         def send(cmd: P.Command) -> None:
             if isinstance(cmd, P.Takeoff) and self.takeoff_t is None:
-                self._mission_start(self.firmware[uid].t)
+                # the SITL clock now (the latest time heard, run on at its speed), not the
+                # time of the last state this unit holds: that one lags by the state stream's
+                # delay, more so on a loaded machine, and would play the faults early
+                self._mission_start(self.sitl_time())
             self._outbox.append((uid, cmd))
         return send
 

@@ -1,0 +1,175 @@
+"""Shared test helpers and fixtures: polling with a clock bound, free loopback ports, and the
+SITLs of each kind (Zenoh, Crazyflie/CRTP, MAVLink).
+
+Two tiers. The whole suite (``python -m pytest``) is the README's test command and CI's.
+``python -m pytest -m "not integration"`` is the inner loop: the ``integration`` marker
+(registered in pyproject.toml) is on every test that starts a process (a SITL server, its
+protocol endpoints, a ``transformars`` subprocess). The marker is kept honest here: a test
+without it that starts a child process fails, naming the marker.
+
+Property tests (hypothesis) run the ``repeatable`` profile by default: derandomized (the same
+examples on every run and machine, so a run's outcome and duration do not depend on a seed)
+and without the example database or deadlines. ``--hypothesis-profile=explore`` draws fresh
+random examples (and more of them) to look for new counterexamples.
+
+No helper here decides pass or fail by the wall clock. :func:`poll_until` bounds a wait so that
+a test that would hang fails instead; its bounds are hang guards (at least ten times the
+nominal duration), never timing assertions. Timing figures live in ``bench/``.
+
+The SITL fixtures are thin: each calls one launcher of ``sim_backend`` or ``flight`` (so that
+the launchers can change behind them) and stops what it started when the test ends.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import time
+from collections.abc import Callable, Iterator
+from typing import Any, TypeVar
+
+import pytest
+from hypothesis import settings
+
+T = TypeVar("T")
+
+settings.register_profile("repeatable", derandomize=True, database=None, deadline=None,
+                          print_blob=True)
+settings.register_profile("explore", derandomize=False, deadline=None,
+                          max_examples=500)
+settings.load_profile("repeatable")
+
+# ---------------------------------------------------------------- polling
+
+
+def poll_until(cond: Callable[[], T], timeout_s: float = 10.0, what: str = "the condition",
+               interval_s: float = 0.02) -> T:
+    """Call ``cond()`` until it returns a true value, and return that value.
+
+    Parameters
+    ----------
+    cond : callable
+        No arguments; a true result ends the wait.
+    timeout_s : float
+        Hang guard, wall s: at least ten times the nominal wait, so that only a test that
+        would otherwise hang fails (AssertionError naming ``what``).
+    what : str
+        What is waited for, for the failure message.
+    interval_s : float
+        Wall s between calls.
+    """
+    deadline = time.monotonic() + timeout_s
+    while True:
+        got = cond()
+        if got:
+            return got
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"hang guard: {what} did not happen within {timeout_s:g} s")
+        time.sleep(interval_s)
+
+
+# ---------------------------------------------------------------- ports
+
+
+def free_tcp_port() -> int:
+    """A loopback TCP port that was free a moment ago (for ``tcp/127.0.0.1:<port>``)."""
+    from sim_backend.crtp.launch import free_tcp_port as free
+
+    return free()
+
+
+def free_udp_base(n: int) -> int:
+    """A base port such that ``base - 1 .. base + n - 1`` are free loopback UDP ports (one
+    per unit, and the broadcast port below them)."""
+    from sim_backend.crtp.launch import free_udp_ports
+
+    return free_udp_ports(n)
+
+
+@pytest.fixture
+def tcp_port() -> int:
+    """A free loopback TCP port."""
+    return free_tcp_port()
+
+
+# ---------------------------------------------------------------- SITLs of each kind
+
+
+@contextlib.contextmanager
+def zenoh_sitl(swarm_path: str, **options: Any) -> Iterator[Any]:
+    """The SITL server (``python -m sim_backend``) on a free port, Zenoh on loopback; yields
+    its :class:`flight.backends.zenoh_sim.SitlProcess` (``endpoint``, ``swarm_key``, ``proc``).
+    ``options`` go to :func:`flight.backends.zenoh_sim.start_sitl` (``speed``, ``lockstep``,
+    ``seed``, ``extra_args``, ``exit_on_idle_s``)."""
+    from flight.backends.zenoh_sim import start_sitl
+
+    with start_sitl(swarm_path, **options) as sitl:
+        yield sitl
+
+
+@contextlib.contextmanager
+def crtp_sitl(swarm: Any, **options: Any) -> Iterator[Any]:
+    """A SITL process serving ``swarm`` as Crazyflies and a CRTP bridge in this process on
+    free UDP ports; yields its :class:`sim_backend.crtp.launch.CrtpSitl` (``swarm`` with the
+    bridge's ``udp://`` URIs, ``bridge``, ``sitl``). ``options`` go to
+    :func:`sim_backend.crtp.launch.crtp_sitl` (``speed``, ``latency_s``, ``silent_units``,
+    ``no_motor_log``, ...)."""
+    from sim_backend.crtp.launch import crtp_sitl as start
+
+    with start(swarm, **options) as env:
+        yield env
+
+
+@contextlib.contextmanager
+def mavlink_sitl(swarm_path: str, n_units: int, **options: Any) -> Iterator[Any]:
+    """A SITL process and its MAVLink endpoints process on free ports; yields the
+    :func:`sim_backend.mavlink.launch.start_mavlink_sitl` handle (``endpoint``,
+    ``base_port``). ``options`` go to that launcher (``fault_telemetry``, ``bridge_args``,
+    ...)."""
+    from sim_backend.mavlink.launch import start_mavlink_sitl
+
+    with start_mavlink_sitl(swarm_path, n_units, **options) as sim:
+        yield sim
+
+
+# ---------------------------------------------------------------- the integration marker
+
+_current: dict[str, Any] = {"item": None}
+
+
+def _item_may_start_processes() -> bool:
+    item = _current["item"]
+    return item is None or item.get_closest_marker("integration") is not None
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Wrap ``subprocess.Popen`` so that a test outside ``integration`` cannot start a
+    process unnoticed (fixtures run in the setup of the first test that uses them, so a
+    module fixture that starts processes counts for that test)."""
+    real_init = subprocess.Popen.__init__
+
+    def guarded_init(self: subprocess.Popen, args: Any, *a: Any, **kw: Any) -> None:
+        if not _item_may_start_processes():
+            item = _current["item"]
+            raise pytest.fail.Exception(
+                f"{item.nodeid} starts a process ({args!r}) but is not marked "
+                "integration: add @pytest.mark.integration (tests/conftest.py)")
+        real_init(self, args, *a, **kw)
+
+    subprocess.Popen.__init__ = guarded_init  # type: ignore[method-assign]
+    session.config._real_popen_init = real_init  # type: ignore[attr-defined]
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    real = getattr(session.config, "_real_popen_init", None)
+    if real is not None:
+        subprocess.Popen.__init__ = real  # type: ignore[method-assign]
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Any:
+    _current["item"] = item
+    try:
+        return (yield)
+    finally:
+        _current["item"] = None
