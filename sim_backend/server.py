@@ -34,7 +34,7 @@ from sim_backend.world import WorldConfig
 from transformars.model import Swarm
 
 __all__ = ["ServerOptions", "SimServer", "run_server", "zenoh_config", "READY_PREFIX",
-           "DEFAULT_LISTEN"]
+           "DEFAULT_LISTEN", "LOCKSTEP_HEARTBEAT_TIMEOUT_S"]
 
 READY_PREFIX = "READY transformars-sim"
 """Start of the readiness line printed on stdout once the server is subscribed."""
@@ -43,6 +43,12 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 log = logging.getLogger("sim_backend")
 
+
+LOCKSTEP_HEARTBEAT_TIMEOUT_S = 5.0
+"""Lock-step: wall s without the flight heartbeat before the units hold (then land, the clock
+freed). The SITL clock stands still while the flight side is silent, so nothing flies on
+meanwhile; a busy flight process (a long plan in the air on a loaded machine) must not count
+as a dead one, which the real-time 0.5 s would."""
 
 @dataclass(frozen=True)
 class ServerOptions:
@@ -87,7 +93,8 @@ class ServerOptions:
     print_ready : bool
         Print the readiness line on stdout.
     heartbeat_timeout, failsafe_hold : float
-        Link watchdog (see :class:`~sim_backend.sim.SimOptions`).
+        Link watchdog (see :class:`~sim_backend.sim.SimOptions`). In lock-step the heartbeat
+        timeout is at least :data:`LOCKSTEP_HEARTBEAT_TIMEOUT_S`.
     world : WorldConfig or None
         Full physics configuration (overrides ``dt``, ``noise`` and ``seed`` when given).
     """
@@ -193,8 +200,9 @@ class SimServer:
 
         self.options = o = options or ServerOptions()
         wc = o.world or WorldConfig(dt=o.dt, noise=o.noise, seed=o.seed)
-        self.sim = Sim(swarm, wc, SimOptions(latency=o.latency,
-                                             heartbeat_timeout=o.heartbeat_timeout,
+        hb_timeout = (max(o.heartbeat_timeout, LOCKSTEP_HEARTBEAT_TIMEOUT_S) if o.lockstep
+                      else o.heartbeat_timeout)
+        self.sim = Sim(swarm, wc, SimOptions(latency=o.latency, heartbeat_timeout=hb_timeout,
                                              failsafe_hold=o.failsafe_hold))
         self.name = p.validate_name(swarm.name, "swarm name")
         self._own_session = session is None

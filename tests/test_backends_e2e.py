@@ -11,7 +11,7 @@ depending on the machine. The runs fly a copy that fails it at 28 s and hovers 8
 hover for any such delay up to 4.8 s, which holds at a 4x slow-down. The three runs:
 
 1. ``--backend sim --lockstep``: the embedded SITL over Zenoh; the fault is the SITL's event;
-2. ``--backend cflib --no-sim`` against ``transformars sim SWARM_UDP --crtp --speed 3``:
+2. ``--backend cflib --no-sim`` against ``transformars sim SWARM_UDP --crtp --speed 2``:
    cflib's own ``Crazyflie`` objects over its ``udp://`` driver to the SITL's CRTP endpoints
    (SWARM_UDP is the scenario with the units' ``uri`` set to those endpoints). The emulated
    Crazyflie plays the fault in its motor log only: the flight side must detect it from the
@@ -40,7 +40,9 @@ import numpy as np
 import pytest
 import yaml
 
-pytestmark = pytest.mark.integration  # every test here starts processes
+# every test here starts processes; with pytest-xdist, one worker runs them all (they share
+# module fixtures that start processes)
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("e2e")]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIO = os.path.join(ROOT, "swarm_configs", "mission_3x2_rotor_fault.yaml")
@@ -151,7 +153,10 @@ def runs(tmp_path_factory) -> dict[str, dict]:
     return {
         "sim": _fly(_with_uris(tmp, None, 0, "3x2_sim.yaml"), "sim", str(tmp / "sim.json"),
                     "--lockstep"),
-        "cflib": _fly_against_sitl(tmp, "cflib", "udp://127.0.0.1:{}", "crtp", "--speed", "3"),
+        # speed 2, not more: a Crazyflie starts a trajectory when the command arrives, so a
+        # flight side the machine holds back 0.1 s starts it 0.1 s of wall clock late, which
+        # is speed x 0.1 s of SITL time behind its plan (the tracking signature's business)
+        "cflib": _fly_against_sitl(tmp, "cflib", "udp://127.0.0.1:{}", "crtp", "--speed", "2"),
         "mavlink": _fly_against_sitl(tmp, "mavlink", "udpout:127.0.0.1:{}", "mavlink",
                                      "--mavlink-fault-telemetry", "esc"),
     }
@@ -184,7 +189,7 @@ def test_each_backend_detects_the_fault_by_its_own_signature(runs, backend):
     # time 0 on the SITL clock a link's latency after ours) and the flight side stamps the
     # onset with the first motor log sample at or after it; the MAVLink endpoints report it
     # in their next ESC_INFO. Those reports come every 0.05-0.5 s of wall clock (0.15 s of
-    # SITL time at speed 3): 1 s after the fault holds at a 4x slow-down.
+    # SITL time at speed 2): 1 s after the fault holds at a 4x slow-down.
     if backend == "sim":
         assert f["mission_t"] == pytest.approx(FAULT_T, abs=1e-6), f
     else:

@@ -26,6 +26,9 @@ from sim_backend.crtp.launch import start_crtp_sitl
 from transformars.rotor_numbering import CRAZYFLIE_MOTOR_OF_ROTOR
 from transformars.swarmfile import load_swarm
 
+# with pytest-xdist, one worker runs this module's tests (the quartet flight is shared)
+pytestmark = pytest.mark.xdist_group("cflib_quartet")
+
 DATA = os.path.join(os.path.dirname(__file__), "data")
 TRIO = os.path.join(DATA, "cf_trio_udp.yaml")
 HEIGHT = 0.4

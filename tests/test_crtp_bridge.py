@@ -16,7 +16,9 @@ from trajectories.pieces import Piece
 from trajectories.poly4d import PIECE_BYTES, pack_poly4d, unpack_poly4d
 from transformars.swarmfile import load_swarm
 
-pytestmark = pytest.mark.integration  # every test here starts processes
+# every test here starts processes; with pytest-xdist, one worker runs them all (they share
+# module fixtures that start processes)
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("crtp_bridge")]
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 

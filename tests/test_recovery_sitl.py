@@ -4,10 +4,6 @@ faults from the SITL's events."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
 
 from flight.mission import FaultSpec
@@ -24,38 +20,8 @@ def _kinds(d: dict) -> set[str]:
     return {e["kind"] for e in d["events"]}
 
 
-def _recovered(d: dict, n_faults: int) -> None:
-    assert d["ok"], d["reason"]
-    assert not (_kinds(d) & BAD), [e for e in d["events"] if e["kind"] in BAD]
-    assert len(d["faults"]) == n_faults
-    for f in d["faults"]:
-        assert f["decision"] == "recover" and f["resumed"], f
-        assert f["detection_latency_s"] >= 0 and f["first_move_latency_s"] > 0
-        assert f["steps"] >= 1 and f["flight_time_s"] > 0
-        # no faulty unit was ever in an airborne body with CM <= 0, along the recovery too
-        assert f["measured_min_cm"] > 0 and f["planned_min_cm"] > 0
-    assert d["min_faulty_cm"] > 0
-    assert d["target_error"] <= 0.02
-
-
-@pytest.mark.integration
-def test_3x3_hovering_recovers_from_a_whole_unit_failure_cli(tmp_path):
-    report, plot = tmp_path / "REPORT.json", tmp_path / "cm.png"
-    proc = subprocess.run(
-        [sys.executable, "-m", "transformars.cli", "fly", str(scenario_path("mission_3x3_hover")),
-         "--speed", str(SPEED), "--report", str(report), "--plot", str(plot), "--quiet"],
-        capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stderr + proc.stdout
-    d = json.loads(report.read_text())
-    _recovered(d, 1)
-    (f,) = d["faults"]
-    assert (f["unit"], f["fault"], f["phase"]) == ("u8", "unit", "mission")
-    assert 5.5 < f["mission_t"] < 7.0  # the swarm file's t = 6 s, from the take-off
-    # the hover resumed after the recovery: the mission lasted the hover plus the recovery
-    assert d["duration"] > 8.0 + f["flight_time_s"]
-    assert plot.stat().st_size > 10_000
-    assert "Traceback" not in proc.stderr
-    assert d["steps_total"] == d["steps_done"] == f["steps"]
+# The shipped mission files (the 3x3 hovering, the heart on waypoints) are flown in the SITL
+# regression (tests/test_sitl_regression.py), which also checks what each of them is for.
 
 
 def test_fly_rejects_bad_inject_text_with_status_2(capsys):
@@ -81,26 +47,6 @@ def test_a_plain_flight_without_a_plan_is_refused_before_anything_flies(tmp_path
     err = capsys.readouterr().err
     assert "cannot hover" in err and "Traceback" not in err
     assert not report.exists()
-
-
-@pytest.mark.integration
-def test_heart_on_waypoints_recovers_from_a_unit_then_a_rotor_failure():
-    # lock-step: repeatable and independent of the load on the machine (and faster here)
-    rep = fly_mission(str(scenario_path("mission_heart_waypoints")), lockstep=True, seed=5)
-    d = rep.to_dict()
-    _recovered(d, 2)
-    first, second = d["faults"]
-    assert (first["unit"], first["fault"]) == ("u4", "unit")
-    assert (second["unit"], second["fault"]) == ("u9", [1])
-    # the rotor failed once the first recovery was over, and both resumed the mission
-    a, b = d["recoveries"]
-    assert a[1] < second["mission_t"] and b[0] >= a[1]
-    # the heart ended where the mission took it: centre on the last waypoint, landed
-    xs = [p[0] for p in d["final"].values()]
-    ys = [p[1] for p in d["final"].values()]
-    assert sum(xs) / len(xs) == pytest.approx(1.06, abs=0.03)
-    assert sum(ys) / len(ys) == pytest.approx(1.6, abs=0.03)
-    assert all(abs(p[2]) < 0.05 for p in d["final"].values())
 
 
 SQUARE = """unit_type: mars_quad

@@ -13,7 +13,9 @@ land, as a mission with ``hover: 0``). A swarm file whose mission injects faults
 (issue 7's scenarios) is flown twice: by default every fault must be recovered and the
 mission resumed (exit 0, no crash or collision, no faulty unit ever in a body with CM <= 0);
 with ``--no-recover`` the flight must stop safely (the fault reported, hold, every unit
-landed, no crash or collision) and exit non-zero.
+landed, no crash or collision) and exit non-zero. The recovered runs also hold what each
+mission file is for (``SCENARIO_CHECKS``: which faults, in which order, where the mission
+ends) and draw the CM plot (``--plot``).
 """
 
 from __future__ import annotations
@@ -45,6 +47,41 @@ NOMINAL = [p for p in SWARMS if not _mission_faults(p)]
 FAULTED = [p for p in SWARMS if _mission_faults(p)]
 
 
+def _heart_on_waypoints(rep: dict) -> None:
+    # a whole unit, then a rotor: the rotor fails once the first recovery is over, and both
+    # resume the mission
+    first, second = rep["faults"]
+    assert (first["unit"], first["fault"]) == ("u4", "unit")
+    assert (second["unit"], second["fault"]) == ("u9", [1])
+    a, b = rep["recoveries"]
+    assert a[1] < second["mission_t"] and b[0] >= a[1]
+    # the heart ended where the mission took it: centre on the last waypoint, landed
+    xs = [p[0] for p in rep["final"].values()]
+    ys = [p[1] for p in rep["final"].values()]
+    assert sum(xs) / len(xs) == pytest.approx(1.06, abs=0.03)
+    assert sum(ys) / len(ys) == pytest.approx(1.6, abs=0.03)
+
+
+def _hover_3x3(rep: dict) -> None:
+    (f,) = rep["faults"]
+    assert (f["unit"], f["fault"], f["phase"]) == ("u8", "unit", "mission")
+    # the swarm file's t = 6 s from the take-off, on the SITL clock (which hears the take-off
+    # command the SITL's 0.01 s of link latency after the flight side sent it)
+    assert f["mission_t"] == pytest.approx(6.01, abs=0.02)
+    # the hover resumed after the recovery: the mission lasted the hover plus the recovery
+    assert rep["duration"] > 8.0 + f["flight_time_s"]
+    assert rep["steps_total"] == rep["steps_done"] == f["steps"]
+
+
+def _rotor_3x2(rep: dict) -> None:
+    (f,) = rep["faults"]
+    assert (f["unit"], f["fault"]) == ("u1", [0]) and f["steps"] == 4
+
+
+SCENARIO_CHECKS = {"mission_heart_waypoints": _heart_on_waypoints,
+                   "mission_3x3_hover": _hover_3x3, "mission_3x2_rotor_fault": _rotor_3x2}
+
+
 def _fly(path: str, tmp_path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
     report, log = tmp_path / "REPORT.json", tmp_path / "LOG.csv"
     cmd = [sys.executable, "-m", "transformars.cli", "fly", path, "--lockstep",
@@ -57,6 +94,7 @@ def _fly(path: str, tmp_path, *extra: str) -> tuple[subprocess.CompletedProcess,
 
 def test_there_are_scenarios_to_fly():
     assert len(NOMINAL) >= 5
+    assert {os.path.basename(p)[:-5] for p in FAULTED} == set(SCENARIO_CHECKS)
 
 
 @pytest.mark.integration
@@ -99,7 +137,8 @@ def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
 @pytest.mark.integration
 @pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
 def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
-    proc, rep = _fly(path, tmp_path)
+    plot = tmp_path / "cm.png"
+    proc, rep = _fly(path, tmp_path, "--plot", str(plot))
     assert proc.returncode == 0, (rep["reason"], proc.stderr[-2000:])
     assert rep["ok"] is True and rep["outcome"] == "completed"
     assert "Traceback" not in proc.stderr
@@ -110,10 +149,15 @@ def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
     assert [f["unit"] for f in rep["faults"]] == [f["unit"] for f in expected]
     for f in rep["faults"]:
         assert f["decision"] == "recover" and f["resumed"], f
-        assert f["steps"] >= 1 and f["measured_min_cm"] > 0
+        assert f["detection_latency_s"] >= 0 and f["first_move_latency_s"] > 0
+        assert f["steps"] >= 1 and f["flight_time_s"] > 0
+        # no faulty unit was ever in an airborne body with CM <= 0, along the recovery too
+        assert f["measured_min_cm"] > 0 and f["planned_min_cm"] > 0
     assert rep["min_faulty_cm"] > 0
     assert rep["target_error"] <= 0.02
     assert all(p[2] < 0.05 for p in rep["final"].values())
+    SCENARIO_CHECKS[os.path.basename(path)[:-5]](rep)
+    assert plot.stat().st_size > 10_000  # the CM over mission time, faults marked
 
 
 @pytest.mark.integration

@@ -50,6 +50,7 @@ from sim_backend import protocol as P
 
 __all__ = [
     "ZenohSimTransport",
+    "LOCKSTEP_LINK_TIMEOUT_S",
     "event_from_sitl",
     "SitlProcess",
     "start_sitl",
@@ -146,6 +147,10 @@ def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
     return rows
 
 
+LOCKSTEP_LINK_TIMEOUT_S = 5.0
+"""Lock-step: wall s of silence from the SITL before the link counts as lost."""
+
+
 class ZenohSimTransport(BufferedTransport):
     """Transport to a SITL server over Zenoh.
 
@@ -164,7 +169,11 @@ class ZenohSimTransport(BufferedTransport):
     link_timeout_s : float
         Wall-clock silence after which the link counts as lost, s (0.75 by default: the SITL
         heartbeats at 10 Hz, and a dead SITL is reported within 0.8 s, inside the promised
-        1 s, with room for a loaded machine's scheduling stalls).
+        1 s, with room for a loaded machine's scheduling stalls). In lock-step the whole link
+        is lost after at least :data:`LOCKSTEP_LINK_TIMEOUT_S` (the SITL clock waits for the
+        flight side, so a SITL process the machine did not schedule for a while has not let
+        anything fly on); a unit whose states stop while the clock moves on is still
+        reported after ``link_timeout_s``.
     heartbeat_hz : float
         Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
     lockstep : bool
@@ -441,7 +450,9 @@ class ZenohSimTransport(BufferedTransport):
             now = _time.monotonic()
             with self._cond:
                 silence = now - self._last_heard
-                if self._status is LinkStatus.UP and silence > self.link_timeout_s:
+                timeout = (max(self.link_timeout_s, LOCKSTEP_LINK_TIMEOUT_S) if self.lockstep
+                           else self.link_timeout_s)
+                if self._status is LinkStatus.UP and silence > timeout:
                     self._status = LinkStatus.LOST
                     self._link_lost_at = now
                     self._events.append(
