@@ -5,7 +5,12 @@ Two tiers. The whole suite (``python -m pytest``) is the README's test command a
 ``python -m pytest -m "not integration"`` is the inner loop: the ``integration`` marker
 (registered in pyproject.toml) is on every test that starts a process (a SITL server, its
 protocol endpoints, a ``transformars`` subprocess). The marker is kept honest here: a test
-without it that starts a child process fails, naming the marker.
+without it that starts a child process fails, naming the marker. The ``lockstep`` marker is on
+the tests whose flights run lock-step only: their child processes run at nice +5
+(``LOCKSTEP_NICE``), so that on a busy machine (pytest-xdist runs three workers on two cores)
+the processes that must keep up with the wall clock (free-running SITLs, Crazyflie and
+MAVLink endpoints and their flight sides) get the CPU first; a lock-step flight's clock waits
+for it, so it only takes longer.
 
 Property tests (hypothesis) run the ``repeatable`` profile by default: derandomized (the same
 examples on every run and machine, so a run's outcome and duration do not depend on a seed)
@@ -23,6 +28,7 @@ the launchers can change behind them) and stops what it started when the test en
 from __future__ import annotations
 
 import contextlib
+import os
 import subprocess
 import time
 from collections.abc import Callable, Iterator
@@ -135,6 +141,11 @@ def mavlink_sitl(swarm_path: str, n_units: int, **options: Any) -> Iterator[Any]
 # ---------------------------------------------------------------- the integration marker
 
 _current: dict[str, Any] = {"item": None}
+LOCKSTEP_NICE = 5
+
+
+def _lower_priority() -> None:  # runs in the child, before exec
+    os.nice(LOCKSTEP_NICE)
 
 
 def _item_may_start_processes() -> bool:
@@ -154,6 +165,10 @@ def pytest_sessionstart(session: pytest.Session) -> None:
             raise pytest.fail.Exception(
                 f"{item.nodeid} starts a process ({args!r}) but is not marked "
                 "integration: add @pytest.mark.integration (tests/conftest.py)")
+        item = _current["item"]
+        if (item is not None and item.get_closest_marker("lockstep") is not None
+                and "preexec_fn" not in kw):
+            kw["preexec_fn"] = _lower_priority
         real_init(self, args, *a, **kw)
 
     subprocess.Popen.__init__ = guarded_init  # type: ignore[method-assign]

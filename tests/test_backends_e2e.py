@@ -199,6 +199,7 @@ def test_each_backend_detects_the_fault_by_its_own_signature(runs, backend):
     # detection and the first recovery move took is a figure: bench/backends_e2e.py
     hold = 0.25 - 1e-6 if backend == "cflib" else 0.0
     assert f["detection_latency_s"] >= hold, f
+    assert f["first_move_latency_s"] is not None, f  # the recovery moved
     assert f["first_move_latency_s"] > f["detection_latency_s"], f
 
 

@@ -167,6 +167,7 @@ def _sitl_copy_failing(tmp_path, unit: str, t: float) -> str:
     return str(path)
 
 
+@pytest.mark.lockstep
 @pytest.mark.parametrize("recover", [True, False], ids=["recovers", "no-recover"])
 def test_fault_injected_mid_flight_of_a_plain_flight(recover, tmp_path):
     """A swarm file without a mission, flown by ``fly``; the SITL fails a rotor of a unit of
@@ -246,6 +247,7 @@ def test_unit_going_silent_mid_flight_makes_the_rest_fail_safe():
     assert all(p[2] < 0.05 for u, p in rep.final.items() if u != victim)
 
 
+@pytest.mark.lockstep
 def test_a_dropped_lockstep_tick_is_sent_again():
     """Ticks go best effort: one lost on the way must not stall a lock-step flight (the
     flight side re-sends the same tick while the SITL clock has not reached it)."""

@@ -25,6 +25,7 @@ def _script(name: str):
     return mod
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_api_flies_a_docked_assembly_by_unit_and_by_group():
     with Swarm.from_file(SWARM, backend="sim", lockstep=True, seed=2) as swarm:
@@ -76,16 +77,19 @@ def test_hello_script_flies_crazyflies_through_cflib_on_the_sitl():
     assert _script("hello").main([trio, "--backend", "cflib"]) == 0
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_hello_script_takes_off_and_lands():
     assert _script("hello").main([SWARM, "--lockstep"]) == 0
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_figure8_script_flies_the_csv_and_comes_back():
     assert _script("figure8").main([SWARM, "--lockstep"]) == 0
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_reconfigure_script_flies_the_whole_mission(tmp_path):
     import json

@@ -20,7 +20,7 @@ from flight.log import StateRecorder
 from flight.pipeline import fly_prepared, prepare
 from flight.transport import EventKind
 
-pytestmark = pytest.mark.integration  # every test here starts processes
+pytestmark = [pytest.mark.integration, pytest.mark.lockstep]  # lock-step flights only
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWARM = os.path.join(ROOT, "swarm_configs", "3x2_two_faults.yaml")

@@ -33,6 +33,7 @@ def test_fly_rejects_bad_inject_text_with_status_2(capsys):
     assert "unknown unit 'u99'" in capsys.readouterr().err
 
 
+@pytest.mark.lockstep
 def test_a_plain_flight_without_a_plan_is_refused_before_anything_flies(tmp_path, capsys):
     # recovery is fly's default for plain files too, but the plan is still made on the
     # ground first: two dead units of four cannot hover, so nothing takes off
@@ -89,6 +90,7 @@ def test_no_recover_stops_safely_on_the_fault(tmp_path):
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     # No. 8 dies at 6 s; during its recovery (about 45 s of moves) rotor 1 of No. 2 fails:
@@ -124,6 +126,7 @@ def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tm
     assert "crash" in _kinds(d)
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp_path):
     # the telemetry signature of a unit that does not follow its setpoint, on the real SITL:

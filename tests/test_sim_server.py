@@ -232,6 +232,7 @@ def _lockstep_run(seed: int) -> tuple:
         assert stop_server(proc) == 0
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_lockstep_run_repeats_exactly_for_a_seed():
     a = _lockstep_run(7)

@@ -30,6 +30,8 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.lockstep  # lock-step flights only
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWARMS = sorted(glob.glob(os.path.join(ROOT, "swarm_configs", "*.yaml")))
 BAD_KINDS = {"crash", "collision", "geofence", "failsafe", "uncontrollable", "fault",
