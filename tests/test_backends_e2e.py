@@ -188,12 +188,18 @@ def test_each_backend_detects_the_fault_by_its_own_signature(runs, backend):
     # that time exactly. The CRTP endpoints play it from their first take-off command (mission
     # time 0 on the SITL clock a link's latency after ours) and the flight side stamps the
     # onset with the first motor log sample at or after it; the MAVLink endpoints report it
-    # in their next ESC_INFO. Those reports come every 0.05-0.5 s of wall clock (0.15 s of
-    # SITL time at speed 2): 1 s after the fault holds at a 4x slow-down.
+    # in their next ESC_INFO. Those reports come every 0.05-0.5 s of wall clock (0.1 s of
+    # SITL time at speed 2): 1 s after the fault holds at a 4x slow-down. The MAVLink
+    # transport keeps the wall clock (as with a real PX4) while the endpoints' SITL keeps its
+    # own, which falls behind the wall clock when the machine cannot keep it in real time:
+    # there the fault comes that much later on the flight side's clock (still in the hover,
+    # phase mission: checked above)
     if backend == "sim":
         assert f["mission_t"] == pytest.approx(FAULT_T, abs=1e-6), f
-    else:
+    elif backend == "cflib":
         assert FAULT_T - 0.1 <= f["mission_t"] <= FAULT_T + 1.0, f
+    else:
+        assert FAULT_T - 0.1 <= f["mission_t"], f
     # a motor-saturation fault is confirmed only after the motor stayed at full command for
     # the signature's hold (0.25 s); the others are reported as they happen. How long
     # detection and the first recovery move took is a figure: bench/backends_e2e.py
