@@ -10,9 +10,7 @@ the tests whose flights run lock-step only: their child processes run at nice +5
 (``LOCKSTEP_NICE``), so that on a busy machine (pytest-xdist runs three workers on two cores)
 the processes that must keep up with the wall clock (free-running SITLs, Crazyflie and
 MAVLink endpoints and their flight sides) get the CPU first; a lock-step flight's clock waits
-for it, so it only takes longer. Under pytest-xdist a test marked ``solo`` (the end-to-end
-flights through the three backends, about two minutes of real-time MAVLink and Crazyflie
-flying) runs while no ``lockstep`` test does (a file lock shared by the workers of one run).
+for it, so it only takes longer.
 
 Property tests (hypothesis) run the ``repeatable`` profile by default: derandomized (the same
 examples on every run and machine, so a run's outcome and duration do not depend on a seed)
@@ -183,41 +181,10 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
         subprocess.Popen.__init__ = real  # type: ignore[method-assign]
 
 
-def _cpu_lock(item: pytest.Item) -> contextlib.AbstractContextManager:
-    """Under xdist: exclusive for ``solo`` tests, shared for ``lockstep`` ones (a turnstile
-    first, so that a waiting solo test is not starved by a stream of lock-step ones)."""
-    run = getattr(item.config, "workerinput", {}).get("testrunuid")
-    solo = item.get_closest_marker("solo") is not None
-    if run is None or not (solo or item.get_closest_marker("lockstep") is not None):
-        return contextlib.nullcontext()
-    import fcntl
-    import tempfile
-
-    base = os.path.join(tempfile.gettempdir(), f"transformars-tests-{run}")
-
-    @contextlib.contextmanager
-    def held() -> Iterator[None]:
-        with open(base + ".turnstile", "a") as gate, open(base + ".lock", "a") as lock:
-            fcntl.flock(gate, fcntl.LOCK_EX)
-            if solo:
-                fcntl.flock(lock, fcntl.LOCK_EX)  # keeps the turnstile: no new lock-step test
-            else:
-                fcntl.flock(gate, fcntl.LOCK_UN)
-                fcntl.flock(lock, fcntl.LOCK_SH)
-            try:
-                yield
-            finally:
-                fcntl.flock(lock, fcntl.LOCK_UN)
-                fcntl.flock(gate, fcntl.LOCK_UN)
-
-    return held()
-
-
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Any:
     _current["item"] = item
     try:
-        with _cpu_lock(item):
-            return (yield)
+        return (yield)
     finally:
         _current["item"] = None

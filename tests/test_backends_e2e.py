@@ -42,7 +42,7 @@ import yaml
 
 # every test here starts processes; with pytest-xdist, one worker runs them all (they share
 # module fixtures that start processes)
-pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("e2e"), pytest.mark.solo]
+pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("e2e")]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENARIO = os.path.join(ROOT, "swarm_configs", "mission_3x2_rotor_fault.yaml")
