@@ -4,10 +4,6 @@ faults from the SITL's events."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-
 import pytest
 
 from flight.mission import FaultSpec
@@ -24,37 +20,8 @@ def _kinds(d: dict) -> set[str]:
     return {e["kind"] for e in d["events"]}
 
 
-def _recovered(d: dict, n_faults: int) -> None:
-    assert d["ok"], d["reason"]
-    assert not (_kinds(d) & BAD), [e for e in d["events"] if e["kind"] in BAD]
-    assert len(d["faults"]) == n_faults
-    for f in d["faults"]:
-        assert f["decision"] == "recover" and f["resumed"], f
-        assert f["detection_latency_s"] >= 0 and f["first_move_latency_s"] > 0
-        assert f["steps"] >= 1 and f["flight_time_s"] > 0
-        # no faulty unit was ever in an airborne body with CM <= 0, along the recovery too
-        assert f["measured_min_cm"] > 0 and f["planned_min_cm"] > 0
-    assert d["min_faulty_cm"] > 0
-    assert d["target_error"] <= 0.02
-
-
-def test_3x3_hovering_recovers_from_a_whole_unit_failure_cli(tmp_path):
-    report, plot = tmp_path / "REPORT.json", tmp_path / "cm.png"
-    proc = subprocess.run(
-        [sys.executable, "-m", "transformars.cli", "fly", str(scenario_path("mission_3x3_hover")),
-         "--speed", str(SPEED), "--report", str(report), "--plot", str(plot), "--quiet"],
-        capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stderr + proc.stdout
-    d = json.loads(report.read_text())
-    _recovered(d, 1)
-    (f,) = d["faults"]
-    assert (f["unit"], f["fault"], f["phase"]) == ("u8", "unit", "mission")
-    assert 5.5 < f["mission_t"] < 7.0  # the swarm file's t = 6 s, from the take-off
-    # the hover resumed after the recovery: the mission lasted the hover plus the recovery
-    assert d["duration"] > 8.0 + f["flight_time_s"]
-    assert plot.stat().st_size > 10_000
-    assert "Traceback" not in proc.stderr
-    assert d["steps_total"] == d["steps_done"] == f["steps"]
+# The shipped mission files (the 3x3 hovering, the heart on waypoints) are flown in the SITL
+# regression (tests/test_sitl_regression.py), which also checks what each of them is for.
 
 
 def test_fly_rejects_bad_inject_text_with_status_2(capsys):
@@ -66,6 +33,7 @@ def test_fly_rejects_bad_inject_text_with_status_2(capsys):
     assert "unknown unit 'u99'" in capsys.readouterr().err
 
 
+@pytest.mark.lockstep
 def test_a_plain_flight_without_a_plan_is_refused_before_anything_flies(tmp_path, capsys):
     # recovery is fly's default for plain files too, but the plan is still made on the
     # ground first: two dead units of four cannot hover, so nothing takes off
@@ -82,25 +50,6 @@ def test_a_plain_flight_without_a_plan_is_refused_before_anything_flies(tmp_path
     assert not report.exists()
 
 
-def test_heart_on_waypoints_recovers_from_a_unit_then_a_rotor_failure():
-    # lock-step: repeatable and independent of the load on the machine (and faster here)
-    rep = fly_mission(str(scenario_path("mission_heart_waypoints")), lockstep=True, seed=5)
-    d = rep.to_dict()
-    _recovered(d, 2)
-    first, second = d["faults"]
-    assert (first["unit"], first["fault"]) == ("u4", "unit")
-    assert (second["unit"], second["fault"]) == ("u9", [1])
-    # the rotor failed once the first recovery was over, and both resumed the mission
-    a, b = d["recoveries"]
-    assert a[1] < second["mission_t"] and b[0] >= a[1]
-    # the heart ended where the mission took it: centre on the last waypoint, landed
-    xs = [p[0] for p in d["final"].values()]
-    ys = [p[1] for p in d["final"].values()]
-    assert sum(xs) / len(xs) == pytest.approx(1.06, abs=0.03)
-    assert sum(ys) / len(ys) == pytest.approx(1.6, abs=0.03)
-    assert all(abs(p[2]) < 0.05 for p in d["final"].values())
-
-
 SQUARE = """unit_type: mars_quad
 units:
   - {id: u1, cell: [0, 0], fault: [1]}
@@ -112,6 +61,7 @@ mission: {hover: 6}
 """
 
 
+@pytest.mark.integration
 def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp_path):
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE)
@@ -128,6 +78,7 @@ def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down, gently
 
 
+@pytest.mark.integration
 def test_no_recover_stops_safely_on_the_fault(tmp_path):
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE.replace("fault: [1]", "fault: none"))
@@ -139,6 +90,8 @@ def test_no_recover_stops_safely_on_the_fault(tmp_path):
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())
 
 
+@pytest.mark.lockstep
+@pytest.mark.integration
 def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     # No. 8 dies at 6 s; during its recovery (about 45 s of moves) rotor 1 of No. 2 fails:
     # the move in progress is finished, then the flight re-plans from the pieces in the air
@@ -156,6 +109,7 @@ def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     assert d["target_error"] <= 0.02
 
 
+@pytest.mark.integration
 def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tmp_path):
     # rotor 0 of u1 failed (the square hovers, CM 3.27); then u2 next to it dies: CM -0.46
     path = tmp_path / "square.yaml"
@@ -172,6 +126,8 @@ def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tm
     assert "crash" in _kinds(d)
 
 
+@pytest.mark.lockstep
+@pytest.mark.integration
 def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp_path):
     # the telemetry signature of a unit that does not follow its setpoint, on the real SITL:
     # at mission t = 8 s (hovering), behind the flight side's back, corner No. 9 is released

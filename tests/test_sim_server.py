@@ -11,6 +11,7 @@ import threading
 import time
 
 import pytest
+from conftest import poll_until
 
 from sim_backend import protocol as p
 from sim_backend.launch import start_server
@@ -31,6 +32,7 @@ def server():
     sitl.stop(timeout_s=20.0)
 
 
+@pytest.mark.integration
 def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server):
     proc, c, _ = server
     good = p.encode(p.Takeoff(1.0, 2.0))
@@ -68,6 +70,7 @@ def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server
     assert ("u1", p.MsgType.TAKEOFF, p.AckStatus.OK) in oks
 
 
+@pytest.mark.integration
 def test_refused_commands_are_acked_with_the_reason(server):
     _, c, _ = server
     c.command("u1", p.GoTo(1, 1, 1, 0, 1.0), seq=42)  # not armed
@@ -77,6 +80,7 @@ def test_refused_commands_are_acked_with_the_reason(server):
     c.wait(lambda c: c.heartbeat.rejected >= 1, what="the rejected count")
 
 
+@pytest.mark.integration
 def test_fault_injection_and_shutdown_over_the_wire(server):
     proc, c, _ = server
     c.command(None, p.Arm())
@@ -97,14 +101,16 @@ def _fault_events(tr, n: int, timeout: float = 60.0) -> list:
     from flight.transport import EventKind
 
     got: list = []
-    deadline = time.monotonic() + timeout
-    while len(got) < n:
-        got += [e for e in tr.poll_events() if e.kind is EventKind.FAULT]
-        assert time.monotonic() < deadline, f"only {len(got)} of {n} fault events: {got}"
-        time.sleep(0.02)
+
+    def enough() -> bool:
+        got.extend(e for e in tr.poll_events() if e.kind is EventKind.FAULT)
+        return len(got) >= n
+
+    poll_until(enough, timeout, f"{n} fault events")
     return got
 
 
+@pytest.mark.integration
 def test_injected_faults_reach_the_flight_transport_as_structured_data(server):
     """Through the real Zenoh transport: each FAULT event says which rotors failed in
     ``data["fault"]`` (from the wire's rotor mask, not its text), "unit" for a whole unit."""
@@ -150,6 +156,7 @@ FLIGHT_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.integration
 def test_units_land_by_themselves_when_the_flight_process_dies(server):
     _, c, endpoint = server
     flight = subprocess.Popen(
@@ -222,6 +229,8 @@ def _lockstep_run(seed: int) -> tuple:
         assert sitl.stop(timeout_s=20.0) == 0
 
 
+@pytest.mark.lockstep
+@pytest.mark.integration
 def test_lockstep_run_repeats_exactly_for_a_seed():
     a = _lockstep_run(7)
     b = _lockstep_run(7)
@@ -231,6 +240,7 @@ def test_lockstep_run_repeats_exactly_for_a_seed():
     assert min(z) > 0.9
 
 
+@pytest.mark.integration
 def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_idle():
     sitl = start_server(SWARM, ["--lockstep", "--exit-on-idle", "0.5"])
     c = Client(sitl.endpoint, NAME)
@@ -264,6 +274,7 @@ def test_lockstep_sitl_frees_its_clock_on_heartbeat_loss_lands_and_exits_when_id
         sitl.stop(timeout_s=20.0)
 
 
+@pytest.mark.integration
 def test_cli_refuses_a_bad_swarm_file_with_one_line(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nunit_type: mars_quad\nunits: 3\n")
@@ -288,6 +299,7 @@ def test_cli_options_reach_the_server_options():
     assert o.listen == ("tcp/127.0.0.1:1",) and o.noise == 0.01
 
 
+@pytest.mark.integration
 def test_cli_refuses_a_bad_zenoh_configuration_with_one_line(tmp_path):
     bad = tmp_path / "zenoh.json5"
     bad.write_text("{ mode: ")
