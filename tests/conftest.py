@@ -104,7 +104,7 @@ def tcp_port() -> int:
 @contextlib.contextmanager
 def zenoh_sitl(swarm_path: str, **options: Any) -> Iterator[Any]:
     """The SITL server (``python -m sim_backend``) on a free port, Zenoh on loopback; yields
-    its :class:`flight.backends.zenoh_sim.SitlProcess` (``endpoint``, ``swarm_key``, ``proc``).
+    its :class:`sim_backend.launch.ChildProcess` handle (``endpoint``, ``swarm_key``, ``proc``).
     ``options`` go to :func:`flight.backends.zenoh_sim.start_sitl` (``speed``, ``lockstep``,
     ``seed``, ``extra_args``, ``exit_on_idle_s``)."""
     from flight.backends.zenoh_sim import start_sitl
