@@ -117,6 +117,7 @@ def test_target_reports_bound_gap_and_status():
     assert t.status == "optimal" and t.bound == t.cm and t.gap == 0.0
 
 
+@pytest.mark.integration
 def test_cli_target_json_has_bound_and_gap():
     out = subprocess.run([sys.executable, "-m", "transformars.cli", "target",
                           "swarm_configs/heart_11.yaml", "--json", "--time-limit", "20"],
@@ -144,6 +145,7 @@ _BIG = textwrap.dedent("""
 """)
 
 
+@pytest.mark.integration
 def test_ten_by_ten_with_nine_dead_units_returns_within_its_budget_and_memory():
     # C(100, 9) = 1.9e12 placements: the old enumeration grew past 24 GB. The memory check
     # runs in its own process, so its peak is this search's; 600 s is a hang guard (>= 10x
