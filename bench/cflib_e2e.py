@@ -44,7 +44,7 @@ def main() -> int:
 
     logging.basicConfig(level=logging.ERROR)
     from flight.backends.cflib_backend import CflibTransport
-    from flight.executor import execute
+    from flight.driver import execute
     from flight.pipeline import fly_prepared, prepare
     from sim_backend.crtp.bridge import crazyflie_swarm
     from sim_backend.crtp.launch import (

@@ -4,7 +4,7 @@ Plans, generates and validates the scenario once (:func:`flight.pipeline.prepare
 it (1) with the Zenoh SITL backend (:func:`flight.pipeline.fly_prepared`, backend ``sim``) and
 (2) through MAVLink: the SITL and its MAVLink endpoints as child processes
 (:func:`sim_backend.mavlink.launch.start_mavlink_sitl`), the pymavlink transport over UDP and the
-same :func:`flight.executor.execute`. Prints each run's verdict, target error, tracking error,
+same :func:`flight.driver.execute`. Prints each run's verdict, target error, tracking error,
 events and wall time, and the largest distance between the two runs' final positions. Exits 0
 only if both runs are ok and the final positions agree within ``--tolerance`` (2 cm).
 
@@ -31,7 +31,7 @@ def main() -> int:
     a = ap.parse_args()
 
     from flight.backends.mavlink_backend import create_transport
-    from flight.executor import execute
+    from flight.driver import execute
     from flight.pipeline import fly_prepared, prepare
     from sim_backend.mavlink.launch import start_mavlink_sitl
 

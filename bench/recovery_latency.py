@@ -46,12 +46,13 @@ mission: {hover: 2, faults: [{t: 5, unit: u4, fault: unit}]}
 
 def in_process(repeat: int) -> None:
     from flight.recovery import FleetState, plan_recovery, warm_up
+    from trajectories.validate import validate
     from transformars.swarmfile import loads_swarm
 
     w = time.perf_counter()
     warm_up()
     print(f"imports of the planning stack: {time.perf_counter() - w:.3f} s (done before "
-          "the flight by the mission runner)")
+          "the flight by the flight driver)")
 
     sw = loads_swarm(HEART)
     faults = {u.id: u.fault for u in sw.units}
@@ -61,7 +62,10 @@ def in_process(repeat: int) -> None:
     for _ in range(repeat):
         w = time.perf_counter()
         rp = plan_recovery(sw, st, concurrent=True)
-        rows.append((time.perf_counter() - w, rp.plan_s, rp.generate_s, rp.validate_s))
+        v = time.perf_counter()
+        validate(rp.tset, rp.plan_doc)  # the driver's dry run before the set is sent
+        val_s = time.perf_counter() - v
+        rows.append((time.perf_counter() - w, rp.plan_s, rp.generate_s, val_s))
     tot = [r[0] for r in rows]
     print(f"heart re-plan after a whole-unit fault ({len(rp.plan.steps)} steps), in process:")
     print(f"  cold {tot[0]:.3f} s (plan {rows[0][1]:.3f}, generate {rows[0][2]:.3f}, "
@@ -76,14 +80,14 @@ FAULT_T = 5.0
 
 
 def end_to_end(speed: float, backend: str = "sim") -> None:
-    from flight.mission_runner import fly_mission
+    from flight.pipeline import fly_file
 
     with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as fh:
         fh.write(HEART)
         path = fh.name
     if backend == "mavlink":
         speed = 1.0
-    rep = fly_mission(path, speed=speed, backend=backend, vehicle_faults=backend != "sim")
+    _, rep = fly_file(path, speed=speed, backend=backend, vehicle_faults=backend != "sim")
     d = rep.to_dict()
     print(f"heart hovering in the SITL ({backend}) at speed {speed:g}: ok {d['ok']} "
           f"({d['reason']})")

@@ -326,13 +326,13 @@ class Swarm:
         return self.all.positions()
 
     def execute(self, tset: Any, params: Any = None, **kwargs: Any) -> Any:
-        """Fly a trajectory set with :func:`flight.executor.execute`; blocks until landed.
+        """Fly a trajectory set with :func:`flight.driver.execute`; blocks until landed.
 
-        Returns the :class:`flight.executor.FlightReport`.
+        Returns the :class:`flight.report.FlightReport`.
         """
-        from flight.executor import execute
+        from flight.driver import execute
 
-        self.events()  # keep what came before in this swarm's log; the executor reads anew
+        self.events()  # keep what came before in this swarm's log; the driver reads anew
         faulty = kwargs.pop("faulty", [u.id for u in self.model.units if u.faulty])
         return execute(self.transport, tset, params, faulty=faulty, **kwargs)
 

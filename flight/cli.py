@@ -1,33 +1,40 @@
-"""Plan, generate, validate and fly a swarm file (by default on an embedded SITL).
+"""``transformars fly INPUT``: one input, one set, one flight.
 
-``transformars fly SWARM`` plans the reconfiguration, generates and validates the trajectories
-(a failed validation refuses to fly and says why), starts the SITL as its own process on a
-free loopback port, flies with the fail-safes, prints progress, and writes REPORT.json and
-LOG.csv. The exit status is 0 only if every unit landed within 2 cm of its target with no
-crash, collision, geofence breach, fault or fail-safe; 1 otherwise.
+INPUT is a swarm file, a PLAN.json or a trajectory directory written by ``transformars
+trajectories``. ``fly`` plans (a swarm file), generates (a swarm file or a plan) and
+validates once (:func:`flight.pipeline.prepare`; a directory is validated as it is on disk,
+every unit file checked against the manifest's sha256), and flies exactly that set: a failed
+dry run refuses to fly with exit status 1 and one line naming the failed checks, and nothing
+takes off. By default it starts the SITL as its own process on a free loopback port, prints
+one progress line per step, and writes REPORT.json (with ``flown``: every set sent, its phase
+and SHA-256) and LOG.csv.
 
-Recovery is the default response to a fault, on every backend. With a ``mission`` in the
-swarm file, faults given with ``--inject``, or a plain swarm file, taken as a mission with
-``hover: 0``, ``fly`` flies with in-flight recovery (:mod:`flight.mission_runner`, lock-step
-included): the swarm file's reconfiguration first, then the mission; on a fault (the SITL's
-event, or on real vehicles a telemetry signature: :mod:`flight.detection`) it holds,
-re-plans from where the swarm is, flies the recovery and resumes (exit 0 when every fault
-was recovered and the mission finished). ``--no-recover`` keeps the stop-safely response
-(hold, land, exit 1).
-``--plot`` draws the CM over mission time with the faults and recoveries marked.
+After the ground set's reconfiguration it flies the swarm file's mission (``--inject`` alone
+makes a hover mission), then lands. On a fault in flight (the SITL's event, or on real
+vehicles a telemetry signature: :mod:`flight.detection`) it holds, re-plans toward the
+requested target from where the swarm is, validates the recovery, flies it and resumes; every
+set generated in the air is validated before it is sent (:mod:`flight.driver`).
+``--no-recover`` holds and lands instead. The exit status is 0 only when every unit landed
+within 2 cm of where the last plan puts it with every fault recovered and no crash,
+collision, geofence breach or fail-safe; 1 otherwise. ``--plot`` draws the CM over mission
+time with the faults and recoveries marked.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
-__all__ = ["configure", "run"]
+__all__ = ["configure", "run", "fault_lines"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the ``fly`` options."""
-    parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML)")
+    parser.add_argument("swarm", metavar="SWARM|PLAN.json|DIR",
+                        help="a swarm file (YAML), a plan of 'transformars plan --json', or a "
+                             "trajectory directory of 'transformars trajectories' (flown as it "
+                             "is)")
     parser.add_argument("--backend", default="sim", choices=("sim", "cflib", "mavlink"),
                         help="transport (default sim: the SITL over Zenoh; cflib: Crazyflies, "
                              "mavlink: MAVLink/PX4 vehicles, addressed by the units' uri; "
@@ -75,25 +82,62 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "simulator message; Crazyflies always: the motor log), so that "
                              "the flight side detects it from telemetry")
     parser.add_argument("--plot", metavar="FIG.png", default=None,
-                        help="missions: draw the CM over mission time, faults and recoveries")
+                        help="draw the CM over mission time, faults and recoveries")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Fly; returns the exit status (0: target reached, no event)."""
-    import time
-
+    """Prepare once, fly that set; returns the exit status (0: target reached, no event)."""
     from flight.backends import require_backend
-    from flight.executor import ExecutorParams
+    from flight.backends.embedded import check_request
     from flight.log import StateRecorder, verdict_line, write_outputs
+    from flight.mission import mission_from_swarm, parse_inject, with_injected
+    from flight.params import DriverParams
     from flight.pipeline import fly_prepared, prepare
-    from transformars.errors import UnsupportedError
 
     require_backend(args.backend)
-    from flight.backends.embedded import check_request
-
     check_request(args.backend, lockstep=args.lockstep, connect=tuple(args.connect),
-                  no_sim=bool(getattr(args, "no_sim", False)))
+                  no_sim=args.no_sim)
+    _check_options(args)
+    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
+    prep = prepare(args.swarm)
+    t = prep.timings
+    say(f"{args.swarm}: {len(prep.tset.trajectories)} units, "
+        f"{len(prep.tset.manifest.get('steps', ()))} steps; "
+        + ", ".join(f"{k[:-2]} {v:.2f} s" for k, v in t.items())
+        + f"; set sha256 {prep.ground.sha256}")
+    swarm = prep.swarm
+    faults = [parse_inject(x, tuple(prep.tset.trajectories), 4 if swarm is None
+                           else swarm.unit_type.n_rotors) for x in args.inject]
+    mission = with_injected(None if swarm is None else mission_from_swarm(swarm), faults)
+    params = DriverParams(recover=not args.no_recover,
+                          upload_timeout_s=max(10.0, 3.0 * (args.upload_timeout or 0.0)),
+                          **({} if args.tracking_bound is None
+                             else {"tracking_bound_m": args.tracking_bound}))
+    recorder = StateRecorder() if args.log else None
+    report = fly_prepared(
+        prep, mission=mission, inject=faults, params=params, backend=args.backend,
+        speed=args.speed, lockstep=args.lockstep, seed=args.seed, connect=tuple(args.connect),
+        zenoh_config=args.zenoh_config,
+        sitl_args=(("--no-unit-states",) if args.backend == "sim" else ()) + _sitl_args(args),
+        no_sim=args.no_sim, vehicle_faults=args.telemetry_faults,
+        connect_timeout_s=args.connect_timeout, transport_options=_transport_options(args),
+        on_progress=say, recorder=recorder)
+    write_outputs(report, report_path=args.report, recorder=recorder, log_path=args.log)
+    if args.plot:
+        from flight.report import plot_cm
+
+        plot_cm(report, args.plot, title=f"{args.swarm}: {report.outcome.value}")
+    for line in fault_lines(report):
+        say(line)
+    print(verdict_line(report), file=sys.stdout if report.ok else sys.stderr)
+    return 0 if report.ok else 1
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Refuse option combinations that cannot fly (UnsupportedError), before any planning."""
+    from transformars.errors import UnsupportedError
+
     if args.backend == "cflib":
         import logging
 
@@ -111,101 +155,36 @@ def run(args: argparse.Namespace) -> int:
         raise UnsupportedError(f"--connect-timeout must be positive, got {args.connect_timeout:g}")
     if args.speed <= 0:
         raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
-    say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
-    sitl_args: list[str] = []
+
+
+def _sitl_args(args: argparse.Namespace) -> tuple[str, ...]:
+    out: list[str] = []
     if args.sim_noise is not None:
-        sitl_args += ["--noise", repr(float(args.sim_noise))]
+        out += ["--noise", repr(float(args.sim_noise))]
     if args.sim_latency is not None:
-        sitl_args += ["--latency", repr(float(args.sim_latency))]
-    inject = list(getattr(args, "inject", None) or [])
-    if inject or not args.no_recover:
-        from transformars.swarmfile import load_swarm
-
-        swarm = load_swarm(args.swarm)
-        # recovery is the default response to a fault: a plain flight is a mission with
-        # hover 0 (take off, reconfigure, recover from faults in flight, land)
-        return _fly_mission(args, swarm, inject, sitl_args, say)
-    prep = prepare(args.swarm)
-    t = prep.timings
-    say(f"{prep.swarm.name}: {len(prep.swarm.units)} units, {len(prep.plan.steps)} plan steps; "
-        f"planned in {t['plan_s']:.2f} s, generated in {t['generate_s']:.2f} s, "
-        f"validated in {t['validate_s']:.2f} s")
-    params = ExecutorParams()
-    if args.tracking_bound is not None:
-        params = ExecutorParams(tracking_bound_m=args.tracking_bound)
-    state = {"step": -1, "phase": "", "wall": 0.0}
-
-    def progress(p: object) -> None:
-        now = time.monotonic()
-        if p.step != state["step"] or p.phase != state["phase"] or now - state["wall"] > 2.0:
-            state.update(step=p.step, phase=p.phase, wall=now)
-            say(f"  {p.phase:<8} step {p.step} of {p.n_steps}  t = {p.t:7.2f} / "
-                f"{p.duration:.2f} s  worst tracking error {p.worst_tracking_error:.3f} m")
-
-    recorder = StateRecorder() if args.log else None
-    report = fly_prepared(
-        prep, backend=args.backend, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
-        connect=tuple(args.connect), zenoh_config=args.zenoh_config, sitl_args=sitl_args,
-        no_sim=bool(getattr(args, "no_sim", False)),
-        connect_timeout_s=args.connect_timeout, transport_options=_transport_options(args),
-        params=params,
-        on_progress=progress, recorder=recorder,
-    )
-    write_outputs(report, report_path=args.report, recorder=recorder, log_path=args.log)
-    print(verdict_line(report), file=sys.stdout if report.ok else sys.stderr)
-    return 0 if report.ok else 1
+        out += ["--latency", repr(float(args.sim_latency))]
+    return tuple(out)
 
 
-def _fly_mission(args: argparse.Namespace, swarm: object, inject: list[str],
-                 sitl_args: list[str], say: object) -> int:
-    """``fly`` with a mission: :func:`flight.mission_runner.fly_mission`, REPORT.json, LOG.csv,
-    the CM plot; returns the exit status."""
-    from flight.executor import ExecutorParams
-    from flight.log import StateRecorder, verdict_line, write_outputs
-    from flight.mission import parse_inject
-    from flight.mission_runner import fault_lines, fly_mission, plot_cm
-    from flight.recovery import RecoveryParams
+def fault_lines(report: Any) -> list[str]:
+    """One line per fault of ``report``: decision, detection and first-move latencies (s),
+    steps and lowest CM along the recovery."""
+    def fmt(v: float | None, digits: int = 3) -> str:
+        return "n/a" if v is None else f"{v:.{digits}f}"
 
-    faults = [parse_inject(t, swarm.ids, swarm.unit_type.n_rotors) for t in inject]
-    mission = None
-    if swarm.mission is None and not faults:
-        from flight.mission import Mission
-        from flight.pipeline import prepare
-
-        # a plain flight: plan, generate and validate on the ground first, as without
-        # recovery (no plan or a failed dry run refuses to fly: nothing takes off)
-        t = prepare(args.swarm).timings
-        say(f"{swarm.name}: {len(swarm.units)} units; planned in {t['plan_s']:.2f} s, "
-            f"generated in {t['generate_s']:.2f} s, validated in {t['validate_s']:.2f} s "
-            f"(flown with in-flight recovery)")
-        mission = Mission(hover_s=0.0)
-    ex = ExecutorParams(contact_timeout_s=4.0)
-    if args.tracking_bound is not None:
-        ex = ExecutorParams(tracking_bound_m=args.tracking_bound, contact_timeout_s=4.0)
-    recorder = StateRecorder() if args.log else None
-    report = fly_mission(
-        args.swarm, mission=mission, inject=faults, backend=args.backend, speed=args.speed,
-        lockstep=args.lockstep, seed=args.seed, no_sim=bool(getattr(args, "no_sim", False)),
-        vehicle_faults=bool(getattr(args, "telemetry_faults", False)),
-        connect_timeout_s=args.connect_timeout, transport_options=_transport_options(args),
-        connect=tuple(args.connect), zenoh_config=args.zenoh_config,
-        sitl_args=(("--no-unit-states",) if args.backend == "sim" else ()) + tuple(sitl_args),
-        params=RecoveryParams(recover=not args.no_recover, executor=ex,
-                              upload_timeout_s=max(10.0, 3.0 * (args.upload_timeout or 0.0))),
-        on_progress=say,
-        recorder=recorder)
-    write_outputs(report, report_path=args.report, recorder=recorder, log_path=args.log)
-    if args.plot:
-        plot_cm(report, args.plot, title=f"{swarm.name}: {report.outcome}")
-    for line in fault_lines(report):
-        say(line)
-    print(verdict_line(report), file=sys.stdout if report.ok else sys.stderr)
-    return 0 if report.ok else 1
+    out = []
+    for f in report.faults:
+        d = f.to_dict()
+        out.append(f"fault {f.unit} ({d['fault']}) at mission t = {f.mission_t:.2f} s: "
+                   f"{f.decision}{' (' + f.reason + ')' if f.reason else ''}; detected after "
+                   f"{fmt(d['detection_latency_s'])} s, first recovery move after "
+                   f"{fmt(d['first_move_latency_s'])} s, {f.steps} steps, min CM "
+                   f"{fmt(d['measured_min_cm'], 4)}")
+    return out
 
 
 def _transport_options(args: argparse.Namespace) -> dict:
     """Transport keyword options from the command line."""
-    if getattr(args, "upload_timeout", None) is not None:
+    if args.upload_timeout is not None:
         return {"upload_timeout_s": float(args.upload_timeout)}
     return {}
-

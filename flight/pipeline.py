@@ -1,29 +1,38 @@
-"""Swarm file to flown mission: plan, generate, validate, start the SITL, fly, report.
+"""One input, one set, one flight: what ``transformars fly`` runs (tests and benchmarks call it
+directly).
 
-This is what ``transformars fly`` runs; tests and benchmarks call it directly.
-
-* :func:`prepare` loads the swarm file, plans (:func:`transformars.planner.plan_swarm`),
-  generates the trajectories (:func:`trajectories.generate.generate`) and validates them
-  (:func:`trajectories.validate.validate`); a failed validation raises
+* :func:`prepare` takes a swarm file, a PLAN.json or a trajectory directory written by
+  ``transformars trajectories``. A swarm file is planned (:func:`transformars.planner.
+  plan_swarm`), a plan generated (:func:`trajectories.generate.generate`, the defaults of
+  ``transformars trajectories``) and either dry-run (:func:`trajectories.validate.validate`);
+  a directory is dry-run as it is on disk (:func:`trajectories.validate.validate_directory`:
+  every unit file must match the manifest's sha256). Each is done once; the set and its
+  SHA-256 are what flies. A failed dry run raises
   :class:`transformars.errors.VerificationError` naming the failed checks: nothing flies.
-* :func:`fly_prepared` opens the transport (for ``sim``: starts the SITL as its own process
-  on a free loopback port unless ``connect`` names a running one), records the states, runs
-  the :class:`flight.executor.Executor` and closes everything, also on errors.
+* :func:`open_flight` opens the transport of a backend with the SITL it needs.
+* :func:`fly_prepared` flies exactly the prepared set with :func:`flight.driver.fly` (and the
+  swarm file's mission), and closes everything, also on errors.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
+import tempfile
 import time as _time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
-from flight.executor import ExecutorParams, FlightReport, Progress, execute
+from flight.driver import GroundSet, fly
 from flight.log import StateRecorder
+from flight.mission import FaultSpec, Mission
+from flight.params import DriverParams
+from flight.report import FlightReport
 
 __all__ = ["Prepared", "prepare", "fly_prepared", "open_flight", "fly_file",
-           "validation_failures"]
+           "swarm_from_plan", "swarm_from_manifest"]
 
 
 @dataclass(frozen=True)
@@ -32,159 +41,256 @@ class Prepared:
 
     Attributes
     ----------
-    swarm : transformars.model.Swarm
-    plan : transformars.planner.Plan
-    plan_doc : dict
-        The PLAN.json document.
-    tset : trajectories.trajectory_set.TrajectorySet
+    source : str
+        The input: a swarm file, a PLAN.json or a trajectory directory.
+    swarm : transformars.model.Swarm or None
+        The swarm (loaded, or rebuilt from the plan or the manifest; None when the manifest's
+        unit type is not a built-in one: the set flies, nothing is re-planned).
+    plan_doc : dict or None
+        The PLAN.json document (None for a directory).
+    ground : flight.driver.GroundSet
+        The validated set, its hash and the requested target.
     validation : trajectories.validate.ValidationReport
     timings : dict
         Wall seconds spent planning, generating and validating.
     """
 
+    source: str
     swarm: Any
-    plan: Any
-    plan_doc: dict
-    tset: Any
+    plan_doc: dict | None
+    ground: GroundSet
     validation: Any
     timings: dict
 
-
-def validation_failures(report: Any) -> list[str]:
-    """Readable lines for the failed checks of a validation report."""
-    out = []
-    checks = getattr(report, "checks", ()) or ()
-    items = checks.items() if isinstance(checks, dict) else enumerate(checks)
-    for key, c in items:
-        ok = getattr(c, "ok", c.get("ok") if isinstance(c, dict) else None)
-        if ok is False:
-            name = getattr(c, "name", None) or (c.get("name") if isinstance(c, dict) else key)
-            detail = getattr(c, "detail", None) or getattr(c, "message", None) or (
-                c.get("detail") or c.get("message") if isinstance(c, dict) else "")
-            out.append(f"{name}: {detail}" if detail else str(name))
-    return out
+    @property
+    def tset(self) -> Any:
+        """The set that flies."""
+        return self.ground.tset
 
 
-def prepare(swarm_path: str, *, method: str = "transformars",
+def _fault(value: Any) -> Any:
+    return value if isinstance(value, str) else tuple(int(r) for r in value)
+
+
+def swarm_from_plan(doc: Mapping[str, Any]) -> Any:
+    """The swarm a PLAN.json was made for (its ``target``: the plan's target cells)."""
+    from transformars.model import FlightParams, PlannerParams, Swarm, Unit, UnitType
+
+    ut = UnitType(**{k: (tuple(v) if isinstance(v, list) else v)
+                     for k, v in doc["unit_type_params"].items()})
+    units = tuple(Unit(str(u), tuple(e["cell"]), _fault(e["fault"]),
+                       tuple(float(x) for x in e["efficiency"]), e.get("uri"))
+                  for u, e in doc["units"].items())
+    fl = dict(doc["flight"])
+    if fl.get("geofence") is not None:
+        fl["geofence"] = tuple(tuple(float(v) for v in p) for p in fl["geofence"])
+    pl = doc.get("planner") or {}
+    return Swarm(str(doc.get("swarm") or "plan"), ut, units, tuple(doc["origin"]),
+                 tuple(tuple(c) for c in doc["target"].values()),
+                 PlannerParams(pl.get("c1", 2.0), pl.get("c2", -0.1), pl.get("min_cm", 0.0)),
+                 FlightParams(**fl))
+
+
+def swarm_from_manifest(m: Mapping[str, Any]) -> Any:
+    """The swarm a trajectory set was generated for, from its manifest (built-in unit types
+    only; the declared rotor efficiencies below 1 are not in a manifest: faults only), or
+    None for another unit type."""
+    from transformars.model import (
+        BUILTIN_UNIT_TYPES,
+        FlightParams,
+        PlannerParams,
+        Swarm,
+        Unit,
+        effective_efficiency,
+    )
+
+    ut = BUILTIN_UNIT_TYPES.get(str(m.get("unit_type")))
+    if ut is None:
+        return None
+    units = []
+    for u, e in m["units"].items():
+        f = _fault(e.get("fault", "none"))
+        units.append(Unit(str(u), tuple(e["initial_cell"]), f,
+                          effective_efficiency(f, None, ut.n_rotors)))
+    lim = m["limits"]
+    fence = m.get("geofence")
+    fl = FlightParams(float(m["altitude"]), float(lim["max_velocity"]),
+                      float(lim["max_acceleration"]), float(lim["max_jerk"]),
+                      float(m["clearance"]),
+                      None if fence is None else tuple(tuple(float(v) for v in p) for p in fence))
+    return Swarm(Path(str(m.get("source", "trajectories"))).stem or "trajectories", ut,
+                 tuple(units), tuple(float(v) for v in m["origin"]),
+                 tuple(tuple(c) for c in m["target"].values()),
+                 PlannerParams(min_cm=float(m.get("min_cm", 0.0))), fl)
+
+
+def _refuse(source: str, report: Any) -> None:
+    from transformars.errors import VerificationError
+
+    fails = [f"{c.name}: {c.detail}" for c in report.checks if not c.ok] or ["(no check named)"]
+    raise VerificationError(f"refusing to fly {source}: the trajectories failed validation: "
+                            + "; ".join(fails))
+
+
+def prepare(path: str, *, method: str = "transformars",
             memory_bytes: int | None = None) -> Prepared:
-    """Load, plan, generate and validate; blocks.
+    """Plan (a swarm file), generate (a swarm file or a PLAN.json) and validate, once; or
+    read and validate a trajectory directory as it is. Blocks.
 
     Parameters
     ----------
-    swarm_path : str
+    path : str
+        A swarm file (YAML), a PLAN.json or a directory of ``transformars trajectories``.
     method : str
-        Planner method (``transformars`` or a baseline).
+        Planner method for a swarm file (``transformars`` or a baseline).
     memory_bytes : int or None
         Trajectory memory of the vehicles to validate the uploads against, bytes (default:
-        the generator's, 4096 as on a Crazyflie).
+        the manifest's, 4096 as on a Crazyflie).
 
     Raises
     ------
     SwarmFileError
-        For a bad swarm file.
+        For a bad swarm file, plan or directory.
     InfeasibleError
         When no plan exists.
     VerificationError
-        When the trajectories fail the dry-run validation (the message lists the checks).
+        When the trajectories fail the dry run (the message lists the failed checks).
     """
     from trajectories.generate import generate
-    from trajectories.validate import validate
-    from transformars.errors import VerificationError
-    from transformars.plan_io import plan_document
-    from transformars.planner import plan_swarm
-    from transformars.swarmfile import load_swarm
+    from trajectories.trajectory_set import directory_sha256, trajectory_set_sha256
+    from trajectories.validate import validate, validate_directory
 
-    timings = {}
+    timings: dict[str, float] = {}
     w = _time.perf_counter()
-    swarm = load_swarm(swarm_path)
-    plan = plan_swarm(swarm, method=method)
-    doc = plan_document(swarm, plan)
+    if Path(path).is_dir():
+        tset, report = validate_directory(path, memory_bytes=memory_bytes)
+        timings["validate_s"] = _time.perf_counter() - w
+        if not report.ok:
+            _refuse(path, report)
+        target = {u: tuple(c) for u, c in tset.manifest["target"].items()}
+        swarm = swarm_from_manifest(tset.manifest)
+        return Prepared(path, swarm, None, GroundSet(tset, directory_sha256(path), swarm,
+                                                     target), report, timings)
+    swarm, doc = _plan(path, method)
     timings["plan_s"] = _time.perf_counter() - w
     w = _time.perf_counter()
-    tset = generate(doc)
+    tset = generate(doc, source=path)
     timings["generate_s"] = _time.perf_counter() - w
     w = _time.perf_counter()
     report = validate(tset, doc, memory_bytes=memory_bytes)
     timings["validate_s"] = _time.perf_counter() - w
     if not report.ok:
-        fails = validation_failures(report) or ["(no check named)"]
-        raise VerificationError(
-            f"refusing to fly {swarm_path}: the trajectories failed validation: "
-            + "; ".join(fails)
-        )
-    return Prepared(swarm, plan, doc, tset, report, timings)
+        _refuse(path, report)
+    target = {u: tuple(c) for u, c in doc["target"].items()}
+    ground = GroundSet(tset, trajectory_set_sha256(tset), swarm, target)
+    return Prepared(path, swarm, doc, ground, report, timings)
+
+
+def _plan(path: str, method: str) -> tuple[Any, dict]:
+    """The swarm and the plan document of a swarm file (planned) or a PLAN.json."""
+    from transformars.errors import SwarmFileError
+    from transformars.plan_io import plan_document, read_plan
+    from transformars.planner import plan_swarm
+    from transformars.swarmfile import load_swarm
+
+    if not Path(path).exists():
+        raise SwarmFileError(os.fspath(path), None, "<file>", "no such file or directory")
+    if Path(path).suffix.lower() == ".json":
+        doc = read_plan(path)
+        return swarm_from_plan(doc), doc
+    swarm = load_swarm(path)
+    return swarm, plan_document(swarm, plan_swarm(swarm, method=method))
 
 
 def fly_prepared(
     prep: Prepared,
     *,
+    mission: Mission | None = None,
+    inject: Sequence[FaultSpec] = (),
+    params: DriverParams | None = None,
     backend: str = "sim",
     speed: float = 1.0,
     lockstep: bool = False,
     seed: int | None = None,
     connect: Sequence[str] = (),
     zenoh_config: str | None = None,
-    sitl_args: Sequence[str] = (),
-    params: ExecutorParams | None = None,
-    on_progress: Callable[[Progress], None] | None = None,
-    recorder: StateRecorder | None = None,
-    on_connected: Callable[[Any], None] | None = None,
+    sitl_args: Sequence[str] | None = None,
+    endpoint_args: Sequence[str] = (),
     no_sim: bool = False,
+    vehicle_faults: bool = False,
     connect_timeout_s: float = 30.0,
     transport_options: Mapping[str, Any] | None = None,
+    on_progress: Callable[[str], None] | None = None,
+    recorder: StateRecorder | None = None,
+    on_connected: Callable[[Any], None] | None = None,
 ) -> FlightReport:
-    """Fly a prepared mission; blocks until landed (or failed safe).
+    """Fly a prepared set (and a mission) on a backend; blocks until landed (or failed safe).
 
     Parameters
     ----------
     prep : Prepared
+    mission : Mission or None
+        Flown after the ground set's reconfiguration (None: land at once).
+    inject : sequence of FaultSpec
+        Faults the flight side injects at their mission times (``--inject``).
+    params : DriverParams or None
     backend : str
-        ``sim``, ``cflib`` or ``mavlink``. For ``cflib`` and ``mavlink``, a swarm file whose
-        units have no ``uri`` or loopback ones is flown against the SITL's CRTP or MAVLink
-        endpoints, started here as child processes on free ports; real addresses
-        (``radio://``, serial, other hosts) fly the vehicles
-        (:mod:`flight.backends.embedded`). Neither takes ``lockstep`` nor ``connect``.
-    speed : float
-        SITL seconds per wall second for an embedded SITL.
-    lockstep : bool
-        Drive the embedded SITL's clock from the flight side (repeatable runs).
-    seed : int or None
-        Noise seed of the embedded SITL.
-    connect : sequence of str
-        Endpoints of a SITL already running (then none is started).
-    zenoh_config : str or None
-        Zenoh configuration file for the flight side's session.
-    sitl_args : sequence of str
-        Extra options for the embedded SITL (``transformars sim`` options).
-    params : ExecutorParams or None
+        ``sim``, ``cflib`` or ``mavlink``; for ``cflib`` and ``mavlink`` a swarm whose units
+        have no ``uri`` or loopback ones is flown against the SITL's CRTP or MAVLink endpoints
+        started here; real addresses fly the vehicles (:mod:`flight.backends.embedded`).
+    speed, lockstep, seed, connect, zenoh_config, no_sim, endpoint_args, vehicle_faults,
+    connect_timeout_s, transport_options
+        As :func:`open_flight`.
+    sitl_args : sequence of str or None
+        Options of the embedded SITL. Default for ``sim``: ``--no-unit-states`` (the batch
+        state only: half the messages to decode).
     on_progress : callable or None
+        Receives the progress lines.
     recorder : StateRecorder or None
         Receives every measured state (for LOG.csv).
     on_connected : callable or None
-        Called with the connected transport before the flight starts (tests use it to
-        inject faults or kill processes at a chosen time).
-    no_sim : bool
-        Start no SITL: fly the swarm file's addresses as they are (``sim``: needs
-        ``connect``).
-    connect_timeout_s : float
-        Longest wait for every unit to answer, wall s (a unit still silent is named).
-    transport_options : mapping or None
-        More keyword options of the backend's transport (:func:`open_flight`).
+        Called with the connected transport before the flight starts (tests use it).
 
     Returns
     -------
     FlightReport
     """
+    if sitl_args is None:
+        sitl_args = ("--no-unit-states",) if backend == "sim" else ()
+    if prep.swarm is None:
+        from transformars.errors import UnsupportedError
+
+        raise UnsupportedError(f"{prep.source}: the manifest's unit type is not a built-in "
+                               "one; fly its PLAN.json or swarm file instead")
     with open_flight(prep.swarm, backend=backend, speed=speed, lockstep=lockstep, seed=seed,
                      connect=connect, zenoh_config=zenoh_config, sitl_args=sitl_args,
-                     no_sim=no_sim, connect_timeout_s=connect_timeout_s,
+                     no_sim=no_sim, endpoint_args=endpoint_args,
+                     vehicle_faults=vehicle_faults, connect_timeout_s=connect_timeout_s,
                      transport_options=transport_options) as transport:
         if recorder is not None:
             transport.add_state_listener(recorder)
         if on_connected is not None:
             on_connected(transport)
-        faulty = [u.id for u in prep.swarm.units if u.faulty]
-        return execute(transport, prep.tset, params, faulty=faulty, on_progress=on_progress)
+        return fly(transport, prep.ground, mission=mission, params=params, inject=inject,
+                   on_progress=on_progress)
+
+
+@contextlib.contextmanager
+def _swarm_file(swarm: Any) -> Iterator[Any]:
+    """``swarm`` with a path the SITL can load (written to a temporary file for a swarm
+    rebuilt from a plan or a manifest)."""
+    if os.path.isfile(swarm.path):
+        yield swarm
+        return
+    import yaml
+
+    from transformars.swarmfile import swarm_to_dict
+
+    with tempfile.TemporaryDirectory(prefix="transformars-") as d:
+        path = os.path.join(d, f"{swarm.name}.yaml")
+        with open(path, "w", encoding="utf-8") as fh:
+            yaml.safe_dump(swarm_to_dict(swarm), fh, sort_keys=False)
+        yield replace(swarm, path=path)
 
 
 @contextlib.contextmanager
@@ -206,14 +312,16 @@ def open_flight(
 ) -> Iterator[Any]:
     """The connected transport of ``backend`` for ``swarm``, with the SITL it needs started.
 
-    Starts what :func:`fly_prepared` describes (the Zenoh SITL for ``sim`` unless ``connect``
-    names one; for ``cflib`` / ``mavlink`` the SITL and its endpoints when the swarm file's
-    addresses are simulated), opens and connects the transport, and on exit closes it and
+    For ``sim``, the Zenoh SITL as a child process on a free loopback port unless ``connect``
+    names a running one; for ``cflib`` / ``mavlink`` the SITL and its endpoints when the swarm
+    file's addresses are simulated (``no_sim``: fly the addresses as written). Opens and
+    connects the transport (at most ``connect_timeout_s`` wall s), and on exit closes it and
     stops the processes, also on errors. ``endpoint_args`` are extra options of the CRTP or
     MAVLink endpoint process; ``vehicle_faults`` has the endpoints report faults only as real
-    vehicles do (:func:`flight.backends.embedded.start_embedded`). Blocks for at most
-    ``connect_timeout_s`` (wall s) connecting. ``transport_options`` are more keyword options
-    of the backend's transport (e.g. cflib's ``upload_timeout_s``).
+    vehicles do; ``transport_options`` are more keyword options of the backend's transport
+    (e.g. cflib's ``upload_timeout_s``). ``speed`` (SITL s per wall s), ``lockstep`` (the
+    flight side drives the SITL clock), ``seed`` (noise) and ``sitl_args`` are for the
+    embedded SITL; ``zenoh_config`` is a Zenoh configuration file.
 
     Raises
     ------
@@ -226,43 +334,48 @@ def open_flight(
     from flight.backends.embedded import check_request
 
     check_request(backend, lockstep=lockstep, connect=connect, no_sim=no_sim)
-    sitl = None
-    options: dict[str, Any] = {}
-    if backend != "sim":
-        from flight.backends.embedded import start_embedded, wants_sitl
-        from transformars.errors import UnsupportedError
+    with contextlib.ExitStack() as stack:
+        options: dict[str, Any] = {}
+        if backend != "sim":
+            from flight.backends.embedded import start_embedded, wants_sitl
+            from transformars.errors import UnsupportedError
 
-        if not no_sim and wants_sitl(backend, swarm):
-            sitl = start_embedded(backend, swarm, speed=speed, seed=seed,
-                                  sitl_args=sitl_args, endpoint_args=endpoint_args,
-                                  vehicle_faults=vehicle_faults)
-            swarm = sitl.swarm
-            options.update(sitl.options)
-        elif float(speed) != 1.0:
-            raise UnsupportedError(f"--speed applies to an embedded SITL; real vehicles "
-                                   f"fly in real time (got {speed:g})")
-    else:
-        if not connect:
-            from flight.backends.zenoh_sim import start_sitl
+            if not no_sim and wants_sitl(backend, swarm):
+                swarm = stack.enter_context(_swarm_file(swarm))
+                sitl = start_embedded(backend, swarm, speed=speed, seed=seed,
+                                      sitl_args=sitl_args, endpoint_args=endpoint_args,
+                                      vehicle_faults=vehicle_faults)
+                stack.callback(sitl.stop)
+                swarm = sitl.swarm
+                options.update(sitl.options)
+            elif float(speed) != 1.0:
+                raise UnsupportedError(f"--speed applies to an embedded SITL; real vehicles "
+                                       f"fly in real time (got {speed:g})")
+        else:
+            if not connect:
+                from flight.backends.zenoh_sim import start_sitl
 
-            sitl = start_sitl(swarm.path, speed=speed, lockstep=lockstep, seed=seed,
-                              extra_args=sitl_args)
-            connect = (sitl.endpoint,)
-            options["swarm_key"] = sitl.swarm_key
-        options.update(connect=tuple(connect), config_file=zenoh_config, lockstep=lockstep)
-    try:
+                swarm = stack.enter_context(_swarm_file(swarm))
+                sitl = start_sitl(swarm.path, speed=speed, lockstep=lockstep, seed=seed,
+                                  extra_args=sitl_args)
+                stack.callback(sitl.stop)
+                connect = (sitl.endpoint,)
+                options["swarm_key"] = sitl.swarm_key
+            options.update(connect=tuple(connect), config_file=zenoh_config, lockstep=lockstep)
         transport = open_transport(backend, swarm, **{**options, **(transport_options or {})})
-        try:
-            transport.connect(timeout_s=connect_timeout_s)
-            yield transport
-        finally:
-            transport.close()
-    finally:
-        if sitl is not None:
-            sitl.stop()
+        stack.callback(transport.close)
+        transport.connect(timeout_s=connect_timeout_s)
+        yield transport
 
 
-def fly_file(swarm_path: str, **kwargs: Any) -> tuple[Prepared, FlightReport]:
-    """:func:`prepare` then :func:`fly_prepared` (keyword arguments as there)."""
-    prep = prepare(swarm_path)
-    return prep, fly_prepared(prep, **kwargs)
+def fly_file(path: str, *, mission: Mission | None = None, inject: Sequence[FaultSpec] = (),
+             **kwargs: Any) -> tuple[Prepared, FlightReport]:
+    """:func:`prepare` then :func:`fly_prepared`, as ``transformars fly``: the swarm file's
+    mission with the ``inject`` faults (a hover mission for faults alone) unless ``mission``
+    is given; keyword arguments as there."""
+    from flight.mission import mission_from_swarm, with_injected
+
+    prep = prepare(path)
+    if mission is None and prep.swarm is not None:
+        mission = with_injected(mission_from_swarm(prep.swarm), inject)
+    return prep, fly_prepared(prep, mission=mission, inject=inject, **kwargs)

@@ -6,11 +6,11 @@ which pieces can still fly, the re-plan from where the swarm is, snapping bodies
 * :func:`assess_pieces`: the CM of every piece of the flying units under the new faults (a
   piece holding a faulty unit with CM <= 0 cannot be kept in the air).
 * :func:`plan_recovery`: :func:`transformars.planner.plan` from the current cells (several
-  pieces allowed) to the optimal same-shape target, then the in-air trajectories and their
-  dry run.
+  pieces allowed) toward the requested shape (:func:`recovery_target_spec`), then the in-air
+  trajectories (the driver dry-runs them before they are sent).
 * :func:`snap_to_grid`: where bodies stopped between cells go.
-* :class:`RecoveryParams`, :class:`FleetState`, :class:`FaultRecord`, :class:`MissionReport`:
-  the values the mission runner (:mod:`flight.mission_runner`) keeps and reports.
+* :class:`FleetState`, :class:`FaultRecord`: the values the flight driver
+  (:mod:`flight.driver`) keeps and reports.
 """
 
 from __future__ import annotations
@@ -23,18 +23,15 @@ from typing import Any
 
 import numpy as np
 
-from flight.detection import DetectionParams, Signature
-from flight.executor import ExecutorParams
+from flight.detection import Signature
 from flight.mission import FaultSpec
 from flight.transport import TransportEvent
 
 __all__ = [
-    "RecoveryParams",
     "FleetState",
     "PieceAssessment",
     "RecoveryPlan",
     "FaultRecord",
-    "MissionReport",
     "RECOVERY_DWELL_S",
     "fault_from_event",
     "fault_signature",
@@ -42,72 +39,13 @@ __all__ = [
     "unit_efficiency",
     "assess_pieces",
     "plan_recovery",
+    "recovery_target_spec",
     "snap_to_grid",
     "warm_up",
 ]
 
 
 # ---------------------------------------------------------------------------- plain data
-
-
-@dataclass(frozen=True)
-class RecoveryParams:
-    """Knobs of the mission runner (transport-clock seconds unless said).
-
-    Attributes
-    ----------
-    recover : bool
-        Recover from faults (default); False: hold and land on the first fault.
-    start_lead_s : float
-        Lead of the first start command of a recovery or mission set, s.
-    settle_s : float
-        Longest hold after the stop command before re-planning, s (the hold ends earlier
-        once every unit is slower than ``settle_speed_mps``).
-    settle_speed_mps : float
-        m/s.
-    snap_tolerance_m : float
-        A body farther than this from grid cells is moved onto them before re-planning, m.
-    snap_speed_mps : float
-        Speed of that move, m/s.
-    takeoff_speed_mps : float
-        Vertical speed of the take-off, m/s.
-    min_cm : float or None
-        Safety margin for the re-plans (None: the swarm file's ``planner.min_cm``).
-    concurrent : bool
-        Fly non-conflicting steps of a recovery at the same time (the trajectory
-        generator's concurrent mode, which re-verifies the CM of every combination of pieces
-        in the air): 20-50 % shorter recoveries. A group leaves its body just before it
-        moves (not after every earlier step, as the sequential contact schedule does).
-    executor : ExecutorParams
-        For the executor flying each set (default: a dock or undock may take 4 s of transport
-        clock to show, twice the executor's default: faster than real time on a loaded
-        machine the flight side's clock runs ahead of a lagging SITL).
-    detect_tracking : bool
-        Take a unit that cannot hold its setpoint (while most of the fleet holds theirs) as a
-        whole-unit fault: it is landed and the rest re-plan without it
-        (:class:`flight.detection.TrackingWatch`). When most units stray at once the
-        executor's tracking bound starts the fail-safe as before.
-    detection : DetectionParams
-        Thresholds of that signature (the motor and ESC signatures run in the backends).
-    upload_timeout_s : float
-        Longest wait for the uploads of a set in the air on a transport that writes them
-        slowly (CRTP), wall s; then the fail-safe.
-    """
-
-    recover: bool = True
-    start_lead_s: float = 0.1
-    settle_s: float = 1.0
-    settle_speed_mps: float = 0.03
-    snap_tolerance_m: float = 0.03
-    snap_speed_mps: float = 0.15
-    takeoff_speed_mps: float = 0.3
-    min_cm: float | None = None
-    concurrent: bool = True
-    executor: ExecutorParams = field(
-        default_factory=lambda: ExecutorParams(contact_timeout_s=4.0))
-    detect_tracking: bool = True
-    detection: DetectionParams = field(default_factory=DetectionParams)
-    upload_timeout_s: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -125,8 +63,8 @@ class FleetState:
     altitude : float
         Hover height (world z), m.
     shape : tuple of (int, int) or None
-        The cells the assembly is meant to fill (the last plan's target): the target shape
-        of a re-plan that starts from several pieces (None: the current cells).
+        The cells the assembly is meant to fill (the requested target, then the last plan's
+        target): the target shape of a re-plan (None: the current cells).
     """
 
     cells: dict[str, tuple[int, int]]
@@ -156,7 +94,7 @@ class PieceAssessment:
 
 @dataclass(frozen=True)
 class RecoveryPlan:
-    """A re-plan from the current configuration, generated and dry-run.
+    """A re-plan from the current configuration, generated (not yet dry-run).
 
     Attributes
     ----------
@@ -164,18 +102,15 @@ class RecoveryPlan:
     plan_doc : dict
     tset : trajectories.trajectory_set.TrajectorySet or None
         None when the plan has no step (the assembly is already where it should be).
-    validation : trajectories.validate.ValidationReport or None
-    plan_s, generate_s, validate_s : float
+    plan_s, generate_s : float
         Wall seconds.
     """
 
     plan: Any
     plan_doc: dict
     tset: Any
-    validation: Any
     plan_s: float
     generate_s: float
-    validate_s: float
 
 
 @dataclass
@@ -224,86 +159,6 @@ class FaultRecord:
             "first_move_latency_s": (None if self.t_first_move is None
                                      else r(self.t_first_move - self.t_fault)),
             "flight_time_s": r(self.flight_time_s), "resumed": self.resumed,
-        }
-
-
-@dataclass(frozen=True)
-class MissionReport:
-    """The result of a mission flight (REPORT.json).
-
-    Attributes
-    ----------
-    ok : bool
-        The mission was flown to its end (every fault recovered and the mission resumed),
-        every unit landed where planned, and no crash, collision, geofence breach, fail-safe,
-        uncontrollable faulty piece, lost link or refused command happened.
-    outcome : str
-        ``completed``, ``landed`` (a fault could not be recovered: landed, the reason says
-        why), ``failsafe`` or ``link_lost``.
-    reason : str
-    events : tuple of TransportEvent
-    final : dict
-        Unit id -> measured world position at the end, m.
-    target : dict
-        Unit id -> planned landing position, m.
-    target_error : float or None
-        Largest distance between the two over the units landed as planned, m.
-    max_tracking_error : float
-        m.
-    duration : float
-        Transport-clock time from the take-off command to the end, s.
-    wall_time : float
-        s.
-    initial_plan : dict or None
-        Steps and timings of the swarm file's own reconfiguration.
-    faults : tuple of FaultRecord
-    cm_trace : tuple of (float, float)
-        (mission time s, lowest CM of an airborne body holding a faulty unit).
-    mission : dict or None
-    recoveries : tuple of (float, float)
-        Mission-time intervals of the recoveries (for the plot).
-    min_faulty_cm : float or None
-        Lowest CM reported for an airborne body holding a faulty unit.
-    steps_total, steps_done : int
-        Reconfiguration steps planned (the swarm file's and every recovery's) and flown.
-    """
-
-    ok: bool
-    outcome: str
-    reason: str
-    events: tuple[TransportEvent, ...]
-    final: dict
-    target: dict
-    target_error: float | None
-    max_tracking_error: float
-    duration: float
-    wall_time: float
-    initial_plan: dict | None
-    faults: tuple[FaultRecord, ...]
-    cm_trace: tuple[tuple[float, float], ...]
-    mission: dict | None
-    recoveries: tuple[tuple[float, float], ...]
-    min_faulty_cm: float | None
-    steps_total: int = 0
-    steps_done: int = 0
-
-    def to_dict(self) -> dict:
-        """Plain JSON (REPORT.json): ``ok``, ``events``, ``final``, ``max_tracking_error``,
-        ``duration`` as every flight report, plus the mission's ``faults`` records."""
-        r6 = lambda v: round(float(v), 6)  # noqa: E731
-        return {
-            "ok": self.ok, "outcome": self.outcome, "reason": self.reason,
-            "events": [e.to_dict() for e in self.events],
-            "final": {u: [r6(v) for v in p] for u, p in self.final.items()},
-            "target": {u: [r6(v) for v in p] for u, p in self.target.items()},
-            "target_error": None if self.target_error is None else r6(self.target_error),
-            "max_tracking_error": r6(self.max_tracking_error),
-            "duration": r6(self.duration), "wall_time": r6(self.wall_time),
-            "min_faulty_cm": None if self.min_faulty_cm is None else r6(self.min_faulty_cm),
-            "mission": self.mission, "initial_plan": self.initial_plan,
-            "faults": [f.to_dict() for f in self.faults],
-            "recoveries": [[r6(a), r6(b)] for a, b in self.recoveries],
-            "steps_total": self.steps_total, "steps_done": self.steps_done,
         }
 
 
@@ -416,14 +271,40 @@ def _sub_swarm(swarm: Any, state: FleetState, ids: Sequence[str]) -> Any:
     return replace(swarm, units=tuple(units), origin=tuple(state.origin))
 
 
+def recovery_target_spec(requested: Any, state: FleetState, connected: bool) -> Any:
+    """The target specification of a re-plan: toward the requested shape.
+
+    ``free`` stays ``free`` (from the current cells); otherwise the shape the assembly is
+    meant to fill (:attr:`FleetState.shape`: the requested target's cells, or the last plan's)
+    when it has the flying units' number of cells; else, with units landed apart, the
+    current cells when they form one piece (``same_shape``).
+
+    Raises
+    ------
+    InfeasibleError
+        Several pieces and no shape of their number known.
+    """
+    from transformars.errors import InfeasibleError
+
+    if requested == "free":
+        return "free"
+    if state.shape is not None and len(state.shape) == len(state.cells):
+        return [tuple(c) for c in state.shape]
+    if connected:
+        return "same_shape"
+    raise InfeasibleError("the flying units form several pieces and no target shape of their "
+                          "number is known")
+
+
 def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
                   concurrent: bool = False, shortest: bool = False) -> RecoveryPlan:
-    """Re-plan the flying units from their current cells and faults; generate and dry-run.
+    """Re-plan the flying units from their current cells and faults toward the requested
+    shape (:func:`recovery_target_spec`); generate the in-air trajectories.
 
     Parameters
     ----------
     swarm : transformars.model.Swarm
-        The swarm file (unit type, planner weights, flight limits, geofence).
+        The swarm file (unit type, planner weights, flight limits, geofence, ``target``).
     state : FleetState
         Where the units are (the planner accepts several pieces) and their faults.
     min_cm : float or None
@@ -431,28 +312,25 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
     concurrent : bool
         Fly non-conflicting steps together (the trajectory generator's concurrent mode).
     shortest : bool
-        The planner's ``shortest``: run every attempt for the shortest plan (as
-        ``transformars plan``: the swarm file's own reconfiguration); False (in flight,
-        after a fault): the first attempt whose plan verifies, faster.
+        The planner's ``shortest``: run every attempt for the shortest plan; False (in
+        flight, after a fault): the first attempt whose plan verifies, faster.
 
     Returns
     -------
     RecoveryPlan
+        Its set is not dry-run yet: the driver validates it before it is sent.
 
     Raises
     ------
     InfeasibleError
         No controllable plan (too few normal units for the VMCS, a target that cannot
         hover, no safe sequence): the message says why.
-    VerificationError
-        The generated recovery failed the dry run (the message lists the checks).
     """
     from trajectories.generate import generate
-    from trajectories.validate import validate
-    from transformars.errors import InfeasibleError, VerificationError
+    from transformars.grid import is_connected
     from transformars.model import PlannerParams
     from transformars.plan_io import plan_document
-    from transformars.planner import plan
+    from transformars.planner import GridFence, plan
     from transformars.target import optimal_target
 
     ids = [u.id for u in swarm.units if u.id in state.cells]
@@ -460,45 +338,23 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
     params = sub.planner if min_cm is None else PlannerParams(sub.planner.c1, sub.planner.c2,
                                                               float(min_cm))
     w = _time.perf_counter()
-    from transformars.grid import is_connected
-
-    spec: Any = sub.target if sub.target == "free" else "same_shape"
-    if spec == "same_shape" and not is_connected([tuple(c) for c in sub.cells()]):
-        if state.shape is None or len(state.shape) != len(ids):
-            raise InfeasibleError("the flying units form several pieces and no target shape "
-                                  "of their number is known")
-        spec = [tuple(c) for c in state.shape]
+    spec = recovery_target_spec(swarm.target, state,
+                                is_connected([tuple(c) for c in sub.cells()]))
     target = optimal_target(sub.cells(), sub.efficiencies(), list(sub.faulty_mask()),
                             sub.unit_type, spec)
-    kwargs: dict[str, Any] = {}
-    try:  # the planner keeps every visited cell inside the fence, if it knows how
-        from transformars.planner import GridFence
-
-        kwargs["geofence"] = GridFence.from_flight(sub.flight, state.origin[:2],
-                                                   sub.unit_type.spacing)
-    except ImportError:
-        pass
-    # after a fault, the first attempt whose plan verifies (shortest=False): faster than
-    # running every attempt for the shortest plan, and the swarm is hovering meanwhile
+    # the planner keeps every visited cell inside the fence
+    fence = GridFence.from_flight(sub.flight, state.origin[:2], sub.unit_type.spacing)
     pl = plan(sub.cells(), sub.faulty_mask(), sub.efficiencies(), sub.unit_type, target.cells,
-              params, ids=sub.ids, shortest=shortest, **kwargs)
+              params, ids=sub.ids, shortest=shortest, geofence=fence)
     doc = plan_document(sub, pl)
     plan_s = _time.perf_counter() - w
     if not pl.steps:
-        return RecoveryPlan(pl, doc, None, None, plan_s, 0.0, 0.0)
+        return RecoveryPlan(pl, doc, None, plan_s, 0.0)
     w = _time.perf_counter()
     tset = generate(doc, takeoff=False, land=False, origin=state.origin,
                     altitude=state.altitude, concurrent=concurrent, dwell=RECOVERY_DWELL_S,
                     source="recovery")
-    gen_s = _time.perf_counter() - w
-    w = _time.perf_counter()
-    rep = validate(tset, doc)
-    val_s = _time.perf_counter() - w
-    if not rep.ok:
-        raise VerificationError("the recovery trajectories failed the dry run: "
-                                + "; ".join(c.name + ": " + c.detail for c in rep.checks
-                                            if not c.ok))
-    return RecoveryPlan(pl, doc, tset, rep, plan_s, gen_s, val_s)
+    return RecoveryPlan(pl, doc, tset, plan_s, _time.perf_counter() - w)
 
 
 def warm_up() -> None:

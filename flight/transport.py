@@ -190,6 +190,12 @@ class Transport(abc.ABC):
     scheduled_start: bool = False
     #: True when the vehicles can physically dock (Crazyflies only fly in formation).
     docking: bool = False
+    #: True when :meth:`upload_trajectory` only queues the write and :meth:`wait_uploads`
+    #: blocks until it is done (a slow CRTP radio link): the flight driver then writes the
+    #: first uploads of a set and waits for them before the set's clock starts.
+    slow_uploads: bool = False
+    #: True when :meth:`inject_fault` works (the SITL fails the unit; Crazyflies play it).
+    injects_faults: bool = False
 
     # --- life cycle -------------------------------------------------------------------------
     @property
@@ -319,6 +325,45 @@ class Transport(abc.ABC):
     @abc.abstractmethod
     def emergency_stop(self) -> None:
         """Cut every motor of every unit now (latched until reconnect). Returns at once."""
+
+    # --- optional capabilities (declared by the flags above; the defaults do nothing) ----
+    def wait_uploads(self, timeout_s: float | None = None) -> None:
+        """Block until every queued upload is written (wall s at most ``timeout_s``; None:
+        the backend's own timeout). Transports with :attr:`slow_uploads` implement it; the
+        default returns at once (the uploads were written when sent).
+
+        Raises
+        ------
+        CommandRejectedError
+            When an upload failed or did not finish in time.
+        """
+        return None
+
+    def inject_fault(self, unit: str, *, rotors: Sequence[int] | None = None,
+                     at_time: float | None = None) -> None:
+        """Fail ``unit`` entirely (``rotors=None``) or the given model rotors at transport
+        time ``at_time`` (s; None: now). Returns at once. Only where :attr:`injects_faults`.
+
+        Raises
+        ------
+        UnsupportedError
+            On a transport that cannot inject faults (the default).
+        """
+        from transformars.errors import UnsupportedError
+
+        raise UnsupportedError(f"this transport ({type(self).__name__}) cannot inject faults "
+                               "(--inject needs a simulated vehicle or a backend that plays "
+                               "faults)")
+
+    def lost_units(self) -> tuple[str, ...]:
+        """Units silent for longer than the link timeout (they fail safe on their own; nobody
+        waits for them). Default: none (a transport that watches each unit overrides it)."""
+        return ()
+
+    def set_failsafe_status(self, active: bool) -> None:
+        """Tell the vehicles that the flight side is in its fail-safe (the SITL's heartbeat
+        carries it). Default: nothing to tell."""
+        return None
 
     # --- what comes back --------------------------------------------------------------------
     @abc.abstractmethod

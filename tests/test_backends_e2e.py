@@ -155,9 +155,10 @@ def test_each_backend_recovers_from_the_fault_and_lands_the_recovered_formation(
     assert (f["unit"], f["fault"], f["phase"]) == ("u1", [0], "mission")
     assert f["decision"] == "recover" and f["resumed"] and f["steps"] == 4
     assert f["measured_min_cm"] > 0 and rep["min_faulty_cm"] > 0
-    # every unit landed on its cell of the recovered formation (the report's target, the
-    # grid cells the second plan ends on), within 2 cm
-    assert set(rep["final"]) == set(rep["target"])
+    # every unit landed on its cell of the recovered formation (the report's landing_target,
+    # the grid cells the second plan ends on), within 2 cm; the requested target is the
+    # swarm file's
+    assert set(rep["final"]) == set(rep["landing_target"]) == set(rep["target"])
     assert rep["target_error"] <= 0.02
     assert rep.get("_sim_exit", 0) == 0
 
@@ -177,7 +178,7 @@ def test_the_three_backends_land_the_units_at_the_same_places(runs):
     for a, b in itertools.combinations(("sim", "cflib", "mavlink"), 2):
         # the same recovered formation (each report's target sits on the grid origin it
         # measured in the air, so the targets agree within the landing tolerance too)
-        ta, tb = runs[a]["target"], runs[b]["target"]
+        ta, tb = runs[a]["landing_target"], runs[b]["landing_target"]
         assert set(ta) == set(tb) and all(np.allclose(ta[u], tb[u], atol=0.02) for u in ta)
         fa, fb = runs[a]["final"], runs[b]["final"]
         assert set(fa) == set(fb)

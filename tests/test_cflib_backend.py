@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from flight.backends.cflib_backend import CflibTransport, PreflightError
+from flight.driver import execute
 from flight.errors import CommandRejectedError, LinkLostError
-from flight.executor import Outcome, execute
+from flight.report import Outcome
 from flight.transport import EventKind, LinkStatus
 from sim_backend import protocol as P
 from sim_backend.crtp.launch import CrtpSitl, crtp_sitl
@@ -177,8 +178,8 @@ def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(toc_cache:
         tr.connect(timeout_s=20)
         silenced: list[float] = []
 
-        def progress(p: object) -> None:
-            if p.phase == "flight" and p.t > 1.0 and not silenced:
+        def progress(line: str) -> None:  # the step's line: 0.5 s into the flight window
+            if line.split()[:3] == ["ground", "step", "1"] and not silenced:
                 silenced.append(env.bridge.sitl_time())
                 env.bridge.silent_units["c3"] = silenced[0]
 

@@ -10,8 +10,9 @@ import pytest
 
 from flight.backends import BACKENDS, open_transport, require_backend
 from flight.errors import BackendUnavailableError
-from flight.executor import ContactAction, FlightReport, Outcome, contact_actions
 from flight.log import LOG_HEADER, StateRecorder, read_log
+from flight.report import FlightReport, Outcome
+from flight.segment import ContactAction, contact_actions
 from flight.transport import EventKind, TransportEvent, UnitState
 from sim_backend import protocol as P
 
@@ -164,9 +165,11 @@ def test_state_recorder_writes_the_log_header_and_rows(tmp_path):
 def test_report_json_has_the_promised_fields():
     ev = TransportEvent(EventKind.CRASH, 3.0, ("u1",), "hit the ground at 2 m/s")
     rep = FlightReport(False, Outcome.FAILSAFE, "crash", (ev,), {"u1": (1.0, 2.0, 0.0)},
-                       {"u1": (1.0, 2.0, 0.0)}, 0.0, 0.1, 12.0, 3.0, 2, 1)
+                       {"u1": (1.0, 2.0, 0.0)}, {"u1": (1.0, 2.0, 0.0)}, 0.0, 0.1, 12.0, 3.0,
+                       2, 1)
     d = rep.to_dict()
-    for key in ("ok", "events", "final", "max_tracking_error", "duration"):
+    for key in ("ok", "events", "final", "target", "landing_target", "flown",
+                "max_tracking_error", "duration"):
         assert key in d
     assert d["final"] == {"u1": [1.0, 2.0, 0.0]}
     assert d["events"][0]["kind"] == "crash" and d["events"][0]["units"] == ["u1"]

@@ -27,8 +27,10 @@ from flight.backends.mavlink_backend import (
     create_transport,
     goto_source,
 )
+from flight.driver import execute
 from flight.errors import CommandRejectedError, LinkLostError
-from flight.executor import ExecutorParams, Outcome, execute
+from flight.params import DriverParams
+from flight.report import Outcome
 from flight.transport import EventKind
 from sim_backend import protocol as P
 from sim_backend.mavlink import common as C
@@ -391,7 +393,7 @@ def test_unit_lost_before_take_off_is_named_and_nothing_takes_off() -> None:
         try:
             bridge.silence("b")
             assert _eventually(lambda: tr.lost_units() == ("b",))
-            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=2.0))
+            report = execute(tr, hop_set(swarm), DriverParams(settle_timeout_s=2.0))
         finally:
             tr.close()
         why = f"{report.outcome}: {report.reason}"
@@ -432,7 +434,7 @@ def test_endpoint_command_line_rejects_bad_options() -> None:
 def _fly_hop(swarm: object, base: int, **params: object) -> tuple:
     tr = _connect(swarm, base)
     try:
-        report = execute(tr, hop_set(swarm), ExecutorParams(**params))
+        report = execute(tr, hop_set(swarm), DriverParams(**params))
         return report, tr.round_trip_s(), tr
     finally:
         tr.close()
@@ -473,7 +475,7 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
                 bridge.silence("a")
 
             threading.Thread(target=silence_later, daemon=True).start()
-            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=2.0))
+            report = execute(tr, hop_set(swarm), DriverParams(settle_timeout_s=2.0))
         finally:
             tr.close()
         why = f"{report.outcome}: {report.reason}; events {[e.to_dict() for e in report.events]}"

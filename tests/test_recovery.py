@@ -96,7 +96,8 @@ def test_recovery_plans_from_a_moved_split_assembly_and_flies_from_the_air():
     assert rp.plan.initial_cells[2] == (3, 3)
     m = rp.tset.manifest
     assert m["takeoff"] is None and m["land"] is None and m["origin"] == list(origin)
-    assert rp.validation.ok, rp.validation.format()
+    rep = validate(rp.tset, rp.plan_doc)  # what the driver runs before the set is sent
+    assert rep.ok, rep.format()
     w = sw.unit_type.spacing
     for u, c in cells.items():  # hovering at rest where the units are, at t = 0
         p = rp.tset.trajectories[u].evaluate(0.0)
@@ -109,7 +110,7 @@ def test_recovery_plans_from_a_moved_split_assembly_and_flies_from_the_air():
                                              altitude], atol=1e-6)
     # the dead unit ends where the optimal target puts it, inside a controllable assembly
     assert rp.plan.target_cm > 0 and rp.plan.min_cm > 0
-    assert rp.plan_s > 0 and rp.generate_s > 0 and rp.validate_s > 0
+    assert rp.plan_s > 0 and rp.generate_s > 0
 
 
 def test_nothing_to_fly_when_the_fault_is_already_where_it_should_be():

@@ -11,11 +11,16 @@ import sys
 import pytest
 
 from flight.mission import FaultSpec
-from flight.mission_runner import fly_mission
-from flight.recovery import RecoveryParams
+from flight.params import DriverParams
+from flight.pipeline import fly_file
 from swarm_configs import scenario_path
 
 SPEED = 5.0
+
+
+def fly_mission(path: str, **kwargs):
+    """Fly a swarm file as ``transformars fly`` does; the report."""
+    return fly_file(path, **kwargs)[1]
 BAD = {"crash", "collision", "geofence", "uncontrollable", "failsafe", "link_lost",
        "heartbeat_lost", "tracking_error", "dock_failed", "rejected"}
 
@@ -123,7 +128,7 @@ def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp
     assert "too few normal units" in d["reason"]
     (f,) = d["faults"]
     assert f["decision"] == "landed" and "too few normal units" in f["reason"]
-    assert f["phase"] == "takeoff"
+    assert f["phase"] == "ground" and f["mission_t"] < d["flown"][0]["t1"]
     assert not (_kinds(d) & {"crash", "collision", "uncontrollable"})
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down, gently
 
@@ -131,7 +136,7 @@ def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp
 def test_no_recover_stops_safely_on_the_fault(tmp_path):
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE.replace("fault: [1]", "fault: none"))
-    rep = fly_mission(str(path), speed=SPEED, params=RecoveryParams(recover=False),
+    rep = fly_mission(str(path), speed=SPEED, params=DriverParams(recover=False),
                       inject=[FaultSpec(5.5, "u4", "unit", "--inject")])
     d = rep.to_dict()
     assert not d["ok"] and "failsafe" in _kinds(d) and "crash" not in _kinds(d)
@@ -178,23 +183,22 @@ def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp
     # and sent 0.6 m away (as a unit whose controller misbehaves would go); the flight side sees it
     # stray while the other eight hold, takes it as a whole-unit fault, lands it and
     # re-plans the eight from where they hover
+    from flight.driver import FlightDriver
     from flight.mission import Mission
-    from flight.mission_runner import MissionRunner
-    from flight.pipeline import open_flight
-    from transformars.swarmfile import load_swarm
+    from flight.pipeline import open_flight, prepare
 
     text = scenario_path("mission_3x3_hover").read_text()
     path = tmp_path / "hover.yaml"
     path.write_text(text[:text.index("mission:")] + "mission: {hover: 10.0}\n")
-    swarm = load_swarm(str(path))
-    with open_flight(swarm, lockstep=True, seed=5, sitl_args=("--no-unit-states",)) as tr:
-        runner = MissionRunner(tr, swarm, Mission(hover_s=10.0))
+    prep = prepare(str(path))
+    with open_flight(prep.swarm, lockstep=True, seed=5, sitl_args=("--no-unit-states",)) as tr:
+        runner = FlightDriver(tr, prep.ground, mission=Mission(hover_s=10.0))
         pushed: list[float] = []
 
         def push(s) -> None:  # a state listener: runs on the transport's thread
             if pushed or s.unit != "u9" or s.position[2] < 0.9:
                 return
-            if s.t - runner.t_takeoff >= 8.0:
+            if s.t - runner.session.t_takeoff >= 8.0:
                 pushed.append(s.t)
                 tr.undock(["u9"])
                 tr.go_to(["u9"], (s.position[0] + 0.0, s.position[1] - 0.6, 1.0), 0.0, 2.0)
@@ -214,5 +218,5 @@ def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp
     assert "without u9" in d["reason"] and "cannot hold its setpoint" in d["reason"]
     assert not (_kinds(d) & {"crash", "collision", "failsafe", "uncontrollable"})
     # the eight others landed on the re-planned cells; No. 9 came down on its own
-    assert d["target_error"] <= 0.02 and "u9" not in d["target"]
+    assert d["target_error"] <= 0.02 and "u9" not in d["landing_target"]
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())

@@ -1,5 +1,6 @@
 """Dry-run validation of trajectories: limits, continuity, rigidity, separation, geofence,
-memory fit and final positions. Input: a trajectory directory, a PLAN.json (generated on the
+memory fit and final positions (and, for a directory, every unit file as generated: the
+manifest's sha256). Input: a trajectory directory, a PLAN.json (generated on the
 fly) or a swarm file (planned and generated on the fly). Exits 1 on any violation.
 """
 
@@ -35,16 +36,17 @@ def run(args: argparse.Namespace) -> int:
 
     doc = None
     if Path(args.input).is_dir():
-        from trajectories.trajectory_set import read_trajectory_dir
+        from trajectories.validate import validate_directory
 
-        tset = read_trajectory_dir(args.input)
+        tset, report = validate_directory(args.input, rate_hz=args.rate,
+                                          memory_bytes=args.memory_bytes)
     else:
         from trajectories._inputs import load_plan_doc
         from trajectories.generate import generate
 
         doc = load_plan_doc(args.input, args.method)
         tset = generate(doc, concurrent=args.concurrent, source=args.input)
-    report = validate(tset, doc, rate_hz=args.rate, memory_bytes=args.memory_bytes)
+        report = validate(tset, doc, rate_hz=args.rate, memory_bytes=args.memory_bytes)
     print(report.format())
     if args.plot:
         from trajectories.plot import plot_trajectories

@@ -12,7 +12,7 @@ import numpy as np
 
 from trajectories.pieces import Piece, PiecewisePolynomial
 
-__all__ = ["HEADER", "N_COLUMNS", "read_csv", "write_csv"]
+__all__ = ["HEADER", "N_COLUMNS", "encode_csv", "read_csv", "write_csv"]
 
 N_COLUMNS = 33
 HEADER = ",".join(
@@ -20,14 +20,19 @@ HEADER = ",".join(
 )
 
 
-def write_csv(path: str | os.PathLike, traj: PiecewisePolynomial) -> None:
-    """Write ``traj`` as a 33-column CSV (full double precision)."""
+def encode_csv(traj: PiecewisePolynomial) -> bytes:
+    """The bytes :func:`write_csv` writes for ``traj`` (full double precision, ASCII)."""
     rows = [HEADER]
     for p in traj.pieces:
         vals = [p.duration, *p.coeffs.reshape(-1)]
         rows.append(",".join(repr(float(v)) for v in vals))
-    with open(path, "w", encoding="ascii") as f:
-        f.write("\n".join(rows) + "\n")
+    return ("\n".join(rows) + "\n").encode("ascii")
+
+
+def write_csv(path: str | os.PathLike, traj: PiecewisePolynomial) -> None:
+    """Write ``traj`` as a 33-column CSV (full double precision)."""
+    with open(path, "wb") as f:
+        f.write(encode_csv(traj))
 
 
 def read_csv(path: str | os.PathLike) -> PiecewisePolynomial:

@@ -2,22 +2,32 @@
 
 On disk (``transformars trajectories ... --out DIR``): ``DIR/<unit id>.csv`` per unit (the
 33-column uav_trajectories format, t = 0 at take-off, ending when the unit has landed) and
-``DIR/manifest.json`` (what the flight executor and the validator need: geometry, limits,
-steps with their undock and dock instants, contact windows, bodies over time, uploads).
+``DIR/manifest.json`` (what the flight driver and the validator need: geometry, limits,
+steps with their undock and dock instants, contact windows, bodies over time, uploads, and
+the SHA-256 of every unit file, ``units[id].sha256``).
+
+The hash of a set (:func:`set_sha256`) is the SHA-256 of the bytes of ``manifest.json``
+followed by the bytes of the files named in its ``units[*].file``, in ``sorted()`` order of
+those names, as on disk; a set held in memory is hashed as :func:`write_trajectory_dir` would
+write it (:func:`encode_trajectory_set`), a directory as it is (:func:`directory_sha256`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from trajectories.csv_format import read_csv, write_csv
+from trajectories.csv_format import encode_csv, read_csv
 from trajectories.pieces import PiecewisePolynomial
 from transformars.errors import SwarmFileError
 
-__all__ = ["TrajectorySet", "write_trajectory_dir", "read_trajectory_dir", "MANIFEST"]
+__all__ = ["TrajectorySet", "write_trajectory_dir", "read_trajectory_dir", "MANIFEST",
+           "encode_trajectory_set", "set_sha256", "trajectory_set_sha256", "directory_sha256",
+           "file_digest_problems"]
 
 MANIFEST = "manifest.json"
 
@@ -38,17 +48,95 @@ class TrajectorySet:
     manifest: dict
 
 
-def write_trajectory_dir(tset: TrajectorySet, out_dir: str | os.PathLike) -> None:
-    """Write ``<id>.csv`` per unit and ``manifest.json`` into ``out_dir`` (created if needed)."""
+def encode_trajectory_set(tset: TrajectorySet) -> dict[str, bytes]:
+    """The files of ``tset`` as :func:`write_trajectory_dir` writes them: file name -> bytes.
+
+    The manifest written is ``tset.manifest`` with ``units[id].sha256``, the SHA-256 (hex) of
+    each unit file's bytes, added.
+    """
+    manifest = dict(tset.manifest)
+    units = {u: dict(e) for u, e in (manifest.get("units") or {}).items()}
+    files: dict[str, bytes] = {}
+    for uid, traj in tset.trajectories.items():
+        entry = units.setdefault(uid, {"file": f"{uid}.csv"})
+        data = encode_csv(traj)
+        files[entry.get("file", f"{uid}.csv")] = data
+        entry["sha256"] = hashlib.sha256(data).hexdigest()
+    manifest["units"] = units
+    text = json.dumps(manifest, indent=1) + "\n"
+    return {MANIFEST: text.encode("utf-8"), **files}
+
+
+def set_sha256(files: Mapping[str, bytes]) -> str:
+    """SHA-256 (hex) of a set's files: ``manifest.json`` first, then the unit files in
+    ``sorted()`` order of their names."""
+    h = hashlib.sha256(files[MANIFEST])
+    for name in sorted(n for n in files if n != MANIFEST):
+        h.update(files[name])
+    return h.hexdigest()
+
+
+def trajectory_set_sha256(tset: TrajectorySet) -> str:
+    """The hash of ``tset`` as it would be written (:func:`set_sha256`)."""
+    return set_sha256(encode_trajectory_set(tset))
+
+
+def _unit_files(manifest: Mapping) -> dict[str, str]:
+    units = manifest.get("units") or {}
+    return {uid: (e.get("file", f"{uid}.csv") if isinstance(e, dict) else f"{uid}.csv")
+            for uid, e in units.items()}
+
+
+def directory_sha256(directory: str | os.PathLike) -> str:
+    """The hash of a trajectory directory as it is on disk (:func:`set_sha256`).
+
+    Raises
+    ------
+    SwarmFileError
+        When the manifest or a unit file cannot be read.
+    """
+    d = Path(directory)
+    files = {MANIFEST: _read_bytes(d / MANIFEST, "manifest")}
+    manifest = json.loads(files[MANIFEST])
+    for uid, name in _unit_files(manifest).items():
+        files[name] = _read_bytes(d / name, f"units.{uid}.file")
+    return set_sha256(files)
+
+
+def file_digest_problems(directory: str | os.PathLike) -> list[str]:
+    """Unit files of a trajectory directory whose bytes do not match the manifest's
+    ``sha256`` (an edit after generation, however small), or that have none: one sentence
+    each; empty when every file is as generated."""
+    d = Path(directory)
+    manifest = json.loads(_read_bytes(d / MANIFEST, "manifest"))
+    out = []
+    for uid, name in _unit_files(manifest).items():
+        want = (manifest["units"][uid] or {}).get("sha256")
+        got = hashlib.sha256(_read_bytes(d / name, f"units.{uid}.file")).hexdigest()
+        if want is None:
+            out.append(f"{name} has no sha256 in the manifest")
+        elif got != want:
+            out.append(f"{name} changed after generation (sha256 {got[:12]}..., the manifest "
+                       f"says {str(want)[:12]}...)")
+    return out
+
+
+def _read_bytes(path: Path, field: str) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise SwarmFileError(str(path), None, field, exc.strerror or str(exc)) from None
+
+
+def write_trajectory_dir(tset: TrajectorySet, out_dir: str | os.PathLike) -> str:
+    """Write ``<id>.csv`` per unit and ``manifest.json`` (with each unit file's sha256) into
+    ``out_dir`` (created if needed); returns the set's hash (:func:`set_sha256`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    units = tset.manifest.get("units", {})
-    for uid, traj in tset.trajectories.items():
-        name = units.get(uid, {}).get("file", f"{uid}.csv")
-        write_csv(out / name, traj)
-    with open(out / MANIFEST, "w", encoding="utf-8") as f:
-        json.dump(tset.manifest, f, indent=1)
-        f.write("\n")
+    files = encode_trajectory_set(tset)
+    for name, data in files.items():
+        (out / name).write_bytes(data)
+    return set_sha256(files)
 
 
 def read_trajectory_dir(directory: str | os.PathLike) -> TrajectorySet:

@@ -45,7 +45,7 @@ from trajectories.trajectory_set import TrajectorySet
 from trajectories.uploads import MEMORY_BYTES, split_uploads
 from transformars.errors import SwarmFileError
 
-__all__ = ["Check", "ValidationReport", "validate", "DOWNWASH_DZ"]
+__all__ = ["Check", "ValidationReport", "validate", "validate_directory", "DOWNWASH_DZ"]
 
 DOWNWASH_DZ = 0.05
 """Largest height difference (m) of two units closer than spacing + clearance."""
@@ -505,3 +505,25 @@ def _plan_check(m: Mapping, plan_doc: Mapping) -> Check:
                          f"{a.get('units')} along {a.get('path')}")
     return Check("plan", True, float(len(steps)), None, None,
                  f"{len(steps)} steps as planned")
+
+
+def validate_directory(directory: str, *, rate_hz: float = 50.0,
+                       memory_bytes: int | None = None) -> tuple[TrajectorySet, ValidationReport]:
+    """Read a trajectory directory and dry-run it as it is on disk: :func:`validate`, plus
+    ``files``, every unit file's bytes matching the manifest's sha256 (a set edited after
+    generation, however small the edit, fails it).
+
+    Raises
+    ------
+    SwarmFileError
+        When the directory cannot be read.
+    """
+    from trajectories.trajectory_set import file_digest_problems, read_trajectory_dir
+
+    tset = read_trajectory_dir(directory)
+    rep = validate(tset, None, rate_hz=rate_hz, memory_bytes=memory_bytes)
+    problems = file_digest_problems(directory)
+    files = Check("files", not problems, float(len(problems)), None, None,
+                  "; ".join(problems) if problems
+                  else f"{len(tset.trajectories)} unit files as generated (sha256)")
+    return tset, ValidationReport(rep.ok and not problems, (files, *rep.checks))

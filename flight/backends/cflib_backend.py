@@ -302,6 +302,8 @@ class CflibTransport(BufferedTransport):
     trajectory_memory_bytes = MEMORY_BYTES
     scheduled_start = True  # starts are sent at their start time on the transport clock
     docking = False
+    slow_uploads = True  # memory writes over the radio: wait_uploads blocks until done
+    injects_faults = True  # played on the flight side (inject_fault)
 
     def __init__(
         self,

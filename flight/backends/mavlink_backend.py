@@ -330,6 +330,7 @@ class MavlinkTransport(BufferedTransport):
 
     scheduled_start = True
     docking = True
+    injects_faults = True  # the simulator-only fault command (SITL vehicles)
     trajectory_memory_bytes = 1 << 20  # the trajectories live in this process
 
     def __init__(self, unit_ids: Sequence[str], uris: Sequence[str], *,

@@ -176,6 +176,7 @@ class ZenohSimTransport(BufferedTransport):
 
     scheduled_start = True
     docking = True
+    injects_faults = True
     trajectory_memory_bytes = 4096  # as on a Crazyflie (31 pieces of 132 bytes)
 
     def __init__(
