@@ -4,7 +4,7 @@ The SITL reports a fault as an event. A real vehicle does not: the flight side h
 from what the vehicle streams. This module holds the signatures, as small persistence filters
 over plain samples, each turning a telemetry pattern into a :class:`DetectedFault` (and that
 into the same ``fault`` :class:`~flight.transport.TransportEvent` the SITL sends, so the
-mission runner handles every source alike):
+flight driver handles every source alike):
 
 * **Motor saturation** (:class:`MotorSaturationWatch`): a rotor whose command stays at full
   scale while the unit flies has lost thrust (a broken propeller or a dead motor: the
@@ -15,7 +15,7 @@ mission runner handles every source alike):
 * **Tracking** (:class:`TrackingWatch`): a unit that cannot hold its setpoint: its position
   error stays above a bound while most of the fleet holds theirs. When most units stray at
   once the cause is common (wind, latency, a bad plan), not a unit, and nothing is attributed:
-  the executor's fail-safe handles it.
+  the driver's fail-safe handles it.
 
 Rotor indices are the unit model's (see :mod:`transformars.rotor_numbering` for the motor
 numbers of each autopilot). Times are seconds on the transport clock.
@@ -68,7 +68,7 @@ class DetectionParams:
         saturations of an aggressive manoeuvre).
     tracking_bound_m : float
         Position error above which a unit does not hold its setpoint, m (below the
-        executor's fail-safe bound of 0.25 m, so that a straying unit is told apart first).
+        driver's fail-safe bound of 0.25 m, so that a straying unit is told apart first).
     tracking_hold_s : float
         How long the error must stay above the bound, s.
     max_straying_fraction : float

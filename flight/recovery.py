@@ -379,12 +379,9 @@ def snap_to_grid(positions: Mapping[str, Sequence[float]], cells: Mapping[str, t
     Each body (units sharing a body id) keeps its units' relative cells. The largest body
     (the lowest id among equals) defines the grid: the origin is shifted so that it sits
     exactly on its cells, and it does not move. Every other body within ``tolerance`` of grid
-    cells stays too; the others, nearest to the grid first, each take, of the four
-    surrounding whole-cell translations whose cells are free, the one whose straight path
-    keeps the largest gap to every unit of another body, up to 1.1 spacings (at their
-    positions then: the moves are flown one after the other), the nearest among equal gaps;
-    the path may never come closer than one spacing (less 1 cm), nor closer than it
-    already is.
+    cells stays too; the others, nearest to the grid first, each take the best of the four
+    surrounding whole-cell translations (:func:`_grid_move`; the moves are flown one after
+    the other).
 
     Parameters
     ----------
@@ -396,9 +393,7 @@ def snap_to_grid(positions: Mapping[str, Sequence[float]], cells: Mapping[str, t
         Body id of every unit.
     origin : (x, y, z)
         World position of cell (0, 0), m.
-    spacing : float
-        m.
-    tolerance : float
+    spacing, tolerance : float
         m.
 
     Returns
@@ -426,61 +421,66 @@ def snap_to_grid(positions: Mapping[str, Sequence[float]], cells: Mapping[str, t
         return {b: np.mean([(pos[u] - o) / spacing - np.asarray(cells[u], dtype=float)
                             for u in us], axis=0) for b, us in by_body.items()}
 
-    anchor = min(by_body, key=lambda b: (-len(by_body[b]), sorted(by_body[b])))
-    f = offsets()[anchor]
-    o = o + (f - np.round(f)) * spacing
+    f = offsets()[min(by_body, key=lambda b: (-len(by_body[b]), sorted(by_body[b])))]
+    o = o + (f - np.round(f)) * spacing  # the largest body sits exactly on its cells
     frac = offsets()
     out: dict[str, tuple[int, int]] = {}
     moves: list[tuple[int, float]] = []
     still = [b for b in by_body if np.linalg.norm(frac[b] - np.round(frac[b])) * spacing
              <= tolerance]
-    for b in still:
+    for b in still:  # on the grid already
         k = np.round(frac[b]).astype(int)
         for u in by_body[b]:
             out[u] = (int(cells[u][0] + k[0]), int(cells[u][1] + k[1]))
     order = sorted((b for b in by_body if b not in still),
                    key=lambda b: np.linalg.norm(frac[b] - np.round(frac[b])))
-    need = spacing - 0.01
     for b in order:
         us = by_body[b]
-        d = frac[b]
-        cands = {(int(np.floor(d[0]) + a), int(np.floor(d[1]) + c)) for a in (0, 1)
-                 for c in (0, 1)}
-        others = [u for u in cells if u not in us]
-        chosen = None
-        best = None
-        for k in sorted(cands):
-            new = {u: (int(cells[u][0] + k[0]), int(cells[u][1] + k[1])) for u in us}
-            taken = {out[v] for v in others if v in out}
-            if taken & set(new.values()):
-                continue
-            ok, least = True, np.inf
-            for u in us:
-                goal = o + np.asarray(new[u], dtype=float) * spacing
-                path = pos[u][None, :] + np.linspace(0, 1, 21)[:, None] * (goal - pos[u])[None]
-                for v in others:
-                    gap = np.linalg.norm(path - pos[v][None, :], axis=1)
-                    least = min(least, float(np.min(gap)))
-                    # never closer than one spacing, nor closer than it already is
-                    if np.min(gap) < min(need, float(gap[0]) - 1e-9):
-                        ok = False
-                if not ok:
-                    break
-            if ok:
-                key = (-round(min(least, 1.1 * spacing), 3),
-                       float(np.hypot(d[0] - k[0], d[1] - k[1])))
-                if best is None or key < best:
-                    best, chosen = key, (k, new)
+        chosen = _grid_move(us, frac[b], cells, pos, out, o, spacing)
         if chosen is None:
             raise InfeasibleError(
                 f"the body of {', '.join(sorted(us))}, held off the grid, has no free cells "
                 f"next to it that it can reach without coming too close to another body")
         k, new = chosen
-        dist = float(np.hypot(d[0] - k[0], d[1] - k[1]) * spacing)
         out.update(new)
         for u in us:  # later bodies are checked against where this one ends
             pos[u] = o + np.asarray(new[u], dtype=float) * spacing
-        moves.append((b, dist))
+        moves.append((b, float(np.hypot(frac[b][0] - k[0], frac[b][1] - k[1]) * spacing)))
     return out, moves, (float(o[0]), float(o[1]), float(np.asarray(origin, dtype=float)[2]))
 
 
+def _grid_move(us: Sequence[str], d: np.ndarray, cells: Mapping[str, tuple[int, int]],
+               pos: Mapping[str, np.ndarray], taken_by: Mapping[str, tuple[int, int]],
+               o: np.ndarray, spacing: float) -> tuple[Any, dict] | None:
+    """The whole-cell translation of one body (units ``us``, fractional grid offset ``d``)
+    onto free cells whose straight path keeps the largest gap (up to 1.1 spacings) to every
+    other unit, never closer than one spacing (less 1 cm) nor closer than it already is; the
+    nearest among equal gaps. None when no translation will do."""
+    need = spacing - 0.01
+    cands = {(int(np.floor(d[0]) + a), int(np.floor(d[1]) + c)) for a in (0, 1)
+             for c in (0, 1)}
+    others = [u for u in cells if u not in us]
+    taken = {taken_by[v] for v in others if v in taken_by}
+    chosen, best = None, None
+    for k in sorted(cands):
+        new = {u: (int(cells[u][0] + k[0]), int(cells[u][1] + k[1])) for u in us}
+        if taken & set(new.values()):
+            continue
+        ok, least = True, np.inf
+        for u in us:
+            goal = o + np.asarray(new[u], dtype=float) * spacing
+            path = pos[u][None, :] + np.linspace(0, 1, 21)[:, None] * (goal - pos[u])[None]
+            for v in others:
+                gap = np.linalg.norm(path - pos[v][None, :], axis=1)
+                least = min(least, float(np.min(gap)))
+                # never closer than one spacing, nor closer than it already is
+                if np.min(gap) < min(need, float(gap[0]) - 1e-9):
+                    ok = False
+            if not ok:
+                break
+        if ok:
+            key = (-round(min(least, 1.1 * spacing), 3),
+                   float(np.hypot(d[0] - k[0], d[1] - k[1])))
+            if best is None or key < best:
+                best, chosen = key, (k, new)
+    return chosen

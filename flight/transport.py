@@ -72,13 +72,14 @@ class EventKind(enum.Enum):
     """A vehicle refused a command (the detail says why)."""
     OTHER = "other"
     """Anything else a backend reports (kept in the report, no action)."""
-    # raised by the flight side itself (flight.executor), never by a transport
+    # raised by the flight side itself (flight.session, flight.segment, flight.failsafe),
+    # never by a transport
     TRACKING_ERROR = "tracking_error"
     """A unit strayed from its planned position by more than the bound."""
     DOCK_FAILED = "dock_failed"
     """A commanded dock or undock did not happen in time."""
     FAILSAFE = "failsafe"
-    """The executor started its fail-safe (hold, then land)."""
+    """The driver started its fail-safe (hold, then land)."""
     UNCONTROLLABLE = "uncontrollable"
     """A faulty unit was in a body whose CM was not positive."""
 

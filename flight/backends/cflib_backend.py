@@ -29,7 +29,7 @@ Flying: arming through the supervisor; take-off, land, go-to and start-trajector
 high-level commander, a move's units started together (on one broadcast packet with a group
 mask when a broadcast link is given, else one packet per unit sent back to back at the
 start time); trajectories written as Poly4D pieces into the 4096-byte trajectory memory at
-the byte offsets the executor gives (two halves of 2048 bytes: double buffering), through
+the byte offsets the flight driver gives (two halves of 2048 bytes: double buffering), through
 cflib's :class:`~cflib.crazyflie.mem.TrajectoryMemory`, then defined with
 ``define_trajectory(id, byte offset, pieces)``; uploads run in the background (one writer
 thread per unit, as cflib writes one 24-byte chunk at a time and waits for each answer) and a
@@ -43,7 +43,7 @@ Link loss: cflib's ``connection_lost`` callback, or no packet from a unit for
 a lost unit is sent to the rest and then raises LinkLostError naming it). Once every link is
 lost the status is LOST and the event names no unit. Since the Crazyflie firmware has no
 land-on-link-loss of its own, if nobody commands the reachable units within
-``failsafe_grace_s`` of a loss (the executor's fail-safe does), the transport holds and lands
+``failsafe_grace_s`` of a loss (the flight driver's fail-safe does), the transport holds and lands
 them itself (``failsafe_on_link_loss``). A low radio link quality (cflib's link statistics)
 is reported as an ``other`` event.
 
@@ -373,6 +373,11 @@ class CflibTransport(BufferedTransport):
         self.motor_signature = bool(motor_signature)
         self._n_rotors = int(ut.n_rotors)
 
+        self._init_state()
+
+    def _init_state(self) -> None:
+        """The locks, buffers, threads' bookkeeping and bodies of a transport not connected
+        yet (the units' grid-adjacent cells form its first bodies)."""
         self._lock = threading.RLock()
         self._cond = threading.Condition(self._lock)
         self._states: dict[str, UnitState] = {}
@@ -397,7 +402,7 @@ class CflibTransport(BufferedTransport):
         self.connect_times: dict[str, float] = {}
         from transformars.grid import components
 
-        cells = [tuple(u.cell) for u in swarm.units]
+        cells = [tuple(u.cell) for u in self.swarm.units]
         for comp in components(cells):
             for k in comp:
                 self._bodies[self._ids[k]] = self._next_body
@@ -879,7 +884,7 @@ class CflibTransport(BufferedTransport):
 
     def _link_failsafe(self) -> None:
         """Hold, then land, every airborne unit still reachable, unless the caller (the
-        executor's fail-safe) commands them within ``failsafe_grace_s`` of the loss."""
+        flight driver's fail-safe) commands them within ``failsafe_grace_s`` of the loss."""
         lost_at = self._lost_at
         _time.sleep(self.failsafe_grace_s)
         if self._last_command > lost_at or self._closing.is_set():

@@ -58,7 +58,7 @@ What is exchanged (PX4 conventions, docs/mavlink.md):
   the simulator's extension command (``MAV_CMD_USER_1``, see
   :mod:`sim_backend.mavlink.common`), which the SITL endpoints map onto the SITL's dock; a real
   vehicle answers ``MAV_RESULT_UNSUPPORTED``, which is recorded as a ``rejected`` event (the
-  executor then sees no merged body and fails safe).
+  flight driver then sees no merged body and fails safe).
 
 The transport clock is the wall clock (``time.monotonic`` from :meth:`connect`), as for any
 real radio; :attr:`scheduled_start` holds because the streaming thread evaluates every
@@ -489,7 +489,6 @@ class MavlinkTransport(BufferedTransport):
         now = _time.monotonic()
         state: UnitState | None = None
         event: TransportEvent | None = None
-        listeners: list[StateListener] = []
         with self._cond:
             if ty == "HEARTBEAT":
                 if msg.type == 6:  # another ground station
@@ -554,20 +553,28 @@ class MavlinkTransport(BufferedTransport):
                         event = self._sim_fault(event)
                 elif msg.severity <= 2:
                     event = TransportEvent(EventKind.OTHER, self._now(now), (lk.uid,), text)
-            lk.last_heard = now
-            if lk.lost:
-                lk.lost = False
-                self._events.append(TransportEvent(EventKind.OTHER, self._now(now), (lk.uid,),
-                                                   f"{lk.uid} heard again"))
-            if event is not None:
-                self._events.append(event)
-            if state is not None:
-                self._states[lk.uid] = state
-                listeners = list(self._listeners)
-            self._cond.notify_all()
+            listeners = self._heard(lk, now, event, state)
         if state is not None:
             for fn in listeners:
                 fn(state)
+
+    def _heard(self, lk: _Link, now: float, event: TransportEvent | None,
+               state: UnitState | None) -> list[StateListener]:
+        """Book a message of ``lk`` (lock held): heard now, its event and state kept; the
+        listeners to call with the state (none without one)."""
+        lk.last_heard = now
+        if lk.lost:
+            lk.lost = False
+            self._events.append(TransportEvent(EventKind.OTHER, self._now(now), (lk.uid,),
+                                               f"{lk.uid} heard again"))
+        if event is not None:
+            self._events.append(event)
+        listeners: list[StateListener] = []
+        if state is not None:
+            self._states[lk.uid] = state
+            listeners = list(self._listeners)
+        self._cond.notify_all()
+        return listeners
 
     def _on_esc_info(self, lk: _Link, msg: Any, now: float) -> TransportEvent | None:
         """An ESC_INFO: its failed ESCs' rotors through the unit's watch (lock held)."""

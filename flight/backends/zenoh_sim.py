@@ -240,27 +240,11 @@ class ZenohSimTransport(BufferedTransport):
         """The swarm's chunk in the key expressions."""
         return self._swarm
 
-    def connect(self, timeout_s: float = 10.0) -> None:
-        """Open the Zenoh session, start the heartbeat and wait for every unit's state and for
-        the SITL's subscribers to match every command publisher (so that no first command is
-        lost to a route not yet established); blocks.
-
-        In lock-step mode the SITL publishes states only when it steps, so this ticks it one
-        integration step (repeating the same tick until the states come).
-
-        Raises
-        ------
-        LinkLostError
-            Naming the units not heard within ``timeout_s`` of wall clock.
-        """
+    def _declare_keys(self) -> None:
+        """The publishers of the commands, uploads, heartbeat and ticks, and the subscribers
+        of the batch states, clock, events and SITL heartbeat, with their QoS."""
         import zenoh
 
-        if self._session is not None:
-            return
-        conf = zenoh_config(
-            connect=self._connect_eps, listen=self._listen_eps, config_file=self._config_file
-        )
-        self._session = zenoh.open(conf)
         s, sw = self._session, self._swarm
         cmd_qos = dict(
             priority=zenoh.Priority.INTERACTIVE_HIGH,
@@ -298,6 +282,29 @@ class ZenohSimTransport(BufferedTransport):
             P.sim_heartbeat_key(sw),
         ):
             self._subs.append(s.declare_subscriber(key, self._on_sample))
+
+    def connect(self, timeout_s: float = 10.0) -> None:
+        """Open the Zenoh session, start the heartbeat and wait for every unit's state and for
+        the SITL's subscribers to match every command publisher (so that no first command is
+        lost to a route not yet established); blocks.
+
+        In lock-step mode the SITL publishes states only when it steps, so this ticks it one
+        integration step (repeating the same tick until the states come).
+
+        Raises
+        ------
+        LinkLostError
+            Naming the units not heard within ``timeout_s`` of wall clock.
+        """
+        import zenoh
+
+        if self._session is not None:
+            return
+        conf = zenoh_config(
+            connect=self._connect_eps, listen=self._listen_eps, config_file=self._config_file
+        )
+        self._session = zenoh.open(conf)
+        self._declare_keys()
         self._last_heard = _time.monotonic()
         self._status = LinkStatus.UP
         self._hb_thread = threading.Thread(target=self._heartbeat_loop, daemon=True,

@@ -3,8 +3,8 @@
     python flight/scripts/reconfigure.py swarm_configs/heart_11.yaml --speed 10
 
 Plans, generates and validates (refusing to fly a failed validation), connects, then hands the
-trajectory set to the executor, which takes off, undocks, flies, docks and lands on one clock,
-failing safe on trouble.
+trajectory set to the flight driver (``swarm.execute``), which takes off, undocks, flies,
+docks and lands on one clock, failing safe on trouble.
 """
 
 from __future__ import annotations
