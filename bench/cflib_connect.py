@@ -8,7 +8,7 @@ process (``python -m sim_backend.crtp``) on free ports, then, through
 1. connects cold (an empty TOC cache directory) and warm (the cache the cold run filled):
    links, TOCs, parameter values and log blocks; then once more with the pre-flight checks
    (estimator reset and settle, battery, supervisor, position);
-2. uploads every unit's trajectory of the reconfiguration, as the executor cuts it into
+2. uploads every unit's trajectory of the reconfiguration, as the flight driver cuts it into
    uploads of one memory half (2048 bytes), each written through cflib's TrajectoryMemory
    (24-byte chunks, one answer awaited per chunk) and defined; units in parallel.
 

@@ -31,7 +31,8 @@ def main() -> None:
     w = time.perf_counter()
     prep = prepare(args.swarm)
     t = prep.timings
-    print(f"{prep.swarm.name}: {len(prep.swarm.units)} units, {len(prep.plan.steps)} steps, "
+    n_steps = len(prep.tset.manifest["steps"])
+    print(f"{prep.swarm.name}: {len(prep.swarm.units)} units, {n_steps} steps, "
           f"{prep.tset.manifest['duration']:.1f} s planned flight; plan {t['plan_s']:.2f} s, "
           f"generate {t['generate_s']:.2f} s, validate {t['validate_s']:.2f} s "
           f"(total {time.perf_counter() - w:.2f} s wall)")

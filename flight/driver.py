@@ -80,12 +80,16 @@ class GroundSet:
         the set alone (no re-planning: a fault holds and lands).
     target : dict of str to (int, int)
         The requested target cells (the plan asked for).
+    validated : bool
+        It passed the dry run (:func:`flight.pipeline.prepare`); False for a set handed to
+        :func:`execute` as it is.
     """
 
     tset: Any
     sha256: str
     swarm: Any
     target: dict
+    validated: bool = True
 
 
 class Unrecoverable(FlightError):
@@ -169,15 +173,17 @@ class FlightDriver:
             raise FlightAborted(f"{what} failed the dry run, not flown: {fails}")
         return trajectory_set_sha256(tset), _time.perf_counter() - w
 
-    def fly_set(self, tset: Any, sha256: str, phase: str, *,
-                policy: FaultPolicy) -> SegmentResult:
-        """Send one validated set and watch it; recorded in ``flown``."""
+    def fly_set(self, tset: Any, sha256: str, phase: str, *, policy: FaultPolicy,
+                validated: bool = True) -> SegmentResult:
+        """Send one set (validated, but for a set given to :func:`execute`) and watch it;
+        recorded in ``flown``."""
         s = self.session
         n = len(tset.manifest.get("steps", ()))
         if not self.params.recover:
             policy = FaultPolicy.AT_ONCE
         entry = len(self.flown)
-        self.flown.append(FlownSet(phase, sha256, True, s.mission_time(), s.mission_time(), n))
+        self.flown.append(FlownSet(phase, sha256, validated, s.mission_time(),
+                                   s.mission_time(), n))
         self.steps_total += n
         try:
             res = fly_segment(s, tset, phase=phase, from_ground=phase == "ground",
@@ -210,7 +216,7 @@ class FlightDriver:
         self.say(f"ground set: {len(m.get('steps', ()))} steps, sha256 "
                  f"{self.ground.sha256[:12]}")
         res = self.fly_set(self.ground.tset, self.ground.sha256, "ground",
-                           policy=FaultPolicy.END_OF_MOVE)
+                           policy=FaultPolicy.END_OF_MOVE, validated=self.ground.validated)
         if res.completed:
             self.state = replace(self.state, cells={u: tuple(c) for u, c in
                                                     (m.get("target") or {}).items()})
@@ -599,7 +605,7 @@ def execute(transport: Transport, tset: Any, params: DriverParams | None = None,
 
     params = replace(params or DriverParams(), recover=False)
     target = {u: tuple(c) for u, c in (tset.manifest.get("target") or {}).items()}
-    ground = GroundSet(tset, trajectory_set_sha256(tset), None, target)
+    ground = GroundSet(tset, trajectory_set_sha256(tset), None, target, validated=False)
     drv = FlightDriver(transport, ground, params=params, on_progress=on_progress)
     for u in faulty:
         if drv.session.known_faults.get(u, "none") == "none":

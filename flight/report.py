@@ -60,8 +60,8 @@ class FlownSet:
     sha256 : str
         :func:`trajectories.trajectory_set.set_sha256` of the set (a directory's as on disk).
     validated : bool
-        It passed the dry run before its first command (always True: a set that fails is
-        never sent).
+        It passed the dry run before its first command (a set that fails is never sent;
+        False only for a set handed to :func:`flight.driver.execute` as it is).
     t0, t1 : float
         Mission time (s from the first take-off command) of its start and of its end (or of
         the moment it was left: a fault, the fail-safe).

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import enum
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -265,8 +264,3 @@ class Session:
                    for u in units if u in st):
                 return
             self.sleep(self.params.tick_s)
-
-    def describe(self) -> dict[str, Any]:
-        """Figures the report takes from the session."""
-        return {"max_tracking_error": self.max_tracking_error,
-                "min_faulty_cm": self.min_faulty_cm}

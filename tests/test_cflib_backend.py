@@ -1,5 +1,5 @@
 """The cflib transport flown against the SITL's Crazyflie endpoints (real cflib, real UDP, a
-real SITL process over Zenoh): flights through the executor, refusals before take-off and a
+real SITL process over Zenoh): flights through the flight driver, refusals before take-off and a
 link lost in flight."""
 
 from __future__ import annotations

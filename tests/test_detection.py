@@ -46,7 +46,7 @@ def test_saturated_rotor_is_reported_once_after_the_hold_with_its_onset():
     assert d.t == pytest.approx(0.75)
     ev = d.event()
     assert ev.kind is EventKind.FAULT and ev.t == pytest.approx(0.5)
-    # the mission runner reads the same fault back from the event
+    # the flight driver reads the same fault back from the event
     assert fault_from_event(ev) == ("u1", (1,))
 
 

@@ -2,7 +2,7 @@
 swarm file fly the same motion at the same SITL times.
 
 The SITL alone repeats bit for bit under lock-step (tests/test_sim_server.py). A whole flight
-through the executor repeats to within a step: the executor reacts to the states it receives
+through the flight driver repeats to within a step: the driver reacts to the states it receives
 (docks confirmed, landings seen), the SITL publishes them best-effort (congestion control DROP)
 and a state that arrives one tick later shifts a reaction by one 10 ms step. So the two runs
 must reach the same final positions, report the same events at times within a few steps (a

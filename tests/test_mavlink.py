@@ -488,7 +488,7 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
         assert lost[0].data["silence_s"] >= 0.5
         assert any(e.kind is EventKind.FAILSAFE for e in report.events), why
         # the silent vehicle fails safe on its own (offboard loss: hold, then land) and the
-        # rest is landed by the executor: nobody stays in the air
+        # rest is landed by the flight driver: nobody stays in the air
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline and any(
                 s.flags & P.StateFlags.AIRBORNE for s in obs.latest().values()):

@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     from flight.pipeline import prepare
 
     prep = prepare(args.swarm)
-    print(f"{prep.swarm.name}: {len(prep.plan.steps)} steps, "
+    print(f"{prep.swarm.name}: {len(prep.tset.manifest['steps'])} steps, "
           f"{prep.tset.manifest['duration']:.1f} s of flight")
     with Swarm.from_file(args.swarm, backend=args.backend, speed=args.speed,
                          lockstep=args.lockstep) as swarm:
