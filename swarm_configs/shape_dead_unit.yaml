@@ -6,6 +6,7 @@
 # unit carried where the square's CM is best.
 # Position numbering: the paper numbers units row by row from the top-left, 1-based; cell
 # (i, j) has x growing with i and y with j. Unit uK sits at the paper's position No. K.
+# CM of the assembly as given: 5.9670
 name: shape_dead_unit
 unit_type: mars_quad
 origin: [0.0, 0.0, 0.0]

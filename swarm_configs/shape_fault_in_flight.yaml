@@ -5,6 +5,8 @@
 # the L it then hovers in toward the requested square (not toward the L), validates the
 # recovery, flies it, hovers 2 s and lands on the square's cells, u2 where the square's CM
 # is best.
+# Not from the paper (a shape target of issue 11); units numbered u1..u4 left to right.
+# CM of the assembly as given: 3.1500
 name: shape_fault_in_flight
 unit_type: mars_quad
 origin: [0.0, 0.0, 0.0]

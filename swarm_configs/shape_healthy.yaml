@@ -2,6 +2,8 @@
 # become the 2x2 square on cells (1..2, 0..1). No unit is faulty, so there is no VMCS: the
 # two end units fly to the top row one after the other (2 steps). `transformars fly` flies
 # that plan from the ground and lands on the square's cells.
+# Not from the paper (a shape target of issue 11); units numbered u1..u4 left to right.
+# CM of the assembly as given: 3.1500
 name: shape_healthy
 unit_type: mars_quad
 origin: [0.0, 0.0, 0.0]

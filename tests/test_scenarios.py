@@ -62,9 +62,12 @@ def test_the_issue_scenarios_are_all_shipped():
 def test_scenario_loads_and_hovers_as_given(path):
     swarm = load_swarm(path)
     assert swarm.name == path.stem
-    assert swarm.faulty_mask().any(), "every scenario has at least one faulty unit"
     assert whole_cm(swarm) > 0.0
-    assert swarm.target == "same_shape"
+    if path.stem.startswith("shape_"):  # the shape changes of issue 11: a {cells} target
+        assert isinstance(swarm.target, tuple) and len(swarm.target) == len(swarm.units)
+    else:
+        assert swarm.faulty_mask().any(), "every paper scenario has at least one faulty unit"
+        assert swarm.target == "same_shape"
     # the loader's view survives a write/read cycle (later issues write modified files)
     again = loads_swarm(yaml.safe_dump(swarm_to_dict(swarm), sort_keys=False), path=str(path))
     assert again == swarm
@@ -76,8 +79,9 @@ def test_scenario_header_says_what_it_is_and_its_cm(path):
     header = list(itertools.takewhile(lambda line: line.startswith("#"), text.splitlines()))
     assert len(header) >= 3
     joined = " ".join(header)
-    assert re.search(r"Fig\. \d", joined), "names the paper's figure"
-    assert "row by row from the top-left" in joined, "says how the numbering is read"
+    if "Not from the paper" not in joined:
+        assert re.search(r"Fig\. \d", joined), "names the paper's figure"
+        assert "row by row from the top-left" in joined, "says how the numbering is read"
     m = re.search(r"CM of the assembly as given: (-?\d+\.\d+)", joined)
     assert m, "states the CM of the assembly as given"
     assert float(m.group(1)) == pytest.approx(whole_cm(load_swarm(path)), abs=1e-4)

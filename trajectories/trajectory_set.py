@@ -111,7 +111,8 @@ def file_digest_problems(directory: str | os.PathLike) -> list[str]:
     manifest = json.loads(_read_bytes(d / MANIFEST, "manifest"))
     out = []
     for uid, name in _unit_files(manifest).items():
-        want = (manifest["units"][uid] or {}).get("sha256")
+        entry = manifest["units"][uid]
+        want = entry.get("sha256") if isinstance(entry, dict) else None
         got = hashlib.sha256(_read_bytes(d / name, f"units.{uid}.file")).hexdigest()
         if want is None:
             out.append(f"{name} has no sha256 in the manifest")
