@@ -233,8 +233,9 @@ class FaultPolicy(enum.Enum):
     AT_ONCE = "at_once"
     """At the tick it is read (mission legs; any set without recovery)."""
     END_OF_MOVE = "end_of_move"
-    """Once the moves in progress have ended and docked (reconfigurations), unless a faulty
-    body can no longer fly; no new move starts meanwhile."""
+    """Once the moves in progress (the take-off too) have ended and docked
+    (reconfigurations), unless a faulty body can no longer fly; no new move starts
+    meanwhile."""
 
 
 @dataclass(frozen=True)
@@ -418,6 +419,8 @@ class _Flight:
         inflight = [st for st in self.tset.manifest.get("steps", ())
                     if float(st["t0"]) <= m < float(st["t1"]) + slack]
         ends = [float(st["t1"]) + slack for st in inflight]
+        if m < self.window[0]:  # the take-off is a move too: the units reach their height
+            ends.append(self.window[0])
         self.defer_until = max(ends) if ends else m
         spans: dict[str, list[tuple[float, float]]] = {}
         for st in inflight:

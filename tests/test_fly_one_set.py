@@ -163,6 +163,19 @@ def test_trajectories_validate_fly_flies_the_directory_and_refuses_an_edited_one
     assert proc.returncode == 1 and "files: u1.csv changed" in proc.stderr
 
 
+def test_a_plan_file_is_generated_once_and_flown_as_trajectories_would_write_it(tmp_path):
+    cli = [sys.executable, "-m", "transformars.cli"]
+    plan, d = tmp_path / "PLAN.json", tmp_path / "D"
+    subprocess.run([*cli, "plan", str(scenario_path("shape_healthy")), "--json", str(plan)],
+                   check=True, capture_output=True, timeout=300)
+    subprocess.run([*cli, "trajectories", str(plan), "--out", str(d)], check=True,
+                   capture_output=True, timeout=300)
+    proc, rep = _fly(str(plan), tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert [s["phase"] for s in rep["flown"]] == ["ground"]
+    assert rep["flown"][0]["sha256"] == _dir_sha256(d)
+
+
 def test_a_mission_leg_leaving_the_geofence_is_caught_before_it_is_sent(tmp_path):
     # the square's centre may go to x = 3.8 (inside the fence, as the swarm file checks),
     # but its units would reach x = 4.07 > 4: the dry run of the leg catches it in the air
