@@ -209,20 +209,11 @@ def fly_prepared(
     inject: Sequence[FaultSpec] = (),
     params: DriverParams | None = None,
     backend: str = "sim",
-    speed: float = 1.0,
-    lockstep: bool = False,
-    seed: int | None = None,
-    connect: Sequence[str] = (),
-    zenoh_config: str | None = None,
     sitl_args: Sequence[str] | None = None,
-    endpoint_args: Sequence[str] = (),
-    no_sim: bool = False,
-    vehicle_faults: bool = False,
-    connect_timeout_s: float = 30.0,
-    transport_options: Mapping[str, Any] | None = None,
     on_progress: Callable[[str], None] | None = None,
     recorder: StateRecorder | None = None,
     on_connected: Callable[[Any], None] | None = None,
+    **flight_options: Any,
 ) -> FlightReport:
     """Fly a prepared set (and a mission) on a backend; blocks until landed (or failed safe).
 
@@ -238,9 +229,6 @@ def fly_prepared(
         ``sim``, ``cflib`` or ``mavlink``; for ``cflib`` and ``mavlink`` a swarm whose units
         have no ``uri`` or loopback ones is flown against the SITL's CRTP or MAVLink endpoints
         started here; real addresses fly the vehicles (:mod:`flight.backends.embedded`).
-    speed, lockstep, seed, connect, zenoh_config, no_sim, endpoint_args, vehicle_faults,
-    connect_timeout_s, transport_options
-        As :func:`open_flight`.
     sitl_args : sequence of str or None
         Options of the embedded SITL. Default for ``sim``: ``--no-unit-states`` (the batch
         state only: half the messages to decode).
@@ -250,6 +238,10 @@ def fly_prepared(
         Receives every measured state (for LOG.csv).
     on_connected : callable or None
         Called with the connected transport before the flight starts (tests use it).
+    **flight_options
+        ``speed``, ``lockstep``, ``seed``, ``connect``, ``zenoh_config``, ``no_sim``,
+        ``endpoint_args``, ``vehicle_faults``, ``connect_timeout_s``, ``transport_options``:
+        as :func:`open_flight`.
 
     Returns
     -------
@@ -262,11 +254,8 @@ def fly_prepared(
 
         raise UnsupportedError(f"{prep.source}: the manifest's unit type is not a built-in "
                                "one; fly its PLAN.json or swarm file instead")
-    with open_flight(prep.swarm, backend=backend, speed=speed, lockstep=lockstep, seed=seed,
-                     connect=connect, zenoh_config=zenoh_config, sitl_args=sitl_args,
-                     no_sim=no_sim, endpoint_args=endpoint_args,
-                     vehicle_faults=vehicle_faults, connect_timeout_s=connect_timeout_s,
-                     transport_options=transport_options) as transport:
+    with open_flight(prep.swarm, backend=backend, sitl_args=sitl_args,
+                     **flight_options) as transport:
         if recorder is not None:
             transport.add_state_listener(recorder)
         if on_connected is not None:
