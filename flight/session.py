@@ -81,6 +81,9 @@ class Session:
         driver updates it (:attr:`known_faults`).
     model_cm : ModelCm or None
         Fills in the CM of vehicles that report none.
+    origin : (float, float, float)
+        World position of grid cell (0, 0), m, for the model CM's cells (the driver moves it
+        with the assembly); its z is the ground of units without a measured one.
     on_line : callable or None
         Receives the progress lines.
 
