@@ -76,7 +76,7 @@ def read_log(path: str | os.PathLike) -> list[dict]:
 def write_outputs(report: Any, *, report_path: str | None = None,
                   recorder: StateRecorder | None = None, log_path: str | None = None) -> None:
     """Write ``report.to_dict()`` as REPORT.json to ``report_path`` and the recorder's states
-    as LOG.csv to ``log_path``, each when given (a flight or mission report)."""
+    as LOG.csv to ``log_path``, each when given (a :class:`flight.report.FlightReport`)."""
     if report_path:
         with open(report_path, "w") as fh:
             json.dump(report.to_dict(), fh, indent=2)
@@ -87,7 +87,7 @@ def write_outputs(report: Any, *, report_path: str | None = None,
 
 def verdict_line(report: Any) -> str:
     """``OK: ...`` or ``FAILED: ...`` with the reason, target error (m), largest tracking error
-    (m), flight time (transport s) and wall time (s) of a flight or mission report."""
+    (m), flight time (transport s) and wall time (s) of a :class:`flight.report.FlightReport`."""
     err = "n/a" if report.target_error is None else f"{report.target_error:.4f} m"
     return (f"{'OK' if report.ok else 'FAILED'}: {report.reason}; target error {err}, max "
             f"tracking error {report.max_tracking_error:.3f} m, flight {report.duration:.1f} s "
