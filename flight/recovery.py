@@ -327,10 +327,11 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
         hover, no safe sequence): the message says why.
     """
     from trajectories.generate import generate
+    from transformars.geofence import GridFence
     from transformars.grid import is_connected
     from transformars.model import PlannerParams
     from transformars.plan_io import plan_document
-    from transformars.planner import GridFence, plan
+    from transformars.planner import plan
     from transformars.target import optimal_target
 
     ids = [u.id for u in swarm.units if u.id in state.cells]
