@@ -1,5 +1,5 @@
 """The cflib transport flown against the SITL's Crazyflie endpoints (real cflib, real UDP, a
-real SITL process over Zenoh): flights through the executor, refusals before take-off and a
+real SITL process over Zenoh): flights through the flight driver, refusals before take-off and a
 link lost in flight."""
 
 from __future__ import annotations
@@ -12,8 +12,9 @@ import pytest
 from conftest import crtp_sitl, poll_until
 
 from flight.backends.cflib_backend import CflibTransport, PreflightError
+from flight.driver import execute
 from flight.errors import CommandRejectedError, LinkLostError
-from flight.executor import Outcome, execute
+from flight.report import Outcome
 from flight.transport import EventKind, LinkStatus
 from sim_backend import protocol as P
 from sim_backend.crtp.launch import CrtpSitl
@@ -170,8 +171,8 @@ def test_a_unit_going_silent_mid_flight_triggers_the_link_loss_report(toc_cache:
         tr.connect(timeout_s=20)
         silenced: list[float] = []
 
-        def progress(p: object) -> None:
-            if p.phase == "flight" and p.t > 1.0 and not silenced:
+        def progress(line: str) -> None:  # the step's line: 0.5 s into the flight window
+            if line.split()[:3] == ["ground", "step", "1"] and not silenced:
                 silenced.append(env.bridge.sitl_time())
                 env.bridge.silent_units["c3"] = silenced[0]
 

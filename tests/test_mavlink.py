@@ -27,8 +27,10 @@ from flight.backends.mavlink_backend import (
     create_transport,
     goto_source,
 )
+from flight.driver import execute
 from flight.errors import CommandRejectedError, LinkLostError
-from flight.executor import ExecutorParams, Outcome, execute
+from flight.params import DriverParams
+from flight.report import Outcome
 from flight.transport import EventKind
 from sim_backend import protocol as P
 from sim_backend.launch import free_udp_ports
@@ -348,7 +350,7 @@ def test_unit_lost_before_take_off_is_named_and_nothing_takes_off() -> None:
         try:
             bridge.silence("b")
             assert poll_until(lambda: tr.lost_units() == ("b",))
-            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=2.0))
+            report = execute(tr, hop_set(swarm), DriverParams(settle_timeout_s=2.0))
         finally:
             tr.close()
         why = f"{report.outcome}: {report.reason}"
@@ -391,7 +393,7 @@ def test_endpoint_command_line_rejects_bad_options() -> None:
 def _fly_hop(swarm: object, base: int, **params: object) -> tuple:
     tr = _connect(swarm, base)
     try:
-        report = execute(tr, hop_set(swarm), ExecutorParams(**params))
+        report = execute(tr, hop_set(swarm), DriverParams(**params))
         return report, tr.round_trip_s(), tr
     finally:
         tr.close()
@@ -435,7 +437,7 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
                 bridge.silence("a")
 
             threading.Thread(target=silence_later, daemon=True).start()
-            report = execute(tr, hop_set(swarm), ExecutorParams(settle_timeout_s=2.0))
+            report = execute(tr, hop_set(swarm), DriverParams(settle_timeout_s=2.0))
         finally:
             tr.close()
         why = f"{report.outcome}: {report.reason}; events {[e.to_dict() for e in report.events]}"
@@ -448,7 +450,7 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
         assert lost[0].data["silence_s"] >= 0.5
         assert any(e.kind is EventKind.FAILSAFE for e in report.events), why
         # the silent vehicle fails safe on its own (offboard loss: hold, then land) and the
-        # rest is landed by the executor: nobody stays in the air
+        # rest is landed by the flight driver: nobody stays in the air
         poll_until(lambda: not any(s.flags & P.StateFlags.AIRBORNE
                                    for s in obs.latest().values()), 15.0, "every unit down")
         stops = [m for u, m in obs.commands if u == "a" and isinstance(m, (P.Stop, P.Land))]

@@ -3,8 +3,8 @@
     python flight/scripts/reconfigure.py swarm_configs/heart_11.yaml --speed 10
 
 Plans, generates and validates (refusing to fly a failed validation), connects, then hands the
-trajectory set to the executor, which takes off, undocks, flies, docks and lands on one clock,
-failing safe on trouble.
+trajectory set to the flight driver (``swarm.execute``), which takes off, undocks, flies,
+docks and lands on one clock, failing safe on trouble.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     from flight.pipeline import prepare
 
     prep = prepare(args.swarm)
-    print(f"{prep.swarm.name}: {len(prep.plan.steps)} steps, "
+    print(f"{prep.swarm.name}: {len(prep.tset.manifest['steps'])} steps, "
           f"{prep.tset.manifest['duration']:.1f} s of flight")
     with Swarm.from_file(args.swarm, backend=args.backend, speed=args.speed,
                          lockstep=args.lockstep) as swarm:
