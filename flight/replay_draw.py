@@ -69,6 +69,7 @@ class _Scene:
             self.ax.set_zlim(min(lo[2], 0.0), max(hi[2], 1.0))
             self.ax.set_zlabel("z (m)")
             self.ax.view_init(elev=30, azim=-60)
+            self.ax.computed_zorder = False  # rotors and outlines above the squares
         else:
             self.ax = self.fig.add_subplot()
             self.ax.set_aspect("equal")
@@ -90,13 +91,15 @@ class _Scene:
         if view_3d:
             from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-            self.squares = Poly3DCollection([], edgecolor="#555555", linewidth=0.5)
-            self.outline = Line3DCollection([], colors="k", linewidths=2.0)
-            self.crosses = Line3DCollection([], colors="#636363", linewidths=1.5)
+            self.squares = Poly3DCollection([], edgecolor="#555555", linewidth=0.5, zorder=1)
+            self.outline = Line3DCollection([], colors="k", linewidths=2.0, zorder=3)
+            self.crosses = Line3DCollection([], colors="#636363", linewidths=1.5, zorder=4)
             self.ax.add_collection3d(self.squares, autolim=False)
             self.ax.add_collection3d(self.outline, autolim=False)
             self.ax.add_collection3d(self.crosses, autolim=False)
-            self.rotors = self.ax.scatter([], [], [], s=12, depthshade=False)
+            n = len(track.ids) * len(self.rotor_offsets)
+            self.rotors = self.ax.scatter(np.zeros(n), np.zeros(n), np.zeros(n), s=14,
+                                          depthshade=False, zorder=2)
         else:
             from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
 
@@ -154,7 +157,8 @@ class _Scene:
             rz = np.repeat(z, len(self.rotor_offsets))
             rxy = np.asarray(rotor_xy)
             self.rotors._offsets3d = (rxy[:, 0], rxy[:, 1], rz + 0.01)
-            self.rotors.set_color(rotor_c)
+            self.rotors.set_facecolor(rotor_c)
+            self.rotors.set_edgecolor(rotor_c)
             self.outline.set_segments([[(*a, zz), (*b, zz)] for a, b, zz in edges])
             self.crosses.set_segments([[(*a, zz + 0.01), (*b, zz + 0.01)]
                                        for a, b, zz in crosses])
