@@ -77,10 +77,52 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="FIG.png", default=None,
                         help="missions: draw the CM over mission time, faults and recoveries")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--view", action="store_true",
+                        help='serve a live 3D view of the SITL flight on a local port (printed '
+                             'as "VIEW http://127.0.0.1:PORT"); needs pip install ".[view]"')
+    parser.add_argument("--view-port", type=int, default=None, metavar="PORT",
+                        help="HTTP port of the live view (default: a free one)")
+    parser.add_argument("--view-hold", type=float, default=0.0, metavar="S",
+                        help="keep the live view open S wall seconds after the flight "
+                             "(default 0; Ctrl-C ends it sooner)")
+    parser.add_argument("--record", metavar="FILE.mcap", default=None,
+                        help="record the SITL's states, the setpoints, events and CMs to an "
+                             "MCAP file (Foxglove; docs/view.md); needs the view extra")
 
 
 def run(args: argparse.Namespace) -> int:
     """Fly; returns the exit status (0: target reached, no event)."""
+    if not (getattr(args, "view", False) or getattr(args, "record", None)):
+        return _fly(args, [])
+    # the live view and the recorder watch the SITL's Zenoh traffic (sim_backend.view,
+    # sim_backend.record): the embedded SITL connects to their session
+    from sim_backend.observe import Observer
+    from sim_backend.record import require_mcap, start_watchers
+    from sim_backend.view import require_viser
+    from transformars.swarmfile import load_swarm
+
+    if args.view:
+        require_viser()
+    if args.record:
+        require_mcap()
+    swarm = load_swarm(args.swarm)
+    observer = Observer(swarm.name, connect=tuple(args.connect), zenoh_config=args.zenoh_config)
+    stop = start_watchers(swarm, observer, view=args.view, view_port=args.view_port,
+                          record=args.record)
+    try:
+        status = _fly(args, [] if args.connect else ["--connect", observer.endpoints[0]])
+        if args.view and args.view_hold > 0:
+            import time
+
+            print(f"the view stays open {args.view_hold:g} s (Ctrl-C ends it)", flush=True)
+            time.sleep(args.view_hold)
+        return status
+    finally:
+        stop()
+
+
+def _fly(args: argparse.Namespace, extra_sitl_args: list[str]) -> int:
+    """Fly, with ``extra_sitl_args`` for the embedded SITL; returns the exit status."""
     import time
 
     from flight.backends import require_backend
@@ -112,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
     if args.speed <= 0:
         raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, flush=True))
-    sitl_args: list[str] = []
+    sitl_args: list[str] = list(extra_sitl_args)
     if args.sim_noise is not None:
         sitl_args += ["--noise", repr(float(args.sim_noise))]
     if args.sim_latency is not None:

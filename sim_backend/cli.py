@@ -56,6 +56,14 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="exit once the flight side has been silent S wall seconds and "
                              "every unit is on the ground")
     parser.add_argument("--log", metavar="FILE", help="write the event log to FILE, not stderr")
+    parser.add_argument("--view", action="store_true",
+                        help='serve a live 3D view of the flight on a local port (printed on a '
+                             'line "VIEW http://127.0.0.1:PORT"); needs pip install ".[view]"')
+    parser.add_argument("--view-port", type=int, default=None, metavar="PORT",
+                        help="HTTP port of the live view (default: a free one)")
+    parser.add_argument("--record", metavar="FILE.mcap", default=None,
+                        help="record states, setpoints, events and CMs to an MCAP file "
+                             "(Foxglove); needs pip install \".[view]\"")
     g = parser.add_argument_group("Crazyflie endpoints (CRTP over UDP, for fly --backend cflib)")
     g.add_argument("--crtp", action="store_true",
                    help="open one Crazyflie endpoint per unit on UDP 127.0.0.1:BASE+k (a "
@@ -93,15 +101,48 @@ def options_from_args(args: argparse.Namespace) -> object:
 
 def run(args: argparse.Namespace) -> int:
     """Load the swarm file and serve it; returns the exit status."""
-    from sim_backend.server import run_server
     from transformars.errors import SwarmFileError
     from transformars.swarmfile import load_swarm
 
     swarm = load_swarm(args.swarm)
+    watch = None
+    if args.view or args.record:
+        from sim_backend.observe import Observer
+        from sim_backend.record import require_mcap
+        from sim_backend.view import require_viser
+
+        if args.view:
+            require_viser()
+        if args.record:
+            require_mcap()
+        from sim_backend.server import DEFAULT_LISTEN
+
+        # the watchers' session listens on its own loopback port and the server connects
+        # to it; the server keeps its own listen endpoints (the default one included)
+        watch = Observer(swarm.name, zenoh_config=args.zenoh_config)
+        if not args.listen and not args.connect and not args.zenoh_config:
+            args.listen = [DEFAULT_LISTEN]
+        args.connect = list(args.connect) + watch.endpoints
     try:
         options = options_from_args(args)
     except ValueError as exc:
         raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
+    if watch is None:
+        return _serve(args, swarm, options)
+    from sim_backend.record import start_watchers
+
+    stop = start_watchers(swarm, watch, view=args.view, view_port=args.view_port,
+                          record=args.record)
+    try:
+        return _serve(args, swarm, options)
+    finally:
+        stop()
+
+
+def _serve(args: argparse.Namespace, swarm: object, options: object) -> int:
+    """Serve the swarm (with the CRTP or MAVLink endpoints when asked); the exit status."""
+    from sim_backend.server import run_server
+
     crtp, mavlink = bool(getattr(args, "crtp", False)), bool(getattr(args, "mavlink", False))
     if not (crtp or mavlink):
         return run_server(swarm, options)

@@ -1,0 +1,154 @@
+"""The live view (fly --view, sim --view) in headless Chromium, and the MCAP recording."""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("viser", reason='the live view needs the view extra: pip install ".[view]"')
+pytest.importorskip("mcap", reason='recording needs the view extra: pip install ".[view]"')
+
+from sim_backend.probe import free_port  # noqa: E402
+
+CONFIGS = Path(__file__).resolve().parents[1] / "swarm_configs"
+SWARM = CONFIGS / "mission_3x2_rotor_fault.yaml"
+HANG_S = 300.0  # hang guard: a lock-step flight of this mission takes about 5-15 s wall
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                  "--no-first-run", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync")
+
+
+class _Lines:
+    """A child process's stdout lines, read on a thread."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.q: queue.Queue = queue.Queue()
+        self.all: list[str] = []
+        threading.Thread(target=self._read, args=(proc,), daemon=True).start()
+
+    def _read(self, proc: subprocess.Popen) -> None:
+        for line in proc.stdout:
+            self.q.put(line)
+        self.q.put(None)
+
+    def wait_for(self, prefix: str, timeout: float = HANG_S) -> str:
+        while True:
+            line = self.q.get(timeout=timeout)
+            if line is None:
+                raise AssertionError(f"no line starting {prefix!r}: {''.join(self.all)}")
+            self.all.append(line)
+            if line.startswith(prefix):
+                return line.strip()
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _bluish(png: Path) -> int:
+    """Pixels of the units' blues (boxes and rotors); the page's white, greys and text are not."""
+    from PIL import Image
+
+    a = np.asarray(Image.open(png).convert("RGB"), dtype=int)
+    r, b = a[..., 0], a[..., 2]
+    return int(np.sum((b - r > 40) & (b > 120)))
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed (Debian: apt-get "
+                    "install chromium); the live view's browser test is skipped")
+def test_fly_view_in_headless_chromium_shows_the_units(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "transformars.cli", "fly", str(SWARM), "--lockstep", "--quiet",
+         "--view", "--view-hold", str(HANG_S)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    try:
+        out = _Lines(proc)
+        url = out.wait_for("VIEW ").split()[1]
+        assert url.startswith("http://127.0.0.1:")
+        # the lock-step flight ends in a known state: the page then shows the landed units
+        out.wait_for("OK: ")
+        out.wait_for("the view stays open")
+        shot = tmp_path / "view.png"
+        profile = tmp_path / "chromium-profile"
+        r = subprocess.run([CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                            "--window-size=1024,768", "--virtual-time-budget=8000",
+                            f"--screenshot={shot}", url],
+                           capture_output=True, text=True, timeout=120)
+        assert shot.exists(), r.stderr[-2000:]
+        # six units of four rotors in blue, seen from above at an angle: thousands of pixels
+        # (a blank or failed page has none)
+        assert _bluish(shot) > 1000
+    finally:
+        _stop(proc)
+    if os.environ.get("TRANSFORMARS_KEEP_SCREENSHOT"):
+        shutil.copy(shot, os.environ["TRANSFORMARS_KEEP_SCREENSHOT"])
+
+
+def test_sim_view_serves_its_page(tmp_path):
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim_backend", str(SWARM), "--listen",
+         f"tcp/127.0.0.1:{port}", "--view", "--duration", str(HANG_S)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=tmp_path)
+    try:
+        out = _Lines(proc)
+        url = out.wait_for("VIEW ").split()[1]
+        out.wait_for("READY transformars-sim")
+        with urllib.request.urlopen(url, timeout=30) as resp:
+            page = resp.read().decode()
+        assert resp.status == 200 and "<html" in page.lower()
+    finally:
+        _stop(proc)
+
+
+def test_fly_record_writes_an_mcap_with_states_setpoints_events_and_cms(tmp_path):
+    from mcap.reader import make_reader
+
+    rec = tmp_path / "flight.mcap"
+    r = subprocess.run([sys.executable, "-m", "transformars.cli", "fly", str(SWARM),
+                        "--lockstep", "--quiet", "--record", str(rec)],
+                       capture_output=True, text=True, timeout=HANG_S)
+    assert r.returncode == 0, r.stderr
+    topics: dict[str, list] = {}
+    with open(rec, "rb") as fh:
+        reader = make_reader(fh)
+        schemas = {c.topic: reader.get_summary().schemas[c.schema_id].name
+                   for c in reader.get_summary().channels.values()}
+        for _, ch, msg in reader.iter_messages():
+            topics.setdefault(ch.topic, []).append((msg.log_time, json.loads(msg.data)))
+    assert set(topics) == {"/states", "/setpoints", "/events", "/cm", "/scene"}
+    assert schemas["/scene"] == "foxglove.SceneUpdate"
+    states = topics["/states"]
+    # the SITL publishes 50 states per SITL second; the mission flies about 64 s
+    assert len(states) > 50 * 30
+    times = [t for t, _ in states]
+    assert times == sorted(times)  # log time is the SITL clock
+    assert {u["unit"] for u in states[0][1]["units"]} == {f"u{k}" for k in range(1, 7)}
+    # the flight side's trajectories, mirrored: setpoints in the air
+    assert any(max((p[2] for p in d["setpoints"].values()), default=0) > 0.5
+               for _, d in topics["/setpoints"])
+    faults = [d for _, d in topics["/events"] if d["kind"] == "fault"]
+    assert any(d["units"] == ["u1"] and d["failed_rotors"] == [0] for d in faults)
+    assert {"dock", "undock"} <= {d["kind"] for _, d in topics["/events"]}
+    cms = [d["min_faulty_cm"] for _, d in topics["/cm"] if d["min_faulty_cm"] is not None]
+    assert cms and min(cms) > 0
+    scene = topics["/scene"][-1][1]["entities"][0]
+    assert len(scene["cubes"]) == 6
