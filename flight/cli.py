@@ -77,48 +77,26 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="FIG.png", default=None,
                         help="missions: draw the CM over mission time, faults and recoveries")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
-    parser.add_argument("--view", action="store_true",
-                        help='serve a live 3D view of the SITL flight on a local port (printed '
-                             'as "VIEW http://127.0.0.1:PORT"); needs pip install ".[view]"')
-    parser.add_argument("--view-port", type=int, default=None, metavar="PORT",
-                        help="HTTP port of the live view (default: a free one)")
-    parser.add_argument("--view-hold", type=float, default=0.0, metavar="S",
-                        help="keep the live view open S wall seconds after the flight "
-                             "(default 0; Ctrl-C ends it sooner)")
-    parser.add_argument("--record", metavar="FILE.mcap", default=None,
-                        help="record the SITL's states, the setpoints, events and CMs to an "
-                             "MCAP file (Foxglove; docs/view.md); needs the view extra")
+    from sim_backend.watch import add_options
+
+    add_options(parser, hold=True)  # --view, --view-port, --view-hold, --record
 
 
 def run(args: argparse.Namespace) -> int:
     """Fly; returns the exit status (0: target reached, no event)."""
-    if not (getattr(args, "view", False) or getattr(args, "record", None)):
+    if not (args.view or args.record):
         return _fly(args, [])
-    # the live view and the recorder watch the SITL's Zenoh traffic (sim_backend.view,
-    # sim_backend.record): the embedded SITL connects to their session
-    from sim_backend.observe import Observer
-    from sim_backend.record import require_mcap, start_watchers
-    from sim_backend.view import require_viser
-    from transformars.swarmfile import load_swarm
+    from transformars.errors import UnsupportedError
 
-    if args.view:
-        require_viser()
-    if args.record:
-        require_mcap()
-    swarm = load_swarm(args.swarm)
-    observer = Observer(swarm.name, connect=tuple(args.connect), zenoh_config=args.zenoh_config)
-    stop = start_watchers(swarm, observer, view=args.view, view_port=args.view_port,
-                          record=args.record)
-    try:
-        status = _fly(args, [] if args.connect else ["--connect", observer.endpoints[0]])
-        if args.view and args.view_hold > 0:
-            import time
+    if args.no_sim and not args.connect:
+        raise UnsupportedError("--view and --record watch a SITL's Zenoh traffic: fly on the "
+                               "embedded SITL or --connect to a running one")
+    from sim_backend.watch import watching
 
-            print(f"the view stays open {args.view_hold:g} s (Ctrl-C ends it)", flush=True)
-            time.sleep(args.view_hold)
-        return status
-    finally:
-        stop()
+    with watching(args.swarm, view=args.view, view_port=args.view_port,
+                  view_hold_s=args.view_hold, record=args.record, connect=tuple(args.connect),
+                  zenoh_config=args.zenoh_config) as sitl_args:
+        return _fly(args, sitl_args)
 
 
 def _fly(args: argparse.Namespace, extra_sitl_args: list[str]) -> int:

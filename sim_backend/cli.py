@@ -56,14 +56,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="exit once the flight side has been silent S wall seconds and "
                              "every unit is on the ground")
     parser.add_argument("--log", metavar="FILE", help="write the event log to FILE, not stderr")
-    parser.add_argument("--view", action="store_true",
-                        help='serve a live 3D view of the flight on a local port (printed on a '
-                             'line "VIEW http://127.0.0.1:PORT"); needs pip install ".[view]"')
-    parser.add_argument("--view-port", type=int, default=None, metavar="PORT",
-                        help="HTTP port of the live view (default: a free one)")
-    parser.add_argument("--record", metavar="FILE.mcap", default=None,
-                        help="record states, setpoints, events and CMs to an MCAP file "
-                             "(Foxglove); needs pip install \".[view]\"")
+    from sim_backend.watch import add_options as add_watch_options
+
+    add_watch_options(parser)
     g = parser.add_argument_group("Crazyflie endpoints (CRTP over UDP, for fly --backend cflib)")
     g.add_argument("--crtp", action="store_true",
                    help="open one Crazyflie endpoint per unit on UDP 127.0.0.1:BASE+k (a "
@@ -108,13 +103,9 @@ def run(args: argparse.Namespace) -> int:
     watch = None
     if args.view or args.record:
         from sim_backend.observe import Observer
-        from sim_backend.record import require_mcap
-        from sim_backend.view import require_viser
+        from sim_backend.watch import require
 
-        if args.view:
-            require_viser()
-        if args.record:
-            require_mcap()
+        require(args.view, args.record)
         from sim_backend.server import DEFAULT_LISTEN
 
         # the watchers' session listens on its own loopback port and the server connects
@@ -129,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
     if watch is None:
         return _serve(args, swarm, options)
-    from sim_backend.record import start_watchers
+    from sim_backend.watch import start_watchers
 
     stop = start_watchers(swarm, watch, view=args.view, view_port=args.view_port,
                           record=args.record)

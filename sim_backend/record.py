@@ -27,13 +27,12 @@ from __future__ import annotations
 import json
 import os
 import threading
-from collections.abc import Callable
 
 from sim_backend import protocol as p
 from sim_backend.observe import Observer
 from transformars.errors import UnsupportedError
 
-__all__ = ["McapRecorder", "require_mcap", "start_watchers", "TOPICS", "SCENE_RATE_HZ"]
+__all__ = ["McapRecorder", "require_mcap", "TOPICS", "SCENE_RATE_HZ"]
 
 TOPICS = ("/states", "/setpoints", "/events", "/cm", "/scene")
 """Channels of a recording."""
@@ -170,31 +169,3 @@ class McapRecorder:
             self._mcap.finish()
             self._fh.close()
 
-
-def start_watchers(swarm: object, observer: Observer, *, view: bool = False,
-                   view_port: int | None = None, record: str | None = None
-                   ) -> Callable[[], None]:
-    """Start the live view and/or the MCAP recorder on ``observer``; returns ``stop()``, which
-    stops them, finishes the recording and closes the observer."""
-    parts: list[Callable[[], None]] = []
-    try:
-        if record:
-            rec = McapRecorder(record, swarm, observer)
-            observer.add_listener(rec)
-            parts.append(rec.close)
-        if view:
-            from sim_backend.view import serve_view
-
-            parts.append(serve_view(swarm, observer, port=view_port).stop)
-    except BaseException:
-        for stop in parts:
-            stop()
-        observer.close()
-        raise
-
-    def stop() -> None:
-        observer.close()
-        for s in parts:
-            s()
-
-    return stop
