@@ -80,9 +80,13 @@ class _Scene:
         self.ax.set_ylim(mid[1] - span / 2, mid[1] + span / 2)
         self.ax.set_xlabel("x (m)")
         self.ax.set_ylabel("y (m)")
-        self.fig.subplots_adjust(left=0.08, right=0.98, bottom=0.1, top=0.86)
+        self.fig.subplots_adjust(left=0.08, right=0.70, bottom=0.1, top=0.86)
         self.title = self.fig.text(0.01, 0.985, "", va="top", ha="left", fontsize=9,
                                    family="monospace")
+        self.side = self.fig.text(0.72, 0.84, "", va="top", ha="left", fontsize=7.5,
+                                  family="monospace")
+        self.fig.text(0.72, 0.1, "blue: healthy\norange: failed rotors (red)\ngrey: dead unit"
+                      "\nblack outline: one piece", va="bottom", ha="left", fontsize=7.5)
         self.rotor_offsets = self.ut.rotor_offsets()
         self.rotor_r = min(0.45 * w - float(np.max(np.linalg.norm(self.rotor_offsets, axis=1))),
                            0.22 * w)
@@ -177,6 +181,12 @@ class _Scene:
                                                ha="center", va="center", zorder=5,
                                                bbox={"boxstyle": "round,pad=0.15", "fc": "white",
                                                      "ec": "none", "alpha": 0.8}))
+        rows = ["pieces and CM:"]
+        for piece in sorted(f.pieces, key=lambda q: (-len(q.units), q.units))[:14]:
+            who = ",".join(piece.units) if len(piece.units) <= 3 else (
+                f"{','.join(piece.units[:2])},+{len(piece.units) - 2}")
+            rows.append(f"{who:<13} {piece.cm:5.2f}")
+        self.side.set_text("\n".join(rows))
         zmean = float(np.mean(pos[:, 2]))
         lines = [f"{self.track.name}  t = {f.t:6.2f} s  mean z = {zmean:.2f} m", f.label]
         if f.event:
@@ -229,7 +239,9 @@ def render(track: Track, out: str | os.PathLike, *, fps: float = DEFAULT_FPS,
     elif ext == ".mp4":
         writer = animation.FFMpegWriter(fps=fps)
     else:
-        writer = animation.HTMLWriter(fps=fps, embed_frames=True, default_mode="once")
+        # every frame embedded: no limit (the default 20 MB drops frames of a long flight)
+        writer = animation.HTMLWriter(fps=fps, embed_frames=True, default_mode="once",
+                                      embed_limit=float(1 << 14))
         writer.frame_format = "png"
     scene = _Scene(track, size, view_3d)
     cache: dict = {}
