@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from transformars.errors import SwarmFileError
-from transformars.model import UnitType, effective_efficiency
+from transformars.model import UnitType, combine_faults, effective_efficiency
 
 __all__ = ["Track", "Frame", "Piece", "load_track", "track_from_trajectories",
            "track_from_log", "frame_at", "frame_times", "touching_pieces", "DOCK_TOL_M",
@@ -219,9 +219,14 @@ def track_from_log(rows: Sequence[Mapping], swarm: object, report: Mapping | Non
     faults = [(-np.inf, u.id, u.fault) for u in swarm.units if u.fault != "none"]
     phases, events = [], []
     if report:
+        # a mission report lists its faults; every report has the fault events
         for f in report.get("faults", []):
             faults.append((float(f.get("t_fault", f.get("t", 0.0))), str(f["unit"]),
                            _fault(f["fault"])))
+        for e in report.get("events", []):
+            fault = (e.get("data") or {}).get("fault")
+            if e.get("kind") == "fault" and fault is not None:
+                faults += [(float(e["t"]), str(u), _fault(fault)) for u in e.get("units", [])]
         for k, (a, b) in enumerate(report.get("recoveries", []) or []):
             phases.append((float(a), float(b), f"recovery {k + 1}"))
         for e in report.get("events", []):
@@ -357,13 +362,9 @@ def frame_times(track: Track, *, fps: float, speed: float) -> np.ndarray:
 
 def _faults_at(track: Track, t: float) -> dict[str, object]:
     out: dict[str, object] = {u: "none" for u in track.ids}
-    for tf, u, f in sorted(track.faults, key=lambda x: x[0]):
+    for tf, u, f in track.faults:
         if tf <= t + 1e-9:
-            old = out.get(u, "none")
-            if f == "unit" or old == "unit":
-                out[u] = "unit"
-            elif isinstance(f, tuple):
-                out[u] = tuple(sorted(set(f) | (set(old) if isinstance(old, tuple) else set())))
+            out[u] = combine_faults(out.get(u, "none"), f)
     return out
 
 

@@ -30,7 +30,9 @@ import threading
 
 from sim_backend import protocol as p
 from sim_backend.observe import Observer
+from sim_backend.view import SETPOINT_RGB, unit_rgb
 from transformars.errors import UnsupportedError
+from transformars.model import combine_faults
 
 __all__ = ["McapRecorder", "require_mcap", "TOPICS", "SCENE_RATE_HZ"]
 
@@ -112,10 +114,7 @@ class McapRecorder:
                 if self._closed:
                     return
                 for u in msg.units if failed is not None else ():
-                    old = self._faults.get(u, "none")
-                    self._faults[u] = ("unit" if failed == "unit" or old == "unit" else
-                                       tuple(sorted(set(failed) | set(
-                                           () if old == "none" else old))))
+                    self._faults[u] = combine_faults(self._faults.get(u, "none"), failed)
                 self._write("/events", msg.t, {
                     "t": msg.t, "kind": msg.kind.name.lower(), "units": list(msg.units),
                     "text": msg.text,
@@ -143,9 +142,7 @@ class McapRecorder:
         cubes = []
         for s in b.states:
             f = self._faults.get(s.unit, "none")
-            rgb = ((0.87, 0.18, 0.15) if s.flags & p.StateFlags.CRASHED else
-                   (0.6, 0.6, 0.6) if f == "unit" else (0.99, 0.68, 0.42) if f != "none" else
-                   (0.62, 0.79, 0.88))
+            rgb = [c / 255 for c in unit_rgb(f, bool(s.flags & p.StateFlags.CRASHED))]
             cubes.append({"pose": {"position": dict(zip("xyz", s.pos)),
                                    "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
                           "size": {"x": 0.94 * self.w, "y": 0.94 * self.w, "z": 0.04},
@@ -153,7 +150,8 @@ class McapRecorder:
         spheres = [{"pose": {"position": dict(zip("xyz", x)),
                              "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
                     "size": {"x": 0.06, "y": 0.06, "z": 0.06},
-                    "color": {"r": 0.19, "g": 0.64, "b": 0.33, "a": 1.0}} for x in sps.values()]
+                    "color": {**dict(zip("rgb", (c / 255 for c in SETPOINT_RGB))), "a": 1.0}}
+                   for x in sps.values()]
         return {"deletions": [], "entities": [{
             "timestamp": _stamp(b.t), "frame_id": "world", "id": "mars",
             "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": False, "metadata": [],

@@ -28,15 +28,24 @@ import numpy as np
 from sim_backend import protocol as p
 from sim_backend.observe import Observer
 from transformars.errors import UnsupportedError
+from transformars.model import combine_faults
 
-__all__ = ["LiveView", "serve_view", "require_viser", "VIEW_PREFIX"]
+__all__ = ["LiveView", "serve_view", "require_viser", "unit_rgb", "VIEW_PREFIX", "SETPOINT_RGB"]
 
 VIEW_PREFIX = "VIEW"
 """First word of the line that prints the view's address."""
 
 _HEALTHY, _FAULTY, _DEAD, _CRASHED = (158, 202, 225), (253, 174, 107), (150, 150, 150), (222,
                                                                                           45, 38)
-_ROTOR, _ROTOR_FAILED, _SETPOINT = (49, 130, 189), (222, 45, 38), (49, 163, 84)
+_ROTOR, _ROTOR_FAILED = (49, 130, 189), (222, 45, 38)
+SETPOINT_RGB = (49, 163, 84)
+"""Colour of the setpoints (0-255)."""
+
+
+def unit_rgb(fault: object, crashed: bool) -> tuple[int, int, int]:
+    """Colour (0-255) of a unit: red crashed, grey dead, orange with failed rotors, else blue."""
+    return (_CRASHED if crashed else _DEAD if fault == "unit" else
+            _FAULTY if fault != "none" else _HEALTHY)
 
 
 def require_viser() -> object:
@@ -88,23 +97,22 @@ class LiveView:
         span = float(np.ptp(cells, axis=0).max()) + 2 * self.w
         sc.add_grid("/ground", width=max(4.0, 3 * span), height=max(4.0, 3 * span),
                     cell_size=self.w, section_size=1.0, position=(*centre, 0.0))
-        self.server.initial_camera.position = (centre[0] - 0.8 * span, centre[1] - 1.1 * span,
-                                               1.1 * span + 1.0)
+        self.server.initial_camera.position = (centre[0] - 0.55 * span, centre[1] - 0.75 * span,
+                                               0.8 * span + 1.0)
         self.server.initial_camera.look_at = (centre[0], centre[1], 0.5)
         self.boxes = {}
         for u, c in zip(swarm.ids, cells):
             self.boxes[u] = sc.add_box(f"/units/{u}", color=_HEALTHY,
                                        dimensions=(0.94 * self.w, 0.94 * self.w, 0.04),
-                                       position=(c[0], c[1], 0.02))
-        n = len(swarm.ids) * len(self.offsets)
-        self.rotors = sc.add_point_cloud("/rotors", points=np.zeros((n, 3)),
-                                         colors=np.tile(_ROTOR, (n, 1)).astype(np.uint8),
+                                       position=(c[0], c[1], 0.02), visible=False)
+        # nothing of a unit is drawn before its first state arrives
+        self.rotors = sc.add_point_cloud("/rotors", points=np.zeros((0, 3)), colors=_ROTOR,
                                          point_size=0.12 * self.w, point_shape="circle")
         self.setpoints = sc.add_point_cloud("/setpoints", points=np.zeros((0, 3)),
-                                            colors=_SETPOINT, point_size=0.12 * self.w,
+                                            colors=SETPOINT_RGB, point_size=0.12 * self.w,
                                             point_shape="circle")
         self.links = sc.add_line_segments("/setpoint_lines", points=np.zeros((0, 2, 3)),
-                                          colors=_SETPOINT, thickness=0.01)
+                                          colors=SETPOINT_RGB, thickness=0.01)
         self.labels: dict[int, object] = {}
         self.status = self.server.gui.add_markdown("**SITL clock**: waiting for the SITL")
         self.event_md = self.server.gui.add_markdown("")
@@ -143,11 +151,7 @@ class LiveView:
         for e in events:
             failed = e.failed_rotors()
             for u in e.units if failed is not None else ():
-                old = faults.get(u, "none")
-                if failed == "unit" or old == "unit":
-                    faults[u] = "unit"
-                else:
-                    faults[u] = tuple(sorted(set(failed) | set(() if old == "none" else old)))
+                faults[u] = combine_faults(faults.get(u, "none"), failed)
         return faults
 
     def draw(self) -> None:
@@ -167,10 +171,10 @@ class LiveView:
                 f = faults.get(u, "none")
                 crashed = bool(st.flags & p.StateFlags.CRASHED)
                 box.position = (pos[0], pos[1], pos[2] + 0.02)
-                box.color = (_CRASHED if crashed else _DEAD if f == "unit" else
-                             _FAULTY if f != "none" else _HEALTHY)
+                box.visible = True
+                box.color = unit_rgb(f, crashed)
                 for r, off in enumerate(self.offsets):
-                    rotor_pts.append((pos[0] + off[0], pos[1] + off[1], pos[2] + 0.07))
+                    rotor_pts.append((pos[0] + off[0], pos[1] + off[1], pos[2] + 0.1))
                     failed = f == "unit" or (isinstance(f, tuple) and r in f)
                     rotor_col.append(_ROTOR_FAILED if failed else _ROTOR)
                 if u in snap.setpoints:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import queue
+import re
 import shutil
 import signal
 import subprocess
@@ -94,8 +95,14 @@ def test_fly_view_in_headless_chromium_shows_the_units(tmp_path):
                            capture_output=True, text=True, timeout=120)
         assert shot.exists(), r.stderr[-2000:]
         # six units of four rotors in blue, seen from above at an angle: thousands of pixels
-        # (a blank or failed page has none)
+        # (a blank or failed page has none, and no unit is drawn before its first state)
         assert _bluish(shot) > 1000
+        # and the panel shows the simulated clock and the events the SITL published
+        dom = subprocess.run([CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
+                              "--virtual-time-budget=8000", "--dump-dom", url],
+                             capture_output=True, text=True, timeout=120).stdout
+        assert re.search(r"SITL clock.*t = 6\d\.\d\d s", dom, re.S), dom[-3000:]
+        assert "lock-step" in dom and "landed" in dom
     finally:
         _stop(proc)
     if os.environ.get("TRANSFORMARS_KEEP_SCREENSHOT"):

@@ -25,6 +25,7 @@ __all__ = [
     "FlightParams",
     "Swarm",
     "effective_efficiency",
+    "combine_faults",
 ]
 
 GRAVITY = 9.8
@@ -143,6 +144,16 @@ def effective_efficiency(
         for k in fault:
             eff[k] = 0.0
     return tuple(eff)
+
+
+def combine_faults(old: Fault, new: Fault) -> Fault:
+    """The fault of a unit that had ``old`` and then suffers ``new``: ``"unit"`` if either is,
+    else the union of the failed rotors (sorted)."""
+    if old == "unit" or new == "unit":
+        return "unit"
+    rotors = set(old if isinstance(old, tuple) else ()) | set(new if isinstance(new, tuple)
+                                                              else ())
+    return tuple(sorted(rotors)) if rotors else "none"
 
 
 @dataclass(frozen=True)
