@@ -133,3 +133,15 @@ def test_errors_are_one_line(tmp_path, capsys, plan_json):
     assert "--swarm" in capsys.readouterr().err
     assert main(["replay", str(plan_json), "--out", str(tmp_path / "x.avi")]) == 1
     assert ".gif" in capsys.readouterr().err
+
+
+def test_mp4_needs_ffmpeg_and_says_so(plan_json, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "plan.mp4"
+    status = main(["replay", str(plan_json), "--out", str(out), "--speed", "20"])
+    if shutil.which("ffmpeg") is None:
+        assert status == 1 and not out.exists()
+        assert "needs ffmpeg on the PATH" in capsys.readouterr().err
+    else:
+        assert status == 0 and out.stat().st_size > 0
