@@ -181,7 +181,8 @@ def track_from_trajectories(tset: object, *, name: str, unit_type: UnitType,
 
 
 def track_from_log(rows: Sequence[Mapping], swarm: object, report: Mapping | None = None,
-                   *, name: str | None = None) -> Track:
+                   *, name: str | None = None, log_name: str = "LOG.csv",
+                   report_name: str = "REPORT.json") -> Track:
     """A track of a flight's LOG.csv rows (:func:`flight.log.read_log`).
 
     Parameters
@@ -193,6 +194,10 @@ def track_from_log(rows: Sequence[Mapping], swarm: object, report: Mapping | Non
     report : dict, optional
         The flight's REPORT.json: its ``faults`` (unit, fault, ``t_fault``) fail units in the
         replay from their time on, its ``events`` and ``recoveries`` are shown as they come.
+    name : str, optional
+        Title (default the swarm's name).
+    log_name, report_name : str
+        The files' names for error messages.
 
     Raises
     ------
@@ -202,14 +207,19 @@ def track_from_log(rows: Sequence[Mapping], swarm: object, report: Mapping | Non
     ids = tuple(swarm.ids)
     per: dict[str, list] = {u: [] for u in ids}
     for r in rows:
-        u = str(r["unit"])
+        try:
+            u = str(r["unit"])
+            row = (float(r["t"]), float(r["x"]), float(r["y"]), float(r["z"]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SwarmFileError(log_name, None, "row", f"not a LOG.csv row ({exc!r}): "
+                                 "expected the columns t,unit,x,y,z,...") from None
         if u not in per:
-            raise SwarmFileError("LOG.csv", None, "unit",
+            raise SwarmFileError(log_name, None, "unit",
                                  f"unit {u!r} is not in the swarm file {swarm.path}")
-        per[u].append((float(r["t"]), float(r["x"]), float(r["y"]), float(r["z"])))
+        per[u].append(row)
     if not rows or any(not v for v in per.values()):
         missing = [u for u, v in per.items() if not v]
-        raise SwarmFileError("LOG.csv", None, "rows", "no states" if not rows else
+        raise SwarmFileError(log_name, None, "rows", "no states" if not rows else
                              f"no states of unit(s) {', '.join(missing)}")
     arrays = {u: np.asarray(sorted(v)) for u, v in per.items()}
     times = np.unique(np.concatenate([a[:, 0] for a in arrays.values()]))
@@ -219,23 +229,32 @@ def track_from_log(rows: Sequence[Mapping], swarm: object, report: Mapping | Non
     faults = [(-np.inf, u.id, u.fault) for u in swarm.units if u.fault != "none"]
     phases, events = [], []
     if report:
-        # a mission report lists its faults; every report has the fault events
-        for f in report.get("faults", []):
-            faults.append((float(f.get("t_fault", f.get("t", 0.0))), str(f["unit"]),
-                           _fault(f["fault"])))
-        for e in report.get("events", []):
-            fault = (e.get("data") or {}).get("fault")
-            if e.get("kind") == "fault" and fault is not None:
-                faults += [(float(e["t"]), str(u), _fault(fault)) for u in e.get("units", [])]
-        for k, (a, b) in enumerate(report.get("recoveries", []) or []):
-            phases.append((float(a), float(b), f"recovery {k + 1}"))
-        for e in report.get("events", []):
-            text = e.get("detail") or e.get("kind", "")
-            events.append((float(e["t"]), f"{e.get('kind', '')}: {text}"))
-    events.sort(key=lambda e: e[0])
+        try:
+            faults, phases, events = _report_parts(report, faults)
+        except (AttributeError, KeyError, TypeError, ValueError) as exc:
+            raise SwarmFileError(report_name, None, "report",
+                                 f"not a flight report of fly ({exc!r})") from None
     return Track(name=name or swarm.name, unit_type=swarm.unit_type, ids=ids, times=times,
                  positions=pos, base_efficiency=base, faults=tuple(faults), bodies=None,
                  phases=tuple(phases), events=tuple(events), n_steps=None)
+
+
+def _report_parts(report: Mapping, faults: list) -> tuple[list, list, list]:
+    """Faults (``faults`` and the report's), phases and events of a REPORT.json."""
+    faults = list(faults)
+    # a mission report lists its faults; every report has the fault events
+    for f in report.get("faults", []):
+        faults.append((float(f.get("t_fault", f.get("t", 0.0))), str(f["unit"]),
+                       _fault(f["fault"])))
+    for e in report.get("events", []):
+        fault = (e.get("data") or {}).get("fault")
+        if e.get("kind") == "fault" and fault is not None:
+            faults += [(float(e["t"]), str(u), _fault(fault)) for u in e.get("units", [])]
+    phases = [(float(a), float(b), f"recovery {k + 1}")
+              for k, (a, b) in enumerate(report.get("recoveries", []) or [])]
+    events = sorted(((float(e["t"]), f"{e.get('kind', '')}: {e.get('detail') or e.get('kind', '')}")
+                     for e in report.get("events", [])), key=lambda e: e[0])
+    return faults, phases, events
 
 
 def load_track(path: str | os.PathLike, *, swarm: str | os.PathLike | None = None,
@@ -297,7 +316,8 @@ def load_track(path: str | os.PathLike, *, swarm: str | os.PathLike | None = Non
         except (OSError, ValueError, KeyError) as exc:
             raise SwarmFileError(os.fspath(p), None, "<file>", f"not a LOG.csv: {exc}"
                                  ) from None
-        return track_from_log(rows, load_swarm(swarm), rep)
+        return track_from_log(rows, load_swarm(swarm), rep, log_name=os.fspath(p),
+                              report_name=os.fspath(report or "REPORT.json"))
     from trajectories.generate import generate, parse_plan
     from transformars.plan_io import read_plan
 
