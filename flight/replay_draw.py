@@ -4,12 +4,17 @@ Every unit is a square of the grid spacing with its rotors as circles (failed ro
 a cross), a dead unit grey with a cross; every piece (docked units, or a unit alone) is
 outlined and labelled with its CM; the title line holds the time, the phase or step and the
 latest event. Top view (x right, y up) by default, a perspective view with ``view_3d``.
-Matplotlib draws (the Agg canvas, no display needed); Pillow writes GIF, ffmpeg MP4 and
-matplotlib's HTMLWriter an HTML page with every frame embedded.
+Matplotlib draws (the Agg canvas, no display needed); Pillow writes GIF (matplotlib's
+PillowWriter), ffmpeg MP4 (FFMpegWriter), and :func:`html_page` one HTML page with every frame
+embedded as a 128-colour PNG (a third of matplotlib's HTMLWriter's full-colour frames, whose
+default 20 MB limit also drops the frames of a long flight) and a small player.
 """
 
 from __future__ import annotations
 
+import base64
+import html
+import io
 import os
 import shutil
 from collections.abc import Sequence
@@ -20,7 +25,7 @@ import numpy as np
 from flight.replay import Frame, Track, frame_at, frame_times
 from transformars.errors import UnsupportedError
 
-__all__ = ["render", "FORMATS", "DEFAULT_FPS", "DEFAULT_SIZE"]
+__all__ = ["render", "html_page", "FORMATS", "DEFAULT_FPS", "DEFAULT_SIZE"]
 
 FORMATS = (".gif", ".mp4", ".html")
 """File name endings :func:`render` writes."""
@@ -204,7 +209,7 @@ def render(track: Track, out: str | os.PathLike, *, fps: float = DEFAULT_FPS,
     track : Track
     out : path
         ``*.gif`` (Pillow), ``*.mp4`` (ffmpeg on the PATH) or ``*.html`` (one self-contained
-        page, every frame embedded as PNG, with play controls).
+        page, every frame embedded as PNG, with play, step and a slider: :func:`html_page`).
     fps : float
         Video frames per second.
     speed : float
@@ -234,20 +239,21 @@ def render(track: Track, out: str | os.PathLike, *, fps: float = DEFAULT_FPS,
         raise UnsupportedError("an .mp4 replay needs ffmpeg on the PATH (e.g. apt-get install "
                                "ffmpeg); .gif and .html need nothing more")
     times = frame_times(track, fps=fps, speed=speed) if times is None else np.asarray(times)
-    if ext == ".gif":
-        writer = animation.PillowWriter(fps=fps)
-    elif ext == ".mp4":
-        writer = animation.FFMpegWriter(fps=fps)
-    else:
-        # every frame embedded: no limit (the default 20 MB drops frames of a long flight)
-        writer = animation.HTMLWriter(fps=fps, embed_frames=True, default_mode="once",
-                                      embed_limit=float(1 << 14))
-        writer.frame_format = "png"
     scene = _Scene(track, size, view_3d)
     cache: dict = {}
     import matplotlib.pyplot as plt
 
     try:
+        if ext == ".html":
+            frames = []
+            for t in times:
+                scene.draw(frame_at(track, float(t), cache))
+                frames.append(_png(scene.fig))
+            path.write_text(html_page(frames, fps=fps, title=f"TransforMARS replay: "
+                                      f"{track.name}"), encoding="utf-8")
+            return len(times)
+        writer = (animation.PillowWriter(fps=fps) if ext == ".gif" else
+                  animation.FFMpegWriter(fps=fps))
         with writer.saving(scene.fig, os.fspath(path), dpi=_DPI):
             for t in times:
                 scene.draw(frame_at(track, float(t), cache))
@@ -255,3 +261,53 @@ def render(track: Track, out: str | os.PathLike, *, fps: float = DEFAULT_FPS,
     finally:
         plt.close(scene.fig)
     return len(times)
+
+
+def _png(fig: object) -> bytes:
+    """The figure as a PNG of at most 128 colours (a third of the full-colour size)."""
+    from PIL import Image
+
+    fig.canvas.draw()
+    im = Image.frombuffer("RGBA", fig.canvas.get_width_height(), fig.canvas.buffer_rgba())
+    buf = io.BytesIO()
+    im.convert("RGB").quantize(colors=128).save(buf, format="PNG", optimize=True)
+    return buf.getvalue()
+
+
+_PAGE = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<style>body{{font-family:sans-serif;margin:1em}} #bar{{display:flex;gap:.5em;align-items:center;
+margin-top:.4em}} #pos{{flex:1}}</style></head>
+<body><img id="frame" alt="replay frame" src="{first}"><div id="bar">
+<button id="play">pause</button><button id="back">&lt;</button><button id="next">&gt;</button>
+<input id="pos" type="range" min="0" max="{last}" value="0"><span id="num"></span></div>
+<script>
+const frames = [
+{frames}
+];
+const fps = {fps};
+let k = 0, playing = true;
+const img = document.getElementById("frame"), pos = document.getElementById("pos"),
+      num = document.getElementById("num"), play = document.getElementById("play");
+function show(i) {{ k = Math.max(0, Math.min(frames.length - 1, i)); img.src = frames[k];
+  pos.value = k; num.textContent = (k + 1) + " / " + frames.length; }}
+play.onclick = () => {{ playing = !playing; play.textContent = playing ? "pause" : "play";
+  if (playing && k === frames.length - 1) show(0); }};
+document.getElementById("back").onclick = () => {{ playing = false; play.textContent = "play";
+  show(k - 1); }};
+document.getElementById("next").onclick = () => {{ playing = false; play.textContent = "play";
+  show(k + 1); }};
+pos.oninput = () => {{ playing = false; play.textContent = "play"; show(+pos.value); }};
+setInterval(() => {{ if (playing) {{ if (k < frames.length - 1) show(k + 1); else {{
+  playing = false; play.textContent = "play"; }} }} }}, 1000 / fps);
+show(0);
+</script></body></html>
+"""
+
+
+def html_page(frames: Sequence[bytes], *, fps: float, title: str = "replay") -> str:
+    """A self-contained HTML page playing PNG ``frames`` at ``fps``: every frame embedded as a
+    data URI, play/pause, step and a position slider; nothing is fetched from elsewhere."""
+    uris = [f"data:image/png;base64,{base64.b64encode(f).decode()}" for f in frames]
+    return _PAGE.format(title=html.escape(title), first=uris[0], last=len(uris) - 1,
+                        frames=",\n".join(f'"{u}"' for u in uris), fps=float(fps))

@@ -104,12 +104,13 @@ class LiveView:
         for u, c in zip(swarm.ids, cells):
             self.boxes[u] = sc.add_box(f"/units/{u}", color=_HEALTHY,
                                        dimensions=(0.94 * self.w, 0.94 * self.w, 0.04),
-                                       position=(c[0], c[1], 0.02), visible=False)
+                                       position=(c[0], c[1], 0.02), visible=False,
+                                       opacity=0.8)  # a setpoint inside its box shows
         # nothing of a unit is drawn before its first state arrives
         self.rotors = sc.add_point_cloud("/rotors", points=np.zeros((0, 3)), colors=_ROTOR,
                                          point_size=0.12 * self.w, point_shape="circle")
         self.setpoints = sc.add_point_cloud("/setpoints", points=np.zeros((0, 3)),
-                                            colors=SETPOINT_RGB, point_size=0.12 * self.w,
+                                            colors=SETPOINT_RGB, point_size=0.15 * self.w,
                                             point_shape="circle")
         self.links = sc.add_line_segments("/setpoint_lines", points=np.zeros((0, 2, 3)),
                                           colors=SETPOINT_RGB, thickness=0.01)

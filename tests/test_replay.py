@@ -62,8 +62,9 @@ def test_gif_of_a_shipped_plan(plan_json, tmp_path):
 
 def _html_frames(path: Path) -> list[Image.Image]:
     text = path.read_text()
-    frames = re.findall(r'frames\[\d+\] = "data:image/png;base64,([^"]+)"', text)
-    return [Image.open(io.BytesIO(base64.b64decode(f.replace("\\n", "")))) for f in frames]
+    body = text[text.index("const frames = ["):]
+    frames = re.findall(r'^"data:image/png;base64,([^"]+)"', body, re.M)
+    return [Image.open(io.BytesIO(base64.b64decode(f))) for f in frames]
 
 
 def test_html_of_a_trajectory_folder_is_self_contained(plan_json, tmp_path):
