@@ -100,34 +100,27 @@ def run(args: argparse.Namespace) -> int:
     from transformars.swarmfile import load_swarm
 
     swarm = load_swarm(args.swarm)
-    watch = None
+    watcher = None
     if args.view or args.record:
-        from sim_backend.observe import Observer
-        from sim_backend.watch import require
-
-        require(args.view, args.record)
         from sim_backend.server import DEFAULT_LISTEN
+        from sim_backend.watch import start_watcher
 
-        # the watchers' session listens on its own loopback port and the server connects
+        # the watcher (its own process) listens on a loopback port and the server connects
         # to it; the server keeps its own listen endpoints (the default one included)
-        watch = Observer(swarm.name, zenoh_config=args.zenoh_config)
+        watcher = start_watcher(args.swarm, view=args.view, view_port=args.view_port,
+                                record=args.record, zenoh_config=args.zenoh_config)
         if not args.listen and not args.connect and not args.zenoh_config:
             args.listen = [DEFAULT_LISTEN]
-        args.connect = list(args.connect) + watch.endpoints
+        args.connect = list(args.connect) + [watcher.endpoint]
     try:
-        options = options_from_args(args)
-    except ValueError as exc:
-        raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
-    if watch is None:
-        return _serve(args, swarm, options)
-    from sim_backend.watch import start_watchers
-
-    stop = start_watchers(swarm, watch, view=args.view, view_port=args.view_port,
-                          record=args.record)
-    try:
+        try:
+            options = options_from_args(args)
+        except ValueError as exc:
+            raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
         return _serve(args, swarm, options)
     finally:
-        stop()
+        if watcher is not None:
+            watcher.stop()
 
 
 def _serve(args: argparse.Namespace, swarm: object, options: object) -> int:

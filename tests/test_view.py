@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import base64
+import io
 import json
 import os
 import queue
@@ -11,6 +13,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 import urllib.request
 from pathlib import Path
 
@@ -64,46 +67,100 @@ def _stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-def _bluish(png: Path) -> int:
+def _bluish(png: bytes) -> int:
     """Pixels of the units' blues (boxes and rotors); the page's white, greys and text are not."""
     from PIL import Image
 
-    a = np.asarray(Image.open(png).convert("RGB"), dtype=int)
+    a = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=int)
     r, b = a[..., 0], a[..., 2]
     return int(np.sum((b - r > 40) & (b > 120)))
+
+
+class _Chromium:
+    """Headless Chromium driven over its DevTools protocol (websockets, a viser dependency)."""
+
+    def __init__(self, profile: Path) -> None:
+        from websockets.sync.client import connect
+
+        self.proc = subprocess.Popen(
+            [CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}", "--window-size=1024,768",
+             "--remote-debugging-port=0", "about:blank"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        port_file = profile / "DevToolsActivePort"
+        _wait(lambda: port_file.exists() and port_file.read_text().strip(), "Chromium")
+        port = port_file.read_text().split()[0]
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=30) as r:
+            page = next(t for t in json.load(r) if t["type"] == "page")
+        self.ws = connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=30)
+        self.n = 0
+
+    def call(self, method: str, **params) -> dict:
+        self.n += 1
+        self.ws.send(json.dumps({"id": self.n, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self.ws.recv(timeout=HANG_S))
+            if msg.get("id") == self.n:
+                return msg.get("result", {})
+
+    def text(self) -> str:
+        r = self.call("Runtime.evaluate", expression="document.body ? document.body.innerText"
+                      " : ''")
+        return r.get("result", {}).get("value", "")
+
+    def screenshot(self) -> bytes:
+        return base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+
+    def close(self) -> None:
+        self.ws.close()
+        self.proc.terminate()
+        self.proc.wait(timeout=30)
+
+
+def _wait(cond, what: str, timeout: float = HANG_S) -> object:
+    end = time.monotonic() + timeout
+    while True:
+        value = cond()
+        if value:
+            return value
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.2)
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="headless Chromium not installed (Debian: apt-get "
                     "install chromium); the live view's browser test is skipped")
 def test_fly_view_in_headless_chromium_shows_the_units(tmp_path):
+    pytest.importorskip("websockets")
     proc = subprocess.Popen(
         [sys.executable, "-m", "transformars.cli", "fly", str(SWARM), "--lockstep", "--quiet",
          "--view", "--view-hold", str(HANG_S)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    browser = None
+    shot = tmp_path / "view.png"
     try:
         out = _Lines(proc)
         url = out.wait_for("VIEW ").split()[1]
         assert url.startswith("http://127.0.0.1:")
         # the lock-step flight ends in a known state: the page then shows the landed units
+        # (the browser starts after the flight: its software WebGL would take the CPU from it)
         out.wait_for("OK: ")
         out.wait_for("the view stays open")
-        shot = tmp_path / "view.png"
-        profile = tmp_path / "chromium-profile"
-        r = subprocess.run([CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-                            "--window-size=1024,768", "--virtual-time-budget=8000",
-                            f"--screenshot={shot}", url],
-                           capture_output=True, text=True, timeout=120)
-        assert shot.exists(), r.stderr[-2000:]
+        browser = _Chromium(tmp_path / "chromium-profile")
+        browser.call("Page.navigate", url=url)
+        # the panel shows the simulated clock and the events the SITL published
+        text = _wait(lambda: (lambda t: t if "landed" in t else "")(browser.text()),
+                     "the clock and the events in the page")
+        assert re.search(r"SITL clock t = 6\d\.\d\d s", " ".join(text.split())), text
+        assert "lock-step" in text
         # six units of four rotors in blue, seen from above at an angle: thousands of pixels
-        # (a blank or failed page has none, and no unit is drawn before its first state)
-        assert _bluish(shot) > 1000
-        # and the panel shows the simulated clock and the events the SITL published
-        dom = subprocess.run([CHROMIUM, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
-                              "--virtual-time-budget=8000", "--dump-dom", url],
-                             capture_output=True, text=True, timeout=120).stdout
-        assert re.search(r"SITL clock.*t = 6\d\.\d\d s", dom, re.S), dom[-3000:]
-        assert "lock-step" in dom and "landed" in dom
+        # once the scene has faded in (a blank or failed page has none, and no unit is drawn
+        # before its first state arrived)
+        png = _wait(lambda: (lambda b: b if _bluish(b) > 2000 else None)(browser.screenshot()),
+                    "the units in the screenshot")
+        shot.write_bytes(png)
     finally:
+        if browser is not None:
+            browser.close()
         _stop(proc)
     if os.environ.get("TRANSFORMARS_KEEP_SCREENSHOT"):
         shutil.copy(shot, os.environ["TRANSFORMARS_KEEP_SCREENSHOT"])
