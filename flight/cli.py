@@ -77,9 +77,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="FIG.png", default=None,
                         help="missions: draw the CM over mission time, faults and recoveries")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
-    from sim_backend.watch import add_options
-
-    add_options(parser, hold=True)  # --view, --view-port, --view-hold, --record
+    parser.add_argument("--view", action="store_true",
+                        help='serve a live 3D view of the SITL flight on a local port (printed '
+                             'as "VIEW http://127.0.0.1:PORT"); needs pip install ".[view]"')
+    parser.add_argument("--view-port", type=int, default=None, metavar="PORT",
+                        help="HTTP port of the live view (default: a free one)")
+    parser.add_argument("--view-hold", type=float, default=0.0, metavar="S",
+                        help="keep the live view open S wall seconds after the flight "
+                             "(default 0; Ctrl-C ends it sooner)")
+    parser.add_argument("--record", metavar="FILE.mcap", default=None,
+                        help="record the SITL's states, the setpoints, events and CMs to an "
+                             "MCAP file (Foxglove; docs/view.md); needs the view extra")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,7 +99,7 @@ def run(args: argparse.Namespace) -> int:
     if args.no_sim and not args.connect:
         raise UnsupportedError("--view and --record watch a SITL's Zenoh traffic: fly on the "
                                "embedded SITL or --connect to a running one")
-    from sim_backend.watch import watching
+    from flight.backends.embedded import watching
 
     with watching(args.swarm, view=args.view, view_port=args.view_port,
                   view_hold_s=args.view_hold, record=args.record, connect=tuple(args.connect),

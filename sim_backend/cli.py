@@ -102,13 +102,24 @@ def run(args: argparse.Namespace) -> int:
     swarm = load_swarm(args.swarm)
     watcher = None
     if args.view or args.record:
+        from sim_backend.launch import start_watcher
         from sim_backend.server import DEFAULT_LISTEN
-        from sim_backend.watch import start_watcher
+        from sim_backend.watch import require
 
+        require(args.view, args.record)
         # the watcher (its own process) listens on a loopback port and the server connects
         # to it; the server keeps its own listen endpoints (the default one included)
-        watcher = start_watcher(args.swarm, view=args.view, view_port=args.view_port,
-                                record=args.record, zenoh_config=args.zenoh_config)
+        watch_args = ["--view"] if args.view else []
+        if args.view_port is not None:
+            watch_args += ["--view-port", str(args.view_port)]
+        if args.record:
+            watch_args += ["--record", args.record]
+        if args.zenoh_config:
+            watch_args += ["--zenoh-config", args.zenoh_config]
+        watcher = start_watcher(args.swarm, watch_args)
+        for line in watcher.output_lines():
+            if line.startswith("VIEW "):
+                print(line.strip(), flush=True)
         if not args.listen and not args.connect and not args.zenoh_config:
             args.listen = [DEFAULT_LISTEN]
         args.connect = list(args.connect) + [watcher.endpoint]
@@ -120,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         return _serve(args, swarm, options)
     finally:
         if watcher is not None:
-            watcher.stop()
+            watcher.stop(timeout_s=30.0)
 
 
 def _serve(args: argparse.Namespace, swarm: object, options: object) -> int:

@@ -29,9 +29,9 @@ __all__ = ["Observer", "Snapshot", "free_tcp_endpoint", "reference_position"]
 
 def free_tcp_endpoint() -> str:
     """``tcp/127.0.0.1:PORT`` on a port free at the time of the call."""
-    from sim_backend.probe import free_port
+    from sim_backend.launch import free_tcp_port
 
-    return f"tcp/127.0.0.1:{free_port()}"
+    return f"tcp/127.0.0.1:{free_tcp_port()}"
 
 
 def reference_position(pieces: np.ndarray, tau: float, *, time_scale: float = 1.0,

@@ -76,12 +76,12 @@ class LiveView:
     def __init__(self, swarm: object, observer: Observer, *, port: int | None = None,
                  host: str = "127.0.0.1", rate_hz: float = 10.0) -> None:
         viser = require_viser()
-        from sim_backend.probe import free_port
+        from sim_backend.launch import free_tcp_port
 
         self.swarm = swarm
         self.observer = observer
         self.rate_hz = float(rate_hz)
-        port = free_port() if port is None else int(port)
+        port = free_tcp_port() if port is None else int(port)
         with contextlib.redirect_stdout(io.StringIO()):  # viser's banner: we print one line
             self.server = viser.ViserServer(host=host, port=port, label=f"TransforMARS: "
                                             f"{swarm.name}", verbose=False)

@@ -23,7 +23,7 @@ import pytest
 pytest.importorskip("viser", reason='the live view needs the view extra: pip install ".[view]"')
 pytest.importorskip("mcap", reason='recording needs the view extra: pip install ".[view]"')
 
-from sim_backend.probe import free_port  # noqa: E402
+from sim_backend.launch import free_tcp_port  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "swarm_configs"
 SWARM = CONFIGS / "mission_3x2_rotor_fault.yaml"
@@ -55,6 +55,8 @@ class _Lines:
             self.all.append(line)
             if line.startswith(prefix):
                 return line.strip()
+            if line.startswith(("FAILED", "error:")):
+                raise AssertionError(f"waiting for {prefix!r}: {''.join(self.all)}")
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -167,7 +169,7 @@ def test_fly_view_in_headless_chromium_shows_the_units(tmp_path):
 
 
 def test_sim_view_serves_its_page(tmp_path):
-    port = free_port()
+    port = free_tcp_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "sim_backend", str(SWARM), "--listen",
          f"tcp/127.0.0.1:{port}", "--view", "--duration", str(HANG_S)],
