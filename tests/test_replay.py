@@ -92,9 +92,17 @@ def test_3d_view_renders(plan_json, tmp_path):
 def test_the_pieces_of_a_step_and_their_cms(plan_json):
     track = load_track(plan_json)
     step = next(p for p in track.phases if p[2].startswith("step 1"))
-    f = frame_at(track, 0.5 * (step[0] + step[1]))
-    # step 1 moves u3 alone around the structure: two pieces, each with its CM
-    assert sorted(p.units for p in f.pieces) == [("u1", "u2", "u4", "u5", "u6"), ("u3",)]
+    t = 0.5 * (step[0] + step[1])
+    f = frame_at(track, t)
+    # halfway through step 1 its group flies apart: the pieces are the manifest's bodies then,
+    # the moving group one of them, each with the CM of its cells under the declared faults
+    bodies = next(b for t0, t1, b in track.bodies if t0 <= t < t1)
+    order = {u: k for k, u in enumerate(track.ids)}
+    assert sorted(p.units for p in f.pieces) == sorted(
+        tuple(sorted(b, key=order.get)) for b in bodies)
+    moving = tuple(sorted(step[2].split("(")[1].rstrip(")").split(", "), key=order.get))
+    assert moving in {p.units for p in f.pieces} and len(f.pieces) >= 2
+    assert all(np.isfinite(p.cm) for p in f.pieces)
     assert "step 1 of" in f.label
 
 
