@@ -145,14 +145,19 @@ def test_fly_view_in_headless_chromium_shows_the_units(tmp_path):
         assert url.startswith("http://127.0.0.1:")
         # the lock-step flight ends in a known state: the page then shows the landed units
         # (the browser starts after the flight: its software WebGL would take the CPU from it)
-        out.wait_for("OK: ")
+        verdict = out.wait_for("OK: ")
+        flight_s = float(re.search(r"flight (\d+\.\d) s", verdict).group(1))
         out.wait_for("the view stays open")
         browser = _Chromium(tmp_path / "chromium-profile")
         browser.call("Page.navigate", url=url)
         # the panel shows the simulated clock and the events the SITL published
         text = _wait(lambda: (lambda t: t if "landed" in t else "")(browser.text()),
                      "the clock and the events in the page")
-        assert re.search(r"SITL clock t = 6\d\.\d\d s", " ".join(text.split())), text
+        clock = re.search(r"SITL clock t = (\d+\.\d\d) s", " ".join(text.split()))
+        assert clock, text
+        # the last state the SITL published: the end of the flight (0.1 s: the verdict's
+        # rounding; the SITL stops with the last tick)
+        assert abs(float(clock.group(1)) - flight_s) <= 0.1, (clock.group(0), verdict)
         assert "lock-step" in text
         # six units of four rotors in blue, seen from above at an angle: thousands of pixels
         # once the scene has faded in (a blank or failed page has none, and no unit is drawn
