@@ -96,9 +96,10 @@ __all__ = [
     "decode_control",
 ]
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 """Version byte of every message; a receiver rejects any other value (2: Dock and Undock
-carry ``at_time``; 3: Event carries ``rotor_mask``)."""
+carry ``at_time``; 3: Event carries ``rotor_mask``; 4: State carries ``roll``, ``pitch`` and
+``rotor_cmd``)."""
 
 WHOLE_UNIT_MASK = 0xFFFF
 """``Event.rotor_mask`` of a whole-unit FAULT event."""
@@ -200,6 +201,7 @@ class StateFlags(IntFlag):
     EMERGENCY_STOPPED = 256
     SILENCED = 512  # unit's link cut by fault injection (no state seen normally)
     DOCKED = 1024  # in a body of two or more units
+    ROTOR_COMMANDS = 2048  # State.rotor_cmd carries the allocated rotor commands (rigid)
 
 
 class EventKind(IntEnum):
@@ -846,7 +848,9 @@ class Shutdown:
         return cls()
 
 
-_STATE_BODY = struct.Struct("<3f3fffIHB")
+_STATE_BODY = struct.Struct("<3f3fffIHBff4H")
+ROTOR_CMD_SCALE = 65535
+"""``State.rotor_cmd`` on the wire: u16, command / max rotor thrust times this."""
 
 
 @dataclass(frozen=True)
@@ -868,9 +872,16 @@ class State:
         Id of the rigid body the unit belongs to (units with the same id fly docked).
     flags : StateFlags
     mode : Mode
+    roll, pitch : float
+        Attitude of the unit's body (ZYX Euler angles with ``yaw``), rad; 0 under point
+        physics.
+    rotor_cmd : tuple of 4 float
+        Thrust command the body's controller allocated to the unit's rotors 0..3, as a
+        fraction of the rotor's maximum thrust (0..1); valid when ``flags`` has
+        ``ROTOR_COMMANDS`` (rigid physics), else 0.
 
     Payload: ``unit str, t f64`` then ``px py pz vx vy vz yaw cm`` (8 f32), ``body u32,
-    flags u16, mode u8``.
+    flags u16, mode u8``, ``roll pitch`` (2 f32), ``rotor_cmd`` (4 u16, fraction x 65535).
     """
 
     unit: str
@@ -882,6 +893,9 @@ class State:
     yaw: float = 0.0
     cm: float = 0.0
     mode: Mode = Mode.IDLE
+    roll: float = 0.0
+    pitch: float = 0.0
+    rotor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     TYPE = MsgType.STATE
     _T = struct.Struct("<d")
 
@@ -890,7 +904,9 @@ class State:
 
     def _pack_body(self) -> bytes:
         return _STATE_BODY.pack(
-            *self.pos, *self.vel, self.yaw, self.cm, self.body, int(self.flags), int(self.mode)
+            *self.pos, *self.vel, self.yaw, self.cm, self.body, int(self.flags), int(self.mode),
+            self.roll, self.pitch,
+            *(int(round(min(max(c, 0.0), 1.0) * ROTOR_CMD_SCALE)) for c in self.rotor_cmd),
         )
 
     @classmethod
@@ -901,7 +917,7 @@ class State:
         except ValueError:
             raise ProtocolError("value", f"unknown mode {v[10]}") from None
         return cls(unit, t, tuple(v[0:3]), tuple(v[3:6]), v[8], StateFlags(v[9]), v[6], v[7],
-                   mode)
+                   mode, v[11], v[12], tuple(c / ROTOR_CMD_SCALE for c in v[13:17]))
 
     @classmethod
     def _unpack(cls, r: _Reader) -> State:

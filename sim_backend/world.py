@@ -1,8 +1,13 @@
-"""The SITL world: point-mass rigid bodies of docked units, stepped by a pure vectorized function.
+"""The SITL world: bodies of docked units, stepped by a pure vectorized function.
 
-A *body* is one 4-connected piece of docked units flying as a rigid subassembly. It is a point
-mass (mass = its units' mass) with a yaw angle; unit ``u`` of body ``b`` sits at
-``pos[b] + R(yaw[b]) @ offset[u]``, ``offset = (cell - mean cell of the body) * spacing``.
+A *body* is one 4-connected piece of docked units flying as a rigid subassembly, with a
+position (its centre of mass), velocity, attitude ``R`` and angular velocity; unit ``u`` of body
+``b`` sits at ``pos[b] + R[b] @ (offset[u], 0)``, ``offset = (cell - mean cell of the body) *
+spacing``. How bodies move is the business of a dynamics model behind one interface
+(:mod:`sim_backend.dynamics`), chosen by ``WorldConfig.physics``: ``point`` (a point mass with a
+yaw angle, airworthy while its CM is positive: :mod:`sim_backend.dynamics_point`) or ``rigid``
+(a 6-DoF rigid body rotor by rotor with an SE(3) controller and control allocation:
+:mod:`sim_backend.dynamics_rigid`). What follows describes the common part and the point model.
 
 Every unit runs its own setpoint source (the "firmware" side: take-off, land and go-to plans as
 smooth 7th-order pieces, uploaded Poly4D trajectories, streamed setpoints, hold). A body flies
@@ -31,12 +36,26 @@ are unit indices in swarm-file order.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
 
+from sim_backend import dynamics_point, dynamics_rigid
+from sim_backend.control import cross_rows, physical_columns
+from sim_backend.dynamics import BodyTargets, Dynamics, yaw_rotation
+from sim_backend.dynamics_rigid import body_inertia
 from sim_backend.protocol import EventKind, Mode
-from transformars.cm import controllability_margin
+from sim_backend.world_state import (  # noqa: F401  (re-exported)
+    _PLAN_MODES,
+    AIRBORNE_HEIGHT,
+    FLYING_MODES,
+    PHYSICS,
+    Plans,
+    World,
+    WorldConfig,
+    WorldEvent,
+)
+from transformars.cm import allocation_matrix, controllability_margin
 from transformars.grid import components
 from transformars.model import Swarm, UnitType
 
@@ -60,270 +79,12 @@ __all__ = [
     "dock",
     "undock",
     "set_efficiency",
+    "declare_faults",
+    "attitudes",
     "DockRejected",
 ]
 
-FLYING_MODES = np.array(
-    [m in (Mode.TAKEOFF, Mode.HOVER, Mode.GO_TO, Mode.TRAJECTORY, Mode.STREAM, Mode.LANDING)
-     for m in range(max(Mode) + 1)]
-)
-"""FLYING_MODES[mode] is True for the modes in which a unit's motors run and track a setpoint."""
-
-_PLAN_MODES = np.array(
-    [m in (Mode.TAKEOFF, Mode.GO_TO, Mode.TRAJECTORY, Mode.LANDING) for m in range(max(Mode) + 1)]
-)
-
-AIRBORNE_HEIGHT = 0.02
-"""A body whose z is more than this above the ground is airborne, m."""
-
-
-@dataclass(frozen=True)
-class WorldConfig:
-    """Physical and numerical parameters of the SITL world.
-
-    Attributes
-    ----------
-    dt : float
-        Fixed integration step, s.
-    kp, kd : float
-        Position (1/s^2) and velocity (1/s) gains of the tracking controller.
-    yaw_gain : float
-        Yaw tracking gain, 1/s.
-    max_yaw_rate : float
-        rad/s.
-    noise : float
-        Standard deviation of the position measurement noise, m (seen by the controllers and
-        in the published states).
-    vel_noise : float
-        Standard deviation of the velocity measurement noise, m/s.
-    seed : int
-        Seed of the noise; with the same seed and inputs a run repeats exactly.
-    ground_z : float
-        Height of the ground, m.
-    crash_speed : float
-        Vertical impact speed above which hitting the ground is a crash, m/s.
-    dock_tolerance : float
-        Largest position error of two units to dock from their grid-adjacent place, m.
-    dock_speed : float
-        Largest relative speed of two bodies to dock, m/s.
-    dock_yaw_tolerance : float
-        Largest yaw difference of two bodies to dock, rad.
-    collision_tolerance : float
-        Two units of different bodies collide when their centres are closer than one spacing
-        minus this in the horizontal plane, m ...
-    collision_height : float
-        ... and their heights differ by less than this, m.
-    geofence : tuple or None
-        ``((xmin, ymin, zmin), (xmax, ymax, zmax))``, m; None for no fence.
-    cm_max_units : int
-        Bodies of more units than this without a faulty (or stopped) unit skip the exact CM
-        (reported NaN): a healthy assembly always hovers (its CM is positive).
-    """
-
-    dt: float = 0.01
-    kp: float = 25.0
-    kd: float = 10.0
-    yaw_gain: float = 4.0
-    max_yaw_rate: float = 2.0
-    noise: float = 0.0
-    vel_noise: float = 0.0
-    seed: int = 0
-    ground_z: float = 0.0
-    crash_speed: float = 0.5
-    dock_tolerance: float = 0.04
-    dock_speed: float = 0.1
-    dock_yaw_tolerance: float = 0.05
-    collision_tolerance: float = 0.03
-    collision_height: float = 0.2
-    geofence: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
-    cm_max_units: int = 64
-
-    def __post_init__(self) -> None:
-        if not (self.dt > 0 and math.isfinite(self.dt)):
-            raise ValueError(f"integration step dt must be > 0 s, got {self.dt}")
-        if self.kp <= 0 or self.kd <= 0:
-            raise ValueError("controller gains kp and kd must be > 0")
-        if self.noise < 0 or self.vel_noise < 0:
-            raise ValueError("noise must be >= 0")
-
-
-@dataclass(frozen=True)
-class WorldEvent:
-    """Something :func:`step` or a topology change observed.
-
-    Attributes
-    ----------
-    kind : EventKind
-    t : float
-        World time, s.
-    units : tuple of int
-        Unit indices involved.
-    text : str
-    """
-
-    kind: EventKind
-    t: float
-    units: tuple[int, ...]
-    text: str = ""
-
-
-@dataclass
-class Plans:
-    """The units' setpoint plans (the one mutable part of a world; see the module docstring).
-
-    A plan is a piecewise 7th-order polynomial in x, y, z, yaw: ``coef[u, k, axis, power]``
-    for piece ``k`` of unit ``u``, ``end[u, k]`` the plan time at which piece ``k`` ends
-    (cumulative durations, +inf past the last piece), ``n[u]`` its piece count. The plan
-    started at world time ``t0[u]``, runs ``scale[u]`` times slower (time scale),
-    backwards when ``reverse[u]``, and is shifted by ``shift[u]`` (x, y, z, yaw).
-
-    Also ``hold[u]`` (x, y, z, yaw), the goal held in HOVER, and ``stream[u]`` (10 floats:
-    pos, vel, acc, yaw), the last streamed setpoint.
-    """
-
-    coef: np.ndarray
-    end: np.ndarray
-    n: np.ndarray
-    t0: np.ndarray
-    scale: np.ndarray
-    reverse: np.ndarray
-    shift: np.ndarray
-    hold: np.ndarray
-    stream: np.ndarray
-
-    @classmethod
-    def empty(cls, n_units: int, n_pieces: int = 1) -> Plans:
-        """Plans for ``n_units`` units with room for ``n_pieces`` pieces each."""
-        return cls(
-            coef=np.zeros((n_units, n_pieces, 4, 8)),
-            end=np.full((n_units, n_pieces), np.inf),
-            n=np.zeros(n_units, dtype=int),
-            t0=np.zeros(n_units),
-            scale=np.ones(n_units),
-            reverse=np.zeros(n_units, dtype=bool),
-            shift=np.zeros((n_units, 4)),
-            hold=np.zeros((n_units, 4)),
-            stream=np.zeros((n_units, 10)),
-        )
-
-    def ensure_pieces(self, n_pieces: int) -> None:
-        """Grow the piece dimension to at least ``n_pieces``."""
-        have = self.coef.shape[1]
-        if n_pieces <= have:
-            return
-        n = self.coef.shape[0]
-        coef = np.zeros((n, n_pieces, 4, 8))
-        coef[:, :have] = self.coef
-        end = np.full((n, n_pieces), np.inf)
-        end[:, :have] = self.end
-        self.coef, self.end = coef, end
-
-
-@dataclass(frozen=True)
-class World:
-    """State of the simulated swarm (plain numpy arrays; n units, B bodies).
-
-    Attributes
-    ----------
-    config : WorldConfig
-    unit_type : UnitType
-    ids : tuple of str
-        Unit ids, in swarm-file order (the unit index order).
-    t : float
-        World time, s.
-    n_steps : int
-        Integration steps done.
-    cell : ndarray (n, 2) int
-        Grid cell of each unit in its body's grid.
-    eff : ndarray (n, n_rotors)
-        Rotor efficiencies after faults (0 = failed).
-    mode : ndarray (n,) int
-        :class:`Mode` of each unit.
-    armed, estop : ndarray (n,) bool
-        Armed; emergency-stopped (motors off until re-armed on the ground).
-    ubody : ndarray (n,) int
-        Body index of each unit.
-    offset : ndarray (n, 2)
-        Unit centre relative to its body's position, body frame, m.
-    sp : ndarray (n, 10)
-        Each unit's setpoint at time ``t``: pos (3) m, vel (3) m/s, acc (3) m/s^2, yaw rad.
-    meas_pos, meas_vel : ndarray (n, 3)
-        Measured (noisy) unit position m and velocity m/s at time ``t``.
-    bpos, bvel : ndarray (B, 3)
-        Body position (centroid of its unit centres) m and velocity m/s.
-    byaw : ndarray (B,)
-        Body yaw, rad.
-    bid : ndarray (B,) int
-        Stable body ids (new ids whenever bodies merge or split).
-    bcm : ndarray (B,)
-        Controllability margin of each body (NaN: not computed, healthy and large).
-    bthrust : ndarray (B,)
-        Available thrust of each body, N.
-    bcount : ndarray (B,) int
-        Units per body.
-    outside : ndarray (n,) bool
-        Unit is outside the geofence.
-    colliding : frozenset of (int, int)
-        Unit pairs whose footprints overlap now.
-    next_body_id : int
-    plans : Plans
-        Setpoint plans (mutable, shared between successive worlds).
-    """
-
-    config: WorldConfig
-    unit_type: UnitType
-    ids: tuple[str, ...]
-    t: float
-    n_steps: int
-    cell: np.ndarray
-    eff: np.ndarray
-    mode: np.ndarray
-    armed: np.ndarray
-    estop: np.ndarray
-    ubody: np.ndarray
-    offset: np.ndarray
-    sp: np.ndarray
-    meas_pos: np.ndarray
-    meas_vel: np.ndarray
-    bpos: np.ndarray
-    bvel: np.ndarray
-    byaw: np.ndarray
-    bid: np.ndarray
-    bcm: np.ndarray
-    bthrust: np.ndarray
-    bcount: np.ndarray
-    outside: np.ndarray
-    colliding: frozenset
-    next_body_id: int
-    plans: Plans = field(repr=False)
-
-    @property
-    def n_units(self) -> int:
-        """Number of units."""
-        return len(self.ids)
-
-    @property
-    def n_bodies(self) -> int:
-        """Number of bodies."""
-        return len(self.bpos)
-
-    def index(self, uid: str) -> int:
-        """Index of the unit with id ``uid`` (KeyError if none)."""
-        try:
-            return self.ids.index(uid)
-        except ValueError:
-            raise KeyError(uid) from None
-
-    @property
-    def active(self) -> np.ndarray:
-        """Units whose motors run (flying mode, not emergency-stopped), shape (n,)."""
-        return FLYING_MODES[self.mode] & ~self.estop
-
-    @property
-    def airborne(self) -> np.ndarray:
-        """Bodies above the ground, shape (B,)."""
-        return self.bpos[:, 2] > self.config.ground_z + AIRBORNE_HEIGHT
-
+_DYNAMICS: dict[str, Dynamics] = {"point": dynamics_point.advance, "rigid": dynamics_rigid.advance}
 
 # ------------------------------------------------------------------------------ geometry
 
@@ -337,19 +98,39 @@ def _wrap(a: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
+def _unit_arms(world: World) -> np.ndarray:
+    """Unit centres relative to their body's centre of mass, world frame, shape (n, 3), m."""
+    R = world.brot[world.ubody]
+    return R[:, :, 0] * world.offset[:, 0:1] + R[:, :, 1] * world.offset[:, 1:2]
+
+
 def unit_positions(world: World) -> np.ndarray:
     """True world positions of the unit centres, shape (n, 3), m."""
-    b = world.ubody
-    r = _rot(world.byaw[b], world.offset)
-    p = world.bpos[b].copy()
-    p[:, :2] += r
-    return p
+    return world.bpos[world.ubody] + _unit_arms(world)
 
 
 def unit_velocities(world: World) -> np.ndarray:
-    """True unit velocities, shape (n, 3), m/s (bodies do not spin in the point-mass model
-    except for yaw tracking, whose small rate is neglected here)."""
-    return world.bvel[world.ubody].copy()
+    """True unit velocities, shape (n, 3), m/s (the point-mass model's small yaw rate is
+    neglected; rigid bodies add ``omega x r``)."""
+    return _unit_velocities(world, _unit_arms(world))
+
+
+def _unit_velocities(world: World, arms: np.ndarray) -> np.ndarray:
+    v = world.bvel[world.ubody]
+    if world.config.physics == "point":
+        return v.copy()
+    b = world.ubody
+    w = np.einsum("nij,nj->ni", world.brot[b], world.bomega[b])
+    return v + cross_rows(w, arms)
+
+
+def attitudes(world: World) -> np.ndarray:
+    """Roll, pitch, yaw (ZYX Euler angles, rad) of each unit's body, shape (n, 3)."""
+    R = world.brot[world.ubody]
+    roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+    pitch = -np.arcsin(np.clip(R[:, 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+    return np.stack([roll, pitch, yaw], axis=1)
 
 
 def unit_yaws(world: World) -> np.ndarray:
@@ -397,11 +178,13 @@ def _rebuild(
     world: World, groups: list[np.ndarray], *, keep_ids: dict[int, int] | None = None,
     cells: np.ndarray | None = None, bpos: np.ndarray | None = None,
     bvel: np.ndarray | None = None, byaw: np.ndarray | None = None,
+    brot: np.ndarray | None = None, bomega: np.ndarray | None = None,
 ) -> World:
     """A world with the bodies ``groups`` (unit index arrays), keeping unit positions.
 
     Unless given, each new body takes the centroid of its units' current positions, the
-    velocity and yaw of the body its first unit was in.
+    velocity, attitude and angular velocity of the body its first unit was in (``byaw``
+    given: that yaw, level). Mass properties and rotor columns are recomputed.
     """
     ut = world.unit_type
     n = world.n_units
@@ -413,6 +196,10 @@ def _rebuild(
     nbpos, nbvel, nbyaw = np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(B)
     bid = np.empty(B, dtype=int)
     bcm, bthrust, bcount = np.empty(B), np.empty(B), np.empty(B, dtype=int)
+    nrot, nom = np.empty((B, 3, 3)), np.zeros((B, 3))
+    J = np.empty((B, 3, 3))
+    rcol = np.empty((n, ut.n_rotors, 4))
+    j_unit = ut.unit_inertia()
     next_id = world.next_body_id
     eff = _motor_eff(world.eff, world.estop)
     for b, g in enumerate(groups):
@@ -423,6 +210,19 @@ def _rebuild(
         old = world.ubody[g[0]]
         nbyaw[b] = world.byaw[old] if byaw is None else byaw[b]
         nbvel[b] = world.bvel[old] if bvel is None else bvel[b]
+        if brot is not None:
+            nrot[b] = brot[b]
+        elif byaw is not None:
+            nrot[b] = yaw_rotation(np.array(nbyaw[b]))
+        else:
+            nrot[b] = world.brot[old]
+        nom[b] = world.bomega[old] if bomega is None else bomega[b]
+        if brot is not None:
+            nbyaw[b] = math.atan2(nrot[b, 1, 0], nrot[b, 0, 0])
+        J[b] = body_inertia(offset[g], ut.mass, j_unit)
+        rcol[g] = physical_columns(
+            allocation_matrix(cell[g], np.ones(len(g) * ut.n_rotors), ut)
+        ).reshape(len(g), ut.n_rotors, 4)
         if bpos is None:
             nbpos[b] = upos[g].mean(axis=0)
         else:
@@ -437,7 +237,9 @@ def _rebuild(
         bcount[b] = len(g)
     return replace(
         world, cell=cell, ubody=ubody, offset=offset, bpos=nbpos, bvel=nbvel, byaw=nbyaw,
-        bid=bid, bcm=bcm, bthrust=bthrust, bcount=bcount, next_body_id=next_id,
+        bid=bid, bcm=bcm, bthrust=bthrust, bcount=bcount, next_body_id=next_id, brot=nrot,
+        bomega=nom, binertia=J, binertia_inv=np.linalg.inv(J), rcol=rcol,
+        binteg=np.zeros((B, 3)),
     )
 
 
@@ -489,7 +291,11 @@ def make_world(swarm: Swarm, config: WorldConfig | None = None) -> World:
         meas_pos=pos0.copy(), meas_vel=np.zeros((n, 3)), bpos=pos0.copy(),
         bvel=np.zeros((n, 3)), byaw=np.zeros(n), bid=np.arange(n), bcm=np.zeros(n),
         bthrust=np.zeros(n), bcount=np.ones(n, dtype=int), outside=np.zeros(n, dtype=bool),
-        colliding=frozenset(), next_body_id=0, plans=plans,
+        colliding=frozenset(), next_body_id=0, brot=yaw_rotation(np.zeros(n)),
+        bomega=np.zeros((n, 3)), binertia=np.zeros((n, 3, 3)), binertia_inv=np.zeros((n, 3, 3)),
+        motor=np.zeros((n, ut.n_rotors)), cmd=np.zeros((n, ut.n_rotors)),
+        known=swarm.efficiencies().astype(float), rcol=np.zeros((n, ut.n_rotors, 4)),
+        wind=np.zeros(3), binteg=np.zeros((n, 3)), plans=plans,
     )
     return _rebuild(w, groups)
 
@@ -742,11 +548,11 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     h = cfg.dt if dt is None else float(dt)
     t = world.t
     n, B = world.n_units, world.n_bodies
-    g = ut.gravity
     events: list[WorldEvent] = []
     mode = world.mode.copy()
     ub = world.ubody
-    upos = unit_positions(world)
+    arms = _unit_arms(world)
+    upos = world.bpos[ub] + arms
 
     # 1. unit setpoints at t
     sp = np.zeros((n, 10))
@@ -779,7 +585,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     # 2. measurements
     npos, nvel = _noise(world, n)
     meas_pos = upos + npos
-    meas_vel = world.bvel[ub] + nvel
+    meas_vel = _unit_velocities(world, arms) + nvel
 
     # 3. body setpoints: mean over active units of (unit setpoint - offset); body
     #    measurements: mean of all its units' measured positions minus offsets
@@ -792,8 +598,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     X[:, 1:3] -= r
     X[:, 10] = _wrap(sp[:, 9] - world.byaw[ub])
     X[:, 1:11] *= w_act[:, None]
-    X[:, 11:14] = meas_pos
-    X[:, 11:13] -= r
+    X[:, 11:14] = meas_pos - arms
     X[:, 14:17] = meas_vel
     sums = _body_sums(ub, X, B)
     cnt = sums[:, 0]
@@ -807,31 +612,24 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     bmeas = sums[:, 11:14] / bcnt
     bmeasv = sums[:, 14:17] / bcnt
 
-    # 4. control with the thrust bound
-    airworthy = ~(world.bcm <= 0.0)  # NaN (not computed, healthy) counts as airworthy
-    flying = powered & airworthy
-    a_cmd = bspa + cfg.kp * (bsp - bmeas) + cfg.kd * (bspv - bmeasv)
-    M = world.bcount * ut.mass
-    F = M[:, None] * (a_cmd + np.array([0.0, 0.0, g]))
-    Tm = world.bthrust
-    Fz = np.clip(F[:, 2], 0.0, Tm)
-    fh_max = np.sqrt(np.maximum(Tm**2 - Fz**2, 0.0))
-    fh = np.hypot(F[:, 0], F[:, 1])
-    k = np.where(fh > fh_max, fh_max / np.maximum(fh, 1e-12), 1.0)
-    acc = np.zeros((B, 3))
-    acc[:, 0] = F[:, 0] * k / M
-    acc[:, 1] = F[:, 1] * k / M
-    acc[:, 2] = Fz / M - g
-    acc[~flying] = (0.0, 0.0, -g)
+    # 4. control and integration: the dynamics model
+    targets = BodyTargets(pos=bsp, vel=bspv, acc=bspa, yaw_err=byaw_err, meas_pos=bmeas,
+                          meas_vel=bmeasv, powered=powered, unit_active=active)
+    motion = _DYNAMICS[cfg.physics](world, targets, h)
+    flying = motion.flying
+    airworthy = ~(world.bcm <= 0.0)  # for the crash message only
+    bpos, bvel, brot, bomega = motion.pos, motion.vel, motion.rot, motion.omega
+    byaw = np.arctan2(brot[:, 1, 0], brot[:, 0, 0])
 
-    # 5. integrate (semi-implicit Euler)
-    bvel = world.bvel + acc * h
-    bpos = world.bpos + bvel * h
-    yaw_rate = np.clip(cfg.yaw_gain * byaw_err, -cfg.max_yaw_rate, cfg.max_yaw_rate)
-    byaw = _wrap(world.byaw + np.where(flying, yaw_rate, 0.0) * h)
-
-    # 6. the ground
+    # 5. the ground (a rigid body resting on it is held level, at rest)
+    rigid = cfg.physics == "rigid"
     below = bpos[:, 2] <= cfg.ground_z
+    if rigid:  # the lowest unit centre touches the ground (a tilted body: its low edge)
+        R = brot[ub]
+        low_z = bpos[ub, 2] + R[:, 2, 0] * world.offset[:, 0] + R[:, 2, 1] * world.offset[:, 1]
+        lowest = np.full(B, np.inf)
+        np.minimum.at(lowest, ub, low_z)
+        below = lowest <= cfg.ground_z
     if below.any():
         impact = -bvel[:, 2]
         crash = below & (impact > cfg.crash_speed)
@@ -845,19 +643,29 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
             ))
         bpos[below, 2] = cfg.ground_z
         bvel[below] = 0.0
+        if rigid:
+            brot = brot.copy()
+            brot[below] = yaw_rotation(byaw[below])
+            bomega = bomega.copy()
+            bomega[below] = 0.0
         # an unpowered body that came down softly rests there, motors off
         rest = below & ~crash
         fall_units = rest[ub] & (mode == Mode.FALLING)
         mode[fall_units] = int(Mode.IDLE)
     # units of an airborne body that cannot fly are falling
     air = bpos[:, 2] > cfg.ground_z + AIRBORNE_HEIGHT
-    falling = (air & ~flying)[ub] & (mode != Mode.CRASHED)
+    lost = ~flying
+    if rigid:  # tumbled: the firmware stops the motors (as the Crazyflie supervisor does)
+        lost = lost | (brot[:, 2, 2] < math.cos(cfg.tumble_angle))
+    falling = (air & lost)[ub] & (mode != Mode.CRASHED)
     mode[falling] = int(Mode.FALLING)
 
     new = replace(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
-                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw)
+                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw,
+                  brot=brot, bomega=bomega, motor=motion.motor, cmd=motion.cmd,
+                  wind=motion.wind, binteg=motion.att_integral)
 
-    # 7. collisions and the geofence, on the new positions
+    # 6. collisions and the geofence, on the new positions
     pos = unit_positions(new)
     if B > 1 and air.any():
         pairs = _pairs_within(pos, ut.spacing - cfg.collision_tolerance, cfg.collision_height)
@@ -957,6 +765,14 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
                 f"{world.ids[v]} is turned {dyaw:.3f} rad from {world.ids[unit]} (at most "
                 f"{cfg.dock_yaw_tolerance} rad to dock)"
             )
+        # rigid attachment once aligned: the two attitudes within the same tolerance
+        rel = world.brot[base].T @ world.brot[bv]
+        dang = math.acos(max(-1.0, min(1.0, (float(np.trace(rel)) - 1.0) / 2.0)))
+        if dang > cfg.dock_tilt_tolerance:
+            raise DockRejected(
+                f"{world.ids[v]} and {world.ids[unit]} are tilted {dang:.3f} rad from each "
+                f"other (at most {cfg.dock_tilt_tolerance} rad to dock)"
+            )
         mv = np.nonzero(ub == bv)[0]
         new_cells = cells[unit] + _AXES[a] + (world.cell[mv] - world.cell[v])
         clash = occupied.intersection(map(tuple, new_cells))
@@ -983,7 +799,7 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
     new_pos = bp.mean(axis=0)
     # average height of the merged units
     new_pos[2] = float(pos[allm, 2].mean())
-    groups, gpos, gvel, gyaw = [], [], [], []
+    groups, gpos, gvel, grot, gom = [], [], [], [], []
     keep: dict[int, int] = {}
     for b, m in enumerate(body_members(world)):
         if b in merged_bodies[1:]:
@@ -992,14 +808,17 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
             groups.append(np.sort(allm))
             gpos.append(new_pos)
             gvel.append(vel)
+            gom.append((world.bomega[merged_bodies] * masses[:, None]).sum(axis=0)
+                       / masses.sum())
         else:
             keep[len(groups)] = int(world.bid[b])
             groups.append(m)
             gpos.append(world.bpos[b])
             gvel.append(world.bvel[b])
-        gyaw.append(world.byaw[b])
+            gom.append(world.bomega[b])
+        grot.append(world.brot[b])  # the merged body: the base body's attitude
     new = _rebuild(world, groups, keep_ids=keep, cells=cells, bpos=np.array(gpos),
-                   bvel=np.array(gvel), byaw=np.array(gyaw))
+                   bvel=np.array(gvel), brot=np.array(grot), bomega=np.array(gom))
     ev = WorldEvent(EventKind.DOCK, world.t, tuple(int(u) for u in np.sort(allm)),
                     f"docked {len(allm)} units into body {int(new.bid[new.ubody[unit]])}")
     return new, [ev]
@@ -1043,8 +862,25 @@ def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[Wor
     return new, [ev]
 
 
-def set_efficiency(world: World, unit: int, efficiency: np.ndarray) -> World:
-    """The world with unit ``unit``'s rotor efficiencies replaced (a fault); CMs recomputed."""
+def set_efficiency(world: World, unit: int, efficiency: np.ndarray, *,
+                   declared: bool = True) -> World:
+    """The world with unit ``unit``'s rotor efficiencies replaced (a fault); CMs recomputed.
+
+    ``declared``: the body's controller knows it at once (else only after
+    :func:`declare_faults`; until then it keeps allocating to the failed rotors).
+    """
     eff = world.eff.copy()
     eff[unit] = efficiency
-    return _refresh_margins(replace(world, eff=eff))
+    known = world.known
+    if declared:
+        known = known.copy()
+        known[unit] = efficiency
+    return _refresh_margins(replace(world, eff=eff, known=known))
+
+
+def declare_faults(world: World, unit: int) -> World:
+    """The world in which unit ``unit``'s controller knows its true rotor efficiencies (a
+    declared fault: the allocation excludes its failed rotors from now on)."""
+    known = world.known.copy()
+    known[unit] = world.eff[unit]
+    return replace(world, known=known)
