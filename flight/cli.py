@@ -86,10 +86,40 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--plot", metavar="FIG.png", default=None,
                         help="draw the CM over mission time, faults and recoveries")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--view", action="store_true",
+                        help='serve a live 3D view of the SITL flight on a local port (printed '
+                             'as "VIEW http://127.0.0.1:PORT"); needs pip install ".[view]"')
+    parser.add_argument("--view-port", type=int, default=None, metavar="PORT",
+                        help="HTTP port of the live view (default: a free one)")
+    parser.add_argument("--view-hold", type=float, default=0.0, metavar="S",
+                        help="keep the live view open S wall seconds after the flight "
+                             "(default 0; Ctrl-C ends it sooner)")
+    parser.add_argument("--record", metavar="FILE.mcap", default=None,
+                        help="record the SITL's states, the setpoints, events and CMs to an "
+                             "MCAP file (Foxglove; docs/view.md); needs the view extra")
 
 
 def run(args: argparse.Namespace) -> int:
-    """Prepare once, fly that set; returns the exit status (0: target reached, no event)."""
+    """Prepare once, fly that set; returns the exit status (0: target reached, no event).
+    With ``--view`` or ``--record`` a watcher of the SITL's Zenoh traffic runs beside it."""
+    if not (args.view or args.record):
+        return _fly(args, ())
+    from transformars.errors import UnsupportedError
+
+    if args.no_sim and not args.connect:
+        raise UnsupportedError("--view and --record watch a SITL's Zenoh traffic: fly on the "
+                               "embedded SITL or --connect to a running one")
+    from flight.backends.embedded import watching
+
+    with watching(args.swarm, view=args.view, view_port=args.view_port,
+                  view_hold_s=args.view_hold, record=args.record, connect=tuple(args.connect),
+                  zenoh_config=args.zenoh_config) as sitl_args:
+        return _fly(args, tuple(sitl_args))
+
+
+def _fly(args: argparse.Namespace, extra_sitl_args: tuple[str, ...]) -> int:
+    """Prepare once, fly that set, with ``extra_sitl_args`` for the embedded SITL; returns the
+    exit status."""
     from flight.backends import require_backend
     from flight.backends.embedded import check_request
     from flight.log import StateRecorder, verdict_line, write_outputs
@@ -121,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
         prep, mission=mission, inject=faults, params=params, backend=args.backend,
         speed=args.speed, lockstep=args.lockstep, seed=args.seed, connect=tuple(args.connect),
         zenoh_config=args.zenoh_config,
-        sitl_args=(("--no-unit-states",) if args.backend == "sim" else ()) + _sitl_args(args),
+        sitl_args=(("--no-unit-states",) if args.backend == "sim" else ()) + _sitl_args(args)
+        + extra_sitl_args,
         no_sim=args.no_sim, vehicle_faults=args.telemetry_faults,
         connect_timeout_s=args.connect_timeout, transport_options=_transport_options(args),
         on_progress=say, recorder=recorder)

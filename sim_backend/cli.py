@@ -65,6 +65,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="exit once the flight side has been silent S wall seconds and "
                              "every unit is on the ground")
     parser.add_argument("--log", metavar="FILE", help="write the event log to FILE, not stderr")
+    from sim_backend.watch import add_options as add_watch_options
+
+    add_watch_options(parser)
     g = parser.add_argument_group("Crazyflie endpoints (CRTP over UDP, for fly --backend cflib)")
     g.add_argument("--crtp", action="store_true",
                    help="open one Crazyflie endpoint per unit on UDP 127.0.0.1:BASE+k (a "
@@ -103,15 +106,48 @@ def options_from_args(args: argparse.Namespace) -> object:
 
 def run(args: argparse.Namespace) -> int:
     """Load the swarm file and serve it; returns the exit status."""
-    from sim_backend.server import run_server
     from transformars.errors import SwarmFileError
     from transformars.swarmfile import load_swarm
 
     swarm = load_swarm(args.swarm)
+    watcher = None
+    if args.view or args.record:
+        from sim_backend.launch import start_watcher
+        from sim_backend.server import DEFAULT_LISTEN
+        from sim_backend.watch import require
+
+        require(args.view, args.record)
+        # the watcher (its own process) listens on a loopback port and the server connects
+        # to it; the server keeps its own listen endpoints (the default one included)
+        watch_args = ["--view"] if args.view else []
+        if args.view_port is not None:
+            watch_args += ["--view-port", str(args.view_port)]
+        if args.record:
+            watch_args += ["--record", args.record]
+        if args.zenoh_config:
+            watch_args += ["--zenoh-config", args.zenoh_config]
+        watcher = start_watcher(args.swarm, watch_args)
+        for line in watcher.output_lines():
+            if line.startswith("VIEW "):
+                print(line.strip(), flush=True)
+        if not args.listen and not args.connect and not args.zenoh_config:
+            args.listen = [DEFAULT_LISTEN]
+        args.connect = list(args.connect) + [watcher.endpoint]
     try:
-        options = options_from_args(args)
-    except ValueError as exc:
-        raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
+        try:
+            options = options_from_args(args)
+        except ValueError as exc:
+            raise SwarmFileError("<command line>", None, "sim", str(exc)) from None
+        return _serve(args, swarm, options)
+    finally:
+        if watcher is not None:
+            watcher.stop(timeout_s=30.0)
+
+
+def _serve(args: argparse.Namespace, swarm: object, options: object) -> int:
+    """Serve the swarm (with the CRTP or MAVLink endpoints when asked); the exit status."""
+    from sim_backend.server import run_server
+
     crtp, mavlink = bool(getattr(args, "crtp", False)), bool(getattr(args, "mavlink", False))
     if not (crtp or mavlink):
         return run_server(swarm, options)

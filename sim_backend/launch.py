@@ -6,7 +6,8 @@ stdout until the readiness line of each kind it serves (:mod:`sim_backend.ready`
 :class:`ChildProcess` whose :meth:`~ChildProcess.stop` is bounded (SIGTERM, then SIGKILL).
 :func:`start_server` starts ``python -m sim_backend`` on a free loopback port (another port if
 the chosen one was taken meanwhile); :func:`start_endpoints` starts the CRTP or MAVLink
-endpoints of a running server. :func:`free_tcp_port` and :func:`free_udp_ports` choose ports.
+endpoints of a running server; :func:`start_watcher` the live view and recorder of one.
+:func:`free_tcp_port` and :func:`free_udp_ports` choose ports.
 
 Used by the flight side's SITL backends (:mod:`flight.backends.zenoh_sim`,
 :mod:`flight.backends.embedded`), by :mod:`sim_backend.crtp.launch` and
@@ -30,8 +31,8 @@ from typing import IO
 from sim_backend.ready import SitlKind, ready_fields
 from transformars.errors import SitlStartError
 
-__all__ = ["ChildProcess", "start_child", "start_server", "start_endpoints", "module_command",
-           "free_tcp_port", "free_udp_ports"]
+__all__ = ["ChildProcess", "start_child", "start_server", "start_endpoints", "start_watcher",
+           "module_command", "free_tcp_port", "free_udp_ports"]
 
 OUTPUT_LINES = 1000
 """Lines of a child's stdout kept (the last ones) for :meth:`ChildProcess.output_lines`."""
@@ -294,6 +295,26 @@ def start_endpoints(kind: SitlKind, swarm_path: str, endpoint: str, base_port: i
     cmd = module_command(kind, str(swarm_path), "--connect", endpoint, "--base-port",
                          str(int(base_port)), *args)
     return start_child(cmd, kind, timeout_s=timeout_s)
+
+
+def start_watcher(swarm_path: str, args: Sequence[str] = (), *, timeout_s: float = 60.0
+                  ) -> ChildProcess:
+    """``python -m sim_backend.watch SWARM --listen tcp/127.0.0.1:<free port> ARGS`` (the live
+    view and the MCAP recorder of :mod:`sim_backend.watch`), ready: its ``endpoint`` is where
+    the server must ``--connect``; its ``VIEW`` line, if any, is in
+    :meth:`ChildProcess.output_lines`. :meth:`ChildProcess.stop` finishes the recording.
+
+    Raises
+    ------
+    SitlStartError
+        When it does not start (viser or mcap missing: its error line says how to install).
+    """
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
+    cmd = module_command(SitlKind.WATCH, str(swarm_path), "--listen", endpoint, *args)
+    child = start_child(cmd, SitlKind.WATCH, timeout_s=timeout_s)
+    if child.endpoint in ("", "-"):
+        child.endpoint = endpoint
+    return child
 
 
 def _terminate(proc: subprocess.Popen, timeout_s: float) -> None:

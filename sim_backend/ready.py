@@ -1,13 +1,15 @@
 """The readiness line each SITL process prints on stdout once it serves.
 
-Three kinds of SITL process print one (:class:`SitlKind`): the Zenoh server
-(``python -m sim_backend``), the CRTP endpoints (``python -m sim_backend.crtp``) and the MAVLink
-endpoints (``python -m sim_backend.mavlink``); ``transformars sim --crtp`` / ``--mavlink``
+Four kinds of SITL process print one (:class:`SitlKind`): the Zenoh server
+(``python -m sim_backend``), the CRTP endpoints (``python -m sim_backend.crtp``), the MAVLink
+endpoints (``python -m sim_backend.mavlink``) and the watcher (``python -m sim_backend.watch``:
+live view, recording); ``transformars sim --crtp`` / ``--mavlink``
 prints the server's and the endpoints'. A line is the kind's prefix and ``name=value`` fields::
 
     READY transformars-sim swarm=<name> units=<n> listen=<endpoints> connect=<endpoints> ...
     READY transformars-crtp swarm=<name> units=<n> ... connect=<endpoint> latency=<s>
     READY transformars-mavlink swarm=<name> units=<n> ... sitl=<endpoint>
+    READY transformars-watch swarm=<name> listen=<endpoint>
 
 The processes write their line with :attr:`SitlKind.prefix`; :mod:`sim_backend.launch` waits
 for it and reads its fields with :func:`ready_fields`. Standard library only.
@@ -29,6 +31,9 @@ class SitlKind(enum.Enum):
     """The Crazyflie endpoints, a CRTP bridge onto a server (``READY transformars-crtp``)."""
     MAVLINK = "sim_backend.mavlink"
     """The PX4-like MAVLink endpoints onto a server (``READY transformars-mavlink``)."""
+    WATCH = "sim_backend.watch"
+    """The watcher of a server's traffic: live view, MCAP recording (``READY
+    transformars-watch``)."""
 
     @property
     def prefix(self) -> str:
@@ -43,9 +48,10 @@ class SitlKind(enum.Enum):
 
 
 _PREFIX = {SitlKind.SERVER: "READY transformars-sim", SitlKind.CRTP: "READY transformars-crtp",
-           SitlKind.MAVLINK: "READY transformars-mavlink"}
+           SitlKind.MAVLINK: "READY transformars-mavlink",
+           SitlKind.WATCH: "READY transformars-watch"}
 _ENDPOINT_FIELD = {SitlKind.SERVER: "listen", SitlKind.CRTP: "connect",
-                   SitlKind.MAVLINK: "sitl"}
+                   SitlKind.MAVLINK: "sitl", SitlKind.WATCH: "listen"}
 
 
 def ready_fields(line: str) -> dict[str, str]:

@@ -20,8 +20,10 @@ skips all this and flies the file's addresses as they are (e.g. against a runnin
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 __all__ = ["HARDWARE_BACKENDS", "check_request", "simulated_units", "wants_sitl", "EmbeddedSitl",
@@ -211,3 +213,44 @@ def start_embedded(backend: str, swarm: Any, *, speed: float = 1.0, seed: int | 
         return EmbeddedSitl(swarm, {"uris": uris}, f"SITL at {sim.endpoint}, MAVLink "
                             f"endpoints udp 127.0.0.1:{sim.base_port}..{last}", sim.stop)
     raise UnsupportedError(f"no embedded SITL endpoints for backend {backend!r}")
+
+
+@contextlib.contextmanager
+def watching(swarm_path: str, *, view: bool, view_port: int | None = None,
+             view_hold_s: float = 0.0, record: str | None = None, connect: Sequence[str] = (),
+             zenoh_config: str | None = None) -> Iterator[list[str]]:
+    """Watch a flight (``fly --view/--record``) with the SITL's watcher process
+    (:func:`sim_backend.launch.start_watcher`: live view, MCAP recording).
+
+    Yields the options for the embedded SITL to start with (``--connect`` to the watcher), or
+    none when the SITL runs already (``connect``: the watcher connects to it). Prints the
+    view's ``VIEW`` line. On a normal exit the view stays ``view_hold_s`` wall s; then the
+    watcher stops and the recording is finished.
+
+    Raises
+    ------
+    SitlStartError
+        When the watcher does not start (viser or mcap missing: the line says how to install).
+    """
+    import time
+
+    from sim_backend.launch import start_watcher
+
+    args = [a for ep in connect for a in ("--connect", ep)]
+    if zenoh_config:
+        args += ["--zenoh-config", zenoh_config]
+    if view:
+        args += ["--view"] + ([] if view_port is None else ["--view-port", str(view_port)])
+    if record:
+        args += ["--record", os.fspath(record)]
+    watcher = start_watcher(swarm_path, args)
+    try:
+        for line in watcher.output_lines():
+            if line.startswith("VIEW "):
+                print(line.strip(), flush=True)
+        yield [] if connect else ["--connect", watcher.endpoint]
+        if view and view_hold_s > 0:
+            print(f"the view stays open {view_hold_s:g} s (Ctrl-C ends it)", flush=True)
+            time.sleep(view_hold_s)
+    finally:
+        watcher.stop(timeout_s=30.0)
