@@ -219,7 +219,7 @@ def test_error_from_a_file_names_file_line_and_field(tmp_path):
         load_swarm(path)
     err = info.value
     assert (err.path, err.line, err.field) == (str(path), 7, "flight.max_jerk")
-    assert str(err) == f"{path}:7: flight.max_jerk: must be greater than 0 m/s^3, got -2"
+    assert str(err) == f"{path}:7: flight.max_jerk: must be at least 0.01 m/s^3 (range 0.01..500), got -2"
     assert isinstance(err, TransforMARSError)
 
 
@@ -374,9 +374,9 @@ ERRORS = [
                  "unit_types.big.yaw_torque_coeff", 8, "missing required",  # at 'big:'
                  id="custom-type-missing-field"),
     pytest.param(head(l2="unit_type: big") + HEXA.replace("mass: 1.0", "mass: -1.0"),
-                 "unit_types.big.mass", 9, "greater than 0 kg", id="custom-mass-negative"),
+                 "unit_types.big.mass", 9, "at least 0.001 kg", id="custom-mass-negative"),
     pytest.param(head(l2="unit_type: big") + HEXA.replace("spacing: 0.5", "spacing: 0"),
-                 "unit_types.big.spacing", 10, "greater than 0", id="custom-spacing-zero"),
+                 "unit_types.big.spacing", 10, "at least 0.02 m", id="custom-spacing-zero"),
     pytest.param(head(l2="unit_type: big") + HEXA.replace("arm_length: 0.1", "arm_length: 0.3"),
                  "unit_types.big.arm_length", 11, "half the spacing", id="custom-arm-too-long"),
     pytest.param(head(l2="unit_type: big") + HEXA.replace("[1, -1, 1]", "[1, 2, 1]"),
@@ -391,7 +391,7 @@ ERRORS = [
     pytest.param(head(l2="unit_type: big") + HEXA.replace("thrust: 5", "thrust: yes"),
                  "unit_types.big.max_rotor_thrust", 14, "boolean", id="custom-thrust-bool"),
     pytest.param(head(l2="unit_type: big") + HEXA.replace("coeff: 0.1", "coeff: 0"),
-                 "unit_types.big.yaw_torque_coeff", 15, "greater than 0",
+                 "unit_types.big.yaw_torque_coeff", 15, "at least 0.0001 m",
                  id="custom-yaw-coeff-zero"),
     pytest.param(HEAD + "unit_types:\n  cf21: {mass: 1}\n", "unit_types.cf21", 8,
                  "built-in unit type", id="custom-shadows-builtin"),
@@ -419,12 +419,12 @@ ERRORS = [
     pytest.param(HEAD + "planner: [2, -0.1]\n", "planner", L7, "expected a mapping",
                  id="planner-list"),
     # flight
-    pytest.param(HEAD + "flight:\n  altitude: 0\n", "flight.altitude", 8, "greater than 0 m",
+    pytest.param(HEAD + "flight:\n  altitude: 0\n", "flight.altitude", 8, "at least 0.05 m",
                  id="altitude-zero"),
     pytest.param(HEAD + "flight:\n  max_velocity: true\n", "flight.max_velocity", 8,
                  "boolean", id="bool-is-not-a-number"),
     pytest.param(HEAD + "flight:\n  max_acceleration: -1\n", "flight.max_acceleration", 8,
-                 "greater than 0 m/s^2", id="acceleration-negative"),
+                 "at least 0.01 m/s^2", id="acceleration-negative"),
     pytest.param(HEAD + "flight:\n  max_jerk: 1e3\n", "flight.max_jerk", 8, "1.0e3",
                  id="exponent-without-point"),
     pytest.param(HEAD + "flight:\n  clearance: -0.01\n", "flight.clearance", 8, "at least 0",
@@ -516,8 +516,8 @@ def swarm_docs(draw) -> dict:
     units = []
     for k, c in enumerate(cells):
         u = {"id": draw(st.sampled_from([f"u{k}", k, f"unit-{k}"])), "cell": c,
-             "fault": draw(FAULTS)}
-        if draw(st.booleans()):
+             "fault": draw(FAULTS) if k < 4 else "none"}  # within MAX_FAULTY_UNITS
+        if k < 4 and draw(st.booleans()):
             u["efficiency"] = draw(EFFICIENCY)
         if draw(st.booleans()):
             u["uri"] = f"radio://0/80/2M/E7E7E7E7{k:02X}"

@@ -27,7 +27,10 @@ from __future__ import annotations
 import difflib
 import math
 import os
+import re
+import stat
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -60,6 +63,27 @@ __all__ = [
     "MISSION_KEYS",
     "MISSION_FAULT_KEYS",
     "TARGET_MODES",
+    "Range",
+    "RANGES",
+    "MAX_FILE_BYTES",
+    "MAX_DEPTH",
+    "MAX_NODES",
+    "MAX_TEXT_CHARS",
+    "MAX_UNITS",
+    "MAX_FAULTY_UNITS",
+    "MAX_ROTORS",
+    "MAX_CELL",
+    "MAX_TARGET_DISTANCE",
+    "MAX_PLACEMENTS",
+    "MAX_FREE_UNITS",
+    "MAX_WAYPOINTS",
+    "MAX_MISSION_FAULTS",
+    "ID_PATTERN",
+    "check_id",
+    "placement_count",
+    "unit_type_problems",
+    "target_size_problem",
+    "read_regular_file",
 ]
 
 TOP_LEVEL_KEYS: tuple[str, ...] = (
@@ -99,6 +123,173 @@ _T_INT = "tag:yaml.org,2002:int"
 _T_FLOAT = "tag:yaml.org,2002:float"
 _T_BOOL = "tag:yaml.org,2002:bool"
 _T_NULL = "tag:yaml.org,2002:null"
+
+
+# ------------------------------------------------------------------------------------------
+# limits (docs/swarmfile.md, "Limits", gives the reason for each)
+# ------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Range:
+    """The closed range ``lo..hi`` a physical quantity of a swarm file must lie in.
+
+    Attributes
+    ----------
+    lo, hi : float
+        Bounds, in ``unit``.
+    unit : str
+        The SI unit, for messages (empty for a pure number).
+    """
+
+    lo: float
+    hi: float
+    unit: str = ""
+
+    def problem(self, value: float) -> str | None:
+        """None when ``value`` is finite and inside, else what is wrong (a sentence fragment)."""
+        suffix = f" {self.unit}" if self.unit else ""
+        if not math.isfinite(value):
+            return f"must be a finite number, got {value}"
+        if not self.lo <= value:
+            return (f"must be at least {_fmt_num(self.lo)}{suffix} (range "
+                    f"{_fmt_num(self.lo)}..{_fmt_num(self.hi)}), got {_fmt_num(value)}")
+        if not value <= self.hi:
+            return (f"must be at most {_fmt_num(self.hi)}{suffix} (range "
+                    f"{_fmt_num(self.lo)}..{_fmt_num(self.hi)}), got {_fmt_num(value)}")
+        return None
+
+
+RANGES: dict[str, Range] = {
+    "mass": Range(0.001, 100.0, "kg"),
+    "spacing": Range(0.02, 10.0, "m"),
+    "arm_length": Range(0.005, 5.0, "m"),
+    "rotor_angle": Range(-360.0, 360.0, "deg"),
+    "max_rotor_thrust": Range(0.001, 2000.0, "N"),
+    "yaw_torque_coeff": Range(1e-4, 1.0, "m"),
+    "gravity": Range(0.1, 100.0, "m/s^2"),
+    "efficiency": Range(0.0, 1.0),
+    "coordinate": Range(-1e4, 1e4, "m"),
+    "altitude": Range(0.05, 100.0, "m"),
+    "max_velocity": Range(0.01, 20.0, "m/s"),
+    "max_acceleration": Range(0.01, 50.0, "m/s^2"),
+    "max_jerk": Range(0.01, 500.0, "m/s^3"),
+    "clearance": Range(0.0, 10.0, "m"),
+    "c1": Range(-1e6, 1e6),
+    "c2": Range(-1e6, 1e6),
+    "min_cm": Range(0.0, 1e6),
+    "hover": Range(0.0, 3600.0, "s"),
+    "speed": Range(0.01, 20.0, "m/s"),
+    "fault_time": Range(0.0, 3600.0, "s"),
+}
+"""Physical range of every number of a swarm file, by quantity (``coordinate``: origin,
+geofence corners and waypoints; ``rotor_angle``: each entry of ``rotor_angles_deg``)."""
+
+MAX_FILE_BYTES = 256 * 1024
+"""Largest swarm file read, bytes (a 50-unit file with comments is about 10 KiB)."""
+
+MAX_DEPTH = 16
+"""Deepest nesting of lists and mappings, counted through aliases (the schema needs 6)."""
+
+MAX_NODES = 20_000
+"""Most YAML nodes in the document with every alias expanded (a 50-unit file has ~1,000)."""
+
+MAX_TEXT_CHARS = 256
+"""Longest scalar (text or number), characters."""
+
+MAX_NUMBER_CHARS = 40
+"""Longest number as written, characters (so no integer of thousands of digits is parsed)."""
+
+MAX_UNITS = 50
+"""Most units in a swarm (the planner's benchmarked size, docs/planner.md)."""
+
+MAX_FAULTY_UNITS = 8
+"""Most faulty units (each needs its own VMCS of normal units)."""
+
+MAX_ROTORS = 12
+"""Most rotors of a unit type (a dodecacopter)."""
+
+MAX_CELL = 1000
+"""Largest ``|i|`` or ``|j|`` of a grid cell."""
+
+MAX_TARGET_DISTANCE = 20
+"""Largest grid distance (cells, per axis) of a target cell from the box of the start cells."""
+
+MAX_PLACEMENTS = 250_000
+"""Most placements of the faulty units the exact target search may have to bound."""
+
+MAX_FREE_UNITS = 30
+"""Most units for ``target: free`` (shape search on top of the placement search)."""
+
+MAX_WAYPOINTS = 100
+"""Most mission waypoints."""
+
+MAX_MISSION_FAULTS = 100
+"""Most injected mission faults."""
+
+ID_PATTERN = r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}"
+"""Unit ids: a name of 1 to 64 letters, digits, ``_``, ``.``, ``-``, not starting with ``.``
+or ``-`` (so never a path, ``..`` or an option), used as file names by the trajectory stage."""
+
+_ID_RE = re.compile(ID_PATTERN)
+
+
+def check_id(uid: str) -> str | None:
+    """None when ``uid`` is a valid unit id (:data:`ID_PATTERN`), else what is wrong."""
+    if not isinstance(uid, str) or _ID_RE.fullmatch(uid) is None:
+        return (f"unit id {str(uid)[:70]!r} is not a plain name (1 to 64 of A-Z a-z 0-9 _ . -, "
+                "not starting with . or -)")
+    return None
+
+
+def placement_count(n_cells: int, fault_patterns: Sequence[Sequence[float]]) -> int:
+    """Placements of the faulty units on ``n_cells`` cells the target search enumerates.
+
+    Faulty units with identical efficiency patterns are interchangeable:
+    ``n! / (n - nf)! / prod(k_g!)`` over the groups ``g`` of identical patterns.
+    """
+    groups: dict[tuple, int] = {}
+    for pat in fault_patterns:
+        key = tuple(float(x) for x in pat)
+        groups[key] = groups.get(key, 0) + 1
+    nf = sum(groups.values())
+    if nf > n_cells:
+        return 0
+    count = math.perm(n_cells, nf)
+    for k in groups.values():
+        count //= math.factorial(k)
+    return count
+
+
+def unit_type_problems(ut: UnitType) -> list[tuple[str, str]]:
+    """(field, problem) for every field of a unit type outside :data:`RANGES`.
+
+    Used for unit types that did not come through this loader (``unit_type_params`` of a
+    PLAN.json, say).
+    """
+    out: list[tuple[str, str]] = []
+    for key in ("mass", "spacing", "arm_length", "max_rotor_thrust", "yaw_torque_coeff",
+                "gravity"):
+        v = getattr(ut, key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            out.append((key, f"expected a number, got {type(v).__name__}"))
+            continue
+        msg = RANGES[key].problem(float(v))
+        if msg:
+            out.append((key, msg))
+    if not out and not ut.arm_length < ut.spacing / 2:
+        out.append(("arm_length", "must be less than half the spacing"))
+    angles, spins = ut.rotor_angles_deg, ut.rotor_spins
+    if not 1 <= len(angles) <= MAX_ROTORS:
+        out.append(("rotor_angles_deg", f"needs 1..{MAX_ROTORS} rotors, got {len(angles)}"))
+    for k, a in enumerate(angles):
+        if isinstance(a, bool) or not isinstance(a, (int, float)):
+            out.append((f"rotor_angles_deg[{k}]", "expected a number"))
+        elif RANGES["rotor_angle"].problem(float(a)):
+            out.append((f"rotor_angles_deg[{k}]", RANGES["rotor_angle"].problem(float(a))))
+    if len(spins) != len(angles) or any(s not in (1, -1) or isinstance(s, bool) for s in spins):
+        out.append(("rotor_spins", "needs one spin, +1 or -1, per rotor"))
+    return out
 
 
 def _line(node: Node | None) -> int | None:
@@ -231,6 +422,31 @@ class _Reader:
         return items
 
     # -- scalars ------------------------------------------------------------------------
+    def _construct_number(self, node: ScalarNode, field: str, kind: type) -> Any:
+        """The int or float of a number node, refusing what cannot be one (``!!int 1.5``,
+        ``!!float abc``, an integer too large for a float, thousands of digits)."""
+        if len(node.value) > MAX_NUMBER_CHARS:
+            self.fail(node, field, f"a number of {len(node.value)} characters is too long "
+                                   f"(at most {MAX_NUMBER_CHARS})")
+        try:
+            value = self._ctor.construct_object(node)
+            value = kind(value)
+            if kind is int and isinstance(value, int):
+                float(value)  # must fit a float too (OverflowError beyond 1.8e308)
+        except (ValueError, TypeError, IndexError, KeyError, ArithmeticError, yaml.YAMLError):
+            self.fail(node, field, f"{node.value!r} is not a valid "
+                                   f"{'integer' if kind is int else 'number'}")
+        return value
+
+    def quantity(self, node: Node, field: str, key: str) -> float:
+        """A number inside the physical range ``RANGES[key]``."""
+        rng = RANGES[key]
+        value = self.number(node, field)
+        msg = rng.problem(value)
+        if msg:
+            self.fail(node, field, msg)
+        return value
+
     def number(
         self, node: Node, field: str, *, gt: float | None = None, ge: float | None = None,
         le: float | None = None, unit: str = "",
@@ -246,7 +462,7 @@ class _Reader:
                 except ValueError:
                     pass
             self.fail(node, field, f"expected a number, got {_describe(node)}{hint}")
-        value = float(self._ctor.construct_object(node))
+        value = self._construct_number(node, field, float)
         suffix = f" {unit}" if unit else ""
         if not math.isfinite(value):
             self.fail(node, field, f"must be a finite number, got {node.value}")
@@ -268,7 +484,7 @@ class _Reader:
         """An int (not a bool, not a float such as 1.0), with optional bounds."""
         if not (isinstance(node, ScalarNode) and node.tag == _T_INT):
             self.fail(node, field, f"expected {what}, got {_describe(node)}")
-        value = int(self._ctor.construct_object(node))
+        value = self._construct_number(node, field, int)
         if ge is not None and value < ge or le is not None and value > le:
             rng = f"{ge}..{le}" if ge is not None and le is not None else (
                 f">= {ge}" if ge is not None else f"<= {le}")
@@ -293,19 +509,23 @@ class _Reader:
             self.fail(node, field, f"expected a text or integer id, got {_describe(node)}")
         if node.value == "":
             self.fail(node, field, "must not be empty")
+        msg = check_id(str(node.value))
+        if msg:
+            self.fail(node, field, msg)
         return str(node.value)
 
     def cell(self, node: Node, field: str) -> tuple[int, int]:
         """A grid cell ``[i, j]`` of two integers."""
         items = self.seq(node, field, length=2, what="a grid cell [i, j]")
-        return (self.integer(items[0], f"{field}[0]"), self.integer(items[1], f"{field}[1]"))
+        return (self.integer(items[0], f"{field}[0]", ge=-MAX_CELL, le=MAX_CELL),
+                self.integer(items[1], f"{field}[1]", ge=-MAX_CELL, le=MAX_CELL))
 
     def point(self, node: Node, field: str, what: str = "a point [x, y, z]") -> tuple[
         float, float, float
     ]:
         """Three finite numbers, m."""
         items = self.seq(node, field, length=3, what=what)
-        x, y, z = (self.number(v, f"{field}[{k}]") for k, v in enumerate(items))
+        x, y, z = (self.quantity(v, f"{field}[{k}]", "coordinate") for k, v in enumerate(items))
         return (x, y, z)
 
     def rotors(self, node: Node, field: str, n_rotors: int, type_name: str) -> tuple[int, ...]:
@@ -316,7 +536,7 @@ class _Reader:
             sub = f"{field}[{k}]"
             if not (isinstance(item, ScalarNode) and item.tag == _T_INT):
                 self.fail(item, sub, f"expected a rotor index, got {_describe(item)}")
-            r = int(self._ctor.construct_object(item))
+            r = self._construct_number(item, sub, int)
             if not 0 <= r < n_rotors:
                 self.fail(item, sub, f"rotor index {r} is out of range for unit type "
                                      f"{type_name} (rotors 0..{n_rotors - 1})")
@@ -334,16 +554,20 @@ class _Reader:
 def _unit_type(rd: _Reader, name: str, node: Node, field: str) -> UnitType:
     m = rd.mapping(node, field, UNIT_TYPE_KEYS, required=UNIT_TYPE_KEYS[:-1],
                    what="a unit type (mapping of mass, spacing, ...)")
-    mass = rd.number(m["mass"], _join(field, "mass"), gt=0.0, unit="kg")
-    spacing = rd.number(m["spacing"], _join(field, "spacing"), gt=0.0, unit="m")
-    arm = rd.number(m["arm_length"], _join(field, "arm_length"), gt=0.0, unit="m")
+    mass = rd.quantity(m["mass"], _join(field, "mass"), "mass")
+    spacing = rd.quantity(m["spacing"], _join(field, "spacing"), "spacing")
+    arm = rd.quantity(m["arm_length"], _join(field, "arm_length"), "arm_length")
     if not arm < spacing / 2:
         rd.fail(m["arm_length"], _join(field, "arm_length"),
                 f"must be less than half the spacing ({_fmt_num(spacing / 2)} m), or the rotors "
                 "of neighbouring units overlap")
     f_ang = _join(field, "rotor_angles_deg")
     ang_nodes = rd.seq(m["rotor_angles_deg"], f_ang, min_length=1, what="a list of angles")
-    angles = tuple(rd.number(v, f"{f_ang}[{k}]") for k, v in enumerate(ang_nodes))
+    if len(ang_nodes) > MAX_ROTORS:
+        rd.fail(m["rotor_angles_deg"], f_ang, f"{len(ang_nodes)} rotors are more than the "
+                                              f"{MAX_ROTORS} a unit type may have")
+    angles = tuple(rd.quantity(v, f"{f_ang}[{k}]", "rotor_angle")
+                   for k, v in enumerate(ang_nodes))
     f_spin = _join(field, "rotor_spins")
     spin_nodes = rd.seq(m["rotor_spins"], f_spin, what="a list of spins (+1 or -1)")
     if len(spin_nodes) != len(angles):
@@ -356,12 +580,13 @@ def _unit_type(rd: _Reader, name: str, node: Node, field: str) -> UnitType:
             rd.fail(v, f"{f_spin}[{k}]", f"a spin is +1 (counter-clockwise) or -1 (clockwise), "
                                          f"got {s}")
         spins.append(s)
-    thrust = rd.number(m["max_rotor_thrust"], _join(field, "max_rotor_thrust"), gt=0.0,
-                       unit="N")
-    k_u = rd.number(m["yaw_torque_coeff"], _join(field, "yaw_torque_coeff"), gt=0.0, unit="m")
+    thrust = rd.quantity(m["max_rotor_thrust"], _join(field, "max_rotor_thrust"),
+                         "max_rotor_thrust")
+    k_u = rd.quantity(m["yaw_torque_coeff"], _join(field, "yaw_torque_coeff"),
+                      "yaw_torque_coeff")
     gravity = GRAVITY
     if not _is_null(m.get("gravity")):
-        gravity = rd.number(m["gravity"], _join(field, "gravity"), gt=0.0, unit="m/s^2")
+        gravity = rd.quantity(m["gravity"], _join(field, "gravity"), "gravity")
     return UnitType(name=name, mass=mass, spacing=spacing, arm_length=arm,
                     rotor_angles_deg=angles, rotor_spins=tuple(spins), max_rotor_thrust=thrust,
                     yaw_torque_coeff=k_u, gravity=gravity)
@@ -433,6 +658,9 @@ def _connectivity(rd: _Reader, cells: list[tuple[int, int]], names: list[str],
 
 def _units(rd: _Reader, node: Node, ut: UnitType) -> list[Unit]:
     items = rd.seq(node, "units", min_length=1, what="a list of units")
+    if len(items) > MAX_UNITS:
+        rd.fail(node, "units", f"{len(items)} units are more than the {MAX_UNITS} the planner "
+                               "is made for")
     units: list[Unit] = []
     cell_nodes: list[Node] = []
     ids: dict[str, int] = {}
@@ -466,17 +694,23 @@ def _units(rd: _Reader, node: Node, ut: UnitType) -> list[Unit]:
             f_eff = f"{field}.efficiency"
             enodes = rd.seq(m["efficiency"], f_eff, length=ut.n_rotors,
                             what=f"a list of per-rotor efficiencies (one per rotor of {ut.name})")
-            declared = tuple(rd.number(v, f"{f_eff}[{r}]", ge=0.0, le=1.0)
+            declared = tuple(rd.quantity(v, f"{f_eff}[{r}]", "efficiency")
                              for r, v in enumerate(enodes))
         units.append(Unit(id=uid, cell=cell, fault=fault,
                           efficiency=effective_efficiency(fault, declared, ut.n_rotors), uri=uri))
         cell_nodes.append(m["cell"])
     _connectivity(rd, [u.cell for u in units], [u.id for u in units], cell_nodes,
                   [f"units[{k}].cell" for k in range(len(units))], "unit")
+    n_faulty = sum(u.faulty for u in units)
+    if n_faulty > MAX_FAULTY_UNITS:
+        rd.fail(node, "units", f"{n_faulty} faulty units are more than {MAX_FAULTY_UNITS} "
+                               "(each needs its own VMCS of normal units)")
     return units
 
 
-def _target(rd: _Reader, node: Node | None, n_units: int) -> str | tuple[tuple[int, int], ...]:
+def _target(rd: _Reader, node: Node | None, start: Sequence[tuple[int, int]]
+            ) -> str | tuple[tuple[int, int], ...]:
+    n_units = len(start)
     if _is_null(node):
         return "same_shape"
     if isinstance(node, ScalarNode):
@@ -504,7 +738,41 @@ def _target(rd: _Reader, node: Node | None, n_units: int) -> str | tuple[tuple[i
         cells.append(c)
     _connectivity(rd, cells, [f"[{i}, {j}]" for i, j in cells], items,
                   [f"target.cells[{k}]" for k in range(len(cells))], "target cell")
+    for k, c in enumerate(cells):
+        far = _target_distance(start, c)
+        if far > MAX_TARGET_DISTANCE:
+            rd.fail(items[k], f"target.cells[{k}]",
+                    f"cell [{c[0]}, {c[1]}] lies {far} cells from the start assembly (at most "
+                    f"{MAX_TARGET_DISTANCE})")
     return tuple(cells)
+
+
+def _target_distance(start: Sequence[tuple[int, int]], cell: tuple[int, int]) -> int:
+    """Grid distance (cells, largest per axis) of ``cell`` from the box of ``start``."""
+    i0, i1 = min(c[0] for c in start), max(c[0] for c in start)
+    j0, j1 = min(c[1] for c in start), max(c[1] for c in start)
+    return max(i0 - cell[0], cell[0] - i1, j0 - cell[1], cell[1] - j1, 0)
+
+
+def target_size_problem(units: Sequence[Unit], spec: object) -> str | None:
+    """None when the target search for ``spec`` stays within the limits, else why not.
+
+    Parameters
+    ----------
+    units : sequence of Unit
+        The swarm's units (their effective efficiencies).
+    spec : str or sequence of cells
+        ``same_shape``, ``free`` or the target cells.
+    """
+    n = len(units)
+    if spec == "free" and n > MAX_FREE_UNITS:
+        return (f"target free searches shapes too: at most {MAX_FREE_UNITS} units, got {n} "
+                "(give same_shape or the cells)")
+    count = placement_count(n, [u.efficiency for u in units if u.faulty])
+    if count > MAX_PLACEMENTS:
+        return (f"{count} placements of the faulty units are more than the {MAX_PLACEMENTS} "
+                "the exact target search may bound (fewer faulty units, or identical faults)")
+    return None
 
 
 def _planner(rd: _Reader, node: Node | None) -> PlannerParams:
@@ -513,11 +781,9 @@ def _planner(rd: _Reader, node: Node | None) -> PlannerParams:
     m = rd.mapping(node, "planner", PLANNER_KEYS)
     d = PlannerParams()
     kw: dict[str, float] = {}
-    for key in ("c1", "c2"):
+    for key in ("c1", "c2", "min_cm"):
         if not _is_null(m.get(key)):
-            kw[key] = rd.number(m[key], f"planner.{key}")
-    if not _is_null(m.get("min_cm")):
-        kw["min_cm"] = rd.number(m["min_cm"], "planner.min_cm", ge=0.0)
+            kw[key] = rd.quantity(m[key], f"planner.{key}", key)
     return PlannerParams(**{"c1": d.c1, "c2": d.c2, "min_cm": d.min_cm, **kw})
 
 
@@ -528,12 +794,9 @@ def _flight(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
     m = rd.mapping(node, "flight", FLIGHT_KEYS)
     d = FlightParams()
     kw: dict[str, Any] = {}
-    for key, unit in (("altitude", "m"), ("max_velocity", "m/s"),
-                      ("max_acceleration", "m/s^2"), ("max_jerk", "m/s^3")):
+    for key in ("altitude", "max_velocity", "max_acceleration", "max_jerk", "clearance"):
         if not _is_null(m.get(key)):
-            kw[key] = rd.number(m[key], f"flight.{key}", gt=0.0, unit=unit)
-    if not _is_null(m.get("clearance")):
-        kw["clearance"] = rd.number(m["clearance"], "flight.clearance", ge=0.0, unit="m")
+            kw[key] = rd.quantity(m[key], f"flight.{key}", key)
     altitude = kw.get("altitude", d.altitude)
     if not _is_null(m.get("geofence")):
         gnode = m["geofence"]
@@ -570,12 +833,15 @@ def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
     if not has_wp and not has_hover:
         rd.fail(rd.owner(node), "mission",
                 "a mission needs hover (s) or waypoints ([[x, y, z], ...] with speed)")
-    hover = rd.number(m["hover"], "mission.hover", ge=0.0, unit="s") if has_hover else 0.0
+    hover = rd.quantity(m["hover"], "mission.hover", "hover") if has_hover else 0.0
     waypoints: list[list[float]] = []
     speed: float | None = None
     if has_wp:
         items = rd.seq(m["waypoints"], "mission.waypoints", min_length=1,
                        what="a list of waypoints [x, y, z]")
+        if len(items) > MAX_WAYPOINTS:
+            rd.fail(m["waypoints"], "mission.waypoints", f"{len(items)} waypoints are more "
+                                                         f"than {MAX_WAYPOINTS}")
         for k, item in enumerate(items):
             p = rd.point(item, f"mission.waypoints[{k}]", what="a waypoint [x, y, z]")
             if geofence is not None and not all(
@@ -586,19 +852,23 @@ def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
             waypoints.append(list(p))
         if _is_null(m.get("speed")):
             rd.fail(rd.owner(node), "mission.speed", "missing: waypoints need a speed (m/s)")
-        speed = rd.number(m["speed"], "mission.speed", gt=0.0, unit="m/s")
+        speed = rd.quantity(m["speed"], "mission.speed", "speed")
     elif not _is_null(m.get("speed")):
         rd.fail(m["speed"], "mission.speed", "speed only applies to waypoints; give waypoints "
                                              "or remove it")
     faults: list[dict] = []
     if not _is_null(m.get("faults")):
         ids = [u.id for u in units]
-        for k, item in enumerate(rd.seq(m["faults"], "mission.faults",
-                                        what="a list of faults {t, unit, fault}")):
+        fault_items = rd.seq(m["faults"], "mission.faults",
+                             what="a list of faults {t, unit, fault}")
+        if len(fault_items) > MAX_MISSION_FAULTS:
+            rd.fail(m["faults"], "mission.faults", f"{len(fault_items)} faults are more than "
+                                                   f"{MAX_MISSION_FAULTS}")
+        for k, item in enumerate(fault_items):
             field = f"mission.faults[{k}]"
             fm = rd.mapping(item, field, MISSION_FAULT_KEYS, required=MISSION_FAULT_KEYS,
                             what="a fault {t: s, unit: id, fault: unit | [rotors]}")
-            t = rd.number(fm["t"], f"{field}.t", ge=0.0, unit="s")
+            t = rd.quantity(fm["t"], f"{field}.t", "fault_time")
             uid = rd.ident(fm["unit"], f"{field}.unit")
             if uid not in ids:
                 close = difflib.get_close_matches(uid, ids, n=1, cutoff=0.6)
@@ -612,6 +882,87 @@ def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
 # ------------------------------------------------------------------------------------------
 # public API
 # ------------------------------------------------------------------------------------------
+
+
+_ALLOWED_TAGS = frozenset({
+    _T_STR, _T_INT, _T_FLOAT, _T_BOOL, _T_NULL, "tag:yaml.org,2002:seq",
+    "tag:yaml.org,2002:map", "tag:yaml.org,2002:merge",
+    "tag:yaml.org,2002:timestamp",  # an implicit date, only ever read as text
+})
+_OPENERS = (yaml.BlockMappingStartToken, yaml.BlockSequenceStartToken,
+            yaml.FlowMappingStartToken, yaml.FlowSequenceStartToken)
+_CLOSERS = (yaml.BlockEndToken, yaml.FlowMappingEndToken, yaml.FlowSequenceEndToken)
+_SURROGATE = re.compile("[\ud800-\udfff]")
+_CONTROL = re.compile("[\x00-\x08\x0b-\x1f\x7f]")
+_SCAN_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _prescan(text: str, path: str) -> None:
+    """Bound the document's size and nesting before pyyaml's recursive composer sees it."""
+    if len(text) > MAX_FILE_BYTES:
+        raise SwarmFileError(path, None, "<document>", f"the document is larger than "
+                                                       f"{MAX_FILE_BYTES} bytes")
+    if _SURROGATE.search(text):
+        raise SwarmFileError(path, None, "<document>", "the text holds a lone surrogate "
+                                                       "(not valid Unicode)")
+    depth = 0
+    try:
+        for tok in yaml.scan(text, Loader=_SCAN_LOADER):
+            if isinstance(tok, _OPENERS):
+                depth += 1
+                if depth > MAX_DEPTH:
+                    raise SwarmFileError(path, tok.start_mark.line + 1, "<document>",
+                                         f"nested deeper than {MAX_DEPTH} levels")
+            elif isinstance(tok, _CLOSERS):
+                depth -= 1
+    except yaml.YAMLError as exc:  # libyaml also stops at its own nesting limit
+        raise _syntax_error(exc, path) from None
+
+
+def _syntax_error(exc: yaml.YAMLError, path: str) -> SwarmFileError:
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    line = mark.line + 1 if mark is not None else None
+    problem = getattr(exc, "problem", None) or str(exc)
+    context = getattr(exc, "context", None)
+    msg = "YAML syntax error: " + (f"{context}; {problem}" if context else problem)
+    return SwarmFileError(path, line, "<document>", msg)
+
+
+def _check_tree(rd: _Reader, root: Node) -> None:
+    """Refuse tags outside the schema, over-long or invalid text, and documents whose
+    aliases expand beyond :data:`MAX_NODES` nodes or :data:`MAX_DEPTH` levels (an alias
+    that contains itself included)."""
+    stack: list[tuple[Node, str, int]] = [(root, "", 1)]
+    count = 0
+    while stack:
+        node, field, depth = stack.pop()
+        where = field or "<document>"
+        count += 1
+        if count > MAX_NODES:
+            rd.fail(node, where, f"the document expands (aliases counted at every use) to "
+                                 f"more than {MAX_NODES} values")
+        if depth > MAX_DEPTH:
+            rd.fail(node, where, f"nested deeper than {MAX_DEPTH} levels (aliases followed)")
+        if node.tag not in _ALLOWED_TAGS:
+            rd.fail(node, where, f"tag {node.tag!r} is not allowed here (only text, numbers, "
+                                 "booleans, null, lists and mappings)")
+        if isinstance(node, ScalarNode):
+            if len(node.value) > MAX_TEXT_CHARS:
+                rd.fail(node, where, f"a value of {len(node.value)} characters is longer than "
+                                     f"{MAX_TEXT_CHARS}")
+            if _SURROGATE.search(node.value):
+                rd.fail(node, where, "the text holds a lone surrogate (not valid Unicode)")
+            if _CONTROL.search(node.value):
+                rd.fail(node, where, "the text holds a control character")
+        elif isinstance(node, SequenceNode):
+            for k, item in enumerate(node.value):
+                stack.append((item, f"{field}[{k}]", depth + 1))
+        elif isinstance(node, MappingNode):
+            for key, value in node.value:
+                name = key.value if isinstance(key, ScalarNode) else "?"
+                stack.append((key, where, depth + 1))
+                stack.append((value, _join(field, str(name)[:40]), depth + 1))
+
 
 
 def loads_swarm(text: str, path: str = "<string>") -> Swarm:
@@ -641,18 +992,15 @@ def loads_swarm(text: str, path: str = "<string>") -> Swarm:
         range, an unknown unit type, or any value out of its range.
     """
     rd = _Reader(path)
+    _prescan(text, path)
     try:
         root = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
-        line = mark.line + 1 if mark is not None else None
-        problem = getattr(exc, "problem", None) or str(exc)
-        context = getattr(exc, "context", None)
-        msg = "YAML syntax error: " + (f"{context}; {problem}" if context else problem)
-        raise SwarmFileError(path, line, "<document>", msg) from None
+        raise _syntax_error(exc, path) from None
     if root is None:
         rd.fail(None, "<document>", "the swarm file is empty; it needs at least unit_type "
                                     "and units")
+    _check_tree(rd, root)
     top = rd.mapping(root, "", TOP_LEVEL_KEYS, required=("unit_type", "units"),
                      what="a mapping with unit_type and units at the top level")
     custom = _unit_types(rd, top.get("unit_types"))
@@ -661,7 +1009,10 @@ def loads_swarm(text: str, path: str = "<string>") -> Swarm:
     if not _is_null(top.get("origin")):
         origin = rd.point(top["origin"], "origin", what="an origin [x, y, z]")
     units = _units(rd, top["units"], ut)
-    target = _target(rd, top.get("target"), len(units))
+    target = _target(rd, top.get("target"), [u.cell for u in units])
+    size = target_size_problem(units, target)
+    if size:
+        rd.fail(top.get("target") or top["units"], "target", size)
     planner = _planner(rd, top.get("planner"))
     flight = _flight(rd, top.get("flight"), units, ut, origin)
     mission = _mission(rd, top.get("mission"), units, ut, flight.geofence)
@@ -693,12 +1044,49 @@ def load_swarm(path: str | os.PathLike) -> Swarm:
     """
     p = os.fspath(path)
     try:
-        with open(p, encoding="utf-8") as fh:
-            text = fh.read()
+        data = read_regular_file(p, MAX_FILE_BYTES)
+        text = data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise SwarmFileError(p, None, "<document>", f"cannot read the file: {reason}") from None
+    except ValueError as exc:
+        raise SwarmFileError(p, None, "<document>", str(exc)) from None
     return loads_swarm(text, path=p)
+
+
+def read_regular_file(path: str | os.PathLike, max_bytes: int) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes`` bytes.
+
+    Opened without blocking (a FIFO never hangs) and checked on the open descriptor.
+
+    Raises
+    ------
+    OSError
+        The file cannot be opened or read.
+    ValueError
+        It is not a regular file (a FIFO, a device, a directory), or it is larger.
+    """
+    fd = os.open(os.fspath(path), os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            kind = ("a directory" if stat.S_ISDIR(st.st_mode) else "a FIFO"
+                    if stat.S_ISFIFO(st.st_mode) else "a device or socket")
+            raise ValueError(f"not a regular file ({kind})")
+        if st.st_size > max_bytes:
+            raise ValueError(f"the file is larger than {max_bytes} bytes ({st.st_size})")
+        chunks, total = [], 0
+        while True:
+            chunk = os.read(fd, min(65536, max_bytes + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+            if total > max_bytes:
+                raise ValueError(f"the file is larger than {max_bytes} bytes")
+        return b"".join(chunks)
+    finally:
+        os.close(fd)
 
 
 def _fault_to_data(fault: str | tuple[int, ...]) -> str | list[int]:
