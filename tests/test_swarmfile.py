@@ -219,7 +219,8 @@ def test_error_from_a_file_names_file_line_and_field(tmp_path):
         load_swarm(path)
     err = info.value
     assert (err.path, err.line, err.field) == (str(path), 7, "flight.max_jerk")
-    assert str(err) == f"{path}:7: flight.max_jerk: must be at least 0.01 m/s^3 (range 0.01..500), got -2"
+    assert str(err) == (f"{path}:7: flight.max_jerk: must be at least 0.01 m/s^3 "
+                        "(range 0.01..500), got -2")
     assert isinstance(err, TransforMARSError)
 
 

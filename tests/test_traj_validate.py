@@ -120,14 +120,40 @@ def test_a_target_the_trajectories_do_not_reach_is_caught():
     assert rep.check("final_positions").where_unit == "u5"
 
 
+SWARM_3X2 = """\
+unit_type: mars_quad
+units:
+""" + "".join(f"  - {{id: u{k}, cell: [{k % 3}, {k // 3}]{', fault: unit' if k == 0 else ''}}}\n"
+              for k in range(6)) + """\
+flight: {altitude: 1.0, max_velocity: 0.5, max_acceleration: 1.0, max_jerk: 2.0,
+         clearance: 0.05, geofence: [[-2, -2, 0], [4, 4, 3]]}
+"""
+"""The swarm file plan_3x2() was made from (the dry run checks against it)."""
+
+
+def with_cms(doc: dict) -> dict:
+    """plan_3x2() with the step CMs a planner reports (the dry run recomputes and compares)."""
+    from transformars.verify import verify_plan
+
+    for u in doc["units"].values():  # as plan_document writes them
+        u["faulty"] = u["fault"] != "none"
+        u["efficiency"] = [0.0 if u["faulty"] else 1.0] * 4
+    rep = verify_plan(doc)
+    for st, tc, c in zip(doc["steps"], rep.transit_cms, rep.cms):
+        st["transit_cm"], st["cm"] = tc, c
+    return doc
+
+
 def test_cli_generates_validates_and_fails_on_a_tampered_directory(tmp_path, capsys):
+    (tmp_path / "swarm.yaml").write_text(SWARM_3X2)
+    swarm = ["--swarm", str(tmp_path / "swarm.yaml")]
     plan = tmp_path / "PLAN.json"
-    plan.write_text(json.dumps(plan_3x2()))
+    plan.write_text(json.dumps(with_cms(plan_3x2())))
     out = tmp_path / "traj"
     assert main(["trajectories", str(plan), "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == sorted(
         [f"u{k}.csv" for k in range(6)] + ["manifest.json"])
-    assert main(["validate", str(out), "--plot", str(tmp_path / "fig.png")]) == 0
+    assert main(["validate", str(out), "--plot", str(tmp_path / "fig.png"), *swarm]) == 0
     assert (tmp_path / "fig.png").stat().st_size > 10000
     text = capsys.readouterr().out
     assert "separation" in text and "all checks pass" in text
@@ -138,15 +164,19 @@ def test_cli_generates_validates_and_fails_on_a_tampered_directory(tmp_path, cap
               for k, p in enumerate(tr.pieces)]
     write_trajectory_dir(TrajectorySet({**ts.trajectories, "u3": PiecewisePolynomial(
         tuple(pieces))}, ts.manifest), out)
-    assert main(["validate", str(out)]) == 1
+    assert main(["validate", str(out), *swarm]) == 1
     text = capsys.readouterr().out
     assert "FAIL  continuity" in text and "at u3" in text
 
 
 def test_cli_on_a_plan_and_on_bad_input(tmp_path, capsys):
+    (tmp_path / "swarm.yaml").write_text(SWARM_3X2)
     plan = tmp_path / "PLAN.json"
-    plan.write_text(json.dumps(plan_3x2()))
-    assert main(["validate", str(plan), "--concurrent"]) == 0
+    plan.write_text(json.dumps(with_cms(plan_3x2())))
+    assert main(["validate", str(plan), "--concurrent"]) == 2  # names no swarm file
+    assert "names no swarm file" in capsys.readouterr().err
+    assert main(["validate", str(plan), "--concurrent", "--swarm",
+                 str(tmp_path / "swarm.yaml")]) == 0
     assert main(["validate", str(tmp_path / "missing.json")]) == 2
     (tmp_path / "bad.json").write_text("{")
     assert main(["trajectories", str(tmp_path / "bad.json"), "--out", str(tmp_path / "o")]) == 2

@@ -1,6 +1,12 @@
 """Dry-run validation of trajectories: limits, continuity, rigidity, separation, geofence,
 memory fit and final positions. Input: a trajectory directory, a PLAN.json (generated on the
 fly) or a swarm file (planned and generated on the fly). Exits 1 on any violation.
+
+Nothing the dry run can recompute is trusted: the limits and the geofence are those of the
+swarm file the plan came from (named and hashed in PLAN.json and the manifest, or given with
+--swarm), the plan and the manifest must agree with it, and every piece's CM is recomputed
+from the unit type and the faults. A plan or folder that names no swarm file, or whose swarm
+file changed since, is refused (exit 2) unless --swarm gives it.
 """
 
 from __future__ import annotations
@@ -25,12 +31,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         "manifest's, 4096)")
     parser.add_argument("--method", default="transformars",
                         help="planner method for a swarm file (default transformars)")
+    parser.add_argument("--swarm", metavar="SWARM", default=None,
+                        help="the swarm file the plan or folder was made from (default: the "
+                        "one it names, whose SHA-256 must match)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Validate and print every check; 0 when all hold, 1 otherwise."""
     from pathlib import Path
 
+    from trajectories._inputs import source_swarm
     from trajectories.validate import validate
 
     doc = None
@@ -38,13 +48,16 @@ def run(args: argparse.Namespace) -> int:
         from trajectories.trajectory_set import read_trajectory_dir
 
         tset = read_trajectory_dir(args.input)
+        swarm = source_swarm(args.swarm, tset.manifest, args.input)
     else:
         from trajectories._inputs import load_plan_doc
         from trajectories.generate import generate
 
         doc = load_plan_doc(args.input, args.method)
+        swarm = source_swarm(args.swarm, doc, args.input)
         tset = generate(doc, concurrent=args.concurrent, source=args.input)
-    report = validate(tset, doc, rate_hz=args.rate, memory_bytes=args.memory_bytes)
+    report = validate(tset, doc, rate_hz=args.rate, memory_bytes=args.memory_bytes,
+                      swarm=swarm)
     print(report.format())
     if args.plot:
         from trajectories.plot import plot_trajectories

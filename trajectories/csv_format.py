@@ -12,9 +12,11 @@ import numpy as np
 
 from trajectories.pieces import Piece, PiecewisePolynomial
 
-__all__ = ["HEADER", "N_COLUMNS", "read_csv", "write_csv"]
+__all__ = ["HEADER", "N_COLUMNS", "MAX_CSV_BYTES", "read_csv", "write_csv"]
 
 N_COLUMNS = 33
+MAX_CSV_BYTES = 64 * 1024 * 1024
+"""Largest trajectory CSV read, bytes (a 50-unit plan's longest is about 100 KiB)."""
 HEADER = ",".join(
     ["duration"] + [f"{axis}^{k}" for axis in ("x", "y", "z", "yaw") for k in range(8)]
 )
@@ -36,10 +38,18 @@ def read_csv(path: str | os.PathLike) -> PiecewisePolynomial:
     Raises
     ------
     ValueError
-        When a row does not have 33 numbers, or the file holds no piece.
+        When a row does not have 33 finite numbers (a positive duration first), the file
+        holds no piece, is not a regular file or is larger than :data:`MAX_CSV_BYTES`.
+    OSError
+        When it cannot be read.
     """
-    with open(path, encoding="ascii") as f:
-        lines = [ln for ln in f.read().splitlines()[1:] if ln.strip()]
+    from transformars.swarmfile import read_regular_file
+
+    try:
+        text = read_regular_file(path, MAX_CSV_BYTES).decode("ascii")
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not ASCII text") from None
+    lines = [ln for ln in text.splitlines()[1:] if ln.strip()]
     if not lines:
         raise ValueError(f"{path}: no trajectory piece after the header row")
     pieces = []
@@ -51,5 +61,9 @@ def read_csv(path: str | os.PathLike) -> PiecewisePolynomial:
             vals = np.array([float(v) for v in fields])
         except ValueError as exc:
             raise ValueError(f"{path}:{n}: {exc}") from None
+        if not np.isfinite(vals).all():
+            raise ValueError(f"{path}:{n}: every value must be finite (NaN or infinity found)")
+        if not vals[0] > 0:
+            raise ValueError(f"{path}:{n}: a piece's duration must be positive, got {vals[0]}")
         pieces.append(Piece(vals[0], vals[1:].reshape(4, 8)))
     return PiecewisePolynomial(tuple(pieces))

@@ -654,6 +654,8 @@ def generate(
         "memory": {"bytes": memory_bytes, "halves": halves},
         "uploads": uploads,
     }
+    if isinstance(plan_doc.get("swarm_file"), Mapping):
+        manifest["swarm_file"] = dict(plan_doc["swarm_file"])  # validate checks against it
     return TrajectorySet(trajectories, manifest)
 
 

@@ -44,8 +44,10 @@ from trajectories.poly4d import PIECE_BYTES
 from trajectories.trajectory_set import TrajectorySet
 from trajectories.uploads import MEMORY_BYTES, split_uploads
 from transformars.errors import SwarmFileError
+from transformars.model import Swarm
 
-__all__ = ["Check", "ValidationReport", "validate", "DOWNWASH_DZ"]
+__all__ = ["Check", "ValidationReport", "validate", "recompute_plan", "swarm_check",
+           "DOWNWASH_DZ"]
 
 DOWNWASH_DZ = 0.05
 """Largest height difference (m) of two units closer than spacing + clearance."""
@@ -125,8 +127,12 @@ class ValidationReport:
         return "\n".join(lines)
 
 
-def _limits(tset: TrajectorySet, plan_doc: Mapping | None) -> dict:
+def _limits(tset: TrajectorySet, plan_doc: Mapping | None, swarm: Swarm | None = None) -> dict:
     lim = dict(tset.manifest.get("limits", {}))
+    if swarm is not None:  # the swarm file's limits, never the plan's or the manifest's claims
+        f = swarm.flight
+        return {"max_velocity": f.max_velocity, "max_acceleration": f.max_acceleration,
+                "max_jerk": f.max_jerk}
     if plan_doc is not None:
         fl = plan_doc.get("flight", {})
         for k in ("max_velocity", "max_acceleration", "max_jerk"):
@@ -215,7 +221,8 @@ def _end_time(m: Mapping) -> float:
 
 
 def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: float = 50.0,
-             memory_bytes: int | None = None, halves: int | None = None) -> ValidationReport:
+             memory_bytes: int | None = None, halves: int | None = None,
+             swarm: Swarm | None = None) -> ValidationReport:
     """Dry-run a trajectory set.
 
     Parameters
@@ -230,6 +237,10 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     memory_bytes, halves : int, optional
         Trajectory memory to check the uploads against (default: the manifest's, else 4096
         bytes in 2 halves).
+    swarm : Swarm, optional
+        The swarm file the plan was made from: the limits and the geofence are its own (not
+        the plan's or the manifest's), and the ``swarm`` check compares the plan and the
+        manifest with it (unit type, origin, cells, faults, limits, fence).
 
     Returns
     -------
@@ -249,7 +260,7 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
     n = len(ids)
     index = {u: k for k, u in enumerate(ids)}
     checks: list[Check] = []
-    lim = _limits(tset, plan_doc)
+    lim = _limits(tset, plan_doc, swarm)
     checks += _limit_checks(trajs, lim)
     checks.append(_continuity(trajs))
 
@@ -394,7 +405,7 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
                         f"(at most {DOWNWASH_DZ:g} m)"))
 
     # geofence
-    fence = m.get("geofence")
+    fence = m.get("geofence") if swarm is None else swarm.flight.geofence
     if fence is not None:
         lo, hi = np.asarray(fence[0], dtype=float), np.asarray(fence[1], dtype=float)
         exc = np.maximum(lo - P, P - hi).max(axis=2)
@@ -439,7 +450,109 @@ def validate(tset: TrajectorySet, plan_doc: Mapping | None = None, *, rate_hz: f
                             "plan verified" if verified else "no verification status given"))
     if plan_doc is not None:
         checks.append(_plan_check(m, plan_doc))
+        checks.append(recompute_plan(plan_doc, swarm))
+    if swarm is not None:
+        checks.append(swarm_check(m, plan_doc, swarm))
     return ValidationReport(all(c.ok for c in checks), tuple(checks))
+
+
+def recompute_plan(plan_doc: Mapping, swarm: Swarm | None = None) -> Check:
+    """The ``recomputed`` check: the plan's CMs recomputed from the unit type and the faults.
+
+    Every piece of every step is re-simulated (:func:`transformars.verify.verify_plan`) with
+    the swarm file's unit type and efficiencies when given (else the plan's, which its loader
+    checked against the swarm-file ranges); the plan fails when any piece holding a faulty
+    unit loses its margin, when a reported step CM differs, or when it claims ``verified``
+    against the recomputation.
+    """
+    from transformars.verify import verify_plan
+
+    doc = plan_doc
+    ut = None
+    if swarm is not None:
+        ut = swarm.unit_type
+        units = {u.id: {**dict(plan_doc["units"].get(u.id, {})),
+                        "efficiency": list(u.efficiency), "faulty": bool(u.faulty)}
+                 for u in swarm.units}
+        doc = {**plan_doc, "units": units,
+               "planner": {**(plan_doc.get("planner") or {}), "min_cm": swarm.planner.min_cm}}
+    rep = verify_plan(doc, unit_type=ut)
+    claimed = plan_doc.get("verified")
+    if rep.ok:
+        return Check("recomputed", True, rep.min_cm, None, None,
+                     "every piece's CM recomputed from the unit type and the faults: "
+                     f"lowest {rep.min_cm if rep.min_cm is not None else float('nan'):.4f}")
+    why = "; ".join(rep.violations[:2])
+    return Check("recomputed", False, rep.min_cm, None, None,
+                 ("the plan claims verified, but " if claimed else "") + f"recomputed: {why}")
+
+
+def _diff(a: object, b: object, tol: float = 1e-9) -> bool:
+    if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)):
+        return len(a) != len(b) or any(_diff(x, y, tol) for x, y in zip(a, b))
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(
+            a, bool) and not isinstance(b, bool):
+        return not abs(float(a) - float(b)) <= tol * max(1.0, abs(float(b)))
+    return a != b
+
+
+def swarm_check(manifest: Mapping, plan_doc: Mapping | None, swarm: Swarm) -> Check:
+    """The ``swarm`` check: the plan and the manifest say what the swarm file says.
+
+    Compared: the unit type's spacing (and ``unit_type_params``), the origin, the altitude,
+    the clearance, the velocity, acceleration and jerk limits, the geofence, every unit's
+    initial cell and fault. The first difference fails the check, naming the key.
+    """
+    f = swarm.flight
+    fence = None if f.geofence is None else [list(f.geofence[0]), list(f.geofence[1])]
+    ut = swarm.unit_type
+    want_limits = {"max_velocity": f.max_velocity, "max_acceleration": f.max_acceleration,
+                   "max_jerk": f.max_jerk}
+    facts: list[tuple[str, object, object]] = [
+        ("manifest.spacing", manifest.get("spacing"), ut.spacing),
+        ("manifest.origin", manifest.get("origin"), list(swarm.origin)),
+        ("manifest.altitude", manifest.get("altitude"), f.altitude),
+        ("manifest.clearance", manifest.get("clearance"), f.clearance),
+        ("manifest.limits", [(manifest.get("limits") or {}).get(k) for k in want_limits],
+         list(want_limits.values())),
+        ("manifest.geofence", manifest.get("geofence"), fence),
+        ("manifest.initial", manifest.get("initial"),
+         {u.id: list(u.cell) for u in swarm.units}),
+    ]
+    if plan_doc is not None:
+        pf = plan_doc.get("flight") or {}
+        facts += [
+            ("plan.unit_type", plan_doc.get("unit_type"), ut.name),
+            ("plan.spacing", plan_doc.get("spacing"), ut.spacing),
+            ("plan.origin", plan_doc.get("origin"), list(swarm.origin)),
+            ("plan.flight", [pf.get(k) for k in ("altitude", "clearance", *want_limits)],
+             [f.altitude, f.clearance, *want_limits.values()]),
+            ("plan.flight.geofence", pf.get("geofence"), fence),
+            ("plan.units", {u: (d.get("cell"), d.get("fault")) for u, d in
+                            (plan_doc.get("units") or {}).items()},
+             {u.id: (list(u.cell), list(u.fault) if isinstance(u.fault, tuple) else u.fault)
+              for u in swarm.units}),
+        ]
+        params = plan_doc.get("unit_type_params")
+        if params is not None:
+            facts.append(("plan.unit_type_params",
+                          [params.get(k) for k in ("mass", "spacing", "arm_length",
+                                                    "rotor_angles_deg", "rotor_spins",
+                                                    "max_rotor_thrust", "yaw_torque_coeff",
+                                                    "gravity")],
+                          [ut.mass, ut.spacing, ut.arm_length, list(ut.rotor_angles_deg),
+                           list(ut.rotor_spins), ut.max_rotor_thrust, ut.yaw_torque_coeff,
+                           ut.gravity]))
+    for key, got, want in facts:
+        if isinstance(got, Mapping) and isinstance(want, Mapping):
+            if set(got) != set(want) or any(_diff(got[k], want[k]) for k in want):
+                return Check("swarm", False, None, None, None,
+                             f"{key} differs from the swarm file {swarm.path}")
+        elif _diff(got, want):
+            return Check("swarm", False, None, None, None,
+                         f"{key} is {got!r}, the swarm file {swarm.path} says {want!r}")
+    return Check("swarm", True, None, None, None,
+                 f"plan and manifest agree with the swarm file {swarm.path}")
 
 
 def _memory(tset: TrajectorySet, memory_bytes: int | None, halves: int | None) -> Check:

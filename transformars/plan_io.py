@@ -13,6 +13,7 @@ Floats are rounded to 10 decimals so that the same input gives the same bytes.
 from __future__ import annotations
 
 import json
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import asdict
@@ -21,8 +22,11 @@ from typing import Any
 from transformars.errors import SwarmFileError
 from transformars.model import Swarm
 
-__all__ = ["FORMAT", "REQUIRED_KEYS", "PlanFileError", "plan_document", "write_plan",
-           "read_plan", "dumps_plan", "validate_document"]
+__all__ = ["FORMAT", "REQUIRED_KEYS", "MAX_PLAN_BYTES", "PlanFileError", "plan_document",
+           "write_plan", "read_plan", "dumps_plan", "validate_document", "loads_json_strict"]
+
+MAX_PLAN_BYTES = 16 * 1024 * 1024
+"""Largest PLAN.json read, bytes (a 50-unit plan is about 100 KiB)."""
 
 FORMAT = "transformars-plan/1"
 """Value of the ``format`` key."""
@@ -91,7 +95,9 @@ def plan_document(swarm: Swarm, plan: Any) -> dict:
     fence = getattr(plan, "geofence", None)
     if fence is not None:
         planner["geofence_margin"] = _r(fence.margin)
-    return {
+    from transformars.swarmfile import swarm_file_reference
+
+    doc: dict[str, Any] = {
         "format": FORMAT,
         "method": plan.method,
         "verified": bool(plan.verified),
@@ -120,6 +126,10 @@ def plan_document(swarm: Swarm, plan: Any) -> dict:
         "metrics": {"steps": m["steps"], "min_cm": _r(m["min_cm"]),
                     "mean_cm": _r(m["mean_cm"]), "path_length": m["path_length"]},
     }
+    ref = None if swarm.path.startswith("<") else swarm_file_reference(swarm.path)
+    if ref is not None:
+        doc["swarm_file"] = ref  # the dry run checks limits and geofence against it
+    return doc
 
 
 def dumps_plan(doc: Mapping[str, Any]) -> str:
@@ -137,20 +147,81 @@ def write_plan(path: str | os.PathLike, doc: Mapping[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def validate_document(doc: Any, path: str = "<plan>") -> None:
-    """Raise :class:`PlanFileError` naming the first missing or malformed key."""
+    """Raise :class:`PlanFileError` naming the first missing or malformed key.
+
+    Checked: the keys, unit ids (plain names, :func:`transformars.swarmfile.check_id`),
+    cells, efficiencies (one per rotor, 0..1), faults, the unit type (built-in, or
+    ``unit_type_params`` inside the ranges of a swarm file), finite numbers everywhere
+    (CMs, spacing, origin), the flight limits and geofence within the swarm-file ranges,
+    the steps.
+    """
+    from transformars.model import BUILTIN_UNIT_TYPES, UnitType
+    from transformars.swarmfile import RANGES, check_id, unit_type_problems
+
     if not isinstance(doc, Mapping):
         raise PlanFileError(path, "<root>", "a plan is a JSON object")
     for key in REQUIRED_KEYS:
         if key not in doc:
             raise PlanFileError(path, key, "missing")
+    if not isinstance(doc["verified"], bool):
+        raise PlanFileError(path, "verified", "must be true or false")
+    if not isinstance(doc["unit_type"], str):
+        raise PlanFileError(path, "unit_type", "must be text")
+    params = doc.get("unit_type_params")
+    if params is not None:
+        if not isinstance(params, Mapping):
+            raise PlanFileError(path, "unit_type_params", "must be an object")
+        try:
+            ut = UnitType(
+                name=str(params["name"]), mass=params["mass"], spacing=params["spacing"],
+                arm_length=params["arm_length"],
+                rotor_angles_deg=tuple(params["rotor_angles_deg"]),
+                rotor_spins=tuple(params["rotor_spins"]),
+                max_rotor_thrust=params["max_rotor_thrust"],
+                yaw_torque_coeff=params["yaw_torque_coeff"],
+                gravity=params.get("gravity", 9.8))
+        except (KeyError, TypeError) as exc:
+            raise PlanFileError(path, "unit_type_params", f"incomplete or malformed ({exc})"
+                                ) from None
+        for field, problem in unit_type_problems(ut):
+            raise PlanFileError(path, f"unit_type_params.{field}", problem)
+        if ut.name != doc["unit_type"]:
+            raise PlanFileError(path, "unit_type_params.name", "differs from unit_type")
+    elif doc["unit_type"] not in BUILTIN_UNIT_TYPES:
+        raise PlanFileError(path, "unit_type", f"unknown unit type {str(doc['unit_type'])!r} "
+                                               "and no unit_type_params")
+    else:
+        ut = BUILTIN_UNIT_TYPES[doc["unit_type"]]
     if not isinstance(doc["units"], Mapping) or not doc["units"]:
         raise PlanFileError(path, "units", "must be a non-empty object of unit ids")
     for uid, u in doc["units"].items():
+        bad_id = check_id(uid)
+        if bad_id:
+            raise PlanFileError(path, "units", bad_id)
         if not isinstance(u, Mapping) or "cell" not in u:
             raise PlanFileError(path, f"units.{uid}.cell", "missing")
         if not _is_cell(u["cell"]):
             raise PlanFileError(path, f"units.{uid}.cell", "must be [i, j] integers")
+        eff = u.get("efficiency")
+        if eff is not None and not (
+                isinstance(eff, list) and len(eff) == ut.n_rotors
+                and all(_finite(e) and 0.0 <= e <= 1.0 for e in eff)):
+            raise PlanFileError(path, f"units.{uid}.efficiency",
+                                f"must be {ut.n_rotors} numbers in 0..1")
+        fault = u.get("fault", "none")
+        if not (fault in ("none", "unit") or (
+                isinstance(fault, list) and all(
+                    isinstance(r, int) and not isinstance(r, bool) and 0 <= r < ut.n_rotors
+                    for r in fault) and len(set(fault)) == len(fault))):
+            raise PlanFileError(path, f"units.{uid}.fault",
+                                f"must be none, unit or rotor indices 0..{ut.n_rotors - 1}")
+    if "ids" in doc and doc["ids"] != list(doc["units"]):
+        raise PlanFileError(path, "ids", "must list the ids of units, in order")
     if not isinstance(doc["target"], Mapping):
         raise PlanFileError(path, "target", "must be an object of unit id -> [i, j]")
     for uid in doc["units"]:
@@ -174,17 +245,43 @@ def validate_document(doc: Any, path: str = "<plan>") -> None:
                 _is_cell(c) for c in st["path"]):
             raise PlanFileError(path, f"{where}.path", "must be a non-empty list of [i, j]")
         for key in ("transit_cm", "cm"):
-            if st[key] is not None and not isinstance(st[key], (int, float)):
-                raise PlanFileError(path, f"{where}.{key}", "must be a number or null")
+            if st[key] is not None and not _finite(st[key]):
+                raise PlanFileError(path, f"{where}.{key}", "must be a finite number or null")
     if not isinstance(doc["metrics"], Mapping):
         raise PlanFileError(path, "metrics", "must be an object")
     for key in ("steps", "min_cm", "mean_cm", "path_length"):
         if key not in doc["metrics"]:
             raise PlanFileError(path, f"metrics.{key}", "missing")
-    if not isinstance(doc["spacing"], (int, float)) or doc["spacing"] <= 0:
-        raise PlanFileError(path, "spacing", "must be a positive number")
-    if not isinstance(doc["origin"], list) or len(doc["origin"]) != 3:
-        raise PlanFileError(path, "origin", "must be [x, y, z]")
+    for key in ("initial_cm", "target_cm"):
+        if doc[key] is not None and not _finite(doc[key]):
+            raise PlanFileError(path, key, "must be a finite number or null")
+    if not _finite(doc["spacing"]) or RANGES["spacing"].problem(float(doc["spacing"])):
+        raise PlanFileError(path, "spacing", "must be a number in "
+                                             f"{RANGES['spacing'].lo}..{RANGES['spacing'].hi} m")
+    if abs(float(doc["spacing"]) - ut.spacing) > 1e-9:
+        raise PlanFileError(path, "spacing", "differs from the unit type's spacing")
+    coord = RANGES["coordinate"]
+    if not isinstance(doc["origin"], list) or len(doc["origin"]) != 3 or not all(
+            _finite(v) and not coord.problem(float(v)) for v in doc["origin"]):
+        raise PlanFileError(path, "origin", f"must be [x, y, z], each in {coord.lo:g}.."
+                                            f"{coord.hi:g} m")
+    flight = doc["flight"]
+    if not isinstance(flight, Mapping):
+        raise PlanFileError(path, "flight", "must be an object")
+    for key in ("altitude", "max_velocity", "max_acceleration", "max_jerk", "clearance"):
+        if key in flight:
+            v = flight[key]
+            problem = RANGES[key].problem(float(v)) if _finite(v) else "must be a number"
+            if problem:
+                raise PlanFileError(path, f"flight.{key}", problem)
+    fence = flight.get("geofence")
+    if fence is not None and not (
+            isinstance(fence, list) and len(fence) == 2
+            and all(isinstance(c, list) and len(c) == 3 and all(
+                _finite(v) and not coord.problem(float(v)) for v in c) for c in fence)
+            and all(a < b for a, b in zip(fence[0], fence[1]))):
+        raise PlanFileError(path, "flight.geofence", "must be [[xmin, ymin, zmin], [xmax, ymax, "
+                                                     "zmax]] with min < max, finite")
 
 
 def _is_cell(c: Any) -> bool:
@@ -201,14 +298,42 @@ def read_plan(path: str | os.PathLike) -> dict:
         When the file cannot be read, is not JSON, or a key is missing or malformed; the
         message names the file and the key.
     """
+    from transformars.swarmfile import read_regular_file
+
     p = os.fspath(path)
     try:
-        with open(p, encoding="utf-8") as fh:
-            doc = json.load(fh)
+        data = read_regular_file(p, MAX_PLAN_BYTES)
     except OSError as exc:
         raise PlanFileError(p, "<file>", f"cannot be read ({exc.strerror})") from None
-    except json.JSONDecodeError as exc:
-        raise PlanFileError(p, "<json>", f"not JSON: {exc.msg} at line {exc.lineno}") from None
+    except ValueError as exc:
+        raise PlanFileError(p, "<file>", str(exc)) from None
+    doc = loads_json_strict(data, p)
     validate_document(doc, p)
     return doc
+
+
+def _no_constant(name: str) -> None:
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def loads_json_strict(data: bytes | str, path: str) -> Any:
+    """JSON without NaN or Infinity, nested at most a few hundred levels.
+
+    Raises
+    ------
+    PlanFileError
+        Not UTF-8, not JSON (a truncated file, say), NaN/Infinity, or nested too deep.
+    """
+    try:
+        text = data.decode("utf-8") if isinstance(data, bytes) else data
+        return json.loads(text, parse_constant=_no_constant)
+    except UnicodeDecodeError:
+        raise PlanFileError(path, "<json>", "not UTF-8 text") from None
+    except json.JSONDecodeError as exc:
+        raise PlanFileError(path, "<json>", f"not JSON: {exc.msg} at line {exc.lineno} "
+                                            "(truncated or edited?)") from None
+    except ValueError as exc:
+        raise PlanFileError(path, "<json>", str(exc)) from None
+    except RecursionError:
+        raise PlanFileError(path, "<json>", "nested too deeply") from None
 

@@ -84,6 +84,7 @@ __all__ = [
     "unit_type_problems",
     "target_size_problem",
     "read_regular_file",
+    "swarm_file_reference",
 ]
 
 TOP_LEVEL_KEYS: tuple[str, ...] = (
@@ -1087,6 +1088,18 @@ def read_regular_file(path: str | os.PathLike, max_bytes: int) -> bytes:
         return b"".join(chunks)
     finally:
         os.close(fd)
+
+
+def swarm_file_reference(path: str | os.PathLike) -> dict | None:
+    """``{"path": absolute path, "sha256": hex digest}`` of a swarm file, for the plans and
+    manifests made from it (None when ``path`` is not a readable regular file)."""
+    import hashlib
+
+    try:
+        data = read_regular_file(path, MAX_FILE_BYTES)
+    except (OSError, ValueError):
+        return None
+    return {"path": os.path.abspath(os.fspath(path)), "sha256": hashlib.sha256(data).hexdigest()}
 
 
 def _fault_to_data(fault: str | tuple[int, ...]) -> str | list[int]:
