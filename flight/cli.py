@@ -84,11 +84,13 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from flight.backends import require_backend
+    from flight.cli_options import check_fly_options
     from flight.executor import ExecutorParams
     from flight.log import StateRecorder, verdict_line, write_outputs
     from flight.pipeline import fly_prepared, prepare
     from transformars.errors import UnsupportedError
 
+    check_fly_options(args)
     require_backend(args.backend)
     from flight.backends.embedded import check_request
 

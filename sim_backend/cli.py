@@ -13,20 +13,26 @@ from __future__ import annotations
 
 import argparse
 
+from transformars.cli_args import integer, number
+
 __all__ = ["configure", "run", "options_from_args"]
 
 
-def _positive_or_zero(text: str) -> float:
-    v = float(text)
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
-    return v
+_positive_or_zero = number(0.0, 1e6)
+"""A finite number >= 0 (latency s, noise m)."""
+
+
+def _speed(text: str) -> float:
+    """SITL seconds per wall second: >= 0, finite or ``inf`` (both 0 and inf: flat out)."""
+    if text.strip().lower() in ("inf", "+inf", "infinity"):
+        return float("inf")
+    return number(0.0, 1e6)(text)
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the ``sim`` options to ``parser``."""
     parser.add_argument("swarm", metavar="SWARM", help="swarm file (YAML)")
-    parser.add_argument("--speed", type=_positive_or_zero, default=1.0, metavar="X",
+    parser.add_argument("--speed", type=_speed, default=1.0, metavar="X",
                         help="SITL seconds per wall second (default 1, real time; 0 or inf: as "
                              "fast as possible)")
     parser.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
@@ -38,21 +44,24 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="Zenoh JSON5 configuration (TLS, access control, ...)")
     parser.add_argument("--lockstep", action="store_true",
                         help="the flight side's tick messages drive the SITL clock")
-    parser.add_argument("--seed", type=int, default=0, metavar="N", help="noise seed")
+    parser.add_argument("--seed", type=integer(0, 2**32 - 1), default=0, metavar="N",
+                        help="noise seed")
     parser.add_argument("--latency", type=_positive_or_zero, default=0.0, metavar="S",
                         help="one-way link latency, s (commands act and states arrive that "
                              "much later)")
     parser.add_argument("--noise", type=_positive_or_zero, default=0.0, metavar="M",
                         help="position measurement noise (standard deviation), m")
-    parser.add_argument("--dt", type=float, default=0.01, metavar="S",
+    parser.add_argument("--dt", type=number(1e-5, 0.1, unit="s"), default=0.01, metavar="S",
                         help="integration step, s (default 0.01)")
-    parser.add_argument("--state-rate", type=float, default=50.0, metavar="HZ",
+    parser.add_argument("--state-rate", type=number(0.1, 1000.0, unit="Hz"), default=50.0,
+                        metavar="HZ",
                         help="states published per SITL second (default 50)")
     parser.add_argument("--no-unit-states", action="store_true",
                         help="publish only the batch state key, not one key per unit")
-    parser.add_argument("--duration", type=float, metavar="S",
+    parser.add_argument("--duration", type=number(0.0, 1e6, lo_open=True, unit="s"), metavar="S",
                         help="stop after this much SITL time")
-    parser.add_argument("--exit-on-idle", type=float, metavar="S",
+    parser.add_argument("--exit-on-idle", type=number(0.0, 1e6, lo_open=True, unit="s"),
+                        metavar="S",
                         help="exit once the flight side has been silent S wall seconds and "
                              "every unit is on the ground")
     parser.add_argument("--log", metavar="FILE", help="write the event log to FILE, not stderr")
@@ -61,7 +70,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
                    help="open one Crazyflie endpoint per unit on UDP 127.0.0.1:BASE+k (a "
                         "bridge child process); the SITL then simulates healthy Crazyflies "
                         "(faulty units are emulated by the flight side)")
-    g.add_argument("--crtp-base-port", type=int, default=19850, metavar="PORT",
+    g.add_argument("--crtp-base-port", type=integer(1025, 65000), default=19850, metavar="PORT",
                    help="UDP port of the first unit (default 19850, as cflib's udp:// driver "
                         "and CrazySim use; PORT-1 is the broadcast endpoint)")
     g.add_argument("--crtp-latency", type=_positive_or_zero, default=0.0, metavar="S",

@@ -94,8 +94,9 @@ def test_requests_a_hardware_backend_cannot_fly_are_refused():
     (["sim", SCENARIO, "--crtp", "--mavlink"], 1, "one vehicle protocol"),
     (["sim", SCENARIO, "--mavlink", "--lockstep"], 1, "no --lockstep"),
     (["fly", SCENARIO, "--upload-timeout", "30"], 1, "--upload-timeout is for --backend cflib"),
-    (["fly", SCENARIO, "--backend", "cflib", "--upload-timeout", "0"], 1, "positive"),
-    (["fly", SCENARIO, "--connect-timeout", "0"], 1, "--connect-timeout must be positive"),
+    (["fly", SCENARIO, "--backend", "cflib", "--upload-timeout", "0"], 2,
+     "--upload-timeout: must lie in (0, 3600]"),
+    (["fly", SCENARIO, "--connect-timeout", "0"], 2, "--connect-timeout: must lie in (0, 3600]"),
     (["fly", SCENARIO, "--telemetry-faults"], 1, "--telemetry-faults applies to"),
 ])
 def test_cli_refuses_clearly(capsys, argv, code, needle):

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 
+from transformars.cli_args import check_output_dir, number
+
 __all__ = ["configure", "run"]
 
 
@@ -18,9 +20,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
     parser.add_argument("--concurrent", action="store_true",
                         help="fly non-conflicting steps at the same time (CM re-verified)")
-    parser.add_argument("--dwell", type=float, default=0.5, metavar="S",
+    parser.add_argument("--dwell", type=number(0.0, 60.0, unit="s"), default=0.5, metavar="S",
                         help="hover between moves, s (default 0.5)")
-    parser.add_argument("--contact-factor", type=float, default=0.5, metavar="F",
+    parser.add_argument("--contact-factor", type=number(0.0, 1.0, lo_open=True), default=0.5,
+                        metavar="F",
                         help="limits of detach/approach/gap legs relative to the plan's "
                         "(default 0.5)")
     parser.add_argument("--method", default="transformars",
@@ -36,6 +39,7 @@ def run(args: argparse.Namespace) -> int:
     from trajectories.trajectory_set import write_trajectory_dir
     from trajectories.validate import validate
 
+    check_output_dir(args.out, "--out")
     doc = load_plan_doc(args.input, args.method)
     tset = generate(doc, concurrent=args.concurrent, dwell=args.dwell,
                     contact_factor=args.contact_factor, source=args.input)

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 
+from transformars.cli_args import check_output_file, integer, number
+
 __all__ = ["configure", "run"]
 
 
@@ -24,9 +26,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="draw the paths, the separation over time and the speeds")
     parser.add_argument("--concurrent", action="store_true",
                         help="for a plan or swarm file: generate in the concurrent mode")
-    parser.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+    parser.add_argument("--rate", type=number(1.0, 1000.0, unit="Hz"), default=50.0, metavar="HZ",
                         help="sampling rate of the position checks (default 50)")
-    parser.add_argument("--memory-bytes", type=int, default=None, metavar="N",
+    parser.add_argument("--memory-bytes", type=integer(64, 1 << 24), default=None, metavar="N",
                         help="trajectory memory to check uploads against (default the "
                         "manifest's, 4096)")
     parser.add_argument("--method", default="transformars",
@@ -43,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from trajectories._inputs import source_swarm
     from trajectories.validate import validate
 
+    check_output_file(args.plot, "--plot")
     doc = None
     if Path(args.input).is_dir():
         from trajectories.trajectory_set import read_trajectory_dir

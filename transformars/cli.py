@@ -4,7 +4,10 @@ Each subcommand lives in a small module that imports only ``argparse`` at module
 defines ``configure(parser)`` and ``run(args) -> int``; its heavy imports (zenoh, cflib,
 matplotlib, ...) happen inside ``run``, so ``transformars cm`` starts fast. Errors of the
 project (:class:`transformars.errors.TransforMARSError`) become one line on stderr and an exit
-status: 2 for bad input (swarm file, arguments), 1 for anything else that failed.
+status: 2 for bad input (swarm file, arguments), 1 for anything else that failed. An unexpected
+internal error prints one line naming the command and the input, writes the traceback to a
+file the line names (in ``$TRANSFORMARS_CRASH_DIR``, else the temporary folder) and exits 3; a
+closed stdout (``| head``) ends quietly with status 141.
 """
 
 from __future__ import annotations
@@ -77,6 +80,58 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        return _closed_pipe()
+    except Exception as exc:  # noqa: BLE001 - the one place an unexpected error is reported
+        return _internal_error(args.command, argv if argv is not None else sys.argv[1:], exc)
+
+
+EXIT_INTERNAL = 3
+"""Exit status of an unexpected internal error (a bug, not bad input)."""
+
+EXIT_PIPE = 141
+"""Exit status when stdout was closed by the reader (128 + SIGPIPE, as a shell reports it)."""
+
+
+def _closed_pipe() -> int:
+    """The reader of stdout went away (``| head``): end quietly, without a traceback."""
+    import os
+
+    try:  # so that the interpreter's final flush of stdout does not complain again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+    return EXIT_PIPE
+
+
+def _internal_error(command: str, argv: Sequence[str], exc: BaseException) -> int:
+    """One line naming the command and the input; the traceback goes to a file it names."""
+    import os
+    import tempfile
+    import time
+    import traceback
+
+    folder = os.environ.get("TRANSFORMARS_CRASH_DIR") or tempfile.gettempdir()
+    text = (f"transformars {' '.join(argv)}\n"
+            + "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
+    try:
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        fd, path = tempfile.mkstemp(prefix=f"transformars-{command}-{stamp}-", suffix=".txt",
+                                    dir=folder)
+        with os.fdopen(fd, "w", encoding="utf-8", errors="replace") as fh:
+            fh.write(text)
+        where = f"traceback in {path}"
+    except OSError:
+        where = "the traceback could not be written"
+    inputs = " ".join(a for a in argv[1:] if not a.startswith("-"))[:200]
+    try:
+        print(f"internal error in 'transformars {command}' on {inputs or 'no input'}: "
+              f"{type(exc).__name__}: {str(exc)[:200]} ({where}; please report it)",
+              file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+    return EXIT_INTERNAL
 
 
 if __name__ == "__main__":

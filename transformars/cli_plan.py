@@ -11,18 +11,20 @@ from __future__ import annotations
 
 import argparse
 
+from transformars.cli_args import check_output_file, number
+
 __all__ = ["configure", "run", "add_planner_options", "format_table"]
 
 
 def add_planner_options(parser: argparse.ArgumentParser) -> None:
     """The options that override the swarm file's planner section."""
-    parser.add_argument("--c1", type=float, default=None,
+    parser.add_argument("--c1", type=number(-1e6, 1e6), default=None,
                         help="weight of the squared CM deviation in (5a) (default: the "
                         "swarm file's planner.c1, else 2.0)")
-    parser.add_argument("--c2", type=float, default=None,
+    parser.add_argument("--c2", type=number(-1e6, 1e6), default=None,
                         help="weight of the A* path length in (5a), negative to penalise "
                         "long paths (default: planner.c2, else -0.1)")
-    parser.add_argument("--min-cm", type=float, default=None, dest="min_cm",
+    parser.add_argument("--min-cm", type=number(0.0, 1e6), default=None, dest="min_cm",
                         help="CM every piece holding a faulty unit must stay above "
                         "(default: planner.min_cm, else 0)")
     parser.add_argument("--clearance-rule", choices=("relocation", "same-row"),
@@ -74,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
     from transformars.planner import plan_swarm
     from transformars.swarmfile import load_swarm
 
+    check_output_file(args.json, "--json")
+    check_output_file(args.plot, "--plot")
     swarm = load_swarm(args.swarm)
     p = plan_swarm(swarm, method=args.method, c1=args.c1, c2=args.c2, min_cm=args.min_cm,
                    clearance_rule=args.clearance_rule)

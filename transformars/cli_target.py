@@ -21,11 +21,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Search and print the target; returns the exit status (0)."""
-    from transformars.swarmfile import load_swarm
+    from transformars.errors import SwarmFileError
+    from transformars.swarmfile import load_swarm, target_size_problem
     from transformars.target import optimal_target
 
     swarm = load_swarm(args.swarm)
     spec = args.spec or swarm.target
+    size = target_size_problem(swarm.units, spec)
+    if size:
+        raise SwarmFileError(args.swarm, None, "--spec", size)
     tgt = optimal_target(swarm.cells(), swarm.efficiencies(), list(swarm.faulty_mask()),
                          swarm.unit_type, spec)
     cells = {u.id: list(c) for u, c in zip(swarm.units, tgt.cells)}
