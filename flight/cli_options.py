@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from transformars.cli_args import check_output_file
+from transformars.cli_args import check_endpoints, check_input_file, check_output_file
 
 __all__ = ["FLY_RANGES", "check_fly_options"]
 
@@ -51,3 +51,5 @@ def check_fly_options(args: argparse.Namespace) -> None:
         raise SwarmFileError(str(seed), None, "--seed", "must be in 0..2^32-1")
     for dest in ("report", "log", "plot"):
         check_output_file(getattr(args, dest, None), "--" + dest)
+    check_endpoints(list(getattr(args, "connect", None) or []), "--connect")
+    check_input_file(getattr(args, "zenoh_config", None), "--zenoh-config")

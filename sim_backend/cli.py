@@ -13,7 +13,13 @@ from __future__ import annotations
 
 import argparse
 
-from transformars.cli_args import integer, number
+from transformars.cli_args import (
+    check_endpoints,
+    check_input_file,
+    check_output_file,
+    integer,
+    number,
+)
 
 __all__ = ["configure", "run", "options_from_args"]
 
@@ -106,6 +112,10 @@ def run(args: argparse.Namespace) -> int:
     from transformars.errors import SwarmFileError
     from transformars.swarmfile import load_swarm
 
+    check_endpoints(args.listen, "--listen")
+    check_endpoints(args.connect, "--connect")
+    check_input_file(args.zenoh_config, "--zenoh-config")
+    check_output_file(args.log, "--log")
     swarm = load_swarm(args.swarm)
     try:
         options = options_from_args(args)

@@ -93,3 +93,15 @@ def test_fly_refuses_an_option_out_of_range_before_flying(opt, capsys):
 def test_fly_refuses_a_report_path_that_is_a_folder_before_flying(tmp_path, capsys):
     assert main(["fly", SMALL, "--quiet", "--report", str(tmp_path)]) == 2
     assert "--report: is a directory" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["sim", SMALL, "--connect", "bogus://x"], "--connect"),
+    (["sim", SMALL, "--listen", "tcp/"], "--listen"),
+    (["sim", SMALL, "--zenoh-config", "/nonexistent.json5"], "--zenoh-config"),
+    (["fly", SMALL, "--quiet", "--connect", "bogus://"], "--connect"),
+    (["fly", SMALL, "--quiet", "--zenoh-config", "/nonexistent.json5"], "--zenoh-config"),
+])
+def test_a_malformed_endpoint_or_missing_zenoh_config_is_bad_input(argv, option, capsys):
+    assert main(argv) == 2
+    assert f": {option}: " in capsys.readouterr().err

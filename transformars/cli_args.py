@@ -12,7 +12,8 @@ import math
 import os
 from collections.abc import Callable
 
-__all__ = ["number", "integer", "check_output_file", "check_output_dir"]
+__all__ = ["number", "integer", "check_output_file", "check_output_dir", "check_input_file",
+           "check_endpoints"]
 
 
 def number(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
@@ -72,6 +73,37 @@ def check_output_file(path: str | None, option: str) -> None:
         raise SwarmFileError(path, None, option, f"its folder {parent} does not exist")
     if not os.access(parent, os.W_OK):
         raise SwarmFileError(path, None, option, f"its folder {parent} is not writable")
+
+
+_ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "serial")
+
+
+def check_endpoints(endpoints: list[str] | tuple[str, ...], option: str) -> None:
+    """Refuse a network endpoint that is not ``PROTOCOL/ADDRESS`` (``tcp/127.0.0.1:7447``).
+
+    Raises
+    ------
+    transformars.errors.SwarmFileError
+        Naming the option and the endpoint (exit status 2).
+    """
+    from transformars.errors import SwarmFileError
+
+    for ep in endpoints:
+        proto, sep, addr = str(ep).partition("/")
+        if not sep or proto not in _ENDPOINT_PROTOCOLS or not addr.strip() or len(ep) > 256:
+            raise SwarmFileError(str(ep)[:80], None, option,
+                                 "is not an endpoint PROTOCOL/ADDRESS (e.g. tcp/127.0.0.1:7447; "
+                                 f"protocols {', '.join(_ENDPOINT_PROTOCOLS)})")
+
+
+def check_input_file(path: str | None, option: str) -> None:
+    """Refuse an input file that does not exist or is not a regular file."""
+    from transformars.errors import SwarmFileError
+
+    if path is None:
+        return
+    if not os.path.isfile(path):
+        raise SwarmFileError(path, None, option, "no such regular file")
 
 
 def check_output_dir(path: str | None, option: str) -> None:
