@@ -3,8 +3,11 @@
 One thread does everything with the simulation (decode, apply, step, publish); Zenoh's
 callbacks only push ``(key, bytes)`` into an inbox queue, so no lock is needed and the order
 in which messages arrived is the order in which they act. Malformed or out-of-version messages
-are counted (``malformed`` in the SITL heartbeat), logged and published as MALFORMED events;
-nothing on the key space can stop the server except a Shutdown message or a signal.
+are counted (``malformed`` in the SITL heartbeat), logged and published as MALFORMED events,
+those at most :data:`COMPLAINTS_PER_S` a second (every one is counted); a message larger than
+:data:`MAX_MESSAGE_BYTES` is refused unread, and a flood is handled in batches so that the
+clock keeps stepping. Nothing on the key space can stop the server except a Shutdown message
+or a signal.
 
 ``run_server(swarm, options)`` is the Python entry; ``python -m sim_backend SWARM ...`` and
 ``transformars sim SWARM ...`` are the command-line ones. Once subscribed, the server prints one
@@ -29,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from sim_backend import protocol as p
+from sim_backend.complaints import Complaints
 from sim_backend.sim import Sim, SimOptions
 from sim_backend.world import WorldConfig
 from transformars.model import Swarm
@@ -42,6 +46,19 @@ READY_PREFIX = "READY transformars-sim"
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 log = logging.getLogger("sim_backend")
+
+MAX_MESSAGE_BYTES = 64 * 1024
+"""Largest message read, bytes (the largest the protocol holds, a 31-piece upload, is 4 KiB)."""
+
+INBOX_LIMIT = 100_000
+"""Messages waiting to be handled beyond which new ones are refused unread (and counted)."""
+
+DRAIN_BATCH = 5_000
+"""Messages handled in one go before the loop steps the clock again."""
+
+COMPLAINTS_PER_S = 5
+"""Log lines (and MALFORMED / REJECTED events) per kind and second at most; every one is
+counted in the heartbeat."""
 
 
 @dataclass(frozen=True)
@@ -206,6 +223,8 @@ class SimServer:
             session = zenoh.open(cfg)
         self.session = session
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.dropped = 0  # messages refused before decoding (oversized, inbox full)
+        self._complaints = Complaints(burst=COMPLAINTS_PER_S, period_s=1.0)
         self._stop = threading.Event()
         self.received_cmds = 0
         self.tick_until = 0.0
@@ -249,27 +268,48 @@ class SimServer:
 
         def cb(sample: object) -> None:
             try:
-                inbox.put((kind, str(sample.key_expr), sample.payload.to_bytes(),
-                           time.monotonic()))
-            except Exception as exc:  # never let a callback raise into zenoh
+                data = sample.payload.to_bytes()
+                if len(data) > MAX_MESSAGE_BYTES or inbox.qsize() >= INBOX_LIMIT:
+                    # refused unread: counted as malformed by the loop, never queued whole
+                    inbox.put((kind, str(sample.key_expr), None, len(data)))
+                    return
+                inbox.put((kind, str(sample.key_expr), data, time.monotonic()))
+            except Exception:  # noqa: BLE001 - never let a callback raise into zenoh
                 inbox.put((kind, "?", b"", time.monotonic()))
-                log.warning("could not read a sample: %s", exc)
 
         return cb
 
-    def _handle(self, kind: str, key: str, data: bytes, arrival: float) -> None:
+    def _malformed(self, key: str, exc: Exception | str) -> None:
+        """Count a malformed message; an event and a log line only at a bounded rate."""
         sim = self.sim
-        if kind in ("cmd", "all"):
-            self.received_cmds += 1
+        held = self._complaints.allow("malformed")
+        if held is None:
+            sim.malformed += 1
+            return
+        sim.note_malformed(key, exc)
+        more = f" ({held} more not logged)" if held else ""
+        log.warning("malformed message on %s (%d so far): %s%s", key, sim.malformed, exc, more)
+
+    def _handle(self, kind: str, key: str, data: bytes | None, arrival: float) -> None:
+        sim = self.sim
+        if data is None:  # refused in the callback; ``arrival`` holds its length
+            self.dropped += 1
+            self._malformed(key, f"{int(arrival)} bytes refused unread (at most "
+                                 f"{MAX_MESSAGE_BYTES}, or the inbox was full)")
+            return
         try:
             if kind in ("cmd", "all"):
                 msg = p.decode_command(data)
                 _, seq = p.decode_header(data)
+                # only well-formed commands count against Tick.sent: garbage on a command
+                # key must not let a lock-step SITL step before the flight's commands arrive
+                self.received_cmds += 1
                 uid = None if kind == "all" else p.unit_id_from_key(key)
                 if kind == "cmd" and uid not in sim._index:
                     sim.rejected += 1
-                    sim._emit(p.EventKind.REJECTED, (),
-                              f"command for unknown unit {uid!r} on {key}")
+                    if self._complaints.allow("rejected") is not None:
+                        sim._emit(p.EventKind.REJECTED, (),
+                                  f"command for unknown unit {uid!r} on {key}")
                     return
                 sim.submit(uid, msg, seq)
             elif kind == "hb":
@@ -287,12 +327,14 @@ class SimServer:
                 self.tick_until = max(self.tick_until, tick.until)
                 self.tick_sent = max(self.tick_sent, tick.sent)
         except p.ProtocolError as exc:
-            sim.note_malformed(key, exc)
-            log.warning("malformed message on %s (%d so far): %s", key, sim.malformed, exc)
+            self._malformed(key, exc)
         except (KeyError, ValueError) as exc:  # e.g. a fault for an unknown unit
             sim.rejected += 1
-            sim._emit(p.EventKind.REJECTED, (), f"message on {key} refused: {exc}")
-            log.warning("refused message on %s: %s", key, exc)
+            held = self._complaints.allow("rejected")
+            if held is not None:
+                sim._emit(p.EventKind.REJECTED, (), f"message on {key} refused: {exc}")
+                more = f" ({held} more not logged)" if held else ""
+                log.warning("refused message on %s: %s%s", key, exc, more)
 
     def _drain(self, timeout: float) -> None:
         try:
@@ -301,7 +343,7 @@ class SimServer:
         except queue.Empty:
             return
         self._handle(*item)
-        while True:
+        for _ in range(DRAIN_BATCH):  # then step: a flood never starves the clock
             try:
                 item = self.inbox.get_nowait()
             except queue.Empty:

@@ -9,12 +9,14 @@ import sys
 import textwrap
 import threading
 import time
+from dataclasses import dataclass
 
 import pytest
 
 from sim_backend import protocol as p
 from sim_backend.probe import Probe as Client
 from sim_backend.probe import free_port, start_server, stop_server
+from sim_backend.server import COMPLAINTS_PER_S
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWARM = os.path.join(ROOT, "swarm_configs", "3x3_fault_pos8_unit.yaml")
@@ -51,8 +53,10 @@ def test_garbage_on_the_key_space_is_counted_and_the_server_keeps_serving(server
         c.put(key, data)
     c.wait(lambda c: c.heartbeat.malformed >= len(garbage), what="the malformed count")
     assert c.heartbeat.malformed == len(garbage)
-    c.wait(lambda c: c.kinds().count(p.EventKind.MALFORMED) == len(garbage),
+    # every one counted; events (and log lines) at most COMPLAINTS_PER_S a second
+    c.wait(lambda c: c.kinds().count(p.EventKind.MALFORMED) >= COMPLAINTS_PER_S,
            what="MALFORMED events")
+    assert c.kinds().count(p.EventKind.MALFORMED) <= len(garbage)
     # well-formed but impossible: a unit that does not exist, as key or as dock partner
     c.put(p.unit_cmd_key(NAME, "nobody"), p.encode(p.Arm()))
     c.command("u1", p.Dock(("ghost",)))
@@ -196,15 +200,25 @@ def _tick(c, until, timeout=30.0):
                 raise AssertionError(f"timed out waiting for the SITL clock at {until}") from None
 
 
-def _lockstep_run(seed: int) -> tuple:
+def _lockstep_run(seed: int, flood: dict | None = None, extra: tuple = ()):
+    """A lock-step flight; with ``flood`` (a dict counting what was sent), garbage alongside,
+    and the result holds the batch, the malformed count and the elapsed wall time."""
     port = free_port()
-    proc = start_server(SWARM, port, "--lockstep", "--seed", str(seed), "--noise", "0.005")
+    proc = start_server(SWARM, port, "--lockstep", "--seed", str(seed), "--noise", "0.005",
+                        *extra)
     c = Client(port, NAME)
     stop = threading.Event()
     beat = threading.Thread(target=_heartbeats, args=(c, stop), daemon=True)
+    flooder = noise = None
+    if flood is not None:
+        noise = Client(port, NAME)
+        flooder = threading.Thread(target=_flood, args=(noise, stop, flood), daemon=True)
+    t_start = time.monotonic()
     try:
         c.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
         beat.start()
+        if flooder is not None:
+            flooder.start()
         c.command(None, p.Arm())
         c.command(None, p.Takeoff(1.0, 1.5))
         t = 0.0
@@ -216,13 +230,31 @@ def _lockstep_run(seed: int) -> tuple:
         c.wait(lambda c, t=t: c.batch is not None and c.batch.t >= t - 1e-9, what="the states")
         with c.lock:
             assert c.clock.lockstep and abs(c.clock.t - t) < 1e-9
-            return c.batch
+            batch = c.batch
+        if flood is None:
+            return batch
+        stop.set()
+        flooder.join()
+        sent = flood["sent"]
+        c.wait(lambda c: c.heartbeat.malformed >= 0.5 * sent, what="the malformed count")
+        return _Flooded(batch, c.heartbeat.malformed, time.monotonic() - t_start)
     finally:
         stop.set()
         if beat.is_alive():
             beat.join()
+        if flooder is not None and flooder.is_alive():
+            flooder.join()
+        if noise is not None:
+            noise.close()
         c.close()
         assert stop_server(proc) == 0
+
+
+@dataclass
+class _Flooded:
+    batch: object
+    malformed: int
+    elapsed_s: float
 
 
 def test_lockstep_run_repeats_exactly_for_a_seed():
@@ -299,3 +331,54 @@ def test_cli_refuses_a_bad_zenoh_configuration_with_one_line(tmp_path):
                           str(bad)], capture_output=True, text=True, timeout=120)
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0 and "zenoh.json5" in out.stderr
+
+
+def _flood(c, stop, counts):
+    """Garbage on every key the SITL reads until ``stop``: random bytes, wrong lengths,
+    oversized messages, NaN setpoints, good headers on bad payloads (never a valid message)."""
+    import random
+    import struct
+
+    rng = random.Random(3)
+    head = p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, int(p.MsgType.SETPOINT), 1)
+    nan_sp = head + struct.pack("<10f", *([float("nan")] * 10))
+    keys = [p.unit_cmd_key(NAME, "u1"), p.unit_cmd_key(NAME, "u5"), p.unit_traj_key(NAME, "u2"),
+            p.all_cmd_key(NAME), p.flight_heartbeat_key(NAME), p.sim_tick_key(NAME),
+            p.sim_control_key(NAME), p.unit_cmd_key(NAME, "nobody")]
+    while not stop.is_set():
+        k = counts["sent"]
+        kind = k % 5
+        if kind == 0:
+            data = rng.randbytes(rng.randrange(0, 200))
+        elif kind == 1:
+            data = nan_sp
+        elif kind == 2:
+            data = nan_sp[: rng.randrange(0, len(nan_sp))]  # a wrong length
+        elif kind == 3:
+            data = head + rng.randbytes(rng.randrange(41, 90))  # too long for a setpoint
+        else:
+            data = rng.randbytes(100_000) if k % 500 == 4 else b"TM" + rng.randbytes(12)
+        key = keys[k % len(keys)] if kind != 1 else p.unit_cmd_key(NAME, f"u{1 + k % 9}")
+        if key.endswith("/nobody"):
+            data = nan_sp  # malformed on an unknown unit too
+        c.put(key, data)
+        counts["sent"] += 1
+
+
+def test_a_garbage_flood_leaves_a_lockstep_flight_unchanged(tmp_path):
+    """The lock-step flight with a flood of garbage alongside ends exactly as without one (the
+    clock is the flight's, so only what is applied matters): garbage is counted and dropped,
+    never applied, and the log stays bounded."""
+    clean = _lockstep_run(7)
+    log_path = tmp_path / "sim.log"
+    counts = {"sent": 0}
+    t0 = time.monotonic()
+    flooded = _lockstep_run(7, flood=counts, extra=("--log", str(log_path)))
+    print(f"flood: {counts['sent']} messages in {time.monotonic() - t0:.1f} s, "
+          f"{flooded.malformed} counted malformed")
+    assert counts["sent"] >= 2000, counts  # the flood ran alongside the whole flight
+    assert flooded.batch == clean
+    assert flooded.malformed >= 0.5 * counts["sent"]  # zenoh may drop some on its way
+    lines = log_path.read_text().count("\n")
+    # at most COMPLAINTS_PER_S lines per complaint kind and second, plus the normal ones
+    assert lines <= 2 * COMPLAINTS_PER_S * (flooded.elapsed_s + 2) + 50, lines
