@@ -272,3 +272,68 @@ def test_a_server_run_with_the_bridge_beside_it_serves_cflib() -> None:
     finally:
         proc.terminate()
         assert proc.wait(30) == 0
+
+
+def _stray_flood(port: int, stop: object, counts: dict) -> None:
+    """A stray sender on the unit's port: random bytes, empty and oversized datagrams, at
+    most about 10,000 a second, until ``stop``; counts what it sent and what came back."""
+    import random
+    import socket
+
+    rng = random.Random(5)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.setblocking(False)
+        while not stop.is_set():
+            for k in range(100):
+                n = (0, 1, 32, 33, 200, 1500)[k % 6] if k % 10 == 0 else rng.randrange(1, 32)
+                try:
+                    s.sendto(rng.randbytes(n), ("127.0.0.1", port))
+                    counts["sent"] += 1
+                except OSError:
+                    pass
+            try:
+                while True:
+                    s.recv(2048)
+                    counts["replies"] += 1
+            except OSError:
+                pass
+            time.sleep(0.01)
+
+
+def test_a_stray_flood_neither_takes_the_replies_nor_stops_the_log_stream(env: CrtpSitl) -> None:
+    import threading
+
+    from cflib.crazyflie.log import LogConfig
+    from cflib.crazyflie.syncLogger import SyncLogger
+
+    bridge = env.bridge
+    foreign0, malformed0 = bridge.dropped_foreign, bridge.dropped_malformed
+    uri = env.swarm.units[2].uri
+    port = int(uri.rsplit(":", 1)[1])
+    counts = {"sent": 0, "replies": 0}
+    stop = threading.Event()
+    with sync_cf(uri, None) as scf:  # the owner: it spoke first
+        flood = threading.Thread(target=_stray_flood, args=(port, stop, counts), daemon=True)
+        conf = LogConfig("pos", period_in_ms=20)
+        for v in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z"):
+            conf.add_variable(v, "float")
+        got = []
+        try:
+            with SyncLogger(scf, conf) as logger:
+                flood.start()
+                for entry in logger:
+                    got.append(entry)
+                    if len(got) == 100 and counts["sent"] > 2000:
+                        break
+        finally:
+            stop.set()
+            flood.join()
+    assert len(got) >= 100 and counts["sent"] > 2000
+    assert counts["replies"] == 0  # the owner's telemetry never went to the stray sender
+    assert bridge.dropped_foreign - foreign0 > 0.9 * counts["sent"]  # loopback loses nothing
+    assert bridge.dropped_malformed >= malformed0
+    _, data, _ = got[-1]
+    spacing = env.swarm.unit_type.spacing
+    assert data["stateEstimate.x"] == pytest.approx(env.swarm.units[2].cell[0] * spacing,
+                                                    abs=1e-6)
+    assert bridge.error is None

@@ -528,3 +528,67 @@ def test_long_statustext_survives_chunking_duplicates_and_a_lost_chunk() -> None
     out = [t for t in (tr._join_chunks(lk, m) for m in kept) if t is not None]
     assert out == [text]  # completed by the second copy, delivered once
     assert C.parse_sim_event(out[0]) == ("collision", ("u1", "u2", "u3"), text.split(": ", 1)[1])
+
+
+def _stray_mavlink_flood(ports: list, stop: threading.Event, counts: dict) -> None:
+    """A stray sender to every vehicle: random bytes, oversized datagrams, well-formed frames
+    with NaN setpoints and arm/land commands, at most about 10,000 datagrams a second."""
+    import random
+
+    rng = random.Random(9)
+    from pymavlink.dialects.v20 import common as mav2
+
+    enc = mav2.MAVLink(None, srcSystem=200, srcComponent=1)
+    nan = float("nan")
+    frames = [
+        enc.set_position_target_local_ned_encode(0, 1, 1, 1, 0, nan, nan, nan, nan, nan, nan,
+                                                 nan, nan, nan, nan, 0).pack(enc),
+        enc.command_long_encode(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0).pack(enc),  # land
+        enc.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(enc),  # kill
+    ]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.setblocking(False)
+        while not stop.is_set():
+            for k in range(100):
+                if k % 3 == 0:
+                    data = frames[k % len(frames)]
+                elif k % 25 == 1:
+                    data = rng.randbytes(60_000)
+                else:
+                    data = rng.randbytes(rng.randrange(0, 300))
+                try:
+                    s.sendto(data, ("127.0.0.1", ports[k % len(ports)]))
+                    counts["sent"] += 1
+                except OSError:
+                    pass
+            try:
+                while True:
+                    s.recv(4096)
+                    counts["replies"] += 1
+            except OSError:
+                pass
+            time.sleep(0.01)
+
+
+def test_a_stray_flood_leaves_the_flight_and_its_telemetry_alone() -> None:
+    with sitl() as (swarm, bridge, obs, base):
+        tr = _connect(swarm, base)  # the owner: it spoke first
+        counts = {"sent": 0, "replies": 0}
+        stop = threading.Event()
+        ports = [base + k for k in range(len(swarm.units))]
+        flood = threading.Thread(target=_stray_mavlink_flood, args=(ports, stop, counts),
+                                 daemon=True)
+        flood.start()
+        try:
+            report = execute(tr, hop_set(swarm), ExecutorParams(target_tolerance_m=0.02))
+        finally:
+            stop.set()
+            flood.join()
+            tr.close()
+        assert counts["sent"] > 1000
+        # margin-based: the flight reaches its target as a clean one does (tolerance 2 cm)
+        assert report.ok and report.outcome is Outcome.COMPLETED, report.reason
+        assert report.target_error <= 0.02
+        assert counts["replies"] == 0  # no telemetry or ack went to the stray sender
+        stats = bridge.stats.values()
+        assert sum(s.foreign for s in stats) > 0.9 * counts["sent"] - 100

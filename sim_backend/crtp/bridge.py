@@ -50,6 +50,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from sim_backend import protocol as P
+from sim_backend.complaints import Complaints
 from sim_backend.crtp import BASE_PORT
 from sim_backend.crtp.firmware import (
     PORT_HL,
@@ -72,6 +73,15 @@ __all__ = [
 log = logging.getLogger("sim_backend.crtp")
 
 READY_PREFIX = "READY transformars-crtp"
+
+MAX_DATAGRAM_BYTES = 64
+"""Largest datagram taken as a CRTP packet (one header byte + at most 31 data bytes, as
+cflib's udp:// driver sends them; room to spare); longer ones are counted and dropped."""
+
+OWNER_TIMEOUT_S = 3.0
+"""A unit's endpoint answers the address that first spoke to it (its owner) until that has
+been silent this long (wall s); packets from other addresses meanwhile are counted and
+dropped, so a stray sender never takes the ground station's replies away."""
 """The bridge's readiness line starts with this."""
 
 
@@ -266,6 +276,10 @@ class CrtpBridge:
         self.packets_in = 0
         self.packets_out = 0
         self.dropped_silent = 0
+        self.dropped_malformed = 0  # oversized datagrams, packets the firmware choked on
+        self.dropped_foreign = 0  # packets from an address other than the unit's owner
+        self._heard: dict[str, float] = {}
+        self._complaints = Complaints(burst=5, period_s=1.0)
         self.sitl_rejections: list[str] = []
         self.error: BaseException | None = None
 
@@ -527,20 +541,39 @@ class CrtpBridge:
     def _receive(self, sock: Any, uid: str | None) -> None:
         for _ in range(64):
             try:
-                data, addr = sock.recvfrom(64)
+                data, addr = sock.recvfrom(MAX_DATAGRAM_BYTES + 1)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return
             self.packets_in += 1
+            if len(data) > MAX_DATAGRAM_BYTES:
+                self.dropped_malformed += 1
+                self._complain("oversized", f"a datagram of more than {MAX_DATAGRAM_BYTES} "
+                                            f"bytes from {addr} dropped")
+                continue
             if uid is None:  # broadcast
                 self._later("bin", "", data)
                 continue
             if self.is_silent(uid):
                 self.dropped_silent += 1
                 continue
+            now = time.monotonic()
+            owner = self._client.get(uid)
+            if owner is not None and addr != owner and \
+                    now - self._heard.get(uid, 0.0) < OWNER_TIMEOUT_S:
+                self.dropped_foreign += 1
+                self._complain("foreign", f"{uid}: packet from {addr} dropped (the endpoint "
+                                          f"answers {owner})")
+                continue
             self._client[uid] = addr
+            self._heard[uid] = now
             self._later("in", uid, data)
+
+    def _complain(self, kind: str, text: str) -> None:
+        held = self._complaints.allow(kind)
+        if held is not None:
+            log.warning("%s%s", text, f" ({held} more not logged)" if held else "")
 
     def _later(self, direction: str, uid: str, data: bytes) -> None:
         if self.latency_s <= 0:
@@ -557,7 +590,14 @@ class CrtpBridge:
 
     def _process(self, uid: str, data: bytes, t: float) -> None:
         fw = self.firmware[uid]
-        for reply in fw.handle(data, t):
+        try:
+            replies = fw.handle(data, t)
+        except Exception as exc:  # noqa: BLE001 - a bad packet never stops the endpoints
+            self.dropped_malformed += 1
+            self._complain("malformed", f"{uid}: packet {data[:8].hex()}... not handled: "
+                                        f"{type(exc).__name__}: {exc}")
+            replies = []
+        for reply in replies:
             self._send(uid, reply)
         self._flush_commands()
 
@@ -566,12 +606,17 @@ class CrtpBridge:
             return
         port, _ = split_header(data[0])
         if port != PORT_HL:
-            log.info("broadcast packet on port %d ignored (only the high-level commander "
-                     "listens to broadcasts here)", port)
+            self._complain("broadcast", f"broadcast packet on port {port} ignored (only the "
+                                        "high-level commander listens to broadcasts here)")
             return
         for uid, fw in self.firmware.items():
             if not self.is_silent(uid):
-                fw.handle(data, t)  # broadcasts are not answered
+                try:
+                    fw.handle(data, t)  # broadcasts are not answered
+                except Exception as exc:  # noqa: BLE001 - as _process
+                    self.dropped_malformed += 1
+                    self._complain("malformed", f"broadcast {data[:8].hex()}... not handled: "
+                                                f"{type(exc).__name__}: {exc}")
         self._flush_commands()
 
     def _send(self, uid: str, data: bytes) -> None:

@@ -90,6 +90,7 @@ from typing import Any
 import numpy as np
 
 from sim_backend import protocol as P
+from sim_backend.complaints import Complaints
 from sim_backend.mavlink import common as C
 from sim_backend.mavlink import esc as E
 
@@ -106,6 +107,15 @@ READY_PREFIX = "READY transformars-mavlink"
 
 M = mavlink2
 _SIM_DEAD_S = 1.0
+
+MAX_DATAGRAM_BYTES = 2048
+"""Largest datagram parsed (a MAVLink 2 frame is at most 280 bytes; a few per datagram)."""
+
+OWNER_TIMEOUT_S = 3.0
+"""A vehicle answers the address that spoke to it first (its owner) until that has been
+silent this long (wall s; a ground station sends a heartbeat every second); datagrams from
+other addresses meanwhile are counted (``foreign``) and dropped unparsed, so that a stray
+sender never takes the ground station's telemetry away nor breaks its parse stream."""
 _IGNORE_POS = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | \
     M.POSITION_TARGET_TYPEMASK_Z_IGNORE
 _IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
@@ -201,6 +211,8 @@ class BridgeStats:
     unhandled: int = 0
     bad_frame: int = 0
     duplicates: int = 0
+    foreign: int = 0  # datagrams from an address other than the vehicle's owner, dropped
+    oversized: int = 0  # datagrams over MAX_DATAGRAM_BYTES, dropped unparsed
 
 
 class _Writer:
@@ -220,6 +232,7 @@ class _Vehicle:
     sock: socket.socket
     mav: Any = None
     peer: tuple[str, int] | None = None
+    peer_heard: float = -1e9  # monotonic time the owner (peer) was last heard
     stats: BridgeStats = field(default_factory=BridgeStats)
     mode: str = "hold"
     armed: bool = False
@@ -279,6 +292,7 @@ class MavlinkBridge:
         self._endpoints = tuple(eps)
         self._zenoh_config = zenoh_config
         self._rng = random.Random(o.seed)
+        self._complaints = Complaints(burst=5, period_s=1.0)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._heap: list[tuple[float, int, str, _Vehicle, bytes, Any]] = []
         self._order = itertools.count()
@@ -539,6 +553,11 @@ class MavlinkBridge:
             if v.silent or (self.options.loss and self._rng.random() < self.options.loss):
                 v.stats.rx_dropped += 1
                 continue
+            if len(data) > MAX_DATAGRAM_BYTES:
+                v.stats.oversized += 1
+                self._complain("oversized", f"{v.uid}: a datagram of {len(data)} bytes from "
+                                            f"{addr} dropped (at most {MAX_DATAGRAM_BYTES})")
+                continue
             if self.options.latency_s > 0:
                 heapq.heappush(self._heap, (time.monotonic() + self.options.latency_s,
                                             next(self._order), "in", v, data, addr))
@@ -637,20 +656,33 @@ class MavlinkBridge:
 
     def _receive(self, v: _Vehicle, data: bytes, addr: tuple[str, int] | None,
                  parser: Any = None) -> None:
+        now = time.monotonic()
+        if addr is not None and v.peer is not None and addr != v.peer and \
+                now - v.peer_heard < OWNER_TIMEOUT_S:
+            v.stats.foreign += 1
+            self._complain("foreign", f"{v.uid}: datagram from {addr} dropped (the vehicle "
+                                      f"answers {v.peer})")
+            return
         try:
             msgs = (parser or v.mav).parse_buffer(data) or []
         except mavlink2.MAVError:
             v.stats.bad_frame += 1
             return
-        if msgs and addr is not None:
-            v.peer = addr
+        if addr is not None and any(m.get_type() != "BAD_DATA" for m in msgs):
+            v.peer, v.peer_heard = addr, now
         for msg in msgs:
             v.stats.rx += 1
             try:
                 self._handle(v, msg)
-            except Exception:  # noqa: BLE001 - a bad message never stops the endpoints
+            except Exception as exc:  # noqa: BLE001 - a bad message never stops the endpoints
                 v.stats.unhandled += 1
-                log.exception("MAVLink message %s from %s not handled", msg.get_type(), addr)
+                self._complain("unhandled", f"MAVLink message {msg.get_type()} from {addr} not "
+                                            f"handled: {type(exc).__name__}: {exc}")
+
+    def _complain(self, kind: str, text: str) -> None:
+        held = self._complaints.allow(kind)
+        if held is not None:
+            log.warning("%s%s", text, f" ({held} more not logged)" if held else "")
 
     # ------------------------------------------------------------------ MAVLink in
     def _handle(self, v: _Vehicle, msg: Any) -> None:
