@@ -86,6 +86,12 @@ def run(args: argparse.Namespace) -> int:
     from flight.backends import require_backend
     from flight.cli_options import check_fly_options
     from flight.executor import ExecutorParams
+    from flight.interrupt import (
+        EXIT_INTERRUPTED,
+        FlightInterrupted,
+        interrupt_handlers,
+        write_interrupted,
+    )
     from flight.log import StateRecorder, verdict_line, write_outputs
     from flight.pipeline import fly_prepared, prepare
     from transformars.errors import UnsupportedError
@@ -144,17 +150,23 @@ def run(args: argparse.Namespace) -> int:
             say(f"  {p.phase:<8} step {p.step} of {p.n_steps}  t = {p.t:7.2f} / "
                 f"{p.duration:.2f} s  worst tracking error {p.worst_tracking_error:.3f} m")
 
-    recorder = StateRecorder() if args.log else None
-    report = fly_prepared(
-        prep, backend=args.backend, speed=args.speed, lockstep=args.lockstep, seed=args.seed,
-        connect=tuple(args.connect), zenoh_config=args.zenoh_config, sitl_args=sitl_args,
-        no_sim=bool(getattr(args, "no_sim", False)),
-        connect_timeout_s=args.connect_timeout, transport_options=_transport_options(args),
-        params=params,
-        on_progress=progress, recorder=recorder,
-    )
+    recorder = StateRecorder(stream_to=args.log) if args.log else None
+    with interrupt_handlers() as intr:
+        try:
+            report = fly_prepared(
+                prep, backend=args.backend, speed=args.speed, lockstep=args.lockstep,
+                seed=args.seed, connect=tuple(args.connect), zenoh_config=args.zenoh_config,
+                sitl_args=sitl_args, no_sim=bool(getattr(args, "no_sim", False)),
+                connect_timeout_s=args.connect_timeout,
+                transport_options=_transport_options(args), params=params,
+                on_progress=progress, recorder=recorder,
+            )
+        except FlightInterrupted as exc:
+            return write_interrupted(exc, args.report, recorder, args.log)
     write_outputs(report, report_path=args.report, recorder=recorder, log_path=args.log)
     print(verdict_line(report), file=sys.stdout if report.ok else sys.stderr)
+    if intr.signum is not None:
+        return EXIT_INTERRUPTED
     return 0 if report.ok else 1
 
 
@@ -163,6 +175,12 @@ def _fly_mission(args: argparse.Namespace, swarm: object, inject: list[str],
     """``fly`` with a mission: :func:`flight.mission_runner.fly_mission`, REPORT.json, LOG.csv,
     the CM plot; returns the exit status."""
     from flight.executor import ExecutorParams
+    from flight.interrupt import (
+        EXIT_INTERRUPTED,
+        FlightInterrupted,
+        interrupt_handlers,
+        write_interrupted,
+    )
     from flight.log import StateRecorder, verdict_line, write_outputs
     from flight.mission import parse_inject
     from flight.mission_runner import fault_lines, fly_mission, plot_cm
@@ -184,19 +202,32 @@ def _fly_mission(args: argparse.Namespace, swarm: object, inject: list[str],
     ex = ExecutorParams(contact_timeout_s=4.0)
     if args.tracking_bound is not None:
         ex = ExecutorParams(tracking_bound_m=args.tracking_bound, contact_timeout_s=4.0)
-    recorder = StateRecorder() if args.log else None
-    report = fly_mission(
-        args.swarm, mission=mission, inject=faults, backend=args.backend, speed=args.speed,
-        lockstep=args.lockstep, seed=args.seed, no_sim=bool(getattr(args, "no_sim", False)),
-        vehicle_faults=bool(getattr(args, "telemetry_faults", False)),
-        connect_timeout_s=args.connect_timeout, transport_options=_transport_options(args),
-        connect=tuple(args.connect), zenoh_config=args.zenoh_config,
-        sitl_args=(("--no-unit-states",) if args.backend == "sim" else ()) + tuple(sitl_args),
-        params=RecoveryParams(recover=not args.no_recover, executor=ex,
-                              upload_timeout_s=max(10.0, 3.0 * (args.upload_timeout or 0.0))),
-        on_progress=say,
-        recorder=recorder)
+    recorder = StateRecorder(stream_to=args.log) if args.log else None
+    with interrupt_handlers() as intr:
+        try:
+            report = fly_mission(
+                args.swarm, mission=mission, inject=faults, backend=args.backend,
+                speed=args.speed, lockstep=args.lockstep, seed=args.seed,
+                no_sim=bool(getattr(args, "no_sim", False)),
+                vehicle_faults=bool(getattr(args, "telemetry_faults", False)),
+                connect_timeout_s=args.connect_timeout,
+                transport_options=_transport_options(args),
+                connect=tuple(args.connect), zenoh_config=args.zenoh_config,
+                sitl_args=(("--no-unit-states",) if args.backend == "sim" else ())
+                + tuple(sitl_args),
+                params=RecoveryParams(recover=not args.no_recover, executor=ex,
+                                      upload_timeout_s=max(10.0, 3.0 * (args.upload_timeout
+                                                                        or 0.0))),
+                on_progress=say,
+                recorder=recorder)
+        except FlightInterrupted as exc:
+            return write_interrupted(exc, args.report, recorder, args.log)
     write_outputs(report, report_path=args.report, recorder=recorder, log_path=args.log)
+    if intr.signum is not None:
+        for line in fault_lines(report):
+            say(line)
+        print(verdict_line(report), file=sys.stderr)
+        return EXIT_INTERRUPTED
     if args.plot:
         plot_cm(report, args.plot, title=f"{swarm.name}: {report.outcome}")
     for line in fault_lines(report):

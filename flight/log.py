@@ -23,13 +23,39 @@ LOG_HEADER = ("t", "unit", "x", "y", "z", "vx", "vy", "vz")
 """Columns of LOG.csv."""
 
 
-class StateRecorder:
-    """Keeps the states handed to it (thread-safe); call it as a state listener."""
+def _format_row(r: tuple) -> list[str]:
+    return [f"{r[0]:.4f}", r[1], *(f"{x:.5f}" for x in r[2:])]
 
-    def __init__(self) -> None:
+
+class StateRecorder:
+    """Keeps the states handed to it (thread-safe); call it as a state listener.
+
+    Parameters
+    ----------
+    stream_to : str or os.PathLike, optional
+        LOG.csv to append every row to as it arrives, flushed at once, so that a killed
+        process (``kill -9``) leaves a parseable log of the flight so far; :meth:`write_csv`
+        at the end rewrites it sorted.
+    """
+
+    def __init__(self, stream_to: str | os.PathLike | None = None) -> None:
         self._lock = threading.Lock()
         self._rows: list[tuple] = []
         self._last_t: dict[str, float] = {}
+        self._fh = None
+        self._writer = None
+        if stream_to is not None:
+            self._fh = open(stream_to, "w", newline="")  # noqa: SIM115 - closed by close()
+            self._writer = csv.writer(self._fh)
+            self._writer.writerow(LOG_HEADER)
+            self._fh.flush()
+
+    def close(self) -> None:
+        """Close the streamed log (idempotent)."""
+        with self._lock:
+            if self._fh is not None:
+                self._fh.close()
+                self._fh = self._writer = None
 
     def __call__(self, state: UnitState) -> None:
         """Record one state (a repeat of the unit's last measurement time is skipped)."""
@@ -41,6 +67,9 @@ class StateRecorder:
                 return
             self._last_t[state.unit] = row[0]
             self._rows.append(row)
+            if self._writer is not None:
+                self._writer.writerow(_format_row(row))
+                self._fh.flush()
 
     def __len__(self) -> int:
         with self._lock:
@@ -55,21 +84,30 @@ class StateRecorder:
 
     def write_csv(self, path: str | os.PathLike) -> int:
         """Write LOG.csv; returns the number of rows written."""
+        self.close()
         rows = self.rows()
-        with open(path, "w", newline="") as fh:
+        tmp = f"{os.fspath(path)}.tmp"
+        with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(LOG_HEADER)
             for r in rows:
-                w.writerow([f"{r[0]:.4f}", r[1], *(f"{x:.5f}" for x in r[2:])])
+                w.writerow(_format_row(r))
+        os.replace(tmp, path)
         return len(rows)
 
 
 def read_log(path: str | os.PathLike) -> list[dict]:
-    """Rows of a LOG.csv as dicts (floats for every column but ``unit``)."""
+    """Rows of a LOG.csv as dicts (floats for every column but ``unit``); a last row cut
+    short (a process killed while writing it) is left out."""
     with open(path, newline="") as fh:
         out = []
         for row in csv.DictReader(fh):
-            out.append({k: (v if k == "unit" else float(v)) for k, v in row.items()})
+            if any(v is None or v == "" for v in row.values()):
+                continue  # cut short
+            try:
+                out.append({k: (v if k == "unit" else float(v)) for k, v in row.items()})
+            except ValueError:
+                continue  # cut short inside a number
         return out
 
 
