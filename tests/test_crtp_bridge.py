@@ -275,8 +275,10 @@ def test_a_server_run_with_the_bridge_beside_it_serves_cflib() -> None:
 
 
 def _stray_flood(port: int, stop: object, counts: dict) -> None:
-    """A stray sender on the unit's port: random bytes, empty and oversized datagrams, at
-    most about 10,000 a second, until ``stop``; counts what it sent and what came back."""
+    """A stray sender on the unit's port: malformed packets (random bytes on ports the
+    firmware has no handler for), empty and oversized datagrams, at most about 10,000 a
+    second, until ``stop``; counts what it sent and what came back. (A well-formed CRTP
+    packet from elsewhere cannot be told from a ground station that reconnected.)"""
     import random
     import socket
 
@@ -285,9 +287,13 @@ def _stray_flood(port: int, stop: object, counts: dict) -> None:
         s.setblocking(False)
         while not stop.is_set():
             for k in range(100):
-                n = (0, 1, 32, 33, 200, 1500)[k % 6] if k % 10 == 0 else rng.randrange(1, 32)
+                if k % 10 == 0:
+                    data = rng.randbytes((0, 65, 200, 1500)[k // 10 % 4])
+                else:  # a port without a handler: 1, 0xA, 0xB, 0xC, 0xE
+                    head = ((0x1, 0xA, 0xB, 0xC, 0xE)[k % 5] << 4) | rng.randrange(4)
+                    data = bytes([head]) + rng.randbytes(rng.randrange(0, 31))
                 try:
-                    s.sendto(rng.randbytes(n), ("127.0.0.1", port))
+                    s.sendto(data, ("127.0.0.1", port))
                     counts["sent"] += 1
                 except OSError:
                     pass

@@ -78,10 +78,13 @@ MAX_DATAGRAM_BYTES = 64
 """Largest datagram taken as a CRTP packet (one header byte + at most 31 data bytes, as
 cflib's udp:// driver sends them; room to spare); longer ones are counted and dropped."""
 
-OWNER_TIMEOUT_S = 3.0
-"""A unit's endpoint answers the address that first spoke to it (its owner) until that has
-been silent this long (wall s); packets from other addresses meanwhile are counted and
-dropped, so a stray sender never takes the ground station's replies away."""
+OWNERSHIP = "last-well-formed"
+"""A unit's endpoint answers the address of the last *well-formed* packet (one its firmware
+handles without a complaint; a link that connects anew, as cflib does after a scan, takes
+over at its first packet). A malformed packet from another address is counted
+(``dropped_foreign``) and never answered, so a stray sender of garbage never takes the
+ground station's replies away; CRTP over UDP carries no identity, so a stray sender of
+well-formed CRTP packets cannot be told from a ground station that reconnected."""
 """The bridge's readiness line starts with this."""
 
 
@@ -278,7 +281,6 @@ class CrtpBridge:
         self.dropped_silent = 0
         self.dropped_malformed = 0  # oversized datagrams, packets the firmware choked on
         self.dropped_foreign = 0  # packets from an address other than the unit's owner
-        self._heard: dict[str, float] = {}
         self._complaints = Complaints(burst=5, period_s=1.0)
         self.sitl_rejections: list[str] = []
         self.error: BaseException | None = None
@@ -524,7 +526,7 @@ class CrtpBridge:
             while self._delay and self._delay[0][0] <= now:
                 _, _, direction, uid, data = heapq.heappop(self._delay)
                 if direction == "in":
-                    self._process(uid, data, t)
+                    self._process(uid, *data, t)
                 elif direction == "bin":
                     self._process_broadcast(data, t)
                 else:
@@ -558,28 +560,18 @@ class CrtpBridge:
             if self.is_silent(uid):
                 self.dropped_silent += 1
                 continue
-            now = time.monotonic()
-            owner = self._client.get(uid)
-            if owner is not None and addr != owner and \
-                    now - self._heard.get(uid, 0.0) < OWNER_TIMEOUT_S:
-                self.dropped_foreign += 1
-                self._complain("foreign", f"{uid}: packet from {addr} dropped (the endpoint "
-                                          f"answers {owner})")
-                continue
-            self._client[uid] = addr
-            self._heard[uid] = now
-            self._later("in", uid, data)
+            self._later("in", uid, (data, addr))
 
     def _complain(self, kind: str, text: str) -> None:
         held = self._complaints.allow(kind)
         if held is not None:
             log.warning("%s%s", text, f" ({held} more not logged)" if held else "")
 
-    def _later(self, direction: str, uid: str, data: bytes) -> None:
+    def _later(self, direction: str, uid: str, data: Any) -> None:
         if self.latency_s <= 0:
             t = self.sitl_time()
             if direction == "in":
-                self._process(uid, data, t)
+                self._process(uid, *data, t)
             elif direction == "bin":
                 self._process_broadcast(data, t)
             else:
@@ -588,15 +580,26 @@ class CrtpBridge:
         heapq.heappush(self._delay, (time.monotonic() + self.latency_s, next(self._order),
                                      direction, uid, data))
 
-    def _process(self, uid: str, data: bytes, t: float) -> None:
+    def _process(self, uid: str, data: bytes, addr: tuple[str, int], t: float) -> None:
         fw = self.firmware[uid]
+        noted = sum(fw.unsupported.values())
         try:
             replies = fw.handle(data, t)
+            clean = bool(data) and sum(fw.unsupported.values()) == noted
         except Exception as exc:  # noqa: BLE001 - a bad packet never stops the endpoints
             self.dropped_malformed += 1
             self._complain("malformed", f"{uid}: packet {data[:8].hex()}... not handled: "
                                         f"{type(exc).__name__}: {exc}")
-            replies = []
+            replies, clean = [], False
+        owner = self._client.get(uid)
+        if addr != owner:
+            if not clean:  # garbage from elsewhere: never answered, never takes the link
+                self.dropped_foreign += 1
+                self._complain("foreign", f"{uid}: malformed packet from {addr} not answered "
+                                          f"(the endpoint answers {owner})")
+                self._flush_commands()
+                return
+            self._client[uid] = addr  # a well-formed packet: this link is the vehicle's now
         for reply in replies:
             self._send(uid, reply)
         self._flush_commands()

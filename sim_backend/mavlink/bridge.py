@@ -114,8 +114,10 @@ MAX_DATAGRAM_BYTES = 2048
 OWNER_TIMEOUT_S = 3.0
 """A vehicle answers the address that spoke to it first (its owner) until that has been
 silent this long (wall s; a ground station sends a heartbeat every second); datagrams from
-other addresses meanwhile are counted (``foreign``) and dropped unparsed, so that a stray
-sender never takes the ground station's telemetry away nor breaks its parse stream."""
+other addresses meanwhile are parsed apart (the owner's parse stream stays clean) and
+dropped, counted (``foreign``), unless they come from the owner's own MAVLink system id (the
+ground station reconnected from a new port), so that a stray sender never takes the ground
+station's telemetry away."""
 _IGNORE_POS = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | \
     M.POSITION_TARGET_TYPEMASK_Z_IGNORE
 _IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
@@ -233,6 +235,8 @@ class _Vehicle:
     mav: Any = None
     peer: tuple[str, int] | None = None
     peer_heard: float = -1e9  # monotonic time the owner (peer) was last heard
+    peer_sysid: int | None = None  # MAVLink system id of the owner
+    foreign_mav: Any = None  # parser of datagrams from other addresses
     stats: BridgeStats = field(default_factory=BridgeStats)
     mode: str = "hold"
     armed: bool = False
@@ -357,6 +361,8 @@ class MavlinkBridge:
                     v.peer = ("127.0.0.1", o.remote_base_port + k)
                 v.mav = mavlink2.MAVLink(_Writer(self, v), srcSystem=k + 1, srcComponent=1)
                 v.mav.robust_parsing = True
+                v.foreign_mav = mavlink2.MAVLink(None, srcSystem=k + 1, srcComponent=1)
+                v.foreign_mav.robust_parsing = True
                 self.vehicles.append(v)
                 self._sel.register(s, selectors.EVENT_READ, ("udp", v, None))
                 if o.tcp:
@@ -659,17 +665,27 @@ class MavlinkBridge:
         now = time.monotonic()
         if addr is not None and v.peer is not None and addr != v.peer and \
                 now - v.peer_heard < OWNER_TIMEOUT_S:
-            v.stats.foreign += 1
-            self._complain("foreign", f"{v.uid}: datagram from {addr} dropped (the vehicle "
-                                      f"answers {v.peer})")
-            return
-        try:
-            msgs = (parser or v.mav).parse_buffer(data) or []
-        except mavlink2.MAVError:
-            v.stats.bad_frame += 1
-            return
-        if addr is not None and any(m.get_type() != "BAD_DATA" for m in msgs):
-            v.peer, v.peer_heard = addr, now
+            # another address while the owner is alive: parsed apart (the owner's stream
+            # stays clean); only the owner's own system id reconnecting takes over
+            try:
+                msgs = v.foreign_mav.parse_buffer(data) or []
+            except mavlink2.MAVError:
+                msgs = []
+            good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+            if not good or any(m.get_srcSystem() != v.peer_sysid for m in good):
+                v.stats.foreign += 1
+                self._complain("foreign", f"{v.uid}: datagram from {addr} dropped (the "
+                                          f"vehicle answers {v.peer}, system {v.peer_sysid})")
+                return
+        else:
+            try:
+                msgs = (parser or v.mav).parse_buffer(data) or []
+            except mavlink2.MAVError:
+                v.stats.bad_frame += 1
+                return
+        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        if addr is not None and good:
+            v.peer, v.peer_heard, v.peer_sysid = addr, now, good[0].get_srcSystem()
         for msg in msgs:
             v.stats.rx += 1
             try:
