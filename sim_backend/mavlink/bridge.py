@@ -666,11 +666,15 @@ class MavlinkBridge:
         if addr is not None and v.peer is not None and addr != v.peer and \
                 now - v.peer_heard < OWNER_TIMEOUT_S:
             # another address while the owner is alive: parsed apart (the owner's stream
-            # stays clean); only the owner's own system id reconnecting takes over
-            try:
-                msgs = v.foreign_mav.parse_buffer(data) or []
-            except mavlink2.MAVError:
-                msgs = []
+            # stays clean); only the owner's own system id reconnecting takes over. A
+            # datagram that does not start a MAVLink frame is dropped before parsing (cheap,
+            # so that a flood of garbage cannot busy the endpoints' one thread)
+            msgs = []
+            if data[:1] in (b"\xfd", b"\xfe"):
+                try:
+                    msgs = v.foreign_mav.parse_buffer(data) or []
+                except mavlink2.MAVError:
+                    msgs = []
             good = [m for m in msgs if m.get_type() != "BAD_DATA"]
             if not good or any(m.get_srcSystem() != v.peer_sysid for m in good):
                 v.stats.foreign += 1
