@@ -102,6 +102,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Prepare once, fly that set; returns the exit status (0: target reached, no event).
     With ``--view`` or ``--record`` a watcher of the SITL's Zenoh traffic runs beside it."""
+    from flight.cli_options import check_fly_options
+
+    check_fly_options(args)  # numbers and output paths, before anything starts
     if not (args.view or args.record):
         return _fly(args, ())
     from transformars.errors import UnsupportedError
@@ -122,6 +125,12 @@ def _fly(args: argparse.Namespace, extra_sitl_args: tuple[str, ...]) -> int:
     exit status."""
     from flight.backends import require_backend
     from flight.backends.embedded import check_request
+    from flight.interrupt import (
+        EXIT_INTERRUPTED,
+        FlightInterrupted,
+        interrupt_handlers,
+        write_interrupted,
+    )
     from flight.log import StateRecorder, verdict_line, write_outputs
     from flight.mission import mission_from_swarm, parse_inject, with_injected
     from flight.params import DriverParams
@@ -146,17 +155,24 @@ def _fly(args: argparse.Namespace, extra_sitl_args: tuple[str, ...]) -> int:
                           upload_timeout_s=max(10.0, 3.0 * (args.upload_timeout or 0.0)),
                           **({} if args.tracking_bound is None
                              else {"tracking_bound_m": args.tracking_bound}))
-    recorder = StateRecorder() if args.log else None
-    report = fly_prepared(
-        prep, mission=mission, inject=faults, params=params, backend=args.backend,
-        speed=args.speed, lockstep=args.lockstep, seed=args.seed, connect=tuple(args.connect),
-        zenoh_config=args.zenoh_config,
-        sitl_args=(("--no-unit-states",) if args.backend == "sim" else ()) + _sitl_args(args)
-        + extra_sitl_args,
-        no_sim=args.no_sim, vehicle_faults=args.telemetry_faults,
-        connect_timeout_s=args.connect_timeout, transport_options=_transport_options(args),
-        on_progress=say, recorder=recorder)
+    recorder = StateRecorder(stream_to=args.log) if args.log else None  # flushed as written
+    with interrupt_handlers() as intr:  # SIGINT/SIGTERM: the driver holds and lands
+        try:
+            report = fly_prepared(
+                prep, mission=mission, inject=faults, params=params, backend=args.backend,
+                speed=args.speed, lockstep=args.lockstep, seed=args.seed,
+                connect=tuple(args.connect), zenoh_config=args.zenoh_config,
+                sitl_args=(("--no-unit-states",) if args.backend == "sim" else ())
+                + _sitl_args(args) + extra_sitl_args,
+                no_sim=args.no_sim, vehicle_faults=args.telemetry_faults,
+                connect_timeout_s=args.connect_timeout,
+                transport_options=_transport_options(args), on_progress=say, recorder=recorder)
+        except FlightInterrupted as exc:  # raised outside the driver's own fail-safe
+            return write_interrupted(exc, args.report, recorder, args.log)
     write_outputs(report, report_path=args.report, recorder=recorder, log_path=args.log)
+    if intr.signum is not None:
+        print(verdict_line(report), file=sys.stderr)
+        return EXIT_INTERRUPTED
     if args.plot:
         from flight.report import plot_cm
 

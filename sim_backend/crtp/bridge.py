@@ -50,6 +50,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from sim_backend import protocol as P
+from sim_backend.complaints import Complaints
 from sim_backend.crtp import BASE_PORT
 from sim_backend.crtp.firmware import (
     PORT_HL,
@@ -70,6 +71,18 @@ __all__ = [
 ]
 
 log = logging.getLogger("sim_backend.crtp")
+
+MAX_DATAGRAM_BYTES = 64
+"""Largest datagram taken as a CRTP packet (one header byte + at most 31 data bytes, as
+cflib's udp:// driver sends them; room to spare); longer ones are counted and dropped."""
+
+OWNERSHIP = "last-well-formed"
+"""A unit's endpoint answers the address of the last *well-formed* packet (one its firmware
+handles without a complaint; a link that connects anew, as cflib does after a scan, takes
+over at its first packet). A malformed packet from another address is counted
+(``dropped_foreign``) and never answered, so a stray sender of garbage never takes the
+ground station's replies away; CRTP over UDP carries no identity, so a stray sender of
+well-formed CRTP packets cannot be told from a ground station that reconnected."""
 
 
 class BridgeError(RuntimeError):
@@ -263,6 +276,9 @@ class CrtpBridge:
         self.packets_in = 0
         self.packets_out = 0
         self.dropped_silent = 0
+        self.dropped_malformed = 0  # oversized datagrams, packets the firmware choked on
+        self.dropped_foreign = 0  # packets from an address other than the unit's owner
+        self._complaints = Complaints(burst=5, period_s=1.0)
         self.sitl_rejections: list[str] = []
         self.error: BaseException | None = None
 
@@ -510,7 +526,7 @@ class CrtpBridge:
             while self._delay and self._delay[0][0] <= now:
                 _, _, direction, uid, data = heapq.heappop(self._delay)
                 if direction == "in":
-                    self._process(uid, data, t)
+                    self._process(uid, *data, t)
                 elif direction == "bin":
                     self._process_broadcast(data, t)
                 else:
@@ -527,26 +543,35 @@ class CrtpBridge:
     def _receive(self, sock: Any, uid: str | None) -> None:
         for _ in range(64):
             try:
-                data, addr = sock.recvfrom(64)
+                data, addr = sock.recvfrom(MAX_DATAGRAM_BYTES + 1)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:
                 return
             self.packets_in += 1
+            if len(data) > MAX_DATAGRAM_BYTES:
+                self.dropped_malformed += 1
+                self._complain("oversized", f"a datagram of more than {MAX_DATAGRAM_BYTES} "
+                                            f"bytes from {addr} dropped")
+                continue
             if uid is None:  # broadcast
                 self._later("bin", "", data)
                 continue
             if self.is_silent(uid):
                 self.dropped_silent += 1
                 continue
-            self._client[uid] = addr
-            self._later("in", uid, data)
+            self._later("in", uid, (data, addr))
 
-    def _later(self, direction: str, uid: str, data: bytes) -> None:
+    def _complain(self, kind: str, text: str) -> None:
+        held = self._complaints.allow(kind)
+        if held is not None:
+            log.warning("%s%s", text, f" ({held} more not logged)" if held else "")
+
+    def _later(self, direction: str, uid: str, data: Any) -> None:
         if self.latency_s <= 0:
             t = self.sitl_time()
             if direction == "in":
-                self._process(uid, data, t)
+                self._process(uid, *data, t)
             elif direction == "bin":
                 self._process_broadcast(data, t)
             else:
@@ -555,9 +580,27 @@ class CrtpBridge:
         heapq.heappush(self._delay, (time.monotonic() + self.latency_s, next(self._order),
                                      direction, uid, data))
 
-    def _process(self, uid: str, data: bytes, t: float) -> None:
+    def _process(self, uid: str, data: bytes, addr: tuple[str, int], t: float) -> None:
         fw = self.firmware[uid]
-        for reply in fw.handle(data, t):
+        noted = sum(fw.unsupported.values())
+        try:
+            replies = fw.handle(data, t)
+            clean = bool(data) and sum(fw.unsupported.values()) == noted
+        except Exception as exc:  # noqa: BLE001 - a bad packet never stops the endpoints
+            self.dropped_malformed += 1
+            self._complain("malformed", f"{uid}: packet {data[:8].hex()}... not handled: "
+                                        f"{type(exc).__name__}: {exc}")
+            replies, clean = [], False
+        owner = self._client.get(uid)
+        if addr != owner:
+            if not clean:  # garbage from elsewhere: never answered, never takes the link
+                self.dropped_foreign += 1
+                self._complain("foreign", f"{uid}: malformed packet from {addr} not answered "
+                                          f"(the endpoint answers {owner})")
+                self._flush_commands()
+                return
+            self._client[uid] = addr  # a well-formed packet: this link is the vehicle's now
+        for reply in replies:
             self._send(uid, reply)
         self._flush_commands()
 
@@ -566,12 +609,17 @@ class CrtpBridge:
             return
         port, _ = split_header(data[0])
         if port != PORT_HL:
-            log.info("broadcast packet on port %d ignored (only the high-level commander "
-                     "listens to broadcasts here)", port)
+            self._complain("broadcast", f"broadcast packet on port {port} ignored (only the "
+                                        "high-level commander listens to broadcasts here)")
             return
         for uid, fw in self.firmware.items():
             if not self.is_silent(uid):
-                fw.handle(data, t)  # broadcasts are not answered
+                try:
+                    fw.handle(data, t)  # broadcasts are not answered
+                except Exception as exc:  # noqa: BLE001 - as _process
+                    self.dropped_malformed += 1
+                    self._complain("malformed", f"broadcast {data[:8].hex()}... not handled: "
+                                                f"{type(exc).__name__}: {exc}")
         self._flush_commands()
 
     def _send(self, uid: str, data: bytes) -> None:

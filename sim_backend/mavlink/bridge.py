@@ -91,6 +91,7 @@ from typing import Any
 import numpy as np
 
 from sim_backend import protocol as P
+from sim_backend.complaints import Complaints
 from sim_backend.ready import SitlKind
 from transformars.rotor_numbering import motor_of_rotor
 from transformars.vehicle_links import esc_info as E
@@ -105,6 +106,17 @@ log = logging.getLogger("sim_backend.mavlink")
 
 M = mavlink2
 _SIM_DEAD_S = 1.0
+
+MAX_DATAGRAM_BYTES = 2048
+"""Largest datagram parsed (a MAVLink 2 frame is at most 280 bytes; a few per datagram)."""
+
+OWNER_TIMEOUT_S = 3.0
+"""A vehicle answers the address that spoke to it first (its owner) until that has been
+silent this long (wall s; a ground station sends a heartbeat every second); datagrams from
+other addresses meanwhile are parsed apart (the owner's parse stream stays clean) and
+dropped, counted (``foreign``), unless they come from the owner's own MAVLink system id (the
+ground station reconnected from a new port), so that a stray sender never takes the ground
+station's telemetry away."""
 _IGNORE_POS = M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE | \
     M.POSITION_TARGET_TYPEMASK_Z_IGNORE
 _IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE | \
@@ -200,6 +212,8 @@ class BridgeStats:
     unhandled: int = 0
     bad_frame: int = 0
     duplicates: int = 0
+    foreign: int = 0  # datagrams from an address other than the vehicle's owner, dropped
+    oversized: int = 0  # datagrams over MAX_DATAGRAM_BYTES, dropped unparsed
 
 
 class _Writer:
@@ -219,6 +233,9 @@ class _Vehicle:
     sock: socket.socket
     mav: Any = None
     peer: tuple[str, int] | None = None
+    peer_heard: float = -1e9  # monotonic time the owner (peer) was last heard
+    peer_sysid: int | None = None  # MAVLink system id of the owner
+    foreign_mav: Any = None  # parser of datagrams from other addresses
     stats: BridgeStats = field(default_factory=BridgeStats)
     mode: str = "hold"
     armed: bool = False
@@ -278,6 +295,7 @@ class MavlinkBridge:
         self._endpoints = tuple(eps)
         self._zenoh_config = zenoh_config
         self._rng = random.Random(o.seed)
+        self._complaints = Complaints(burst=5, period_s=1.0)
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._heap: list[tuple[float, int, str, _Vehicle, bytes, Any]] = []
         self._order = itertools.count()
@@ -342,6 +360,8 @@ class MavlinkBridge:
                     v.peer = ("127.0.0.1", o.remote_base_port + k)
                 v.mav = mavlink2.MAVLink(_Writer(self, v), srcSystem=k + 1, srcComponent=1)
                 v.mav.robust_parsing = True
+                v.foreign_mav = mavlink2.MAVLink(None, srcSystem=k + 1, srcComponent=1)
+                v.foreign_mav.robust_parsing = True
                 self.vehicles.append(v)
                 self._sel.register(s, selectors.EVENT_READ, ("udp", v, None))
                 if o.tcp:
@@ -538,6 +558,11 @@ class MavlinkBridge:
             if v.silent or (self.options.loss and self._rng.random() < self.options.loss):
                 v.stats.rx_dropped += 1
                 continue
+            if len(data) > MAX_DATAGRAM_BYTES:
+                v.stats.oversized += 1
+                self._complain("oversized", f"{v.uid}: a datagram of {len(data)} bytes from "
+                                            f"{addr} dropped (at most {MAX_DATAGRAM_BYTES})")
+                continue
             if self.options.latency_s > 0:
                 heapq.heappush(self._heap, (time.monotonic() + self.options.latency_s,
                                             next(self._order), "in", v, data, addr))
@@ -636,20 +661,47 @@ class MavlinkBridge:
 
     def _receive(self, v: _Vehicle, data: bytes, addr: tuple[str, int] | None,
                  parser: Any = None) -> None:
-        try:
-            msgs = (parser or v.mav).parse_buffer(data) or []
-        except mavlink2.MAVError:
-            v.stats.bad_frame += 1
-            return
-        if msgs and addr is not None:
-            v.peer = addr
+        now = time.monotonic()
+        if addr is not None and v.peer is not None and addr != v.peer and \
+                now - v.peer_heard < OWNER_TIMEOUT_S:
+            # another address while the owner is alive: parsed apart (the owner's stream
+            # stays clean); only the owner's own system id reconnecting takes over. A
+            # datagram that does not start a MAVLink frame is dropped before parsing (cheap,
+            # so that a flood of garbage cannot busy the endpoints' one thread)
+            msgs = []
+            if data[:1] in (b"\xfd", b"\xfe"):
+                try:
+                    msgs = v.foreign_mav.parse_buffer(data) or []
+                except mavlink2.MAVError:
+                    msgs = []
+            good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+            if not good or any(m.get_srcSystem() != v.peer_sysid for m in good):
+                v.stats.foreign += 1
+                self._complain("foreign", f"{v.uid}: datagram from {addr} dropped (the "
+                                          f"vehicle answers {v.peer}, system {v.peer_sysid})")
+                return
+        else:
+            try:
+                msgs = (parser or v.mav).parse_buffer(data) or []
+            except mavlink2.MAVError:
+                v.stats.bad_frame += 1
+                return
+        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        if addr is not None and good:
+            v.peer, v.peer_heard, v.peer_sysid = addr, now, good[0].get_srcSystem()
         for msg in msgs:
             v.stats.rx += 1
             try:
                 self._handle(v, msg)
-            except Exception:  # noqa: BLE001 - a bad message never stops the endpoints
+            except Exception as exc:  # noqa: BLE001 - a bad message never stops the endpoints
                 v.stats.unhandled += 1
-                log.exception("MAVLink message %s from %s not handled", msg.get_type(), addr)
+                self._complain("unhandled", f"MAVLink message {msg.get_type()} from {addr} not "
+                                            f"handled: {type(exc).__name__}: {exc}")
+
+    def _complain(self, kind: str, text: str) -> None:
+        held = self._complaints.allow(kind)
+        if held is not None:
+            log.warning("%s%s", text, f" ({held} more not logged)" if held else "")
 
     # ------------------------------------------------------------------ MAVLink in
     def _handle(self, v: _Vehicle, msg: Any) -> None:
