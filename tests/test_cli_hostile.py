@@ -52,6 +52,7 @@ def test_target_spec_free_is_held_to_the_free_limit(tmp_path, capsys):
     assert "--spec: target free" in capsys.readouterr().err
 
 
+@pytest.mark.integration
 def test_a_closed_pipe_ends_quietly():
     # `transformars plan heart | head -c 10`: the reader goes away after a few bytes
     p = subprocess.Popen([sys.executable, "-m", "transformars.cli", "plan", HEART],

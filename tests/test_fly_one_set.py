@@ -26,6 +26,8 @@ from flight.log import read_log
 from swarm_configs import scenario_path
 from transformars.swarmfile import load_swarm
 
+pytestmark = pytest.mark.integration  # every test here starts processes
+
 FLY = [sys.executable, "-m", "transformars.cli", "fly"]
 
 

@@ -19,6 +19,8 @@ import pytest
 
 from flight.log import read_log
 
+pytestmark = pytest.mark.integration  # every test here starts processes
+
 SWARM = str(Path(__file__).parent.parent / "swarm_configs" / "3x2_fault_pos3.yaml")
 
 

@@ -20,6 +20,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 sys.path.insert(0, str(Path(__file__).parent))
 
 from hostile_inputs import swarm_cases  # noqa: E402
@@ -67,6 +69,7 @@ def _worker(cases: list[dict]) -> list[dict]:
     return out
 
 
+@pytest.mark.integration
 def test_every_hostile_swarm_file_is_refused_cleanly(tmp_path):
     cases = [{"name": c.name, "path": c.path, "exits": list(c.exits)}
              for c in swarm_cases(tmp_path / "cases")]

@@ -532,6 +532,7 @@ def _stray_mavlink_flood(ports: list, stop: threading.Event, counts: dict) -> No
             time.sleep(0.01)
 
 
+@pytest.mark.integration
 def test_a_stray_flood_leaves_the_flight_and_its_telemetry_alone() -> None:
     with sitl() as (swarm, bridge, obs, base):
         tr = _connect(swarm, base)  # the owner: it spoke first

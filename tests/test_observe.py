@@ -10,6 +10,8 @@ import pytest
 from sim_backend import protocol as p
 from sim_backend.observe import Observer, reference_position
 
+pytestmark = pytest.mark.integration  # every test here starts processes
+
 HANG_S = 20.0  # hang guard for a message to cross loopback (normally milliseconds)
 
 

@@ -112,6 +112,7 @@ def test_touching_pieces():
     assert touching_pieces(pos, w) == [[0, 1, 2], [3], [4]]
 
 
+@pytest.mark.integration
 def test_a_flight_log_with_its_report(tmp_path):
     """A lock-step flight's LOG.csv and REPORT.json: the rotor fault in flight appears at its
     time, the pieces follow the docking, the page renders."""

@@ -77,11 +77,20 @@ def _hover_3x3(rep: dict) -> None:
 
 def _rotor_3x2(rep: dict) -> None:
     (f,) = rep["faults"]
-    assert (f["unit"], f["fault"]) == ("u1", [0]) and f["steps"] == 4
+    # Algorithm 1 as written recovers the 3x2 from rotor 0 of u1 in 2 steps
+    assert (f["unit"], f["fault"]) == ("u1", [0]) and f["steps"] == 2
+
+
+def _shape_after_fault(rep: dict) -> None:
+    # the shape change goes on toward the requested square after rotor 0 of u2 fails (the
+    # landed cells are judged from LOG.csv in tests/test_fly_one_set.py)
+    (f,) = rep["faults"]
+    assert (f["unit"], f["fault"], f["decision"]) == ("u2", [0], "recover")
 
 
 SCENARIO_CHECKS = {"mission_heart_waypoints": _heart_on_waypoints,
-                   "mission_3x3_hover": _hover_3x3, "mission_3x2_rotor_fault": _rotor_3x2}
+                   "mission_3x3_hover": _hover_3x3, "mission_3x2_rotor_fault": _rotor_3x2,
+                   "shape_fault_in_flight": _shape_after_fault}
 
 
 def _fly(path: str, tmp_path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:

@@ -25,6 +25,8 @@ pytest.importorskip("mcap", reason='recording needs the view extra: pip install 
 
 from sim_backend.launch import free_tcp_port  # noqa: E402
 
+pytestmark = pytest.mark.integration  # every test here starts processes
+
 CONFIGS = Path(__file__).resolve().parents[1] / "swarm_configs"
 SWARM = CONFIGS / "mission_3x2_rotor_fault.yaml"
 HANG_S = 300.0  # hang guard: a lock-step flight of this mission takes about 5-15 s wall
