@@ -57,13 +57,21 @@ def test_observer_mirrors_states_events_and_a_started_trajectory():
         state = p.State("u1", 5.0, (0.0, 0.0, 1.0), (0.0, 0.0, 0.0), 1)
         _wait(lambda: (put(p.states_key(name), p.StateBatch(5.0, (state,))), obs.snapshot().t)[1]
               is not None, "the first state batch")
-        put(p.unit_traj_key(name, "u1"),
-            p.UploadTrajectory(0, 0, (_piece(0.0, 1.0, 1.0, 2.0),)))
-        put(p.unit_cmd_key(name, "u1"), p.StartTrajectory(0, start_time=5.0))
         put(p.events_key(name), p.Event(p.EventKind.FAULT, 5.5, ("u1",), "rotor 0",
                                         rotor_mask=1))
         _wait(lambda: len(obs.snapshot().events) == 1, "the event")
-        _wait(lambda: "u1" in obs.setpoints(6.0), "the trajectory start")
+
+        def start() -> bool:
+            # Zenoh keeps the order of one key's messages, not across keys: the upload and the
+            # start are sent again (both idempotent) until the start has met its upload
+            put(p.unit_traj_key(name, "u1"),
+                p.UploadTrajectory(0, 0, (_piece(0.0, 1.0, 1.0, 2.0),)))
+            time.sleep(0.05)
+            put(p.unit_cmd_key(name, "u1"), p.StartTrajectory(0, start_time=5.0))
+            time.sleep(0.05)
+            return "u1" in obs.setpoints(6.0)
+
+        _wait(start, "the trajectory start")
         assert obs.setpoints(6.0)["u1"] == pytest.approx([1.0, 0.0, 1.0], abs=1e-6)
         put(p.unit_cmd_key(name, "u1"), p.GoTo(3.0, 4.0, 1.5, 0.0, 2.0))
         _wait(lambda: obs.setpoints(9.0)["u1"][0] == pytest.approx(3.0), "the go-to")
