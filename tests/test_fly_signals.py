@@ -66,4 +66,4 @@ def test_kill_9_leaves_a_parseable_log(tmp_path):
     proc.communicate(timeout=60)
     rows = read_log(log)
     assert len(rows) >= n > 0
-    assert set(rows[0]) == {"t", "unit", "x", "y", "z", "vx", "vy", "vz"}
+    assert set(rows[0]) == {"t", "unit", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw"}

@@ -109,6 +109,8 @@ def plan_document(swarm: Swarm, plan: Any) -> dict:
             "arm_length": ut.arm_length, "rotor_angles_deg": list(ut.rotor_angles_deg),
             "rotor_spins": list(ut.rotor_spins), "max_rotor_thrust": ut.max_rotor_thrust,
             "yaw_torque_coeff": ut.yaw_torque_coeff, "gravity": ut.gravity,
+            "inertia": None if ut.inertia is None else list(ut.inertia),
+            "motor_time_constant": ut.motor_time_constant,
         },
         "spacing": ut.spacing,
         "origin": list(swarm.origin),

@@ -267,6 +267,10 @@ def unit_type_from_doc(doc: Mapping[str, Any]) -> UnitType:
             max_rotor_thrust=float(params["max_rotor_thrust"]),
             yaw_torque_coeff=float(params["yaw_torque_coeff"]),
             gravity=float(params.get("gravity", 9.8)),
+            inertia=(None if params.get("inertia") is None
+                     else tuple(float(v) for v in params["inertia"])),
+            motor_time_constant=float(params.get("motor_time_constant",
+                                                 UnitType.motor_time_constant)),
         )
     return BUILTIN_UNIT_TYPES[str(doc["unit_type"])]
 
