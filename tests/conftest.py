@@ -138,6 +138,36 @@ def mavlink_sitl(swarm_path: str, n_units: int, **options: Any) -> Iterator[Any]
         yield sim
 
 
+# ---------------------------------------------------------------- target-search references
+
+HEART = [(1, 3), (3, 3)] + [(i, 2) for i in range(5)] + [(1, 1), (2, 1), (3, 1), (2, 0)]
+"""The 11-unit heart's cells (the paper's Fig. 5)."""
+
+
+def rect(a: int, b: int) -> list[tuple[int, int]]:
+    """The cells of an a x b rectangle, row by row."""
+    return [(i, j) for j in range(b) for i in range(a)]
+
+
+def brute(shape: list, patterns: list) -> float:
+    """The best CM of ``shape`` over every placement of the fault ``patterns`` (rotor
+    efficiency rows of a mars_quad), by enumeration: the reference the searches must reach."""
+    from itertools import permutations
+
+    import numpy as np
+
+    from transformars.cm import controllability_margin
+    from transformars.model import MARS_QUAD
+
+    best = -np.inf
+    for cells in permutations(range(len(shape)), len(patterns)):
+        eff = np.ones((len(shape), 4))
+        for f, c in enumerate(cells):
+            eff[c] = patterns[f]
+        best = max(best, controllability_margin(shape, eff, MARS_QUAD))
+    return best
+
+
 # ---------------------------------------------------------------- the integration marker
 
 _current: dict[str, Any] = {"item": None}

@@ -2,31 +2,13 @@
 
 from __future__ import annotations
 
-from itertools import permutations
-
 import numpy as np
 import pytest
+from conftest import HEART, brute, rect
 
 from transformars.cm import controllability_margin
 from transformars.model import MARS_QUAD
 from transformars.target import best_placement, fixed_polyominoes, free_shape, optimal_target
-
-HEART = [(1, 3), (3, 3)] + [(i, 2) for i in range(5)] + [(1, 1), (2, 1), (3, 1), (2, 0)]
-
-
-def rect(a: int, b: int) -> list[tuple[int, int]]:
-    return [(i, j) for j in range(b) for i in range(a)]
-
-
-def brute(shape, patterns) -> float:
-    best = -np.inf
-    for cells in permutations(range(len(shape)), len(patterns)):
-        eff = np.ones((len(shape), 4))
-        for f, c in enumerate(cells):
-            eff[c] = patterns[f]
-        best = max(best, controllability_margin(shape, eff, MARS_QUAD))
-    return best
-
 
 CASES = [
     (rect(3, 2), [[0, 0, 0, 0], [0, 0, 0, 0]]),

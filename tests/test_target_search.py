@@ -6,10 +6,10 @@ import json
 import subprocess
 import sys
 import textwrap
-from itertools import permutations
 
 import numpy as np
 import pytest
+from conftest import HEART, brute, rect
 
 from transformars.cm import controllability_margin
 from transformars.model import MARS_QUAD
@@ -22,22 +22,9 @@ from transformars.placement_search import (
 )
 from transformars.target import optimal_target
 
-HEART = [(1, 3), (3, 3)] + [(i, 2) for i in range(5)] + [(1, 1), (2, 1), (3, 1), (2, 0)]
 RING = [(0, 0), (1, 0), (2, 0), (0, 1), (2, 1), (0, 2), (1, 2), (2, 2)]
 
 
-def rect(a: int, b: int) -> list[tuple[int, int]]:
-    return [(i, j) for j in range(b) for i in range(a)]
-
-
-def brute(shape, patterns) -> float:
-    best = -np.inf
-    for cells in permutations(range(len(shape)), len(patterns)):
-        eff = np.ones((len(shape), 4))
-        for f, c in enumerate(cells):
-            eff[c] = patterns[f]
-        best = max(best, controllability_margin(shape, eff, MARS_QUAD))
-    return best
 
 
 CASES = [
