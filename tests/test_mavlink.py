@@ -458,7 +458,7 @@ def test_unit_going_silent_mid_flight_triggers_the_failsafe() -> None:
         assert stops  # the vehicle's own hold / land, sent by its endpoint
 
 
-def test_long_statustext_survives_chunking_duplicates_and_a_lost_chunk() -> None:
+def test_each_statustext_is_sent_once_and_chunked_only_when_long() -> None:
     from pymavlink.dialects.v20 import common as mavlink2
 
     from sim_backend.mavlink.bridge import MavlinkBridge
@@ -475,21 +475,32 @@ def test_long_statustext_survives_chunking_duplicates_and_a_lost_chunk() -> None
     fake._text_id = 0
     veh = type("V", (), {})()
     veh.mav = mavlink2.MAVLink(sink, srcSystem=1, srcComponent=1)
+    parser = mavlink2.MAVLink(None)
+
+    def sent(text: str) -> list:
+        sink.frames.clear()
+        MavlinkBridge._text(fake, veh, 2, text)
+        return [parser.parse_buffer(f)[0] for f in sink.frames]
+
+    short = sent("Failsafe: offboard lost, hold")  # <= 50 bytes: one message, id 0
+    assert [(m.text, m.id) for m in short] == [("Failsafe: offboard lost, hold", 0)]
+    fifty = sent("x" * 50)
+    assert len(fifty) == 1 and fifty[0].id == 0
     text = C.format_sim_event("collision", ("u1", "u2", "u3"),
                               "footprints of bodies 3 and 4 overlap by 0.12 m at z = 1.00 m, "
                               "relative speed 0.31 m/s")
     assert len(text) > 100
-    MavlinkBridge._text(fake, veh, 2, text, repeat=3)
-    parser = mavlink2.MAVLink(None)
-    msgs = [parser.parse_buffer(f)[0] for f in sink.frames]
-    n = len(msgs) // 3
-    assert n >= 3 and len(msgs) == 3 * n and len({m.id for m in msgs}) == 1
+    msgs = sent(text)  # one copy, in 50-byte chunks under one non-zero id
+    assert len(msgs) == math.ceil(len(text) / 50) and len({m.id for m in msgs}) == 1
+    assert msgs[0].id != 0 and [m.chunk_seq for m in msgs] == list(range(len(msgs)))
     tr = MavlinkTransport(["u1"], ["udpout:127.0.0.1:9"])
     lk = tr._links["u1"]
-    kept = msgs[1:]  # the first copy lost its first chunk
-    out = [t for t in (tr._join_chunks(lk, m) for m in kept) if t is not None]
-    assert out == [text]  # completed by the second copy, delivered once
+    out = [t for t in (tr._join_chunks(lk, m) for m in msgs) if t is not None]
+    assert out == [text]  # joined once by the flight side
     assert C.parse_sim_event(out[0]) == ("collision", ("u1", "u2", "u3"), text.split(": ", 1)[1])
+    exact = sent("y" * 100)  # a multiple of 50: an empty chunk ends it
+    assert [len(m.text) for m in exact] == [50, 50, 0]
+    assert [t for t in (tr._join_chunks(lk, m) for m in exact) if t is not None] == ["y" * 100]
 
 
 def _stray_mavlink_flood(ports: list, stop: threading.Event, counts: dict) -> None:

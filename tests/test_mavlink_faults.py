@@ -315,7 +315,7 @@ def test_bridge_learns_the_failed_rotors_from_the_sitl_and_falls_back_safely() -
     assert va.failed_rotors == {0, 1, 2, 3}
     # in esc mode the fault text does not go out; ESC_INFO carries the PX4 numbering
     assert not frames
-    bridge._send_esc_info(vb, vb.state)
+    bridge._send_esc_info(vb)
     (m,) = mavlink2.MAVLink(None).parse_buffer(frames[-1])
     assert {i + 1 for i, f in enumerate(m.failure_flags) if f} == {px4_motor_at(1),
                                                                   px4_motor_at(3)}

@@ -13,6 +13,8 @@ from typing import Literal
 
 import numpy as np
 
+from transformars.vehicle_links.geodetic import DEFAULT_HOME
+
 __all__ = [
     "GRAVITY",
     "UnitType",
@@ -23,6 +25,7 @@ __all__ = [
     "Unit",
     "PlannerParams",
     "FlightParams",
+    "MavlinkParams",
     "Swarm",
     "effective_efficiency",
     "combine_faults",
@@ -266,6 +269,26 @@ class FlightParams:
 
 
 @dataclass(frozen=True)
+class MavlinkParams:
+    """What a swarm's MAVLink vehicles share (the swarm file's ``mavlink`` section).
+
+    Attributes
+    ----------
+    home : tuple of float
+        ``(latitude_deg, longitude_deg, altitude_m)``: where the world origin ``(0, 0, 0)``
+        is on the Earth (WGS-84, altitude above mean sea level); default
+        :data:`transformars.vehicle_links.geodetic.DEFAULT_HOME`, PX4 SITL's home.
+    signing_key_file : str or None
+        The MAVLink 2 signing key file (an absolute path, or relative to the working
+        directory; the swarm file's own relative paths are resolved against its folder),
+        or None for unsigned links.
+    """
+
+    home: tuple[float, float, float] = DEFAULT_HOME
+    signing_key_file: str | None = None
+
+
+@dataclass(frozen=True)
 class Swarm:
     """A loaded swarm file.
 
@@ -285,6 +308,8 @@ class Swarm:
     flight : FlightParams
     mission : dict or None
         The optional mission section, as plain data.
+    mavlink : MavlinkParams
+        The MAVLink vehicles' geodetic home and signing key.
     path : str
         Where it was loaded from.
     """
@@ -298,6 +323,7 @@ class Swarm:
     flight: FlightParams = field(default_factory=FlightParams)
     mission: dict | None = None
     path: str = "<memory>"
+    mavlink: MavlinkParams = field(default_factory=MavlinkParams)
 
     @property
     def ids(self) -> tuple[str, ...]:

@@ -44,12 +44,14 @@ from transformars.model import (
     BUILTIN_UNIT_TYPES,
     GRAVITY,
     FlightParams,
+    MavlinkParams,
     PlannerParams,
     Swarm,
     Unit,
     UnitType,
     effective_efficiency,
 )
+from transformars.vehicle_links.geodetic import home_problem
 
 __all__ = [
     "load_swarm",
@@ -62,6 +64,7 @@ __all__ = [
     "FLIGHT_KEYS",
     "MISSION_KEYS",
     "MISSION_FAULT_KEYS",
+    "MAVLINK_KEYS",
     "TARGET_MODES",
     "Range",
     "RANGES",
@@ -89,7 +92,7 @@ __all__ = [
 
 TOP_LEVEL_KEYS: tuple[str, ...] = (
     "name", "unit_type", "unit_types", "origin", "units", "target", "planner", "flight",
-    "mission",
+    "mission", "mavlink",
 )
 """Keys allowed at the top level of a swarm file."""
 
@@ -116,6 +119,9 @@ MISSION_KEYS: tuple[str, ...] = ("hover", "waypoints", "speed", "faults")
 
 MISSION_FAULT_KEYS: tuple[str, ...] = ("t", "unit", "fault")
 """Keys of one entry of ``mission.faults``."""
+
+MAVLINK_KEYS: tuple[str, ...] = ("home", "signing_key_file")
+"""Keys of the ``mavlink`` section."""
 
 TARGET_MODES: tuple[str, ...] = ("same_shape", "free")
 """The scalar forms of ``target`` (the other form is ``{cells: [[i, j], ...]}``)."""
@@ -840,6 +846,29 @@ def _flight(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
     return FlightParams(**{**{f: getattr(d, f) for f in FLIGHT_KEYS}, **kw})
 
 
+def _mavlink(rd: _Reader, node: Node | None, path: str) -> MavlinkParams:
+    if _is_null(node):
+        return MavlinkParams()
+    m = rd.mapping(node, "mavlink", MAVLINK_KEYS)
+    kw: dict[str, Any] = {}
+    if not _is_null(m.get("home")):
+        items = rd.seq(m["home"], "mavlink.home", length=3,
+                       what="a home [latitude deg, longitude deg, altitude m]")
+        home = tuple(rd.number(v, f"mavlink.home[{k}]") for k, v in enumerate(items))
+        problem = home_problem(home)
+        if problem:
+            rd.fail(m["home"], "mavlink.home", problem)
+        kw["home"] = home
+    if not _is_null(m.get("signing_key_file")):
+        key = rd.string(m["signing_key_file"], "mavlink.signing_key_file")
+        if not key.strip():
+            rd.fail(m["signing_key_file"], "mavlink.signing_key_file", "an empty path")
+        if not os.path.isabs(key) and not path.startswith("<"):
+            key = os.path.join(os.path.dirname(os.path.abspath(path)), key)
+        kw["signing_key_file"] = key
+    return MavlinkParams(**kw)
+
+
 def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
              geofence: tuple | None) -> dict | None:
     if _is_null(node):
@@ -1034,12 +1063,13 @@ def loads_swarm(text: str, path: str = "<string>") -> Swarm:
     planner = _planner(rd, top.get("planner"))
     flight = _flight(rd, top.get("flight"), units, ut, origin)
     mission = _mission(rd, top.get("mission"), units, ut, flight.geofence)
+    mavlink = _mavlink(rd, top.get("mavlink"), path)
     if not _is_null(top.get("name")):
         name = rd.text_like(top["name"], "name")
     else:
         name = Path(path).stem if not path.startswith("<") else "unnamed"
     return Swarm(name=name, unit_type=ut, units=tuple(units), origin=origin, target=target,
-                 planner=planner, flight=flight, mission=mission, path=path)
+                 planner=planner, flight=flight, mission=mission, path=path, mavlink=mavlink)
 
 
 def load_swarm(path: str | os.PathLike) -> Swarm:
@@ -1183,4 +1213,8 @@ def swarm_to_dict(swarm: Swarm) -> dict:
             mission["faults"] = [{"t": x["t"], "unit": x["unit"],
                                   "fault": _fault_to_data(x["fault"])} for x in ms["faults"]]
         out["mission"] = mission
+    mav: dict[str, Any] = {"home": list(swarm.mavlink.home)}
+    if swarm.mavlink.signing_key_file is not None:
+        mav["signing_key_file"] = os.path.abspath(swarm.mavlink.signing_key_file)
+    out["mavlink"] = mav
     return out

@@ -6,21 +6,38 @@ file, a UDP socket on ``127.0.0.1:(base_port + k)`` (14560, 14561, ...). Each so
 vehicle with system id ``k + 1``, component 1 (the autopilot), speaking MAVLink 2 through
 pymavlink (``pymavlink.dialects.v20.common``):
 
-Sent by the vehicle
+Sent by the vehicle (streams, each rate changeable with ``SET_MESSAGE_INTERVAL``; see
+:meth:`MavlinkBridge.default_periods`)
     ``HEARTBEAT`` (1 Hz; quadrotor, PX4 autopilot, armed flag, PX4 custom mode, STANDBY /
     ACTIVE / CRITICAL), ``LOCAL_POSITION_NED`` (``telemetry_hz``, default 50 Hz;
-    ``time_boot_ms`` is the SITL clock), ``ATTITUDE`` (yaw), ``EXTENDED_SYS_STATE`` (landed
-    state), ``ESC_INFO`` (see below) and the simulator's ``NAMED_VALUE_INT`` body / flags and
-    ``NAMED_VALUE_FLOAT`` cm (``status_hz``, 5 Hz), ``SYS_STATUS`` (1 Hz), ``COMMAND_ACK``,
-    ``PARAM_VALUE``, ``TIMESYNC`` answers and ``STATUSTEXT`` (fail-safes, SITL events as
-    ``sim:<kind> <units>: <text>``; texts over 50 bytes in MAVLink 2 chunks).
+    ``time_boot_ms`` is the SITL clock; its origin is the world origin), at ``status_hz``
+    (5 Hz) ``GLOBAL_POSITION_INT``, ``GPS_RAW_INT`` (3D fix, 12 satellites), ``ALTITUDE``,
+    ``VFR_HUD``, ``ATTITUDE``, ``EXTENDED_SYS_STATE`` (landed state), ``ESC_INFO`` (see
+    below), ``SERVO_OUTPUT_RAW`` (rigid physics) and the simulator's ``NAMED_VALUE_INT`` body /
+    flags and ``NAMED_VALUE_FLOAT`` cm; ``SYS_STATUS`` (1 Hz; every sensor, controller, the
+    battery and the pre-arm check present, enabled and healthy unless a fault says
+    otherwise, so that MAVSDK's ``health_all_ok`` holds), ``BATTERY_STATUS`` (1 Hz),
+    ``HOME_POSITION`` (0.5 Hz and at once when it moves: where the vehicle was first seen or
+    last armed on the ground, or ``DO_SET_HOME``). The geodetic positions map the world ENU
+    frame onto the Earth about the swarm's ``mavlink.home``
+    (:mod:`transformars.vehicle_links.geodetic`). Answers: ``COMMAND_ACK``, ``PARAM_VALUE``,
+    ``TIMESYNC``, ``AUTOPILOT_VERSION`` (on request); ``STATUSTEXT`` (fail-safes, refusals'
+    reasons, SITL events as ``sim:<kind> <units>: <text>``), one per text, in MAVLink 2 chunks
+    with a non-zero id only when longer than 50 bytes.
 Accepted
-    ``HEARTBEAT`` from the ground station; ``COMMAND_LONG``: ``COMPONENT_ARM_DISARM`` (21196 in
+    ``HEARTBEAT`` from the ground station; ``COMMAND_LONG`` and ``COMMAND_INT`` (every one
+    answered by exactly one ``COMMAND_ACK``: ACCEPTED, DENIED, TEMPORARILY_REJECTED,
+    UNSUPPORTED or, for a handler that raised, FAILED, each refusal with its reason in a
+    STATUSTEXT; NaN in a parameter means "not given", as MAVLink allows for unused ones):
+    ``COMPONENT_ARM_DISARM`` (21196 in
     param2 with param1 = 0 is the in-flight kill, mapped to the SITL's emergency stop),
     ``NAV_TAKEOFF`` (param7: height above the local origin, m; climb at ``MPC_TKO_SPEED``),
     ``NAV_LAND`` (param7: ground height, NaN for the unit's start height; descent at
     ``MPC_LAND_SPEED``), ``DO_SET_MODE`` (PX4 custom main / sub mode: offboard, hold, land,
-    position), the simulator's dock command
+    position), ``SET_MESSAGE_INTERVAL`` (param1 message id, param2 interval us, -1 off, 0
+    default), ``REQUEST_MESSAGE`` (any streamed message, ``AUTOPILOT_VERSION``),
+    ``GET_HOME_POSITION``, ``REQUEST_AUTOPILOT_CAPABILITIES``, ``DO_SET_HOME`` (param1 1: here;
+    else latitude, longitude, altitude), the simulator's dock command
     (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_DOCK`) and fault injection
     (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT`, mapped to the
     SITL's :class:`~sim_backend.protocol.InjectFault`; UNSUPPORTED with
@@ -28,7 +45,9 @@ Accepted
     ``SET_MODE``; ``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_LOCAL_NED`` (position,
     velocity, acceleration and yaw, each honouring its ``type_mask`` bits);
     ``PARAM_SET``, ``PARAM_REQUEST_READ``, ``PARAM_REQUEST_LIST`` for
-    :data:`~transformars.vehicle_links.mavlink.PX4_PARAMS`; ``TIMESYNC``. Anything else is counted.
+    :data:`~transformars.vehicle_links.mavlink.PX4_PARAMS` (a parameter the vehicle lacks is
+    answered as PX4 answers it: the STATUSTEXT ``[pm] unknown param: NAME``, no
+    PARAM_VALUE); ``TIMESYNC``. Anything else is counted.
     Unknown commands are answered ``MAV_RESULT_UNSUPPORTED``, as an autopilot does. A
     retransmitted ``COMMAND_LONG`` (``confirmation`` > 0, same parameters within 3 s) is
     answered with the first copy's result and not carried out twice.
@@ -92,10 +111,12 @@ import numpy as np
 
 from sim_backend import protocol as P
 from sim_backend.complaints import Complaints
+from sim_backend.mavlink import px4_messages as X
 from sim_backend.ready import SitlKind
 from transformars.rotor_numbering import motor_of_rotor
 from transformars.vehicle_links import esc_info as E
 from transformars.vehicle_links import mavlink as C
+from transformars.vehicle_links.geodetic import geodetic_to_enu, home_problem
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
@@ -124,6 +145,20 @@ _IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_
 _IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | \
     M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
 _FORCE_KILL = 21196
+_GLOBAL_FRAMES = frozenset((0, 3, 5, 6, 10, 11))  # MAV_FRAME_GLOBAL*, x/y are deg * 1e7
+_RELATIVE_FRAMES = frozenset((3, 6))  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT): z above home
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY
+            | M.MAV_SYS_STATUS_PREARM_CHECK)
+"""SYS_STATUS sensors present, enabled and (unless a fault says otherwise) healthy: the
+simulated IMU, magnetometer, barometer, GPS and position estimate, PX4's controllers, the
+battery and the pre-arm checks (what MAVSDK's ``health_all_ok`` reads)."""
 _FAULT_TEXT_WAIT_S = 0.5  # a FAULTY flag with no readable fault event after this fails every ESC
 
 
@@ -164,6 +199,9 @@ class BridgeOptions:
     fault_injection : bool
         Accept the simulator's fault-injection command (False: answer UNSUPPORTED, as a real
         vehicle does).
+    home : tuple of float or None
+        ``(lat_deg, lon_deg, alt_m)`` of the world origin (None: the swarm file's
+        ``mavlink.home``).
     """
 
     base_port: int = C.DEFAULT_BASE_PORT
@@ -180,8 +218,11 @@ class BridgeOptions:
     tcp: bool = False
     fault_telemetry: str = "both"
     fault_injection: bool = True
+    home: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
+        if self.home is not None and home_problem(tuple(self.home)):
+            raise ValueError(f"home: {home_problem(tuple(self.home))}")
         if self.fault_telemetry not in C.FAULT_TELEMETRY:
             raise ValueError(f"fault_telemetry must be one of {', '.join(C.FAULT_TELEMETRY)}, "
                              f"not {self.fault_telemetry!r}")
@@ -214,6 +255,7 @@ class BridgeStats:
     duplicates: int = 0
     foreign: int = 0  # datagrams from an address other than the vehicle's owner, dropped
     oversized: int = 0  # datagrams over MAX_DATAGRAM_BYTES, dropped unparsed
+    failed: int = 0  # commands whose handling raised (answered MAV_RESULT_FAILED)
 
 
 class _Writer:
@@ -260,6 +302,9 @@ class _Vehicle:
     faulty_since: float | None = None  # FAULTY rose with no rotor set known yet (wall clock)
     declared_faulty: bool = False  # the swarm file declares a fault or a degraded rotor
     esc_counter: int = 0
+    home_enu: tuple[float, float, float] | None = None  # the vehicle's home, world ENU m
+    periods: dict[int, float] = field(default_factory=dict)  # stream msgid -> period s (0 off)
+    due: dict[int, float] = field(default_factory=dict)  # stream msgid -> next send (wall)
 
 
 class MavlinkBridge:
@@ -308,6 +353,7 @@ class MavlinkBridge:
         self._text_id = 0
         self._warned_speed = False
         self._pending: dict[int, tuple[_Vehicle, int, int, int]] = {}
+        self._next_due = 0.0  # monotonic s when the next stream of any vehicle is due
         self._sel = selectors.DefaultSelector()
         self.sim_t = -1.0
         self._sim_heard = 0.0
@@ -319,12 +365,55 @@ class MavlinkBridge:
         self.esc_numbering: tuple[int, ...] = C.PX4_QUAD_X_MOTOR_OF_ROTOR \
             if self.n_rotors == 4 else tuple(range(1, self.n_rotors + 1))
         """PX4 ESC number (1-based) of each model rotor."""
+        self.origin_geo: tuple[float, float, float] = tuple(
+            o.home if o.home is not None else swarm.mavlink.home)
+        """(lat_deg, lon_deg, alt_m) of the world origin: the local NED origin's place."""
+        ut = swarm.unit_type
+        self.hover_throttle = min(100, int(round(
+            100.0 * ut.mass * ut.gravity / (ut.n_rotors * ut.max_rotor_thrust))))
+        """VFR_HUD throttle of a hovering unit (point physics), %: weight over full thrust."""
+        self._senders = {
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_position,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._send_global,
+            M.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._send_actuator_outputs,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_ext_state,
+            M.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._send_sim_values,
+            E.ESC_INFO_ID: self._send_esc_info,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps,
+            M.MAVLINK_MSG_ID_ALTITUDE: self._send_altitude,
+            M.MAVLINK_MSG_ID_VFR_HUD: self._send_vfr_hud,
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._send_battery,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
+        }
+        """The streamed messages, in sending order (each also on REQUEST_MESSAGE)."""
 
     # ------------------------------------------------------------------ life cycle
     @property
     def ports(self) -> tuple[int, ...]:
         """The UDP port of each unit, in swarm-file order."""
         return tuple(self.options.base_port + k for k in range(len(self.ids)))
+
+    def default_periods(self) -> dict[int, float]:
+        """Period (s) of each streamed message by id before any SET_MESSAGE_INTERVAL:
+        LOCAL_POSITION_NED at ``telemetry_hz``; GLOBAL_POSITION_INT, ATTITUDE,
+        EXTENDED_SYS_STATE, GPS_RAW_INT, ALTITUDE, VFR_HUD, the simulator's named values,
+        ESC_INFO (not in ``sim`` fault telemetry) and SERVO_OUTPUT_RAW (rigid physics only)
+        at ``status_hz``; HEARTBEAT at ``heartbeat_hz``; SYS_STATUS and BATTERY_STATUS at
+        1 Hz; HOME_POSITION at 0.5 Hz (and at once when it changes)."""
+        o = self.options
+        tel, st = 1.0 / o.telemetry_hz, 1.0 / o.status_hz
+        out = {mid: st for mid in self._senders}
+        out[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED] = tel
+        out[M.MAVLINK_MSG_ID_HEARTBEAT] = 1.0 / o.heartbeat_hz
+        out[M.MAVLINK_MSG_ID_SYS_STATUS] = 1.0
+        out[M.MAVLINK_MSG_ID_BATTERY_STATUS] = 1.0
+        out[M.MAVLINK_MSG_ID_HOME_POSITION] = 2.0
+        if o.fault_telemetry == "sim":
+            out[E.ESC_INFO_ID] = 0.0
+        return out
 
     @property
     def stats(self) -> dict[str, BridgeStats]:
@@ -350,7 +439,7 @@ class MavlinkBridge:
                                   f"{o.host}:{o.base_port + k}: {exc.strerror}") from None
                 s.setblocking(False)
                 v = _Vehicle(k, uid, s, params={**C.PX4_PARAMS, **o.params},
-                             silent_at=o.silent_units.get(uid))
+                             silent_at=o.silent_units.get(uid), periods=self.default_periods())
                 unit = self.swarm.units[k]
                 v.failed_rotors = {r for r, e in enumerate(unit.efficiency) if e <= 0.0}
                 if unit.fault == "unit":
@@ -483,17 +572,13 @@ class MavlinkBridge:
         """Serve until :meth:`stop` (blocks). :meth:`open` first (or use :meth:`start`)."""
         if self._session is None:
             self.open()
-        o = self.options
-        tel_p, st_p, hb_p = 1.0 / o.telemetry_hz, 1.0 / o.status_hz, 1.0 / o.heartbeat_hz
-        now = time.monotonic()
-        next_tel, next_st, next_hb, next_sys = now, now, now, now
         hb = threading.Thread(target=self._flight_heartbeat_loop, daemon=True,
                               name="mavlink-bridge-heartbeat")
         hb.start()
         self.ready.set()
         while not self._stop.is_set():
             now = time.monotonic()
-            wait = min(next_tel, next_st, next_hb) - now
+            wait = self._next_due - now
             if self._heap:
                 wait = min(wait, self._heap[0][0] - now)
             wait = max(0.0, min(wait, 0.005))
@@ -514,26 +599,28 @@ class MavlinkBridge:
                     v.silent = True
                     log.warning("endpoint of %s silent from t=%.3f s", v.uid, self.sim_t)
                 self._failsafe(v, now)
-            if not self.sim_alive:
-                next_tel = next_st = now + tel_p
+            if now >= self._next_due:
+                self._next_due = min((self._stream(v, now) for v in self.vehicles),
+                                     default=now + 0.005)
+
+    def _stream(self, v: _Vehicle, now: float) -> float:
+        """Send each of the vehicle's streams that is due (none while the SITL is silent:
+        a dead vehicle is silent; a late stream is not sent twice to catch up); returns
+        when the next one is due (monotonic s)."""
+        talk = self.sim_alive and not v.silent and (v.peer is not None or bool(v.tcp_clients))
+        nxt = now + 1.0
+        for mid, period in v.periods.items():
+            if period <= 0:
                 continue
-            if now >= next_tel:
-                next_tel = max(next_tel + tel_p, now)
-                for v in self.vehicles:
-                    self._send_position(v)
-            if now >= next_st:
-                next_st = max(next_st + st_p, now)
-                for v in self.vehicles:
-                    self._send_status(v)
-            if now >= next_hb:
-                next_hb = max(next_hb + hb_p, now)
-                sys_due = now >= next_sys
-                if sys_due:
-                    next_sys = now + 1.0
-                for v in self.vehicles:
-                    self._send_heartbeat(v)
-                    if sys_due:
-                        self._send_sys_status(v)
+            due = v.due.get(mid, now)
+            if not self.sim_alive:
+                due = v.due[mid] = now + period
+            elif now >= due:
+                due = v.due[mid] = max(due + period, now)
+                if talk:
+                    self._senders[mid](v)
+            nxt = min(nxt, due)
+        return nxt
 
     def _flight_heartbeat_loop(self) -> None:
         # its own thread, so that a busy endpoint loop never starves the SITL's watchdog
@@ -734,6 +821,9 @@ class MavlinkBridge:
                 return
             v.last_cmds[key] = [now, params, None]
             self._on_command(v, msg, now)
+        elif ty == "COMMAND_INT":
+            v.stats.commands += 1
+            self._on_command(v, msg, now)
         elif ty == "SET_MODE":
             v.stats.commands += 1
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
@@ -746,9 +836,13 @@ class MavlinkBridge:
             self._param_value(v, pid)
         elif ty == "PARAM_REQUEST_READ":
             pid = _param_id(msg.param_id)
-            if msg.param_index >= 0 and pid not in v.params:
+            if msg.param_index >= 0:
                 names = list(v.params)
-                pid = names[msg.param_index] if msg.param_index < len(names) else pid
+                if msg.param_index >= len(names):
+                    self._text(v, M.MAV_SEVERITY_INFO, f"[pm] unknown param ID: "
+                                                       f"{msg.param_index}")
+                    return
+                pid = names[msg.param_index]
             self._param_value(v, pid)
         elif ty == "PARAM_REQUEST_LIST":
             for pid in v.params:
@@ -760,7 +854,10 @@ class MavlinkBridge:
             v.stats.unhandled += 1
 
     def _param_value(self, v: _Vehicle, pid: str) -> None:
+        """PARAM_VALUE of ``pid``; for a parameter the vehicle lacks, PX4's answer: the
+        STATUSTEXT ``[pm] unknown param: NAME`` (and no PARAM_VALUE)."""
         if pid not in v.params:
+            self._text(v, M.MAV_SEVERITY_INFO, f"[pm] unknown param: {pid}")
             return
         names = list(v.params)
         v.mav.param_value_send(pid.encode(), v.params[pid], M.MAV_PARAM_TYPE_REAL32,
@@ -794,11 +891,39 @@ class MavlinkBridge:
         v.stats.setpoints_flown += 1
 
     def _on_command(self, v: _Vehicle, msg: Any, now: float) -> None:
-        cmd = msg.command
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-             msg.param7)
+        """A COMMAND_LONG or COMMAND_INT: always answered with one COMMAND_ACK (a handler
+        that raises is answered FAILED and counted, never left silent)."""
+        cmd = int(msg.command)
+        if msg.get_type() == "COMMAND_INT":
+            frame = int(msg.frame)
+            glob = frame in _GLOBAL_FRAMES
+            scale = 1e-7 if glob else 1.0
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale,
+                 msg.z)
+            rel = frame in _RELATIVE_FRAMES
+        else:
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                 msg.param7)
+            rel = False
+        try:
+            self._run_command(v, msg, cmd, tuple(float(x) for x in p), rel, now)
+        except Exception as exc:  # noqa: BLE001 - answered FAILED, the endpoints go on
+            v.stats.failed += 1
+            self._complain("failed", f"{v.uid}: command {cmd} failed: "
+                                     f"{type(exc).__name__}: {exc}")
+            self._ack(v, cmd, M.MAV_RESULT_FAILED, msg,
+                      reason=f"command {cmd} failed: {type(exc).__name__}")
+
+    def _run_command(self, v: _Vehicle, msg: Any, cmd: int, p: tuple[float, ...],
+                     rel: bool, now: float) -> None:
+        """Carry out one command; ``p`` its seven parameters (NaN: not given, as MAVLink
+        allows for unused ones), ``rel`` True when a COMMAND_INT altitude is above home."""
+        fin = [math.isfinite(x) for x in p]
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] < 0.5 and int(round(p[1])) == _FORCE_KILL:
+            if not fin[0]:
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="arm/disarm: param1 must be 1 (arm) or 0 (disarm)")
+            elif p[0] < 0.5 and fin[1] and int(round(p[1])) == _FORCE_KILL:
                 v.mode, v.failsafe = "hold", ""
                 self._publish(v, P.EmergencyStop(), ack=(cmd, msg))
                 self._text(v, M.MAV_SEVERITY_CRITICAL, "Emergency stop: motors killed")
@@ -807,7 +932,7 @@ class MavlinkBridge:
         elif cmd == M.MAV_CMD_NAV_TAKEOFF:
             z0 = float(v.state.pos[2]) if v.state is not None else 0.0
             ground = v.home_z if v.home_z is not None else z0
-            h = p[6] if math.isfinite(p[6]) else ground + v.params["MIS_TAKEOFF_ALT"]
+            h = p[6] if fin[6] else ground + v.params["MIS_TAKEOFF_ALT"]
             dur = max(abs(h - z0) / max(v.params["MPC_TKO_SPEED"], 1e-3), 0.1)
             v.mode, v.failsafe = "takeoff", ""
             self._publish(v, P.Takeoff(float(h), float(dur)), ack=(cmd, msg))
@@ -817,22 +942,102 @@ class MavlinkBridge:
             else:  # already down: nothing to do, as an autopilot answers
                 self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            res = self._set_mode(v, int(round(p[1])), int(round(p[2])), now)
+            if not (fin[1] and (fin[2] or p[1] != 4)):
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="set mode: param2 (PX4 main mode) missing")
+                return
+            res = self._set_mode(v, int(round(p[1])), int(round(p[2])) if fin[2] else 0, now)
             self._ack(v, cmd, res, msg)
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._set_interval(v, msg, p, now)
+        elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                     M.MAV_CMD_GET_HOME_POSITION):
+            mid = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                   M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(
+                       cmd, int(p[0]) if fin[0] else -1)
+            self._request_message(v, msg, cmd, mid)
+        elif cmd == M.MAV_CMD_DO_SET_HOME:
+            self._do_set_home(v, msg, p, rel)
         elif cmd == C.CMD_SIM_DOCK:
             others = [self.ids[k] for k in C.unit_mask_indices(p[1:7])
                       if k < len(self.ids) and k != v.index]
-            if int(round(p[0])) == C.DOCK and others:
+            op = int(round(p[0])) if fin[0] else -1
+            if op == C.DOCK and others:
                 self._publish(v, P.Dock(tuple(others)), ack=(cmd, msg))
-            elif int(round(p[0])) == C.UNDOCK:
+            elif op == C.UNDOCK:
                 self._publish(v, P.Undock(tuple(others)), ack=(cmd, msg))
             else:
-                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg)
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="dock: param1 must be 1 (dock) or 2 (undock) with partners")
         elif cmd == C.CMD_SIM_FAULT and self.options.fault_injection:
             self._inject_fault(v, p[0], p[1], msg)
         else:
             v.stats.unhandled += 1
-            self._ack(v, cmd, M.MAV_RESULT_UNSUPPORTED, msg)
+            self._ack(v, cmd, M.MAV_RESULT_UNSUPPORTED, msg,
+                      reason=f"command {cmd} unsupported", severity=M.MAV_SEVERITY_INFO)
+
+    def _set_interval(self, v: _Vehicle, msg: Any, p: tuple[float, ...], now: float) -> None:
+        """SET_MESSAGE_INTERVAL: param1 the message id, param2 the interval (us; -1 stops
+        the stream, 0 restores its default rate)."""
+        cmd = M.MAV_CMD_SET_MESSAGE_INTERVAL
+        mid = int(p[0]) if math.isfinite(p[0]) else -1
+        if mid not in self._senders or not math.isfinite(p[1]):
+            self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                      reason=f"message interval: message {mid} is not streamed"
+                      if mid not in self._senders else "message interval: param2 missing")
+            return
+        if p[1] < 0:
+            period = 0.0
+        elif p[1] == 0:
+            period = self.default_periods()[mid]
+        else:
+            period = max(p[1] * 1e-6, 1e-3)  # at most 1 kHz
+        v.periods[mid] = period
+        v.due[mid] = now
+        self._next_due = 0.0
+        self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
+
+    def _request_message(self, v: _Vehicle, msg: Any, cmd: int, mid: int) -> None:
+        """REQUEST_MESSAGE (and the older GET_HOME_POSITION, REQUEST_AUTOPILOT_CAPABILITIES):
+        acknowledged, then the message sent once."""
+        if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            send = self._send_autopilot_version
+        elif mid == M.MAVLINK_MSG_ID_HOME_POSITION and v.home_enu is None:
+            self._ack(v, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED, msg,
+                      reason="home position not set yet")
+            return
+        elif mid in self._senders:
+            send = self._senders[mid]
+        else:
+            self._ack(v, cmd, M.MAV_RESULT_UNSUPPORTED, msg,
+                      reason=f"message {mid} cannot be requested",
+                      severity=M.MAV_SEVERITY_INFO)
+            return
+        self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
+        send(v)
+
+    def _do_set_home(self, v: _Vehicle, msg: Any, p: tuple[float, ...], rel: bool) -> None:
+        """DO_SET_HOME: param1 1 = here; else latitude, longitude (deg) and altitude (AMSL,
+        or above the current home from a COMMAND_INT in a relative frame) in param5..7."""
+        cmd = M.MAV_CMD_DO_SET_HOME
+        if math.isfinite(p[0]) and p[0] >= 0.5:
+            if v.state is None:
+                self._ack(v, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED, msg,
+                          reason="set home: no position yet")
+                return
+            self._set_home(v, v.state.pos)
+        else:
+            if not all(math.isfinite(x) for x in p[4:7]):
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="set home: latitude, longitude and altitude needed")
+                return
+            alt = p[6] + (self.origin_geo[2] + self._home_z(v) if rel else 0.0)
+            problem = home_problem((p[4], p[5], alt))
+            if problem:
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg, reason=f"set home: {problem}")
+                return
+            self._set_home(v, geodetic_to_enu((p[4], p[5], alt), self.origin_geo))
+        self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
 
     def _inject_fault(self, v: _Vehicle, mask_param: float, at_param: float, msg: Any) -> None:
         """CMD_SIM_FAULT: rotor bit mask (0: the whole unit) at SITL time (NaN: now)."""
@@ -883,10 +1088,16 @@ class MavlinkBridge:
         if name == "land":
             self._land(v, float("nan"))
             return M.MAV_RESULT_ACCEPTED
+        self._text(v, M.MAV_SEVERITY_WARNING, f"{name} mode not supported")
         return M.MAV_RESULT_UNSUPPORTED
 
-    def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any, record: bool = True) -> None:
+    def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any, record: bool = True, *,
+             reason: str | None = None, severity: int = M.MAV_SEVERITY_WARNING) -> None:
+        """COMMAND_ACK to the sender of ``msg``; ``reason`` (a refusal's why) also goes out
+        as a STATUSTEXT, after the ack."""
         self._ack_to(v, cmd, result, msg.get_srcSystem(), msg.get_srcComponent(), record)
+        if reason:
+            self._text(v, severity, reason)
 
     def _ack_to(self, v: _Vehicle, cmd: int, result: int, sysid: int, comp: int,
                 record: bool = True) -> None:
@@ -896,23 +1107,20 @@ class MavlinkBridge:
                 last[2] = result
         v.mav.command_ack_send(cmd, result, 0, 0, sysid, comp)
 
-    def _text(self, v: _Vehicle, severity: int, text: str, repeat: int = 1) -> None:
-        """Send a STATUSTEXT; long texts in MAVLink 2 chunks sharing a non-zero id.
-
-        With ``repeat`` > 1 the text is sent that many times under one id (the ground side
-        keeps the first copy), so that a lossy link rarely loses it.
-        """
+    def _text(self, v: _Vehicle, severity: int, text: str) -> None:
+        """Send one STATUSTEXT: a text of at most 50 bytes in one message with id 0, a
+        longer one (up to 500 bytes) in MAVLink 2 chunks of 50 sharing a non-zero id
+        (``chunk_seq`` 0, 1, ...; an empty chunk ends a text of a multiple of 50 bytes)."""
         raw = text.encode()[:500]
-        if len(raw) <= 50 and repeat <= 1:
+        if len(raw) <= 50:
             v.mav.statustext_send(severity, raw)
             return
         self._text_id = self._text_id % 65535 + 1
-        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)] or [b""]
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
         if len(chunks[-1]) == 50:
             chunks.append(b"")
-        for _ in range(max(1, repeat)):
-            for k, chunk in enumerate(chunks):
-                v.mav.statustext_send(severity, chunk, self._text_id, k)
+        for k, chunk in enumerate(chunks):
+            v.mav.statustext_send(severity, chunk, self._text_id, k)
 
     # ------------------------------------------------------------------ Zenoh
     def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None) -> None:
@@ -984,6 +1192,9 @@ class MavlinkBridge:
             v.faulty_since = None
         if v.home_z is None:
             v.home_z = float(s.pos[2])
+        if v.home_enu is None or (f & P.StateFlags.ARMED and not v.armed
+                                  and not f & P.StateFlags.AIRBORNE):
+            self._set_home(v, s.pos)  # as PX4: home is where the vehicle is armed
         v.armed = bool(f & P.StateFlags.ARMED)
         v.airborne = bool(f & P.StateFlags.AIRBORNE)
         prev, v.sitl_mode, v.flags = v.sitl_mode, int(s.mode), int(f)
@@ -998,6 +1209,12 @@ class MavlinkBridge:
                 v.mode, v.failsafe = "hold", ""
         else:
             v.landed_since = None
+
+    def _set_home(self, v: _Vehicle, pos: Sequence[float]) -> None:
+        """Move the vehicle's home (world ENU, m) and send HOME_POSITION at once."""
+        v.home_enu = (float(pos[0]), float(pos[1]), float(pos[2]))
+        v.due[M.MAVLINK_MSG_ID_HOME_POSITION] = 0.0
+        self._next_due = 0.0
 
     def _on_event(self, ev: P.Event) -> None:
         if not ev.units or ev.kind is P.EventKind.MALFORMED:
@@ -1017,7 +1234,7 @@ class MavlinkBridge:
             P.EventKind.DOCK, P.EventKind.UNDOCK, P.EventKind.LANDED,
             P.EventKind.LINK_RESTORED) else M.MAV_SEVERITY_CRITICAL
         kind = P.EventKind(ev.kind).name.lower()
-        self._text(self.vehicles[k], sev, C.format_sim_event(kind, ev.units, ev.text), repeat=3)
+        self._text(self.vehicles[k], sev, C.format_sim_event(kind, ev.units, ev.text))
 
     def _event_fault(self, ev: P.Event) -> str | tuple[int, ...] | None:
         """The rotors a FAULT event failed: its ``rotor_mask`` (``"unit"`` or model rotor
@@ -1074,29 +1291,79 @@ class MavlinkBridge:
         v.mav.local_position_ned_send(int(s.t * 1000.0) & 0xFFFFFFFF, p[0], p[1], p[2],
                                       vel[0], vel[1], vel[2])
 
-    def _send_status(self, v: _Vehicle) -> None:
+    def _send_attitude(self, v: _Vehicle) -> None:
         s = v.state
-        if s is None or v.silent or (v.peer is None and not v.tcp_clients):
+        if s is None:
+            return
+        # FLU to FRD: roll keeps its sign, pitch changes it
+        v.mav.attitude_send(int(s.t * 1000.0) & 0xFFFFFFFF, float(s.roll), -float(s.pitch),
+                            C.yaw_enu_to_ned(s.yaw), 0.0, 0.0, 0.0)
+
+    def _send_ext_state(self, v: _Vehicle) -> None:
+        if v.state is not None:
+            v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self._landed_state(v))
+
+    def _send_sim_values(self, v: _Vehicle) -> None:
+        """The simulator's NAMED_VALUE_INT body and flags and NAMED_VALUE_FLOAT cm."""
+        s = v.state
+        if s is None:
             return
         ms = int(s.t * 1000.0) & 0xFFFFFFFF
-        # FLU to FRD: roll keeps its sign, pitch changes it
-        v.mav.attitude_send(ms, float(s.roll), -float(s.pitch), C.yaw_enu_to_ned(s.yaw),
-                            0.0, 0.0, 0.0)
-        if s.flags & P.StateFlags.ROTOR_COMMANDS:  # rigid SITL: the allocated commands
-            self._send_actuator_outputs(v, s)
-        v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self._landed_state(v))
         v.mav.named_value_int_send(ms, C.NV_BODY.encode(), int(s.body) & 0x7FFFFFFF)
         flags = int(s.flags)
         if self.options.fault_telemetry == "esc":
             flags &= ~int(P.StateFlags.FAULTY)
         v.mav.named_value_int_send(ms, C.NV_FLAGS.encode(), flags)
         v.mav.named_value_float_send(ms, C.NV_CM.encode(), float(s.cm))
-        if self.options.fault_telemetry != "sim":
-            self._send_esc_info(v, s)
 
-    def _send_actuator_outputs(self, v: _Vehicle, s: P.State) -> None:
+    def _home_z(self, v: _Vehicle) -> float:
+        return v.home_enu[2] if v.home_enu is not None else 0.0
+
+    def _send_global(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is not None:
+            X.send_global_position(v.mav, int(s.t * 1000.0) & 0xFFFFFFFF, s.pos, s.vel, s.yaw,
+                                   self.origin_geo, self._home_z(v))
+
+    def _send_gps(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is not None:
+            X.send_gps_raw(v.mav, int(max(s.t, 0.0) * 1e6), s.pos, s.vel, self.origin_geo,
+                           M.GPS_FIX_TYPE_3D_FIX)
+
+    def _send_altitude(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is not None:
+            X.send_altitude(v.mav, int(max(s.t, 0.0) * 1e6), s.pos, self.origin_geo,
+                            self._home_z(v))
+
+    def _send_vfr_hud(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is None:
+            return
+        if s.flags & P.StateFlags.ROTOR_COMMANDS:
+            throttle = int(round(100.0 * sum(s.rotor_cmd[:self.n_rotors]) / self.n_rotors))
+        else:
+            throttle = self.hover_throttle if v.airborne else 0
+        X.send_vfr_hud(v.mav, s.pos, s.vel, s.yaw, self.origin_geo, throttle)
+
+    def _send_battery(self, v: _Vehicle) -> None:
+        X.send_battery(v.mav, M)
+
+    def _send_home(self, v: _Vehicle) -> None:
+        if v.home_enu is not None:
+            X.send_home(v.mav, v.home_enu, self.origin_geo)
+
+    def _send_autopilot_version(self, v: _Vehicle) -> None:
+        X.send_autopilot_version(v.mav, X.capabilities(M, mission=False), v.index + 1)
+
+    def _send_actuator_outputs(self, v: _Vehicle) -> None:
         """SERVO_OUTPUT_RAW: the rotors' allocated commands as PWM 1000..2000 us on the
-        vehicle's outputs (ESC numbering), as PX4 reports its actuator outputs."""
+        vehicle's outputs (ESC numbering), as PX4 reports its actuator outputs (rigid SITL
+        only: the point-mass SITL allocates none)."""
+        s = v.state
+        if s is None or not s.flags & P.StateFlags.ROTOR_COMMANDS:
+            return
         pwm = [0] * 8
         for rotor, frac in enumerate(s.rotor_cmd[:len(self.esc_numbering)]):
             out = motor_of_rotor(rotor, self.esc_numbering) - 1
@@ -1104,8 +1371,11 @@ class MavlinkBridge:
                 pwm[out] = int(round(1000.0 + 1000.0 * min(max(frac, 0.0), 1.0)))
         v.mav.servo_output_raw_send(int(max(s.t, 0.0) * 1e6) & 0xFFFFFFFF, 0, *pwm)
 
-    def _send_esc_info(self, v: _Vehicle, s: P.State) -> None:
+    def _send_esc_info(self, v: _Vehicle) -> None:
         """ESC_INFO of every ESC of the unit (4 per message), failed rotors flagged."""
+        s = v.state
+        if s is None:
+            return
         flags = C.esc_failure_flags(v.failed_rotors, self.esc_numbering)
         n = len(flags)
         us = int(max(s.t, 0.0) * 1e6)
@@ -1145,8 +1415,7 @@ class MavlinkBridge:
     def _send_sys_status(self, v: _Vehicle) -> None:
         if v.silent or (v.peer is None and not v.tcp_clients):
             return
-        sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
+        sensors = _SENSORS
         if self.options.fault_telemetry == "sim":
             health = sensors if not v.flags & P.StateFlags.FAULTY else \
                 sensors & ~M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -1154,9 +1423,12 @@ class MavlinkBridge:
             sensors |= M.MAV_SYS_STATUS_SENSOR_PROPULSION
             health = sensors & ~M.MAV_SYS_STATUS_SENSOR_PROPULSION if v.failed_rotors \
                 else sensors
+        if v.flags & P.StateFlags.CRASHED:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK  # a crashed vehicle cannot be armed
         n = v.stats.rx + v.stats.rx_dropped
         drop = int(10000 * v.stats.rx_dropped / n) if n else 0
-        v.mav.sys_status_send(sensors, sensors, health, 0, 12600, -1, 100, min(drop, 10000),
+        v.mav.sys_status_send(sensors, sensors, health, 0,
+                              X.BATTERY_CELLS * X.BATTERY_CELL_MV, -1, 100, min(drop, 10000),
                               v.stats.bad_frame & 0xFFFF, 0, 0, 0, 0)
 
 
