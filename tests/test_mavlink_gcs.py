@@ -20,8 +20,10 @@ from pathlib import Path
 import pytest
 from conftest import poll_until, zenoh_sitl
 
+from sim_backend import protocol as P
 from sim_backend.launch import free_udp_ports
 from sim_backend.mavlink.bridge import run_mavlink_bridge
+from sim_backend.observe import Observer
 from transformars.swarmfile import load_swarm
 from transformars.vehicle_links.geodetic import geodetic_to_enu
 
@@ -101,7 +103,7 @@ class Gcs:
 
 @pytest.fixture(scope="module")
 def vehicle() -> Iterator[tuple]:
-    """(bridge, gcs, observer-free swarm) on one real-time SITL of mav_solo.yaml."""
+    """(swarm, bridge, gcs, the SITL's Zenoh endpoint): one real-time SITL of mav_solo.yaml."""
     with zenoh_sitl(SOLO, exit_on_idle_s=None) as sim:
         swarm = load_swarm(SOLO)
         base = free_udp_ports(1)
@@ -109,14 +111,14 @@ def vehicle() -> Iterator[tuple]:
         gcs = Gcs(base)
         try:
             gcs.wait("HEARTBEAT", "LOCAL_POSITION_NED", "HOME_POSITION")
-            yield swarm, bridge, gcs
+            yield swarm, bridge, gcs, sim.endpoint
         finally:
             gcs.close()
             bridge.stop()
 
 
 def test_geodetic_telemetry_matches_the_local_position_and_the_swarm_files_home(vehicle):
-    swarm, bridge, gcs = vehicle
+    swarm, bridge, gcs, endpoint = vehicle
     assert swarm.mavlink.home == HOME
     gcs.wait("GLOBAL_POSITION_INT", "GPS_RAW_INT", "ALTITUDE", "VFR_HUD", "BATTERY_STATUS",
              "SYS_STATUS")
@@ -159,7 +161,7 @@ def test_geodetic_telemetry_matches_the_local_position_and_the_swarm_files_home(
 
 
 def test_every_command_is_acknowledged_nan_parameters_included(vehicle):
-    swarm, bridge, gcs = vehicle
+    swarm, bridge, gcs, endpoint = vehicle
     # MAVSDK's arm and disarm: every unused parameter NaN
     assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1, NAN, NAN, NAN, NAN, NAN,
                        NAN) == R.MAV_RESULT_ACCEPTED
@@ -183,7 +185,7 @@ def test_every_command_is_acknowledged_nan_parameters_included(vehicle):
 
 
 def test_home_moves_with_do_set_home_over_command_int(vehicle):
-    swarm, bridge, gcs = vehicle
+    swarm, bridge, gcs, endpoint = vehicle
     lat, lon = 52.0 + 2e-5, 4.37 - 3e-5  # about 2.2 m north, 2.1 m west of the origin
     assert gcs.command(R.MAV_CMD_DO_SET_HOME, 0, use_int=True, frame=R.MAV_FRAME_GLOBAL_INT,
                        x=int(round(lat * 1e7)), y=int(round(lon * 1e7))) == R.MAV_RESULT_ACCEPTED
@@ -205,7 +207,7 @@ def test_home_moves_with_do_set_home_over_command_int(vehicle):
 
 
 def test_a_missing_parameter_is_answered_as_px4_does(vehicle):
-    swarm, bridge, gcs = vehicle
+    swarm, bridge, gcs, endpoint = vehicle
     gcs.conn.mav.param_request_read_send(1, 1, b"NO_SUCH_PARAM", -1)
     assert gcs.text_with("[pm] unknown param: NO_SUCH_PARAM")
     gcs.conn.mav.param_request_read_send(1, 1, b"", 999)
@@ -216,7 +218,7 @@ def test_a_missing_parameter_is_answered_as_px4_does(vehicle):
 
 
 def test_set_message_interval_stops_and_restores_a_stream(vehicle):
-    swarm, bridge, gcs = vehicle
+    swarm, bridge, gcs, endpoint = vehicle
     gid = R.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
     assert gcs.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, gid, -1) == R.MAV_RESULT_ACCEPTED
 
@@ -232,3 +234,59 @@ def test_set_message_interval_stops_and_restores_a_stream(vehicle):
     assert gcs.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, gid, 0) == R.MAV_RESULT_ACCEPTED
     assert positions_after(50).count("GLOBAL_POSITION_INT") >= 3
     assert gcs.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5) == R.MAV_RESULT_DENIED
+
+
+def test_a_generic_ground_station_flies_takeoff_offboard_hold_land_disarm(vehicle):
+    swarm, bridge, gcs, endpoint = vehicle
+    obs = Observer(swarm.name, connect=[endpoint])
+
+    def state() -> P.State:
+        return obs.snapshot().states["s"]
+
+    def pumped(cond) -> object:
+        return lambda: gcs.pump() or cond()
+
+    try:
+        poll_until(lambda: "s" in obs.snapshot().states, 10.0, "a SITL state")
+        z0 = state().pos[2]
+        gcs.conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 0.8, R.MAV_PARAM_TYPE_REAL32)
+        assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1, NAN, NAN, NAN, NAN, NAN,
+                           NAN) == R.MAV_RESULT_ACCEPTED
+        # NaN altitude: MIS_TAKEOFF_ALT above home, as PX4 reads it
+        assert gcs.command(R.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN,
+                           NAN) == R.MAV_RESULT_ACCEPTED
+        poll_until(pumped(lambda: state().mode == P.Mode.HOVER
+                          and abs(state().pos[2] - z0 - 0.8) < 0.05), 20.0, "hover at 0.8 m",
+                   interval_s=0.0)
+        x0, y0, z1 = state().pos
+        mask = 0b0000_1111_1111_1000  # position only (velocity, acceleration, yaw ignored)
+
+        def setpoint() -> None:  # north 0.4 m, east 0.2 m, same height (NED)
+            gcs.conn.mav.set_position_target_local_ned_send(
+                0, 1, 1, R.MAV_FRAME_LOCAL_NED, mask, y0 + 0.4, x0 + 0.2, -z1,
+                0, 0, 0, 0, 0, 0, 0, 0)
+
+        setpoint()
+        assert gcs.command(R.MAV_CMD_DO_SET_MODE, R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, NAN,
+                           NAN, NAN, NAN, NAN) == R.MAV_RESULT_ACCEPTED  # PX4 offboard
+
+        def arrived() -> bool:
+            setpoint()  # PX4 wants the stream kept up
+            gcs.pump()
+            x, y, _ = state().pos
+            return abs(y - y0 - 0.4) < 0.03 and abs(x - x0 - 0.2) < 0.03
+
+        poll_until(arrived, 20.0, "the offboard goal", interval_s=0.02)
+        assert gcs.command(R.MAV_CMD_DO_SET_MODE, R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3,
+                           NAN, NAN, NAN, NAN) == R.MAV_RESULT_ACCEPTED  # PX4 hold
+        assert gcs.command(R.MAV_CMD_NAV_LAND, NAN, NAN, NAN, NAN, NAN, NAN,
+                           NAN) == R.MAV_RESULT_ACCEPTED
+        poll_until(pumped(lambda: gcs.last["EXTENDED_SYS_STATE"].landed_state
+                          == R.MAV_LANDED_STATE_ON_GROUND), 30.0, "on the ground",
+                   interval_s=0.0)
+        assert state().mode == P.Mode.LANDED
+        assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 0, NAN, NAN, NAN, NAN, NAN,
+                           NAN) == R.MAV_RESULT_ACCEPTED
+        poll_until(lambda: not state().flags & P.StateFlags.ARMED, 10.0, "disarmed")
+    finally:
+        obs.close()
