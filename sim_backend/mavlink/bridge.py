@@ -117,6 +117,7 @@ from transformars.rotor_numbering import motor_of_rotor
 from transformars.vehicle_links import esc_info as E
 from transformars.vehicle_links import mavlink as C
 from transformars.vehicle_links.geodetic import geodetic_to_enu, home_problem
+from transformars.vehicle_links.signing import KEY_BYTES
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
@@ -202,6 +203,12 @@ class BridgeOptions:
     home : tuple of float or None
         ``(lat_deg, lon_deg, alt_m)`` of the world origin (None: the swarm file's
         ``mavlink.home``).
+    signing_key : bytes or None
+        The swarm's 32-byte MAVLink 2 signing key (None: unsigned links): every message the
+        vehicles send is signed, and an unsigned or badly signed message received (a
+        ``RADIO_STATUS`` of a local radio excepted, as the MAVLink signing guide allows)
+        is dropped and counted (:class:`BridgeStats` ``unsigned``, ``bad_signature``,
+        SYS_STATUS ``errors_count1``, the log).
     """
 
     base_port: int = C.DEFAULT_BASE_PORT
@@ -219,8 +226,11 @@ class BridgeOptions:
     fault_telemetry: str = "both"
     fault_injection: bool = True
     home: tuple[float, float, float] | None = None
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if self.signing_key is not None and len(self.signing_key) != KEY_BYTES:
+            raise ValueError(f"a signing key is {KEY_BYTES} bytes, got {len(self.signing_key)}")
         if self.home is not None and home_problem(tuple(self.home)):
             raise ValueError(f"home: {home_problem(tuple(self.home))}")
         if self.fault_telemetry not in C.FAULT_TELEMETRY:
@@ -256,6 +266,8 @@ class BridgeStats:
     foreign: int = 0  # datagrams from an address other than the vehicle's owner, dropped
     oversized: int = 0  # datagrams over MAX_DATAGRAM_BYTES, dropped unparsed
     failed: int = 0  # commands whose handling raised (answered MAV_RESULT_FAILED)
+    unsigned: int = 0  # unsigned messages refused (signing on)
+    bad_signature: int = 0  # messages with a wrong signature (key, or a replayed timestamp)
 
 
 class _Writer:
@@ -447,10 +459,8 @@ class MavlinkBridge:
                 v.declared_faulty = bool(unit.faulty)
                 if o.remote_base_port is not None:
                     v.peer = ("127.0.0.1", o.remote_base_port + k)
-                v.mav = mavlink2.MAVLink(_Writer(self, v), srcSystem=k + 1, srcComponent=1)
-                v.mav.robust_parsing = True
-                v.foreign_mav = mavlink2.MAVLink(None, srcSystem=k + 1, srcComponent=1)
-                v.foreign_mav.robust_parsing = True
+                v.mav = self._parser(_Writer(self, v), k)
+                v.foreign_mav = self._parser(None, k)
                 self.vehicles.append(v)
                 self._sel.register(s, selectors.EVENT_READ, ("udp", v, None))
                 if o.tcp:
@@ -497,6 +507,21 @@ class MavlinkBridge:
         for key in (P.states_key(name), P.events_key(name), P.unit_ack_key(name, "*"),
                     P.sim_heartbeat_key(name), P.clock_key(name)):
             self._subs.append(s.declare_subscriber(key, cb))
+
+    def _parser(self, sink: Any, k: int) -> Any:
+        """A robust pymavlink MAVLink 2 object of vehicle ``k`` (system ``k + 1``), signing
+        with the swarm's key when there is one (link id ``k``; timestamps in 10 us since
+        2015-01-01 UTC, from the wall clock, as the signing guide asks)."""
+        mav = mavlink2.MAVLink(sink, srcSystem=k + 1, srcComponent=1)
+        mav.robust_parsing = True
+        key = self.options.signing_key
+        if key is not None:
+            mav.signing.secret_key = bytes(key)
+            mav.signing.sign_outgoing = sink is not None
+            mav.signing.link_id = k & 0xFF
+            mav.signing.timestamp = int(max(time.time() - _SIGNING_EPOCH, 0.0) * 1e5)
+            mav.signing.allow_unsigned_callback = _allow_unsigned
+        return mav
 
     def start(self) -> MavlinkBridge:
         """Open (if needed) and serve in a background thread; returns self."""
@@ -662,9 +687,7 @@ class MavlinkBridge:
         except OSError:
             return
         c.setblocking(False)
-        parser = mavlink2.MAVLink(None, srcSystem=v.index + 1, srcComponent=1)
-        parser.robust_parsing = True
-        v.tcp_clients[c] = parser
+        v.tcp_clients[c] = self._parser(None, v.index)
         self._sel.register(c, selectors.EVENT_READ, ("tcp", v, None))
 
     def _drop_client(self, v: _Vehicle, c: socket.socket) -> None:
@@ -757,10 +780,7 @@ class MavlinkBridge:
             # so that a flood of garbage cannot busy the endpoints' one thread)
             msgs = []
             if data[:1] in (b"\xfd", b"\xfe"):
-                try:
-                    msgs = v.foreign_mav.parse_buffer(data) or []
-                except mavlink2.MAVError:
-                    msgs = []
+                msgs = self._parse(v, v.foreign_mav, data, addr) or []
             good = [m for m in msgs if m.get_type() != "BAD_DATA"]
             if not good or any(m.get_srcSystem() != v.peer_sysid for m in good):
                 v.stats.foreign += 1
@@ -768,9 +788,8 @@ class MavlinkBridge:
                                           f"vehicle answers {v.peer}, system {v.peer_sysid})")
                 return
         else:
-            try:
-                msgs = (parser or v.mav).parse_buffer(data) or []
-            except mavlink2.MAVError:
+            msgs = self._parse(v, parser or v.mav, data, addr)
+            if msgs is None:
                 v.stats.bad_frame += 1
                 return
         good = [m for m in msgs if m.get_type() != "BAD_DATA"]
@@ -784,6 +803,29 @@ class MavlinkBridge:
                 v.stats.unhandled += 1
                 self._complain("unhandled", f"MAVLink message {msg.get_type()} from {addr} not "
                                             f"handled: {type(exc).__name__}: {exc}")
+
+    def _parse(self, v: _Vehicle, mav: Any, data: bytes, addr: Any) -> list | None:
+        """Parse one datagram (None if pymavlink raised); counts and logs what signing
+        refused. A refused message is dropped here, so it is never a bad frame, never
+        handled, and never makes its sender the vehicle's owner."""
+        sg = mav.signing
+        rejected, bad = sg.reject_count, sg.badsig_count
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except mavlink2.MAVError:
+            return None
+        n_bad = sg.badsig_count - bad
+        n_unsigned = max(sg.reject_count - rejected - n_bad, 0)
+        if n_bad or n_unsigned:
+            v.stats.bad_signature += n_bad
+            v.stats.unsigned += n_unsigned
+            self._complain("signature", f"{v.uid}: refused {n_unsigned} unsigned and {n_bad} "
+                                        f"badly signed message(s) from {addr or 'TCP'} "
+                                        f"(signing on; {v.stats.unsigned} unsigned and "
+                                        f"{v.stats.bad_signature} bad so far)")
+            msgs = [m for m in msgs if not (m.get_type() == "BAD_DATA"
+                                            and "signature" in str(m.reason))]
+        return msgs
 
     def _complain(self, kind: str, text: str) -> None:
         held = self._complaints.allow(kind)
@@ -1429,7 +1471,16 @@ class MavlinkBridge:
         drop = int(10000 * v.stats.rx_dropped / n) if n else 0
         v.mav.sys_status_send(sensors, sensors, health, 0,
                               X.BATTERY_CELLS * X.BATTERY_CELL_MV, -1, 100, min(drop, 10000),
-                              v.stats.bad_frame & 0xFFFF, 0, 0, 0, 0)
+                              v.stats.bad_frame & 0xFFFF,
+                              (v.stats.unsigned + v.stats.bad_signature) & 0xFFFF, 0, 0, 0)
+
+
+_SIGNING_EPOCH = 1420070400.0  # 2015-01-01 00:00 UTC, the MAVLink signing timestamp's zero
+
+
+def _allow_unsigned(mav: Any, msg_id: int) -> bool:
+    """What a signing vehicle accepts unsigned: only a local radio's RADIO_STATUS."""
+    return msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
 
 
 def _same(a: Sequence[float], b: Sequence[float]) -> bool:

@@ -68,6 +68,12 @@ def add_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> None:
                    action="store_false",
                    help="answer the simulator's fault-injection command UNSUPPORTED, as a "
                         "real vehicle does")
+    g.add_argument(f"--{prefix}signing-key", dest="mav_signing_key", default=None,
+                   metavar="PATH",
+                   help="MAVLink 2 signing key file (64 hex digits or a passphrase, hashed "
+                        "with SHA-256 as MAVProxy does; default: the swarm file's "
+                        "mavlink.signing_key_file): the vehicles sign what they send and "
+                        "refuse, and count, unsigned or badly signed messages")
     g.add_argument(f"--{prefix}remote-base-port", dest="mav_remote_base_port", type=int,
                    default=None, metavar="PORT",
                    help="unit k also sends to 127.0.0.1:PORT+k before a ground station "
@@ -93,7 +99,10 @@ def bridge_from_args(args: argparse.Namespace, swarm: Any, zenoh_endpoints: Any,
     options; raises SwarmFileError for a bad option value or unit."""
     from sim_backend.mavlink.bridge import BridgeOptions, MavlinkBridge
     from transformars.errors import SwarmFileError
+    from transformars.vehicle_links.signing import read_signing_key
 
+    key_file = getattr(args, "mav_signing_key", None) or swarm.mavlink.signing_key_file
+    key = read_signing_key(key_file) if key_file else None
     try:
         opts = BridgeOptions(
             base_port=args.mav_base_port, host=args.mav_host, latency_s=args.mav_latency,
@@ -102,6 +111,7 @@ def bridge_from_args(args: argparse.Namespace, swarm: Any, zenoh_endpoints: Any,
             tcp=bool(getattr(args, "mav_tcp", False)),
             fault_telemetry=getattr(args, "mav_fault_telemetry", "both"),
             fault_injection=bool(getattr(args, "mav_fault_injection", True)),
+            signing_key=key,
         )
         bridge = MavlinkBridge(swarm, zenoh_endpoints, opts, swarm_key=swarm_key,
                                zenoh_config=getattr(args, "zenoh_config", None))
