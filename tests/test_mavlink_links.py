@@ -80,3 +80,24 @@ def test_signing_key_from_hex_or_a_passphrase(tmp_path):
         read_signing_key(f)
     with pytest.raises(SwarmFileError, match="cannot read the signing key"):
         read_signing_key(tmp_path / "missing")
+
+
+def test_px4_port_convention_of_the_command_line():
+    import argparse
+
+    from sim_backend.mavlink.bridge import BridgeOptions, remote_port
+    from sim_backend.mavlink.cli import add_options, ports_of_args
+
+    parser = argparse.ArgumentParser()
+    add_options(parser, prefix="mavlink-")  # as `transformars sim` has them
+    args = parser.parse_args(["--mavlink-ports", "px4"])
+    assert ports_of_args(args) == (14580, 14540, True)  # PX4 SITL's API/offboard link
+    assert ports_of_args(parser.parse_args([])) == (14560, None, False)
+    assert ports_of_args(parser.parse_args(["--mavlink-ports", "px4", "--mavlink-base-port",
+                                            "20000"])) == (20000, 14540, True)
+    px4 = BridgeOptions(base_port=14580, remote_base_port=14540, px4_remote_ports=True)
+    # instance k sends to 14540 + k; PX4 puts the 11th instance on 14549 with the 10th
+    assert [remote_port(px4, k) for k in (0, 1, 9, 10, 30)] == [14540, 14541, 14549, 14549,
+                                                               14549]
+    plain = BridgeOptions(base_port=14560, remote_base_port=15000)
+    assert [remote_port(plain, k) for k in (0, 10)] == [15000, 15010]

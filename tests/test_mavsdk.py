@@ -11,6 +11,7 @@ times its nominal duration.
 from __future__ import annotations
 
 import asyncio
+import math
 import warnings
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -27,10 +28,12 @@ from transformars.swarmfile import load_swarm
 with warnings.catch_warnings():  # 3.17.4 says the gRPC API moves to 'mavsdk-grpc'
     warnings.simplefilter("ignore", FutureWarning)
     from mavsdk import System
+    from mavsdk.mission import MissionItem, MissionPlan
     from mavsdk.offboard import PositionNedYaw
     from mavsdk.param import ParamError
 
 SOLO = str(Path(__file__).parent / "data" / "mav_solo.yaml")
+NAN = math.nan
 
 pytestmark = [pytest.mark.integration, pytest.mark.xdist_group("mavsdk")]
 
@@ -121,6 +124,63 @@ def test_mavsdk_connects_checks_health_and_flies_offboard_hold_land_disarm(vehic
             await first(drone.telemetry.in_air(), lambda a: not a, 30.0)  # as MAVSDK users do
             assert state().mode == P.Mode.LANDED and not state().flags & P.StateFlags.AIRBORNE
             await drone.action.disarm()  # MAVSDK sends NaN in the unused parameters
+            await until(lambda: not state().flags & P.StateFlags.ARMED, 10.0, "disarmed")
+            assert bridge.stats["s"].failed == 0
+        finally:
+            drone._stop_mavsdk_server()
+
+    asyncio.run(fly())
+
+
+def test_mavsdk_uploads_downloads_flies_a_mission_returns_home_and_clears_it(vehicle):
+    bridge, obs, _ = vehicle
+    base = bridge.ports[0]
+
+    def state() -> P.State:
+        return obs.snapshot().states["s"]
+
+    async def fly() -> None:
+        drone = System(port=free_tcp_port())
+        try:
+            # the other convention: the ground station speaks first, to the vehicle's port
+            await drone.connect(system_address=f"udpout://127.0.0.1:{base}")
+            await first(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
+            await first(drone.telemetry.health_all_ok(), bool, 30.0)
+            here = await first(drone.telemetry.position(), lambda h: True, 10.0)
+            start = state().pos  # home once armed (PX4 sets home at arming)
+            # two waypoints 1 m above home: 0.6 m north, then 0.6 m east of that
+            d_lat = 0.6 / 111264.0  # m per degree of latitude at 52 N (WGS-84 arc)
+            d_lon = 0.6 / 68677.0  # and of longitude
+            legs = [(here.latitude_deg + d_lat, here.longitude_deg),
+                    (here.latitude_deg + d_lat, here.longitude_deg + d_lon)]
+            items = [MissionItem(lat, lon, 1.0, 1.0, False, NAN, NAN,
+                                 MissionItem.CameraAction.NONE, NAN, NAN, 0.05, NAN, NAN,
+                                 MissionItem.VehicleAction.NONE) for lat, lon in legs]
+            await drone.mission.set_return_to_launch_after_mission(False)
+            await drone.mission.upload_mission(MissionPlan(items))
+            raw = await drone.mission_raw.download_mission()
+            waypoints = [it for it in raw if it.command == 16]  # MAV_CMD_NAV_WAYPOINT
+            assert [(it.x, it.y) for it in waypoints] == [
+                (round(lat * 1e7), round(lon * 1e7)) for lat, lon in legs]
+            assert all(it.z == pytest.approx(1.0) for it in waypoints)
+            await drone.action.arm()
+            await drone.mission.start_mission()  # from the ground: PX4 takes off first
+            await first(drone.mission.mission_progress(),
+                        lambda p: p.total > 0 and p.current == p.total, 60.0)
+            assert await drone.mission.is_mission_finished()
+            x, y, z = state().pos
+            # the last waypoint: +0.6 m east (x) and north (y) of home, 1 m above it; the
+            # 1e-7 deg of the items is about 1 cm, the acceptance radius 5 cm
+            assert (x - start[0], y - start[1], z - start[2]) == pytest.approx(
+                (0.6, 0.6, 1.0), abs=0.06)
+            await drone.action.return_to_launch()
+            await first(drone.telemetry.flight_mode(), lambda m: m.name == "RETURN_TO_LAUNCH",
+                        10.0)
+            await first(drone.telemetry.in_air(), lambda a: not a, 60.0)
+            assert state().pos == pytest.approx(start, abs=0.05)  # landed at home
+            await drone.mission.clear_mission()
+            assert await drone.mission_raw.download_mission() == []
+            await drone.action.disarm()
             await until(lambda: not state().flags & P.StateFlags.ARMED, 10.0, "disarmed")
             assert bridge.stats["s"].failed == 0
         finally:

@@ -112,6 +112,7 @@ import numpy as np
 from sim_backend import protocol as P
 from sim_backend.complaints import Complaints
 from sim_backend.mavlink import px4_messages as X
+from sim_backend.mavlink.mission import Leg, MissionServer, mission_legs, rtl_legs
 from sim_backend.ready import SitlKind
 from transformars.rotor_numbering import motor_of_rotor
 from transformars.vehicle_links import esc_info as E
@@ -122,7 +123,7 @@ from transformars.vehicle_links.signing import KEY_BYTES
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-__all__ = ["BridgeOptions", "MavlinkBridge", "run_mavlink_bridge", "BridgeStats"]
+__all__ = ["BridgeOptions", "MavlinkBridge", "run_mavlink_bridge", "BridgeStats", "remote_port"]
 
 log = logging.getLogger("sim_backend.mavlink")
 
@@ -203,6 +204,9 @@ class BridgeOptions:
     home : tuple of float or None
         ``(lat_deg, lon_deg, alt_m)`` of the world origin (None: the swarm file's
         ``mavlink.home``).
+    px4_remote_ports : bool
+        PX4 SITL's remote ports: vehicle k sends to ``remote_base_port + min(k, 9)`` (PX4
+        gives the 11th vehicle on the same port as the 10th) instead of ``+ k``.
     signing_key : bytes or None
         The swarm's 32-byte MAVLink 2 signing key (None: unsigned links): every message the
         vehicles send is signed, and an unsigned or badly signed message received (a
@@ -226,6 +230,7 @@ class BridgeOptions:
     fault_telemetry: str = "both"
     fault_injection: bool = True
     home: tuple[float, float, float] | None = None
+    px4_remote_ports: bool = False
     signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -316,6 +321,10 @@ class _Vehicle:
     esc_counter: int = 0
     home_enu: tuple[float, float, float] | None = None  # the vehicle's home, world ENU m
     periods: dict[int, float] = field(default_factory=dict)  # stream msgid -> period s (0 off)
+    mission: MissionServer = field(default_factory=lambda: MissionServer(M))
+    auto: list[Leg] = field(default_factory=list)  # legs left of a mission or a return
+    auto_issued: bool = False  # the first leg's command was sent to the SITL
+    mission_done: bool = False  # the mission's last item was reached
     due: dict[int, float] = field(default_factory=dict)  # stream msgid -> next send (wall)
 
 
@@ -399,6 +408,7 @@ class MavlinkBridge:
             M.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
             M.MAVLINK_MSG_ID_BATTERY_STATUS: self._send_battery,
             M.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self._send_mission_current,
         }
         """The streamed messages, in sending order (each also on REQUEST_MESSAGE)."""
 
@@ -423,6 +433,7 @@ class MavlinkBridge:
         out[M.MAVLINK_MSG_ID_SYS_STATUS] = 1.0
         out[M.MAVLINK_MSG_ID_BATTERY_STATUS] = 1.0
         out[M.MAVLINK_MSG_ID_HOME_POSITION] = 2.0
+        out[M.MAVLINK_MSG_ID_MISSION_CURRENT] = 1.0
         if o.fault_telemetry == "sim":
             out[E.ESC_INFO_ID] = 0.0
         return out
@@ -458,7 +469,7 @@ class MavlinkBridge:
                     v.failed_rotors = set(range(self.n_rotors))
                 v.declared_faulty = bool(unit.faulty)
                 if o.remote_base_port is not None:
-                    v.peer = ("127.0.0.1", o.remote_base_port + k)
+                    v.peer = ("127.0.0.1", remote_port(o, k))
                 v.mav = self._parser(_Writer(self, v), k)
                 v.foreign_mav = self._parser(None, k)
                 self.vehicles.append(v)
@@ -624,6 +635,8 @@ class MavlinkBridge:
                     v.silent = True
                     log.warning("endpoint of %s silent from t=%.3f s", v.uid, self.sim_t)
                 self._failsafe(v, now)
+                self._auto_step(v, now)
+                v.mission.tick(v.mav, now)
             if now >= self._next_due:
                 self._next_due = min((self._stream(v, now) for v in self.vehicles),
                                      default=now + 0.005)
@@ -889,6 +902,13 @@ class MavlinkBridge:
         elif ty == "PARAM_REQUEST_LIST":
             for pid in v.params:
                 self._param_value(v, pid)
+        elif ty.startswith("MISSION_"):
+            if not v.mission.on_message(v.mav, msg, now):
+                v.stats.unhandled += 1
+            elif v.mission.changed:
+                v.mission.changed, v.mission_done = False, False
+                if v.mode == "mission":  # a new plan while flying one: hold, as PX4 does
+                    self._set_mode(v, *C.PX4_MODES["hold"], now)
         elif ty == "TIMESYNC":
             if msg.tc1 == 0:
                 v.mav.timesync_send(time.monotonic_ns(), msg.ts1)
@@ -1000,6 +1020,14 @@ class MavlinkBridge:
             self._request_message(v, msg, cmd, mid)
         elif cmd == M.MAV_CMD_DO_SET_HOME:
             self._do_set_home(v, msg, p, rel)
+        elif cmd == M.MAV_CMD_MISSION_START:
+            first = int(p[0]) if fin[0] and 0 <= p[0] < len(v.mission.items) else None
+            if first is not None:
+                v.mission.current = first
+            res = self._start_auto(v, "mission", now)
+            self._ack(v, cmd, res, msg)
+        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._ack(v, cmd, self._start_auto(v, "rtl", now), msg)
         elif cmd == C.CMD_SIM_DOCK:
             others = [self.ids[k] for k in C.unit_mask_indices(p[1:7])
                       if k < len(self.ids) and k != v.index]
@@ -1130,8 +1158,89 @@ class MavlinkBridge:
         if name == "land":
             self._land(v, float("nan"))
             return M.MAV_RESULT_ACCEPTED
+        if name in ("mission", "rtl"):
+            return self._start_auto(v, name, now)
         self._text(v, M.MAV_SEVERITY_WARNING, f"{name} mode not supported")
         return M.MAV_RESULT_UNSUPPORTED
+
+    # ------------------------------------------------------------------ missions, return
+    def _start_auto(self, v: _Vehicle, kind: str, now: float) -> int:
+        """Fly the stored mission from its current item (``"mission"``) or return home
+        (``"rtl"``): the MAV_RESULT. A mission starts on the ground too (as on PX4, it
+        flies once the vehicle is armed, taking off first to the first leg's height or
+        MIS_TAKEOFF_ALT above home, whichever is higher); a return needs the vehicle in the
+        air."""
+        s = v.state
+        if s is None or v.home_enu is None:
+            self._text(v, M.MAV_SEVERITY_WARNING, f"{kind}: no position or home yet")
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        prm = v.params
+        speed = prm["MPC_XY_CRUISE"]
+        if kind == "rtl":
+            if not v.airborne:
+                self._text(v, M.MAV_SEVERITY_WARNING, "Return denied: not in the air")
+                return M.MAV_RESULT_DENIED
+            legs = rtl_legs(s.pos, v.home_enu, prm["RTL_RETURN_ALT"], speed)
+        else:
+            if not v.mission.items:
+                self._text(v, M.MAV_SEVERITY_WARNING, "Mission denied: no mission")
+                return M.MAV_RESULT_DENIED
+            if v.mission_done:
+                v.mission.current, v.mission_done = 0, False
+            legs = mission_legs(v.mission.items, v.mission.current, s.pos, self.origin_geo,
+                                v.home_enu, speed=speed, takeoff_alt_m=prm["MIS_TAKEOFF_ALT"],
+                                return_alt_m=prm["RTL_RETURN_ALT"])
+            if not v.airborne and (not legs or legs[0].kind != "takeoff"):
+                z = max([v.home_enu[2] + prm["MIS_TAKEOFF_ALT"]]
+                        + [leg.target[2] for leg in legs[:1] if leg.kind == "goto"])
+                legs.insert(0, Leg("takeoff", (s.pos[0], s.pos[1], z), speed))
+        v.mode, v.failsafe, v.auto, v.auto_issued = kind, "", legs, False
+        v.due[M.MAVLINK_MSG_ID_MISSION_CURRENT] = now
+        self._next_due = 0.0
+        return M.MAV_RESULT_ACCEPTED
+
+    def _auto_step(self, v: _Vehicle, now: float) -> None:
+        """Issue the current leg of a mission or return, and move on once it is flown
+        (the SITL hovers at its goal, within the leg's acceptance radius)."""
+        if v.mode not in ("mission", "rtl"):
+            v.auto = []
+            return
+        s = v.state
+        if not v.auto or s is None or not (v.armed or v.airborne):
+            return  # a mission started on the ground waits for the arming
+        while v.auto and v.auto[0].kind == "item":
+            self._reached(v, v.auto.pop(0).seq)
+        if not v.auto:
+            return
+        leg = v.auto[0]
+        if not v.auto_issued:
+            v.auto_issued = True
+            if leg.kind == "land":
+                self._land(v, float("nan"))
+                v.auto = []
+                if leg.seq is not None:
+                    self._reached(v, leg.seq)
+                return
+            dist = float(np.linalg.norm(np.subtract(leg.target, s.pos)))
+            dur = max(dist / max(leg.speed, 1e-3), 0.1)
+            cmd = P.Takeoff(leg.target[2], dur) if leg.kind == "takeoff" else \
+                P.GoTo(*leg.target, float(s.yaw), dur)
+            self._publish(v, cmd, own=True)
+            return
+        if s.mode != P.Mode.HOVER or \
+                float(np.linalg.norm(np.subtract(leg.target, s.pos))) > max(leg.radius, 0.05):
+            return
+        v.auto.pop(0)
+        v.auto_issued = False
+        if leg.seq is not None:
+            self._reached(v, leg.seq)
+
+    def _reached(self, v: _Vehicle, seq: int) -> None:
+        v.mav.mission_item_reached_send(seq)
+        last = seq >= len(v.mission.items) - 1
+        v.mission.current = min(seq + 1, len(v.mission.items) - 1)
+        v.mission_done = last
+        self._send_mission_current(v)
 
     def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any, record: bool = True, *,
              reason: str | None = None, severity: int = M.MAV_SEVERITY_WARNING) -> None:
@@ -1165,8 +1274,14 @@ class MavlinkBridge:
             v.mav.statustext_send(severity, chunk, self._text_id, k)
 
     # ------------------------------------------------------------------ Zenoh
-    def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None) -> None:
+    def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None, *,
+                 own: bool = False) -> None:
+        """Publish ``cmd`` on the unit's key; ``ack`` (command id, MAVLink message): answer
+        it with a COMMAND_ACK once the SITL acknowledges; ``own``: a move of the vehicle's
+        own (a refusal holds and says why)."""
         self._seq = (self._seq + 1) & 0xFFFFFFFF
+        if own:
+            self._pending[self._seq] = (v, -1, 0, 0)
         if ack is not None:
             self._pending[self._seq] = (v, ack[0], ack[1].get_srcSystem(),
                                         ack[1].get_srcComponent())
@@ -1210,6 +1325,12 @@ class MavlinkBridge:
                 if pend is not None:
                     v, cmd, sysid, comp = pend
                     ok = msg.status is P.AckStatus.OK
+                    if cmd < 0:  # the vehicle's own move (a mission or return leg)
+                        if not ok and v.mode in ("mission", "rtl"):
+                            self._text(v, M.MAV_SEVERITY_WARNING,
+                                       f"{v.mode} leg denied: {msg.text}; holding")
+                            self._set_mode(v, *C.PX4_MODES["hold"], now)
+                        continue
                     self._ack_to(v, cmd, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED,
                                  sysid, comp)
                     if not ok:
@@ -1239,6 +1360,8 @@ class MavlinkBridge:
             self._set_home(v, s.pos)  # as PX4: home is where the vehicle is armed
         v.armed = bool(f & P.StateFlags.ARMED)
         v.airborne = bool(f & P.StateFlags.AIRBORNE)
+        if v.mode == "land" and not v.armed and not v.airborne:
+            v.mode = "hold"  # a landing ends with the disarm: no auto-disarm after a re-arm
         prev, v.sitl_mode, v.flags = v.sitl_mode, int(s.mode), int(f)
         if v.mode == "takeoff" and s.mode == P.Mode.HOVER and prev == P.Mode.TAKEOFF:
             v.mode = "hold"
@@ -1397,7 +1520,18 @@ class MavlinkBridge:
             X.send_home(v.mav, v.home_enu, self.origin_geo)
 
     def _send_autopilot_version(self, v: _Vehicle) -> None:
-        X.send_autopilot_version(v.mav, X.capabilities(M, mission=False), v.index + 1)
+        X.send_autopilot_version(v.mav, X.capabilities(M, mission=True), v.index + 1)
+
+    def _send_mission_current(self, v: _Vehicle) -> None:
+        if not v.mission.items:
+            state = M.MISSION_STATE_NO_MISSION
+        elif v.mission_done:
+            state = M.MISSION_STATE_COMPLETE
+        elif v.mode == "mission":
+            state = M.MISSION_STATE_ACTIVE
+        else:
+            state = M.MISSION_STATE_NOT_STARTED
+        v.mission.send_current(v.mav, state)
 
     def _send_actuator_outputs(self, v: _Vehicle) -> None:
         """SERVO_OUTPUT_RAW: the rotors' allocated commands as PWM 1000..2000 us on the
@@ -1481,6 +1615,12 @@ _SIGNING_EPOCH = 1420070400.0  # 2015-01-01 00:00 UTC, the MAVLink signing times
 def _allow_unsigned(mav: Any, msg_id: int) -> bool:
     """What a signing vehicle accepts unsigned: only a local radio's RADIO_STATUS."""
     return msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
+
+
+def remote_port(options: BridgeOptions, k: int) -> int:
+    """The port vehicle ``k`` sends to before a ground station talks to it (needs
+    ``options.remote_base_port``): ``+ k``, or PX4's ``+ min(k, 9)``."""
+    return int(options.remote_base_port) + (min(k, 9) if options.px4_remote_ports else k)
 
 
 def _same(a: Sequence[float], b: Sequence[float]) -> bool:

@@ -9,7 +9,22 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-__all__ = ["add_options", "configure", "parse_silence", "bridge_from_args", "run"]
+__all__ = ["add_options", "configure", "parse_silence", "bridge_from_args", "run",
+           "PORT_CONVENTIONS", "ports_of_args"]
+
+PORT_CONVENTIONS = ("transformars", "px4")
+"""``--ports``: this project's (14560+k, the ground station speaks first) or PX4 SITL's."""
+
+
+def ports_of_args(args: argparse.Namespace) -> tuple[int, int | None, bool]:
+    """(base port, remote base port or None, PX4's cap of the remote port at 14549) of parsed
+    options: ``--ports px4`` means 14580 and 14540 unless the ports are given."""
+    px4 = getattr(args, "mav_ports", "transformars") == "px4"
+    base = args.mav_base_port if args.mav_base_port is not None else (
+        14580 if px4 else 14560)
+    remote = args.mav_remote_base_port if args.mav_remote_base_port is not None else (
+        14540 if px4 else None)
+    return base, remote, px4
 
 
 def parse_silence(text: str) -> tuple[str, float]:
@@ -41,9 +56,16 @@ def _seconds(text: str) -> float:
 def add_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> None:
     """The MAVLink endpoint options (``prefix`` e.g. ``"mavlink-"`` when mixed with others)."""
     g = parser.add_argument_group("MAVLink endpoints")
-    g.add_argument(f"--{prefix}base-port", dest="mav_base_port", type=int, default=14560,
+    g.add_argument(f"--{prefix}ports", dest="mav_ports", choices=PORT_CONVENTIONS,
+                   default="transformars",
+                   help="port convention: 'transformars' (default: unit k listens on "
+                        "14560+k and answers whoever speaks first) or 'px4' (PX4 SITL's "
+                        "API/offboard link: unit k listens on 14580+k and sends to "
+                        "127.0.0.1:14540+k, 14549 from the 11th on, until a ground station "
+                        "talks to it, so that MAVSDK's udpin://0.0.0.0:14540 connects)")
+    g.add_argument(f"--{prefix}base-port", dest="mav_base_port", type=int, default=None,
                    metavar="PORT", help="UDP port of the first unit; unit k listens on PORT+k "
-                   "(default 14560)")
+                   "(default 14560, 14580 with --ports px4)")
     g.add_argument(f"--{prefix}host", dest="mav_host", default="127.0.0.1", metavar="ADDR",
                    help="address the endpoints bind to (default 127.0.0.1)")
     g.add_argument(f"--{prefix}latency", dest="mav_latency", type=_seconds, default=0.0,
@@ -77,7 +99,8 @@ def add_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> None:
     g.add_argument(f"--{prefix}remote-base-port", dest="mav_remote_base_port", type=int,
                    default=None, metavar="PORT",
                    help="unit k also sends to 127.0.0.1:PORT+k before a ground station "
-                        "talks to it (for udpin: ground stations)")
+                        "talks to it (for udpin: ground stations; default none, 14540 with "
+                        "--ports px4)")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -103,11 +126,12 @@ def bridge_from_args(args: argparse.Namespace, swarm: Any, zenoh_endpoints: Any,
 
     key_file = getattr(args, "mav_signing_key", None) or swarm.mavlink.signing_key_file
     key = read_signing_key(key_file) if key_file else None
+    base, remote, px4 = ports_of_args(args)
     try:
         opts = BridgeOptions(
-            base_port=args.mav_base_port, host=args.mav_host, latency_s=args.mav_latency,
+            base_port=base, host=args.mav_host, latency_s=args.mav_latency,
             loss=args.mav_loss, seed=args.mav_seed, silent_units=dict(args.mav_silence),
-            telemetry_hz=args.mav_telemetry_hz, remote_base_port=args.mav_remote_base_port,
+            telemetry_hz=args.mav_telemetry_hz, remote_base_port=remote, px4_remote_ports=px4,
             tcp=bool(getattr(args, "mav_tcp", False)),
             fault_telemetry=getattr(args, "mav_fault_telemetry", "both"),
             fault_injection=bool(getattr(args, "mav_fault_injection", True)),

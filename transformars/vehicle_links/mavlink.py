@@ -18,7 +18,8 @@ PX4 modes
 ---------
 ``HEARTBEAT.custom_mode`` of a PX4 vehicle is ``main_mode << 16 | sub_mode << 24``; the modes
 used here are :data:`PX4_MODES` (``offboard`` is main mode 6, ``hold`` is AUTO (4) LOITER (3),
-``land`` AUTO LAND (6), ``takeoff`` AUTO TAKEOFF (2), ``position`` POSCTL (3)).
+``land`` AUTO LAND (6), ``takeoff`` AUTO TAKEOFF (2), ``mission`` AUTO MISSION (4),
+``rtl`` AUTO RTL (5), ``position`` POSCTL (3)).
 
 Simulator extensions (not sent by a real vehicle)
 --------------------------------------------------
@@ -123,6 +124,8 @@ PX4_MODES: dict[str, tuple[int, int]] = {
     "takeoff": (4, 2),
     "hold": (4, 3),
     "land": (4, 6),
+    "mission": (4, 4),
+    "rtl": (4, 5),
     "offboard": (6, 0),
 }
 """PX4 mode name -> (main mode, sub mode)."""
@@ -287,5 +290,7 @@ PX4_PARAMS: dict[str, float] = {
     "COM_DL_LOSS_T": 3.0,  # ground-station heartbeat loss timeout, s (then land)
     "COM_DISARM_LAND": 1.0,  # auto-disarm after landing, s
     "SIM_FS_HOLD_T": 1.0,  # hold time of the offboard-loss fail-safe before landing, s
+    "MPC_XY_CRUISE": 1.0,  # mission and return speed, m/s (PX4: 5; a lab-sized default)
+    "RTL_RETURN_ALT": 1.0,  # return altitude above home, m (PX4: 60; a lab-sized default)
 }
 """The parameters an endpoint serves (PARAM_SET / PARAM_REQUEST_*), with their defaults."""
