@@ -11,8 +11,11 @@ command that got through to show in the unit's ARMED flag many times over.
 
 from __future__ import annotations
 
+import math
+import os
 import shutil
 import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -20,7 +23,7 @@ import pytest
 from conftest import free_tcp_port, poll_until
 
 from sim_backend import protocol as P
-from sim_backend.launch import module_command, start_child
+from sim_backend.launch import free_udp_ports, start_child
 from sim_backend.observe import Observer
 from sim_backend.ready import SitlKind
 
@@ -84,17 +87,22 @@ def locked_sitl(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple]:
     # no credentials: the flight side's file without its user and password
     example("flight.json5", folder, port, "nobody.json5", {
         'auth: { usrpwd: { user: "flight", password: "change-me-flight" } },': ""})
-    sitl = start_child(module_command(SitlKind.SERVER, SOLO, "--zenoh-config", conf,
-                                      "--listen", endpoint), SitlKind.SERVER)
+    mav_port = free_udp_ports(1)
+    # the SITL with its MAVLink vehicle, both from the SITL's file (the endpoints log in as
+    # the user "sitl", a commander)
+    sitl = start_child([sys.executable, "-m", "transformars.cli", "sim", SOLO, "--mavlink",
+                        "--mavlink-base-port", str(mav_port), "--zenoh-config", conf,
+                        "--listen", endpoint], [SitlKind.SERVER, SitlKind.MAVLINK])
     try:
-        yield endpoint, folder, sitl
+        yield endpoint, folder, sitl, mav_port
     finally:
         sitl.stop()
 
 
 def test_the_example_configurations_lock_the_sitl_to_tls(locked_sitl):
-    endpoint, folder, sitl = locked_sitl
-    ready = next(line for line in sitl.output_lines() if line.startswith("READY"))
+    endpoint, folder, sitl, _ = locked_sitl
+    ready = next(line for line in sitl.output_lines()
+                 if line.startswith(SitlKind.SERVER.prefix))
     assert f"listen={endpoint}" in ready  # TLS only: no plain tcp endpoint
     assert "usrpwd" in (folder / "sitl.json5").read_text()
     assert "user:" not in (folder / "nobody.json5").read_text()
@@ -103,7 +111,7 @@ def test_the_example_configurations_lock_the_sitl_to_tls(locked_sitl):
 def test_a_flight_with_the_flight_credentials_flies_over_tls(locked_sitl):
     from flight.api import Swarm
 
-    endpoint, folder, _ = locked_sitl
+    endpoint, folder, _, _ = locked_sitl
     viewer = Observer("mav_solo", listen=[], connect=[endpoint],
                       zenoh_config=str(folder / "viewer.json5"))
     try:
@@ -126,13 +134,44 @@ def test_a_flight_with_the_flight_credentials_flies_over_tls(locked_sitl):
         viewer.close()
 
 
+def test_the_sitls_mavlink_vehicle_commands_through_the_access_control(locked_sitl):
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+
+    endpoint, folder, _, mav_port = locked_sitl
+    watcher = Observer("mav_solo", listen=[], connect=[endpoint],
+                       zenoh_config=str(folder / "viewer.json5"))
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{mav_port}", source_system=255,
+                                      dialect="common")
+    R = mavutil.mavlink
+
+    def command(arm: int) -> bool:
+        conn.mav.heartbeat_send(R.MAV_TYPE_GCS, R.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        conn.mav.command_long_send(1, 1, R.MAV_CMD_COMPONENT_ARM_DISARM, 0, arm, math.nan, 0,
+                                   0, 0, 0, 0)
+        m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.3)
+        return m is not None and m.result == R.MAV_RESULT_ACCEPTED
+
+    try:
+        poll_until(lambda: command(1), 10.0, "the arm acknowledged", interval_s=0.0)
+        poll_until(lambda: watcher.snapshot().states.get("s") and
+                   watcher.snapshot().states["s"].flags & P.StateFlags.ARMED, 10.0,
+                   "armed, seen by the viewer")
+        poll_until(lambda: command(0), 10.0, "the disarm acknowledged", interval_s=0.0)
+        poll_until(lambda: not watcher.snapshot().states["s"].flags & P.StateFlags.ARMED,
+                   10.0, "disarmed")
+    finally:
+        conn.close()
+        watcher.close()
+
+
 @pytest.mark.parametrize("who", ["viewer", "nobody"])
 def test_a_viewer_or_a_client_without_credentials_cannot_command(locked_sitl, who):
     import zenoh
 
     from sim_backend.server import zenoh_config
 
-    endpoint, folder, _ = locked_sitl
+    endpoint, folder, _, _ = locked_sitl
     watcher = Observer("mav_solo", listen=[], connect=[endpoint],
                        zenoh_config=str(folder / "flight.json5"))
     name = "viewer.json5" if who == "viewer" else "nobody.json5"

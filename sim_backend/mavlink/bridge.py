@@ -489,6 +489,10 @@ class MavlinkBridge:
                     self._sel.register(t, selectors.EVENT_READ, ("listen", v, None))
             conf = zenoh_config((), self._endpoints, self._zenoh_config, default_listen=())
             conf.insert_json5("listen/endpoints", "[]")  # a client of the SITL: listen nowhere
+            # nobody can connect to it, so access control is the SITL's job: with the SITL's
+            # own file (transformars sim --mavlink --zenoh-config), its rules would deny the
+            # SITL itself here
+            conf.insert_json5("access_control/enabled", "false")
             self._session = zenoh.open(conf)
         except BaseException:
             self._close_sockets()
