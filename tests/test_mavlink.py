@@ -240,7 +240,9 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
             # offboard needs a setpoint stream first, as on PX4
             assert ack(R.MAV_CMD_DO_SET_MODE, 1, 6, 0, 0, 0, 0, 0) == \
                 R.MAV_RESULT_TEMPORARILY_REJECTED
-            assert ack(R.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, 0, 0, 0) == R.MAV_RESULT_UNSUPPORTED
+            assert ack(R.MAV_CMD_DO_FENCE_ENABLE, 1, 0, 0, 0, 0, 0, 0) == R.MAV_RESULT_UNSUPPORTED
+            # a reposition on the ground: refused, as PX4 refuses it when not flying
+            assert ack(R.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, 0, 0, 0) == R.MAV_RESULT_DENIED
             # take-off before arming: the SITL refuses, the vehicle says DENIED
             assert ack(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, 1.0) == R.MAV_RESULT_DENIED
             assert ack(R.MAV_CMD_COMPONENT_ARM_DISARM, 1, 0, 0, 0, 0, 0, 0) == \

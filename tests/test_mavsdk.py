@@ -120,6 +120,14 @@ def test_mavsdk_connects_checks_health_and_flies_offboard_hold_land_disarm(vehic
             await asyncio.sleep(1.2)  # past COM_OF_LOSS_T: hold is not the offboard failsafe
             assert state().pos == pytest.approx(held, abs=0.05)
             assert state().flags & P.StateFlags.AIRBORNE
+            # go to a point given in latitude, longitude and AMSL altitude (DO_REPOSITION)
+            here = await first(drone.telemetry.position(), lambda p: True, 10.0)
+            await drone.action.goto_location(here.latitude_deg - 0.3 / 111264.0,
+                                             here.longitude_deg,
+                                             here.absolute_altitude_m + 0.2, 0.0)
+            await until(lambda: abs(state().pos[1] - held[1] + 0.3) < 0.03
+                        and abs(state().pos[2] - held[2] - 0.2) < 0.03, 20.0,
+                        "0.3 m south, 0.2 m up")
             await drone.action.land()
             await first(drone.telemetry.in_air(), lambda a: not a, 30.0)  # as MAVSDK users do
             assert state().mode == P.Mode.LANDED and not state().flags & P.StateFlags.AIRBORNE

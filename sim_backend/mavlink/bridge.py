@@ -37,7 +37,9 @@ Accepted
     position), ``SET_MESSAGE_INTERVAL`` (param1 message id, param2 interval us, -1 off, 0
     default), ``REQUEST_MESSAGE`` (any streamed message, ``AUTOPILOT_VERSION``),
     ``GET_HOME_POSITION``, ``REQUEST_AUTOPILOT_CAPABILITIES``, ``DO_SET_HOME`` (param1 1: here;
-    else latitude, longitude, altitude), the simulator's dock command
+    else latitude, longitude, altitude), ``DO_REPOSITION`` (fly to a latitude, longitude,
+    altitude, then hold), ``MISSION_START``, ``NAV_RETURN_TO_LAUNCH``, the mission protocol
+    (:mod:`sim_backend.mavlink.mission`), the simulator's dock command
     (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_DOCK`) and fault injection
     (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT`, mapped to the
     SITL's :class:`~sim_backend.protocol.InjectFault`; UNSUPPORTED with
@@ -307,6 +309,7 @@ class _Vehicle:
     last_sp: float | None = None
     last_sp_msg: Any = None
     failsafe: str = ""  # "", "hold", "land"
+    landing: bool = False  # a landing the vehicle was told (or chose) to make is under way
     failsafe_since: float = 0.0
     landed_since: float | None = None
     params: dict[str, float] = field(default_factory=dict)
@@ -1000,7 +1003,7 @@ class MavlinkBridge:
             ground = v.home_z if v.home_z is not None else z0
             h = p[6] if fin[6] else ground + v.params["MIS_TAKEOFF_ALT"]
             dur = max(abs(h - z0) / max(v.params["MPC_TKO_SPEED"], 1e-3), 0.1)
-            v.mode, v.failsafe = "takeoff", ""
+            v.mode, v.failsafe, v.landing = "takeoff", "", False
             self._publish(v, P.Takeoff(float(h), float(dur)), ack=(cmd, msg))
         elif cmd == M.MAV_CMD_NAV_LAND:
             if v.airborne:
@@ -1032,6 +1035,8 @@ class MavlinkBridge:
             self._ack(v, cmd, res, msg)
         elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self._ack(v, cmd, self._start_auto(v, "rtl", now), msg)
+        elif cmd == M.MAV_CMD_DO_REPOSITION:
+            self._reposition(v, msg, p, rel)
         elif cmd == C.CMD_SIM_DOCK:
             others = [self.ids[k] for k in C.unit_mask_indices(p[1:7])
                       if k < len(self.ids) and k != v.index]
@@ -1090,6 +1095,27 @@ class MavlinkBridge:
         self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
         send(v)
 
+    def _reposition(self, v: _Vehicle, msg: Any, p: tuple[float, ...], rel: bool) -> None:
+        """DO_REPOSITION (MAVSDK's goto_location, QGroundControl's "go to"): fly to latitude,
+        longitude (param5, param6; NaN: stay) and altitude (param7 AMSL, or above home in a
+        relative COMMAND_INT frame; NaN: keep) at param1 m/s (<= 0 or NaN: MPC_XY_CRUISE),
+        yaw param4 (NaN: keep), then hold there, as PX4's hold mode does."""
+        cmd = M.MAV_CMD_DO_REPOSITION
+        s = v.state
+        if s is None or not v.airborne:
+            self._ack(v, cmd, M.MAV_RESULT_DENIED, msg, reason="Reposition denied: not flying")
+            return
+        x, y, z = (float(c) for c in s.pos)
+        if math.isfinite(p[4]) and math.isfinite(p[5]):
+            x, y, _ = geodetic_to_enu((p[4], p[5], 0.0), self.origin_geo)
+        if math.isfinite(p[6]):
+            z = p[6] + self._home_z(v) if rel else p[6] - self.origin_geo[2]
+        yaw = C.yaw_ned_to_enu(p[3]) if math.isfinite(p[3]) else float(s.yaw)
+        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else v.params["MPC_XY_CRUISE"]
+        dist = math.dist((x, y, z), s.pos)
+        v.mode, v.failsafe, v.landing = "hold", "", False
+        self._publish(v, P.GoTo(x, y, z, yaw, max(dist / speed, 0.1)), ack=(cmd, msg))
+
     def _do_set_home(self, v: _Vehicle, msg: Any, p: tuple[float, ...], rel: bool) -> None:
         """DO_SET_HOME: param1 1 = here; else latitude, longitude (deg) and altitude (AMSL,
         or above the current home from a COMMAND_INT in a relative frame) in param5..7."""
@@ -1142,7 +1168,7 @@ class MavlinkBridge:
         ground = float(height) if math.isfinite(height) else (
             v.home_z if v.home_z is not None else 0.0)
         dur = max(abs(z0 - ground) / max(v.params["MPC_LAND_SPEED"], 1e-3), 0.1)
-        v.mode = "land"
+        v.mode, v.landing = "land", True
         self._publish(v, P.Land(float(dur), ground), ack=ack)
 
     def _set_mode(self, v: _Vehicle, main: int, sub: int, now: float) -> int:
@@ -1152,11 +1178,13 @@ class MavlinkBridge:
                 self._text(v, M.MAV_SEVERITY_WARNING, "Offboard refused: no setpoint stream")
                 return M.MAV_RESULT_TEMPORARILY_REJECTED
             v.mode, v.failsafe = "offboard", ""
+            v.landing = v.landing and not v.airborne  # a landing given up in the air
             self._fly_setpoint(v, v.last_sp_msg)
             return M.MAV_RESULT_ACCEPTED
         if name in ("hold", "position"):
             v.mode, v.failsafe = name, ""
             if v.airborne:
+                v.landing = False
                 self._publish(v, P.Stop())
             return M.MAV_RESULT_ACCEPTED
         if name == "land":
@@ -1198,7 +1226,7 @@ class MavlinkBridge:
                 z = max([v.home_enu[2] + prm["MIS_TAKEOFF_ALT"]]
                         + [leg.target[2] for leg in legs[:1] if leg.kind == "goto"])
                 legs.insert(0, Leg("takeoff", (s.pos[0], s.pos[1], z), speed))
-        v.mode, v.failsafe, v.auto, v.auto_issued = kind, "", legs, False
+        v.mode, v.failsafe, v.auto, v.auto_issued, v.landing = kind, "", legs, False, False
         v.due[M.MAVLINK_MSG_ID_MISSION_CURRENT] = now
         self._next_due = 0.0
         return M.MAV_RESULT_ACCEPTED
@@ -1220,8 +1248,9 @@ class MavlinkBridge:
         if not v.auto_issued:
             v.auto_issued = True
             if leg.kind == "land":
+                kind = v.mode
                 self._land(v, float("nan"))
-                v.auto = []
+                v.mode, v.auto = kind, []  # PX4 stays in its mission or return mode
                 if leg.seq is not None:
                     self._reached(v, leg.seq)
                 return
@@ -1364,18 +1393,19 @@ class MavlinkBridge:
             self._set_home(v, s.pos)  # as PX4: home is where the vehicle is armed
         v.armed = bool(f & P.StateFlags.ARMED)
         v.airborne = bool(f & P.StateFlags.AIRBORNE)
-        if v.mode == "land" and not v.armed and not v.airborne:
-            v.mode = "hold"  # a landing ends with the disarm: no auto-disarm after a re-arm
+        if v.landing and not v.armed and not v.airborne:
+            # a landing ends with the disarm: no auto-disarm after a re-arm
+            v.mode, v.landing = "hold", False
         prev, v.sitl_mode, v.flags = v.sitl_mode, int(s.mode), int(f)
         if v.mode == "takeoff" and s.mode == P.Mode.HOVER and prev == P.Mode.TAKEOFF:
             v.mode = "hold"
         if not v.airborne and s.mode in (P.Mode.LANDED, P.Mode.IDLE, P.Mode.CRASHED):
             if v.landed_since is None:
                 v.landed_since = now
-            if v.mode == "land" and v.armed and \
+            if v.landing and v.armed and \
                     now - v.landed_since >= v.params["COM_DISARM_LAND"]:
                 self._publish(v, P.Arm(False))
-                v.mode, v.failsafe = "hold", ""
+                v.mode, v.failsafe, v.landing = "hold", "", False
         else:
             v.landed_since = None
 
@@ -1441,8 +1471,8 @@ class MavlinkBridge:
             if v.airborne:
                 self._land(v, float("nan"))
             else:
-                v.mode = "land"
-        if v.airborne and v.mode != "land" and v.last_gcs_hb is not None and \
+                v.mode, v.landing = "land", True
+        if v.airborne and not v.landing and v.last_gcs_hb is not None and \
                 now - v.last_gcs_hb > prm["COM_DL_LOSS_T"]:
             v.failsafe = "land"
             self._text(v, M.MAV_SEVERITY_CRITICAL, "Failsafe: no GCS heartbeat, landing")
