@@ -168,6 +168,24 @@ def test_a_swarm_file_changed_since_the_plan_is_refused(made, tmp_path, capsys):
     assert "changed since the plan was made" in capsys.readouterr().err
 
 
+def test_fly_refuses_a_folder_whose_swarm_file_changed_as_validate_does(made, tmp_path, capsys):
+    # issue 11: `fly DIR` runs the one check of `validate DIR` (the swarm file's SHA-256 too),
+    # before anything starts: the same exit status and message, no report written
+    swarm = tmp_path / "swarm.yaml"
+    shutil.copy(made / "swarm.yaml", swarm)
+    out = _folder(made, tmp_path, edit_manifest=lambda m: m["swarm_file"].update(
+        path=str(swarm.resolve())))
+    assert main(["validate", str(out)]) == 0
+    swarm.write_text(swarm.read_text() + "# edited\n")
+    assert main(["validate", str(out)]) == 2
+    refused = capsys.readouterr().err
+    assert "changed since the plan was made" in refused
+    report = tmp_path / "REPORT.json"
+    assert main(["fly", str(out), "--lockstep", "--report", str(report)]) == 2
+    assert capsys.readouterr().err == refused
+    assert not report.exists()
+
+
 # --- the five edited plans and folders of the issue -----------------------------------------
 
 def _fails(capsys, *checks):

@@ -43,22 +43,17 @@ def run(args: argparse.Namespace) -> int:
     """Validate and print every check; 0 when all hold, 1 otherwise."""
     from pathlib import Path
 
-    from trajectories._inputs import source_swarm
     from trajectories.validate import validate
 
     check_output_file(args.plot, "--plot")
     doc = None
     if Path(args.input).is_dir():
-        from trajectories.trajectory_set import read_trajectory_dir
         from trajectories.validate import validate_directory
 
-        tset = read_trajectory_dir(args.input)
-        swarm = source_swarm(args.swarm, tset.manifest, args.input)
         tset, report = validate_directory(args.input, rate_hz=args.rate,
-                                          memory_bytes=args.memory_bytes, swarm=swarm,
-                                          tset=tset)
+                                          memory_bytes=args.memory_bytes, swarm_file=args.swarm)
     else:
-        from trajectories._inputs import load_plan_doc
+        from trajectories._inputs import load_plan_doc, source_swarm
         from trajectories.generate import generate
 
         doc = load_plan_doc(args.input, args.method)

@@ -621,22 +621,27 @@ def _plan_check(m: Mapping, plan_doc: Mapping) -> Check:
 
 
 def validate_directory(directory: str, *, rate_hz: float = 50.0,
-                       memory_bytes: int | None = None, swarm: Swarm | None = None,
-                       tset: TrajectorySet | None = None,
+                       memory_bytes: int | None = None, swarm_file: str | None = None,
                        ) -> tuple[TrajectorySet, ValidationReport]:
-    """Read a trajectory directory and dry-run it as it is on disk: :func:`validate` (against
-    ``swarm``, the swarm file it came from, when given), plus ``files``, every unit file's
-    bytes matching the manifest's sha256 (a set edited after generation, however small the
-    edit, fails it). ``tset`` is the directory already read, if it was.
+    """Read a trajectory directory and dry-run it as it is on disk: the one check of a folder
+    that ``transformars validate DIR`` and ``transformars fly DIR`` both run.
+
+    :func:`validate` against the swarm file the folder came from (``swarm_file``, or the one
+    its manifest names, whose SHA-256 must match), plus ``files``, every unit file's bytes
+    matching the manifest's sha256 (a set edited after generation, however small the edit,
+    fails it).
 
     Raises
     ------
     SwarmFileError
-        When the directory cannot be read.
+        When the directory cannot be read, names no swarm file, or its swarm file changed
+        since (SHA-256) or is malformed.
     """
+    from trajectories._inputs import source_swarm
     from trajectories.trajectory_set import file_digest_problems, read_trajectory_dir
 
-    tset = read_trajectory_dir(directory) if tset is None else tset
+    tset = read_trajectory_dir(directory)
+    swarm = source_swarm(swarm_file, tset.manifest, directory)
     rep = validate(tset, None, rate_hz=rate_hz, memory_bytes=memory_bytes, swarm=swarm)
     problems = file_digest_problems(directory)
     files = Check("files", not problems, float(len(problems)), None, None,
