@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import abc
 import enum
+import threading
+import time as _time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
@@ -409,9 +411,21 @@ class BufferedTransport(Transport):
     """A Transport that keeps the latest states, the listeners, the pending events and the
     link status under one lock, for backends whose receive threads fill them.
 
-    Subclasses set ``_lock`` (a threading lock), ``_states`` (dict id -> UnitState),
-    ``_listeners`` (list), ``_events`` (list of TransportEvent) and ``_status`` (LinkStatus).
+    Subclasses call :meth:`_init_buffers` in their constructor; the bookkeeping below (events,
+    states, unit and upload checks, the wall-clock wait, the worker threads) is theirs to use.
     """
+
+    def _init_buffers(self, lock: threading.Lock | threading.RLock) -> None:
+        """The lock and its condition, the states, events and listeners, the status
+        (DISCONNECTED), the closing flag and the worker threads of a transport not connected."""
+        self._lock = lock
+        self._cond = threading.Condition(lock)
+        self._states: dict[str, UnitState] = {}
+        self._events: list[TransportEvent] = []
+        self._listeners: list[StateListener] = []
+        self._status = LinkStatus.DISCONNECTED
+        self._closing = threading.Event()
+        self._threads: list[threading.Thread] = []
 
     def states(self) -> dict[str, UnitState]:
         """The latest state of every unit heard so far (a copy)."""
@@ -433,3 +447,90 @@ class BufferedTransport(Transport):
         """UP, LOST (silent for longer than the backend's link timeout) or DISCONNECTED."""
         with self._lock:
             return self._status
+
+    def _emit(self, kind: EventKind, units: Sequence[str], detail: str,
+              data: Mapping[str, object] | None = None, *, t: float | None = None) -> None:
+        """Queue an event at transport time ``t`` (None: now) and wake the waiters."""
+        ev = TransportEvent(kind, self.time() if t is None else t, tuple(units), detail,
+                            dict(data or {}))
+        with self._cond:
+            self._events.append(ev)
+            self._cond.notify_all()
+
+    def _store_states(self, states: Sequence[UnitState]) -> list[StateListener]:
+        """Keep ``states`` as the latest and wake the waiters (lock held); the listeners to
+        call with them once the lock is released."""
+        for st in states:
+            self._states[st.unit] = st
+        self._cond.notify_all()
+        return list(self._listeners) if states else []
+
+    def _known(self, units: Sequence[str]) -> list[str]:
+        """``units`` as a list; CommandRejectedError naming those that are not ours."""
+        from flight.errors import CommandRejectedError
+
+        us = list(units)
+        ids = set(self.unit_ids)
+        bad = [u for u in us if u not in ids]
+        if bad:
+            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
+        return us
+
+    def _check_fit(self, unit: str, n_pieces: int, byte_offset: int,
+                   max_pieces: int | None = None) -> None:
+        """CommandRejectedError unless ``n_pieces`` Poly4D pieces (1..``max_pieces``) fit the
+        unit's trajectory memory from ``byte_offset`` (bytes)."""
+        from flight.errors import CommandRejectedError
+        from transformars.vehicle_links.crtp import PIECE_BYTES
+
+        if n_pieces < 1 or (max_pieces is not None and n_pieces > max_pieces):
+            most = "" if max_pieces is None else f" and at most {max_pieces}"
+            raise CommandRejectedError(f"an upload to {unit} holds at least one piece{most}, "
+                                       f"got {n_pieces}")
+        if byte_offset < 0 or byte_offset + n_pieces * PIECE_BYTES > self.trajectory_memory_bytes:
+            raise CommandRejectedError(
+                f"{n_pieces} Poly4D pieces ({PIECE_BYTES * n_pieces} bytes) at byte "
+                f"{byte_offset} do not fit {unit}'s {self.trajectory_memory_bytes}-byte "
+                "trajectory memory")
+
+    @staticmethod
+    def _contact_units(units: Sequence[str], dock: bool) -> list[str]:
+        """The units of a dock (at least two) or an undock (at least one), else
+        CommandRejectedError."""
+        from flight.errors import CommandRejectedError
+
+        us = list(units)
+        if len(us) < (2 if dock else 1):
+            raise CommandRejectedError("a dock needs at least two units" if dock
+                                       else "an undock needs at least one unit")
+        return us
+
+    def _sleep_until(self, t: float, rate: Callable[[], float],
+                     lost: Callable[[], str]) -> None:
+        """Sleep in wall-clock slices of at most 10 ms until :meth:`time` reaches ``t`` (s),
+        the clock running ``rate()`` transport seconds per wall second; LinkLostError with
+        the message ``lost()`` once the status is LOST."""
+        from flight.errors import LinkLostError
+
+        while True:
+            if self._status is LinkStatus.LOST:
+                raise LinkLostError(lost())
+            left = t - self.time()
+            if left <= 0:
+                return
+            _time.sleep(min(left / max(rate(), 1e-6), 0.01))
+
+    def _start_thread(self, target: Callable[..., None], name: str, *args: object
+                      ) -> threading.Thread:
+        """Start a daemon worker thread, joined by :meth:`_join_threads`."""
+        th = threading.Thread(target=target, args=args, daemon=True, name=name)
+        th.start()
+        self._threads.append(th)
+        return th
+
+    def _join_threads(self, timeout_s: float = 1.0) -> None:
+        """Join the worker threads (each for at most ``timeout_s`` wall s) and forget them."""
+        for th in self._threads:
+            if th is not threading.current_thread():
+                th.join(timeout=timeout_s)
+        self._threads.clear()

@@ -100,14 +100,12 @@ from flight.transport import (
     BufferedTransport,
     EventKind,
     LinkStatus,
-    StateListener,
     TransportEvent,
     UnitState,
 )
 from transformars.vehicle_links.crtp import (
     MOTOR_FULL_SCALE,
     MOTOR_LOG_VARIABLES,
-    PIECE_BYTES,
     TRAJECTORY_MEMORY_BYTES,
 )
 from transformars.vehicle_links.crtp import SupervisorInfo as _S
@@ -375,16 +373,9 @@ class CflibTransport(BufferedTransport):
     def _init_state(self) -> None:
         """The locks, buffers, threads' bookkeeping and bodies of a transport not connected
         yet (the units' grid-adjacent cells form its first bodies)."""
-        self._lock = threading.RLock()
-        self._cond = threading.Condition(self._lock)
-        self._states: dict[str, UnitState] = {}
-        self._events: list[TransportEvent] = []
-        self._listeners: list[StateListener] = []
-        self._status = LinkStatus.DISCONNECTED
+        self._init_buffers(threading.RLock())
         self._origin = _time.monotonic()
         self._vclock = _VehicleClock()
-        self._closing = threading.Event()
-        self._threads: list[threading.Thread] = []
         self._sched: list[tuple[float, int, Callable[[], None]]] = []
         self._sched_cond = threading.Condition()
         self._order = itertools.count()
@@ -463,11 +454,8 @@ class CflibTransport(BufferedTransport):
         except BaseException:
             self._abort_connect()
             raise
-        for target, name in ((self._watchdog, "cflib-watchdog"),
-                             (self._scheduler, "cflib-scheduler")):
-            th = threading.Thread(target=target, name=name, daemon=True)
-            th.start()
-            self._threads.append(th)
+        self._start_thread(self._watchdog, "cflib-watchdog")
+        self._start_thread(self._scheduler, "cflib-scheduler")
         for lk in self._links.values():
             lk.writer = threading.Thread(target=self._writer, args=(lk,), daemon=True,
                                          name=f"cflib-upload-{lk.uid}")
@@ -493,10 +481,8 @@ class CflibTransport(BufferedTransport):
             lk.quality = float(q)
             if q < self.link_quality_warn and "quality" not in lk.reported:
                 lk.reported.add("quality")
-                with self._lock:
-                    self._events.append(TransportEvent(
-                        EventKind.OTHER, self.time(), (lk.uid,),
-                        f"radio link quality of {lk.uid} down to {q:.0f} %"))
+                self._emit(EventKind.OTHER, (lk.uid,),
+                           f"radio link quality of {lk.uid} down to {q:.0f} %")
 
         cf.packet_received.add_callback(heard)
         cf.link_statistics.link_quality_updated.add_callback(quality)
@@ -652,9 +638,7 @@ class CflibTransport(BufferedTransport):
                 self._sched_cond.notify_all()
             for lk in self._links.values():
                 lk.jobs.put(None)
-            for th in self._threads:
-                if th is not threading.current_thread():
-                    th.join(timeout=1.0)
+            self._join_threads()
             self._close_links()
             with self._lock:
                 if self._status is not LinkStatus.LOST:
@@ -755,10 +739,8 @@ class CflibTransport(BufferedTransport):
         return arrival - self._origin
 
     def _on_state(self, lk: _Link, ts: int, d: dict[str, float]) -> None:
-        now = _time.monotonic()
-        listeners: list[StateListener] = []
         with self._cond:
-            t = self._stamp(lk, ts, now)
+            t = self._stamp(lk, ts, _time.monotonic())
             lk.pos = np.array([d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"]])
             lk.vel = np.array([d["stateEstimate.vx"], d["stateEstimate.vy"],
                                d["stateEstimate.vz"]])
@@ -770,9 +752,7 @@ class CflibTransport(BufferedTransport):
                 flying=bool(bits & _S.IS_FLYING), body=self._bodies.get(lk.uid, -1),
                 faulty=lk.faulty, cm=None, mode=self._mode(bits),
             )
-            self._states[lk.uid] = st
-            listeners = list(self._listeners)
-            self._cond.notify_all()
+            listeners = self._store_states([st])
         for fn in listeners:
             fn(st)
 
@@ -798,17 +778,14 @@ class CflibTransport(BufferedTransport):
     def _note_bits(self, lk: _Link, bits: int, t: float) -> None:
         if bits & (_S.IS_CRASHED | _S.IS_TUMBLED) and "crash" not in lk.reported:
             lk.reported.add("crash")
-            self._events.append(TransportEvent(EventKind.CRASH, t, (lk.uid,),
-                                               f"{lk.uid}'s supervisor reports a crash",
-                                               {"supervisor": supervisor_states(bits)}))
+            self._emit(EventKind.CRASH, (lk.uid,), f"{lk.uid}'s supervisor reports a crash",
+                       {"supervisor": supervisor_states(bits)}, t=t)
         if bits & _S.IS_LOCKED and "locked" not in lk.reported:
             lk.reported.add("locked")
-            self._events.append(TransportEvent(EventKind.OTHER, t, (lk.uid,),
-                                               f"{lk.uid}'s supervisor is locked (emergency "
-                                               "stop; reboot required)"))
+            self._emit(EventKind.OTHER, (lk.uid,), f"{lk.uid}'s supervisor is locked "
+                       "(emergency stop; reboot required)", t=t)
         if lk.bits & _S.IS_FLYING and not bits & _S.IS_FLYING:
-            self._events.append(TransportEvent(EventKind.LANDED, t, (lk.uid,),
-                                               f"{lk.uid} is on the ground"))
+            self._emit(EventKind.LANDED, (lk.uid,), f"{lk.uid} is on the ground", t=t)
 
     def _on_hl_reply(self, lk: _Link, pk: Any) -> None:
         data = bytes(pk.data)
@@ -818,18 +795,14 @@ class CflibTransport(BufferedTransport):
         code = _ERRNO_NAMES.get(data[3], str(data[3]))
         hint = " (the supervisor does not allow flight: not armed, locked or crashed)" \
             if data[3] == _errno.EBUSY else ""
-        with self._lock:
-            self._events.append(TransportEvent(
-                EventKind.REJECTED, self.time(), (lk.uid,),
-                f"{lk.uid} refused high-level {what}: {code}{hint}", {"errno": int(data[3])}))
+        self._emit(EventKind.REJECTED, (lk.uid,), f"{lk.uid} refused high-level {what}: "
+                   f"{code}{hint}", {"errno": int(data[3])})
 
     def _on_supervisor(self, lk: _Link, pk: Any) -> None:
         data = bytes(pk.data)
         if pk.channel == 1 and len(data) >= 3 and data[0] == 0x81 and not data[1]:
-            with self._lock:
-                self._events.append(TransportEvent(
-                    EventKind.REJECTED, self.time(), (lk.uid,),
-                    f"{lk.uid} refused to arm (supervisor: {supervisor_states(lk.bits)})"))
+            self._emit(EventKind.REJECTED, (lk.uid,),
+                       f"{lk.uid} refused to arm (supervisor: {supervisor_states(lk.bits)})")
 
     # ------------------------------------------------------------------ link watchdog
     def _mark_lost(self, links: Sequence[_Link], reason: str) -> None:
@@ -889,11 +862,8 @@ class CflibTransport(BufferedTransport):
         up = [u for u, s in self.states().items() if s.flying and self._links[u].lost is None]
         if not up:
             return
-        with self._lock:
-            self._events.append(TransportEvent(
-                EventKind.OTHER, self.time(), tuple(up),
-                f"transport fail-safe after link loss: {', '.join(up)} hold "
-                f"{self.hold_s:g} s, then land"))
+        self._emit(EventKind.OTHER, up, f"transport fail-safe after link loss: "
+                   f"{', '.join(up)} hold {self.hold_s:g} s, then land")
         self._hold_now(up)
         _time.sleep(self.hold_s)
         self._land_now([u for u in up if self._links[u].lost is None])
@@ -901,10 +871,7 @@ class CflibTransport(BufferedTransport):
     # ------------------------------------------------------------------ sending helpers
     def _check(self, units: Sequence[str]) -> tuple[list[str], list[str]]:
         """(reachable, lost) among ``units``; raises for unknown units or a closed link."""
-        us = list(units)
-        bad = [u for u in us if u not in self._links]
-        if bad:
-            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
+        us = self._known(units)
         if self._status is LinkStatus.DISCONNECTED:
             raise LinkLostError("the cflib transport is not connected")
         if self._status is LinkStatus.LOST:
@@ -1034,12 +1001,7 @@ class CflibTransport(BufferedTransport):
         live, lost = self._check([unit])
         self._raise_lost(lost, ())
         (u,) = live
-        n = len(pieces)
-        end = int(byte_offset) + PIECE_BYTES * n
-        if n < 1 or byte_offset < 0 or end > self.trajectory_memory_bytes:
-            raise CommandRejectedError(
-                f"{n} Poly4D pieces ({PIECE_BYTES * n} bytes) at byte {byte_offset} do not fit "
-                f"{u}'s {self.trajectory_memory_bytes}-byte trajectory memory")
+        self._check_fit(u, len(pieces), int(byte_offset))
         if not 0 <= int(trajectory_id) < 31:
             raise CommandRejectedError(f"trajectory id {trajectory_id} outside 0..30")
         job = _Upload(int(trajectory_id), int(byte_offset), tuple(pieces))
@@ -1075,11 +1037,9 @@ class CflibTransport(BufferedTransport):
             except Exception as exc:  # noqa: BLE001 - reported to the start that needs it
                 job.error = f"upload failed: {exc}"
             if job.error:
-                with self._lock:
-                    self._events.append(TransportEvent(
-                        EventKind.REJECTED, self.time(), (lk.uid,),
-                        f"upload of trajectory {job.trajectory_id} to {lk.uid} at byte "
-                        f"{job.byte_offset}: {job.error}"))
+                self._emit(EventKind.REJECTED, (lk.uid,), f"upload of trajectory "
+                           f"{job.trajectory_id} to {lk.uid} at byte {job.byte_offset}: "
+                           f"{job.error}")
             job.done.set()
 
     def _write_memory(self, lk: _Link, traj: list[Any], offset: int) -> bool | None:
@@ -1115,12 +1075,17 @@ class CflibTransport(BufferedTransport):
         with self._lock:
             jobs = [(lk.uid, j) for lk in self._links.values() for j in lk.uploads.values()]
         for uid, j in jobs:
-            if not j.done.wait(max(0.0, end - _time.monotonic())):
-                raise CommandRejectedError(
-                    f"upload of trajectory {j.trajectory_id} to {uid} not finished in time")
-            if not j.ok:
-                raise CommandRejectedError(
-                    f"upload of trajectory {j.trajectory_id} to {uid} failed: {j.error}")
+            self._wait_job(uid, j, end)
+
+    def _wait_job(self, uid: str, job: _Upload, end: float) -> None:
+        """Wait until monotonic time ``end`` for one upload; CommandRejectedError when it did
+        not finish or failed."""
+        if not job.done.wait(max(0.0, end - _time.monotonic())):
+            raise CommandRejectedError(f"upload of trajectory {job.trajectory_id} to {uid} not "
+                                       "finished in time")
+        if not job.ok:
+            raise CommandRejectedError(
+                f"upload of trajectory {job.trajectory_id} to {uid} failed: {job.error}")
 
     def start_trajectory(self, units: Sequence[str], trajectory_id: int, *,
                          start_time: float | None = None, time_scale: float = 1.0,
@@ -1142,13 +1107,7 @@ class CflibTransport(BufferedTransport):
             job = self._links[u].uploads.get(tid)
             if job is None:
                 raise CommandRejectedError(f"trajectory {tid} was never uploaded to {u}")
-            if not job.done.wait(self.upload_timeout_s):
-                raise CommandRejectedError(
-                    f"upload of trajectory {tid} to {u} not finished within "
-                    f"{self.upload_timeout_s:g} s")
-            if not job.ok:
-                raise CommandRejectedError(f"upload of trajectory {tid} to {u} failed: "
-                                           f"{job.error}")
+            self._wait_job(u, job, _time.monotonic() + self.upload_timeout_s)
 
         def fire() -> None:
             if self._status is not LinkStatus.UP:
@@ -1160,13 +1119,17 @@ class CflibTransport(BufferedTransport):
 
         due = None if start_time is None else float(start_time) - (
             self._half_rtt(us) if self.latency_compensation else 0.0)
-        if due is None or due <= self.time():
-            fire()
-        else:
-            with self._sched_cond:
-                heapq.heappush(self._sched, (due, next(self._order), fire))
-                self._sched_cond.notify_all()
+        self._at(due, fire)
         self._raise_lost(lost, us)
+
+    def _at(self, due: float | None, fn: Callable[[], None]) -> None:
+        """Call ``fn`` at transport time ``due`` (s; None or past: now) from the scheduler."""
+        if due is None or due <= self.time():
+            fn()
+            return
+        with self._sched_cond:
+            heapq.heappush(self._sched, (due, next(self._order), fn))
+            self._sched_cond.notify_all()
 
     def _half_rtt(self, units: Sequence[str]) -> float:
         """Half the largest cflib latency (p95 round trip, ms) of ``units``, in s, on the
@@ -1178,8 +1141,7 @@ class CflibTransport(BufferedTransport):
                 worst = max(worst, float(cf.link_statistics.latency.latency))
             except Exception:  # noqa: BLE001 - no statistics yet
                 pass
-        rate = self._vclock.rate if self.clock == "vehicle" else 1.0
-        return worst / 2000.0 * rate
+        return worst / 2000.0 * self._rate()
 
     def _scheduler(self) -> None:
         while not self._closing.is_set():
@@ -1190,16 +1152,13 @@ class CflibTransport(BufferedTransport):
                 due = self._sched[0][0]
                 now = self.time()
                 if now < due:
-                    rate = self._vclock.rate if self.clock == "vehicle" else 1.0
-                    self._sched_cond.wait(min((due - now) / rate, 0.002))
+                    self._sched_cond.wait(min((due - now) / self._rate(), 0.002))
                     continue
                 _, _, fn = heapq.heappop(self._sched)
             try:
                 fn()
             except Exception as exc:  # noqa: BLE001 - reported as an event
-                with self._lock:
-                    self._events.append(TransportEvent(EventKind.REJECTED, self.time(), (),
-                                                       f"timed start failed: {exc}"))
+                self._emit(EventKind.REJECTED, (), f"timed start failed: {exc}")
 
     def inject_fault(self, unit: str, *, rotors: Sequence[int] | None = None,
                      at_time: float | None = None) -> None:
@@ -1250,19 +1209,12 @@ class CflibTransport(BufferedTransport):
                     f"{unit}: {what} (played by the flight side: the Crazyflie itself is "
                     "healthy and flies on)"))
 
-        if at_time is None or due <= self.time():
-            fire()
-        else:
-            with self._sched_cond:
-                heapq.heappush(self._sched, (due, next(self._order), fire))
-                self._sched_cond.notify_all()
+        self._at(due, fire)
 
     def dock(self, units: Sequence[str]) -> None:
         """Emulated: the units' bodies become one formation (no docking hardware)."""
-        us = list(units)
+        us = self._contact_units(units, dock=True)
         self._check(us)
-        if len(us) < 2:
-            raise CommandRejectedError("a dock needs at least two units")
         with self._lock:
             old = {self._bodies[u] for u in us}
             new = self._next_body
@@ -1270,24 +1222,20 @@ class CflibTransport(BufferedTransport):
             for u, b in self._bodies.items():
                 if b in old:
                     self._bodies[u] = new
-            self._events.append(TransportEvent(
-                EventKind.DOCK, self.time(), tuple(us),
-                "emulated: Crazyflies have no docking hardware; they fly on as one formation"))
+        self._emit(EventKind.DOCK, us, "emulated: Crazyflies have no docking hardware; they "
+                   "fly on as one formation")
 
     def undock(self, units: Sequence[str]) -> None:
         """Emulated: ``units`` leave their formation and form their own (no hardware)."""
-        us = list(units)
+        us = self._contact_units(units, dock=False)
         self._check(us)
-        if not us:
-            raise CommandRejectedError("an undock needs at least one unit")
         with self._lock:
             new = self._next_body
             self._next_body += 1
             for u in us:
                 self._bodies[u] = new
-            self._events.append(TransportEvent(
-                EventKind.UNDOCK, self.time(), tuple(us),
-                "emulated: Crazyflies have no docking hardware; the group flies on alone"))
+        self._emit(EventKind.UNDOCK, us, "emulated: Crazyflies have no docking hardware; the "
+                   "group flies on alone")
 
     def stop(self, units: Sequence[str]) -> None:
         """Hold where each unit is now: a 1 s high-level go-to to its measured position (the
@@ -1322,14 +1270,11 @@ class CflibTransport(BufferedTransport):
     def wait_until(self, t: float) -> None:
         """Block until the transport clock reaches ``t`` s; LinkLostError once the link is
         lost."""
-        while True:
-            if self._status is LinkStatus.LOST:
-                raise LinkLostError("the links to every unit are lost")
-            left = t - self.time()
-            if left <= 0:
-                return
-            rate = self._vclock.rate if self.clock == "vehicle" else 1.0
-            _time.sleep(min(left / rate, 0.01))
+        self._sleep_until(t, self._rate, lambda: "the links to every unit are lost")
+
+    def _rate(self) -> float:
+        """Transport seconds per wall second (the vehicles' clock may run faster)."""
+        return self._vclock.rate if self.clock == "vehicle" else 1.0
 
     # ------------------------------------------------------------------ introspection
     def crazyflie(self, unit: str) -> Any:

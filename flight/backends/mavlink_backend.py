@@ -88,7 +88,7 @@ from flight.transport import (
     TransportEvent,
     UnitState,
 )
-from trajectories.poly4d import PIECE_BYTES
+from trajectories.pieces import Piece, PiecewisePolynomial, hold_piece
 from transformars.rotor_numbering import PX4_QUAD_X_MOTOR_OF_ROTOR
 from transformars.vehicle_links import mavlink as C
 
@@ -162,30 +162,13 @@ class Setpoint:
     yaw: float
 
 
-def _deriv(c: np.ndarray) -> np.ndarray:
-    """Coefficients (..., n) of the derivative, same shape (ascending powers)."""
-    out = np.zeros_like(c)
-    n = c.shape[-1]
-    out[..., : n - 1] = c[..., 1:] * np.arange(1, n)
-    return out
-
-
-def _horner(c: np.ndarray, tau: float) -> np.ndarray:
-    out = c[..., -1].copy()
-    for k in range(c.shape[-1] - 2, -1, -1):
-        out = out * tau + c[..., k]
-    return out
-
-
 class TrajectorySource:
     """Samples a piecewise polynomial on the transport clock.
 
     Parameters
     ----------
-    coeffs : ndarray, shape (n, 4, 8)
-        Rows x, y, z (m), yaw (rad); ascending powers of local time (s).
-    durations : ndarray, shape (n,)
-        s.
+    poly : trajectories.pieces.PiecewisePolynomial
+        x, y, z (m) and yaw (rad) over local time (s).
     t0 : float
         Transport time of local time 0, s.
     time_scale : float
@@ -198,39 +181,25 @@ class TrajectorySource:
     Before ``t0`` the start is held, after the end the end.
     """
 
-    def __init__(self, coeffs: np.ndarray, durations: np.ndarray, t0: float,
-                 time_scale: float = 1.0, offset: Sequence[float] = (0.0, 0.0, 0.0),
-                 reverse: bool = False) -> None:
-        self.c0 = np.asarray(coeffs, dtype=float).reshape(-1, 4, 8)
-        self.c1 = _deriv(self.c0)
-        self.c2 = _deriv(self.c1)
-        self.dur = np.asarray(durations, dtype=float).reshape(-1)
-        self.ends = np.cumsum(self.dur)
-        self.total = float(self.ends[-1])
+    def __init__(self, poly: PiecewisePolynomial, t0: float, time_scale: float = 1.0,
+                 offset: Sequence[float] = (0.0, 0.0, 0.0), reverse: bool = False) -> None:
+        self.poly = poly
+        self.total = poly.duration
         self.t0 = float(t0)
         self.scale = float(time_scale) if time_scale > 0 else 1.0
         self.offset = np.asarray(offset, dtype=float).reshape(3)
         self.reverse = bool(reverse)
 
-    def _eval(self, s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s = min(max(s, 0.0), self.total)
-        k = int(np.searchsorted(self.ends, s, side="right"))
-        k = min(k, len(self.dur) - 1)
-        tau = s - (self.ends[k] - self.dur[k])
-        tau = min(max(tau, 0.0), self.dur[k])
-        return _horner(self.c0[k], tau), _horner(self.c1[k], tau), _horner(self.c2[k], tau)
-
     def sample(self, t: float) -> Setpoint:
         """The setpoint at transport time ``t`` (s)."""
         s = (t - self.t0) / self.scale
-        moving = 0.0 <= s <= self.total
-        local = self.total - s if self.reverse else s
-        p, v, a = self._eval(local)
-        if not moving:
-            v, a = np.zeros(4), np.zeros(4)
-        sign = -1.0 if self.reverse else 1.0
-        v = v * sign / self.scale
-        a = a / (self.scale * self.scale)
+        local = min(max(self.total - s if self.reverse else s, 0.0), self.total)
+        p = self.poly.evaluate(local)
+        v, a = np.zeros(4), np.zeros(4)
+        if 0.0 <= s <= self.total:  # moving (held before and after)
+            sign = -1.0 if self.reverse else 1.0
+            v = self.poly.evaluate(local, 1) * sign / self.scale
+            a = self.poly.evaluate(local, 2) / (self.scale * self.scale)
         return Setpoint(p[:3] + self.offset, v[:3], a[:3], float(p[3]))
 
     @property
@@ -241,10 +210,8 @@ class TrajectorySource:
 
 def hold_source(pos: Sequence[float], yaw: float) -> TrajectorySource:
     """A source that holds ``pos`` (m) and ``yaw`` (rad)."""
-    c = np.zeros((1, 4, 8))
-    c[0, :3, 0] = np.asarray(pos, dtype=float)
-    c[0, 3, 0] = float(yaw)
-    return TrajectorySource(c, np.array([1.0]), 0.0)
+    pose = (*(float(v) for v in pos), float(yaw))
+    return TrajectorySource(PiecewisePolynomial((hold_piece(pose, 1.0),)), 0.0)
 
 
 def goto_source(start: Sequence[float], start_yaw: float, goal: Sequence[float], goal_yaw: float,
@@ -255,11 +222,11 @@ def goto_source(start: Sequence[float], start_yaw: float, goal: Sequence[float],
     p0 = np.r_[np.asarray(start, dtype=float), float(start_yaw)]
     d = np.r_[np.asarray(goal, dtype=float), float(goal_yaw)] - p0
     d[3] = C.wrap_pi(d[3])
-    c = np.zeros((1, 4, 8))
-    c[0, :, 0] = p0
+    c = np.zeros((4, 8))
+    c[:, 0] = p0
     for k, w in ((4, 35.0), (5, -84.0), (6, 70.0), (7, -20.0)):
-        c[0, :, k] = w * d / T**k
-    return TrajectorySource(c, np.array([T]), t0)
+        c[:, k] = w * d / T**k
+    return TrajectorySource(PiecewisePolynomial((Piece(T, c),)), t0)
 
 
 # ---------------------------------------------------------------------- per-unit link
@@ -351,20 +318,13 @@ class MavlinkTransport(BufferedTransport):
         self.ack_timeout_s = float(ack_timeout_s)
         self.retries = max(1, int(retries))
         self._timesync = bool(timesync)
-        self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)
-        self._states: dict[str, UnitState] = {}
-        self._events: list[TransportEvent] = []
-        self._listeners: list[StateListener] = []
-        self._status = LinkStatus.DISCONNECTED
+        self._init_buffers(threading.Lock())
         self._origin = _time.monotonic()
-        self._closing = threading.Event()
-        self._threads: list[threading.Thread] = []
         self.texts: list[tuple[str, int, str]] = []
         """(unit, severity, text) of every STATUSTEXT received."""
         self.stream_ticks = 0
         """Ticks of the streaming thread so far."""
-        self._memory: dict[str, dict[int, tuple[np.ndarray, np.ndarray]]] = {}
+        self._memory: dict[str, dict[int, PiecewisePolynomial]] = {}
         self._chunks: dict[tuple[str, int], dict[int, str]] = {}
         self._texts_done: dict[tuple[str, int], float] = {}
         self._rx_alive = _time.monotonic()  # last turn of the receive loop
@@ -416,11 +376,8 @@ class MavlinkTransport(BufferedTransport):
         self._origin = _time.monotonic()
         self._closing.clear()
         self._status = LinkStatus.UP
-        for target, name in ((self._receive_loop, "mavlink-rx"),
-                             (self._stream_loop, "mavlink-stream")):
-            th = threading.Thread(target=target, daemon=True, name=name)
-            th.start()
-            self._threads.append(th)
+        self._start_thread(self._receive_loop, "mavlink-rx")
+        self._start_thread(self._stream_loop, "mavlink-stream")
         deadline = _time.monotonic() + timeout_s
         with self._cond:
             while True:
@@ -440,10 +397,7 @@ class MavlinkTransport(BufferedTransport):
     def close(self) -> None:
         """Stop streaming and heartbeats and close the connections (idempotent)."""
         self._closing.set()
-        for th in self._threads:
-            if th is not threading.current_thread():
-                th.join(timeout=1.0)
-        self._threads.clear()
+        self._join_threads()
         for lk in self._links.values():
             if lk.conn is not None:
                 try:
@@ -569,12 +523,7 @@ class MavlinkTransport(BufferedTransport):
                                                f"{lk.uid} heard again"))
         if event is not None:
             self._events.append(event)
-        listeners: list[StateListener] = []
-        if state is not None:
-            self._states[lk.uid] = state
-            listeners = list(self._listeners)
-        self._cond.notify_all()
-        return listeners
+        return self._store_states([] if state is None else [state])
 
     def _on_esc_info(self, lk: _Link, msg: Any, now: float) -> TransportEvent | None:
         """An ESC_INFO: its failed ESCs' rotors through the unit's watch (lock held)."""
@@ -758,10 +707,7 @@ class MavlinkTransport(BufferedTransport):
             raise LinkLostError("the MAVLink transport is not connected")
         if self._status is LinkStatus.LOST:
             raise LinkLostError("the MAVLink link is lost (no unit heard)")
-        bad = [u for u in units if u not in self._links]
-        if bad:
-            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
-        return [self._links[u] for u in units]
+        return [self._links[u] for u in self._known(units)]
 
     def _await(self, links: Sequence[_Link], send: Callable[[_Link, int], None],
                answered: Callable[[_Link], int | None], what: str,
@@ -935,19 +881,16 @@ class MavlinkTransport(BufferedTransport):
         """Keep ``pieces`` as trajectory ``trajectory_id`` of ``unit`` (in this process: a
         MAVLink vehicle has no trajectory memory; the pieces are streamed when started)."""
         (lk,) = self._check_units([unit])
-        n = len(pieces)
-        if n == 0:
-            raise CommandRejectedError(f"an upload to {unit} holds at least one piece")
-        if byte_offset < 0 or byte_offset + n * PIECE_BYTES > self.trajectory_memory_bytes:
-            raise CommandRejectedError(
-                f"{n} pieces at byte {byte_offset} do not fit {unit}'s "
-                f"{self.trajectory_memory_bytes}-byte trajectory store")
-        coeffs = np.stack([np.asarray(p.coeffs, dtype=float).reshape(4, 8) for p in pieces])
-        durs = np.array([float(p.duration) for p in pieces])
-        if not (np.all(np.isfinite(coeffs)) and np.all(durs > 0)):
-            raise CommandRejectedError(f"trajectory {trajectory_id} for {unit} is not finite")
+        self._check_fit(unit, len(pieces), byte_offset)
+        try:
+            poly = PiecewisePolynomial(tuple(
+                Piece(float(p.duration), np.asarray(p.coeffs, dtype=float).reshape(4, 8))
+                for p in pieces))
+        except ValueError:
+            raise CommandRejectedError(f"trajectory {trajectory_id} for {unit} is not finite") \
+                from None
         with self._lock:
-            self._memory.setdefault(unit, {})[int(trajectory_id)] = (coeffs, durs)
+            self._memory.setdefault(unit, {})[int(trajectory_id)] = poly
 
     def start_trajectory(self, units: Sequence[str], trajectory_id: int, *,
                          start_time: float | None = None, time_scale: float = 1.0,
@@ -962,7 +905,7 @@ class MavlinkTransport(BufferedTransport):
             if entry is None:
                 raise CommandRejectedError(
                     f"trajectory {trajectory_id} was never uploaded to {lk.uid}")
-            src = TrajectorySource(entry[0], entry[1], t0, time_scale, reverse=reverse)
+            src = TrajectorySource(entry, t0, time_scale, reverse=reverse)
             if relative:
                 first = src.sample(t0 - 1.0).pos
                 src.offset = self._current(lk).pos - first
@@ -972,17 +915,12 @@ class MavlinkTransport(BufferedTransport):
     def dock(self, units: Sequence[str]) -> None:
         """Ask the first unit to dock with the others (the simulator's extension command; a
         real vehicle refuses it, which is recorded as a ``rejected`` event)."""
-        links = self._check_units(units)
-        if len(links) < 2:
-            raise CommandRejectedError("a dock needs at least two units")
-        self._contact(links, C.DOCK, "dock")
+        self._contact(self._check_units(self._contact_units(units, dock=True)), C.DOCK, "dock")
 
     def undock(self, units: Sequence[str]) -> None:
         """Release ``units`` from their body (simulator extension, as :meth:`dock`)."""
-        links = self._check_units(units)
-        if not links:
-            raise CommandRejectedError("an undock needs at least one unit")
-        self._contact(links, C.UNDOCK, "undock")
+        self._contact(self._check_units(self._contact_units(units, dock=False)), C.UNDOCK,
+                      "undock")
 
     def _contact(self, links: Sequence[_Link], action: int, what: str) -> None:
         head = links[0]
@@ -991,9 +929,7 @@ class MavlinkTransport(BufferedTransport):
             self._command([head], C.CMD_SIM_DOCK, lambda lk: (action, *mask),
                           f"{what} of {', '.join(lk.uid for lk in links)}")
         except CommandRejectedError as exc:
-            with self._lock:
-                self._events.append(TransportEvent(EventKind.REJECTED, self.time(),
-                                                   tuple(lk.uid for lk in links), str(exc)))
+            self._emit(EventKind.REJECTED, [lk.uid for lk in links], str(exc))
 
     def inject_fault(self, unit: str, *, rotors: Sequence[int] | None = None,
                      at_time: float | None = None) -> None:
@@ -1082,13 +1018,8 @@ class MavlinkTransport(BufferedTransport):
 
     def wait_until(self, t: float) -> None:
         """Sleep until the transport clock reaches ``t`` (s); LinkLostError once lost."""
-        while True:
-            if self._status is LinkStatus.LOST:
-                raise LinkLostError(f"MAVLink link lost (silent for {self.silence_s():.2f} s)")
-            left = t - self.time()
-            if left <= 0:
-                return
-            _time.sleep(min(left, 0.01))
+        self._sleep_until(t, lambda: 1.0,
+                          lambda: f"MAVLink link lost (silent for {self.silence_s():.2f} s)")
 
 
 def _text(raw: Any, strip: bool = True) -> str:

@@ -38,13 +38,11 @@ from flight.transport import (
     BufferedTransport,
     EventKind,
     LinkStatus,
-    StateListener,
     TransportEvent,
     UnitState,
 )
 from sim_backend import protocol as P
 from sim_backend.launch import ChildProcess, start_server
-from trajectories.poly4d import PIECE_BYTES
 from transformars.vehicle_links.crtp import TRAJECTORY_MEMORY_BYTES
 
 __all__ = [
@@ -203,11 +201,7 @@ class ZenohSimTransport(BufferedTransport):
         self.tick_resend_s = 0.3  # lock-step: a tick not answered within this is sent again
         self.max_extrapolation_s = 0.02  # one state period of the SITL (50 Hz), s
 
-        self._lock = threading.Lock()
-        self._cond = threading.Condition(self._lock)
-        self._states: dict[str, UnitState] = {}
-        self._events: list[TransportEvent] = []
-        self._listeners: list[StateListener] = []
+        self._init_buffers(threading.Lock())
         self._clock_t = -1.0  # latest SITL time heard, s
         self._clock_wall = 0.0  # monotonic wall time when it was heard
         self._speed = 1.0
@@ -216,15 +210,12 @@ class ZenohSimTransport(BufferedTransport):
         self._link_lost_at: float | None = None
         self._unit_heard: dict[str, float] = {}  # monotonic wall time of each unit's last state
         self._unit_silent: set[str] = set()  # units reported silent (until heard again)
-        self._status = LinkStatus.DISCONNECTED
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
         self._failsafe_status = 0
         self._session: Any = None
         self._pubs: dict[str, Any] = {}
         self._subs: list[Any] = []
-        self._hb_thread: threading.Thread | None = None
-        self._closing = threading.Event()
         self.sim_status: P.SimHeartbeat | None = None
 
     # ------------------------------------------------------------------ life cycle
@@ -305,9 +296,7 @@ class ZenohSimTransport(BufferedTransport):
         self._declare_keys()
         self._last_heard = _time.monotonic()
         self._status = LinkStatus.UP
-        self._hb_thread = threading.Thread(target=self._heartbeat_loop, daemon=True,
-                                           name="flight-heartbeat")
-        self._hb_thread.start()
+        self._start_thread(self._heartbeat_loop, "flight-heartbeat")
         deadline = _time.monotonic() + timeout_s
         tick_target: float | None = None
         tick_sent_at = -1.0
@@ -357,8 +346,7 @@ class ZenohSimTransport(BufferedTransport):
     def close(self) -> None:
         """Stop the heartbeat and close the session (idempotent)."""
         self._closing.set()
-        if self._hb_thread is not None and self._hb_thread is not threading.current_thread():
-            self._hb_thread.join(timeout=1.0)
+        self._join_threads()
         session, self._session = self._session, None
         if session is not None:
             for sub in self._subs:
@@ -383,7 +371,6 @@ class ZenohSimTransport(BufferedTransport):
         except P.ProtocolError:
             return  # not ours to count: the SITL counts the garbage on its key space
         now = _time.monotonic()
-        listeners: list[StateListener] = []
         new_states: list[UnitState] = []
         with self._cond:
             self._last_heard = now
@@ -406,11 +393,9 @@ class ZenohSimTransport(BufferedTransport):
             elif isinstance(msg, P.Event):
                 self._events.append(event_from_sitl(msg))
             for st in new_states:
-                self._states[st.unit] = st
                 self._unit_heard[st.unit] = now
                 self._unit_silent.discard(st.unit)
-            listeners = list(self._listeners)
-            self._cond.notify_all()
+            listeners = self._store_states(new_states)
         for st in new_states:
             for fn in listeners:
                 fn(st)
@@ -494,13 +479,6 @@ class ZenohSimTransport(BufferedTransport):
             return set(self._unit_silent)
 
     # ------------------------------------------------------------------ sending
-    def _check_units(self, units: Sequence[str]) -> list[str]:
-        us = list(units)
-        bad = [u for u in us if u not in self._id_set]
-        if bad:
-            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
-        return us
-
     def _put(self, key: str, msg: Any, *, counted: bool = True) -> int:
         if self._session is None:
             raise LinkLostError("the SITL transport is not connected")
@@ -519,7 +497,7 @@ class ZenohSimTransport(BufferedTransport):
         return seq
 
     def _send(self, units: Sequence[str], msg: Any) -> None:
-        us = self._check_units(units)
+        us = self._known(units)
         if len(us) == len(self._ids) and set(us) == self._id_set and len(us) > 1:
             self._put("all", msg)
         else:
@@ -565,17 +543,8 @@ class ZenohSimTransport(BufferedTransport):
         ``byte_offset`` places the pieces in the unit's 4096-byte memory (as on a Crazyflie);
         the SITL stores each id separately, so it is only checked against the memory size.
         """
-        (u,) = self._check_units([unit])
-        n = len(pieces)
-        if n == 0 or n > P.MAX_PIECES:
-            raise CommandRejectedError(
-                f"an upload to {u} holds 1..{P.MAX_PIECES} pieces, got {n}"
-            )
-        if byte_offset < 0 or byte_offset + n * PIECE_BYTES > self.trajectory_memory_bytes:
-            raise CommandRejectedError(
-                f"{n} pieces at byte {byte_offset} do not fit {u}'s "
-                f"{self.trajectory_memory_bytes}-byte trajectory memory"
-            )
+        (u,) = self._known([unit])
+        self._check_fit(u, len(pieces), byte_offset, P.MAX_PIECES)
         self._put("traj/" + u, P.UploadTrajectory(int(trajectory_id), 0, piece_rows(pieces)))
 
     def start_trajectory(
@@ -594,7 +563,7 @@ class ZenohSimTransport(BufferedTransport):
         the same reliable channel, so it can never overtake the upload it starts (the SITL
         applies messages in arrival order).
         """
-        us = self._check_units(units)
+        us = self._known(units)
         t0 = -1.0 if start_time is None else float(start_time)
         msg = P.StartTrajectory(int(trajectory_id), float(time_scale), bool(relative), t0,
                                 bool(reverse))
@@ -604,16 +573,12 @@ class ZenohSimTransport(BufferedTransport):
     def dock(self, units: Sequence[str]) -> None:
         """Dock the bodies of ``units`` together (the SITL checks adjacency and relative speed).
         Returns at once; a DOCK event (or a REJECTED one) follows."""
-        us = self._check_units(units)
-        if len(us) < 2:
-            raise CommandRejectedError("a dock needs at least two units")
+        us = self._known(self._contact_units(units, dock=True))
         self._put("cmd/" + us[0], P.Dock(tuple(us[1:])))
 
     def undock(self, units: Sequence[str]) -> None:
         """Split ``units`` off the body they belong to. Returns at once; an UNDOCK event follows."""
-        us = self._check_units(units)
-        if not us:
-            raise CommandRejectedError("an undock needs at least one unit")
+        us = self._known(self._contact_units(units, dock=False))
         self._put("cmd/" + us[0], P.Undock(tuple(us[1:])))
 
     def stop(self, units: Sequence[str]) -> None:
@@ -629,7 +594,7 @@ class ZenohSimTransport(BufferedTransport):
     ) -> None:
         """Simulation only: fail ``unit`` entirely (``rotors=None``) or the given rotors, at SITL
         time ``at_time`` (s; None: at once). Returns at once."""
-        (u,) = self._check_units([unit])
+        (u,) = self._known([unit])
         if rotors is None:
             msg = P.InjectFault(u, P.FaultKind.UNIT, 0, -1.0 if at_time is None else at_time)
         else:
@@ -643,7 +608,7 @@ class ZenohSimTransport(BufferedTransport):
                      duration_s: float = 0.0) -> None:
         """Simulation only: cut ``unit``'s link at SITL time ``at_time`` (s; None: at once) for
         ``duration_s`` (0: for good). Returns at once."""
-        (u,) = self._check_units([unit])
+        (u,) = self._known([unit])
         self._put("control", P.SilenceUnit(u, -1.0 if at_time is None else float(at_time),
                                            float(duration_s)), counted=False)
 
@@ -722,18 +687,8 @@ class ZenohSimTransport(BufferedTransport):
                         f"{self.stall_timeout_s:g} s of wall clock"
                     )
             return
-        while True:
-            with self._lock:
-                if self._status is LinkStatus.LOST:
-                    raise LinkLostError(
-                        f"link to the SITL lost (silent for "
-                        f"{_time.monotonic() - self._last_heard:.2f} s)"
-                    )
-                now_t = self._now_locked()
-            left = t - now_t
-            if left <= 0:
-                return
-            _time.sleep(min(left / max(self._speed, 1e-6), 0.01))
+        self._sleep_until(t, lambda: self._speed, lambda: (
+            f"link to the SITL lost (silent for {_time.monotonic() - self._last_heard:.2f} s)"))
 
 
 # ---------------------------------------------------------------------- the SITL process
