@@ -1,75 +1,22 @@
 """The Crazyflie backend: a :class:`flight.transport.Transport` over real cflib.
 
-Every unit is a Crazyflie addressed by its swarm-file ``uri`` (``radio://0/80/2M/E7E7E7E701``,
-``usb://0`` or ``udp://127.0.0.1:19850`` for the SITL's CRTP endpoints), driven through cflib's
-own :class:`cflib.crazyflie.Crazyflie` objects: nothing here speaks CRTP by hand except the
-optional broadcast link, which uses cflib's link driver and cflib's
-:class:`~cflib.crazyflie.high_level_commander.HighLevelCommander` to pack its packets.
+Every unit is a Crazyflie addressed by its swarm-file ``uri`` (``radio://...``, ``usb://0`` or
+``udp://127.0.0.1:PORT`` for the SITL's CRTP endpoints), driven through cflib's own
+:class:`cflib.crazyflie.Crazyflie` objects; only the optional broadcast link uses cflib's link
+driver directly, with cflib's ``HighLevelCommander`` packing its packets.
 
-What :meth:`CflibTransport.connect` does, with bounded waits (never a hang):
-
-1. opens every link at once (cflib runs one set of threads per link) with a TOC cache
-   (cflib's :class:`~cflib.crazyflie.toccache.TocCache` in ``cache_dir``) and waits until
-   each is fully connected (TOCs and parameter values);
-2. starts up to three log blocks per unit (each within one 26-byte log packet): position,
-   velocity and the supervisor bit field every ``log_period_ms`` (26 bytes, full), battery,
-   yaw and the Kalman variances every 100 ms (20 bytes), and, when the unit's log TOC has
-   them, ``motor.m1`` .. ``motor.m4`` every ``motor_log_period_ms`` (50 ms: 8 bytes, fetched
-   as ``uint16_t``) for the motor-saturation signature;
-3. runs the pre-flight checks: the supervisor (can be armed, not locked, not crashed or
-   tumbled), the battery (``pm.vbat`` at least ``battery_min_v``), an estimator reset
-   (``kalman.resetEstimation``, then the position variances must settle as cflib's
-   ``reset_estimator`` waits for them) and a position estimate within
-   ``position_tolerance_m`` of the unit's cell of the swarm file.
-
-A unit that cannot be reached, or fails a check, is named and the flight is refused before
-anything takes off (:class:`flight.errors.LinkLostError` or :class:`PreflightError`).
-
-Flying: arming through the supervisor; take-off, land, go-to and start-trajectory through the
-high-level commander, a move's units started together (on one broadcast packet with a group
-mask when a broadcast link is given, else one packet per unit sent back to back at the
-start time); trajectories written as Poly4D pieces into the 4096-byte trajectory memory at
-the byte offsets the flight driver gives (two halves of 2048 bytes: double buffering), through
-cflib's :class:`~cflib.crazyflie.mem.TrajectoryMemory`, then defined with
-``define_trajectory(id, byte offset, pieces)``; uploads run in the background (one writer
-thread per unit, as cflib writes one 24-byte chunk at a time and waits for each answer) and a
-start waits (bounded) for its upload. Positions come back through the log subsystem. The
-high-level commander's answers (return codes such as EBUSY) and refused arming requests are
-reported as ``rejected`` events.
-
-Link loss: cflib's ``connection_lost`` callback, or no packet from a unit for
-``link_timeout_s`` (cflib pings every link at 10 Hz and the logs stream at 50 Hz), queues a
-``link_lost`` event naming the units; commands still reach the others (a command addressed to
-a lost unit is sent to the rest and then raises LinkLostError naming it). Once every link is
-lost the status is LOST and the event names no unit. Since the Crazyflie firmware has no
-land-on-link-loss of its own, if nobody commands the reachable units within
-``failsafe_grace_s`` of a loss (the flight driver's fail-safe does), the transport holds and lands
-them itself (``failsafe_on_link_loss``). A low radio link quality (cflib's link statistics)
-is reported as an ``other`` event.
-
-Docking: Crazyflies have no docking hardware. :meth:`~CflibTransport.dock` and
-:meth:`~CflibTransport.undock` are accepted and do nothing physical: the transport keeps the
-formation's bodies itself (the ids in :attr:`UnitState.body`) and reports ``dock`` /
-``undock`` events marked as emulated. A faulty unit is emulated too: it is a healthy
-Crazyflie flying its group's trajectory like the rest (``faulty`` in its state comes from the
-swarm file, or from a fault detected or played in flight, below).
-
-Faults in flight: Crazyflies do not announce a failed rotor. The motor log feeds a
-:class:`flight.detection.MotorSaturationWatch` per unit (motor ``N`` is model rotor
-``CRAZYFLIE_MOTOR_OF_ROTOR.index(N)``, command = PWM / 65535, judged only while the
-supervisor says the unit flies): a rotor held at full scale for ``saturation_hold_s``
-(0.25 s) is a failed rotor, every rotor so is a failed unit. The confirmed fault is queued as a
-``fault`` event (:meth:`flight.detection.DetectedFault.event`: data ``fault``, ``signature``
-``motor_saturation``, event time = the onset) and the unit's state says ``faulty`` from then
-on. A unit whose firmware has no motor variables only loses that signature (logged once).
-:meth:`CflibTransport.inject_fault` plays a fault on the flight side (``fly --inject`` on
-Crazyflies): at its time the transport queues the ``fault`` event itself (signature
-``played``) and marks the unit faulty, without touching the vehicle.
-
-Clock: ``clock="wall"`` uses the host's monotonic clock; ``"vehicle"`` follows the log
-timestamps (the Crazyflie's milliseconds since boot; the SITL's clock behind the CRTP
-bridge, so that a SITL running faster than real time is flown on its own clock); ``"auto"``
-picks ``vehicle`` when every unit is a ``udp://`` endpoint and ``wall`` otherwise.
+:meth:`CflibTransport.connect` opens every link at once (TOC cache), starts the log blocks
+(state, status and, where the firmware has them, the motors) and runs the pre-flight checks
+(supervisor, battery, estimator, position near the unit's cell): a unit that cannot be reached
+or fails a check is named and nothing takes off. Commands go through the supervisor and the
+high-level commander (one broadcast with a group mask when a broadcast link is given);
+trajectories are written in the background into the 4096-byte trajectory memory at the byte
+offsets the driver gives. Link loss marks the silent units (and lands the others after a
+grace time if nobody commands them); docking is emulated (Crazyflies have none); faults come
+from the motor-saturation signature (:mod:`flight.detection`) or are played by
+:meth:`CflibTransport.inject_fault`. The clock is the wall clock or the vehicles' log
+timestamps. The details, with their figures, are in docs/crtp.md ("Architecture" and
+"Faults of Crazyflies").
 """
 
 from __future__ import annotations

@@ -1,68 +1,16 @@
 """The MAVLink backend: a :class:`flight.transport.Transport` over pymavlink.
 
-One pymavlink connection (:func:`pymavlink.mavutil.mavlink_connection`, MAVLink 2, system 255,
-component 190) per unit, addressed by the unit's ``uri`` in the swarm file: ``udpout:HOST:PORT``
-(this side sends first; the vehicle answers to the sender, as PX4 and the SITL endpoints do),
-``udpin:HOST:PORT`` / ``udp:HOST:PORT`` (listen), ``tcp:HOST:PORT``, ``tcpin:HOST:PORT`` or a
-serial device (``serial:/dev/ttyUSB0:57600``, ``/dev/ttyACM0``, ``COM3``). A unit without a
-``uri`` gets ``udpout:127.0.0.1:(14560 + k)``, the SITL endpoints' default (k in swarm-file
-order).
-
-What is exchanged (PX4 conventions, docs/mavlink.md):
-
-* **Heartbeats both ways.** A ground-station HEARTBEAT at ``heartbeat_hz`` (2 Hz); the
-  vehicles' HEARTBEAT gives armed state and PX4 mode. Everything a unit sends counts as a sign
-  of life: a unit silent for ``link_timeout_s`` (0.5 s, wall clock) is lost. One lost unit
-  queues a ``heartbeat_lost`` event naming it (the swarm must fail safe; that vehicle lands on
-  its own after PX4's offboard-loss time-out); all of them lost makes the link LOST and queues
-  ``link_lost``.
-* **Commands with acknowledgements.** Arm/disarm (``COMPONENT_ARM_DISARM``), take-off
-  (``NAV_TAKEOFF``, after setting ``MPC_TKO_SPEED`` so that the climb takes the requested
-  duration), land (``NAV_LAND``, ``MPC_LAND_SPEED``), the offboard mode (``DO_SET_MODE``, PX4
-  main mode 6) and the simulator's dock command are sent as ``COMMAND_LONG`` and their
-  ``COMMAND_ACK`` awaited, ``retries`` times with a bounded time-out each (``ack_timeout_s`` plus
-  twice the measured round trip), ``confirmation`` counting the retries. A refusal raises
-  :class:`~flight.errors.CommandRejectedError` naming the unit and the MAV_RESULT; silence
-  raises :class:`~flight.errors.LinkLostError` naming the units that did not answer.
-  :meth:`connect` names every unit not heard within its time-out and closes: nothing is armed.
-* **Trajectories are streamed.** A MAVLink vehicle has no trajectory memory: uploads are kept
-  in this process (:attr:`trajectory_memory_bytes` is large, so a move is one upload) and one
-  streaming thread samples every unit's polynomial on one clock at ``setpoint_hz`` (50 Hz,
-  at least 20) and sends ``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_LOCAL_NED`` with
-  position, velocity, acceleration and yaw (ENU converted to NED; the sample is taken
-  half a measured round trip ahead, so that it arrives on time). Go-to is a rest-to-rest
-  7th-order polynomial streamed the same way; stop holds the measured position. Each motion
-  command switches the unit to offboard once its stream is running.
-* **Telemetry** from ``LOCAL_POSITION_NED`` (NED converted to ENU), ``ATTITUDE`` (yaw),
-  ``EXTENDED_SYS_STATE`` (landed state), and, from the SITL endpoints only, the body id, state
-  flags and CM (``NAMED_VALUE_INT``/``FLOAT``) and the SITL's events (``STATUSTEXT``
-  ``sim:<kind> ...``). A state's time is its ``time_boot_ms`` mapped onto this transport's
-  clock (offset: the freshest arrival, less half the round trip measured with ``TIMESYNC``).
-* **Faults** (:mod:`flight.detection`). A real PX4 vehicle does not announce a fault; its
-  ESCs do: ``ESC_INFO.failure_flags`` (any non-zero entry is a failed ESC) is fed, ESC index
-  ``i`` of the message being ESC number ``index + i + 1`` and the model rotor
-  ``PX4_QUAD_X_MOTOR_OF_ROTOR.index(number)`` (:mod:`transformars.rotor_numbering`), to one
-  :class:`~flight.detection.EscFailureWatch` per unit, and each newly failed rotor set
-  becomes a ``fault`` event (``data``: ``fault`` ``"unit"`` or the model rotor indices,
-  ``signature`` ``esc_failure``). The SITL endpoints' own report (``STATUSTEXT``
-  ``sim:fault``) goes through the same watch (``signature`` ``simulator``): one fault gives one
-  event, whichever report comes first; later reports of the same rotors are dropped, an added
-  rotor is a new fault. From the first report on the unit's :class:`UnitState` is ``faulty``
-  (so is a unit whose ``SYS_STATUS`` says its propulsion is unhealthy). Faults the swarm file
-  declares are known from the start and not reported again.
-* **Fault injection** (simulation only): :meth:`MavlinkTransport.inject_fault` sends the
-  simulator's :data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT` (rotor bit mask,
-  SITL time), acknowledged like the dock command; a real vehicle's UNSUPPORTED raises
-  :class:`~flight.errors.CommandRejectedError` naming the unit.
-* **Docking.** A MAVLink vehicle has no docking mechanism. :meth:`dock` / :meth:`undock` send
-  the simulator's extension command (``MAV_CMD_USER_1``, see
-  :mod:`transformars.vehicle_links.mavlink`), which the SITL endpoints map onto the SITL's
-  dock; a real vehicle answers ``MAV_RESULT_UNSUPPORTED``, which is recorded as a
-  ``rejected`` event (the flight driver then sees no merged body and fails safe).
-
-The transport clock is the wall clock (``time.monotonic`` from :meth:`connect`), as for any
-real radio; :attr:`scheduled_start` holds because the streaming thread evaluates every
-trajectory on that one clock.
+One pymavlink connection (MAVLink 2, system 255, component 190) per unit, addressed by the
+unit's ``uri`` (``udpout:``, ``udpin:``, ``udp:``, ``tcp:``, ``tcpin:``, ``serial:DEV[:BAUD]``,
+``/dev/...``, ``COMn``; none: ``udpout:127.0.0.1:(14560 + k)``, the SITL endpoints' default).
+PX4 conventions: heartbeats both ways, every message a sign of life (a silent unit is lost,
+all silent is LOST); arming, take-off, landing, offboard and the simulator's dock and fault
+commands as ``COMMAND_LONG`` with their ``COMMAND_ACK`` awaited and retried; trajectories kept
+in this process and streamed by one thread on one clock as ``SET_POSITION_TARGET_LOCAL_NED``
+(ENU converted to NED, sampled half a round trip ahead); telemetry time-stamped on the
+transport clock through ``TIMESYNC``; faults from ``ESC_INFO`` failure flags and the SITL's own
+report, through one :class:`~flight.detection.EscFailureWatch` per unit. The transport clock
+is the wall clock. docs/mavlink.md ("Architecture", "Fault telemetry") has the details.
 """
 
 from __future__ import annotations

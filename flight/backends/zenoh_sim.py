@@ -1,25 +1,14 @@
 """The SITL backend: a :class:`flight.transport.Transport` over Zenoh (eclipse-zenoh 1.x).
 
 It speaks :mod:`sim_backend.protocol` (the one module both sides import) to a SITL server
-(``python -m sim_backend`` / ``transformars sim``) in its own process. The session is a peer
-with multicast scouting off that connects to explicit endpoints (``tcp/127.0.0.1:<port>`` by
-default), so two runs on one machine never meet; a Zenoh configuration file (TLS, access
-control) can be passed for a lab network.
-
-Quality of service, after docs/reliability: the heartbeat and lock-step ticks go at
-``REAL_TIME`` priority, express; commands at ``INTERACTIVE_HIGH``, express, reliable; trajectory
-uploads at ``DATA`` priority, reliable, with ``BLOCK`` congestion control (never dropped), and
-the trajectory starts on the same channel behind them (a start must not overtake its upload).
-
-Threads: Zenoh's callbacks update the latest states, clock and events under one lock; a
-heartbeat thread publishes :class:`~sim_backend.protocol.FlightHeartbeat` at
-``heartbeat_hz`` and watches the SITL: nothing heard (heartbeat, clock or state) for
-``link_timeout_s`` of wall clock marks the link LOST and queues a ``link_lost`` event with the
-measured silence.
-
-:func:`start_sitl` starts the SITL as a child process on a free loopback port and waits for its
-readiness line (through the SITL's one launcher, :mod:`sim_backend.launch`);
-:func:`create_transport` is the entry point of the backend registry.
+(``python -m sim_backend`` / ``transformars sim``) in its own process, as a peer with
+multicast scouting off on explicit endpoints (``tcp/127.0.0.1:<port>`` by default; a Zenoh
+configuration file for a lab network). Heartbeat and ticks go at ``REAL_TIME`` priority,
+commands at ``INTERACTIVE_HIGH``, uploads and the trajectory starts behind them at ``DATA``,
+reliable (a start never overtakes its upload). A heartbeat thread also watches the SITL:
+``link_timeout_s`` of wall-clock silence marks the link LOST with a ``link_lost`` event.
+:func:`start_sitl` starts the SITL as a child process through :mod:`sim_backend.launch`;
+docs/flight.md and docs/protocol.md have the details.
 """
 
 from __future__ import annotations
