@@ -31,10 +31,9 @@ import numpy as np
 
 from flight.errors import CommandRejectedError
 from flight.transport import Transport, TransportEvent, UnitState
+from trajectories.poly4d import PIECE_BYTES
 
 __all__ = ["TimeHelper", "Unit", "Group", "Swarm"]
-
-_PIECE_BYTES = 132
 
 
 class TimeHelper:
@@ -174,7 +173,7 @@ class Unit(_Commands):
         """
         pieces = getattr(trajectory, "pieces", trajectory)
         self._transport.upload_trajectory(self.id, trajectory_id, list(pieces),
-                                          piece_offset * _PIECE_BYTES)
+                                          piece_offset * PIECE_BYTES)
 
     def dock(self, others: Iterable[str]) -> None:
         """Dock this unit's body with the bodies of ``others`` (ids). Returns at once."""
@@ -203,7 +202,7 @@ class Group(_Commands):
         pieces = list(getattr(trajectory, "pieces", trajectory))
         for u in self._ids:
             self._transport.upload_trajectory(u, trajectory_id, pieces,
-                                              piece_offset * _PIECE_BYTES)
+                                              piece_offset * PIECE_BYTES)
 
     def positions(self) -> dict[str, np.ndarray]:
         """Latest measured positions of the members heard so far, m."""

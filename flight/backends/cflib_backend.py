@@ -881,23 +881,19 @@ class CflibTransport(BufferedTransport):
             if lk.lost is None:
                 fn(lk.cf.high_level_commander, 0)
 
-    def _hold_now(self, units: Sequence[str]) -> None:
+    def _reachable(self, units: Sequence[str]) -> list[tuple[_Link, UnitState]]:
+        """The links and latest states of those of ``units`` reachable and heard."""
         st = self.states()
-        for u in units:
-            s = st.get(u)
-            lk = self._links[u]
-            if s is None or lk.lost is not None:
-                continue
+        return [(self._links[u], st[u]) for u in units
+                if u in st and self._links[u].lost is None]
+
+    def _hold_now(self, units: Sequence[str]) -> None:
+        for lk, s in self._reachable(units):
             x, y, z = (float(v) for v in s.position)
             lk.cf.high_level_commander.go_to(x, y, z, s.yaw, 1.0)
 
     def _land_now(self, units: Sequence[str]) -> None:
-        st = self.states()
-        for u in units:
-            lk = self._links[u]
-            s = st.get(u)
-            if lk.lost is not None or s is None:
-                continue
+        for lk, s in self._reachable(units):
             h = max(0.0, float(s.position[2]) - lk.ground_z)
             lk.cf.high_level_commander.land(lk.ground_z, max(1.0, h / self.land_speed_mps),
                                             yaw=None)
@@ -911,28 +907,29 @@ class CflibTransport(BufferedTransport):
             self._links[u].cf.supervisor.send_arming_request(bool(armed))
         self._raise_lost(lost, us)
 
+    def _hl_command(self, units: Sequence[str], fn: Callable[[Any, int], None]) -> None:
+        """``fn(high_level_commander, group_mask)`` to the reachable ``units``; LinkLostError
+        afterwards naming the lost ones."""
+        us, lost = self._check(units)
+        self._hl_send(us, fn)
+        self._raise_lost(lost, us)
+
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """High-level take-off to ``height_m`` (absolute z, m) in ``duration_s`` s."""
-        us, lost = self._check(units)
-        self._hl_send(us, lambda hlc, g: hlc.takeoff(float(height_m), float(duration_s),
-                                                      group_mask=g, yaw=None))
-        self._raise_lost(lost, us)
+        self._hl_command(units, lambda hlc, g: hlc.takeoff(float(height_m), float(duration_s),
+                                                            group_mask=g, yaw=None))
 
     def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """High-level landing to ``height_m`` (absolute z, m) in ``duration_s`` s."""
-        us, lost = self._check(units)
-        self._hl_send(us, lambda hlc, g: hlc.land(float(height_m), float(duration_s),
-                                                   group_mask=g, yaw=None))
-        self._raise_lost(lost, us)
+        self._hl_command(units, lambda hlc, g: hlc.land(float(height_m), float(duration_s),
+                                                         group_mask=g, yaw=None))
 
     def go_to(self, units: Sequence[str], goal: Sequence[float], yaw: float,
               duration_s: float, *, relative: bool = False) -> None:
         """High-level go-to ``goal`` (m) and ``yaw`` (rad) in ``duration_s`` s."""
-        us, lost = self._check(units)
         x, y, z = (float(v) for v in goal)
-        self._hl_send(us, lambda hlc, g: hlc.go_to(x, y, z, float(yaw), float(duration_s),
-                                                    relative=bool(relative), group_mask=g))
-        self._raise_lost(lost, us)
+        self._hl_command(units, lambda hlc, g: hlc.go_to(
+            x, y, z, float(yaw), float(duration_s), relative=bool(relative), group_mask=g))
 
     def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
                           byte_offset: int = 0) -> None:

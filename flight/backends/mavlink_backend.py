@@ -786,29 +786,27 @@ class MavlinkTransport(BufferedTransport):
         MPC_TKO_SPEED set to match); blocks until acknowledged."""
         links = self._check_units(units)
         self._refuse_lost(links, "take-off")
-        dur = max(float(duration_s), 1e-3)
-        speeds = {lk.uid: max(abs(float(height_m) - float(lk.pos[2])) / dur, 0.05)
-                  for lk in links}
-        self._set_param(links, "MPC_TKO_SPEED", speeds)
-        with self._lock:
-            for lk in links:
-                lk.source, lk.want_offboard = None, False
-        self._command(links, 22, lambda lk: (0, 0, 0, math.nan, math.nan, math.nan,
-                                             float(height_m)), "take-off")
+        self._vertical(links, height_m, duration_s, "MPC_TKO_SPEED", 22, "take-off")
 
     def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """Land to ``height_m`` (m) in about ``duration_s`` s (NAV_LAND, MPC_LAND_SPEED set to
         match); units whose link is lost are skipped (they land on their own)."""
         links = [lk for lk in self._check_units(units) if not lk.lost]
+        self._vertical(links, height_m, duration_s, "MPC_LAND_SPEED", 21, "landing")
+
+    def _vertical(self, links: Sequence[_Link], height_m: float, duration_s: float,
+                  speed_param: str, cmd: int, what: str) -> None:
+        """A take-off or landing (``cmd``) to ``height_m`` (m) in about ``duration_s`` s: the
+        vertical speed ``speed_param`` set to match, the setpoint streams stopped."""
         dur = max(float(duration_s), 1e-3)
-        speeds = {lk.uid: max(abs(float(lk.pos[2]) - float(height_m)) / dur, 0.05)
+        speeds = {lk.uid: max(abs(float(height_m) - float(lk.pos[2])) / dur, 0.05)
                   for lk in links}
-        self._set_param(links, "MPC_LAND_SPEED", speeds)
+        self._set_param(links, speed_param, speeds)
         with self._lock:
             for lk in links:
                 lk.source, lk.want_offboard = None, False
-        self._command(links, 21, lambda lk: (0, 0, 0, math.nan, math.nan, math.nan,
-                                             float(height_m)), "landing")
+        self._command(links, cmd, lambda lk: (0, 0, 0, math.nan, math.nan, math.nan,
+                                              float(height_m)), what)
 
     def go_to(self, units: Sequence[str], goal: Sequence[float], yaw: float, duration_s: float,
               *, relative: bool = False) -> None:
