@@ -64,6 +64,7 @@ The phases of Algorithm 2, with the choices the paper leaves open (see
 
 from __future__ import annotations
 
+import heapq
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -78,7 +79,7 @@ from transformars.astar import (
     path_cells,
     swept_cells,
 )
-from transformars.cm import controllability_margin
+from transformars.cm import controllability_margin, margin_and_normal, margins_for_normals
 from transformars.grid import NEIGHBOURS, Cell, components
 from transformars.model import PlannerParams, UnitType
 from transformars.vmcs import VmcsShape, polyominoes_containing_origin, vmcs_shapes
@@ -104,6 +105,12 @@ FILL_CANDIDATES = 16
 """Objective (5a) is evaluated for this many nearest (by A* path length) normal units."""
 
 _BIG = 1e9
+
+BOUND_MIN_UNITS = 24
+"""Pieces of this many units or more are bounded before their exact CM is computed."""
+
+BOUND_NORMALS = 8
+"""Binding normals kept for the upper bounds (:meth:`World.margin_upper`)."""
 
 
 class Stuck(Exception):
@@ -208,6 +215,7 @@ class World:
     region: CellRegion | None = None
 
     cache: dict[tuple, float] = field(default_factory=dict)
+    normals: list[np.ndarray] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.n = len(self.cells)
@@ -228,10 +236,44 @@ class World:
         v = self.cache.get(key)
         if v is None:
             order = [it[3] for it in items]
-            v = float(controllability_margin(
-                np.array([it[:2] for it in items]), self.eff[order], self.unit_type))
-            self.cache[key] = v
+            m, xi = margin_and_normal(np.array([it[:2] for it in items]), self.eff[order],
+                                      self.unit_type)
+            v = self.cache[key] = float(m)
+            if len(idxs) >= BOUND_MIN_UNITS:
+                self.normals = [xi] + self.normals[:BOUND_NORMALS - 1]
         return v
+
+    def margin_upper(self, idxs: Sequence[int]) -> float | None:
+        """An upper bound on :meth:`margin` (exact when cached), cheap for a large piece.
+
+        h(xi) bounds the CM from above for any unit direction xi (:mod:`transformars.cm`);
+        the binding normals of the last large pieces evaluated are kept, since removing or
+        adding a unit or two barely turns the binding facet.
+        """
+        if len(idxs) < BOUND_MIN_UNITS or not self.normals:
+            return self.margin(idxs)
+        if not any(self.faulty[k] for k in idxs):
+            return None
+        mi = min(self.cells[k][0] for k in idxs)
+        mj = min(self.cells[k][1] for k in idxs)
+        items = sorted((self.cells[k][0] - mi, self.cells[k][1] - mj, self.pat[k], k)
+                       for k in idxs)
+        v = self.cache.get(tuple(it[:3] for it in items))
+        if v is not None:
+            return v
+        order = [it[3] for it in items]
+        return float(margins_for_normals(np.array(self.normals), np.array(
+            [it[:2] for it in items]), self.eff[order], self.unit_type).min())
+
+    def transit_upper(self, group: Sequence[int]) -> float | None:
+        """An upper bound on :meth:`transit` (exact for small pieces)."""
+        g = set(group)
+        rest = [k for k in range(self.n) if k not in g]
+        vals = [self.margin(list(group))]
+        if rest:
+            vals += [self.margin_upper(p) for p in self.pieces(among=rest)]
+        vals = [v for v in vals if v is not None]
+        return min(vals) if vals else None
 
     def pieces(self, cells: Sequence[Cell] | None = None,
                among: Sequence[int] | None = None) -> list[list[int]]:
@@ -483,27 +525,41 @@ def _fill(ctx: _Ctx, p: Cell) -> int:
         if path is not None:
             cands.append((path.length, k, path))
     cands.sort(key=lambda t: (t[0], t[1]))
-    scored = []
-    for _, k, path in cands[:FILL_CANDIDATES]:
-        if ctx.strategy.fill_objective == "max-cm":
+    if ctx.strategy.fill_objective == "max-cm":
+        scored = []
+        for _, k, path in cands[:FILL_CANDIDATES]:
             good, transit, after = w.admissible([k], path.goal)
             if good:
                 score = -(after if after is not None else 0.0)
                 scored.append(((round(score, 9), path.length, k), k, path, (transit, after)))
-            continue
-        # (5a) needs the CM after detaching only (the transit CM); the CM after docking is
-        # checked for the best candidates, in order, until one is admissible
-        transit = w.transit([k])
-        if w.enforce and not w.ok(transit):
-            continue
-        d = (transit if transit is not None else ref) - ref
-        score = c1 * d * d - c2 * path.length
-        scored.append(((round(score, 9), path.length, k), k, path, (transit, None)))
-    for _, k, path, (transit, after) in sorted(scored, key=lambda t: t[0]):
-        if after is None and ctx.strategy.fill_objective != "max-cm":
-            after = w.after([k], path.goal)
-            if w.enforce and not w.ok(after):
+        for _, k, path, (transit, after) in sorted(scored, key=lambda t: t[0]):
+            w.apply("vmcs", [k], path, transit, after)
+            return k
+        raise Stuck(f"no normal unit can safely fill VMCS cell {p}")
+    # (5a) needs the CM after detaching only (the transit CM); the CM after docking is checked
+    # for the best candidates, in order, until one is admissible. Lazily: a candidate's exact
+    # transit CM (a tenth of a second for a 100-unit piece) is computed only once its lower
+    # bound on the score (from an upper bound on the transit CM below the target's CM) is the
+    # least left, so the order is the one evaluating every candidate would give.
+    heap = []
+    for _, k, path in cands[:FILL_CANDIDATES]:
+        ub = w.transit_upper([k]) if c1 >= 0.0 else None
+        lb = max(0.0, ref - ub) if ub is not None else 0.0
+        low = c1 * lb * lb - c2 * path.length - 1e-9 if c1 >= 0.0 else -np.inf
+        heapq.heappush(heap, (low, 0, path.length, k, path))
+    while heap:
+        score, exact, length, k, path = heapq.heappop(heap)
+        if not exact:
+            transit = w.transit([k])
+            if w.enforce and not w.ok(transit):
                 continue
+            d = (transit if transit is not None else ref) - ref
+            heapq.heappush(heap, (round(c1 * d * d - c2 * length, 9), 1, length, k, path))
+            continue
+        transit = w.transit([k])
+        after = w.after([k], path.goal)
+        if w.enforce and not w.ok(after):
+            continue
         w.apply("vmcs", [k], path, transit, after)
         return k
     raise Stuck(f"no normal unit can safely fill VMCS cell {p}")
@@ -801,7 +857,14 @@ def _clear(ctx: _Ctx, blockers: list[tuple[int, ...]], T: set[Cell]) -> None:
                 raise Stuck("the VMCS transfers keep displacing each other")
 
 
-def _transfer_all(ctx: _Ctx) -> None:
+def _transfer_all(ctx: _Ctx, more_to_build: bool = False) -> None:
+    """Clear the way for and fly every VMCS not yet at its target.
+
+    ``more_to_build``: faulty units still wait for their VMCS (walled in until now). When every
+    VMCS left is walled in, return instead of failing: one of those units may be what walls
+    it in, and it gets its VMCS, and leaves, in the next round of :func:`run_engine`; the same
+    when a transfer would strand one of them alone (its only normal neighbours are a VMCS).
+    """
     w = ctx.world
     for _ in range(6 * len(ctx.vmcs) + 6):
         todo = [f for f in ctx.vmcs if f not in ctx.done]
@@ -817,6 +880,8 @@ def _transfer_all(ctx: _Ctx) -> None:
             if pl is not None:
                 plans[f] = pl
         if not plans:
+            if more_to_build:
+                return
             raise Stuck(
                 f"the VMCS of faulty units {todo} are walled in by VMCS already in place")
         T: set[Cell] = set()
@@ -834,6 +899,8 @@ def _transfer_all(ctx: _Ctx) -> None:
             continue  # re-plan: something still blocks
         good, transit, after = w.admissible(group, goal)
         if not good:
+            if more_to_build:
+                return  # it may hold a walled-in faulty unit whose VMCS comes next
             raise Stuck(f"moving the VMCS of faulty unit #{f} would leave an unsafe piece")
         w.apply("transfer", group, path, transit, after)
         ctx.done.add(f)
@@ -871,7 +938,11 @@ def _conflict_free(ctx: _Ctx, targets: list[Cell], ps: Cell) -> list[Cell]:
 
 
 def _depth(ctx: _Ctx, margin: int = 2) -> dict[Cell, int]:
-    """For every cell of the window: how many occupied cells a way from the outside enters."""
+    """For every cell of the window: how many occupied cells a way from the outside enters.
+
+    Faulty units are walls (a vacancy can be bubbled through normal units only), so a cell
+    behind them counts the normal units of the way around.
+    """
     from collections import deque
 
     w = ctx.world
@@ -887,7 +958,10 @@ def _depth(ctx: _Ctx, margin: int = 2) -> dict[Cell, int]:
             nb = (c[0] + d[0], c[1] + d[1])
             if not (x0 <= nb[0] <= x1 and y0 <= nb[1] <= y1):
                 continue
-            step = 1 if nb in w.occ else 0
+            k = w.occ.get(nb)
+            if k is not None and w.faulty[k]:
+                continue
+            step = 1 if k is not None else 0
             if depth[c] + step < depth.get(nb, 1 << 30):
                 depth[nb] = depth[c] + step
                 (dq.append if step else dq.appendleft)(nb)
@@ -1119,7 +1193,7 @@ def run_engine(
         if len(deferred) == len(pending):
             f = deferred[0]
             raise Stuck(f"no room to build a VMCS around faulty unit #{f} at {world.cells[f]}")
-        _transfer_all(ctx)
+        _transfer_all(ctx, more_to_build=bool(deferred))
         pending = deferred
     _assemble(ctx)
     return EngineResult(world.steps, [
