@@ -1,75 +1,22 @@
 """The Crazyflie backend: a :class:`flight.transport.Transport` over real cflib.
 
-Every unit is a Crazyflie addressed by its swarm-file ``uri`` (``radio://0/80/2M/E7E7E7E701``,
-``usb://0`` or ``udp://127.0.0.1:19850`` for the SITL's CRTP endpoints), driven through cflib's
-own :class:`cflib.crazyflie.Crazyflie` objects: nothing here speaks CRTP by hand except the
-optional broadcast link, which uses cflib's link driver and cflib's
-:class:`~cflib.crazyflie.high_level_commander.HighLevelCommander` to pack its packets.
+Every unit is a Crazyflie addressed by its swarm-file ``uri`` (``radio://...``, ``usb://0`` or
+``udp://127.0.0.1:PORT`` for the SITL's CRTP endpoints), driven through cflib's own
+:class:`cflib.crazyflie.Crazyflie` objects; only the optional broadcast link uses cflib's link
+driver directly, with cflib's ``HighLevelCommander`` packing its packets.
 
-What :meth:`CflibTransport.connect` does, with bounded waits (never a hang):
-
-1. opens every link at once (cflib runs one set of threads per link) with a TOC cache
-   (cflib's :class:`~cflib.crazyflie.toccache.TocCache` in ``cache_dir``) and waits until
-   each is fully connected (TOCs and parameter values);
-2. starts up to three log blocks per unit (each within one 26-byte log packet): position,
-   velocity and the supervisor bit field every ``log_period_ms`` (26 bytes, full), battery,
-   yaw and the Kalman variances every 100 ms (20 bytes), and, when the unit's log TOC has
-   them, ``motor.m1`` .. ``motor.m4`` every ``motor_log_period_ms`` (50 ms: 8 bytes, fetched
-   as ``uint16_t``) for the motor-saturation signature;
-3. runs the pre-flight checks: the supervisor (can be armed, not locked, not crashed or
-   tumbled), the battery (``pm.vbat`` at least ``battery_min_v``), an estimator reset
-   (``kalman.resetEstimation``, then the position variances must settle as cflib's
-   ``reset_estimator`` waits for them) and a position estimate within
-   ``position_tolerance_m`` of the unit's cell of the swarm file.
-
-A unit that cannot be reached, or fails a check, is named and the flight is refused before
-anything takes off (:class:`flight.errors.LinkLostError` or :class:`PreflightError`).
-
-Flying: arming through the supervisor; take-off, land, go-to and start-trajectory through the
-high-level commander, a move's units started together (on one broadcast packet with a group
-mask when a broadcast link is given, else one packet per unit sent back to back at the
-start time); trajectories written as Poly4D pieces into the 4096-byte trajectory memory at
-the byte offsets the flight driver gives (two halves of 2048 bytes: double buffering), through
-cflib's :class:`~cflib.crazyflie.mem.TrajectoryMemory`, then defined with
-``define_trajectory(id, byte offset, pieces)``; uploads run in the background (one writer
-thread per unit, as cflib writes one 24-byte chunk at a time and waits for each answer) and a
-start waits (bounded) for its upload. Positions come back through the log subsystem. The
-high-level commander's answers (return codes such as EBUSY) and refused arming requests are
-reported as ``rejected`` events.
-
-Link loss: cflib's ``connection_lost`` callback, or no packet from a unit for
-``link_timeout_s`` (cflib pings every link at 10 Hz and the logs stream at 50 Hz), queues a
-``link_lost`` event naming the units; commands still reach the others (a command addressed to
-a lost unit is sent to the rest and then raises LinkLostError naming it). Once every link is
-lost the status is LOST and the event names no unit. Since the Crazyflie firmware has no
-land-on-link-loss of its own, if nobody commands the reachable units within
-``failsafe_grace_s`` of a loss (the flight driver's fail-safe does), the transport holds and lands
-them itself (``failsafe_on_link_loss``). A low radio link quality (cflib's link statistics)
-is reported as an ``other`` event.
-
-Docking: Crazyflies have no docking hardware. :meth:`~CflibTransport.dock` and
-:meth:`~CflibTransport.undock` are accepted and do nothing physical: the transport keeps the
-formation's bodies itself (the ids in :attr:`UnitState.body`) and reports ``dock`` /
-``undock`` events marked as emulated. A faulty unit is emulated too: it is a healthy
-Crazyflie flying its group's trajectory like the rest (``faulty`` in its state comes from the
-swarm file, or from a fault detected or played in flight, below).
-
-Faults in flight: Crazyflies do not announce a failed rotor. The motor log feeds a
-:class:`flight.detection.MotorSaturationWatch` per unit (motor ``N`` is model rotor
-``CRAZYFLIE_MOTOR_OF_ROTOR.index(N)``, command = PWM / 65535, judged only while the
-supervisor says the unit flies): a rotor held at full scale for ``saturation_hold_s``
-(0.25 s) is a failed rotor, every rotor so is a failed unit. The confirmed fault is queued as a
-``fault`` event (:meth:`flight.detection.DetectedFault.event`: data ``fault``, ``signature``
-``motor_saturation``, event time = the onset) and the unit's state says ``faulty`` from then
-on. A unit whose firmware has no motor variables only loses that signature (logged once).
-:meth:`CflibTransport.inject_fault` plays a fault on the flight side (``fly --inject`` on
-Crazyflies): at its time the transport queues the ``fault`` event itself (signature
-``played``) and marks the unit faulty, without touching the vehicle.
-
-Clock: ``clock="wall"`` uses the host's monotonic clock; ``"vehicle"`` follows the log
-timestamps (the Crazyflie's milliseconds since boot; the SITL's clock behind the CRTP
-bridge, so that a SITL running faster than real time is flown on its own clock); ``"auto"``
-picks ``vehicle`` when every unit is a ``udp://`` endpoint and ``wall`` otherwise.
+:meth:`CflibTransport.connect` opens every link at once (TOC cache), starts the log blocks
+(state, status and, where the firmware has them, the motors) and runs the pre-flight checks
+(supervisor, battery, estimator, position near the unit's cell): a unit that cannot be reached
+or fails a check is named and nothing takes off. Commands go through the supervisor and the
+high-level commander (one broadcast with a group mask when a broadcast link is given);
+trajectories are written in the background into the 4096-byte trajectory memory at the byte
+offsets the driver gives. Link loss marks the silent units (and lands the others after a
+grace time if nobody commands them); docking is emulated (Crazyflies have none); faults come
+from the motor-saturation signature (:mod:`flight.detection`) or are played by
+:meth:`CflibTransport.inject_fault`. The clock is the wall clock or the vehicles' log
+timestamps. The details, with their figures, are in docs/crtp.md ("Architecture" and
+"Faults of Crazyflies").
 """
 
 from __future__ import annotations
@@ -100,14 +47,12 @@ from flight.transport import (
     BufferedTransport,
     EventKind,
     LinkStatus,
-    StateListener,
     TransportEvent,
     UnitState,
 )
 from transformars.vehicle_links.crtp import (
     MOTOR_FULL_SCALE,
     MOTOR_LOG_VARIABLES,
-    PIECE_BYTES,
     TRAJECTORY_MEMORY_BYTES,
 )
 from transformars.vehicle_links.crtp import SupervisorInfo as _S
@@ -375,16 +320,9 @@ class CflibTransport(BufferedTransport):
     def _init_state(self) -> None:
         """The locks, buffers, threads' bookkeeping and bodies of a transport not connected
         yet (the units' grid-adjacent cells form its first bodies)."""
-        self._lock = threading.RLock()
-        self._cond = threading.Condition(self._lock)
-        self._states: dict[str, UnitState] = {}
-        self._events: list[TransportEvent] = []
-        self._listeners: list[StateListener] = []
-        self._status = LinkStatus.DISCONNECTED
+        self._init_buffers(threading.RLock())
         self._origin = _time.monotonic()
         self._vclock = _VehicleClock()
-        self._closing = threading.Event()
-        self._threads: list[threading.Thread] = []
         self._sched: list[tuple[float, int, Callable[[], None]]] = []
         self._sched_cond = threading.Condition()
         self._order = itertools.count()
@@ -463,11 +401,8 @@ class CflibTransport(BufferedTransport):
         except BaseException:
             self._abort_connect()
             raise
-        for target, name in ((self._watchdog, "cflib-watchdog"),
-                             (self._scheduler, "cflib-scheduler")):
-            th = threading.Thread(target=target, name=name, daemon=True)
-            th.start()
-            self._threads.append(th)
+        self._start_thread(self._watchdog, "cflib-watchdog")
+        self._start_thread(self._scheduler, "cflib-scheduler")
         for lk in self._links.values():
             lk.writer = threading.Thread(target=self._writer, args=(lk,), daemon=True,
                                          name=f"cflib-upload-{lk.uid}")
@@ -493,10 +428,8 @@ class CflibTransport(BufferedTransport):
             lk.quality = float(q)
             if q < self.link_quality_warn and "quality" not in lk.reported:
                 lk.reported.add("quality")
-                with self._lock:
-                    self._events.append(TransportEvent(
-                        EventKind.OTHER, self.time(), (lk.uid,),
-                        f"radio link quality of {lk.uid} down to {q:.0f} %"))
+                self._emit(EventKind.OTHER, (lk.uid,),
+                           f"radio link quality of {lk.uid} down to {q:.0f} %")
 
         cf.packet_received.add_callback(heard)
         cf.link_statistics.link_quality_updated.add_callback(quality)
@@ -652,9 +585,7 @@ class CflibTransport(BufferedTransport):
                 self._sched_cond.notify_all()
             for lk in self._links.values():
                 lk.jobs.put(None)
-            for th in self._threads:
-                if th is not threading.current_thread():
-                    th.join(timeout=1.0)
+            self._join_threads()
             self._close_links()
             with self._lock:
                 if self._status is not LinkStatus.LOST:
@@ -755,10 +686,8 @@ class CflibTransport(BufferedTransport):
         return arrival - self._origin
 
     def _on_state(self, lk: _Link, ts: int, d: dict[str, float]) -> None:
-        now = _time.monotonic()
-        listeners: list[StateListener] = []
         with self._cond:
-            t = self._stamp(lk, ts, now)
+            t = self._stamp(lk, ts, _time.monotonic())
             lk.pos = np.array([d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"]])
             lk.vel = np.array([d["stateEstimate.vx"], d["stateEstimate.vy"],
                                d["stateEstimate.vz"]])
@@ -770,9 +699,7 @@ class CflibTransport(BufferedTransport):
                 flying=bool(bits & _S.IS_FLYING), body=self._bodies.get(lk.uid, -1),
                 faulty=lk.faulty, cm=None, mode=self._mode(bits),
             )
-            self._states[lk.uid] = st
-            listeners = list(self._listeners)
-            self._cond.notify_all()
+            listeners = self._store_states([st])
         for fn in listeners:
             fn(st)
 
@@ -798,17 +725,14 @@ class CflibTransport(BufferedTransport):
     def _note_bits(self, lk: _Link, bits: int, t: float) -> None:
         if bits & (_S.IS_CRASHED | _S.IS_TUMBLED) and "crash" not in lk.reported:
             lk.reported.add("crash")
-            self._events.append(TransportEvent(EventKind.CRASH, t, (lk.uid,),
-                                               f"{lk.uid}'s supervisor reports a crash",
-                                               {"supervisor": supervisor_states(bits)}))
+            self._emit(EventKind.CRASH, (lk.uid,), f"{lk.uid}'s supervisor reports a crash",
+                       {"supervisor": supervisor_states(bits)}, t=t)
         if bits & _S.IS_LOCKED and "locked" not in lk.reported:
             lk.reported.add("locked")
-            self._events.append(TransportEvent(EventKind.OTHER, t, (lk.uid,),
-                                               f"{lk.uid}'s supervisor is locked (emergency "
-                                               "stop; reboot required)"))
+            self._emit(EventKind.OTHER, (lk.uid,), f"{lk.uid}'s supervisor is locked "
+                       "(emergency stop; reboot required)", t=t)
         if lk.bits & _S.IS_FLYING and not bits & _S.IS_FLYING:
-            self._events.append(TransportEvent(EventKind.LANDED, t, (lk.uid,),
-                                               f"{lk.uid} is on the ground"))
+            self._emit(EventKind.LANDED, (lk.uid,), f"{lk.uid} is on the ground", t=t)
 
     def _on_hl_reply(self, lk: _Link, pk: Any) -> None:
         data = bytes(pk.data)
@@ -818,18 +742,14 @@ class CflibTransport(BufferedTransport):
         code = _ERRNO_NAMES.get(data[3], str(data[3]))
         hint = " (the supervisor does not allow flight: not armed, locked or crashed)" \
             if data[3] == _errno.EBUSY else ""
-        with self._lock:
-            self._events.append(TransportEvent(
-                EventKind.REJECTED, self.time(), (lk.uid,),
-                f"{lk.uid} refused high-level {what}: {code}{hint}", {"errno": int(data[3])}))
+        self._emit(EventKind.REJECTED, (lk.uid,), f"{lk.uid} refused high-level {what}: "
+                   f"{code}{hint}", {"errno": int(data[3])})
 
     def _on_supervisor(self, lk: _Link, pk: Any) -> None:
         data = bytes(pk.data)
         if pk.channel == 1 and len(data) >= 3 and data[0] == 0x81 and not data[1]:
-            with self._lock:
-                self._events.append(TransportEvent(
-                    EventKind.REJECTED, self.time(), (lk.uid,),
-                    f"{lk.uid} refused to arm (supervisor: {supervisor_states(lk.bits)})"))
+            self._emit(EventKind.REJECTED, (lk.uid,),
+                       f"{lk.uid} refused to arm (supervisor: {supervisor_states(lk.bits)})")
 
     # ------------------------------------------------------------------ link watchdog
     def _mark_lost(self, links: Sequence[_Link], reason: str) -> None:
@@ -889,11 +809,8 @@ class CflibTransport(BufferedTransport):
         up = [u for u, s in self.states().items() if s.flying and self._links[u].lost is None]
         if not up:
             return
-        with self._lock:
-            self._events.append(TransportEvent(
-                EventKind.OTHER, self.time(), tuple(up),
-                f"transport fail-safe after link loss: {', '.join(up)} hold "
-                f"{self.hold_s:g} s, then land"))
+        self._emit(EventKind.OTHER, up, f"transport fail-safe after link loss: "
+                   f"{', '.join(up)} hold {self.hold_s:g} s, then land")
         self._hold_now(up)
         _time.sleep(self.hold_s)
         self._land_now([u for u in up if self._links[u].lost is None])
@@ -901,10 +818,7 @@ class CflibTransport(BufferedTransport):
     # ------------------------------------------------------------------ sending helpers
     def _check(self, units: Sequence[str]) -> tuple[list[str], list[str]]:
         """(reachable, lost) among ``units``; raises for unknown units or a closed link."""
-        us = list(units)
-        bad = [u for u in us if u not in self._links]
-        if bad:
-            raise CommandRejectedError(f"unknown unit(s) {', '.join(map(str, bad))}")
+        us = self._known(units)
         if self._status is LinkStatus.DISCONNECTED:
             raise LinkLostError("the cflib transport is not connected")
         if self._status is LinkStatus.LOST:
@@ -967,23 +881,19 @@ class CflibTransport(BufferedTransport):
             if lk.lost is None:
                 fn(lk.cf.high_level_commander, 0)
 
-    def _hold_now(self, units: Sequence[str]) -> None:
+    def _reachable(self, units: Sequence[str]) -> list[tuple[_Link, UnitState]]:
+        """The links and latest states of those of ``units`` reachable and heard."""
         st = self.states()
-        for u in units:
-            s = st.get(u)
-            lk = self._links[u]
-            if s is None or lk.lost is not None:
-                continue
+        return [(self._links[u], st[u]) for u in units
+                if u in st and self._links[u].lost is None]
+
+    def _hold_now(self, units: Sequence[str]) -> None:
+        for lk, s in self._reachable(units):
             x, y, z = (float(v) for v in s.position)
             lk.cf.high_level_commander.go_to(x, y, z, s.yaw, 1.0)
 
     def _land_now(self, units: Sequence[str]) -> None:
-        st = self.states()
-        for u in units:
-            lk = self._links[u]
-            s = st.get(u)
-            if lk.lost is not None or s is None:
-                continue
+        for lk, s in self._reachable(units):
             h = max(0.0, float(s.position[2]) - lk.ground_z)
             lk.cf.high_level_commander.land(lk.ground_z, max(1.0, h / self.land_speed_mps),
                                             yaw=None)
@@ -997,28 +907,29 @@ class CflibTransport(BufferedTransport):
             self._links[u].cf.supervisor.send_arming_request(bool(armed))
         self._raise_lost(lost, us)
 
+    def _hl_command(self, units: Sequence[str], fn: Callable[[Any, int], None]) -> None:
+        """``fn(high_level_commander, group_mask)`` to the reachable ``units``; LinkLostError
+        afterwards naming the lost ones."""
+        us, lost = self._check(units)
+        self._hl_send(us, fn)
+        self._raise_lost(lost, us)
+
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """High-level take-off to ``height_m`` (absolute z, m) in ``duration_s`` s."""
-        us, lost = self._check(units)
-        self._hl_send(us, lambda hlc, g: hlc.takeoff(float(height_m), float(duration_s),
-                                                      group_mask=g, yaw=None))
-        self._raise_lost(lost, us)
+        self._hl_command(units, lambda hlc, g: hlc.takeoff(float(height_m), float(duration_s),
+                                                            group_mask=g, yaw=None))
 
     def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """High-level landing to ``height_m`` (absolute z, m) in ``duration_s`` s."""
-        us, lost = self._check(units)
-        self._hl_send(us, lambda hlc, g: hlc.land(float(height_m), float(duration_s),
-                                                   group_mask=g, yaw=None))
-        self._raise_lost(lost, us)
+        self._hl_command(units, lambda hlc, g: hlc.land(float(height_m), float(duration_s),
+                                                         group_mask=g, yaw=None))
 
     def go_to(self, units: Sequence[str], goal: Sequence[float], yaw: float,
               duration_s: float, *, relative: bool = False) -> None:
         """High-level go-to ``goal`` (m) and ``yaw`` (rad) in ``duration_s`` s."""
-        us, lost = self._check(units)
         x, y, z = (float(v) for v in goal)
-        self._hl_send(us, lambda hlc, g: hlc.go_to(x, y, z, float(yaw), float(duration_s),
-                                                    relative=bool(relative), group_mask=g))
-        self._raise_lost(lost, us)
+        self._hl_command(units, lambda hlc, g: hlc.go_to(
+            x, y, z, float(yaw), float(duration_s), relative=bool(relative), group_mask=g))
 
     def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
                           byte_offset: int = 0) -> None:
@@ -1034,12 +945,7 @@ class CflibTransport(BufferedTransport):
         live, lost = self._check([unit])
         self._raise_lost(lost, ())
         (u,) = live
-        n = len(pieces)
-        end = int(byte_offset) + PIECE_BYTES * n
-        if n < 1 or byte_offset < 0 or end > self.trajectory_memory_bytes:
-            raise CommandRejectedError(
-                f"{n} Poly4D pieces ({PIECE_BYTES * n} bytes) at byte {byte_offset} do not fit "
-                f"{u}'s {self.trajectory_memory_bytes}-byte trajectory memory")
+        self._check_fit(u, len(pieces), int(byte_offset))
         if not 0 <= int(trajectory_id) < 31:
             raise CommandRejectedError(f"trajectory id {trajectory_id} outside 0..30")
         job = _Upload(int(trajectory_id), int(byte_offset), tuple(pieces))
@@ -1075,11 +981,9 @@ class CflibTransport(BufferedTransport):
             except Exception as exc:  # noqa: BLE001 - reported to the start that needs it
                 job.error = f"upload failed: {exc}"
             if job.error:
-                with self._lock:
-                    self._events.append(TransportEvent(
-                        EventKind.REJECTED, self.time(), (lk.uid,),
-                        f"upload of trajectory {job.trajectory_id} to {lk.uid} at byte "
-                        f"{job.byte_offset}: {job.error}"))
+                self._emit(EventKind.REJECTED, (lk.uid,), f"upload of trajectory "
+                           f"{job.trajectory_id} to {lk.uid} at byte {job.byte_offset}: "
+                           f"{job.error}")
             job.done.set()
 
     def _write_memory(self, lk: _Link, traj: list[Any], offset: int) -> bool | None:
@@ -1115,12 +1019,17 @@ class CflibTransport(BufferedTransport):
         with self._lock:
             jobs = [(lk.uid, j) for lk in self._links.values() for j in lk.uploads.values()]
         for uid, j in jobs:
-            if not j.done.wait(max(0.0, end - _time.monotonic())):
-                raise CommandRejectedError(
-                    f"upload of trajectory {j.trajectory_id} to {uid} not finished in time")
-            if not j.ok:
-                raise CommandRejectedError(
-                    f"upload of trajectory {j.trajectory_id} to {uid} failed: {j.error}")
+            self._wait_job(uid, j, end)
+
+    def _wait_job(self, uid: str, job: _Upload, end: float) -> None:
+        """Wait until monotonic time ``end`` for one upload; CommandRejectedError when it did
+        not finish or failed."""
+        if not job.done.wait(max(0.0, end - _time.monotonic())):
+            raise CommandRejectedError(f"upload of trajectory {job.trajectory_id} to {uid} not "
+                                       "finished in time")
+        if not job.ok:
+            raise CommandRejectedError(
+                f"upload of trajectory {job.trajectory_id} to {uid} failed: {job.error}")
 
     def start_trajectory(self, units: Sequence[str], trajectory_id: int, *,
                          start_time: float | None = None, time_scale: float = 1.0,
@@ -1142,13 +1051,7 @@ class CflibTransport(BufferedTransport):
             job = self._links[u].uploads.get(tid)
             if job is None:
                 raise CommandRejectedError(f"trajectory {tid} was never uploaded to {u}")
-            if not job.done.wait(self.upload_timeout_s):
-                raise CommandRejectedError(
-                    f"upload of trajectory {tid} to {u} not finished within "
-                    f"{self.upload_timeout_s:g} s")
-            if not job.ok:
-                raise CommandRejectedError(f"upload of trajectory {tid} to {u} failed: "
-                                           f"{job.error}")
+            self._wait_job(u, job, _time.monotonic() + self.upload_timeout_s)
 
         def fire() -> None:
             if self._status is not LinkStatus.UP:
@@ -1160,13 +1063,17 @@ class CflibTransport(BufferedTransport):
 
         due = None if start_time is None else float(start_time) - (
             self._half_rtt(us) if self.latency_compensation else 0.0)
-        if due is None or due <= self.time():
-            fire()
-        else:
-            with self._sched_cond:
-                heapq.heappush(self._sched, (due, next(self._order), fire))
-                self._sched_cond.notify_all()
+        self._at(due, fire)
         self._raise_lost(lost, us)
+
+    def _at(self, due: float | None, fn: Callable[[], None]) -> None:
+        """Call ``fn`` at transport time ``due`` (s; None or past: now) from the scheduler."""
+        if due is None or due <= self.time():
+            fn()
+            return
+        with self._sched_cond:
+            heapq.heappush(self._sched, (due, next(self._order), fn))
+            self._sched_cond.notify_all()
 
     def _half_rtt(self, units: Sequence[str]) -> float:
         """Half the largest cflib latency (p95 round trip, ms) of ``units``, in s, on the
@@ -1178,8 +1085,7 @@ class CflibTransport(BufferedTransport):
                 worst = max(worst, float(cf.link_statistics.latency.latency))
             except Exception:  # noqa: BLE001 - no statistics yet
                 pass
-        rate = self._vclock.rate if self.clock == "vehicle" else 1.0
-        return worst / 2000.0 * rate
+        return worst / 2000.0 * self._rate()
 
     def _scheduler(self) -> None:
         while not self._closing.is_set():
@@ -1190,16 +1096,13 @@ class CflibTransport(BufferedTransport):
                 due = self._sched[0][0]
                 now = self.time()
                 if now < due:
-                    rate = self._vclock.rate if self.clock == "vehicle" else 1.0
-                    self._sched_cond.wait(min((due - now) / rate, 0.002))
+                    self._sched_cond.wait(min((due - now) / self._rate(), 0.002))
                     continue
                 _, _, fn = heapq.heappop(self._sched)
             try:
                 fn()
             except Exception as exc:  # noqa: BLE001 - reported as an event
-                with self._lock:
-                    self._events.append(TransportEvent(EventKind.REJECTED, self.time(), (),
-                                                       f"timed start failed: {exc}"))
+                self._emit(EventKind.REJECTED, (), f"timed start failed: {exc}")
 
     def inject_fault(self, unit: str, *, rotors: Sequence[int] | None = None,
                      at_time: float | None = None) -> None:
@@ -1250,19 +1153,12 @@ class CflibTransport(BufferedTransport):
                     f"{unit}: {what} (played by the flight side: the Crazyflie itself is "
                     "healthy and flies on)"))
 
-        if at_time is None or due <= self.time():
-            fire()
-        else:
-            with self._sched_cond:
-                heapq.heappush(self._sched, (due, next(self._order), fire))
-                self._sched_cond.notify_all()
+        self._at(due, fire)
 
     def dock(self, units: Sequence[str]) -> None:
         """Emulated: the units' bodies become one formation (no docking hardware)."""
-        us = list(units)
+        us = self._contact_units(units, dock=True)
         self._check(us)
-        if len(us) < 2:
-            raise CommandRejectedError("a dock needs at least two units")
         with self._lock:
             old = {self._bodies[u] for u in us}
             new = self._next_body
@@ -1270,24 +1166,20 @@ class CflibTransport(BufferedTransport):
             for u, b in self._bodies.items():
                 if b in old:
                     self._bodies[u] = new
-            self._events.append(TransportEvent(
-                EventKind.DOCK, self.time(), tuple(us),
-                "emulated: Crazyflies have no docking hardware; they fly on as one formation"))
+        self._emit(EventKind.DOCK, us, "emulated: Crazyflies have no docking hardware; they "
+                   "fly on as one formation")
 
     def undock(self, units: Sequence[str]) -> None:
         """Emulated: ``units`` leave their formation and form their own (no hardware)."""
-        us = list(units)
+        us = self._contact_units(units, dock=False)
         self._check(us)
-        if not us:
-            raise CommandRejectedError("an undock needs at least one unit")
         with self._lock:
             new = self._next_body
             self._next_body += 1
             for u in us:
                 self._bodies[u] = new
-            self._events.append(TransportEvent(
-                EventKind.UNDOCK, self.time(), tuple(us),
-                "emulated: Crazyflies have no docking hardware; the group flies on alone"))
+        self._emit(EventKind.UNDOCK, us, "emulated: Crazyflies have no docking hardware; the "
+                   "group flies on alone")
 
     def stop(self, units: Sequence[str]) -> None:
         """Hold where each unit is now: a 1 s high-level go-to to its measured position (the
@@ -1322,14 +1214,11 @@ class CflibTransport(BufferedTransport):
     def wait_until(self, t: float) -> None:
         """Block until the transport clock reaches ``t`` s; LinkLostError once the link is
         lost."""
-        while True:
-            if self._status is LinkStatus.LOST:
-                raise LinkLostError("the links to every unit are lost")
-            left = t - self.time()
-            if left <= 0:
-                return
-            rate = self._vclock.rate if self.clock == "vehicle" else 1.0
-            _time.sleep(min(left / rate, 0.01))
+        self._sleep_until(t, self._rate, lambda: "the links to every unit are lost")
+
+    def _rate(self) -> float:
+        """Transport seconds per wall second (the vehicles' clock may run faster)."""
+        return self._vclock.rate if self.clock == "vehicle" else 1.0
 
     # ------------------------------------------------------------------ introspection
     def crazyflie(self, unit: str) -> Any:
