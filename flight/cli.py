@@ -64,6 +64,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "'transformars sim SWARM --crtp'; sim: needs --connect)")
     parser.add_argument("--zenoh-config", metavar="FILE", default=None,
                         help="Zenoh configuration file for the flight side (TLS, access control)")
+    parser.add_argument("--mavlink-signing-key", metavar="PATH", default=None,
+                        help="mavlink: the swarm's MAVLink 2 signing key file (64 hex digits "
+                             "or a passphrase; default: the swarm file's "
+                             "mavlink.signing_key_file): everything sent is signed, unsigned "
+                             "answers are dropped; the embedded SITL's vehicles get it too")
     parser.add_argument("--tracking-bound", type=float, default=None, metavar="M",
                         help="tracking error that triggers the fail-safe, m (default 0.25)")
     parser.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
@@ -165,7 +170,7 @@ def _fly(args: argparse.Namespace, extra_sitl_args: tuple[str, ...]) -> int:
                 sitl_args=(("--no-unit-states",) if args.backend == "sim" else ())
                 + _sitl_args(args) + extra_sitl_args,
                 no_sim=args.no_sim, vehicle_faults=args.telemetry_faults,
-                connect_timeout_s=args.connect_timeout,
+                connect_timeout_s=args.connect_timeout, endpoint_args=_endpoint_args(args),
                 transport_options=_transport_options(args), on_progress=say, recorder=recorder)
         except FlightInterrupted as exc:  # raised outside the driver's own fail-safe
             return write_interrupted(exc, args.report, recorder, args.log)
@@ -197,6 +202,8 @@ def _check_options(args: argparse.Namespace) -> None:
         raise UnsupportedError("--telemetry-faults applies to the vehicle protocols' endpoints "
                                "(--backend cflib or mavlink); the Zenoh SITL reports faults "
                                "as events")
+    if getattr(args, "mavlink_signing_key", None) is not None and args.backend != "mavlink":
+        raise UnsupportedError("--mavlink-signing-key signs MAVLink links: --backend mavlink")
     if args.upload_timeout is not None and (args.backend != "cflib" or args.upload_timeout <= 0):
         raise UnsupportedError("--upload-timeout is for --backend cflib (the Crazyflie's "
                                "trajectory memory is written over the radio), and positive")
@@ -236,6 +243,16 @@ def fault_lines(report: Any) -> list[str]:
 
 def _transport_options(args: argparse.Namespace) -> dict:
     """Transport keyword options from the command line."""
+    out: dict = {}
     if args.upload_timeout is not None:
-        return {"upload_timeout_s": float(args.upload_timeout)}
-    return {}
+        out["upload_timeout_s"] = float(args.upload_timeout)
+    if getattr(args, "mavlink_signing_key", None) is not None:
+        out["signing_key_file"] = args.mavlink_signing_key
+    return out
+
+
+def _endpoint_args(args: argparse.Namespace) -> tuple[str, ...]:
+    """Options of the embedded SITL's vehicle endpoints from the command line."""
+    if getattr(args, "mavlink_signing_key", None) is not None:
+        return ("--signing-key", args.mavlink_signing_key)
+    return ()

@@ -53,3 +53,4 @@ def check_fly_options(args: argparse.Namespace) -> None:
         check_output_file(getattr(args, dest, None), "--" + dest)
     check_endpoints(list(getattr(args, "connect", None) or []), "--connect")
     check_input_file(getattr(args, "zenoh_config", None), "--zenoh-config")
+    check_input_file(getattr(args, "mavlink_signing_key", None), "--mavlink-signing-key")

@@ -249,12 +249,11 @@ def test_a_generic_ground_station_flies_takeoff_offboard_hold_land_disarm(vehicl
     try:
         poll_until(lambda: "s" in obs.snapshot().states, 10.0, "a SITL state")
         z0 = state().pos[2]
-        gcs.conn.mav.param_set_send(1, 1, b"MIS_TAKEOFF_ALT", 0.8, R.MAV_PARAM_TYPE_REAL32)
         assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1, NAN, NAN, NAN, NAN, NAN,
                            NAN) == R.MAV_RESULT_ACCEPTED
-        # NaN altitude: MIS_TAKEOFF_ALT above home, as PX4 reads it
+        # param7 an AMSL altitude, as PX4 reads it: the home's 10 m + the ground + 0.8 m
         assert gcs.command(R.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN,
-                           NAN) == R.MAV_RESULT_ACCEPTED
+                           HOME[2] + z0 + 0.8) == R.MAV_RESULT_ACCEPTED
         poll_until(pumped(lambda: state().mode == P.Mode.HOVER
                           and abs(state().pos[2] - z0 - 0.8) < 0.05), 20.0, "hover at 0.8 m",
                    interval_s=0.0)

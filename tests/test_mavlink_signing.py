@@ -118,3 +118,35 @@ def test_the_swarms_ground_station_is_let_in_and_sees_the_refusals(signed_vehicl
                    "disarmed")
     finally:
         conn.close()
+
+
+def test_a_signed_flight_flies_and_a_wrongly_keyed_flight_side_reaches_nothing(signed_vehicle):
+    from flight.backends.mavlink_backend import create_transport
+    from flight.errors import LinkLostError
+
+    bridge, obs, port = signed_vehicle
+    swarm = load_swarm(SOLO)
+    wrong = create_transport(swarm, base_port=port, signing_key=bytes(32))
+    with pytest.raises(LinkLostError, match="nothing was armed"):
+        wrong.connect(timeout_s=2.0)  # hang guard: heard nothing, refused everything
+    st = bridge.stats["s"]
+    refused = st.unsigned + st.bad_signature
+    assert st.bad_signature > 0
+    tr = create_transport(swarm, base_port=port, signing_key=KEY)
+    tr.connect(timeout_s=10.0)
+    try:
+        z0 = obs.snapshot().states["s"].pos[2]
+        tr.arm(["s"])
+        tr.takeoff(["s"], z0 + 0.5, 1.0)
+        poll_until(lambda: abs(obs.snapshot().states["s"].pos[2] - z0 - 0.5) < 0.02
+                   and obs.snapshot().states["s"].mode == P.Mode.HOVER, 20.0, "hover 0.5 m up")
+        goal = tr.states()["s"].position + [0.3, 0.0, 0.0]
+        tr.go_to(["s"], goal, 0.0, 1.0)
+        poll_until(lambda: abs(obs.snapshot().states["s"].pos[0] - goal[0]) < 0.02, 20.0,
+                   "the go-to goal")
+        tr.land(["s"], z0, 1.0)
+        poll_until(lambda: obs.snapshot().states["s"].mode == P.Mode.LANDED, 20.0, "landed")
+        tr.arm(["s"], False)
+        assert st.unsigned + st.bad_signature == refused  # every message of it was signed
+    finally:
+        tr.close()

@@ -10,7 +10,13 @@ in this process and streamed by one thread on one clock as ``SET_POSITION_TARGET
 (ENU converted to NED, sampled half a round trip ahead); telemetry time-stamped on the
 transport clock through ``TIMESYNC``; faults from ``ESC_INFO`` failure flags and the SITL's own
 report, through one :class:`~flight.detection.EscFailureWatch` per unit. The transport clock
-is the wall clock. docs/mavlink.md ("Architecture", "Fault telemetry") has the details.
+is the wall clock. With the swarm's signing key (``signing_key``; ``create_transport`` reads
+the swarm file's ``mavlink.signing_key_file``) every message sent is MAVLink 2 signed and an
+unsigned or wrongly signed one received is dropped (counted by pymavlink's ``signing``).
+Take-off and landing heights go out as PX4 reads them: NAV_TAKEOFF / NAV_LAND param7 an AMSL
+altitude, from the vehicle's GLOBAL_POSITION_INT (NaN and MIS_TAKEOFF_ALT above home for a
+vehicle that sent none yet). docs/mavlink.md ("Architecture", "Fault telemetry", "Signing")
+has the details.
 """
 
 from __future__ import annotations
@@ -76,7 +82,7 @@ def check_uri(uri: str) -> str:
                      "serial:DEVICE[:BAUD], /dev/..., COMn)")
 
 
-def _open_connection(uri: str) -> Any:
+def _open_connection(uri: str, signing_key: bytes | None = None, link_id: int = 0) -> Any:
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
@@ -92,9 +98,13 @@ def _open_connection(uri: str) -> Any:
         head, _, tail = dev.rpartition(":")
         if head and tail.isdigit():
             dev, baud = head, int(tail)
-    return mavutil.mavlink_connection(dev, baud=baud, source_system=_GCS_SYSID,
+    conn = mavutil.mavlink_connection(dev, baud=baud, source_system=_GCS_SYSID,
                                       source_component=_GCS_COMPID, dialect="common",
                                       autoreconnect=True)
+    if signing_key is not None:
+        # no callback for unsigned messages: pymavlink refuses them (and counts them)
+        conn.setup_signing(bytes(signing_key), sign_outgoing=True, link_id=link_id & 0xFF)
+    return conn
 
 
 # ---------------------------------------------------------------------- setpoint sources
@@ -213,6 +223,7 @@ class _Link:
     esc: EscFailureWatch | None = None
     propulsion_ok: bool | None = None
     esc_reports: int = 0
+    amsl_offset: float | None = None  # AMSL altitude minus world z, m (GLOBAL_POSITION_INT)
 
 
 class MavlinkTransport(BufferedTransport):
@@ -241,6 +252,9 @@ class MavlinkTransport(BufferedTransport):
     known_faults : mapping of str to fault, optional
         Unit -> ``"unit"`` or failed rotor indices already known (the swarm file's declared
         faults): not reported as new faults when the vehicle's ESCs report them.
+    signing_key : bytes or None
+        The swarm's 32-byte MAVLink 2 signing key: everything sent is signed, unsigned or
+        wrongly signed messages received are dropped (None: unsigned links).
     """
 
     scheduled_start = True
@@ -252,11 +266,15 @@ class MavlinkTransport(BufferedTransport):
                  link_timeout_s: float = 0.5, heartbeat_hz: float = 2.0,
                  setpoint_hz: float = 50.0, ack_timeout_s: float = 0.25, retries: int = 6,
                  timesync: bool = True, n_rotors: int = 4,
-                 known_faults: Mapping[str, object] | None = None) -> None:
+                 known_faults: Mapping[str, object] | None = None,
+                 signing_key: bytes | None = None) -> None:
         if len(unit_ids) != len(uris):
             raise ValueError("one URI per unit")
         if setpoint_hz < 20:
             raise ValueError(f"setpoint_hz must be >= 20 Hz, got {setpoint_hz:g}")
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"a signing key is 32 bytes, got {len(signing_key)}")
+        self._signing_key = None if signing_key is None else bytes(signing_key)
         self._ids = tuple(unit_ids)
         self._links = {u: _Link(u, k, check_uri(uri)) for k, (u, uri) in
                        enumerate(zip(unit_ids, uris, strict=True))}
@@ -317,7 +335,7 @@ class MavlinkTransport(BufferedTransport):
             return
         try:
             for lk in self._links.values():
-                lk.conn = _open_connection(lk.uri)
+                lk.conn = _open_connection(lk.uri, self._signing_key, lk.index)
         except OSError as exc:
             self.close()
             raise LinkLostError(f"cannot open a MAVLink connection: {exc}") from None
@@ -413,6 +431,9 @@ class MavlinkTransport(BufferedTransport):
                 lk.vel = C.ned_to_enu((msg.vx, msg.vy, msg.vz))
                 lk.heard_position = True
                 state = self._unit_state(lk, now, self._stamp(lk, msg.time_boot_ms, now))
+            elif ty == "GLOBAL_POSITION_INT":
+                # NED down of the same instant is -z; the vehicle's own map of local to AMSL
+                lk.amsl_offset = msg.alt * 1e-3 - float(lk.pos[2])
             elif ty == "ATTITUDE":
                 lk.yaw = C.yaw_ned_to_enu(msg.yaw)
             elif ty == "EXTENDED_SYS_STATE":
@@ -796,17 +817,29 @@ class MavlinkTransport(BufferedTransport):
 
     def _vertical(self, links: Sequence[_Link], height_m: float, duration_s: float,
                   speed_param: str, cmd: int, what: str) -> None:
-        """A take-off or landing (``cmd``) to ``height_m`` (m) in about ``duration_s`` s: the
-        vertical speed ``speed_param`` set to match, the setpoint streams stopped."""
+        """A take-off or landing (``cmd``) to ``height_m`` (m, world z) in about
+        ``duration_s`` s: the vertical speed ``speed_param`` set to match, the setpoint
+        streams stopped. param7 is the AMSL altitude of ``height_m`` as PX4 reads it (the
+        vehicle's GLOBAL_POSITION_INT gives the offset); a vehicle that sent none yet gets
+        NaN, with MIS_TAKEOFF_ALT set to the climb for a take-off (PX4: above home, where the
+        vehicle stands) and its home ground for a landing."""
         dur = max(float(duration_s), 1e-3)
         speeds = {lk.uid: max(abs(float(height_m) - float(lk.pos[2])) / dur, 0.05)
                   for lk in links}
         self._set_param(links, speed_param, speeds)
+        blind = [lk for lk in links if lk.amsl_offset is None]
+        if cmd == 22 and blind:
+            self._set_param(blind, "MIS_TAKEOFF_ALT",
+                            {lk.uid: float(height_m) - float(lk.pos[2]) for lk in blind})
         with self._lock:
             for lk in links:
                 lk.source, lk.want_offboard = None, False
-        self._command(links, cmd, lambda lk: (0, 0, 0, math.nan, math.nan, math.nan,
-                                              float(height_m)), what)
+
+        def params(lk: _Link) -> tuple[float, ...]:
+            alt = math.nan if lk.amsl_offset is None else float(height_m) + lk.amsl_offset
+            return (0, 0, 0, math.nan, math.nan, math.nan, alt)
+
+        self._command(links, cmd, params, what)
 
     def go_to(self, units: Sequence[str], goal: Sequence[float], yaw: float, duration_s: float,
               *, relative: bool = False) -> None:
@@ -981,9 +1014,11 @@ def create_transport(swarm: Any, **options: Any) -> MavlinkTransport:
     Options: ``uris`` (a mapping unit -> URI overriding the swarm file), ``base_port`` and
     ``host`` (defaults for units without a URI: ``udpout:127.0.0.1:14560 + k``), and the
     keyword arguments of :class:`MavlinkTransport` (``n_rotors`` and ``known_faults``
-    default to the swarm's unit type and declared faults). Other options of the flight pipeline
-    (``connect``, ``config_file``, ``lockstep``, ``swarm_key``) are ignored. A unit whose URI
-    is not a MAVLink address raises SwarmFileError naming it.
+    default to the swarm's unit type and declared faults; ``signing_key`` to the key of
+    ``signing_key_file``, an option, or of the swarm file's ``mavlink.signing_key_file``).
+    Other options of the flight pipeline (``connect``, ``config_file``, ``lockstep``,
+    ``swarm_key``) are ignored. A unit whose URI is not a MAVLink address raises
+    SwarmFileError naming it.
     """
     from transformars.errors import SwarmFileError
 
@@ -1009,4 +1044,10 @@ def create_transport(swarm: Any, **options: Any) -> MavlinkTransport:
         elif dead or u.fault != "none":
             known[u.id] = tuple(sorted(set(dead) | set(() if u.fault == "none" else u.fault)))
     options.setdefault("known_faults", known)
+    key_file = options.pop("signing_key_file", None) or getattr(
+        getattr(swarm, "mavlink", None), "signing_key_file", None)
+    if key_file and options.get("signing_key") is None:
+        from transformars.vehicle_links.signing import read_signing_key
+
+        options["signing_key"] = read_signing_key(key_file)
     return MavlinkTransport(swarm.ids, uris, **options)

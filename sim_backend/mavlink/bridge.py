@@ -31,11 +31,13 @@ Accepted
     STATUSTEXT; NaN in a parameter means "not given", as MAVLink allows for unused ones):
     ``COMPONENT_ARM_DISARM`` (21196 in
     param2 with param1 = 0 is the in-flight kill, mapped to the SITL's emergency stop),
-    ``NAV_TAKEOFF`` (param7: height above the local origin, m; climb at ``MPC_TKO_SPEED``),
-    ``NAV_LAND`` (param7: ground height, NaN for the unit's start height; descent at
-    ``MPC_LAND_SPEED``), ``DO_SET_MODE`` (PX4 custom main / sub mode: offboard, hold, land,
-    position), ``SET_MESSAGE_INTERVAL`` (param1 message id, param2 interval us, -1 off, 0
-    default), ``REQUEST_MESSAGE`` (any streamed message, ``AUTOPILOT_VERSION``),
+    ``NAV_TAKEOFF`` (param7 as PX4 reads it: an AMSL altitude, m, or above home from a
+    COMMAND_INT in a relative frame; NaN: ``MIS_TAKEOFF_ALT`` above home; climb at
+    ``MPC_TKO_SPEED``), ``NAV_LAND`` (param7: the ground's AMSL altitude, NaN for the unit's
+    start height; descent at ``MPC_LAND_SPEED``), ``DO_SET_MODE`` (PX4 custom main / sub
+    mode: offboard, hold, land, position, mission, return), ``SET_MESSAGE_INTERVAL``
+    (param1 message id, param2 interval us, -1 off, 0 default), ``REQUEST_MESSAGE`` (any
+    streamed message, ``AUTOPILOT_VERSION``),
     ``GET_HOME_POSITION``, ``REQUEST_AUTOPILOT_CAPABILITIES``, ``DO_SET_HOME`` (param1 1: here;
     else latitude, longitude, altitude), ``DO_REPOSITION`` (fly to a latitude, longitude,
     altitude, then hold), ``MISSION_START``, ``NAV_RETURN_TO_LAUNCH``, the mission protocol
@@ -1000,14 +1002,15 @@ class MavlinkBridge:
                 self._publish(v, P.Arm(p[0] >= 0.5), ack=(cmd, msg))
         elif cmd == M.MAV_CMD_NAV_TAKEOFF:
             z0 = float(v.state.pos[2]) if v.state is not None else 0.0
-            ground = v.home_z if v.home_z is not None else z0
-            h = p[6] if fin[6] else ground + v.params["MIS_TAKEOFF_ALT"]
+            ground = self._home_z(v) if v.home_enu is not None else z0
+            h = self._world_z(v, p[6], rel) if fin[6] else ground + v.params["MIS_TAKEOFF_ALT"]
             dur = max(abs(h - z0) / max(v.params["MPC_TKO_SPEED"], 1e-3), 0.1)
             v.mode, v.failsafe, v.landing = "takeoff", "", False
             self._publish(v, P.Takeoff(float(h), float(dur)), ack=(cmd, msg))
         elif cmd == M.MAV_CMD_NAV_LAND:
             if v.airborne:
-                self._land(v, p[6], ack=(cmd, msg))
+                self._land(v, self._world_z(v, p[6], rel) if fin[6] else math.nan,
+                           ack=(cmd, msg))
             else:  # already down: nothing to do, as an autopilot answers
                 self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
         elif cmd == M.MAV_CMD_DO_SET_MODE:
@@ -1517,6 +1520,10 @@ class MavlinkBridge:
 
     def _home_z(self, v: _Vehicle) -> float:
         return v.home_enu[2] if v.home_enu is not None else 0.0
+
+    def _world_z(self, v: _Vehicle, alt: float, rel: bool) -> float:
+        """World z (m) of a command's altitude: AMSL, or above home (``rel``)."""
+        return float(alt) + self._home_z(v) if rel else float(alt) - self.origin_geo[2]
 
     def _send_global(self, v: _Vehicle) -> None:
         s = v.state
