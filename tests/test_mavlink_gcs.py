@@ -163,14 +163,19 @@ def test_geodetic_telemetry_matches_the_local_position_and_the_swarm_files_home(
 def test_every_command_is_acknowledged_nan_parameters_included(vehicle):
     swarm, bridge, gcs, endpoint = vehicle
     # MAVSDK's arm and disarm: every unused parameter NaN
+    def armed_in_heartbeat() -> bool:  # asked for at once (REQUEST_MESSAGE) not in 1 s
+        gcs.last.pop("HEARTBEAT", None)
+        gcs.command(R.MAV_CMD_REQUEST_MESSAGE, R.MAVLINK_MSG_ID_HEARTBEAT)
+        gcs.wait("HEARTBEAT")
+        return bool(gcs.last["HEARTBEAT"].base_mode & R.MAV_MODE_FLAG_SAFETY_ARMED)
+
     assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1, NAN, NAN, NAN, NAN, NAN,
                        NAN) == R.MAV_RESULT_ACCEPTED
-    poll_until(lambda: gcs.pump() or gcs.last["HEARTBEAT"].base_mode
-               & R.MAV_MODE_FLAG_SAFETY_ARMED, 5.0, "armed in the heartbeat", interval_s=0.0)
+    poll_until(armed_in_heartbeat, 5.0, "armed in the heartbeat", interval_s=0.0)
     assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 0, NAN, NAN, NAN, NAN, NAN,
                        NAN) == R.MAV_RESULT_ACCEPTED
-    poll_until(lambda: gcs.pump() or not gcs.last["HEARTBEAT"].base_mode
-               & R.MAV_MODE_FLAG_SAFETY_ARMED, 5.0, "disarmed in the heartbeat", interval_s=0.0)
+    poll_until(lambda: not armed_in_heartbeat(), 5.0, "disarmed in the heartbeat",
+               interval_s=0.0)
     # a required parameter missing: DENIED, and the reason said
     assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, NAN) == R.MAV_RESULT_DENIED
     assert "param1" in gcs.text_with("arm/disarm")
@@ -236,7 +241,7 @@ def test_set_message_interval_stops_and_restores_a_stream(vehicle):
     assert gcs.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5) == R.MAV_RESULT_DENIED
 
 
-def test_a_generic_ground_station_flies_takeoff_offboard_hold_land_disarm(vehicle):
+def test_a_generic_ground_station_flies_takeoff_offboard_hold_return_disarm(vehicle):
     swarm, bridge, gcs, endpoint = vehicle
     obs = Observer(swarm.name, connect=[endpoint])
 
@@ -278,14 +283,57 @@ def test_a_generic_ground_station_flies_takeoff_offboard_hold_land_disarm(vehicl
         poll_until(arrived, 20.0, "the offboard goal", interval_s=0.02)
         assert gcs.command(R.MAV_CMD_DO_SET_MODE, R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3,
                            NAN, NAN, NAN, NAN) == R.MAV_RESULT_ACCEPTED  # PX4 hold
-        assert gcs.command(R.MAV_CMD_NAV_LAND, NAN, NAN, NAN, NAN, NAN, NAN,
-                           NAN) == R.MAV_RESULT_ACCEPTED
+        # return to launch: climb to RTL_RETURN_ALT (1 m) above home, fly back, land there
+        assert gcs.command(R.MAV_CMD_NAV_RETURN_TO_LAUNCH) == R.MAV_RESULT_ACCEPTED
         poll_until(pumped(lambda: gcs.last["EXTENDED_SYS_STATE"].landed_state
-                          == R.MAV_LANDED_STATE_ON_GROUND), 30.0, "on the ground",
-                   interval_s=0.0)
-        assert state().mode == P.Mode.LANDED
+                          == R.MAV_LANDED_STATE_ON_GROUND and state().mode == P.Mode.LANDED),
+                   30.0, "on the ground", interval_s=0.0)
+        assert state().pos == pytest.approx((x0, y0, z0), abs=0.03)  # home: where it armed
         assert gcs.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 0, NAN, NAN, NAN, NAN, NAN,
                            NAN) == R.MAV_RESULT_ACCEPTED
         poll_until(lambda: not state().flags & P.StateFlags.ARMED, 10.0, "disarmed")
     finally:
         obs.close()
+
+
+def test_mission_upload_download_and_clear_over_plain_pymavlink(vehicle):
+    swarm, bridge, gcs, _ = vehicle
+    m = gcs.conn.mav
+    items = [(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 1.0), (R.MAV_CMD_NAV_WAYPOINT, 520001000, 43700000,
+                                                  1.0),
+             (R.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0.0)]
+
+    def expect(ty: str, cond=lambda msg: True) -> object:
+        def got() -> object:
+            gcs.pump()
+            msg = gcs.last.get(ty)
+            return msg if msg is not None and cond(msg) else None
+
+        return poll_until(got, 5.0, ty, interval_s=0.0)
+
+    gcs.last.pop("MISSION_ACK", None)
+    m.mission_count_send(1, 1, len(items), R.MAV_MISSION_TYPE_MISSION)
+    for seq, (cmd, x, y, z) in enumerate(items):  # the vehicle asks for each item in turn
+        expect("MISSION_REQUEST_INT", lambda msg, seq=seq: msg.seq == seq)
+        m.mission_item_int_send(1, 1, seq, R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, cmd, 0, 1,
+                                0, 0, 0, NAN, x, y, z, R.MAV_MISSION_TYPE_MISSION)
+    assert expect("MISSION_ACK").type == R.MAV_MISSION_ACCEPTED
+    gcs.last.pop("MISSION_COUNT", None)
+    m.mission_request_list_send(1, 1, R.MAV_MISSION_TYPE_MISSION)
+    assert expect("MISSION_COUNT").count == 3
+    for seq, (cmd, x, y, z) in enumerate(items):
+        gcs.last.pop("MISSION_ITEM_INT", None)
+        m.mission_request_int_send(1, 1, seq, R.MAV_MISSION_TYPE_MISSION)
+        it = expect("MISSION_ITEM_INT", lambda msg, seq=seq: msg.seq == seq)
+        assert (it.command, it.x, it.y, it.z) == (cmd, x, y, pytest.approx(z))
+    assert expect("MISSION_CURRENT", lambda msg: msg.total == 3).mission_state == \
+        R.MISSION_STATE_NOT_STARTED
+    gcs.last.pop("MISSION_ACK", None)
+    m.mission_clear_all_send(1, 1, R.MAV_MISSION_TYPE_MISSION)
+    assert expect("MISSION_ACK").type == R.MAV_MISSION_ACCEPTED
+    gcs.last.pop("MISSION_COUNT", None)
+    m.mission_request_list_send(1, 1, R.MAV_MISSION_TYPE_MISSION)
+    assert expect("MISSION_COUNT").count == 0
+    gcs.last.pop("MISSION_ACK", None)
+    m.mission_count_send(1, 1, 2, R.MAV_MISSION_TYPE_FENCE)  # no geofence plans
+    assert expect("MISSION_ACK").type == R.MAV_MISSION_UNSUPPORTED
