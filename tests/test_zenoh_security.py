@@ -115,8 +115,10 @@ def test_a_flight_with_the_flight_credentials_flies_over_tls(locked_sitl):
     viewer = Observer("mav_solo", listen=[], connect=[endpoint],
                       zenoh_config=str(folder / "viewer.json5"))
     try:
+        # the transport's own watchdog (0.75 s of silence) is not under test here: TLS through
+        # the router on a loaded machine may delay a state batch that long
         swarm = Swarm.from_file(SOLO, connect=[endpoint],
-                                zenoh_config=str(folder / "flight.json5"))
+                                zenoh_config=str(folder / "flight.json5"), link_timeout_s=3.0)
         try:
             z0 = poll_until(lambda: viewer.snapshot().states.get("s"), 10.0,
                             "the viewer sees the unit").pos[2]
