@@ -225,14 +225,11 @@ def _size_cases() -> dict[str, str]:
                              + ", ".join(["[0.5, 0.5, 1.0]"] * 101) + "]")
     many_faults = base().replace("faults: [{t: 1.0, unit: u3, fault: [1]}]", "faults: ["
                                  + ", ".join(["{t: 1.0, unit: u3, fault: [1]}"] * 101) + "]")
-    distinct = "unit_type: mars_quad\nunits:\n" + "\n".join(
-        f"  - {{id: u{k}, cell: [{k % 10}, {k // 10}]"
-        + (f", fault: [{k % 4}]" if k < 4 else "") + "}" for k in range(50)) + "\n"
     return {
         "sizes/units-2000": _units(2000, width=50),
         "sizes/units-500": _units(500, width=25),
-        "sizes/units-51": _units(51),
-        "sizes/faulty-9": _units(20, n_faulty=9),
+        "sizes/units-226": _units(226, width=15),
+        "sizes/faulty-10": _units(20, n_faulty=10),
         "sizes/rotors-3000": big_type,
         "sizes/rotors-13": thirteen,
         "sizes/target-million-cells-away": far,
@@ -240,7 +237,6 @@ def _size_cases() -> dict[str, str]:
         "sizes/file-300KiB": padded,
         "sizes/waypoints-101": many_wp,
         "sizes/mission-faults-101": many_faults,
-        "sizes/placements-5.5M": distinct,
         "sizes/free-31-units": _units(31) + "target: free\n",
     }
 

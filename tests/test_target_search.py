@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -160,3 +161,18 @@ def test_a_search_over_its_memory_bound_stops_with_its_status():
                            limits=SearchLimits(time_limit_s=None, memory_limit_bytes=1))
         assert p.status == "memory-limit" and p.rounds == 1
         assert p.bound >= brute(HEART, pat.tolist()) - 1e-6 * 10
+
+
+def test_a_plan_past_its_time_limit_says_so_and_returns_no_plan():
+    # the reconfiguration search after the target search is bounded too; past the limit it
+    # refuses (exit 1 from the CLI) instead of returning a plan that depends on the clock.
+    # A limit of 0 s has passed before the first CM of the search is computed.
+    from transformars.errors import PlanTimeLimitError
+    from transformars.planner import plan_swarm
+    from transformars.swarmfile import load_swarm
+
+    swarm = load_swarm(os.path.join(os.path.dirname(__file__), "..", "swarm_configs",
+                                    "3x3_fault_pos8_unit.yaml"))
+    with pytest.raises(PlanTimeLimitError, match="planning time limit"):
+        plan_swarm(swarm, plan_time_limit_s=0.0)
+    assert plan_swarm(swarm, plan_time_limit_s=None).verified

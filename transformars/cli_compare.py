@@ -27,9 +27,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def compare(swarm: object, *, c1: float | None = None, c2: float | None = None,
             min_cm: float | None = None, clearance_rule: str = "relocation",
-            limits: object | None = None, vmcs_choice: str = "algorithm1"
-            ) -> tuple[list[dict], list[object]]:
-    """Plan ``swarm`` with every method; returns (table rows, the plans made)."""
+            limits: object | None = None, vmcs_choice: str = "algorithm1",
+            plan_time_limit_s: float | None = 300.0) -> tuple[list[dict], list[object]]:
+    """Plan ``swarm`` with every method; returns (table rows, the plans made).
+
+    ``plan_time_limit_s`` bounds each method's reconfiguration search, s.
+    """
     from transformars.errors import InfeasibleError, UnsupportedError
     from transformars.planner import METHODS, plan_swarm
 
@@ -41,7 +44,7 @@ def compare(swarm: object, *, c1: float | None = None, c2: float | None = None,
         try:
             p = plan_swarm(swarm, method=method, c1=c1, c2=c2, min_cm=min_cm,
                            clearance_rule=clearance_rule, limits=limits,
-                           vmcs_choice=vmcs_choice)
+                           vmcs_choice=vmcs_choice, plan_time_limit_s=plan_time_limit_s)
         except UnsupportedError as exc:
             row.update(supported=False, reason=str(exc))
         except InfeasibleError as exc:
@@ -72,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
     swarm = load_swarm(args.swarm)
     rows, plans = compare(swarm, c1=args.c1, c2=args.c2, min_cm=args.min_cm,
                           clearance_rule=args.clearance_rule, limits=limits_from_args(args),
-                          vmcs_choice=args.vmcs_choice)
+                          vmcs_choice=args.vmcs_choice,
+                          plan_time_limit_s=args.plan_time_limit)
     if args.json:
         print(json.dumps(rows, indent=2))
     else:

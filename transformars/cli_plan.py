@@ -37,8 +37,14 @@ def add_planner_options(parser: argparse.ArgumentParser) -> None:
                         "Algorithm 1's best-CM VMCS (default), or the fewest construction "
                         "moves first")
     from transformars.cli_target import add_search_options
+    from transformars.planner import PLAN_TIME_LIMIT_S
 
     add_search_options(parser)
+    parser.add_argument("--plan-time-limit", type=number(0.1, 86400.0),
+                        default=PLAN_TIME_LIMIT_S, dest="plan_time_limit", metavar="S",
+                        help="bound on the reconfiguration search after the target search, s "
+                        f"(default {PLAN_TIME_LIMIT_S:g}); when it runs out the command says "
+                        "so and exits 1")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -92,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     swarm = load_swarm(args.swarm)
     p = plan_swarm(swarm, method=args.method, c1=args.c1, c2=args.c2, min_cm=args.min_cm,
                    clearance_rule=args.clearance_rule, limits=limits_from_args(args),
-                   vmcs_choice=args.vmcs_choice)
+                   vmcs_choice=args.vmcs_choice, plan_time_limit_s=args.plan_time_limit)
     print(f"{swarm.name}: {args.method} plan for {len(swarm.units)} units "
           f"({sum(swarm.faulty_mask())} faulty)")
     print(format_table(p))

@@ -65,6 +65,7 @@ The phases of Algorithm 2, with the choices the paper leaves open (see
 from __future__ import annotations
 
 import heapq
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -85,7 +86,8 @@ from transformars.model import PlannerParams, UnitType
 from transformars.vmcs import VmcsShape, polyominoes_containing_origin, vmcs_shapes
 
 __all__ = [
-    "Strategy", "RawStep", "VmcsRecord", "EngineResult", "Stuck", "World", "run_engine",
+    "Strategy", "RawStep", "VmcsRecord", "EngineResult", "Stuck", "PlanTimeout", "World",
+    "run_engine",
     "variant_order", "required_normals", "VMCS_CHOICES",
 ]
 
@@ -115,6 +117,10 @@ BOUND_NORMALS = 8
 
 class Stuck(Exception):
     """One attempt of the engine found no admissible next move (the reason is the message)."""
+
+
+class PlanTimeout(Stuck):
+    """The planning deadline passed (no further attempt is made)."""
 
 
 @dataclass(frozen=True)
@@ -216,6 +222,7 @@ class World:
 
     cache: dict[tuple, float] = field(default_factory=dict)
     normals: list[np.ndarray] = field(default_factory=list)
+    deadline: float | None = None  # time.monotonic() past which no new CM is computed
 
     def __post_init__(self) -> None:
         self.n = len(self.cells)
@@ -235,6 +242,8 @@ class World:
         key = tuple(it[:3] for it in items)
         v = self.cache.get(key)
         if v is None:
+            if self.deadline is not None and time.monotonic() > self.deadline:
+                raise PlanTimeout("the planning time limit ran out")
             order = [it[3] for it in items]
             m, xi = margin_and_normal(np.array([it[:2] for it in items]), self.eff[order],
                                       self.unit_type)
@@ -1160,7 +1169,7 @@ def run_engine(
     cells: Sequence[Cell], faulty: Sequence[bool], efficiency: np.ndarray, unit_type: UnitType,
     target: Sequence[Cell], params: PlannerParams, strategy: Strategy, *,
     target_cm: float | None, variant: int = 0, region: CellRegion | None = None,
-    cache: dict[tuple, float] | None = None,
+    cache: dict[tuple, float] | None = None, deadline: float | None = None,
 ) -> EngineResult:
     """Run one attempt of a method; raises :class:`Stuck` when it finds no next move.
 
@@ -1169,11 +1178,12 @@ def run_engine(
     ``region`` holds the cells a unit may visit (the geofence); every path, waiting cell
     and virtual start point stays inside it. ``cache`` is a CM cache to share between runs
     on the same units (keyed by translation-normalised pieces and fault patterns).
+    ``deadline`` (a :func:`time.monotonic` time) raises :class:`PlanTimeout` once passed.
     """
     world = World([tuple(int(v) for v in c) for c in cells], [bool(x) for x in faulty],
                   np.asarray(efficiency, dtype=float), unit_type, params.min_cm,
                   strategy.enforce_safety, region=region,
-                  cache={} if cache is None else cache)
+                  cache={} if cache is None else cache, deadline=deadline)
     tgt = [tuple(int(v) for v in c) for c in target]
     ctx = _Ctx(world, tgt, params, strategy, target_cm, variant)
     ctx.target_set = set(tgt)

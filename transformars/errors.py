@@ -10,6 +10,7 @@ __all__ = [
     "TransforMARSError",
     "SwarmFileError",
     "InfeasibleError",
+    "PlanTimeLimitError",
     "UnsupportedError",
     "VerificationError",
     "SitlStartError",
@@ -46,6 +47,10 @@ class SwarmFileError(TransforMARSError):
 
 class InfeasibleError(TransforMARSError):
     """A request that cannot be met (no controllable plan, unreachable target, ...)."""
+
+
+class PlanTimeLimitError(InfeasibleError):
+    """The reconfiguration search ran past its time limit (no partial plan is returned)."""
 
 
 class UnsupportedError(TransforMARSError):

@@ -89,6 +89,10 @@ ENUMERATE_MAX_PLACEMENTS = 200_000
 MILP_OPTIMALITY_RTOL = 1e-6
 """Relative gap the MILP path counts as proven optimal (HiGHS's feasibility tolerance)."""
 
+TIE_NODE_LIMIT = 1000
+"""Branch-and-bound nodes each program of the nearest-tie search may take (HiGHS
+``node_limit``)."""
+
 _TIE = 1e-9
 
 _TIE_EVALUATIONS = 64
@@ -642,10 +646,10 @@ def _milp_nearest_tie(geo: _Geometry, prefer: Sequence[Cell], best_val: float,
     A second cutting-plane loop: minimise the total grid distance from the current cells
     (identical units matched by a transport problem ``z[f, c]``, integral once the placement
     ``x[g, c]`` is) subject to every active normal's bound reaching ``best - tol``; accept the
-    first placement whose exact CM does too. Each program gets at most a quarter of the time
-    left (at least 1 s) and its best point is used when HiGHS stops early, so the result is
-    near, not always nearest. Returns None when the budget runs out first (the caller keeps
-    the best placement).
+    first placement whose exact CM does too. Each program stops after :data:`TIE_NODE_LIMIT`
+    branch-and-bound nodes (deterministic, unlike a share of the time left) and its best point
+    is used when HiGHS stops early, so the result is near, not always nearest. Returns None
+    when the budget runs out first (the caller keeps the best placement).
     """
     n, nf = geo.n, geo.nf
     groups = _groups(geo.patterns)
@@ -696,9 +700,9 @@ def _milp_nearest_tie(geo: _Geometry, prefer: Sequence[Cell], best_val: float,
     for grow, ghs in zip(rows, rhs):
         add_rows(grow, ghs)
     while budget.may_evaluate():
-        opts = _milp_options(budget)
-        if "time_limit" in opts:
-            opts["time_limit"] = max(1.0, 0.25 * opts["time_limit"])
+        # a node limit, not a share of the time left, stops each program early: the same
+        # input gives the same placement on any machine (the time limit stays as a guard)
+        opts = dict(_milp_options(budget), node_limit=TIE_NODE_LIMIT)
         res = milp(objective, constraints=[struct, LinearConstraint(
             np.array(cut_rows), -np.inf, np.array(cut_rhs))], integrality=integrality,
             bounds=Bounds(0, 1), options=opts)

@@ -47,19 +47,20 @@ The baselines (``gandhi2020``, ``huang2025``) run on the same engine with the st
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from transformars.errors import InfeasibleError
+from transformars.errors import InfeasibleError, PlanTimeLimitError
 from transformars.geofence import GridFence
 from transformars.grid import Cell, components, is_connected
 from transformars.model import PlannerParams, Swarm, UnitType
 from transformars.placement_search import SearchLimits
 
-__all__ = ["METHODS", "CLEARANCE_RULES", "BEST_OF_MAX_UNITS", "GridFence", "PlanStep", "VmcsInfo",
-           "Plan", "plan", "plan_swarm"]
+__all__ = ["METHODS", "CLEARANCE_RULES", "BEST_OF_MAX_UNITS", "PLAN_TIME_LIMIT_S", "GridFence",
+           "PlanStep", "VmcsInfo", "Plan", "plan", "plan_swarm"]
 
 METHODS: tuple[str, ...] = ("transformars", "gandhi2020", "huang2025")
 """Planning methods: the paper's and the two baselines (refs [9] and [10])."""
@@ -73,6 +74,11 @@ PLAN_VMCS_CHOICES: tuple[str, ...] = ("algorithm1", "fewest-moves")
 _ATTEMPTS = 6
 
 TIE_PLAN_MAX = 4
+"""Most tied target placements besides the first that :func:`plan_swarm` plans each of."""
+
+PLAN_TIME_LIMIT_S = 300.0
+"""Default bound on :func:`plan_swarm`'s reconfiguration search, s: a 10x10 with nine dead
+units plans in about a minute and a half here (README performance table)."""
 """Most tied target placements besides the first that :func:`plan_swarm` plans each of."""
 
 BEST_OF_MAX_UNITS = 30
@@ -303,6 +309,7 @@ def plan(
     geofence: GridFence | None = None,
     shortest: bool = True,
     vmcs_choice: str = "algorithm1",
+    time_limit_s: float | None = None,
 ) -> Plan:
     """Plan the reconfiguration of a MARS (Algorithm 2, or a baseline).
 
@@ -341,6 +348,10 @@ def plan(
         text); (2) the same with a VMCS for those units too (they need one when the others'
         moves would split them off); (3) Algorithm 1's VMCS without line 6. TransforMARS
         only; the baselines keep their own rules.
+    time_limit_s : float, optional
+        Bound on the reconfiguration search, s (TransforMARS; None: unbounded). When it runs
+        out, :class:`InfeasibleError` says so: no partial plan, so that a plan never depends
+        on the machine's speed.
 
     Returns
     -------
@@ -421,9 +432,10 @@ def plan(
                   replace(base_strategy, vmcs_choice="best-cm")]
     first_reason = None
     cache: dict[tuple, float] = {}  # CMs of pieces, shared by the attempts
+    deadline = None if time_limit_s is None else time.monotonic() + float(time_limit_s)
     for strategy in stages:
         found, reason = _run_attempts(base, strategy, cur, fl, eff, unit_type, tgt, params,
-                                      ids, target_cm, region, cache, shortest)
+                                      ids, target_cm, region, cache, shortest, deadline)
         if found is not None:
             return found
         first_reason = first_reason or reason
@@ -444,12 +456,14 @@ def _result_fields(res: object, ids: list[str]) -> dict:
 def _run_attempts(base: Plan, strategy: object, cur: list[Cell], fl: list[bool],
                   eff: np.ndarray, unit_type: UnitType, tgt: list[Cell],
                   params: PlannerParams, ids: list[str], target_cm: float | None,
-                  region: object, cache: dict, shortest: bool) -> tuple[Plan | None, str | None]:
+                  region: object, cache: dict, shortest: bool,
+                  deadline: float | None = None) -> tuple[Plan | None, str | None]:
     """The attempts of one stage; returns (the preferred verified plan or None, a reason).
 
-    A baseline's single attempt is returned verified or not.
+    A baseline's single attempt is returned verified or not. Raises :class:`InfeasibleError`
+    when ``deadline`` (:func:`time.monotonic`) passes.
     """
-    from transformars.engine import Stuck, run_engine, variant_order
+    from transformars.engine import PlanTimeout, Stuck, run_engine, variant_order
 
     n = len(ids)
     method = base.method
@@ -481,7 +495,12 @@ def _run_attempts(base: Plan, strategy: object, cur: list[Cell], fl: list[bool],
         seen.add(sig)
         try:
             res = run_engine(cur, fl, eff, unit_type, tgt, params, strategy,
-                             target_cm=target_cm, variant=attempt, region=region, cache=cache)
+                             target_cm=target_cm, variant=attempt, region=region, cache=cache,
+                             deadline=deadline)
+        except PlanTimeout:
+            raise PlanTimeLimitError(
+                f"{method}: no plan within the planning time limit ({n} units, "
+                f"{sum(fl)} faulty; give more time with --plan-time-limit)") from None
         except Stuck as exc:
             first_reason = first_reason or str(exc)
             continue
@@ -508,11 +527,14 @@ def plan_swarm(
     geofence: GridFence | None = None,
     limits: SearchLimits | None = None,
     vmcs_choice: str = "algorithm1",
+    plan_time_limit_s: float | None = PLAN_TIME_LIMIT_S,
 ) -> Plan:
     """Plan a loaded swarm file to its optimal target (:func:`transformars.target`).
 
     ``limits`` bounds the target search (default :class:`SearchLimits`: 5 s, 2 GiB); when
-    it stops early the plan goes to the best placement found.
+    it stops early the plan goes to the best placement found. ``plan_time_limit_s`` bounds
+    the reconfiguration search that follows, over all tied placements (:func:`plan`; None:
+    unbounded).
 
     Ties by plan quality: when up to :data:`TIE_PLAN_MAX` other placements have the same CM
     (within 1e-9) and the search listed them all, each is planned and the plan with the
@@ -538,6 +560,7 @@ def plan_swarm(
     if not complete:
         targets = targets[:1]
     fence = geofence if geofence is not None else GridFence.for_swarm(swarm)
+    t_end = None if plan_time_limit_s is None else time.monotonic() + float(plan_time_limit_s)
     best: Plan | None = None
     first_error: InfeasibleError | None = None
     for target in targets:
@@ -545,7 +568,10 @@ def plan_swarm(
             p = plan(swarm.cells(), swarm.faulty_mask(), swarm.efficiencies(), swarm.unit_type,
                      target.cells, params, ids=swarm.ids, method=method,
                      clearance_rule=clearance_rule or "relocation", geofence=fence,
-                     vmcs_choice=vmcs_choice)
+                     vmcs_choice=vmcs_choice,
+                     time_limit_s=None if t_end is None else max(0.0, t_end - time.monotonic()))
+        except PlanTimeLimitError:
+            raise  # never a plan that depends on how far the clock let the ties go
         except InfeasibleError as exc:
             if len(targets) == 1:
                 raise

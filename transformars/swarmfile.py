@@ -74,7 +74,6 @@ __all__ = [
     "MAX_ROTORS",
     "MAX_CELL",
     "MAX_TARGET_DISTANCE",
-    "MAX_PLACEMENTS",
     "MAX_FREE_UNITS",
     "MAX_WAYPOINTS",
     "MAX_MISSION_FAULTS",
@@ -190,13 +189,13 @@ RANGES: dict[str, Range] = {
 geofence corners and waypoints; ``rotor_angle``: each entry of ``rotor_angles_deg``)."""
 
 MAX_FILE_BYTES = 256 * 1024
-"""Largest swarm file read, bytes (a 50-unit file with comments is about 10 KiB)."""
+"""Largest swarm file read, bytes (a 225-unit file with a comment per unit is about 45 KiB)."""
 
 MAX_DEPTH = 16
 """Deepest nesting of lists and mappings, counted through aliases (the schema needs 6)."""
 
 MAX_NODES = 20_000
-"""Most YAML nodes in the document with every alias expanded (a 50-unit file has ~1,000)."""
+"""Most YAML nodes in the document with every alias expanded (a 225-unit file has ~2,000)."""
 
 MAX_TEXT_CHARS = 256
 """Longest scalar (text or number), characters."""
@@ -204,11 +203,13 @@ MAX_TEXT_CHARS = 256
 MAX_NUMBER_CHARS = 40
 """Longest number as written, characters (so no integer of thousands of digits is parsed)."""
 
-MAX_UNITS = 50
-"""Most units in a swarm (the planner's benchmarked size, docs/planner.md)."""
+MAX_UNITS = 225
+"""Most units in a swarm: a 15x15, the largest the anytime target search is benchmarked on
+(README performance table); ``plan`` beyond a 10x10 is bounded by its time limit."""
 
-MAX_FAULTY_UNITS = 8
-"""Most faulty units (each needs its own VMCS of normal units)."""
+MAX_FAULTY_UNITS = 9
+"""Most faulty units: a 10x10's dead 3x3 corner block, the largest fault set benchmarked (each
+faulty unit needs its own VMCS of normal units)."""
 
 MAX_ROTORS = 12
 """Most rotors of a unit type (a dodecacopter)."""
@@ -218,9 +219,6 @@ MAX_CELL = 1000
 
 MAX_TARGET_DISTANCE = 20
 """Largest grid distance (cells, per axis) of a target cell from the box of the start cells."""
-
-MAX_PLACEMENTS = 250_000
-"""Most placements of the faulty units the exact target search may have to bound."""
 
 MAX_FREE_UNITS = 30
 """Most units for ``target: free`` (shape search on top of the placement search)."""
@@ -786,11 +784,7 @@ def target_size_problem(units: Sequence[Unit], spec: object) -> str | None:
     if spec == "free" and n > MAX_FREE_UNITS:
         return (f"target free searches shapes too: at most {MAX_FREE_UNITS} units, got {n} "
                 "(give same_shape or the cells)")
-    count = placement_count(n, [u.efficiency for u in units if u.faulty])
-    if count > MAX_PLACEMENTS:
-        return (f"{count} placements of the faulty units are more than the {MAX_PLACEMENTS} "
-                "the exact target search may bound (fewer faulty units, or identical faults)")
-    return None
+    return None  # any number of placements: the anytime search is bounded in time and memory
 
 
 def _planner(rd: _Reader, node: Node | None) -> PlannerParams:
