@@ -45,9 +45,12 @@ def _fly_until_airborne(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, 
     return proc, report, log
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_during_fly_lands_the_units_and_writes_both_files(tmp_path, sig):
-    proc, report, log = _fly_until_airborne(tmp_path, "--no-recover", "--lockstep")
+# Ctrl-C on the default path (in-flight recovery on), SIGTERM with --no-recover: one driver,
+# two policies, the same interrupt
+@pytest.mark.parametrize("sig, policy", [(signal.SIGINT, ()), (signal.SIGTERM, ("--no-recover",))],
+                         ids=["SIGINT-default", "SIGTERM-no-recover"])
+def test_a_signal_during_fly_lands_the_units_and_writes_both_files(tmp_path, sig, policy):
+    proc, report, log = _fly_until_airborne(tmp_path, *policy, "--lockstep")
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=180)  # hang guard
     assert proc.returncode == 130, err
