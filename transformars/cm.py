@@ -194,9 +194,13 @@ def facet_minimum(
         return best, best_xi
     T = normals @ points.T  # (D, R)
     sides = [_spin_sums(T[:, plus], eta[plus]), _spin_sums(T[:, minus], eta[minus])]
+    c2 = 1.0 / (4.0 * k * k)
     for line_side, other_side, sign in ((0, 1, 1.0), (1, 0, -1.0)):
         ts_l, S_l, L_l, start = sides[line_side]
         ts_o, S_o, L_o, _ = sides[other_side]
+        # the other side's terms per direction, once: F2*S and F2*L + W/2*tau
+        a_o = F2 * S_o
+        b_o = F2 * L_o + 0.5 * weight * ts_o
         d_idx, j_idx = np.nonzero(start)
         # Process the (line, other rotor) grid in chunks to bound memory.
         chunk = max(1, 2_000_000 // ts_o.shape[1])
@@ -204,20 +208,29 @@ def facet_minimum(
             dd, jj = d_idx[a : a + chunk], j_idx[a : a + chunk]
             tau_l = ts_l[dd, jj][:, None]
             tau_o = ts_o[dd]
-            num = F2 * (S_l[dd, jj][:, None] + S_o[dd]) - np.abs(
-                F2 * (L_l[dd, jj][:, None] + L_o[dd]) + 0.5 * weight * (tau_l + tau_o)
-            )
-            # tau_plus - tau_minus has the sign of the line's spin
-            diff = sign * (tau_l - tau_o)
-            norm = np.sqrt(0.25 * (tau_l + tau_o) ** 2 + 1.0 + (diff / (2.0 * k)) ** 2)
-            vals = num / norm
-            flat = int(np.argmin(vals))
-            v = float(vals.flat[flat])
-            if v < best:
-                r, c = divmod(flat, vals.shape[1])
+            num = b_o[dd]
+            num += (F2 * L_l[dd, jj] + 0.5 * weight * ts_l[dd, jj])[:, None]
+            np.abs(num, out=num)
+            np.subtract(a_o[dd], num, out=num)
+            num += (F2 * S_l[dd, jj])[:, None]
+            # |xi| of the candidate: (tau_+ + tau_-)^2 / 4 + 1 + (tau_+ - tau_-)^2 / (4 k^2)
+            u = tau_o + tau_l
+            v = tau_o - tau_l
+            u *= u
+            u *= 0.25
+            v *= v
+            v *= c2
+            u += v
+            u += 1.0
+            np.sqrt(u, out=u)
+            num /= u
+            flat = int(np.argmin(num))
+            v_min = float(num.flat[flat])
+            if v_min < best:
+                r, c = divmod(flat, num.shape[1])
                 tl, to = float(tau_l[r, 0]), float(tau_o[r, c])
                 tp, tm = (tl, to) if sign > 0 else (to, tl)
-                best, best_xi = v, _xi(normals[dd[r]], tp, tm, k)
+                best, best_xi = v_min, _xi(normals[dd[r]], tp, tm, k)
     return best, best_xi
 
 
