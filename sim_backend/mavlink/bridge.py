@@ -11,12 +11,13 @@ Sent by the vehicle (streams, each rate changeable with ``SET_MESSAGE_INTERVAL``
     ``HEARTBEAT`` (1 Hz; quadrotor, PX4 autopilot, armed flag, PX4 custom mode, STANDBY /
     ACTIVE / CRITICAL), ``LOCAL_POSITION_NED`` (``telemetry_hz``, default 50 Hz;
     ``time_boot_ms`` is the SITL clock; its origin is the world origin), at ``status_hz``
-    (5 Hz) ``GLOBAL_POSITION_INT``, ``GPS_RAW_INT`` (3D fix, 12 satellites), ``ALTITUDE``,
-    ``VFR_HUD``, ``ATTITUDE``, ``EXTENDED_SYS_STATE`` (landed state), ``ESC_INFO`` (see
+    (5 Hz) ``GLOBAL_POSITION_INT``, ``ATTITUDE``, ``EXTENDED_SYS_STATE`` (landed state),
+    ``ESC_INFO`` (see
     below), ``SERVO_OUTPUT_RAW`` (rigid physics) and the simulator's ``NAMED_VALUE_INT`` body /
     flags and ``NAMED_VALUE_FLOAT`` cm; ``SYS_STATUS`` (1 Hz; every sensor, controller, the
     battery and the pre-arm check present, enabled and healthy unless a fault says
-    otherwise, so that MAVSDK's ``health_all_ok`` holds), ``BATTERY_STATUS`` (1 Hz),
+    otherwise, so that MAVSDK's ``health_all_ok`` holds), ``BATTERY_STATUS``,
+    ``GPS_RAW_INT`` (3D fix, 12 satellites), ``ALTITUDE``, ``VFR_HUD`` (1 Hz each),
     ``HOME_POSITION`` (0.5 Hz and at once when it moves: where the vehicle was first seen or
     last armed on the ground, or ``DO_SET_HOME``). The geodetic positions map the world ENU
     frame onto the Earth about the swarm's ``mavlink.home``
@@ -426,17 +427,21 @@ class MavlinkBridge:
     def default_periods(self) -> dict[int, float]:
         """Period (s) of each streamed message by id before any SET_MESSAGE_INTERVAL:
         LOCAL_POSITION_NED at ``telemetry_hz``; GLOBAL_POSITION_INT, ATTITUDE,
-        EXTENDED_SYS_STATE, GPS_RAW_INT, ALTITUDE, VFR_HUD, the simulator's named values,
-        ESC_INFO (not in ``sim`` fault telemetry) and SERVO_OUTPUT_RAW (rigid physics only)
-        at ``status_hz``; HEARTBEAT at ``heartbeat_hz``; SYS_STATUS and BATTERY_STATUS at
-        1 Hz; HOME_POSITION at 0.5 Hz (and at once when it changes)."""
+        EXTENDED_SYS_STATE, the simulator's named values, ESC_INFO (not in ``sim`` fault
+        telemetry) and SERVO_OUTPUT_RAW (rigid physics only) at ``status_hz``; HEARTBEAT at
+        ``heartbeat_hz``; SYS_STATUS, BATTERY_STATUS, GPS_RAW_INT, ALTITUDE, VFR_HUD and
+        MISSION_CURRENT at 1 Hz (a ground station's map and instruments; each costs both
+        sides a message per vehicle); HOME_POSITION at 0.5 Hz (and at once when it
+        changes)."""
         o = self.options
         tel, st = 1.0 / o.telemetry_hz, 1.0 / o.status_hz
         out = {mid: st for mid in self._senders}
         out[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED] = tel
         out[M.MAVLINK_MSG_ID_HEARTBEAT] = 1.0 / o.heartbeat_hz
-        out[M.MAVLINK_MSG_ID_SYS_STATUS] = 1.0
-        out[M.MAVLINK_MSG_ID_BATTERY_STATUS] = 1.0
+        for mid in (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_BATTERY_STATUS,
+                    M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_ALTITUDE,
+                    M.MAVLINK_MSG_ID_VFR_HUD):
+            out[mid] = 1.0
         out[M.MAVLINK_MSG_ID_HOME_POSITION] = 2.0
         out[M.MAVLINK_MSG_ID_MISSION_CURRENT] = 1.0
         if o.fault_telemetry == "sim":
