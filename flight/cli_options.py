@@ -53,4 +53,9 @@ def check_fly_options(args: argparse.Namespace) -> None:
         check_output_file(getattr(args, dest, None), "--" + dest)
     check_endpoints(list(getattr(args, "connect", None) or []), "--connect")
     check_input_file(getattr(args, "zenoh_config", None), "--zenoh-config")
-    check_input_file(getattr(args, "mavlink_signing_key", None), "--mavlink-signing-key")
+    key = getattr(args, "mavlink_signing_key", None)
+    check_input_file(key, "--mavlink-signing-key")
+    if key is not None:  # a key file that cannot serve: refused before anything starts
+        from transformars.vehicle_links.signing import read_signing_key
+
+        read_signing_key(key)

@@ -101,3 +101,22 @@ def test_px4_port_convention_of_the_command_line():
                                                                14549]
     plain = BridgeOptions(base_port=14560, remote_base_port=15000)
     assert [remote_port(plain, k) for k in (0, 10)] == [15000, 15010]
+
+
+def test_fly_refuses_a_bad_signing_key_before_anything_starts(tmp_path, capsys):
+    from pathlib import Path
+
+    from transformars.cli import main
+
+    solo = str(Path(__file__).parent / "data" / "mav_solo.yaml")
+    empty = tmp_path / "empty.key"
+    empty.write_text("\n")
+    assert main(["fly", solo, "--backend", "mavlink", "--mavlink-signing-key",
+                 str(empty)]) == 2
+    assert "mavlink.signing_key_file: empty" in capsys.readouterr().err
+    assert main(["fly", solo, "--backend", "mavlink", "--mavlink-signing-key",
+                 str(tmp_path / "missing.key")]) == 2
+    key = tmp_path / "k"
+    key.write_text("a passphrase\n")
+    assert main(["fly", solo, "--mavlink-signing-key", str(key)]) == 1  # not a MAVLink flight
+    assert "--backend mavlink" in capsys.readouterr().err
