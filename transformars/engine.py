@@ -988,7 +988,7 @@ def _bubble(ctx: _Ctx, vacant: list[Cell], ps: Cell) -> bool:
     w = ctx.world
     depth = _depth(ctx)
     for allow_reserved in (False, True):
-        best = None
+        cands = []
         for v in vacant:
             dv = depth.get(v, 1 << 30)
             if dv == 0:
@@ -1000,16 +1000,13 @@ def _bubble(ctx: _Ctx, vacant: list[Cell], ps: Cell) -> bool:
                     continue
                 if depth.get(c, 1 << 30) > dv:
                     continue  # the vacancy must come nearer the outside
-                good, transit, after = w.admissible([k], d)
-                if not good:
-                    continue
-                key = (depth[c], abs(c[0] - ps[0]) + abs(c[1] - ps[1]), c, v)
-                if best is None or key < best[0]:
-                    best = (key, k, d, transit, after)
-        if best is not None:
-            _, k, d, transit, after = best
-            w.apply("assembly", [k], GroupPath(((0, 0), d), STEP_COST), transit, after)
-            return True
+                cands.append(((depth[c], abs(c[0] - ps[0]) + abs(c[1] - ps[1]), c, v), k, d))
+        # the preferred admissible move: the CMs (the costly part) in order of preference
+        for _, k, d in sorted(cands, key=lambda t: t[0]):
+            good, transit, after = w.admissible([k], d)
+            if good:
+                w.apply("assembly", [k], GroupPath(((0, 0), d), STEP_COST), transit, after)
+                return True
     return False
 
 
