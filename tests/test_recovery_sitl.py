@@ -1,6 +1,7 @@
 """The in-flight recovery regression: the real SITL in its own process, Zenoh on loopback,
-faster than real time (free-running at 5x, or in lock-step); the flight side detects the
-faults from the SITL's events."""
+in lock-step (the flight side's clock drives the SITL, so the order in which the two sides see
+an injected fault and what the flight side decides do not depend on the load on the machine);
+the flight side detects the faults from the SITL's events."""
 
 from __future__ import annotations
 
@@ -11,12 +12,11 @@ from flight.params import DriverParams
 from flight.pipeline import fly_file
 from swarm_configs import scenario_path
 
-SPEED = 5.0
-
 
 def fly_mission(path: str, **kwargs):
-    """Fly a swarm file as ``transformars fly`` does; the report."""
-    return fly_file(path, **kwargs)[1]
+    """Fly a swarm file as ``transformars fly --lockstep`` does; the report."""
+    return fly_file(path, lockstep=True, **kwargs)[1]
+
 BAD = {"crash", "collision", "geofence", "uncontrollable", "failsafe", "link_lost",
        "heartbeat_lost", "tracking_error", "dock_failed", "rejected"}
 
@@ -66,13 +66,14 @@ mission: {hover: 6}
 """
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp_path):
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE)
     # u2 dies during the take-off (the square still climbs, CM 0.19): once hovering, the
     # re-plan finds too few normal units for the two faulty ones
-    rep = fly_mission(str(path), speed=SPEED, inject=[FaultSpec(2.0, "u2", "unit", "--inject")])
+    rep = fly_mission(str(path), inject=[FaultSpec(2.0, "u2", "unit", "--inject")])
     d = rep.to_dict()
     assert not d["ok"] and d["outcome"] == "landed"
     assert "too few normal units" in d["reason"]
@@ -83,11 +84,12 @@ def test_a_fault_without_a_controllable_plan_lands_the_assembly_and_says_why(tmp
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down, gently
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_no_recover_stops_safely_on_the_fault(tmp_path):
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE.replace("fault: [1]", "fault: none"))
-    rep = fly_mission(str(path), speed=SPEED, params=DriverParams(recover=False),
+    rep = fly_mission(str(path), params=DriverParams(recover=False),
                       inject=[FaultSpec(5.5, "u4", "unit", "--inject")])
     d = rep.to_dict()
     assert not d["ok"] and "failsafe" in _kinds(d) and "crash" not in _kinds(d)
@@ -100,7 +102,7 @@ def test_no_recover_stops_safely_on_the_fault(tmp_path):
 def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     # No. 8 dies at 6 s; during its recovery (about 45 s of moves) rotor 1 of No. 2 fails:
     # the move in progress is finished, then the flight re-plans from the pieces in the air
-    rep = fly_mission(str(scenario_path("mission_3x3_hover")), lockstep=True, seed=5,
+    rep = fly_mission(str(scenario_path("mission_3x3_hover")), seed=5,
                       inject=[FaultSpec(22.0, "u2", (1,), "--inject")])
     d = rep.to_dict()
     assert d["ok"], d["reason"]
@@ -114,12 +116,13 @@ def test_a_fault_during_a_recovery_is_handled_from_where_the_swarm_then_is():
     assert d["target_error"] <= 0.02
 
 
+@pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tmp_path):
     # rotor 0 of u1 failed (the square hovers, CM 3.27); then u2 next to it dies: CM -0.46
     path = tmp_path / "square.yaml"
     path.write_text(SQUARE.replace("fault: [1]", "fault: [0]"))
-    rep = fly_mission(str(path), speed=SPEED, inject=[FaultSpec(5.5, "u2", "unit", "--inject")])
+    rep = fly_mission(str(path), inject=[FaultSpec(5.5, "u2", "unit", "--inject")])
     d = rep.to_dict()
     assert not d["ok"] and d["outcome"] == "landed"
     (f,) = d["faults"]
