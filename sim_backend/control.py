@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 __all__ = ["AttitudeGains", "cross_rows", "se3_wrench", "physical_columns", "gram_inverse",
            "allocate", "vee_error"]
@@ -299,6 +298,10 @@ def _prioritized(wrench: np.ndarray, cols: np.ndarray, rb: np.ndarray, f_max: fl
             if len(idx) == 0:
                 continue
             A = cols[idx, :3].T * wts[:, None]
+            # imported here: scipy.optimize costs a SITL start about 0.5 s of CPU, and only
+            # a saturated rigid body gets this far
+            from scipy.optimize import lsq_linear
+
             res = lsq_linear(A, wrench[b, :3] * wts, bounds=(0.0, f_max), method="bvls")
             f[idx] = np.clip(res.x, 0.0, f_max)
         free = usable & (f > 1e-9) & (f < f_max - 1e-9)

@@ -32,7 +32,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.optimize import lsq_linear
 
 from transformars.grid import Cell, components
 from transformars.model import UnitType
@@ -107,6 +106,10 @@ def projection_margin(B: np.ndarray, G: np.ndarray, f_max: float) -> float:
     active = np.any(np.abs(B) > 0, axis=0)
     if not active.any():
         return -float(np.linalg.norm(G))
+    # imported here: scipy.optimize costs every process that imports this module (the SITL's
+    # included) about 0.5 s of CPU, and only a hover point outside Omega gets this far
+    from scipy.optimize import lsq_linear
+
     res = lsq_linear(B[:, active], G, bounds=(0.0, f_max), method="bvls", tol=1e-12)
     dist = float(np.linalg.norm(B[:, active] @ res.x - G))
     return -dist if dist > 1e-9 else 0.0
