@@ -19,7 +19,7 @@ from flight.replay import frame_at, frame_times, load_track, touching_pieces  # 
 from transformars.cli import main  # noqa: E402
 
 CONFIGS = Path(__file__).resolve().parents[1] / "swarm_configs"
-SPEED = 4.0  # flight s per video s: 2.5 frames per flight second keeps the tests short
+SPEED = 8.0  # flight s per video s: 1.25 frames per flight second (33 of the 25 s plan)
 
 
 @pytest.fixture(scope="module")
@@ -130,9 +130,9 @@ def test_a_flight_log_with_its_report(tmp_path):
     assert len(frame_at(track, track.t0).pieces) == 1
     out = tmp_path / "log.html"
     assert main(["replay", str(log), "--swarm", str(swarm), "--report", str(report),
-                 "--out", str(out), "--speed", "8"]) == 0
+                 "--out", str(out), "--speed", "16"]) == 0
     frames = _html_frames(out)
-    assert len(frames) == len(frame_times(track, fps=10.0, speed=8.0))
+    assert len(frames) == len(frame_times(track, fps=10.0, speed=16.0))
     assert _moved_pixels(frames[0], frames[-1]) > 0.002
 
 

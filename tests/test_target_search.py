@@ -136,8 +136,11 @@ _BIG = textwrap.dedent("""
 def test_ten_by_ten_with_nine_dead_units_returns_within_its_budget_and_memory():
     # C(100, 9) = 1.9e12 placements: the old enumeration grew past 24 GB. The memory check
     # runs in its own process, so its peak is this search's; 600 s is a hang guard (>= 10x
-    # the 20 s budget plus start-up), not a timing assertion.
-    out = subprocess.run([sys.executable, "-c", _BIG, "10", "20"], capture_output=True,
+    # the budget plus start-up), not a timing assertion. A budget of 5 s, not the CLI's 30 s:
+    # the search proves the optimum in about 2 s of it here (the rest of a longer budget goes
+    # to the tie-break towards the current cells), and a search cut short by a slower machine
+    # must still return a true bound, a gap and an answer at least as good as the corner block
+    out = subprocess.run([sys.executable, "-c", _BIG, "10", "5"], capture_output=True,
                          text=True, timeout=600, check=True)
     doc = json.loads(out.stdout)
     assert doc["status"] in ("optimal", "time-limit")
