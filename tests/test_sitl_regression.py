@@ -1,7 +1,11 @@
 """The SITL regression: every swarm_configs file flown end to end, faster than real time.
 
-``transformars fly FILE --lockstep`` runs as its own process and starts the SITL as another
-(``python -m sim_backend``); the two talk only over Zenoh on a loopback port. Lock-step (the
+The SITL runs as its own process (``python -m sim_backend``) and the flight side talks to it
+only over Zenoh on a loopback port. The missions with faults in flight run ``transformars fly
+FILE --lockstep`` as a process of its own (exit status, ``--plot``, ``--no-recover``); the
+plain files fly through the function that command runs (:func:`flight.pipeline.fly_prepared`,
+with the same SITL options and LOG.csv writer), in this process, each file planned once for
+both of its flights (point-mass and rigid-body physics). Lock-step (the
 flight side's clock drives the SITL) keeps each run repeatable and independent of the load on
 the machine; the SITL adds measurement noise and link latency so that the checks are not
 trivially exact. Each run must land every unit within 2 cm of its target, with no crash,
@@ -93,14 +97,44 @@ SCENARIO_CHECKS = {"mission_heart_waypoints": _heart_on_waypoints,
                    "shape_fault_in_flight": _shape_after_fault}
 
 
+SEED, NOISE, LATENCY = 7, 0.002, 0.01  # the SITL's seed, noise (m) and latency (s)
+
+
 def _fly(path: str, tmp_path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
+    """``transformars fly PATH --lockstep`` with the SITL's noise and latency, as a process."""
     report, log = tmp_path / "REPORT.json", tmp_path / "LOG.csv"
     cmd = [sys.executable, "-m", "transformars.cli", "fly", path, "--lockstep",
-           "--sim-noise", "0.002", "--sim-latency", "0.01", "--seed", "7",
+           "--sim-noise", str(NOISE), "--sim-latency", str(LATENCY), "--seed", str(SEED),
            "--report", str(report), "--log", str(log), "--quiet", *extra]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=tmp_path)
     assert report.exists(), proc.stderr[-2000:]
     return proc, json.loads(report.read_text())
+
+
+_PREPARED: dict[str, object] = {}
+
+
+def _fly_here(path: str, tmp_path, physics: str = "point") -> dict:
+    """What ``transformars fly PATH --lockstep --sim-noise .. --sim-latency .. --seed ..
+    [--physics rigid] --report REPORT.json --log LOG.csv`` does (the swarm file's mission, the
+    same SITL options, LOG.csv streamed and rewritten by the CLI's writer), in this process;
+    PATH planned, generated and validated once per module. The REPORT.json document."""
+    from flight.log import StateRecorder, write_outputs
+    from flight.mission import mission_from_swarm
+    from flight.pipeline import fly_prepared, prepare
+
+    prep = _PREPARED.get(path)
+    if prep is None:
+        prep = _PREPARED[path] = prepare(path)
+    log = tmp_path / "LOG.csv"
+    recorder = StateRecorder(stream_to=log)
+    sitl = ("--no-unit-states", "--noise", repr(NOISE), "--latency", repr(LATENCY),
+            *(() if physics == "point" else ("--physics", physics)))
+    report = fly_prepared(prep, mission=mission_from_swarm(prep.swarm), lockstep=True,
+                          seed=SEED, sitl_args=sitl, recorder=recorder)
+    write_outputs(report, report_path=str(tmp_path / "REPORT.json"), recorder=recorder,
+                  log_path=str(log))
+    return json.loads((tmp_path / "REPORT.json").read_text())
 
 
 def test_there_are_scenarios_to_fly():
@@ -111,10 +145,9 @@ def test_there_are_scenarios_to_fly():
 @pytest.mark.integration
 @pytest.mark.parametrize("path", NOMINAL, ids=[os.path.basename(p)[:-5] for p in NOMINAL])
 def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
-    proc, rep = _fly(path, tmp_path)
+    rep = _fly_here(path, tmp_path)
     log = tmp_path / "LOG.csv"
-    assert proc.returncode == 0, (rep["reason"], proc.stderr[-2000:])
-    assert rep["ok"] is True and rep["outcome"] == "completed"
+    assert rep["ok"] is True and rep["outcome"] == "completed", rep["reason"]
     bad = [e for e in rep["events"] if e["kind"] in BAD_KINDS]
     assert bad == []
     # every unit landed within 2 cm of its target, measured
@@ -163,9 +196,8 @@ RIGID = [pytest.param(p, marks=pytest.mark.xfail(strict=b == "cf21_lab", reason=
 def test_swarm_file_flies_its_reconfiguration_with_rigid_body_physics(path, tmp_path):
     # the same flight, every piece a 6-DoF rigid body under its SE(3) controller: the faulty
     # pieces hold because their CM is positive, not because a rule says so
-    proc, rep = _fly(path, tmp_path, "--physics", "rigid")
-    assert proc.returncode == 0, (rep["reason"], proc.stderr[-2000:])
-    assert rep["ok"] is True and rep["outcome"] == "completed"
+    rep = _fly_here(path, tmp_path, "rigid")
+    assert rep["ok"] is True and rep["outcome"] == "completed", rep["reason"]
     assert [e for e in rep["events"] if e["kind"] in BAD_KINDS] == []
     for u, p in rep["final"].items():
         assert np.linalg.norm(np.subtract(p, rep["target"][u])) <= 0.02, u
