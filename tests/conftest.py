@@ -6,11 +6,16 @@ Two tiers. The whole suite (``python -m pytest``) is the README's test command a
 (registered in pyproject.toml) is on every test that starts a process (a SITL server, its
 protocol endpoints, a ``transformars`` subprocess). The marker is kept honest here: a test
 without it that starts a child process fails, naming the marker. The ``lockstep`` marker is on
-the tests whose flights run lock-step only: their child processes run at nice +5
-(``LOCKSTEP_NICE``), so that on a busy machine (pytest-xdist runs three workers on two cores)
-the processes that must keep up with the wall clock (free-running SITLs, Crazyflie and
-MAVLink endpoints and their flight sides) get the CPU first; a lock-step flight's clock waits
-for it, so it only takes longer.
+the tests whose flights run lock-step only. On a busy machine (pytest-xdist runs three workers
+on two cores) the processes that must keep up with the wall clock (free-running SITLs,
+Crazyflie and MAVLink endpoints and their flight sides) get the CPU first; a lock-step flight's
+clock waits for it, so it only takes longer. Where priorities can be raised (root, as CI runs;
+Linux), the other integration tests run at nice ``REALTIME_NICE`` (-5, relative to the test
+process's own): their child processes, and the threads of the test process while the test
+runs; lock-step tests and the rest stay at the test process's nice, level with whatever else
+keeps the machine busy. Elsewhere the lock-step tests'
+child processes run at nice ``LOCKSTEP_NICE`` (+5) instead. Either way only the order in which
+processes get the CPU changes, never what a test checks.
 
 Property tests (hypothesis) run the ``repeatable`` profile by default: derandomized (the same
 examples on every run and machine, so a run's outcome and duration do not depend on a seed)
@@ -172,10 +177,48 @@ def brute(shape: list, patterns: list) -> float:
 
 _current: dict[str, Any] = {"item": None}
 LOCKSTEP_NICE = 5
+REALTIME_NICE = -5
+_TASKS = "/proc/self/task"
 
 
 def _lower_priority() -> None:  # runs in the child, before exec
     os.nice(LOCKSTEP_NICE)
+
+
+_BASE_NICE = os.getpriority(os.PRIO_PROCESS, 0)  # the test process's own nice value
+
+
+def _raise_priority() -> None:  # runs in the child, before exec
+    os.setpriority(os.PRIO_PROCESS, 0, _BASE_NICE + REALTIME_NICE)
+
+
+def _can_raise_priority() -> bool:
+    """True when this process may lower its nice value (and the threads' values are reachable,
+    as on Linux)."""
+    if not os.path.isdir(_TASKS):
+        return False
+    own = os.getpriority(os.PRIO_PROCESS, 0)
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, own - 1)
+    except OSError:
+        return False
+    os.setpriority(os.PRIO_PROCESS, 0, own)
+    return True
+
+
+def _set_threads_nice(value: int) -> None:
+    """Every thread of this process at nice ``value`` (Linux: a nice value is per thread, and
+    threads started later inherit their starter's)."""
+    for tid in os.listdir(_TASKS):
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(tid), value)
+        except (OSError, ValueError):
+            pass  # a thread that ended meanwhile
+
+
+def _is_realtime(item: pytest.Item | None) -> bool:
+    return (item is not None and item.get_closest_marker("integration") is not None
+            and item.get_closest_marker("lockstep") is None)
 
 
 def _item_may_start_processes() -> bool:
@@ -188,6 +231,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     process unnoticed (fixtures run in the setup of the first test that uses them, so a
     module fixture that starts processes counts for that test)."""
     real_init = subprocess.Popen.__init__
+    boost = _can_raise_priority()
+    session.config._realtime_boost = boost  # type: ignore[attr-defined]
 
     def guarded_init(self: subprocess.Popen, args: Any, *a: Any, **kw: Any) -> None:
         if not _item_may_start_processes():
@@ -196,9 +241,11 @@ def pytest_sessionstart(session: pytest.Session) -> None:
                 f"{item.nodeid} starts a process ({args!r}) but is not marked "
                 "integration: add @pytest.mark.integration (tests/conftest.py)")
         item = _current["item"]
-        if (item is not None and item.get_closest_marker("lockstep") is not None
-                and "preexec_fn" not in kw):
-            kw["preexec_fn"] = _lower_priority
+        if item is not None and "preexec_fn" not in kw:
+            if boost and _is_realtime(item):
+                kw["preexec_fn"] = _raise_priority
+            elif not boost and item.get_closest_marker("lockstep") is not None:
+                kw["preexec_fn"] = _lower_priority
         real_init(self, args, *a, **kw)
 
     subprocess.Popen.__init__ = guarded_init  # type: ignore[method-assign]
@@ -214,7 +261,12 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Any:
     _current["item"] = item
+    boost = getattr(item.config, "_realtime_boost", False) and _is_realtime(item)
+    if boost:
+        _set_threads_nice(_BASE_NICE + REALTIME_NICE)
     try:
         return (yield)
     finally:
         _current["item"] = None
+        if boost:
+            _set_threads_nice(_BASE_NICE)
