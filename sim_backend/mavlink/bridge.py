@@ -124,7 +124,10 @@ _IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_
 _IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | \
     M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
 _FORCE_KILL = 21196
-_FAULT_TEXT_WAIT_S = 0.5  # a FAULTY flag with no readable fault event after this fails every ESC
+_FAULT_TEXT_WAIT_S = 0.5
+"""A FAULTY flag with no readable fault event after this much SITL time fails every ESC (the
+SITL's clock, not the wall clock: an endpoints process the machine did not schedule for a
+while has not waited for the event, it has not read it yet)."""
 
 
 @dataclass(frozen=True)
@@ -257,7 +260,7 @@ class _Vehicle:
     tcp_clients: dict[socket.socket, Any] = field(default_factory=dict)
     last_cmds: dict[tuple[int, int, int], list] = field(default_factory=dict)
     failed_rotors: set[int] = field(default_factory=set)
-    faulty_since: float | None = None  # FAULTY rose with no rotor set known yet (wall clock)
+    faulty_since: float | None = None  # FAULTY rose with no rotor set known yet (SITL time)
     declared_faulty: bool = False  # the swarm file declares a fault or a degraded rotor
     esc_counter: int = 0
 
@@ -974,10 +977,10 @@ class MavlinkBridge:
         f = P.StateFlags(s.flags)
         if f & P.StateFlags.FAULTY and not v.flags & P.StateFlags.FAULTY and \
                 not v.failed_rotors and (v.home_z is not None or not v.declared_faulty):
-            v.faulty_since = now  # FAULTY rose (not declared): its event has not come yet
+            v.faulty_since = float(s.t)  # FAULTY rose (not declared): its event is due
         if v.faulty_since is not None and (v.failed_rotors or not f & P.StateFlags.FAULTY):
             v.faulty_since = None
-        elif v.faulty_since is not None and now - v.faulty_since > _FAULT_TEXT_WAIT_S:
+        elif v.faulty_since is not None and float(s.t) - v.faulty_since > _FAULT_TEXT_WAIT_S:
             log.warning("%s: FAULTY with no readable fault event: every ESC reported failed",
                         v.uid)
             v.failed_rotors = set(range(self.n_rotors))
