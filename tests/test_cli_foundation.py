@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -10,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.integration  # every test here starts processes
+from transformars.cli import main
 
 SWARM = textwrap.dedent("""\
     name: three by two
@@ -26,6 +28,21 @@ SWARM = textwrap.dedent("""\
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
+    """``transformars ARGS`` through its entry function in this process (what the console
+    script calls): its exit status and what it printed. The help and the imports of a fresh
+    process are checked with real processes below."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # argparse's --help and usage errors
+            code = exc.code if isinstance(exc.code, int) else 2
+    return subprocess.CompletedProcess(["transformars", *args], code, out.getvalue(),
+                                       err.getvalue())
+
+
+def cli_process(*args: str) -> subprocess.CompletedProcess:
+    """``python -m transformars.cli ARGS`` as a process of its own."""
     return subprocess.run([sys.executable, "-m", "transformars.cli", *args],
                           capture_output=True, text=True, timeout=120)
 
@@ -79,13 +96,15 @@ def test_missing_file_is_a_clear_error(tmp_path):
     assert "Traceback" not in r.stderr and "nope.yaml" in r.stderr
 
 
+@pytest.mark.integration
 def test_help_lists_every_option():
-    r = cli("--help")
+    r = cli_process("--help")
     assert r.returncode == 0 and "cm" in r.stdout and "target" in r.stdout
-    r = cli("target", "--help")
+    r = cli_process("target", "--help")
     assert "--json" in r.stdout and "--spec" in r.stdout
 
 
+@pytest.mark.integration
 def test_cm_does_not_import_the_radio_or_plot_stacks(swarm_file):
     code = ("import sys; from transformars.cli import main; "
             f"main(['cm', {str(swarm_file)!r}, '--json']); "
