@@ -277,3 +277,37 @@ def test_a_dropped_lockstep_tick_is_sent_again():
             assert len(ticks) >= 2 and ticks[1] == ticks[0]
         finally:
             tr.close()
+
+
+@pytest.mark.lockstep
+def test_in_lockstep_a_silenced_unit_is_reported_on_the_sitl_clock():
+    """Lock-step: a unit whose states stop is reported (``link_lost`` naming it) as the ticks
+    reach the SITL time its link timeout past its last state, so at the same SITL time on any
+    machine, however long the wall clock took; the link itself stays up."""
+    from flight.backends import open_transport
+    from flight.transport import EventKind, LinkStatus
+    from transformars.swarmfile import load_swarm
+
+    swarm = load_swarm(SWARM)
+    victim = swarm.units[1].id
+    with start_sitl(SWARM, lockstep=True, seed=1) as sitl:
+        tr = open_transport("sim", swarm, connect=(sitl.endpoint,), swarm_key=sitl.swarm_key,
+                            lockstep=True)
+        try:
+            tr.connect(timeout_s=30.0)
+            t_cut = round(tr.time() + 0.5, 6)
+            tr.silence_unit(victim, at_time=t_cut)
+            lost, t = [], tr.time()
+            while not lost and t < t_cut + 10 * LINK_TIMEOUT_S:  # hang guard, SITL time
+                t = round(t + 0.1, 6)  # the flight driver's tick
+                tr.wait_until(t)
+                lost = [e for e in tr.poll_events() if e.kind is EventKind.LINK_LOST]
+            (ev,) = lost
+            assert ev.units == (victim,) and tr.link_status() is LinkStatus.UP
+            # its last state is at most one state period (0.02 s at 50 Hz) before the cut, and
+            # the check runs as each 0.1 s tick is reached: the first tick past the timeout
+            assert ev.data["silence_s"] > LINK_TIMEOUT_S
+            assert t_cut + LINK_TIMEOUT_S - 0.02 < ev.t <= t_cut + LINK_TIMEOUT_S + 0.1 + 1e-6
+            assert "SITL time" in ev.detail
+        finally:
+            tr.close()

@@ -123,6 +123,9 @@ def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
     return rows
 
 
+_AIRBORNE, _FAULTY = int(P.StateFlags.AIRBORNE), int(P.StateFlags.FAULTY)
+_MODE_NAMES = {int(m): m.name.lower() for m in P.Mode}
+
 LOCKSTEP_LINK_TIMEOUT_S = 5.0
 """Lock-step: wall s of silence from the SITL before the link counts as lost."""
 
@@ -149,7 +152,7 @@ class ZenohSimTransport(BufferedTransport):
         is lost after at least :data:`LOCKSTEP_LINK_TIMEOUT_S` (the SITL clock waits for the
         flight side, so a SITL process the machine did not schedule for a while has not let
         anything fly on); a unit whose states stop while the clock moves on is still
-        reported after ``link_timeout_s``.
+        reported after ``link_timeout_s``, of SITL time (the transport clock).
     heartbeat_hz : float
         Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
     lockstep : bool
@@ -396,18 +399,20 @@ class ZenohSimTransport(BufferedTransport):
 
     @staticmethod
     def _convert(s: P.State) -> UnitState:
-        f = P.StateFlags(s.flags)
+        # plain ints, not enum arithmetic: this runs for every unit of every state batch
+        f = int(s.flags)
+        mode = _MODE_NAMES.get(int(s.mode))
         return UnitState(
             unit=s.unit,
             t=float(s.t),
             position=np.array(s.pos, dtype=float),
             velocity=np.array(s.vel, dtype=float),
             yaw=float(s.yaw),
-            flying=bool(f & P.StateFlags.AIRBORNE),
+            flying=bool(f & _AIRBORNE),
             body=int(s.body),
-            faulty=bool(f & P.StateFlags.FAULTY),
+            faulty=bool(f & _FAULTY),
             cm=float(s.cm),
-            mode=P.Mode(s.mode).name.lower(),
+            mode=P.Mode(s.mode).name.lower() if mode is None else mode,
             roll=float(s.roll),
             pitch=float(s.pitch),
         )
@@ -438,27 +443,34 @@ class ZenohSimTransport(BufferedTransport):
                         )
                     )
                     self._cond.notify_all()
-                elif self._status is LinkStatus.UP:
+                elif self._status is LinkStatus.UP and not self.lockstep:
                     self._check_units_heard(now)
 
     def _check_units_heard(self, now: float) -> None:
-        """A unit silent for ``link_timeout_s`` of wall clock while the SITL's clock moved on
-        without it (its states no longer come) is reported once as a ``link_lost`` event
-        naming it. Called with the lock held."""
+        """A unit whose states no longer come while the SITL's clock moves on is reported once
+        as a ``link_lost`` event naming it: free-running, once silent for ``link_timeout_s``
+        of wall clock (checked by the watchdog thread); in lock-step, once the SITL's clock
+        has run ``link_timeout_s`` past its last state (checked as each tick is reached, so
+        at the same SITL time on any machine). Called with the lock held."""
         for u in self._ids:
             st = self._states.get(u)
             heard = self._unit_heard.get(u)
             if st is None or heard is None or u in self._unit_silent:
                 continue
-            if now - heard > self.link_timeout_s and self._clock_t - st.t > 0.1:
+            lag = self._clock_t - st.t
+            if self.lockstep:
+                silence, clock = lag, "SITL time"
+            else:
+                silence, clock = (now - heard if lag > 0.1 else 0.0), "wall clock"
+            if silence > self.link_timeout_s:
                 self._unit_silent.add(u)
                 self._events.append(
                     TransportEvent(
                         EventKind.LINK_LOST,
                         self._clock_t,
                         (u,),
-                        f"unit {u} silent for {now - heard:.2f} s of wall clock",
-                        {"silence_s": round(now - heard, 3)},
+                        f"unit {u} silent for {silence:.2f} s of {clock}",
+                        {"silence_s": round(silence, 3)},
                     )
                 )
 
@@ -675,6 +687,8 @@ class ZenohSimTransport(BufferedTransport):
                         f"the lock-step SITL did not reach t = {t:.3f} s within "
                         f"{self.stall_timeout_s:g} s of wall clock"
                     )
+                if self._status is LinkStatus.UP:
+                    self._check_units_heard(_time.monotonic())
             return
         self._sleep_until(t, lambda: self._speed, lambda: (
             f"link to the SITL lost (silent for {_time.monotonic() - self._last_heard:.2f} s)"))
