@@ -60,7 +60,7 @@ class AttitudeGains:
 
     kp: float = 25.0
     kd: float = 10.0
-    att_freq: float = 14.0
+    att_freq: float = 20.0
     att_damping: float = 0.9
     max_tilt: float = 0.35
     att_integral_time: float = 0.5

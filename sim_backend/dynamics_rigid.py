@@ -33,7 +33,7 @@ from sim_backend.dynamics import BodyMotion, BodyTargets
 if TYPE_CHECKING:
     from sim_backend.world_state import World
 
-__all__ = ["advance", "body_inertia", "rodrigues", "wind_step"]
+__all__ = ["advance", "body_inertia", "group_frames", "rodrigues", "wind_step"]
 
 
 def body_inertia(offsets: np.ndarray, unit_mass: float, unit_inertia: np.ndarray) -> np.ndarray:
@@ -89,18 +89,56 @@ _GRAM_MEMO: dict[int, tuple] = {}
 
 
 def _memo_gram_inverse(world: World, believed: np.ndarray, cols: np.ndarray, rb: np.ndarray,
-                       n_bodies: int) -> np.ndarray:
+                       n_groups: int) -> np.ndarray:
     """:func:`sim_backend.control.gram_inverse`, remembered while the bodies (the world's
-    ``rcol`` array, rebuilt on every topology change) and the believed rotors are the same."""
+    ``rcol`` array, rebuilt on every topology change), the control groups and the believed
+    rotors are the same."""
     key = believed.tobytes()
     hit = _GRAM_MEMO.get(id(world.rcol))
-    if hit is not None and hit[0] is world.rcol and hit[1] == key:
-        return hit[2]
-    Q = gram_inverse(cols, rb, n_bodies)
+    if (hit is not None and hit[0] is world.rcol and hit[1] is world.uctl
+            and hit[2] == key):
+        return hit[3]
+    Q = gram_inverse(cols, rb, n_groups)
     if len(_GRAM_MEMO) >= 16:
         _GRAM_MEMO.clear()
-    _GRAM_MEMO[id(world.rcol)] = (world.rcol, key, Q)
+    _GRAM_MEMO[id(world.rcol)] = (world.rcol, world.uctl, key, Q)
     return Q
+
+
+def group_frames(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """What the controllers of the control groups (``World.uctl``) fly: their bodies, masses,
+    inertias and rotor columns about their own centres of mass.
+
+    Returns
+    -------
+    body : ndarray (G,) int
+        Body of each group.
+    mass : ndarray (G,)
+        kg.
+    inertia : ndarray (G, 3, 3)
+        About the group's centre of mass, body frame, kg m^2.
+    rcol : ndarray (n, n_rotors, 4)
+        ``[1, y, -x, s k_u]`` of each rotor about its group's centre of mass.
+    """
+    ut = world.unit_type
+    G, B = world.n_groups, world.n_bodies
+    if G == B:  # no release under way: the groups are the bodies
+        return np.arange(B), world.bcount * ut.mass, world.binertia, world.rcol
+    uc = world.uctl
+    body = np.empty(G, dtype=int)
+    body[uc] = world.ubody
+    count = np.bincount(uc, minlength=G)
+    centre = np.stack([np.bincount(uc, weights=world.offset[:, k], minlength=G)
+                       for k in range(2)], axis=1) / count[:, None]
+    inertia = np.empty((G, 3, 3))
+    j_unit = ut.unit_inertia()
+    for gi in range(G):
+        m = uc == gi
+        inertia[gi] = body_inertia(world.offset[m] - centre[gi], ut.mass, j_unit)
+    shift = np.zeros((world.n_units, 1, 4))  # torque arms about the group's centre
+    shift[:, 0, 1] = -centre[uc, 1]
+    shift[:, 0, 2] = centre[uc, 0]
+    return body, count * ut.mass, inertia, world.rcol + shift * world.rcol[:, :, :1]
 
 
 def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
@@ -122,22 +160,25 @@ def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     if rng is not None and cfg.gyro_noise > 0:
         Wm = W + rng.normal(0.0, cfg.gyro_noise, (B, 3))
 
-    # the controller
-    yaw = np.arctan2(Rm[:, 1, 0], Rm[:, 0, 0])
+    # the controller of every control group (a body, or a piece of a body releasing)
+    gbody, gmass, ginertia, gcol = group_frames(world)
+    uc, G = world.uctl, world.n_groups
+    Rg, Wg = Rm[gbody], Wm[gbody]
+    yaw = np.arctan2(Rg[:, 1, 0], Rg[:, 0, 0])
     gains = AttitudeGains(kp=cfg.kp, kd=cfg.kd, att_freq=cfg.att_freq,
                           att_damping=cfg.att_damping, max_tilt=cfg.max_tilt)
     integ = np.where(targets.powered[:, None], world.binteg, 0.0)
     thrust, torque, integ = se3_wrench(
-        Rm, Wm, world.binertia, M, targets.meas_pos, targets.meas_vel, targets.pos,
+        Rg, Wg, ginertia, gmass, targets.meas_pos, targets.meas_vel, targets.pos,
         targets.vel, targets.acc, yaw + targets.yaw_err, g, gains, integ, h)
     wrench = np.concatenate([thrust[:, None], torque], axis=1)
     on = targets.unit_active[:, None]
     believed = (world.known * on).reshape(-1)
-    cols = world.rcol.reshape(-1, 4) * believed[:, None]
-    rb = np.repeat(ub, r)
-    Q = _memo_gram_inverse(world, believed, cols, rb, B)
+    cols = gcol.reshape(-1, 4) * believed[:, None]
+    rb = np.repeat(uc, r)
+    Q = _memo_gram_inverse(world, believed, cols, rb, G)
     cmd = allocate(wrench, cols, rb, ut.max_rotor_thrust, gram_inv=Q).reshape(n, r)
-    cmd = np.where(targets.powered[ub][:, None] & on, cmd, 0.0)
+    cmd = np.where(targets.powered[uc][:, None] & on, cmd, 0.0)
 
     # the motors and the rotors
     a = 1.0 - np.exp(-h / ut.motor_time_constant)
@@ -160,5 +201,6 @@ def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     dW = np.einsum("bij,bj->bi", Jinv, tau - cross_rows(W, Jw))
     omega = W + dW * h
     rot = R @ rodrigues(omega * h)
+    powered = np.bincount(gbody, weights=targets.powered, minlength=B) > 0
     return BodyMotion(pos=pos, vel=vel, rot=rot, omega=omega, motor=motor, cmd=cmd,
-                      flying=targets.powered, wind=gust, att_integral=integ)
+                      flying=powered, wind=gust, att_integral=integ)

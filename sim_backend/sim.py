@@ -306,6 +306,8 @@ class Sim:
                 self._start_now(k, *args)
             elif kind == "dock":
                 self._scheduled_dock(*payload)
+            elif kind == "release":
+                self.world = W.begin_release(self.world, list(payload[0]))
             elif kind == "undock":
                 self.world, evs = W.undock(self.world, list(payload[0]))
                 self._world_events(evs)
@@ -448,11 +450,19 @@ class Sim:
             self._world_events(evs)
             return CommandResult(True)
         if isinstance(msg, p.Undock):
-            group = [k] + [self.index(u) for u in msg.group]
+            # rigid bodies release first (each piece's rotors take over its weight), then
+            # split: at ``at_time``, or release_time after a command for at once
+            group = tuple([k] + [self.index(u) for u in msg.group])
+            rel = W.release_time(w)
             if msg.at_time > self.t + 1e-12:
-                self._schedule(msg.at_time, "undock", (tuple(group),))
+                self._schedule(max(msg.at_time - rel, self.t), "release", (group,))
+                self._schedule(msg.at_time, "undock", (group,))
                 return CommandResult(True, f"scheduled at t={msg.at_time:.3f} s")
-            self.world, evs = W.undock(self.world, group)
+            if rel > 0:
+                self.world = W.begin_release(w, group)
+                self._schedule(self.t + rel, "undock", (group,))
+                return CommandResult(True, f"released, splits at t={self.t + rel:.3f} s")
+            self.world, evs = W.undock(w, list(group))
             self._world_events(evs)
             return CommandResult(True)
         if isinstance(msg, p.Takeoff):

@@ -78,6 +78,8 @@ __all__ = [
     "set_mode",
     "dock",
     "undock",
+    "begin_release",
+    "release_time",
     "set_efficiency",
     "declare_faults",
     "attitudes",
@@ -235,12 +237,38 @@ def _rebuild(
         bcm[b] = _body_cm(cell[g], eff[g], ut, world.config.cm_max_units)
         bthrust[b] = ut.max_rotor_thrust * float(eff[g].sum())
         bcount[b] = len(g)
+    uctl, binteg = _control_groups(world, groups, keep_ids or {})
     return replace(
         world, cell=cell, ubody=ubody, offset=offset, bpos=nbpos, bvel=nbvel, byaw=nbyaw,
         bid=bid, bcm=bcm, bthrust=bthrust, bcount=bcount, next_body_id=next_id, brot=nrot,
         bomega=nom, binertia=J, binertia_inv=np.linalg.inv(J), rcol=rcol,
-        binteg=np.zeros((B, 3)),
+        uctl=uctl, binteg=binteg,
     )
+
+
+def _control_groups(world: World, groups: list[np.ndarray],
+                    keep_ids: dict[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Control groups and attitude integrals of the bodies ``groups`` (see ``World.uctl``).
+
+    A body that keeps its id and exactly its units keeps its groups (a release under way goes
+    on) and their integrals; a new body that is exactly one old control group (a piece whose
+    release is over) keeps that group's integral; any other body is one group from 0.
+    """
+    uctl = np.empty(world.n_units, dtype=int)
+    integ: list[np.ndarray] = []
+    old_count = np.bincount(world.uctl, minlength=world.n_groups)
+    for b, g in enumerate(groups):
+        old = world.ubody[g[0]]
+        if b in keep_ids and world.bcount[old] == len(g) and (world.ubody[g] == old).all():
+            for part in np.unique(world.uctl[g]):
+                uctl[g[world.uctl[g] == part]] = len(integ)
+                integ.append(world.binteg[part])
+            continue
+        part = world.uctl[g[0]]
+        same = old_count[part] == len(g) and (world.uctl[g] == part).all()
+        uctl[g] = len(integ)
+        integ.append(world.binteg[part] if same else np.zeros(3))
+    return uctl, np.array(integ).reshape(-1, 3)
 
 
 def _refresh_margins(world: World) -> World:
@@ -295,7 +323,7 @@ def make_world(swarm: Swarm, config: WorldConfig | None = None) -> World:
         bomega=np.zeros((n, 3)), binertia=np.zeros((n, 3, 3)), binertia_inv=np.zeros((n, 3, 3)),
         motor=np.zeros((n, ut.n_rotors)), cmd=np.zeros((n, ut.n_rotors)),
         known=swarm.efficiencies().astype(float), rcol=np.zeros((n, ut.n_rotors, 4)),
-        wind=np.zeros(3), binteg=np.zeros((n, 3)), plans=plans,
+        wind=np.zeros(3), uctl=np.arange(n), binteg=np.zeros((n, 3)), plans=plans,
     )
     return _rebuild(w, groups)
 
@@ -587,20 +615,31 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     meas_pos = upos + npos
     meas_vel = _unit_velocities(world, arms) + nvel
 
-    # 3. body setpoints: mean over active units of (unit setpoint - offset); body
-    #    measurements: mean of all its units' measured positions minus offsets
+    # 3. setpoints of every control group (its body, or a piece of a body releasing an
+    #    undock): mean over active units of (unit setpoint - offset from the group's centre);
+    #    measurements: mean of all its units' measured positions minus those offsets
     active = FLYING_MODES[mode] & ~world.estop
     w_act = active.astype(float)
-    r = _rot(world.byaw[ub], world.offset)
+    uc, G = world.uctl, world.n_groups
+    offset, garms = world.offset, arms
+    if G > B:  # offsets from the groups' centres
+        gcnt = np.bincount(uc, minlength=G).astype(float)
+        centre = _body_sums(uc, offset, G) / gcnt[:, None]
+        offset = offset - centre[uc]
+        R = world.brot[ub]
+        garms = R[:, :, 0] * offset[:, 0:1] + R[:, :, 1] * offset[:, 1:2]
+    else:
+        gcnt = world.bcount.astype(float)
+    r = _rot(world.byaw[ub], offset)
     X = np.empty((n, 17))
     X[:, 0] = w_act
     X[:, 1:10] = sp[:, 0:9]
     X[:, 1:3] -= r
     X[:, 10] = _wrap(sp[:, 9] - world.byaw[ub])
     X[:, 1:11] *= w_act[:, None]
-    X[:, 11:14] = meas_pos - arms
+    X[:, 11:14] = meas_pos - garms
     X[:, 14:17] = meas_vel
-    sums = _body_sums(ub, X, B)
+    sums = _body_sums(uc, X, G)
     cnt = sums[:, 0]
     powered = cnt > 0
     safe = np.where(powered, cnt, 1.0)[:, None]
@@ -608,9 +647,8 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
     bspv = sums[:, 4:7] / safe
     bspa = sums[:, 7:10] / safe
     byaw_err = sums[:, 10] / safe[:, 0]
-    bcnt = world.bcount.astype(float)[:, None]
-    bmeas = sums[:, 11:14] / bcnt
-    bmeasv = sums[:, 14:17] / bcnt
+    bmeas = sums[:, 11:14] / gcnt[:, None]
+    bmeasv = sums[:, 14:17] / gcnt[:, None]
 
     # 4. control and integration: the dynamics model
     targets = BodyTargets(pos=bsp, vel=bspv, acc=bspa, yaw_err=byaw_err, meas_pos=bmeas,
@@ -824,15 +862,11 @@ def dock(world: World, unit: int, partners: list[int] | np.ndarray) -> tuple[Wor
     return new, [ev]
 
 
-def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[WorldEvent]]:
-    """Split ``group``'s units from the rest of their bodies (pure).
-
-    Every affected body becomes the 4-connected components of its units in the group and of
-    those not in it; the pieces keep their positions and velocity.
-    """
-    group = set(int(u) for u in np.atleast_1d(np.asarray(group, dtype=int)))
-    ub = world.ubody
-    affected = {int(ub[u]) for u in group}
+def _split(world: World, group: list[int] | np.ndarray
+           ) -> tuple[list[np.ndarray], dict[int, int], list[int]]:
+    """The bodies after splitting ``group`` off: (unit groups, kept body ids, split units)."""
+    members = set(int(u) for u in np.atleast_1d(np.asarray(group, dtype=int)))
+    affected = {int(world.ubody[u]) for u in members}
     groups: list[np.ndarray] = []
     keep: dict[int, int] = {}
     split_units: list[int] = []
@@ -841,7 +875,8 @@ def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[Wor
             keep[len(groups)] = int(world.bid[b])
             groups.append(m)
             continue
-        parts = [np.array([u for u in m if u in group]), np.array([u for u in m if u not in group])]
+        parts = [np.array([u for u in m if u in members]),
+                 np.array([u for u in m if u not in members])]
         pieces = []
         for part in parts:
             if len(part) == 0:
@@ -853,6 +888,17 @@ def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[Wor
         else:
             split_units.extend(int(u) for u in m)
         groups.extend(pieces)
+    return groups, keep, split_units
+
+
+def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[WorldEvent]]:
+    """Split ``group``'s units from the rest of their bodies (pure).
+
+    Every affected body becomes the 4-connected components of its units in the group and of
+    those not in it; the pieces keep their positions and velocity (and, after a
+    :func:`begin_release` of the same split, their controllers' state).
+    """
+    groups, keep, split_units = _split(world, group)
     if not split_units:
         return world, []
     new = _rebuild(world, groups, keep_ids=keep)
@@ -860,6 +906,53 @@ def undock(world: World, group: list[int] | np.ndarray) -> tuple[World, list[Wor
     ev = WorldEvent(EventKind.UNDOCK, world.t, tuple(sorted(split_units)),
                     f"undocked into {n_pieces} bodies")
     return new, [ev]
+
+
+RELEASE_TIME_CONSTANTS = 4.0
+"""A rigid body releases an undock for this many motor time constants before it splits
+(:func:`release_time`): its rotors then carry each piece to within ``exp(-4)``, 2 %."""
+
+
+def release_time(world: World) -> float:
+    """How long before an undock's split its release begins, s (0 under point physics, whose
+    bodies have no motors to settle)."""
+    if world.config.physics != "rigid":
+        return 0.0
+    return RELEASE_TIME_CONSTANTS * world.unit_type.motor_time_constant
+
+
+def begin_release(world: World, group: list[int] | np.ndarray) -> World:
+    """The world in which the bodies that :func:`undock` of ``group`` would split fly each of
+    their future pieces under a controller of its own while still latched (pure).
+
+    Why: at the split every piece needs its own rotors to carry its own weight about its own
+    centre of mass; the whole body's allocation shares the load differently (a piece with a
+    dead unit is partly carried by its neighbours), and the motors cannot change their thrust
+    at once (first order, the unit type's time constant). Allocating each piece's own wrench
+    to its own rotors for :func:`release_time` first, the latch carrying the difference, leaves
+    nothing to change when it opens. The release lasts until the next topology change of
+    the body (normally the :func:`undock` of the same group); nothing else is changed.
+    """
+    if world.config.physics != "rigid":
+        return world
+    pieces, _, split_units = _split(world, group)
+    if not split_units:
+        return world
+    by_body: dict[int, list[np.ndarray]] = {}
+    for g in pieces:
+        by_body.setdefault(int(world.ubody[g[0]]), []).append(g)
+    uctl = np.empty(world.n_units, dtype=int)
+    integ: list[np.ndarray] = []
+    split = {int(world.ubody[u]) for u in split_units}
+    for b, m in enumerate(body_members(world)):
+        if b in split:
+            parts = by_body[b]
+        else:  # another body keeps its groups (its own release, if any, goes on)
+            parts = [m[world.uctl[m] == part] for part in np.unique(world.uctl[m])]
+        for g in parts:
+            uctl[g] = len(integ)
+            integ.append(world.binteg[world.uctl[g[0]]])
+    return replace(world, uctl=uctl, binteg=np.array(integ).reshape(-1, 3))
 
 
 def set_efficiency(world: World, unit: int, efficiency: np.ndarray, *,

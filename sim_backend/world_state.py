@@ -123,7 +123,7 @@ class WorldConfig:
     drag: float = 0.1
     att_noise: float = 0.0
     gyro_noise: float = 0.0
-    att_freq: float = 14.0
+    att_freq: float = 20.0
     att_damping: float = 0.9
     max_tilt: float = 0.35
     tumble_angle: float = 1.0
@@ -281,8 +281,16 @@ class World:
         mass (from :func:`transformars.cm.allocation_matrix`).
     wind : ndarray (3,)
         Gust part of the wind, m/s.
-    binteg : ndarray (B, 3)
-        Attitude-error integral of each rigid body's controller, rad s (new bodies start at 0).
+    uctl : ndarray (n,) int
+        Control group of each unit (G groups): the unit's body, except while a rigid body
+        releases an undock (:func:`sim_backend.world.begin_release`): then every piece it is
+        about to split into is a group of its own, with its own SE(3) controller and
+        allocation, so that each piece's rotors carry that piece before the latches open.
+        Groups are numbered in body order, so ``G == B`` means ``uctl == ubody``.
+    binteg : ndarray (G, 3)
+        Attitude-error integral of each control group's controller, rad s (a body that keeps
+        its units keeps it; a piece split off after its release keeps its group's; other new
+        bodies start at 0).
     plans : Plans
         Setpoint plans (mutable, shared between successive worlds).
     """
@@ -321,6 +329,7 @@ class World:
     known: np.ndarray
     rcol: np.ndarray
     wind: np.ndarray
+    uctl: np.ndarray
     binteg: np.ndarray
     plans: Plans = field(repr=False)
 
@@ -333,6 +342,12 @@ class World:
     def n_bodies(self) -> int:
         """Number of bodies."""
         return len(self.bpos)
+
+    @property
+    def n_groups(self) -> int:
+        """Number of control groups (more than :attr:`n_bodies` only while a body releases an
+        undock)."""
+        return len(self.binteg)
 
     def index(self, uid: str) -> int:
         """Index of the unit with id ``uid`` (KeyError if none)."""

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim_backend import dynamics_rigid
 from sim_backend import world as W
 from sim_backend.control import allocate, physical_columns
 from sim_backend.protocol import EventKind, Mode
@@ -132,10 +133,15 @@ def test_an_undeclared_failed_rotor_is_driven_up_and_the_rest_of_its_unit_compen
     assert w1.cmd[0, 0] == pytest.approx(fmax)
     # a 1x2 piece: the failed rotor rises far above its hover share and the remaining rotors
     # of its unit rise toward saturation with it, the piece still holding
-    w = W.set_efficiency(_hovering([(0, 0), (1, 0)]), 0, np.array([0.0, 1.0, 1.0, 1.0]),
-                         declared=False)
-    w1, tilt, _ = _run(w, 0.2)
-    assert w1.cmd[0, 0] > 1.8 * hover
+    # (the commands swing as the attitude loop settles on the undeclared fault: the peak over
+    # the first 0.2 s, and the level at its end)
+    w1 = W.set_efficiency(_hovering([(0, 0), (1, 0)]), 0, np.array([0.0, 1.0, 1.0, 1.0]),
+                          declared=False)
+    peak, tilt = 0.0, 0.0
+    for _ in range(4):
+        w1, t, _ = _run(w1, 0.05)
+        peak, tilt = max(peak, w1.cmd[0, 0]), max(tilt, t)
+    assert peak > 1.8 * hover and w1.cmd[0, 0] > 1.5 * hover
     assert w1.cmd[0, 1] > 1.3 * hover and w1.cmd[0, 2] > 1.3 * hover
     assert tilt < 0.3
     # declared: the allocation leaves rotor 0 out, and the piece (CM > 0) holds
@@ -291,3 +297,79 @@ def test_sim_command_line_selects_the_physics_and_the_wind():
     assert options_from_args(ap.parse_args(["s.yaml"])).physics == "point"  # the default
     with pytest.raises(SystemExit):
         ap.parse_args(["s.yaml", "--physics", "soft"])
+
+
+# triangle_9 before its transfer step: u1, u3, u4 leave (a 1x3 with its middle dead, CM 1.37)
+# and the rest holds (five units with a dead corner, CM 0.32: 0.7 % of its 45 N weight)
+_TRANSFER = {"u1": (2, 2), "u3": (2, 1), "u4": (2, 3), "u2": (1, 1), "u5": (0, 0),
+             "u6": (1, 0), "u7": (2, 0), "u8": (2, -1)}
+
+
+def _transfer_hovering():
+    ids = list(_TRANSFER)
+    units = tuple(Unit(id=u, cell=c, fault="unit" if u in ("u1", "u5") else "none",
+                       efficiency=(0.0,) * 4 if u in ("u1", "u5") else (1.0,) * 4)
+                  for u, c in _TRANSFER.items())
+    sim = Sim(Swarm(name="t", unit_type=MARS_QUAD, units=units), RIGID)
+    for u in ids:
+        assert sim.arm(u).ok and sim.takeoff(u, 1.0, 2.0).ok
+    sim.run_until(5.0)
+    return sim, [sim.index(u) for u in ("u2", "u5", "u6", "u7", "u8")]
+
+
+def _worst_after(sim, stay, seconds):
+    z0 = W.unit_positions(sim.world)[stay, 2].copy()
+    sink = tilt = 0.0
+    for _ in range(int(round(seconds / sim.dt))):
+        sim.advance(1)
+        sink = max(sink, float(np.max(z0 - W.unit_positions(sim.world)[stay, 2])))
+        tilt = max(tilt, float(np.abs(W.attitudes(sim.world)[stay, :2]).sum(axis=1).max()))
+    return sink, tilt
+
+
+def _piece_wrenches(w):
+    """Wrench of each control group's rotors about its own centre of mass minus its weight,
+    ``[T - m g, tau_x, tau_y, tau_z]`` (N, N m), shape (G, 4)."""
+    _, mass, _, gcol = dynamics_rigid.group_frames(w)
+    unit = np.einsum("nrk,nr->nk", gcol, w.eff * w.motor)
+    out = np.stack([unit[w.uctl == g].sum(axis=0) for g in range(w.n_groups)])
+    out[:, 0] -= mass * w.unit_type.gravity
+    return out
+
+
+def test_an_undock_releases_first_so_a_weak_piece_left_behind_holds():
+    sim, stay = _transfer_hovering()
+    eff = sim.world.eff[stay]
+    assert controllability_margin([sim.world.cell[k] for k in stay], eff, MARS_QUAD) == \
+        pytest.approx(0.3247, abs=1e-4)
+    # the undock first releases: one body, two controllers (one for each piece to be), for
+    # four motor time constants; then it splits
+    res = sim.undock("u1", ["u3", "u4"])
+    rel = W.release_time(sim.world)
+    assert res.ok and rel == pytest.approx(4 * MARS_QUAD.motor_time_constant)
+    assert (sim.world.n_bodies, sim.world.n_groups) == (1, 2)
+    start = _piece_wrenches(sim.world)
+    sim.run_until(sim.t + rel - sim.dt)
+    assert sim.world.n_bodies == 1
+    # each piece's own rotors now give that piece's weight about its own centre of mass, the
+    # latch carrying almost nothing: what they gave at the start, the whole body's shares
+    # (torques of several N m about each piece's centre), is down to exp(-4) = 2 % (the
+    # motors' first-order lag), 5 % allowed for the pieces' controllers' own corrections
+    end = _piece_wrenches(sim.world)
+    assert np.abs(start[:, 1:3]).max() > 1.0
+    assert np.abs(end[:, 1:3]).max() < 0.05 * np.abs(start[:, 1:3]).max()
+    assert np.abs(end[:, 0]).max() < 0.05 * np.abs(start[:, 0]).max() + 0.01
+    sink, tilt = _worst_after(sim, stay, 2.0)
+    assert sim.world.n_bodies == 2 and [e for e in sim.pop_events() if e.kind == EventKind.UNDOCK]
+    # the piece of CM 0.32 left behind holds: within 1 cm, level (no noise, no wind)
+    assert sink < 0.01 and tilt < 0.05
+
+
+def test_without_the_release_the_weak_piece_sinks_at_the_split():
+    # the same split at once (what a latch opened under the whole body's allocation does):
+    # the motors of the piece left behind carried part of the leaving piece's dead unit and
+    # cannot change their thrust at once; with 0.7 % of its weight to spare it sinks
+    sim, stay = _transfer_hovering()
+    sim.world, _ = W.undock(sim.world, [sim.index(u) for u in ("u1", "u3", "u4")])
+    sink, _ = _worst_after(sim, stay, 2.0)
+    assert sink > 0.1

@@ -145,21 +145,8 @@ def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
         assert np.max(np.diff(ts)) <= 0.5, unit
 
 
-RIGID_NOT_YET = {
-    # pieces whose margin is a few per cent of their weight cannot follow the planned moves
-    # as rigid bodies yet (tracking error past the 0.25 m bound, or a dock refused as not
-    # adjacent): issue 13, open
-    "cf21_lab": "cf21 pieces' CM is ~2% of their weight: tracking error 0.19 m, dock refused",
-    # since the planner follows Algorithm 1 as written (issue 14), u7 strays 0.33 m from its
-    # setpoint in one of the triangle's moves as a rigid body: issue 13, open
-    "triangle_9": "tracking error of u7 0.326 m over the 0.25 m bound as a rigid body",
-}
-RIGID = [pytest.param(p, marks=pytest.mark.xfail(strict=b == "cf21_lab", reason=RIGID_NOT_YET[b]))
-         if (b := os.path.basename(p)[:-5]) in RIGID_NOT_YET else p for p in NOMINAL]
-
-
 @pytest.mark.integration
-@pytest.mark.parametrize("path", RIGID, ids=[os.path.basename(p)[:-5] for p in NOMINAL])
+@pytest.mark.parametrize("path", NOMINAL, ids=[os.path.basename(p)[:-5] for p in NOMINAL])
 def test_swarm_file_flies_its_reconfiguration_with_rigid_body_physics(path, tmp_path):
     # the same flight, every piece a 6-DoF rigid body under its SE(3) controller: the faulty
     # pieces hold because their CM is positive, not because a rule says so
