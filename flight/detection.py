@@ -37,6 +37,7 @@ __all__ = [
     "EscFailureWatch",
     "TrackingWatch",
     "attribute_straying",
+    "vehicle_declaration",
 ]
 
 
@@ -223,6 +224,28 @@ class EscFailureWatch:
         fault: object = "unit" if len(self.failed) == self.n_rotors else tuple(new)
         return DetectedFault(self.unit, fault, float(t), float(t), Signature.ESC_FAILURE,
                              _describe(self.unit, fault, detail or "ESC failure report"))
+
+
+_DECLARED_TO_VEHICLE = frozenset((Signature.MOTOR_SATURATION.value, Signature.ESC_FAILURE.value))
+
+
+def vehicle_declaration(event: TransportEvent) -> tuple[str, tuple[int, ...] | None] | None:
+    """What the flight side must tell the vehicle after the ``fault`` event ``event``: the
+    unit and its failed model rotors (None: every rotor), or None when there is nothing to
+    tell.
+
+    Only faults read from telemetry that name rotors are declared (motor saturation, an ESC
+    failure): the vehicle's controller has not excluded those rotors yet. The simulator's own
+    events are its declaration already; a played fault is on a healthy vehicle; a tracking
+    fault names no rotor, and the unit it names is landed on its own rotors.
+    """
+    data = event.data or {}
+    if event.kind is not EventKind.FAULT or data.get("signature") not in _DECLARED_TO_VEHICLE:
+        return None
+    fault = data.get("fault")
+    if not event.units or fault is None:
+        return None
+    return event.units[0], (None if fault == "unit" else tuple(int(k) for k in fault))
 
 
 def attribute_straying(errors: Mapping[str, float], bound_m: float,

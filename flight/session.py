@@ -8,7 +8,9 @@ through :meth:`Session.dispatch`, which records it and decides what it means:
 * a unit gone silent is left out of every wait (it lands on its own); while flying, the
   rest fail safe;
 * a ``fault`` is queued in :attr:`Session.faults` for the driver's policy (recover, or hold
-  and land); the segment flier decides when it ends the set;
+  and land); the segment flier decides when it ends the set; one read from telemetry
+  that names rotors is declared to the vehicle at once, where its protocol can
+  (:meth:`Transport.declare_fault`), so its controller stops allocating to them;
 * a crash, collision, geofence breach, heartbeat loss or refused command ends the flight
   in the fail-safe (:class:`FlightAborted` with ``FAILSAFE``), except a crash or a refusal
   of units already given up (landed apart: an uncontrollable piece, a straying unit);
@@ -28,6 +30,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 import numpy as np
 
 from flight.cm_watch import CmRecorder, ModelCm
+from flight.detection import vehicle_declaration
 from flight.errors import FlightError, LinkLostError
 from flight.params import DriverParams
 from flight.report import Outcome
@@ -164,6 +167,7 @@ class Session:
             return
         if ev.kind is EventKind.FAULT:
             self.faults.append(ev)
+            self._declare(ev)
             return
         if ev.kind in (EventKind.CRASH, EventKind.REJECTED) and ev.units \
                 and set(ev.units) <= self.given_up:
@@ -174,6 +178,19 @@ class Session:
             who = f" ({', '.join(ev.units)})" if ev.units else ""
             raise FlightAborted(f"{ev.kind.value}{who} at t = {ev.t:.2f} s: "
                                 f"{ev.detail}".rstrip(": "))
+
+    def _declare(self, ev: TransportEvent) -> None:
+        """A fault read from telemetry: tell the vehicle at once, where its protocol can
+        (:func:`flight.detection.vehicle_declaration`), so that its controller stops
+        allocating to the failed rotors while the driver decides what to do."""
+        decl = vehicle_declaration(ev)
+        if decl is None or not self.transport.declares_faults:
+            return
+        unit, rotors = decl
+        self.transport.declare_fault(unit, rotors)
+        self.say(f"  declared to {unit}: " + ("every rotor" if rotors is None else "rotor"
+                 + ("s " if len(rotors) > 1 else " ") + ", ".join(map(str, rotors)))
+                 + " failed")
 
     def drain(self) -> None:
         """Record the events still queued, acting on none (after the end)."""

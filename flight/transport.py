@@ -128,6 +128,9 @@ class UnitState:
         What the unit's setpoint source does (``idle``, ``takeoff``, ``trajectory``, ...).
     roll, pitch : float
         Attitude of the unit's body, rad (0 where the vehicle does not report it).
+    rotor_cmd : tuple of float
+        The rotor commands the unit's controller allocated, as fractions of full thrust, in
+        model rotor order; empty where the vehicle does not report them (point physics).
     """
 
     unit: str
@@ -142,6 +145,7 @@ class UnitState:
     mode: str = ""
     roll: float = 0.0
     pitch: float = 0.0
+    rotor_cmd: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -203,6 +207,9 @@ class Transport(abc.ABC):
     slow_uploads: bool = False
     #: True when :meth:`inject_fault` works (the SITL fails the unit; Crazyflies play it).
     injects_faults: bool = False
+    #: True when :meth:`declare_fault` tells the vehicle's controller (the SITL's
+    #: DeclareFault); the Crazyflie and PX4 protocols carry no such command.
+    declares_faults: bool = False
 
     # --- life cycle -------------------------------------------------------------------------
     @property
@@ -361,6 +368,21 @@ class Transport(abc.ABC):
         raise UnsupportedError(f"this transport ({type(self).__name__}) cannot inject faults "
                                "(--inject needs a simulated vehicle or a backend that plays "
                                "faults)")
+
+    def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
+        """Tell ``unit``'s controller that the given model rotors (None: every rotor) have
+        failed, so that its allocation leaves them out (the flight side detected the fault
+        from telemetry). Returns at once. Only where :attr:`declares_faults`.
+
+        Raises
+        ------
+        UnsupportedError
+            On a transport whose vehicles cannot be told (the default).
+        """
+        from transformars.errors import UnsupportedError
+
+        raise UnsupportedError(f"this transport ({type(self).__name__}) cannot declare a "
+                               "fault to its vehicles")
 
     def lost_units(self) -> tuple[str, ...]:
         """Units silent for longer than the link timeout (they fail safe on their own; nobody

@@ -69,6 +69,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gust", type=_positive_or_zero, default=0.0, metavar="S",
                         help="gust strength: standard deviation per axis of a seeded "
                              "Ornstein-Uhlenbeck wind of 1 s correlation time, m/s (rigid)")
+    parser.add_argument("--fault-declare-delay", type=_speed, default=0.1, metavar="S",
+                        help="rigid physics: SITL seconds from a fault to the SITL's own "
+                             "declaration (its FAULT event; till then the controller keeps "
+                             "allocating to the failed rotor); inf: never, only the flight "
+                             "side's DeclareFault (default 0.1)")
     parser.add_argument("--state-rate", type=number(0.1, 1000.0, unit="Hz"), default=50.0,
                         metavar="HZ",
                         help="states published per SITL second (default 50)")
@@ -115,8 +120,8 @@ def options_from_args(args: argparse.Namespace) -> object:
         zenoh_config=args.zenoh_config, lockstep=args.lockstep, seed=args.seed,
         latency=args.latency, noise=args.noise, dt=args.dt, state_rate=args.state_rate,
         physics=args.physics, wind=tuple(args.wind), gust=args.gust,
-        unit_states=not args.no_unit_states, duration=args.duration,
-        exit_on_idle=args.exit_on_idle, log_file=args.log,
+        fault_declare_delay=args.fault_declare_delay, unit_states=not args.no_unit_states,
+        duration=args.duration, exit_on_idle=args.exit_on_idle, log_file=args.log,
     )
 
 

@@ -74,6 +74,7 @@ __all__ = [
     "Undock",
     "Stop",
     "EmergencyStop",
+    "DeclareFault",
     "FlightHeartbeat",
     "Tick",
     "InjectFault",
@@ -96,10 +97,10 @@ __all__ = [
     "decode_control",
 ]
 
-PROTOCOL_VERSION = 4
+PROTOCOL_VERSION = 5
 """Version byte of every message; a receiver rejects any other value (2: Dock and Undock
 carry ``at_time``; 3: Event carries ``rotor_mask``; 4: State carries ``roll``, ``pitch`` and
-``rotor_cmd``)."""
+``rotor_cmd``; 5: the DeclareFault command)."""
 
 WHOLE_UNIT_MASK = 0xFFFF
 """``Event.rotor_mask`` of a whole-unit FAULT event."""
@@ -154,6 +155,7 @@ class MsgType(IntEnum):
     UNDOCK = 0x09
     STOP = 0x0A
     EMERGENCY_STOP = 0x0B
+    DECLARE_FAULT = 0x0C
     # flight -> SITL, swarm-wide
     FLIGHT_HEARTBEAT = 0x20
     TICK = 0x21
@@ -725,6 +727,43 @@ class EmergencyStop:
 
 
 @dataclass(frozen=True)
+class DeclareFault:
+    """The flight side declares that the addressed unit's rotors have failed (its detection
+    read it from telemetry): the vehicle's controller leaves them out of its allocation from
+    now on, as it does once the SITL declares a fault itself.
+
+    ``kind`` UNIT declares every rotor; ROTORS the rotors whose bits are set in ``rotor_mask``
+    (bit k = rotor k). Nothing else changes: a rotor declared failed that still works is
+    simply no longer used. Payload: ``kind u8, rotor_mask u16``.
+    """
+
+    kind: FaultKind = FaultKind.UNIT
+    rotor_mask: int = 0
+    TYPE = MsgType.DECLARE_FAULT
+    _S = struct.Struct("<BH")
+
+    def _pack(self) -> bytes:
+        return self._S.pack(int(self.kind), self.rotor_mask)
+
+    @classmethod
+    def _unpack(cls, r: _Reader) -> DeclareFault:
+        k, m = r.take(cls._S)
+        try:
+            kind = FaultKind(k)
+        except ValueError:
+            raise ProtocolError("value", f"unknown fault kind {k}") from None
+        if kind is FaultKind.ROTORS and m == 0:
+            raise ProtocolError("value", "a rotor fault needs a non-zero rotor mask")
+        return cls(kind, m)
+
+    def rotors(self, n_rotors: int) -> tuple[int, ...]:
+        """The declared rotor indices of a unit of ``n_rotors`` rotors."""
+        if self.kind is FaultKind.UNIT:
+            return tuple(range(n_rotors))
+        return tuple(k for k in range(n_rotors) if self.rotor_mask >> k & 1)
+
+
+@dataclass(frozen=True)
 class FlightHeartbeat:
     """The flight side is alive. Publish at 10 Hz or more; the SITL's units hold after 0.5 s
     without one and land after a further hold time.
@@ -1136,7 +1175,7 @@ class Ack:
 
 Command = (
     Arm | Takeoff | Land | GoTo | UploadTrajectory | StartTrajectory | Setpoint | Dock | Undock
-    | Stop | EmergencyStop
+    | Stop | EmergencyStop | DeclareFault
 )
 """Messages accepted on a unit's cmd/traj key or the broadcast key."""
 
@@ -1149,13 +1188,13 @@ _CLASSES: dict[int, type] = {
     c.TYPE: c
     for c in (
         Arm, Takeoff, Land, GoTo, UploadTrajectory, StartTrajectory, Setpoint, Dock, Undock,
-        Stop, EmergencyStop, FlightHeartbeat, Tick, InjectFault, SilenceUnit, Shutdown, State,
-        StateBatch, Clock, Event, SimHeartbeat, UnitLink, Ack,
+        Stop, EmergencyStop, DeclareFault, FlightHeartbeat, Tick, InjectFault, SilenceUnit,
+        Shutdown, State, StateBatch, Clock, Event, SimHeartbeat, UnitLink, Ack,
     )
 }
 
 COMMAND_TYPES = frozenset(
-    t for t in MsgType if t <= MsgType.EMERGENCY_STOP
+    t for t in MsgType if t <= MsgType.DECLARE_FAULT
 )
 """Types accepted as unit commands."""
 
@@ -1238,7 +1277,7 @@ def decode(data: bytes | bytearray | memoryview, expect: Iterable[MsgType] | Non
 
 
 def decode_command(data: bytes | bytearray | memoryview) -> Command:
-    """Decode a unit command (types ARM .. EMERGENCY_STOP); anything else raises."""
+    """Decode a unit command (types ARM .. DECLARE_FAULT); anything else raises."""
     return decode(data, COMMAND_TYPES)  # type: ignore[return-value]
 
 

@@ -117,6 +117,9 @@ class ServerOptions:
         Mean wind, m/s (rigid physics).
     gust : float
         Gust strength, m/s (rigid physics).
+    fault_declare_delay : float
+        SITL seconds from a fault to the SITL's own declaration (rigid physics; inf: never;
+        see :class:`~sim_backend.sim.SimOptions`).
     world : WorldConfig or None
         Full physics configuration (overrides ``dt``, ``noise``, ``seed``, ``physics``,
         ``wind`` and ``gust`` when given).
@@ -144,6 +147,7 @@ class ServerOptions:
     physics: str = "point"
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gust: float = 0.0
+    fault_declare_delay: float = 0.1
     world: WorldConfig | None = field(default=None)
 
     def __post_init__(self) -> None:
@@ -232,7 +236,8 @@ class SimServer:
         hb_timeout = (max(o.heartbeat_timeout, LOCKSTEP_HEARTBEAT_TIMEOUT_S) if o.lockstep
                       else o.heartbeat_timeout)
         self.sim = Sim(swarm, wc, SimOptions(latency=o.latency, heartbeat_timeout=hb_timeout,
-                                             failsafe_hold=o.failsafe_hold))
+                                             failsafe_hold=o.failsafe_hold,
+                                             fault_declare_delay=o.fault_declare_delay))
         self.name = p.validate_name(swarm.name, "swarm name")
         self._own_session = session is None
         self._listen, self._connect = list(o.listen), list(o.connect)

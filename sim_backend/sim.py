@@ -53,7 +53,9 @@ class SimOptions:
     fault_declare_delay : float
         Rigid physics: SITL seconds from a fault to its declaration (the FAULT event), before
         which the body's controller does not know it and keeps allocating to the failed rotors
-        (point physics has no allocation: the event comes at once).
+        (point physics has no allocation: the event comes at once). ``inf``: the SITL never
+        declares a fault (nor sends its FAULT event), as a real vehicle that does not detect
+        it; only the flight side's :class:`~sim_backend.protocol.DeclareFault` does.
     """
 
     latency: float = 0.0
@@ -69,7 +71,7 @@ class SimOptions:
             raise ValueError(f"latency must be >= 0 s, got {self.latency}")
         if self.heartbeat_timeout <= 0 or self.failsafe_hold < 0:
             raise ValueError("heartbeat_timeout must be > 0 s and failsafe_hold >= 0 s")
-        if not (self.fault_declare_delay >= 0 and math.isfinite(self.fault_declare_delay)):
+        if not self.fault_declare_delay >= 0:
             raise ValueError(f"fault_declare_delay must be >= 0 s, got "
                              f"{self.fault_declare_delay}")
         if self.failsafe_land_speed <= 0:
@@ -351,8 +353,9 @@ class Sim:
         else:  # the rotors this fault stopped (one that had failed already is no news)
             failed = sum(1 << r for r in range(n_r) if old_eff[r] > 0.0 and eff[r] == 0.0)
         text = f"{uid}: {what}; body CM {before:.4f} -> {after:.4f}"
-        if later:  # the controller learns of it when the SITL declares it
-            self._schedule(self.t + delay, "declare", (k, text, failed))
+        if later:  # the controller learns of it when the SITL declares it (never: inf)
+            if math.isfinite(delay):
+                self._schedule(self.t + delay, "declare", (k, text, failed))
             return
         self._emit(EventKind.FAULT, [k], text, rotor_mask=failed)
 
@@ -430,6 +433,11 @@ class Sim:
             return CommandResult(True)
         if isinstance(msg, p.UploadTrajectory):
             return self._upload(k, msg)
+        if isinstance(msg, p.DeclareFault):  # the flight side's detection: rotors to leave out
+            rotors = msg.rotors(w.unit_type.n_rotors)
+            self.world = W.declare_rotors(w, k, rotors)
+            return CommandResult(True, "declared rotor" + ("s " if len(rotors) > 1 else " ")
+                                 + ", ".join(map(str, rotors)) + " failed")
         if isinstance(msg, p.EmergencyStop):
             b = w.ubody[k]
             mode = Mode.FALLING if w.airborne[b] else Mode.IDLE

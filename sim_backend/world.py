@@ -82,6 +82,7 @@ __all__ = [
     "release_time",
     "set_efficiency",
     "declare_faults",
+    "declare_rotors",
     "attitudes",
     "DockRejected",
 ]
@@ -975,5 +976,14 @@ def declare_faults(world: World, unit: int) -> World:
     """The world in which unit ``unit``'s controller knows its true rotor efficiencies (a
     declared fault: the allocation excludes its failed rotors from now on)."""
     known = world.known.copy()
-    known[unit] = world.eff[unit]
+    known[unit] = np.minimum(known[unit], world.eff[unit])
+    return replace(world, known=known)
+
+
+def declare_rotors(world: World, unit: int, rotors: list[int] | tuple[int, ...]) -> World:
+    """The world in which unit ``unit``'s controller believes ``rotors`` failed (the flight
+    side declared them): its allocation leaves them out from now on, whatever their true
+    efficiency (pure)."""
+    known = world.known.copy()
+    known[unit, list(rotors)] = 0.0
     return replace(world, known=known)

@@ -32,6 +32,8 @@ SAMPLES = [
     p.Undock(("u8", "u9"), at_time=3.25),
     p.Stop(),
     p.EmergencyStop(),
+    p.DeclareFault(p.FaultKind.ROTORS, 0b0100),
+    p.DeclareFault(p.FaultKind.UNIT),
     p.FlightHeartbeat(1.7e9 + 0.25, 1),
     p.Tick(10.0, 1234),
     p.InjectFault("u3", p.FaultKind.ROTORS, 0b0101, 4.0),
@@ -195,9 +197,20 @@ def test_module_does_not_import_zenoh():
     assert out.stdout.strip() == "False"
 
 
-def test_protocol_version_is_4():
-    assert p.PROTOCOL_VERSION == 4
-    assert p.encode(p.Stop())[2] == 4
+def test_protocol_version_is_5():
+    assert p.PROTOCOL_VERSION == 5
+    assert p.encode(p.Stop())[2] == 5
+
+
+def test_declare_fault_is_a_unit_command_naming_its_rotors():
+    msg = p.decode_command(p.encode(p.DeclareFault(p.FaultKind.ROTORS, 0b1001)))
+    assert isinstance(msg, p.DeclareFault) and msg.rotors(4) == (0, 3)
+    assert p.DeclareFault(p.FaultKind.UNIT).rotors(4) == (0, 1, 2, 3)
+    head = p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, int(p.MsgType.DECLARE_FAULT), 0)
+    with pytest.raises(p.ProtocolError):  # a rotor declaration naming no rotor
+        p.decode(head + struct.pack("<BH", int(p.FaultKind.ROTORS), 0))
+    with pytest.raises(p.ProtocolError):  # an unknown kind
+        p.decode(head + struct.pack("<BH", 7, 1))
 
 
 def test_event_rotor_mask_is_a_trailing_u16_and_names_the_failed_rotors():

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from sim_backend import dynamics_rigid
+from sim_backend import protocol as p
 from sim_backend import world as W
 from sim_backend.control import allocate, physical_columns
 from sim_backend.protocol import EventKind, Mode
@@ -373,3 +374,28 @@ def test_without_the_release_the_weak_piece_sinks_at_the_split():
     sim.world, _ = W.undock(sim.world, [sim.index(u) for u in ("u1", "u3", "u4")])
     sink, _ = _worst_after(sim, stay, 2.0)
     assert sink > 0.1
+
+
+def test_a_fault_the_flight_side_declares_is_left_out_of_the_allocation():
+    # a SITL that never declares its faults itself (a real vehicle that does not detect
+    # them): the controller keeps allocating to the failed rotor until the flight side's
+    # DeclareFault, sent as bytes on the wire
+    sim = Sim(_swarm([(0, 0), (1, 0)]), RIGID, SimOptions(fault_declare_delay=float("inf")))
+    for u in sim.ids:
+        assert sim.arm(u).ok and sim.takeoff(u, 1.0, 2.0).ok
+    sim.run_until(4.0)
+    hover = MARS_QUAD.weight / 4
+    sim.inject_fault("u0", [0])
+    sim.run_until(4.5)
+    assert not [e for e in sim.pop_events() if e.kind == EventKind.FAULT]  # never by itself
+    assert sim.world.cmd[0, 0] > 1.3 * hover  # still commanded, driven up (nothing comes)
+    data = p.encode(p.DeclareFault(p.FaultKind.ROTORS, 0b0001), seq=9)
+    sim.submit("u0", p.decode_command(data), seq=9)
+    sim.run_until(4.5 + sim.dt)
+    (ack,) = [a for a in sim.pop_acks() if a.seq == 9]
+    assert ack.status == p.AckStatus.OK and ack.acked_type == int(p.MsgType.DECLARE_FAULT)
+    # from the declaration on rotor 0 gets nothing, the other seven carry the piece (CM > 0)
+    assert sim.world.cmd[0, 0] == 0.0 and (sim.world.cmd.reshape(-1)[1:] > 0).all()
+    sim.run_until(7.5)
+    assert sim.world.cmd[0, 0] == 0.0 and (sim.world.mode == Mode.HOVER).all()
+    assert np.abs(W.unit_positions(sim.world)[:, 2] - 1.0).max() < 0.05

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from flight.detection import DetectionParams, MotorSaturationWatch
 from flight.errors import CommandRejectedError, LinkLostError
 from flight.transport import (
     BufferedTransport,
@@ -157,11 +158,18 @@ class ZenohSimTransport(BufferedTransport):
     stall_timeout_s : float
         Lock-step: wall seconds a SITL that is heard but does not step may take before the
         wait gives up.
+    motor_watch : DetectionParams or None
+        Read rotor faults from the allocated rotor commands in the states (rigid physics), as
+        the cflib backend reads the Crazyflie's motor log: a ``fault`` event with the
+        ``motor_saturation`` signature (for a SITL that does not declare its faults,
+        ``--fault-declare-delay inf``; the flight driver then declares them,
+        :meth:`declare_fault`). None: the SITL's own FAULT events only.
     """
 
     scheduled_start = True
     docking = True
     injects_faults = True
+    declares_faults = True
     trajectory_memory_bytes = TRAJECTORY_MEMORY_BYTES  # as on a Crazyflie (31 pieces)
 
     def __init__(
@@ -176,6 +184,7 @@ class ZenohSimTransport(BufferedTransport):
         heartbeat_hz: float = 20.0,
         lockstep: bool = False,
         stall_timeout_s: float = 30.0,
+        motor_watch: DetectionParams | None = None,
     ) -> None:
         self._swarm = P.validate_name(swarm_key, "swarm name")
         self._ids = tuple(P.validate_name(u, "unit id") for u in unit_ids)
@@ -191,6 +200,10 @@ class ZenohSimTransport(BufferedTransport):
         self.max_extrapolation_s = 0.02  # one state period of the SITL (50 Hz), s
 
         self._init_buffers(threading.Lock())
+        # faults read from the allocated rotor commands (a SITL that does not declare them)
+        self._motor_watch = ({} if motor_watch is None else
+                             {u: MotorSaturationWatch(u, 4, motor_watch)  # State.rotor_cmd: 4
+                              for u in self._ids})
         self._clock_t = -1.0  # latest SITL time heard, s
         self._clock_wall = 0.0  # monotonic wall time when it was heard
         self._speed = 1.0
@@ -384,6 +397,11 @@ class ZenohSimTransport(BufferedTransport):
             for st in new_states:
                 self._unit_heard[st.unit] = now
                 self._unit_silent.discard(st.unit)
+                watch = self._motor_watch.get(st.unit)
+                if watch is not None and len(st.rotor_cmd) == watch.n_rotors:
+                    found = watch.update(st.t, st.rotor_cmd, st.flying)
+                    if found is not None:
+                        self._events.append(found.event())
             listeners = self._store_states(new_states)
         for st in new_states:
             for fn in listeners:
@@ -410,6 +428,8 @@ class ZenohSimTransport(BufferedTransport):
             mode=P.Mode(s.mode).name.lower(),
             roll=float(s.roll),
             pitch=float(s.pitch),
+            rotor_cmd=(tuple(float(c) for c in s.rotor_cmd)
+                       if f & P.StateFlags.ROTOR_COMMANDS else ()),
         )
 
     def _heartbeat_loop(self) -> None:
@@ -592,6 +612,20 @@ class ZenohSimTransport(BufferedTransport):
                 mask |= 1 << int(k)
             msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
         self._put("control", msg, counted=False)
+
+    def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
+        """Tell ``unit``'s controller that ``rotors`` (model indices; None: every rotor) have
+        failed (a DeclareFault on its command key): its allocation leaves them out from when
+        the SITL applies it. Returns at once."""
+        (u,) = self._known([unit])
+        if rotors is None:
+            msg = P.DeclareFault(P.FaultKind.UNIT)
+        else:
+            mask = 0
+            for k in rotors:
+                mask |= 1 << int(k)
+            msg = P.DeclareFault(P.FaultKind.ROTORS, mask)
+        self._put("cmd/" + u, msg)
 
     def silence_unit(self, unit: str, *, at_time: float | None = None,
                      duration_s: float = 0.0) -> None:
