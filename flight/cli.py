@@ -84,7 +84,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "simulator message; Crazyflies always: the motor log), so that "
                              "the flight side detects it from telemetry")
     parser.add_argument("--plot", metavar="FIG.png", default=None,
-                        help="draw the CM over mission time, faults and recoveries")
+                        help="draw the CM over mission time, faults and recoveries, and the "
+                             "position and attitude of every unit")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     parser.add_argument("--view", action="store_true",
                         help='serve a live 3D view of the SITL flight on a local port (printed '
@@ -155,7 +156,8 @@ def _fly(args: argparse.Namespace, extra_sitl_args: tuple[str, ...]) -> int:
                           upload_timeout_s=max(10.0, 3.0 * (args.upload_timeout or 0.0)),
                           **({} if args.tracking_bound is None
                              else {"tracking_bound_m": args.tracking_bound}))
-    recorder = StateRecorder(stream_to=args.log) if args.log else None  # flushed as written
+    # flushed as written; kept for the plot's positions and attitudes too
+    recorder = StateRecorder(stream_to=args.log) if args.log or args.plot else None
     with interrupt_handlers() as intr:  # SIGINT/SIGTERM: the driver holds and lands
         try:
             report = fly_prepared(
@@ -176,7 +178,8 @@ def _fly(args: argparse.Namespace, extra_sitl_args: tuple[str, ...]) -> int:
     if args.plot:
         from flight.report import plot_cm
 
-        plot_cm(report, args.plot, title=f"{args.swarm}: {report.outcome.value}")
+        plot_cm(report, args.plot, title=f"{args.swarm}: {report.outcome.value}",
+                rows=recorder.rows() if recorder is not None else ())
     for line in fault_lines(report):
         say(line)
     print(verdict_line(report), file=sys.stdout if report.ok else sys.stderr)

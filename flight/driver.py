@@ -569,7 +569,8 @@ class FlightDriver:
             steps_total=self.steps_total, steps_done=self.steps_done,
             min_faulty_cm=s.min_faulty_cm, flown=tuple(self.flown),
             faults=tuple(self.records), cm_trace=trace, recoveries=tuple(self.recoveries),
-            mission=None if self.mission is None else self.mission.to_dict())
+            mission=None if self.mission is None else self.mission.to_dict(),
+            t_takeoff=s.t_takeoff)
 
 
 def fly(transport: Transport, ground: GroundSet, *, mission: Mission | None = None,

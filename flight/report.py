@@ -127,6 +127,9 @@ class FlightReport:
     recoveries : tuple of (float, float)
         Mission-time intervals of the recoveries.
     mission : dict or None
+    t_takeoff : float
+        Transport time of mission time 0 (the first take-off command), s: LOG.csv's ``t``
+        minus this is mission time.
     """
 
     ok: bool
@@ -148,6 +151,7 @@ class FlightReport:
     cm_trace: tuple[tuple[float, float], ...] = ()
     recoveries: tuple[tuple[float, float], ...] = ()
     mission: dict | None = None
+    t_takeoff: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON (REPORT.json)."""
@@ -167,7 +171,7 @@ class FlightReport:
             "faults": [f.to_dict() for f in self.faults],
             "cm_trace": [[r6(t), r6(c)] for t, c in self.cm_trace],
             "recoveries": [[r6(a), r6(b)] for a, b in self.recoveries],
-            "mission": self.mission,
+            "mission": self.mission, "t_takeoff": r6(self.t_takeoff),
         }
 
 
@@ -210,30 +214,63 @@ def build_report(*, outcome: Outcome, reason: str, events: Sequence[TransportEve
                         target_error=target_error, **rest)
 
 
-def plot_cm(report: FlightReport, path: str, *, title: str | None = None) -> None:
-    """Draw the lowest CM of an airborne body holding a faulty unit over mission time, with
-    the faults (vertical lines) and the recoveries (shaded) marked; writes ``path`` (PNG)."""
+def plot_cm(report: FlightReport, path: str, *, title: str | None = None,
+            rows: Sequence[Sequence[Any]] = ()) -> None:
+    """Draw the flight over mission time and write ``path`` (PNG).
+
+    The first panel is the lowest CM of an airborne body holding a faulty unit, with the
+    faults (vertical lines) and the recoveries (shaded) marked. With ``rows`` (LOG.csv's
+    ``t, unit, x, y, z, vx, vy, vz, roll, pitch, yaw``, transport time), the position and the
+    attitude of every unit follow, one line per unit (the units of one docked piece move as
+    one: the paper's Fig. 3(b)): x, y, z (m), roll and pitch (rad; dashed: pitch), yaw (rad).
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(9, 4))
+    by_unit: dict[str, list[Sequence[Any]]] = {}
+    for r in rows:
+        by_unit.setdefault(str(r[1]), []).append(r)
+    panels = 1 + (5 if by_unit else 0)
+    fig = Figure(figsize=(9, 4 if panels == 1 else 2.2 * panels))
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    axes = [fig.add_subplot(panels, 1, 1)]
+    axes += [fig.add_subplot(panels, 1, k + 1, sharex=axes[0]) for k in range(1, panels)]
+    ax = axes[0]
     if report.cm_trace:
         t, c = zip(*report.cm_trace)
         ax.plot(t, c, lw=1.2, color="tab:blue", label="lowest CM of a faulty body")
-    for k, (a, b) in enumerate(report.recoveries):
-        ax.axvspan(a, b, color="tab:green", alpha=0.2, label="recovery" if k == 0 else None)
-    for k, f in enumerate(report.faults):
-        ax.axvline(f.mission_t, color="tab:red", ls="--",
-                   label="fault" if k == 0 else None)
+    for a in axes:
+        for k, (t0, t1) in enumerate(report.recoveries):
+            a.axvspan(t0, t1, color="tab:green", alpha=0.2,
+                      label="recovery" if k == 0 and a is ax else None)
+        for k, f in enumerate(report.faults):
+            a.axvline(f.mission_t, color="tab:red", ls="--",
+                      label="fault" if k == 0 and a is ax else None)
+    for f in report.faults:
         what = "unit" if f.fault == "unit" else "rotor " + "+".join(map(str, f.fault))
         ax.annotate(f"{f.unit}: {what}",
                     (f.mission_t, 0), rotation=90, fontsize=7, va="bottom")
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("mission time (s)")
     ax.set_ylabel("CM (N, N m)")
     ax.set_title(title or f"{report.outcome.value}: {report.reason}"[:90], fontsize=9)
     ax.legend(loc="best", fontsize=8)
+    if by_unit:
+        colours = [f"C{k % 10}" for k in range(len(by_unit))]
+        for (unit, rs), col in zip(sorted(by_unit.items()), colours):
+            a = np.array([[float(v) for v in (r[0], *r[2:11])] for r in rs])
+            t = a[:, 0] - report.t_takeoff
+            for k, axis in enumerate((1, 2, 3)):
+                axes[1 + k].plot(t, a[:, axis], lw=0.8, color=col, label=unit)
+            axes[4].plot(t, a[:, 7], lw=0.8, color=col)
+            axes[4].plot(t, a[:, 8], lw=0.8, color=col, ls="--")
+            axes[5].plot(t, a[:, 9], lw=0.8, color=col)
+        for a, name in zip(axes[1:], ("x (m)", "y (m)", "z (m)", "roll, pitch (rad)",
+                                      "yaw (rad)")):
+            a.set_ylabel(name, fontsize=8)
+        if len(by_unit) <= 20:
+            axes[1].legend(loc="upper left", fontsize=6, ncol=min(len(by_unit), 10))
+    for a in axes[:-1]:
+        a.tick_params(labelbottom=False)
+    axes[-1].set_xlabel("mission time (s)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
