@@ -6,21 +6,42 @@ file, a UDP socket on ``127.0.0.1:(base_port + k)`` (14560, 14561, ...). Each so
 vehicle with system id ``k + 1``, component 1 (the autopilot), speaking MAVLink 2 through
 pymavlink (``pymavlink.dialects.v20.common``):
 
-Sent by the vehicle
+Sent by the vehicle (streams, each rate changeable with ``SET_MESSAGE_INTERVAL``; see
+:meth:`MavlinkBridge.default_periods`)
     ``HEARTBEAT`` (1 Hz; quadrotor, PX4 autopilot, armed flag, PX4 custom mode, STANDBY /
     ACTIVE / CRITICAL), ``LOCAL_POSITION_NED`` (``telemetry_hz``, default 50 Hz;
-    ``time_boot_ms`` is the SITL clock), ``ATTITUDE`` (yaw), ``EXTENDED_SYS_STATE`` (landed
-    state), ``ESC_INFO`` (see below) and the simulator's ``NAMED_VALUE_INT`` body / flags and
-    ``NAMED_VALUE_FLOAT`` cm (``status_hz``, 5 Hz), ``SYS_STATUS`` (1 Hz), ``COMMAND_ACK``,
-    ``PARAM_VALUE``, ``TIMESYNC`` answers and ``STATUSTEXT`` (fail-safes, SITL events as
-    ``sim:<kind> <units>: <text>``; texts over 50 bytes in MAVLink 2 chunks).
+    ``time_boot_ms`` is the SITL clock; its origin is the world origin), at ``status_hz``
+    (5 Hz) ``GLOBAL_POSITION_INT``, ``GPS_RAW_INT`` (3D fix, 12 satellites), ``ALTITUDE``,
+    ``VFR_HUD``, ``ATTITUDE``, ``EXTENDED_SYS_STATE`` (landed state), ``ESC_INFO`` (see
+    below), ``SERVO_OUTPUT_RAW`` (rigid physics) and the simulator's ``NAMED_VALUE_INT`` body /
+    flags and ``NAMED_VALUE_FLOAT`` cm; ``SYS_STATUS`` (1 Hz; every sensor, controller, the
+    battery and the pre-arm check present, enabled and healthy unless a fault says
+    otherwise, so that MAVSDK's ``health_all_ok`` holds), ``BATTERY_STATUS`` (1 Hz),
+    ``HOME_POSITION`` (0.5 Hz and at once when it moves: where the vehicle was first seen or
+    last armed on the ground, or ``DO_SET_HOME``). The geodetic positions map the world ENU
+    frame onto the Earth about the swarm's ``mavlink.home``
+    (:mod:`transformars.vehicle_links.geodetic`). Answers: ``COMMAND_ACK``, ``PARAM_VALUE``,
+    ``TIMESYNC``, ``AUTOPILOT_VERSION`` (on request); ``STATUSTEXT`` (fail-safes, refusals'
+    reasons, SITL events as ``sim:<kind> <units>: <text>``), one per text, in MAVLink 2 chunks
+    with a non-zero id only when longer than 50 bytes.
 Accepted
-    ``HEARTBEAT`` from the ground station; ``COMMAND_LONG``: ``COMPONENT_ARM_DISARM`` (21196 in
+    ``HEARTBEAT`` from the ground station; ``COMMAND_LONG`` and ``COMMAND_INT`` (every one
+    answered by exactly one ``COMMAND_ACK``: ACCEPTED, DENIED, TEMPORARILY_REJECTED,
+    UNSUPPORTED or, for a handler that raised, FAILED, each refusal with its reason in a
+    STATUSTEXT; NaN in a parameter means "not given", as MAVLink allows for unused ones):
+    ``COMPONENT_ARM_DISARM`` (21196 in
     param2 with param1 = 0 is the in-flight kill, mapped to the SITL's emergency stop),
-    ``NAV_TAKEOFF`` (param7: height above the local origin, m; climb at ``MPC_TKO_SPEED``),
-    ``NAV_LAND`` (param7: ground height, NaN for the unit's start height; descent at
-    ``MPC_LAND_SPEED``), ``DO_SET_MODE`` (PX4 custom main / sub mode: offboard, hold, land,
-    position), the simulator's dock command
+    ``NAV_TAKEOFF`` (param7 as PX4 reads it: an AMSL altitude, m, or above home from a
+    COMMAND_INT in a relative frame; NaN: ``MIS_TAKEOFF_ALT`` above home; climb at
+    ``MPC_TKO_SPEED``), ``NAV_LAND`` (param7: the ground's AMSL altitude, NaN for the unit's
+    start height; descent at ``MPC_LAND_SPEED``), ``DO_SET_MODE`` (PX4 custom main / sub
+    mode: offboard, hold, land, position, mission, return), ``SET_MESSAGE_INTERVAL``
+    (param1 message id, param2 interval us, -1 off, 0 default), ``REQUEST_MESSAGE`` (any
+    streamed message, ``AUTOPILOT_VERSION``),
+    ``GET_HOME_POSITION``, ``REQUEST_AUTOPILOT_CAPABILITIES``, ``DO_SET_HOME`` (param1 1: here;
+    else latitude, longitude, altitude), ``DO_REPOSITION`` (fly to a latitude, longitude,
+    altitude, then hold), ``MISSION_START``, ``NAV_RETURN_TO_LAUNCH``, the mission protocol
+    (:mod:`sim_backend.mavlink.mission`), the simulator's dock command
     (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_DOCK`) and fault injection
     (:data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT`, mapped to the
     SITL's :class:`~sim_backend.protocol.InjectFault`; UNSUPPORTED with
@@ -28,7 +49,9 @@ Accepted
     ``SET_MODE``; ``SET_POSITION_TARGET_LOCAL_NED`` in ``MAV_FRAME_LOCAL_NED`` (position,
     velocity, acceleration and yaw, each honouring its ``type_mask`` bits);
     ``PARAM_SET``, ``PARAM_REQUEST_READ``, ``PARAM_REQUEST_LIST`` for
-    :data:`~transformars.vehicle_links.mavlink.PX4_PARAMS`; ``TIMESYNC``. Anything else is counted.
+    :data:`~transformars.vehicle_links.mavlink.PX4_PARAMS` (a parameter the vehicle lacks is
+    answered as PX4 answers it: the STATUSTEXT ``[pm] unknown param: NAME``, no
+    PARAM_VALUE); ``TIMESYNC``. Anything else is counted.
     Unknown commands are answered ``MAV_RESULT_UNSUPPORTED``, as an autopilot does. A
     retransmitted ``COMMAND_LONG`` (``confirmation`` > 0, same parameters within 3 s) is
     answered with the first copy's result and not carried out twice.
@@ -92,15 +115,19 @@ import numpy as np
 
 from sim_backend import protocol as P
 from sim_backend.complaints import Complaints
+from sim_backend.mavlink import px4_messages as X
+from sim_backend.mavlink.mission import Leg, MissionServer, mission_legs, rtl_legs
 from sim_backend.ready import SitlKind
 from transformars.rotor_numbering import motor_of_rotor
 from transformars.vehicle_links import esc_info as E
 from transformars.vehicle_links import mavlink as C
+from transformars.vehicle_links.geodetic import geodetic_to_enu, home_problem
+from transformars.vehicle_links.signing import KEY_BYTES
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
-__all__ = ["BridgeOptions", "MavlinkBridge", "run_mavlink_bridge", "BridgeStats"]
+__all__ = ["BridgeOptions", "MavlinkBridge", "run_mavlink_bridge", "BridgeStats", "remote_port"]
 
 log = logging.getLogger("sim_backend.mavlink")
 
@@ -124,6 +151,20 @@ _IGNORE_VEL = M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_
 _IGNORE_ACC = M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | \
     M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
 _FORCE_KILL = 21196
+_GLOBAL_FRAMES = frozenset((0, 3, 5, 6, 10, 11))  # MAV_FRAME_GLOBAL*, x/y are deg * 1e7
+_RELATIVE_FRAMES = frozenset((3, 6))  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT): z above home
+_SENSORS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | M.MAV_SYS_STATUS_SENSOR_3D_MAG | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+            | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_BATTERY
+            | M.MAV_SYS_STATUS_PREARM_CHECK)
+"""SYS_STATUS sensors present, enabled and (unless a fault says otherwise) healthy: the
+simulated IMU, magnetometer, barometer, GPS and position estimate, PX4's controllers, the
+battery and the pre-arm checks (what MAVSDK's ``health_all_ok`` reads)."""
 _FAULT_TEXT_WAIT_S = 0.5
 """A FAULTY flag with no readable fault event after this much SITL time fails every ESC (the
 SITL's clock, not the wall clock: an endpoints process the machine did not schedule for a
@@ -167,6 +208,18 @@ class BridgeOptions:
     fault_injection : bool
         Accept the simulator's fault-injection command (False: answer UNSUPPORTED, as a real
         vehicle does).
+    home : tuple of float or None
+        ``(lat_deg, lon_deg, alt_m)`` of the world origin (None: the swarm file's
+        ``mavlink.home``).
+    px4_remote_ports : bool
+        PX4 SITL's remote ports: vehicle k sends to ``remote_base_port + min(k, 9)`` (PX4
+        gives the 11th vehicle on the same port as the 10th) instead of ``+ k``.
+    signing_key : bytes or None
+        The swarm's 32-byte MAVLink 2 signing key (None: unsigned links): every message the
+        vehicles send is signed, and an unsigned or badly signed message received (a
+        ``RADIO_STATUS`` of a local radio excepted, as the MAVLink signing guide allows)
+        is dropped and counted (:class:`BridgeStats` ``unsigned``, ``bad_signature``,
+        SYS_STATUS ``errors_count1``, the log).
     """
 
     base_port: int = C.DEFAULT_BASE_PORT
@@ -183,8 +236,15 @@ class BridgeOptions:
     tcp: bool = False
     fault_telemetry: str = "both"
     fault_injection: bool = True
+    home: tuple[float, float, float] | None = None
+    px4_remote_ports: bool = False
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
+        if self.signing_key is not None and len(self.signing_key) != KEY_BYTES:
+            raise ValueError(f"a signing key is {KEY_BYTES} bytes, got {len(self.signing_key)}")
+        if self.home is not None and home_problem(tuple(self.home)):
+            raise ValueError(f"home: {home_problem(tuple(self.home))}")
         if self.fault_telemetry not in C.FAULT_TELEMETRY:
             raise ValueError(f"fault_telemetry must be one of {', '.join(C.FAULT_TELEMETRY)}, "
                              f"not {self.fault_telemetry!r}")
@@ -217,6 +277,9 @@ class BridgeStats:
     duplicates: int = 0
     foreign: int = 0  # datagrams from an address other than the vehicle's owner, dropped
     oversized: int = 0  # datagrams over MAX_DATAGRAM_BYTES, dropped unparsed
+    failed: int = 0  # commands whose handling raised (answered MAV_RESULT_FAILED)
+    unsigned: int = 0  # unsigned messages refused (signing on)
+    bad_signature: int = 0  # messages with a wrong signature (key, or a replayed timestamp)
 
 
 class _Writer:
@@ -251,6 +314,7 @@ class _Vehicle:
     last_sp: float | None = None
     last_sp_msg: Any = None
     failsafe: str = ""  # "", "hold", "land"
+    landing: bool = False  # a landing the vehicle was told (or chose) to make is under way
     failsafe_since: float = 0.0
     landed_since: float | None = None
     params: dict[str, float] = field(default_factory=dict)
@@ -263,6 +327,13 @@ class _Vehicle:
     faulty_since: float | None = None  # FAULTY rose with no rotor set known yet (SITL time)
     declared_faulty: bool = False  # the swarm file declares a fault or a degraded rotor
     esc_counter: int = 0
+    home_enu: tuple[float, float, float] | None = None  # the vehicle's home, world ENU m
+    periods: dict[int, float] = field(default_factory=dict)  # stream msgid -> period s (0 off)
+    mission: MissionServer = field(default_factory=lambda: MissionServer(M))
+    auto: list[Leg] = field(default_factory=list)  # legs left of a mission or a return
+    auto_issued: bool = False  # the first leg's command was sent to the SITL
+    mission_done: bool = False  # the mission's last item was reached
+    due: dict[int, float] = field(default_factory=dict)  # stream msgid -> next send (wall)
 
 
 class MavlinkBridge:
@@ -311,6 +382,7 @@ class MavlinkBridge:
         self._text_id = 0
         self._warned_speed = False
         self._pending: dict[int, tuple[_Vehicle, int, int, int]] = {}
+        self._next_due = 0.0  # monotonic s when the next stream of any vehicle is due
         self._sel = selectors.DefaultSelector()
         self.sim_t = -1.0
         self._sim_heard = 0.0
@@ -322,12 +394,57 @@ class MavlinkBridge:
         self.esc_numbering: tuple[int, ...] = C.PX4_QUAD_X_MOTOR_OF_ROTOR \
             if self.n_rotors == 4 else tuple(range(1, self.n_rotors + 1))
         """PX4 ESC number (1-based) of each model rotor."""
+        self.origin_geo: tuple[float, float, float] = tuple(
+            o.home if o.home is not None else swarm.mavlink.home)
+        """(lat_deg, lon_deg, alt_m) of the world origin: the local NED origin's place."""
+        ut = swarm.unit_type
+        self.hover_throttle = min(100, int(round(
+            100.0 * ut.mass * ut.gravity / (ut.n_rotors * ut.max_rotor_thrust))))
+        """VFR_HUD throttle of a hovering unit (point physics), %: weight over full thrust."""
+        self._senders = {
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._send_position,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._send_global,
+            M.MAVLINK_MSG_ID_ATTITUDE: self._send_attitude,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._send_actuator_outputs,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._send_ext_state,
+            M.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._send_sim_values,
+            E.ESC_INFO_ID: self._send_esc_info,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._send_gps,
+            M.MAVLINK_MSG_ID_ALTITUDE: self._send_altitude,
+            M.MAVLINK_MSG_ID_VFR_HUD: self._send_vfr_hud,
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._send_battery,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._send_home,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self._send_mission_current,
+        }
+        """The streamed messages, in sending order (each also on REQUEST_MESSAGE)."""
 
     # ------------------------------------------------------------------ life cycle
     @property
     def ports(self) -> tuple[int, ...]:
         """The UDP port of each unit, in swarm-file order."""
         return tuple(self.options.base_port + k for k in range(len(self.ids)))
+
+    def default_periods(self) -> dict[int, float]:
+        """Period (s) of each streamed message by id before any SET_MESSAGE_INTERVAL:
+        LOCAL_POSITION_NED at ``telemetry_hz``; GLOBAL_POSITION_INT, ATTITUDE,
+        EXTENDED_SYS_STATE, GPS_RAW_INT, ALTITUDE, VFR_HUD, the simulator's named values,
+        ESC_INFO (not in ``sim`` fault telemetry) and SERVO_OUTPUT_RAW (rigid physics only)
+        at ``status_hz``; HEARTBEAT at ``heartbeat_hz``; SYS_STATUS and BATTERY_STATUS at
+        1 Hz; HOME_POSITION at 0.5 Hz (and at once when it changes)."""
+        o = self.options
+        tel, st = 1.0 / o.telemetry_hz, 1.0 / o.status_hz
+        out = {mid: st for mid in self._senders}
+        out[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED] = tel
+        out[M.MAVLINK_MSG_ID_HEARTBEAT] = 1.0 / o.heartbeat_hz
+        out[M.MAVLINK_MSG_ID_SYS_STATUS] = 1.0
+        out[M.MAVLINK_MSG_ID_BATTERY_STATUS] = 1.0
+        out[M.MAVLINK_MSG_ID_HOME_POSITION] = 2.0
+        out[M.MAVLINK_MSG_ID_MISSION_CURRENT] = 1.0
+        if o.fault_telemetry == "sim":
+            out[E.ESC_INFO_ID] = 0.0
+        return out
 
     @property
     def stats(self) -> dict[str, BridgeStats]:
@@ -353,18 +470,16 @@ class MavlinkBridge:
                                   f"{o.host}:{o.base_port + k}: {exc.strerror}") from None
                 s.setblocking(False)
                 v = _Vehicle(k, uid, s, params={**C.PX4_PARAMS, **o.params},
-                             silent_at=o.silent_units.get(uid))
+                             silent_at=o.silent_units.get(uid), periods=self.default_periods())
                 unit = self.swarm.units[k]
                 v.failed_rotors = {r for r, e in enumerate(unit.efficiency) if e <= 0.0}
                 if unit.fault == "unit":
                     v.failed_rotors = set(range(self.n_rotors))
                 v.declared_faulty = bool(unit.faulty)
                 if o.remote_base_port is not None:
-                    v.peer = ("127.0.0.1", o.remote_base_port + k)
-                v.mav = mavlink2.MAVLink(_Writer(self, v), srcSystem=k + 1, srcComponent=1)
-                v.mav.robust_parsing = True
-                v.foreign_mav = mavlink2.MAVLink(None, srcSystem=k + 1, srcComponent=1)
-                v.foreign_mav.robust_parsing = True
+                    v.peer = ("127.0.0.1", remote_port(o, k))
+                v.mav = self._parser(_Writer(self, v), k)
+                v.foreign_mav = self._parser(None, k)
                 self.vehicles.append(v)
                 self._sel.register(s, selectors.EVENT_READ, ("udp", v, None))
                 if o.tcp:
@@ -382,6 +497,10 @@ class MavlinkBridge:
                     self._sel.register(t, selectors.EVENT_READ, ("listen", v, None))
             conf = zenoh_config((), self._endpoints, self._zenoh_config, default_listen=())
             conf.insert_json5("listen/endpoints", "[]")  # a client of the SITL: listen nowhere
+            # nobody can connect to it, so access control is the SITL's job: with the SITL's
+            # own file (transformars sim --mavlink --zenoh-config), its rules would deny the
+            # SITL itself here
+            conf.insert_json5("access_control/enabled", "false")
             self._session = zenoh.open(conf)
         except BaseException:
             self._close_sockets()
@@ -411,6 +530,21 @@ class MavlinkBridge:
         for key in (P.states_key(name), P.events_key(name), P.unit_ack_key(name, "*"),
                     P.sim_heartbeat_key(name), P.clock_key(name)):
             self._subs.append(s.declare_subscriber(key, cb))
+
+    def _parser(self, sink: Any, k: int) -> Any:
+        """A robust pymavlink MAVLink 2 object of vehicle ``k`` (system ``k + 1``), signing
+        with the swarm's key when there is one (link id ``k``; timestamps in 10 us since
+        2015-01-01 UTC, from the wall clock, as the signing guide asks)."""
+        mav = mavlink2.MAVLink(sink, srcSystem=k + 1, srcComponent=1)
+        mav.robust_parsing = True
+        key = self.options.signing_key
+        if key is not None:
+            mav.signing.secret_key = bytes(key)
+            mav.signing.sign_outgoing = sink is not None
+            mav.signing.link_id = k & 0xFF
+            mav.signing.timestamp = int(max(time.time() - _SIGNING_EPOCH, 0.0) * 1e5)
+            mav.signing.allow_unsigned_callback = _allow_unsigned
+        return mav
 
     def start(self) -> MavlinkBridge:
         """Open (if needed) and serve in a background thread; returns self."""
@@ -486,17 +620,13 @@ class MavlinkBridge:
         """Serve until :meth:`stop` (blocks). :meth:`open` first (or use :meth:`start`)."""
         if self._session is None:
             self.open()
-        o = self.options
-        tel_p, st_p, hb_p = 1.0 / o.telemetry_hz, 1.0 / o.status_hz, 1.0 / o.heartbeat_hz
-        now = time.monotonic()
-        next_tel, next_st, next_hb, next_sys = now, now, now, now
         hb = threading.Thread(target=self._flight_heartbeat_loop, daemon=True,
                               name="mavlink-bridge-heartbeat")
         hb.start()
         self.ready.set()
         while not self._stop.is_set():
             now = time.monotonic()
-            wait = min(next_tel, next_st, next_hb) - now
+            wait = self._next_due - now
             if self._heap:
                 wait = min(wait, self._heap[0][0] - now)
             wait = max(0.0, min(wait, 0.005))
@@ -517,26 +647,30 @@ class MavlinkBridge:
                     v.silent = True
                     log.warning("endpoint of %s silent from t=%.3f s", v.uid, self.sim_t)
                 self._failsafe(v, now)
-            if not self.sim_alive:
-                next_tel = next_st = now + tel_p
+                self._auto_step(v, now)
+                v.mission.tick(v.mav, now)
+            if now >= self._next_due:
+                self._next_due = min((self._stream(v, now) for v in self.vehicles),
+                                     default=now + 0.005)
+
+    def _stream(self, v: _Vehicle, now: float) -> float:
+        """Send each of the vehicle's streams that is due (none while the SITL is silent:
+        a dead vehicle is silent; a late stream is not sent twice to catch up); returns
+        when the next one is due (monotonic s)."""
+        talk = self.sim_alive and not v.silent and (v.peer is not None or bool(v.tcp_clients))
+        nxt = now + 1.0
+        for mid, period in v.periods.items():
+            if period <= 0:
                 continue
-            if now >= next_tel:
-                next_tel = max(next_tel + tel_p, now)
-                for v in self.vehicles:
-                    self._send_position(v)
-            if now >= next_st:
-                next_st = max(next_st + st_p, now)
-                for v in self.vehicles:
-                    self._send_status(v)
-            if now >= next_hb:
-                next_hb = max(next_hb + hb_p, now)
-                sys_due = now >= next_sys
-                if sys_due:
-                    next_sys = now + 1.0
-                for v in self.vehicles:
-                    self._send_heartbeat(v)
-                    if sys_due:
-                        self._send_sys_status(v)
+            due = v.due.get(mid, now)
+            if not self.sim_alive:
+                due = v.due[mid] = now + period
+            elif now >= due:
+                due = v.due[mid] = max(due + period, now)
+                if talk:
+                    self._senders[mid](v)
+            nxt = min(nxt, due)
+        return nxt
 
     def _flight_heartbeat_loop(self) -> None:
         # its own thread, so that a busy endpoint loop never starves the SITL's watchdog
@@ -578,9 +712,7 @@ class MavlinkBridge:
         except OSError:
             return
         c.setblocking(False)
-        parser = mavlink2.MAVLink(None, srcSystem=v.index + 1, srcComponent=1)
-        parser.robust_parsing = True
-        v.tcp_clients[c] = parser
+        v.tcp_clients[c] = self._parser(None, v.index)
         self._sel.register(c, selectors.EVENT_READ, ("tcp", v, None))
 
     def _drop_client(self, v: _Vehicle, c: socket.socket) -> None:
@@ -673,10 +805,7 @@ class MavlinkBridge:
             # so that a flood of garbage cannot busy the endpoints' one thread)
             msgs = []
             if data[:1] in (b"\xfd", b"\xfe"):
-                try:
-                    msgs = v.foreign_mav.parse_buffer(data) or []
-                except mavlink2.MAVError:
-                    msgs = []
+                msgs = self._parse(v, v.foreign_mav, data, addr) or []
             good = [m for m in msgs if m.get_type() != "BAD_DATA"]
             if not good or any(m.get_srcSystem() != v.peer_sysid for m in good):
                 v.stats.foreign += 1
@@ -684,9 +813,8 @@ class MavlinkBridge:
                                           f"vehicle answers {v.peer}, system {v.peer_sysid})")
                 return
         else:
-            try:
-                msgs = (parser or v.mav).parse_buffer(data) or []
-            except mavlink2.MAVError:
+            msgs = self._parse(v, parser or v.mav, data, addr)
+            if msgs is None:
                 v.stats.bad_frame += 1
                 return
         good = [m for m in msgs if m.get_type() != "BAD_DATA"]
@@ -700,6 +828,29 @@ class MavlinkBridge:
                 v.stats.unhandled += 1
                 self._complain("unhandled", f"MAVLink message {msg.get_type()} from {addr} not "
                                             f"handled: {type(exc).__name__}: {exc}")
+
+    def _parse(self, v: _Vehicle, mav: Any, data: bytes, addr: Any) -> list | None:
+        """Parse one datagram (None if pymavlink raised); counts and logs what signing
+        refused. A refused message is dropped here, so it is never a bad frame, never
+        handled, and never makes its sender the vehicle's owner."""
+        sg = mav.signing
+        rejected, bad = sg.reject_count, sg.badsig_count
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except mavlink2.MAVError:
+            return None
+        n_bad = sg.badsig_count - bad
+        n_unsigned = max(sg.reject_count - rejected - n_bad, 0)
+        if n_bad or n_unsigned:
+            v.stats.bad_signature += n_bad
+            v.stats.unsigned += n_unsigned
+            self._complain("signature", f"{v.uid}: refused {n_unsigned} unsigned and {n_bad} "
+                                        f"badly signed message(s) from {addr or 'TCP'} "
+                                        f"(signing on; {v.stats.unsigned} unsigned and "
+                                        f"{v.stats.bad_signature} bad so far)")
+            msgs = [m for m in msgs if not (m.get_type() == "BAD_DATA"
+                                            and "signature" in str(m.reason))]
+        return msgs
 
     def _complain(self, kind: str, text: str) -> None:
         held = self._complaints.allow(kind)
@@ -737,6 +888,9 @@ class MavlinkBridge:
                 return
             v.last_cmds[key] = [now, params, None]
             self._on_command(v, msg, now)
+        elif ty == "COMMAND_INT":
+            v.stats.commands += 1
+            self._on_command(v, msg, now)
         elif ty == "SET_MODE":
             v.stats.commands += 1
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
@@ -749,13 +903,24 @@ class MavlinkBridge:
             self._param_value(v, pid)
         elif ty == "PARAM_REQUEST_READ":
             pid = _param_id(msg.param_id)
-            if msg.param_index >= 0 and pid not in v.params:
+            if msg.param_index >= 0:
                 names = list(v.params)
-                pid = names[msg.param_index] if msg.param_index < len(names) else pid
+                if msg.param_index >= len(names):
+                    self._text(v, M.MAV_SEVERITY_INFO, f"[pm] unknown param ID: "
+                                                       f"{msg.param_index}")
+                    return
+                pid = names[msg.param_index]
             self._param_value(v, pid)
         elif ty == "PARAM_REQUEST_LIST":
             for pid in v.params:
                 self._param_value(v, pid)
+        elif ty.startswith("MISSION_"):
+            if not v.mission.on_message(v.mav, msg, now):
+                v.stats.unhandled += 1
+            elif v.mission.changed:
+                v.mission.changed, v.mission_done = False, False
+                if v.mode == "mission":  # a new plan while flying one: hold, as PX4 does
+                    self._set_mode(v, *C.PX4_MODES["hold"], now)
         elif ty == "TIMESYNC":
             if msg.tc1 == 0:
                 v.mav.timesync_send(time.monotonic_ns(), msg.ts1)
@@ -763,7 +928,10 @@ class MavlinkBridge:
             v.stats.unhandled += 1
 
     def _param_value(self, v: _Vehicle, pid: str) -> None:
+        """PARAM_VALUE of ``pid``; for a parameter the vehicle lacks, PX4's answer: the
+        STATUSTEXT ``[pm] unknown param: NAME`` (and no PARAM_VALUE)."""
         if pid not in v.params:
+            self._text(v, M.MAV_SEVERITY_INFO, f"[pm] unknown param: {pid}")
             return
         names = list(v.params)
         v.mav.param_value_send(pid.encode(), v.params[pid], M.MAV_PARAM_TYPE_REAL32,
@@ -797,11 +965,39 @@ class MavlinkBridge:
         v.stats.setpoints_flown += 1
 
     def _on_command(self, v: _Vehicle, msg: Any, now: float) -> None:
-        cmd = msg.command
-        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
-             msg.param7)
+        """A COMMAND_LONG or COMMAND_INT: always answered with one COMMAND_ACK (a handler
+        that raises is answered FAILED and counted, never left silent)."""
+        cmd = int(msg.command)
+        if msg.get_type() == "COMMAND_INT":
+            frame = int(msg.frame)
+            glob = frame in _GLOBAL_FRAMES
+            scale = 1e-7 if glob else 1.0
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale,
+                 msg.z)
+            rel = frame in _RELATIVE_FRAMES
+        else:
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                 msg.param7)
+            rel = False
+        try:
+            self._run_command(v, msg, cmd, tuple(float(x) for x in p), rel, now)
+        except Exception as exc:  # noqa: BLE001 - answered FAILED, the endpoints go on
+            v.stats.failed += 1
+            self._complain("failed", f"{v.uid}: command {cmd} failed: "
+                                     f"{type(exc).__name__}: {exc}")
+            self._ack(v, cmd, M.MAV_RESULT_FAILED, msg,
+                      reason=f"command {cmd} failed: {type(exc).__name__}")
+
+    def _run_command(self, v: _Vehicle, msg: Any, cmd: int, p: tuple[float, ...],
+                     rel: bool, now: float) -> None:
+        """Carry out one command; ``p`` its seven parameters (NaN: not given, as MAVLink
+        allows for unused ones), ``rel`` True when a COMMAND_INT altitude is above home."""
+        fin = [math.isfinite(x) for x in p]
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] < 0.5 and int(round(p[1])) == _FORCE_KILL:
+            if not fin[0]:
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="arm/disarm: param1 must be 1 (arm) or 0 (disarm)")
+            elif p[0] < 0.5 and fin[1] and int(round(p[1])) == _FORCE_KILL:
                 v.mode, v.failsafe = "hold", ""
                 self._publish(v, P.EmergencyStop(), ack=(cmd, msg))
                 self._text(v, M.MAV_SEVERITY_CRITICAL, "Emergency stop: motors killed")
@@ -809,33 +1005,145 @@ class MavlinkBridge:
                 self._publish(v, P.Arm(p[0] >= 0.5), ack=(cmd, msg))
         elif cmd == M.MAV_CMD_NAV_TAKEOFF:
             z0 = float(v.state.pos[2]) if v.state is not None else 0.0
-            ground = v.home_z if v.home_z is not None else z0
-            h = p[6] if math.isfinite(p[6]) else ground + v.params["MIS_TAKEOFF_ALT"]
+            ground = self._home_z(v) if v.home_enu is not None else z0
+            h = self._world_z(v, p[6], rel) if fin[6] else ground + v.params["MIS_TAKEOFF_ALT"]
             dur = max(abs(h - z0) / max(v.params["MPC_TKO_SPEED"], 1e-3), 0.1)
-            v.mode, v.failsafe = "takeoff", ""
+            v.mode, v.failsafe, v.landing = "takeoff", "", False
             self._publish(v, P.Takeoff(float(h), float(dur)), ack=(cmd, msg))
         elif cmd == M.MAV_CMD_NAV_LAND:
             if v.airborne:
-                self._land(v, p[6], ack=(cmd, msg))
+                self._land(v, self._world_z(v, p[6], rel) if fin[6] else math.nan,
+                           ack=(cmd, msg))
             else:  # already down: nothing to do, as an autopilot answers
                 self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            res = self._set_mode(v, int(round(p[1])), int(round(p[2])), now)
+            if not (fin[1] and (fin[2] or p[1] != 4)):
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="set mode: param2 (PX4 main mode) missing")
+                return
+            res = self._set_mode(v, int(round(p[1])), int(round(p[2])) if fin[2] else 0, now)
             self._ack(v, cmd, res, msg)
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._set_interval(v, msg, p, now)
+        elif cmd in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                     M.MAV_CMD_GET_HOME_POSITION):
+            mid = {M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                   M.MAV_CMD_GET_HOME_POSITION: M.MAVLINK_MSG_ID_HOME_POSITION}.get(
+                       cmd, int(p[0]) if fin[0] else -1)
+            self._request_message(v, msg, cmd, mid)
+        elif cmd == M.MAV_CMD_DO_SET_HOME:
+            self._do_set_home(v, msg, p, rel)
+        elif cmd == M.MAV_CMD_MISSION_START:
+            first = int(p[0]) if fin[0] and 0 <= p[0] < len(v.mission.items) else None
+            if first is not None:
+                v.mission.current = first
+            res = self._start_auto(v, "mission", now)
+            self._ack(v, cmd, res, msg)
+        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._ack(v, cmd, self._start_auto(v, "rtl", now), msg)
+        elif cmd == M.MAV_CMD_DO_REPOSITION:
+            self._reposition(v, msg, p, rel)
         elif cmd == C.CMD_SIM_DOCK:
             others = [self.ids[k] for k in C.unit_mask_indices(p[1:7])
                       if k < len(self.ids) and k != v.index]
-            if int(round(p[0])) == C.DOCK and others:
+            op = int(round(p[0])) if fin[0] else -1
+            if op == C.DOCK and others:
                 self._publish(v, P.Dock(tuple(others)), ack=(cmd, msg))
-            elif int(round(p[0])) == C.UNDOCK:
+            elif op == C.UNDOCK:
                 self._publish(v, P.Undock(tuple(others)), ack=(cmd, msg))
             else:
-                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg)
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="dock: param1 must be 1 (dock) or 2 (undock) with partners")
         elif cmd == C.CMD_SIM_FAULT and self.options.fault_injection:
             self._inject_fault(v, p[0], p[1], msg)
         else:
             v.stats.unhandled += 1
-            self._ack(v, cmd, M.MAV_RESULT_UNSUPPORTED, msg)
+            self._ack(v, cmd, M.MAV_RESULT_UNSUPPORTED, msg,
+                      reason=f"command {cmd} unsupported", severity=M.MAV_SEVERITY_INFO)
+
+    def _set_interval(self, v: _Vehicle, msg: Any, p: tuple[float, ...], now: float) -> None:
+        """SET_MESSAGE_INTERVAL: param1 the message id, param2 the interval (us; -1 stops
+        the stream, 0 restores its default rate)."""
+        cmd = M.MAV_CMD_SET_MESSAGE_INTERVAL
+        mid = int(p[0]) if math.isfinite(p[0]) else -1
+        if mid not in self._senders or not math.isfinite(p[1]):
+            self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                      reason=f"message interval: message {mid} is not streamed"
+                      if mid not in self._senders else "message interval: param2 missing")
+            return
+        if p[1] < 0:
+            period = 0.0
+        elif p[1] == 0:
+            period = self.default_periods()[mid]
+        else:
+            period = max(p[1] * 1e-6, 1e-3)  # at most 1 kHz
+        v.periods[mid] = period
+        v.due[mid] = now
+        self._next_due = 0.0
+        self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
+
+    def _request_message(self, v: _Vehicle, msg: Any, cmd: int, mid: int) -> None:
+        """REQUEST_MESSAGE (and the older GET_HOME_POSITION, REQUEST_AUTOPILOT_CAPABILITIES):
+        acknowledged, then the message sent once."""
+        if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            send = self._send_autopilot_version
+        elif mid == M.MAVLINK_MSG_ID_HOME_POSITION and v.home_enu is None:
+            self._ack(v, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED, msg,
+                      reason="home position not set yet")
+            return
+        elif mid in self._senders:
+            send = self._senders[mid]
+        else:
+            self._ack(v, cmd, M.MAV_RESULT_UNSUPPORTED, msg,
+                      reason=f"message {mid} cannot be requested",
+                      severity=M.MAV_SEVERITY_INFO)
+            return
+        self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
+        send(v)
+
+    def _reposition(self, v: _Vehicle, msg: Any, p: tuple[float, ...], rel: bool) -> None:
+        """DO_REPOSITION (MAVSDK's goto_location, QGroundControl's "go to"): fly to latitude,
+        longitude (param5, param6; NaN: stay) and altitude (param7 AMSL, or above home in a
+        relative COMMAND_INT frame; NaN: keep) at param1 m/s (<= 0 or NaN: MPC_XY_CRUISE),
+        yaw param4 (NaN: keep), then hold there, as PX4's hold mode does."""
+        cmd = M.MAV_CMD_DO_REPOSITION
+        s = v.state
+        if s is None or not v.airborne:
+            self._ack(v, cmd, M.MAV_RESULT_DENIED, msg, reason="Reposition denied: not flying")
+            return
+        x, y, z = (float(c) for c in s.pos)
+        if math.isfinite(p[4]) and math.isfinite(p[5]):
+            x, y, _ = geodetic_to_enu((p[4], p[5], 0.0), self.origin_geo)
+        if math.isfinite(p[6]):
+            z = p[6] + self._home_z(v) if rel else p[6] - self.origin_geo[2]
+        yaw = C.yaw_ned_to_enu(p[3]) if math.isfinite(p[3]) else float(s.yaw)
+        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else v.params["MPC_XY_CRUISE"]
+        dist = math.dist((x, y, z), s.pos)
+        v.mode, v.failsafe, v.landing = "hold", "", False
+        self._publish(v, P.GoTo(x, y, z, yaw, max(dist / speed, 0.1)), ack=(cmd, msg))
+
+    def _do_set_home(self, v: _Vehicle, msg: Any, p: tuple[float, ...], rel: bool) -> None:
+        """DO_SET_HOME: param1 1 = here; else latitude, longitude (deg) and altitude (AMSL,
+        or above the current home from a COMMAND_INT in a relative frame) in param5..7."""
+        cmd = M.MAV_CMD_DO_SET_HOME
+        if math.isfinite(p[0]) and p[0] >= 0.5:
+            if v.state is None:
+                self._ack(v, cmd, M.MAV_RESULT_TEMPORARILY_REJECTED, msg,
+                          reason="set home: no position yet")
+                return
+            self._set_home(v, v.state.pos)
+        else:
+            if not all(math.isfinite(x) for x in p[4:7]):
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg,
+                          reason="set home: latitude, longitude and altitude needed")
+                return
+            alt = p[6] + (self.origin_geo[2] + self._home_z(v) if rel else 0.0)
+            problem = home_problem((p[4], p[5], alt))
+            if problem:
+                self._ack(v, cmd, M.MAV_RESULT_DENIED, msg, reason=f"set home: {problem}")
+                return
+            self._set_home(v, geodetic_to_enu((p[4], p[5], alt), self.origin_geo))
+        self._ack(v, cmd, M.MAV_RESULT_ACCEPTED, msg)
 
     def _inject_fault(self, v: _Vehicle, mask_param: float, at_param: float, msg: Any) -> None:
         """CMD_SIM_FAULT: rotor bit mask (0: the whole unit) at SITL time (NaN: now)."""
@@ -866,7 +1174,7 @@ class MavlinkBridge:
         ground = float(height) if math.isfinite(height) else (
             v.home_z if v.home_z is not None else 0.0)
         dur = max(abs(z0 - ground) / max(v.params["MPC_LAND_SPEED"], 1e-3), 0.1)
-        v.mode = "land"
+        v.mode, v.landing = "land", True
         self._publish(v, P.Land(float(dur), ground), ack=ack)
 
     def _set_mode(self, v: _Vehicle, main: int, sub: int, now: float) -> int:
@@ -876,20 +1184,110 @@ class MavlinkBridge:
                 self._text(v, M.MAV_SEVERITY_WARNING, "Offboard refused: no setpoint stream")
                 return M.MAV_RESULT_TEMPORARILY_REJECTED
             v.mode, v.failsafe = "offboard", ""
+            v.landing = v.landing and not v.airborne  # a landing given up in the air
             self._fly_setpoint(v, v.last_sp_msg)
             return M.MAV_RESULT_ACCEPTED
         if name in ("hold", "position"):
             v.mode, v.failsafe = name, ""
             if v.airborne:
+                v.landing = False
                 self._publish(v, P.Stop())
             return M.MAV_RESULT_ACCEPTED
         if name == "land":
             self._land(v, float("nan"))
             return M.MAV_RESULT_ACCEPTED
+        if name in ("mission", "rtl"):
+            return self._start_auto(v, name, now)
+        self._text(v, M.MAV_SEVERITY_WARNING, f"{name} mode not supported")
         return M.MAV_RESULT_UNSUPPORTED
 
-    def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any, record: bool = True) -> None:
+    # ------------------------------------------------------------------ missions, return
+    def _start_auto(self, v: _Vehicle, kind: str, now: float) -> int:
+        """Fly the stored mission from its current item (``"mission"``) or return home
+        (``"rtl"``): the MAV_RESULT. A mission starts on the ground too (as on PX4, it
+        flies once the vehicle is armed, taking off first to the first leg's height or
+        MIS_TAKEOFF_ALT above home, whichever is higher); a return needs the vehicle in the
+        air."""
+        s = v.state
+        if s is None or v.home_enu is None:
+            self._text(v, M.MAV_SEVERITY_WARNING, f"{kind}: no position or home yet")
+            return M.MAV_RESULT_TEMPORARILY_REJECTED
+        prm = v.params
+        speed = prm["MPC_XY_CRUISE"]
+        if kind == "rtl":
+            if not v.airborne:
+                self._text(v, M.MAV_SEVERITY_WARNING, "Return denied: not in the air")
+                return M.MAV_RESULT_DENIED
+            legs = rtl_legs(s.pos, v.home_enu, prm["RTL_RETURN_ALT"], speed)
+        else:
+            if not v.mission.items:
+                self._text(v, M.MAV_SEVERITY_WARNING, "Mission denied: no mission")
+                return M.MAV_RESULT_DENIED
+            if v.mission_done:
+                v.mission.current, v.mission_done = 0, False
+            legs = mission_legs(v.mission.items, v.mission.current, s.pos, self.origin_geo,
+                                v.home_enu, speed=speed, takeoff_alt_m=prm["MIS_TAKEOFF_ALT"],
+                                return_alt_m=prm["RTL_RETURN_ALT"])
+            if not v.airborne and (not legs or legs[0].kind != "takeoff"):
+                z = max([v.home_enu[2] + prm["MIS_TAKEOFF_ALT"]]
+                        + [leg.target[2] for leg in legs[:1] if leg.kind == "goto"])
+                legs.insert(0, Leg("takeoff", (s.pos[0], s.pos[1], z), speed))
+        v.mode, v.failsafe, v.auto, v.auto_issued, v.landing = kind, "", legs, False, False
+        v.due[M.MAVLINK_MSG_ID_MISSION_CURRENT] = now
+        self._next_due = 0.0
+        return M.MAV_RESULT_ACCEPTED
+
+    def _auto_step(self, v: _Vehicle, now: float) -> None:
+        """Issue the current leg of a mission or return, and move on once it is flown
+        (the SITL hovers at its goal, within the leg's acceptance radius)."""
+        if v.mode not in ("mission", "rtl"):
+            v.auto = []
+            return
+        s = v.state
+        if not v.auto or s is None or not (v.armed or v.airborne):
+            return  # a mission started on the ground waits for the arming
+        while v.auto and v.auto[0].kind == "item":
+            self._reached(v, v.auto.pop(0).seq)
+        if not v.auto:
+            return
+        leg = v.auto[0]
+        if not v.auto_issued:
+            v.auto_issued = True
+            if leg.kind == "land":
+                kind = v.mode
+                self._land(v, float("nan"))
+                v.mode, v.auto = kind, []  # PX4 stays in its mission or return mode
+                if leg.seq is not None:
+                    self._reached(v, leg.seq)
+                return
+            dist = float(np.linalg.norm(np.subtract(leg.target, s.pos)))
+            dur = max(dist / max(leg.speed, 1e-3), 0.1)
+            cmd = P.Takeoff(leg.target[2], dur) if leg.kind == "takeoff" else \
+                P.GoTo(*leg.target, float(s.yaw), dur)
+            self._publish(v, cmd, own=True)
+            return
+        if s.mode != P.Mode.HOVER or \
+                float(np.linalg.norm(np.subtract(leg.target, s.pos))) > max(leg.radius, 0.05):
+            return
+        v.auto.pop(0)
+        v.auto_issued = False
+        if leg.seq is not None:
+            self._reached(v, leg.seq)
+
+    def _reached(self, v: _Vehicle, seq: int) -> None:
+        v.mav.mission_item_reached_send(seq)
+        last = seq >= len(v.mission.items) - 1
+        v.mission.current = min(seq + 1, len(v.mission.items) - 1)
+        v.mission_done = last
+        self._send_mission_current(v)
+
+    def _ack(self, v: _Vehicle, cmd: int, result: int, msg: Any, record: bool = True, *,
+             reason: str | None = None, severity: int = M.MAV_SEVERITY_WARNING) -> None:
+        """COMMAND_ACK to the sender of ``msg``; ``reason`` (a refusal's why) also goes out
+        as a STATUSTEXT, after the ack."""
         self._ack_to(v, cmd, result, msg.get_srcSystem(), msg.get_srcComponent(), record)
+        if reason:
+            self._text(v, severity, reason)
 
     def _ack_to(self, v: _Vehicle, cmd: int, result: int, sysid: int, comp: int,
                 record: bool = True) -> None:
@@ -899,27 +1297,30 @@ class MavlinkBridge:
                 last[2] = result
         v.mav.command_ack_send(cmd, result, 0, 0, sysid, comp)
 
-    def _text(self, v: _Vehicle, severity: int, text: str, repeat: int = 1) -> None:
-        """Send a STATUSTEXT; long texts in MAVLink 2 chunks sharing a non-zero id.
-
-        With ``repeat`` > 1 the text is sent that many times under one id (the ground side
-        keeps the first copy), so that a lossy link rarely loses it.
-        """
+    def _text(self, v: _Vehicle, severity: int, text: str) -> None:
+        """Send one STATUSTEXT: a text of at most 50 bytes in one message with id 0, a
+        longer one (up to 500 bytes) in MAVLink 2 chunks of 50 sharing a non-zero id
+        (``chunk_seq`` 0, 1, ...; an empty chunk ends a text of a multiple of 50 bytes)."""
         raw = text.encode()[:500]
-        if len(raw) <= 50 and repeat <= 1:
+        if len(raw) <= 50:
             v.mav.statustext_send(severity, raw)
             return
         self._text_id = self._text_id % 65535 + 1
-        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)] or [b""]
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
         if len(chunks[-1]) == 50:
             chunks.append(b"")
-        for _ in range(max(1, repeat)):
-            for k, chunk in enumerate(chunks):
-                v.mav.statustext_send(severity, chunk, self._text_id, k)
+        for k, chunk in enumerate(chunks):
+            v.mav.statustext_send(severity, chunk, self._text_id, k)
 
     # ------------------------------------------------------------------ Zenoh
-    def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None) -> None:
+    def _publish(self, v: _Vehicle, cmd: P.Command, ack: tuple[int, Any] | None = None, *,
+                 own: bool = False) -> None:
+        """Publish ``cmd`` on the unit's key; ``ack`` (command id, MAVLink message): answer
+        it with a COMMAND_ACK once the SITL acknowledges; ``own``: a move of the vehicle's
+        own (a refusal holds and says why)."""
         self._seq = (self._seq + 1) & 0xFFFFFFFF
+        if own:
+            self._pending[self._seq] = (v, -1, 0, 0)
         if ack is not None:
             self._pending[self._seq] = (v, ack[0], ack[1].get_srcSystem(),
                                         ack[1].get_srcComponent())
@@ -963,6 +1364,12 @@ class MavlinkBridge:
                 if pend is not None:
                     v, cmd, sysid, comp = pend
                     ok = msg.status is P.AckStatus.OK
+                    if cmd < 0:  # the vehicle's own move (a mission or return leg)
+                        if not ok and v.mode in ("mission", "rtl"):
+                            self._text(v, M.MAV_SEVERITY_WARNING,
+                                       f"{v.mode} leg denied: {msg.text}; holding")
+                            self._set_mode(v, *C.PX4_MODES["hold"], now)
+                        continue
                     self._ack_to(v, cmd, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED,
                                  sysid, comp)
                     if not ok:
@@ -987,20 +1394,32 @@ class MavlinkBridge:
             v.faulty_since = None
         if v.home_z is None:
             v.home_z = float(s.pos[2])
+        if v.home_enu is None or (f & P.StateFlags.ARMED and not v.armed
+                                  and not f & P.StateFlags.AIRBORNE):
+            self._set_home(v, s.pos)  # as PX4: home is where the vehicle is armed
         v.armed = bool(f & P.StateFlags.ARMED)
         v.airborne = bool(f & P.StateFlags.AIRBORNE)
+        if v.landing and not v.armed and not v.airborne:
+            # a landing ends with the disarm: no auto-disarm after a re-arm
+            v.mode, v.landing = "hold", False
         prev, v.sitl_mode, v.flags = v.sitl_mode, int(s.mode), int(f)
         if v.mode == "takeoff" and s.mode == P.Mode.HOVER and prev == P.Mode.TAKEOFF:
             v.mode = "hold"
         if not v.airborne and s.mode in (P.Mode.LANDED, P.Mode.IDLE, P.Mode.CRASHED):
             if v.landed_since is None:
                 v.landed_since = now
-            if v.mode == "land" and v.armed and \
+            if v.landing and v.armed and \
                     now - v.landed_since >= v.params["COM_DISARM_LAND"]:
                 self._publish(v, P.Arm(False))
-                v.mode, v.failsafe = "hold", ""
+                v.mode, v.failsafe, v.landing = "hold", "", False
         else:
             v.landed_since = None
+
+    def _set_home(self, v: _Vehicle, pos: Sequence[float]) -> None:
+        """Move the vehicle's home (world ENU, m) and send HOME_POSITION at once."""
+        v.home_enu = (float(pos[0]), float(pos[1]), float(pos[2]))
+        v.due[M.MAVLINK_MSG_ID_HOME_POSITION] = 0.0
+        self._next_due = 0.0
 
     def _on_event(self, ev: P.Event) -> None:
         if not ev.units or ev.kind is P.EventKind.MALFORMED:
@@ -1020,7 +1439,7 @@ class MavlinkBridge:
             P.EventKind.DOCK, P.EventKind.UNDOCK, P.EventKind.LANDED,
             P.EventKind.LINK_RESTORED) else M.MAV_SEVERITY_CRITICAL
         kind = P.EventKind(ev.kind).name.lower()
-        self._text(self.vehicles[k], sev, C.format_sim_event(kind, ev.units, ev.text), repeat=3)
+        self._text(self.vehicles[k], sev, C.format_sim_event(kind, ev.units, ev.text))
 
     def _event_fault(self, ev: P.Event) -> str | tuple[int, ...] | None:
         """The rotors a FAULT event failed: its ``rotor_mask`` (``"unit"`` or model rotor
@@ -1058,8 +1477,8 @@ class MavlinkBridge:
             if v.airborne:
                 self._land(v, float("nan"))
             else:
-                v.mode = "land"
-        if v.airborne and v.mode != "land" and v.last_gcs_hb is not None and \
+                v.mode, v.landing = "land", True
+        if v.airborne and not v.landing and v.last_gcs_hb is not None and \
                 now - v.last_gcs_hb > prm["COM_DL_LOSS_T"]:
             v.failsafe = "land"
             self._text(v, M.MAV_SEVERITY_CRITICAL, "Failsafe: no GCS heartbeat, landing")
@@ -1077,29 +1496,94 @@ class MavlinkBridge:
         v.mav.local_position_ned_send(int(s.t * 1000.0) & 0xFFFFFFFF, p[0], p[1], p[2],
                                       vel[0], vel[1], vel[2])
 
-    def _send_status(self, v: _Vehicle) -> None:
+    def _send_attitude(self, v: _Vehicle) -> None:
         s = v.state
-        if s is None or v.silent or (v.peer is None and not v.tcp_clients):
+        if s is None:
+            return
+        # FLU to FRD: roll keeps its sign, pitch changes it
+        v.mav.attitude_send(int(s.t * 1000.0) & 0xFFFFFFFF, float(s.roll), -float(s.pitch),
+                            C.yaw_enu_to_ned(s.yaw), 0.0, 0.0, 0.0)
+
+    def _send_ext_state(self, v: _Vehicle) -> None:
+        if v.state is not None:
+            v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self._landed_state(v))
+
+    def _send_sim_values(self, v: _Vehicle) -> None:
+        """The simulator's NAMED_VALUE_INT body and flags and NAMED_VALUE_FLOAT cm."""
+        s = v.state
+        if s is None:
             return
         ms = int(s.t * 1000.0) & 0xFFFFFFFF
-        # FLU to FRD: roll keeps its sign, pitch changes it
-        v.mav.attitude_send(ms, float(s.roll), -float(s.pitch), C.yaw_enu_to_ned(s.yaw),
-                            0.0, 0.0, 0.0)
-        if s.flags & P.StateFlags.ROTOR_COMMANDS:  # rigid SITL: the allocated commands
-            self._send_actuator_outputs(v, s)
-        v.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self._landed_state(v))
         v.mav.named_value_int_send(ms, C.NV_BODY.encode(), int(s.body) & 0x7FFFFFFF)
         flags = int(s.flags)
         if self.options.fault_telemetry == "esc":
             flags &= ~int(P.StateFlags.FAULTY)
         v.mav.named_value_int_send(ms, C.NV_FLAGS.encode(), flags)
         v.mav.named_value_float_send(ms, C.NV_CM.encode(), float(s.cm))
-        if self.options.fault_telemetry != "sim":
-            self._send_esc_info(v, s)
 
-    def _send_actuator_outputs(self, v: _Vehicle, s: P.State) -> None:
+    def _home_z(self, v: _Vehicle) -> float:
+        return v.home_enu[2] if v.home_enu is not None else 0.0
+
+    def _world_z(self, v: _Vehicle, alt: float, rel: bool) -> float:
+        """World z (m) of a command's altitude: AMSL, or above home (``rel``)."""
+        return float(alt) + self._home_z(v) if rel else float(alt) - self.origin_geo[2]
+
+    def _send_global(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is not None:
+            X.send_global_position(v.mav, int(s.t * 1000.0) & 0xFFFFFFFF, s.pos, s.vel, s.yaw,
+                                   self.origin_geo, self._home_z(v))
+
+    def _send_gps(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is not None:
+            X.send_gps_raw(v.mav, int(max(s.t, 0.0) * 1e6), s.pos, s.vel, self.origin_geo,
+                           M.GPS_FIX_TYPE_3D_FIX)
+
+    def _send_altitude(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is not None:
+            X.send_altitude(v.mav, int(max(s.t, 0.0) * 1e6), s.pos, self.origin_geo,
+                            self._home_z(v))
+
+    def _send_vfr_hud(self, v: _Vehicle) -> None:
+        s = v.state
+        if s is None:
+            return
+        if s.flags & P.StateFlags.ROTOR_COMMANDS:
+            throttle = int(round(100.0 * sum(s.rotor_cmd[:self.n_rotors]) / self.n_rotors))
+        else:
+            throttle = self.hover_throttle if v.airborne else 0
+        X.send_vfr_hud(v.mav, s.pos, s.vel, s.yaw, self.origin_geo, throttle)
+
+    def _send_battery(self, v: _Vehicle) -> None:
+        X.send_battery(v.mav, M)
+
+    def _send_home(self, v: _Vehicle) -> None:
+        if v.home_enu is not None:
+            X.send_home(v.mav, v.home_enu, self.origin_geo)
+
+    def _send_autopilot_version(self, v: _Vehicle) -> None:
+        X.send_autopilot_version(v.mav, X.capabilities(M, mission=True), v.index + 1)
+
+    def _send_mission_current(self, v: _Vehicle) -> None:
+        if not v.mission.items:
+            state = M.MISSION_STATE_NO_MISSION
+        elif v.mission_done:
+            state = M.MISSION_STATE_COMPLETE
+        elif v.mode == "mission":
+            state = M.MISSION_STATE_ACTIVE
+        else:
+            state = M.MISSION_STATE_NOT_STARTED
+        v.mission.send_current(v.mav, state)
+
+    def _send_actuator_outputs(self, v: _Vehicle) -> None:
         """SERVO_OUTPUT_RAW: the rotors' allocated commands as PWM 1000..2000 us on the
-        vehicle's outputs (ESC numbering), as PX4 reports its actuator outputs."""
+        vehicle's outputs (ESC numbering), as PX4 reports its actuator outputs (rigid SITL
+        only: the point-mass SITL allocates none)."""
+        s = v.state
+        if s is None or not s.flags & P.StateFlags.ROTOR_COMMANDS:
+            return
         pwm = [0] * 8
         for rotor, frac in enumerate(s.rotor_cmd[:len(self.esc_numbering)]):
             out = motor_of_rotor(rotor, self.esc_numbering) - 1
@@ -1107,8 +1591,11 @@ class MavlinkBridge:
                 pwm[out] = int(round(1000.0 + 1000.0 * min(max(frac, 0.0), 1.0)))
         v.mav.servo_output_raw_send(int(max(s.t, 0.0) * 1e6) & 0xFFFFFFFF, 0, *pwm)
 
-    def _send_esc_info(self, v: _Vehicle, s: P.State) -> None:
+    def _send_esc_info(self, v: _Vehicle) -> None:
         """ESC_INFO of every ESC of the unit (4 per message), failed rotors flagged."""
+        s = v.state
+        if s is None:
+            return
         flags = C.esc_failure_flags(v.failed_rotors, self.esc_numbering)
         n = len(flags)
         us = int(max(s.t, 0.0) * 1e6)
@@ -1148,8 +1635,7 @@ class MavlinkBridge:
     def _send_sys_status(self, v: _Vehicle) -> None:
         if v.silent or (v.peer is None and not v.tcp_clients):
             return
-        sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-                   | M.MAV_SYS_STATUS_SENSOR_VISION_POSITION)
+        sensors = _SENSORS
         if self.options.fault_telemetry == "sim":
             health = sensors if not v.flags & P.StateFlags.FAULTY else \
                 sensors & ~M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -1157,10 +1643,28 @@ class MavlinkBridge:
             sensors |= M.MAV_SYS_STATUS_SENSOR_PROPULSION
             health = sensors & ~M.MAV_SYS_STATUS_SENSOR_PROPULSION if v.failed_rotors \
                 else sensors
+        if v.flags & P.StateFlags.CRASHED:
+            health &= ~M.MAV_SYS_STATUS_PREARM_CHECK  # a crashed vehicle cannot be armed
         n = v.stats.rx + v.stats.rx_dropped
         drop = int(10000 * v.stats.rx_dropped / n) if n else 0
-        v.mav.sys_status_send(sensors, sensors, health, 0, 12600, -1, 100, min(drop, 10000),
-                              v.stats.bad_frame & 0xFFFF, 0, 0, 0, 0)
+        v.mav.sys_status_send(sensors, sensors, health, 0,
+                              X.BATTERY_CELLS * X.BATTERY_CELL_MV, -1, 100, min(drop, 10000),
+                              v.stats.bad_frame & 0xFFFF,
+                              (v.stats.unsigned + v.stats.bad_signature) & 0xFFFF, 0, 0, 0)
+
+
+_SIGNING_EPOCH = 1420070400.0  # 2015-01-01 00:00 UTC, the MAVLink signing timestamp's zero
+
+
+def _allow_unsigned(mav: Any, msg_id: int) -> bool:
+    """What a signing vehicle accepts unsigned: only a local radio's RADIO_STATUS."""
+    return msg_id == M.MAVLINK_MSG_ID_RADIO_STATUS
+
+
+def remote_port(options: BridgeOptions, k: int) -> int:
+    """The port vehicle ``k`` sends to before a ground station talks to it (needs
+    ``options.remote_base_port``): ``+ k``, or PX4's ``+ min(k, 9)``."""
+    return int(options.remote_base_port) + (min(k, 9) if options.px4_remote_ports else k)
 
 
 def _same(a: Sequence[float], b: Sequence[float]) -> bool:
