@@ -111,7 +111,8 @@ def test_flight_through_cflib_reaches_the_target_with_double_buffered_uploads(
 
 def test_unreachable_or_failing_units_are_named_and_nothing_takes_off(toc_cache: str) -> None:
     swarm = load_swarm(TRIO)
-    with crtp_sitl(swarm, speed=1.0, silent_units={"c2": 0.0}) as env:
+    # a firmware that requires arming (CONFIG_MOTORS_REQUIRE_ARMING): nothing arms by itself
+    with crtp_sitl(swarm, speed=1.0, silent_units={"c2": 0.0}, arming="required") as env:
         cache = toc_cache
         tr = CflibTransport(env.swarm, cache_dir=cache)
         t0 = time.monotonic()

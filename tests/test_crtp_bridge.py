@@ -198,6 +198,10 @@ def test_a_broadcast_carries_a_group_mask_and_only_that_group_acts(env: CrtpSitl
             s2.cf.param.set_value("hlCommander.groupmask", 0b10)
             for s in (s1, s2):
                 s.cf.supervisor.send_arming_request(True)
+                # cflib's close_link sends a zero-thrust setpoint (earlier tests' links): a
+                # streamed setpoint, which outranks the high-level commander until
+                # notifySetpointsStop, as in the firmware's commander.c
+                s.cf.commander.send_notify_setpoint_stop()
             poll_until(lambda: fw["c1"].arming and fw["c2"].arming and fw["c1"].group_mask == 1
                        and fw["c2"].group_mask == 2, 5.0, "both armed with their group masks")
             bcast.takeoff(0.3, 1.0, group_mask=0b01)  # group 1 only: c1

@@ -79,7 +79,7 @@ def test_trajectory_memory_write_read_and_size_limit() -> None:
 
 
 def test_high_level_commands_need_arming_and_answer_ebusy() -> None:
-    fw, sent = make_fw()
+    fw, sent = make_fw(arming="required")  # a build with CONFIG_MOTORS_REQUIRE_ARMING
     takeoff = struct.pack("<BBff?f", 7, 0, 0.5, 0.0, True, 2.0)
     (reply,) = fw.handle(pk(F.PORT_HL, 0, takeoff))
     assert reply[1:4] == takeoff[:3] and reply[4] == errno.EBUSY

@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-motor-log", action="append", default=[], metavar="UNIT",
                         help="this unit's firmware has no motor.m1..m4 log variables (an "
                              "older firmware; repeatable)")
+    parser.add_argument("--arming", choices=("auto", "required"), default="auto",
+                        help="the supervisor arms by itself (auto, a Crazyflie 2.1's default) "
+                             "or needs an arming request (required)")
     args = parser.parse_args(argv)
 
     import logging
@@ -78,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             silent_units=dict(args.silence), stop_event=stop,
             broadcast_port=args.broadcast_port, host=args.host, vbat=args.vbat,
             individual=not args.docked, zenoh_config_file=args.zenoh_config,
-            played_faults=played, no_motor_log=tuple(args.no_motor_log),
+            played_faults=played, no_motor_log=tuple(args.no_motor_log), arming=args.arming,
         )
     except TransforMARSError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -178,6 +178,9 @@ class CrtpBridge:
         Faults to play in the motor logs, at mission times from the first take-off.
     no_motor_log : collection of str
         Units whose firmware has no ``motor.m1..m4`` log variables (an older firmware).
+    arming : str
+        The supervisor's arming: ``auto`` (a Crazyflie 2.1 with default settings arms by
+        itself) or ``required`` (an arming request first).
 
     Attributes
     ----------
@@ -209,6 +212,7 @@ class CrtpBridge:
         state_timeout_s: float = 1.0,
         played_faults: Sequence[PlayedFault] = (),
         no_motor_log: Sequence[str] = (),
+        arming: str = "auto",
     ) -> None:
         self.swarm = swarm
         self.ids = swarm.ids
@@ -254,7 +258,8 @@ class CrtpBridge:
             v = vbat.get(u, 4.1) if isinstance(vbat, Mapping) else vbat
             self.firmware[u] = CrazyflieFirmware(u, self._sender(u), vbat=float(v),
                                                  hover_ratio=hover,
-                                                 motor_log=u not in self.no_motor_log)
+                                                 motor_log=u not in self.no_motor_log,
+                                                 arming=arming)
         self._outbox: list[tuple[str, P.Command]] = []
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._delay: list[tuple[float, int, str, str, bytes]] = []

@@ -31,7 +31,18 @@ Behaviour follows bitcraze/crazyflie-firmware (CRTP protocol version 12), read f
   stores (offset in bytes, number of pieces); a start reads the Poly4D pieces from the memory;
 - supervisor port 9: the state bit field and its single bits, arming and crash-recovery
   requests with their answers, emergency stop and its watchdog (1 s);
-- localization port 6: the legacy emergency stop and watchdog.
+- localization port 6: the legacy emergency stop and watchdog;
+- streaming setpoints (generic commander port 7, :mod:`sim_backend.crtp.setpoints`):
+  position, velocity world, hover and full state (the velocity modes' reference advanced in
+  SITL time and handed to the SITL as full-state setpoints), stop, and the meta command
+  ``notifySetpointsStop``; the priorities of ``commander.c`` (a streamed setpoint stops the
+  high-level planner, high-level commands then have no effect until ``notifySetpointsStop``)
+  and the supervisor's commander watchdog (no setpoint for 0.5 s: level out, here a hold
+  where the vehicle is; 2 s: motors off, locked);
+- the supervisor's arming (``arming``): a Crazyflie 2.1 with default settings arms by itself
+  once it may (``auto``: a take-off needs no arming request; a disarm request is followed by
+  the automatic arming again; bit ``IS_AUTO_ARMED``), or waits for an arming request
+  (``required``, builds with ``CONFIG_MOTORS_REQUIRE_ARMING``).
 
 Motor log (``motor.m1`` .. ``motor.m4``, ``uint16_t`` as ``motors.c`` declares them, the PWM
 ratio 0..65535 the motors get): 0 while the motors are off; while they run, the hover command
@@ -47,8 +58,9 @@ Anything else is ignored as the firmware ignores it, and counted in
 :attr:`CrazyflieFirmware.unsupported` and logged. Deviations: the Poly4D pieces are handed to
 the SITL when the trajectory starts (the firmware evaluates them from memory while flying, so a
 memory write during the flight would change the flight); compressed trajectories, spirals,
-low-level setpoints other than "motors off" and memory-mapped log variables are refused or
-ignored (logged).
+attitude and thrust setpoints other than "motors off" and memory-mapped log variables are
+refused or ignored (logged); the parameters of the decks and the LEDs (``usd``, ``ring``,
+``led``) are plain values that change nothing.
 """
 
 from __future__ import annotations
@@ -65,6 +77,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim_backend import protocol as P
+from sim_backend.crtp import setpoints as SP
 from transformars.rotor_numbering import CRAZYFLIE_MOTOR_OF_ROTOR, rotor_of_motor
 from transformars.vehicle_links.crtp import (
     MOTOR_FULL_SCALE,
@@ -111,6 +124,20 @@ LOG_MAX_OPS = 128
 ESTOP_WATCHDOG_S = 1.0
 PREFLIGHT_TIMEOUT_MS = 30000
 LANDED_TIMEOUT_MS = 3000
+ARMING_MODES = ("auto", "required")
+"""``auto``: the supervisor arms by itself once the pre-flight checks pass (a Crazyflie 2.1
+with default settings: firmware built without ``CONFIG_MOTORS_REQUIRE_ARMING``); ``required``:
+an arming request is needed first (brushless builds, or that option set)."""
+PRIORITY_HIGHLEVEL, PRIORITY_CRTP = 1, 2
+"""``commander.h``: setpoints of a priority below the active one are dropped; a streamed
+(CRTP) setpoint stops the high-level planner, ``notifySetpointsStop`` relaxes the priority."""
+WDT_LEVEL_OUT_S = 0.5
+"""``COMMANDER_WDT_TIMEOUT_STABILIZE``: a setpoint older than this makes the supervisor level
+the vehicle out (state ``WarningLevelOut``)."""
+WDT_SHUTDOWN_S = 2.0
+"""``COMMANDER_WDT_TIMEOUT_SHUTDOWN``: older than this, motors off and locked (free fall)."""
+STREAM_RESEND_S = 0.02
+"""How often (SITL s) the advanced reference of a velocity mode is handed to the SITL."""
 
 # ports
 PORT_CONSOLE, PORT_PARAM, PORT_SETPOINT, PORT_MEM, PORT_LOG = 0x0, 0x2, 0x3, 0x4, 0x5
@@ -261,11 +288,17 @@ PARAM_TOC: tuple[ParamVar, ...] = (
     ParamVar("hlCommander", "vland", 0x06 | _PARAM_CORE, 0.5),
     ParamVar("hlCommander", "groupmask", 0x08 | _PARAM_CORE, 0),
     ParamVar("kalman", "resetEstimation", 0x08 | _PARAM_CORE, 0),
+    ParamVar("led", "bitmask", 0x08, 0),
+    ParamVar("ring", "effect", 0x08 | _PARAM_CORE, 6),
+    ParamVar("ring", "solidRed", 0x08, 20),
+    ParamVar("ring", "solidGreen", 0x08, 20),
+    ParamVar("ring", "solidBlue", 0x08, 20),
     ParamVar("stabilizer", "estimator", 0x08 | _PARAM_CORE, 2),
     ParamVar("stabilizer", "controller", 0x08 | _PARAM_CORE, 1),
     ParamVar("stabilizer", "stop", 0x08 | _PARAM_CORE, 0),
     ParamVar("supervisor", "prefltTimeout", 0x09, PREFLIGHT_TIMEOUT_MS),
     ParamVar("supervisor", "landedTimeout", 0x09, LANDED_TIMEOUT_MS),
+    ParamVar("usd", "logging", 0x08, 0),
 )
 """The parameter table of contents, in TOC order (names and types of the real firmware; the
 supervisor timeouts are persistent there, plain here)."""
@@ -355,6 +388,9 @@ class CrazyflieFirmware:
     motor_log : bool
         List ``motor.m1`` .. ``motor.m4`` in the log TOC (False: a firmware without them,
         with the TOC CRC of that table).
+    arming : str
+        ``auto`` (default: a Crazyflie 2.1's supervisor arms by itself) or ``required``
+        (:data:`ARMING_MODES`).
 
     Attributes
     ----------
@@ -377,7 +413,11 @@ class CrazyflieFirmware:
 
     def __init__(self, unit: str, send_command: Callable[[P.Command], None], *,
                  vbat: float = 4.1, sitl_trajectory_ids: int = P.MAX_TRAJECTORIES,
-                 hover_ratio: float | None = None, motor_log: bool = True) -> None:
+                 hover_ratio: float | None = None, motor_log: bool = True,
+                 arming: str = "auto") -> None:
+        if arming not in ARMING_MODES:
+            raise ValueError(f"arming must be one of {', '.join(ARMING_MODES)}, not {arming!r}")
+        self.auto_arming = arming == "auto"
         self.unit = unit
         self._send = send_command
         self.vbat = float(vbat)
@@ -420,6 +460,13 @@ class CrazyflieFirmware:
         self._reset_at = -1e9  # SITL time of the last estimator reset
         self._hl_started = False
         self.emergency_stops = 0
+        # commander: whose setpoints fly (commander.c priorities) and the streamed setpoint
+        self.priority = PRIORITY_HIGHLEVEL
+        self.stream: SP.StreamSetpoint | None = None
+        self._ref: SP.Reference | None = None
+        self._stream_rx_t = 0.0  # SITL time of the last streamed setpoint, s
+        self._ref_t = 0.0  # SITL time the reference was last advanced and sent, s
+        self.level_out = False
 
     # ------------------------------------------------------------------ state in
     def on_state(self, st: P.State) -> None:
@@ -433,6 +480,7 @@ class CrazyflieFirmware:
         self.flags = P.StateFlags(st.flags)
         self.mode = P.Mode(st.mode)
         self.rotor_cmd = tuple(float(c) for c in st.rotor_cmd)
+        self._auto_arm()
 
     @property
     def crashed(self) -> bool:
@@ -498,6 +546,8 @@ class CrazyflieFirmware:
             bits |= S.CAN_BE_ARMED
         if self.arming:
             bits |= S.IS_ARMED
+        if self.auto_arming:
+            bits |= S.IS_AUTO_ARMED
         if self.can_fly:
             bits |= S.CAN_FLY
         if self.is_flying:
@@ -528,7 +578,10 @@ class CrazyflieFirmware:
         elif self._was_flying:
             self._landed_at = self.t
         self._was_flying = flying
-        if not self.arming or flying:
+        self._stream_tick()
+        self._auto_arm()
+        if not self.arming or flying or self.auto_arming:
+            # auto-arming: a timeout disarms and the supervisor arms again at once
             return
         pre = self.params["supervisor.prefltTimeout"] / 1000.0
         landed = self.params["supervisor.landedTimeout"] / 1000.0
@@ -551,6 +604,7 @@ class CrazyflieFirmware:
         self._send(P.Arm(False))
 
     def _emergency_stop(self, why: str) -> None:
+        self.stream = self._ref = None
         self.emergency_stops += 1
         self.locked = True
         self.arming = False
@@ -558,6 +612,7 @@ class CrazyflieFirmware:
         self._send(P.EmergencyStop())
 
     def _motors_off(self, why: str) -> None:
+        self.stream = self._ref = None
         if self.is_flying:
             log.warning("%s: %s while flying: motors off", self.unit, why)
             self._send(P.EmergencyStop())
@@ -570,6 +625,8 @@ class CrazyflieFirmware:
             return False
         if not do_arm and self.is_flying:
             self._motors_off("disarmed")
+        if not do_arm:
+            self.stream = self._ref = None
         self.arming = bool(do_arm)
         self._armed_at = self.t if do_arm else None
         self._landed_at = None
@@ -917,6 +974,12 @@ class CrazyflieFirmware:
             return 0
         if cmd in (1, 2, 7, 8, 9, 10, 4, 12, 5, 13, 11) and blocked:
             return errno.EBUSY
+        if cmd in (1, 2, 7, 8, 9, 10, 4, 12, 5, 13) and self.priority > PRIORITY_HIGHLEVEL:
+            # the planner plans, but its setpoints rank below the streamed ones: no effect
+            # until notifySetpointsStop
+            self._note("high-level command while streamed setpoints have priority (no effect "
+                       "until notifySetpointsStop)")
+            return 0
         if cmd in (1, 2):  # deprecated takeoff/land
             g, height, duration = struct.unpack_from("<Bff", b, 0)
             return self._vertical(cmd == 1, g, height, duration)
@@ -946,7 +1009,7 @@ class CrazyflieFirmware:
             if not (duration > 0 and all(map(math.isfinite, (x, y, z, yaw, duration)))):
                 return errno.EINVAL
             self._send(P.GoTo(x, y, z, yaw, duration, bool(relative)))
-            self._hl_started = True
+            self._hl_took_over()
             return 0
         if cmd in (5, 13):
             if cmd == 5:
@@ -966,13 +1029,19 @@ class CrazyflieFirmware:
         self._note(f"high-level command {cmd}")
         return errno.ENOEXEC
 
+    def _hl_took_over(self) -> None:
+        """The high-level planner's setpoints fly from now on (the streamed one is gone)."""
+        self._hl_started = True
+        self.stream = self._ref = None
+        self.level_out = False
+
     def _vertical(self, up: bool, group: int, height: float, duration: float) -> int:
         if not self.in_group(group):
             return 0
         if not (duration > 0 and math.isfinite(height) and math.isfinite(duration)):
             return errno.EINVAL
         self._send(P.Takeoff(height, duration) if up else P.Land(duration, height))
-        self._hl_started = True
+        self._hl_took_over()
         return 0
 
     def _start(self, tid: int, scale: float, relative: bool, reverse: bool) -> int:
@@ -1002,7 +1071,7 @@ class CrazyflieFirmware:
         # the way to the SITL does not delay the start (a past start time is caught up)
         self._send(P.StartTrajectory(sid, float(scale), relative, max(self.t, 0.0), reverse))
         self.started.append(StartedTrajectory(tid, desc.offset, desc.n_pieces, rows, self.t))
-        self._hl_started = True
+        self._hl_took_over()
         return 0
 
     # supervisor port -------------------------------------------------------------
@@ -1053,17 +1122,109 @@ class CrazyflieFirmware:
         if ch == 0 and len(d) >= 14:
             _, _, _, thrust = struct.unpack_from("<fffH", d, 0)
             if thrust == 0:
+                self._take_priority()
                 self._motors_off("zero-thrust setpoint")
                 return []
         self._note("low-level attitude setpoint (not emulated)")
         return []
 
     def _generic(self, ch: int, d: bytes) -> list[bytes]:
-        if ch == 0 and d and d[0] == 0:  # stop setpoint
+        if not d:
+            return []
+        if ch == 1:
+            if d[0] == SP.META_NOTIFY_SETPOINTS_STOP:
+                self.notify_setpoints_stop()
+            else:
+                self._note(f"generic commander meta command {d[0]}")
+            return []
+        if ch != 0:
+            self._note(f"generic commander channel {ch}")
+            return []
+        if d[0] == SP.STOP:  # stop setpoint
+            self._take_priority()
             self._motors_off("stop setpoint")
             return []
-        self._note(f"generic commander channel {ch} type {d[0] if d else -1}")
+        sp = SP.decode(d)
+        if sp is None:
+            self._note(f"streaming setpoint type {d[0]} (attitude or thrust: not emulated)")
+            return []
+        self.stream_setpoint(sp)
         return []
+
+    # streaming setpoints (commander.c, crtp_commander.c, supervisor.c) ----------------
+    def _take_priority(self) -> None:
+        """A streamed setpoint takes over: the high-level planner stops (forgets its plan)."""
+        self.priority = PRIORITY_CRTP
+        self._hl_started = False
+
+    def stream_setpoint(self, sp: SP.StreamSetpoint) -> None:
+        """Take one streamed setpoint (what a generic-commander packet carries) at ``self.t``.
+
+        It preempts the high-level commander; a vehicle on the ground that may fly takes off
+        towards it (the motors start with the first setpoint); a locked or crashed one ignores
+        it, as do the motors of a disarmed one.
+        """
+        if self.locked or self.crashed or not self.arming:
+            self._note("streamed setpoint while the supervisor does not allow flight (no "
+                       "effect)")
+            return
+        self._take_priority()
+        previous = self._ref if self.stream is not None and not self.level_out else None
+        self.stream = sp
+        self.level_out = False
+        self._ref = SP.start(sp, previous, np.asarray(self.position), self.yaw)
+        self._stream_rx_t = self.t
+        self._send_ref()
+
+    def notify_setpoints_stop(self) -> None:
+        """``commanderRelaxPriority``: high-level commands fly again, from where the vehicle
+        is. The last streamed setpoint stays the setpoint until one comes (its age runs on:
+        the watchdog levels the vehicle out after 0.5 s and stops it after 2 s)."""
+        self.priority = PRIORITY_HIGHLEVEL
+
+    def _send_ref(self) -> None:
+        ref = self._ref
+        if ref is None:
+            return
+        self._ref_t = self.t
+        self._send(P.Setpoint(tuple(float(v) for v in ref.pos),
+                              tuple(float(v) for v in ref.vel),
+                              tuple(float(v) for v in ref.acc), float(ref.yaw)))
+
+    def _stream_tick(self) -> None:
+        """The commander watchdog, and the velocity modes' reference advanced in time."""
+        sp, ref = self.stream, self._ref
+        if sp is None or ref is None:
+            return
+        age = self.t - self._stream_rx_t
+        if age > WDT_SHUTDOWN_S:
+            self.stream = self._ref = None
+            if self.is_flying:
+                self._emergency_stop(f"commander watchdog: no setpoint for {WDT_SHUTDOWN_S:g} "
+                                     "s (free fall)")
+            return
+        if age > WDT_LEVEL_OUT_S:
+            if not self.level_out and self.is_flying:
+                # the firmware levels out (attitude 0) and sinks; the SITL holds where the
+                # vehicle is, a deviation that keeps its position (log says so)
+                self.level_out = True
+                log.info("%s: commander watchdog: no setpoint for %g s, levelling out", self.unit,
+                         WDT_LEVEL_OUT_S)
+                self._ref = SP.Reference(np.asarray(self.position, float), np.zeros(3),
+                                         np.zeros(3), self.yaw)
+                self._send_ref()
+            return
+        if sp.integrates and self.t - self._ref_t >= STREAM_RESEND_S - 1e-9:
+            self._ref = SP.advance(sp, ref, self.t - self._ref_t)
+            self._send_ref()
+
+    def _auto_arm(self) -> None:
+        if self.auto_arming and not self.arming and self.can_arm:
+            self.arming = True
+            self._armed_at = self.t
+            self._landed_at = None
+            log.info("%s: supervisor arms by itself (pre-flight checks passed)", self.unit)
+            self._send(P.Arm(True))
 
     def _console(self, ch: int, d: bytes) -> list[bytes]:
         self._note("console packet")
