@@ -440,6 +440,9 @@ class Sim:
                 self._hold_here(k)
             return CommandResult(True)
         if isinstance(msg, p.Dock):
+            if self.swarm.independent:
+                return CommandResult(False, "independent vehicles (units with positions) never "
+                                            "dock")
             idx = [self.index(u) for u in msg.with_units]
             if msg.at_time > self.t + 1e-12:
                 self._schedule(msg.at_time, "dock", (k, tuple(idx), float(msg.at_time)))

@@ -260,7 +260,9 @@ def _refresh_margins(world: World) -> World:
 def make_world(swarm: Swarm, config: WorldConfig | None = None) -> World:
     """The world at time 0: every 4-connected piece of the swarm file is one body on the ground.
 
-    Unit ``u`` starts at ``origin + cell * spacing`` with z at the ground, disarmed and idle;
+    Unit ``u`` starts at ``origin + cell * spacing`` (an independent vehicle at the x, y of its
+    ``position``; their placeholder cells are never adjacent, so each is its own body) with z
+    at the ground, disarmed and idle;
     its efficiencies are the swarm file's (declared faults included). The geofence defaults to
     the swarm file's.
     """
@@ -273,9 +275,8 @@ def make_world(swarm: Swarm, config: WorldConfig | None = None) -> World:
     if n == 0:
         raise ValueError("a swarm needs at least one unit")
     cells = swarm.cells()
-    origin = np.asarray(swarm.origin, dtype=float)
     pos0 = np.zeros((n, 3))
-    pos0[:, :2] = origin[:2] + cells * ut.spacing
+    pos0[:, :2] = swarm.start_positions()[:, :2]  # cell centres, or independent positions
     pos0[:, 2] = config.ground_z
     groups = [np.array(g) for g in components([tuple(c) for c in cells])]
     plans = Plans.empty(n)

@@ -38,7 +38,8 @@ def write_csv(path: str | os.PathLike, traj: PiecewisePolynomial) -> None:
 
 
 def read_csv(path: str | os.PathLike) -> PiecewisePolynomial:
-    """Read a 33-column trajectory CSV (one header row; a one-piece file works).
+    """Read a 33-column trajectory CSV (one header row; a one-piece file works; a row may end
+    with one comma, as uav_trajectories writes them).
 
     Raises
     ------
@@ -60,6 +61,8 @@ def read_csv(path: str | os.PathLike) -> PiecewisePolynomial:
     pieces = []
     for n, line in enumerate(lines, start=2):
         fields = line.split(",")
+        if len(fields) == N_COLUMNS + 1 and not fields[-1].strip():
+            fields.pop()  # the trailing comma uav_trajectories writes (Crazyswarm's CSVs)
         if len(fields) != N_COLUMNS:
             raise ValueError(f"{path}:{n}: expected {N_COLUMNS} columns, got {len(fields)}")
         try:

@@ -28,6 +28,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("validate", "trajectories.cli_validate", "dry-run validation of trajectories"),
     ("sim", "sim_backend.cli", "run the SITL point-mass swarm server"),
     ("fly", "flight.cli", "plan, generate, validate and fly a swarm file"),
+    ("run", "flight.crazyswarm.cli", "run a Crazyswarm2 script (crazyflies.yaml) without ROS"),
     ("replay", "flight.cli_replay", "animate a plan, trajectories or a flight log (GIF/MP4/HTML)"),
 )
 """(name, module, one-line help) of every subcommand, in --help order."""

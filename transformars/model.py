@@ -204,6 +204,10 @@ class Unit:
         Effective per-rotor thrust efficiency (failed rotors are 0).
     uri : str or None
         Transport address (``radio://...``, ``udp://...``, ``udpout:...``), if any.
+    position : tuple of float or None
+        Start position ``(x, y, z)`` in m (world frame) of an independent vehicle, one that
+        is not docked into an assembly (its ``cell`` is then a placeholder, never adjacent
+        to another unit's); None for a unit of a MARS, placed by its cell.
     """
 
     id: str
@@ -211,6 +215,7 @@ class Unit:
     fault: Fault = "none"
     efficiency: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0)
     uri: str | None = None
+    position: tuple[float, float, float] | None = None
 
     @property
     def faulty(self) -> bool:
@@ -307,6 +312,25 @@ class Swarm:
     def cells(self) -> np.ndarray:
         """Grid cells of the units in file order, shape (n, 2), int."""
         return np.array([u.cell for u in self.units], dtype=int).reshape(-1, 2)
+
+    @property
+    def independent(self) -> bool:
+        """True when the units are independent vehicles (each with a ``position``, never
+        docked), False for a MARS (one assembly of cells)."""
+        return bool(self.units) and all(u.position is not None for u in self.units)
+
+    def start_positions(self) -> np.ndarray:
+        """World start position of every unit, m, shape (n, 3): an independent vehicle's
+        ``position``, else its cell centre ``origin + cell * spacing`` at the origin's z."""
+        origin = np.asarray(self.origin, dtype=float)
+        out = np.zeros((len(self.units), 3))
+        for k, u in enumerate(self.units):
+            if u.position is not None:
+                out[k] = u.position
+            else:
+                out[k, :2] = origin[:2] + np.asarray(u.cell, float) * self.unit_type.spacing
+                out[k, 2] = origin[2]
+        return out
 
     def efficiencies(self) -> np.ndarray:
         """Effective rotor efficiencies, shape (n, n_rotors)."""

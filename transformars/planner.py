@@ -52,7 +52,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from transformars.errors import InfeasibleError
+from transformars.errors import InfeasibleError, UnsupportedError
 from transformars.geofence import GridFence
 from transformars.grid import Cell, components, is_connected
 from transformars.model import PlannerParams, Swarm, UnitType
@@ -527,6 +527,11 @@ def plan_swarm(
     """
     from transformars.target import target_candidates_for_swarm
 
+    if swarm.independent:
+        raise UnsupportedError(
+            f"{swarm.path}: the units are independent vehicles (positions, no cells): they "
+            "form no assembly to reconfigure; fly them with a script (flight.crazyswarm, "
+            "`transformars run`)")
     params = swarm.planner
     params = PlannerParams(
         c1=params.c1 if c1 is None else float(c1),

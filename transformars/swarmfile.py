@@ -93,7 +93,7 @@ TOP_LEVEL_KEYS: tuple[str, ...] = (
 )
 """Keys allowed at the top level of a swarm file."""
 
-UNIT_KEYS: tuple[str, ...] = ("id", "cell", "uri", "fault", "efficiency")
+UNIT_KEYS: tuple[str, ...] = ("id", "cell", "position", "uri", "fault", "efficiency")
 """Keys allowed in one entry of ``units``."""
 
 UNIT_TYPE_KEYS: tuple[str, ...] = (
@@ -686,14 +686,28 @@ def _units(rd: _Reader, node: Node, ut: UnitType) -> list[Unit]:
     uris: dict[str, int] = {}
     for k, item in enumerate(items):
         field = f"units[{k}]"
-        m = rd.mapping(item, field, UNIT_KEYS, required=("id", "cell"),
-                       what="a unit (mapping with id and cell)")
+        m = rd.mapping(item, field, UNIT_KEYS, required=("id",),
+                       what="a unit (mapping with id and cell, or id and position)")
         uid = rd.ident(m["id"], f"{field}.id")
         if uid in ids:
             rd.fail(m["id"], f"{field}.id", f"duplicate id {uid!r} (already used by "
                                             f"units[{ids[uid]}])")
         ids[uid] = k
-        cell = rd.cell(m["cell"], f"{field}.cell")
+        has_cell, has_pos = not _is_null(m.get("cell")), not _is_null(m.get("position"))
+        if has_cell == has_pos:
+            rd.fail(item, field, "give either cell (a unit of the assembly) or position (an "
+                                 "independent vehicle), not " + ("both" if has_cell else
+                                                                 "neither"))
+        if k > 0 and has_pos != (units[0].position is not None):
+            rd.fail(item, field, "every unit needs a position when one has (independent "
+                                 "vehicles), or a cell when one has (one assembly); units[0] "
+                                 "has " + ("a position" if units[0].position else "a cell"))
+        position = None
+        if has_pos:
+            position = rd.point(m["position"], f"{field}.position")
+            cell = (2 * k, 0)  # a placeholder, adjacent to no other unit's: never docked
+        else:
+            cell = rd.cell(m["cell"], f"{field}.cell")
         if cell in cells:
             other = cells[cell]
             rd.fail(m["cell"], f"{field}.cell", f"cell [{cell[0]}, {cell[1]}] is already taken "
@@ -715,10 +729,12 @@ def _units(rd: _Reader, node: Node, ut: UnitType) -> list[Unit]:
             declared = tuple(rd.quantity(v, f"{f_eff}[{r}]", "efficiency")
                              for r, v in enumerate(enodes))
         units.append(Unit(id=uid, cell=cell, fault=fault,
-                          efficiency=effective_efficiency(fault, declared, ut.n_rotors), uri=uri))
-        cell_nodes.append(m["cell"])
-    _connectivity(rd, [u.cell for u in units], [u.id for u in units], cell_nodes,
-                  [f"units[{k}].cell" for k in range(len(units))], "unit")
+                          efficiency=effective_efficiency(fault, declared, ut.n_rotors), uri=uri,
+                          position=position))
+        cell_nodes.append(m["cell"] if has_cell else m["position"])
+    if units[0].position is None:
+        _connectivity(rd, [u.cell for u in units], [u.id for u in units], cell_nodes,
+                      [f"units[{k}].cell" for k in range(len(units))], "unit")
     n_faulty = sum(u.faulty for u in units)
     if n_faulty > MAX_FAULTY_UNITS:
         rd.fail(node, "units", f"{n_faulty} faulty units are more than {MAX_FAULTY_UNITS} "
@@ -1157,7 +1173,11 @@ def swarm_to_dict(swarm: Swarm) -> dict:
     out["origin"] = list(swarm.origin)
     units = []
     for u in swarm.units:
-        d: dict[str, Any] = {"id": u.id, "cell": list(u.cell), "fault": _fault_to_data(u.fault)}
+        d: dict[str, Any] = {"id": u.id, "fault": _fault_to_data(u.fault)}
+        if u.position is not None:
+            d["position"] = [float(v) for v in u.position]
+        else:
+            d["cell"] = list(u.cell)
         if u.uri is not None:
             d["uri"] = u.uri
         if tuple(u.efficiency) != effective_efficiency(u.fault, None, ut.n_rotors):

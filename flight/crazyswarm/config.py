@@ -1,0 +1,201 @@
+"""Crazyswarm configuration without ROS: ``crazyflies.yaml`` (Crazyswarm2 fileversion 3, and
+Crazyswarm v1) or a swarm file, read into robots and a swarm model the transports fly.
+
+Crazyswarm2 (``crazyflie/config/crazyflies.yaml``, ``fileversion: 3``)::
+
+    fileversion: 3
+    robots:
+      cf231:
+        enabled: true
+        uri: radio://0/80/2M/E7E7E7E7E7
+        initial_position: [0.0, 0.0, 0.0]
+        type: cf21
+    robot_types:
+      cf21: {...}
+    all: {...}
+
+Crazyswarm v1 (``ros_ws/src/crazyswarm/launch/crazyflies.yaml``)::
+
+    crazyflies:
+      - {id: 1, channel: 100, initialPosition: [1.5, 1.5, 0.0], type: default}
+
+Robots that are not ``enabled`` are left out; the others keep their file order. Every robot
+becomes an independent vehicle of unit type ``cf21`` at its initial position (x, y; the
+vehicles start on the ground), named by its robot name; a v1 robot ``id: 7, channel: 100`` is
+``cf7`` at ``radio://0/100/2M/E7E7E7E707``. Only the keys above are read; the others
+(``robot_types`` details, ``firmware_params``, ``firmware_logging``, ``motion_capture``,
+``reference_frame``, ``all``) are accepted and ignored.
+
+A swarm file (``unit_type`` and ``units``) is read by :func:`transformars.swarmfile.load_swarm`
+as it is: its units are the robots, a MARS's units at their cells' centres.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import yaml
+
+from transformars.errors import SwarmFileError
+from transformars.model import CF21, Swarm, Unit
+
+__all__ = ["Robot", "CrazyswarmConfig", "load_config", "robot_number"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Robot:
+    """One robot of the configuration.
+
+    Attributes
+    ----------
+    name : str
+        Its name (``cf231``), the unit id on the transport.
+    uri : str or None
+        Its address (``radio://...``, ``udp://...``).
+    initial_position : ndarray, shape (3,)
+        m, world frame.
+    type : str
+        Its robot type in the file (``cf21``), informative.
+    """
+
+    name: str
+    uri: str | None
+    initial_position: np.ndarray
+    type: str = "cf21"
+
+
+@dataclasses.dataclass(frozen=True)
+class CrazyswarmConfig:
+    """What :func:`load_config` read: the robots in file order and the swarm model.
+
+    Attributes
+    ----------
+    robots : tuple of Robot
+    swarm : transformars.model.Swarm
+        Independent ``cf21`` vehicles for a ``crazyflies.yaml``; the swarm file as loaded.
+    path : str
+    """
+
+    robots: tuple[Robot, ...]
+    swarm: Swarm
+    path: str
+
+
+def robot_number(name: str) -> int | None:
+    """The number at the end of a robot's name (``cf231`` -> 231), or None."""
+    m = re.search(r"(\d+)$", name)
+    return int(m.group(1)) if m else None
+
+
+def _fail(path: str, field: str, message: str) -> SwarmFileError:
+    return SwarmFileError(f"{path}: {field}: {message}")
+
+
+def _position(path: str, field: str, value: Any) -> np.ndarray:
+    try:
+        p = np.asarray(value, dtype=float).reshape(3)
+    except (TypeError, ValueError):
+        raise _fail(path, field, f"expected [x, y, z] in m, got {value!r}") from None
+    if not np.all(np.isfinite(p)):
+        raise _fail(path, field, f"expected finite numbers, got {value!r}")
+    return p
+
+
+def _v3(path: str, doc: Mapping[str, Any]) -> list[Robot]:
+    robots = doc.get("robots")
+    if not isinstance(robots, Mapping):
+        raise _fail(path, "robots", "expected a mapping of robot names to robots")
+    out = []
+    for name, r in robots.items():
+        field = f"robots.{name}"
+        if not isinstance(r, Mapping):
+            raise _fail(path, field, "expected a mapping (enabled, uri, initial_position, type)")
+        if not r.get("enabled", True):
+            continue
+        if "initial_position" not in r:
+            raise _fail(path, f"{field}.initial_position", "missing")
+        uri = r.get("uri")
+        out.append(Robot(str(name), None if uri is None else str(uri),
+                         _position(path, f"{field}.initial_position", r["initial_position"]),
+                         str(r.get("type", "cf21"))))
+    return out
+
+
+def _v1(path: str, doc: Mapping[str, Any]) -> list[Robot]:
+    items = doc.get("crazyflies")
+    if not isinstance(items, list):
+        raise _fail(path, "crazyflies", "expected a list of robots")
+    out = []
+    for k, r in enumerate(items):
+        field = f"crazyflies[{k}]"
+        if not isinstance(r, Mapping) or "id" not in r:
+            raise _fail(path, field, "expected a mapping with id, channel and initialPosition")
+        try:
+            rid, channel = int(r["id"]), int(r.get("channel", 100))
+        except (TypeError, ValueError):
+            raise _fail(path, field, "id and channel must be integers") from None
+        if not 0 <= rid <= 255:
+            raise _fail(path, f"{field}.id", f"must be 0..255 (the address byte), got {rid}")
+        pos = _position(path, f"{field}.initialPosition", r.get("initialPosition"))
+        out.append(Robot(f"cf{rid}", f"radio://0/{channel}/2M/E7E7E7E7{rid:02X}", pos,
+                         str(r.get("type", "default"))))
+    return out
+
+
+def load_config(path: str | os.PathLike) -> CrazyswarmConfig:
+    """Read a ``crazyflies.yaml`` (fileversion 3 or v1) or a swarm file.
+
+    Raises
+    ------
+    SwarmFileError
+        For a file that is none of them, or a robot without a usable initial position, or
+        no enabled robot (the message names the file and the field).
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh)
+    except OSError as exc:
+        raise SwarmFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise SwarmFileError(f"{path}: not YAML: {exc}") from None
+    if isinstance(doc, Mapping) and "units" in doc and "unit_type" in doc:
+        from transformars.swarmfile import load_swarm
+
+        swarm = load_swarm(path)
+        starts = swarm.start_positions()
+        robots = tuple(Robot(u.id, u.uri, starts[k], swarm.unit_type.name)
+                       for k, u in enumerate(swarm.units))
+        return CrazyswarmConfig(robots, swarm, path)
+    if not isinstance(doc, Mapping):
+        raise SwarmFileError(f"{path}: expected a crazyflies.yaml (robots, fileversion 3; or "
+                             "crazyflies, v1) or a swarm file (unit_type, units)")
+    if "robots" in doc:
+        version = doc.get("fileversion", 3)
+        if version != 3:
+            raise _fail(path, "fileversion", f"expected 3 (Crazyswarm2), got {version!r}")
+        robots = _v3(path, doc)
+    elif "crazyflies" in doc:
+        robots = _v1(path, doc)
+    else:
+        raise SwarmFileError(f"{path}: expected robots (Crazyswarm2) or crazyflies (Crazyswarm "
+                             "v1) at the top level")
+    if not robots:
+        raise SwarmFileError(f"{path}: no enabled robot")
+    names = [r.name for r in robots]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise SwarmFileError(f"{path}: robot names used twice: {', '.join(dup)}")
+    units = tuple(Unit(id=r.name, cell=(2 * k, 0), uri=r.uri,
+                       position=tuple(float(v) for v in r.initial_position))
+                  for k, r in enumerate(robots))
+    name = re.sub(r"[^A-Za-z0-9_-]", "_", os.path.splitext(os.path.basename(path))[0]) or "cfs"
+    # the path of a swarm model that is no file: the SITL is served a swarm file written from
+    # it (flight.pipeline.open_flight), never the crazyflies.yaml
+    swarm = Swarm(name=name, unit_type=CF21, units=units, path=f"{path} (robots)")
+    return CrazyswarmConfig(tuple(robots), swarm, path)
