@@ -47,9 +47,10 @@ def run(args: argparse.Namespace) -> int:
     from transformars.errors import SwarmFileError
 
     if not os.path.isfile(args.script):
-        raise SwarmFileError(f"{args.script}: no such script")
+        raise SwarmFileError(args.script, None, "SCRIPT.py", "no such script")
     if not (math.isfinite(args.speed) and args.speed > 0):
-        raise SwarmFileError(f"--speed must be a positive finite number, got {args.speed}")
+        raise SwarmFileError("arguments", None, "--speed",
+                             f"must be a positive finite number, got {args.speed}")
     load_config(args.crazyflies)  # a bad file is reported here, before the script starts
     env = dict(os.environ)
     env[ENV_CRAZYFLIES] = os.path.abspath(args.crazyflies)

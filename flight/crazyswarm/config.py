@@ -93,7 +93,7 @@ def robot_number(name: str) -> int | None:
 
 
 def _fail(path: str, field: str, message: str) -> SwarmFileError:
-    return SwarmFileError(f"{path}: {field}: {message}")
+    return SwarmFileError(path, None, field, message)
 
 
 def _position(path: str, field: str, value: Any) -> np.ndarray:
@@ -161,9 +161,9 @@ def load_config(path: str | os.PathLike) -> CrazyswarmConfig:
         with open(path, encoding="utf-8") as fh:
             doc = yaml.safe_load(fh)
     except OSError as exc:
-        raise SwarmFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        raise _fail(path, "<file>", f"cannot read: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
-        raise SwarmFileError(f"{path}: not YAML: {exc}") from None
+        raise _fail(path, "<document>", f"not YAML: {exc}") from None
     if isinstance(doc, Mapping) and "units" in doc and "unit_type" in doc:
         from transformars.swarmfile import load_swarm
 
@@ -173,8 +173,8 @@ def load_config(path: str | os.PathLike) -> CrazyswarmConfig:
                        for k, u in enumerate(swarm.units))
         return CrazyswarmConfig(robots, swarm, path)
     if not isinstance(doc, Mapping):
-        raise SwarmFileError(f"{path}: expected a crazyflies.yaml (robots, fileversion 3; or "
-                             "crazyflies, v1) or a swarm file (unit_type, units)")
+        raise _fail(path, "<document>", "expected a crazyflies.yaml (robots, fileversion 3; "
+                    "or crazyflies, v1) or a swarm file (unit_type, units)")
     if "robots" in doc:
         version = doc.get("fileversion", 3)
         if version != 3:
@@ -183,14 +183,14 @@ def load_config(path: str | os.PathLike) -> CrazyswarmConfig:
     elif "crazyflies" in doc:
         robots = _v1(path, doc)
     else:
-        raise SwarmFileError(f"{path}: expected robots (Crazyswarm2) or crazyflies (Crazyswarm "
-                             "v1) at the top level")
+        raise _fail(path, "<document>", "expected robots (Crazyswarm2) or crazyflies "
+                    "(Crazyswarm v1) at the top level")
     if not robots:
-        raise SwarmFileError(f"{path}: no enabled robot")
+        raise _fail(path, "robots", "no enabled robot")
     names = [r.name for r in robots]
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise SwarmFileError(f"{path}: robot names used twice: {', '.join(dup)}")
+        raise _fail(path, "robots", f"robot names used twice: {', '.join(dup)}")
     units = tuple(Unit(id=r.name, cell=(2 * k, 0), uri=r.uri,
                        position=tuple(float(v) for v in r.initial_position))
                   for k, r in enumerate(robots))

@@ -134,9 +134,10 @@ class Crazyflie:
     # --- high-level commander -------------------------------------------------------------
     def setGroupMask(self, groupMask: int) -> None:
         """Set the robot's 8-bit group mask (a broadcast or command with a mask acts when
-        the masks share a bit; mask 0 addresses everyone). Returns at once."""
+        the masks share a bit; mask 0 addresses everyone). Returns at once. The masks filter
+        here, on the flight side (the cflib transport keeps the vehicles' own
+        ``hlCommander.groupmask`` for its broadcasts)."""
         self.groupMask = int(groupMask) & 0xFF
-        self.setParam("hlCommander.groupmask", self.groupMask)
 
     def takeoff(self, targetHeight: float, duration: float, groupMask: int = 0) -> None:
         """Rise vertically to ``targetHeight`` (m, world z) in ``duration`` (s), then hover.

@@ -78,19 +78,21 @@ def settings_from_env(env: Mapping[str, str] | None = None) -> Settings:
     env = os.environ if env is None else env
     path = env.get(ENV_CRAZYFLIES, "").strip()
     if not path:
-        raise SwarmFileError(f"{ENV_CRAZYFLIES} is not set: name the crazyflies.yaml or swarm "
-                             "file (or run the script with `transformars run SCRIPT.py "
-                             "--crazyflies FILE`)")
+        raise SwarmFileError("environment", None, ENV_CRAZYFLIES,
+                             "not set: name the crazyflies.yaml or swarm file (or run the "
+                             "script with `transformars run SCRIPT.py --crazyflies FILE`)")
     raw_speed = env.get(ENV_SPEED, "1").strip() or "1"
     try:
         speed = float(raw_speed)
     except ValueError:
-        raise SwarmFileError(f"{ENV_SPEED}={raw_speed!r}: expected a number") from None
+        raise SwarmFileError("environment", None, ENV_SPEED,
+                             f"{raw_speed!r}: expected a number") from None
     if not (speed > 0 and speed < float("inf")):
-        raise SwarmFileError(f"{ENV_SPEED}={raw_speed!r}: expected a positive finite number")
+        raise SwarmFileError("environment", None, ENV_SPEED,
+                             f"{raw_speed!r}: expected a positive finite number")
     lock = env.get(ENV_LOCKSTEP, "").strip().lower()
     if lock not in ("", "0", "1", "true", "false", "yes", "no"):
-        raise SwarmFileError(f"{ENV_LOCKSTEP}={lock!r}: expected 1 or 0")
+        raise SwarmFileError("environment", None, ENV_LOCKSTEP, f"{lock!r}: expected 1 or 0")
     return Settings(crazyflies=path, backend=env.get(ENV_BACKEND, "sim").strip() or "sim",
                     speed=speed, lockstep=lock in ("1", "true", "yes"),
                     log=env.get(ENV_LOG, "").strip() or None)
@@ -155,12 +157,13 @@ class Crazyswarm:
         self._close_lock = threading.Lock()
         self._recorder: StateRecorder | None = None
         try:
-            # cflib: log blocks at 100 Hz, so that LOG.csv holds at least 50 distinct states
-            # per second (the SITL measures at 50 Hz, and equal stamps are dropped)
+            # LOG.csv at 50 samples per second or more: an embedded SITL publishes its
+            # states at 100 Hz (best effort: one may drop), cflib logs at 100 Hz (10 ms)
             options = {"log_period_ms": 10} if s.backend == "cflib" else {}
             self.transport = self._stack.enter_context(open_flight(
                 self.config.swarm, backend=s.backend, speed=s.speed, lockstep=s.lockstep,
-                connect_timeout_s=connect_timeout_s, transport_options=options))
+                connect_timeout_s=connect_timeout_s, transport_options=options,
+                sitl_args=("--state-rate", "100")))
             if s.log:
                 self._recorder = StateRecorder(stream_to=s.log)
                 self.transport.add_state_listener(self._recorder)
