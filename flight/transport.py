@@ -35,6 +35,8 @@ __all__ = [
     "BufferedTransport",
     "StateListener",
     "FAILSAFE_EVENTS",
+    "SetpointKind",
+    "StreamedSetpoint",
 ]
 
 
@@ -178,6 +180,52 @@ class TransportEvent:
         }
 
 
+class SetpointKind(enum.Enum):
+    """What a streamed setpoint commands (the Crazyflie's generic-commander setpoint types)."""
+
+    POSITION = "position"
+    """Absolute position and yaw."""
+    VELOCITY_WORLD = "velocity_world"
+    """World-frame velocity and yaw rate (the position follows)."""
+    HOVER = "hover"
+    """Body-frame horizontal velocity, yaw rate and an absolute height."""
+    FULL_STATE = "full_state"
+    """Position, velocity, acceleration, yaw and body rates."""
+
+
+@dataclass(frozen=True)
+class StreamedSetpoint:
+    """One streamed setpoint for :meth:`Transport.send_setpoint`.
+
+    Attributes
+    ----------
+    kind : SetpointKind
+    position : tuple of float
+        m, world frame (POSITION, FULL_STATE).
+    velocity : tuple of float
+        m/s: world frame (VELOCITY_WORLD, FULL_STATE), body frame (HOVER; z unused).
+    acceleration : tuple of float
+        m/s^2 (FULL_STATE).
+    yaw : float
+        rad (POSITION, FULL_STATE).
+    yaw_rate : float
+        rad/s (VELOCITY_WORLD, HOVER).
+    omega : tuple of float
+        Body rates, rad/s (FULL_STATE).
+    z : float
+        Height, m (HOVER).
+    """
+
+    kind: SetpointKind
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    acceleration: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw: float = 0.0
+    yaw_rate: float = 0.0
+    omega: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    z: float = 0.0
+
+
 StateListener = Callable[[UnitState], None]
 """Called with every state the transport receives (from the transport's own thread)."""
 
@@ -203,6 +251,11 @@ class Transport(abc.ABC):
     slow_uploads: bool = False
     #: True when :meth:`inject_fault` works (the SITL fails the unit; Crazyflies play it).
     injects_faults: bool = False
+    #: True when :meth:`send_setpoint` and :meth:`notify_setpoints_stop` work (streamed
+    #: setpoints, as a Crazyflie's generic commander takes them).
+    streaming_setpoints: bool = False
+    #: True when :meth:`set_param` and :meth:`get_param` reach the vehicles' parameters.
+    parameters: bool = False
 
     # --- life cycle -------------------------------------------------------------------------
     @property
@@ -361,6 +414,57 @@ class Transport(abc.ABC):
         raise UnsupportedError(f"this transport ({type(self).__name__}) cannot inject faults "
                                "(--inject needs a simulated vehicle or a backend that plays "
                                "faults)")
+
+    def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
+        """Stream one setpoint to ``unit`` (only where :attr:`streaming_setpoints`). Streamed
+        setpoints outrank the high-level commands (take-off, land, go-to, trajectories)
+        until :meth:`notify_setpoints_stop`; a vehicle that gets none for 0.5 s levels out,
+        after 2 s it stops its motors (the Crazyflie's commander watchdog). Returns at once.
+
+        Raises
+        ------
+        UnsupportedError
+            On a transport without streamed setpoints (the default).
+        """
+        from transformars.errors import UnsupportedError
+
+        raise UnsupportedError(f"this transport ({type(self).__name__}) cannot stream "
+                               "setpoints")
+
+    def notify_setpoints_stop(self, units: Sequence[str], remain_valid_ms: int = 100) -> None:
+        """Hand ``units`` back to the high-level commands after streamed setpoints (the last
+        one stays valid ``remain_valid_ms`` ms where the vehicle honours it). Returns at once.
+        Default: nothing to hand back (no streamed setpoints)."""
+        return None
+
+    def set_param(self, unit: str, name: str, value: float) -> None:
+        """Set the vehicle parameter ``name`` (``group.name``) of ``unit``; a name the
+        vehicle lacks warns once and is ignored. Only where :attr:`parameters`. Returns once
+        sent.
+
+        Raises
+        ------
+        UnsupportedError
+            On a transport without vehicle parameters (the default).
+        """
+        from transformars.errors import UnsupportedError
+
+        raise UnsupportedError(f"this transport ({type(self).__name__}) has no vehicle "
+                               "parameters")
+
+    def get_param(self, unit: str, name: str) -> float | None:
+        """The vehicle parameter ``name`` of ``unit`` (None, with a warning once, when the
+        vehicle lacks it). Only where :attr:`parameters`; blocks until read.
+
+        Raises
+        ------
+        UnsupportedError
+            On a transport without vehicle parameters (the default).
+        """
+        from transformars.errors import UnsupportedError
+
+        raise UnsupportedError(f"this transport ({type(self).__name__}) has no vehicle "
+                               "parameters")
 
     def lost_units(self) -> tuple[str, ...]:
         """Units silent for longer than the link timeout (they fail safe on their own; nobody

@@ -694,10 +694,12 @@ def _units(rd: _Reader, node: Node, ut: UnitType) -> list[Unit]:
                                             f"units[{ids[uid]}])")
         ids[uid] = k
         has_cell, has_pos = not _is_null(m.get("cell")), not _is_null(m.get("position"))
-        if has_cell == has_pos:
+        if not has_cell and not has_pos:
+            rd.fail(item, f"{field}.cell", "missing required field (a grid cell [i, j]; or a "
+                                           "position [x, y, z] for an independent vehicle)")
+        if has_cell and has_pos:
             rd.fail(item, field, "give either cell (a unit of the assembly) or position (an "
-                                 "independent vehicle), not " + ("both" if has_cell else
-                                                                 "neither"))
+                                 "independent vehicle), not both")
         if k > 0 and has_pos != (units[0].position is not None):
             rd.fail(item, field, "every unit needs a position when one has (independent "
                                  "vehicles), or a cell when one has (one assembly); units[0] "

@@ -47,6 +47,8 @@ from flight.transport import (
     BufferedTransport,
     EventKind,
     LinkStatus,
+    SetpointKind,
+    StreamedSetpoint,
     TransportEvent,
     UnitState,
 )
@@ -246,6 +248,8 @@ class CflibTransport(BufferedTransport):
     docking = False
     slow_uploads = True  # memory writes over the radio: wait_uploads blocks until done
     injects_faults = True  # played on the flight side (inject_fault)
+    streaming_setpoints = True  # the generic commander's setpoints (cflib's Commander)
+    parameters = True  # the firmware's parameter table (cflib's Param)
 
     def __init__(
         self,
@@ -282,12 +286,10 @@ class CflibTransport(BufferedTransport):
             raise CommandRejectedError(
                 f"units {', '.join(missing)} have no uri in {swarm.path}: the cflib backend "
                 "needs radio://, usb:// or udp:// addresses")
-        ut = swarm.unit_type
-        origin = np.asarray(swarm.origin, dtype=float)
+        starts = swarm.start_positions()  # cell centres, or independent vehicles' positions
         self._links: dict[str, _Link] = {}
         for k, u in enumerate(swarm.units):
-            home = origin + np.array([u.cell[0] * ut.spacing, u.cell[1] * ut.spacing, 0.0])
-            self._links[u.id] = _Link(u.id, str(u.uri), k, home, bool(u.faulty))
+            self._links[u.id] = _Link(u.id, str(u.uri), k, starts[k], bool(u.faulty))
         self.cache_dir = default_cache_dir() if cache_dir is None else cache_dir
         self.link_timeout_s = float(link_timeout_s)
         self.log_period_ms = int(log_period_ms)
@@ -313,7 +315,7 @@ class CflibTransport(BufferedTransport):
         self.detection = detection or DetectionParams()
         self.motor_log_period_ms = int(motor_log_period_ms)
         self.motor_signature = bool(motor_signature)
-        self._n_rotors = int(ut.n_rotors)
+        self._n_rotors = int(swarm.unit_type.n_rotors)
 
         self._init_state()
 
@@ -334,6 +336,7 @@ class CflibTransport(BufferedTransport):
         self._failsafe_started = False
         self._lost_at = 0.0
         self._last_command = 0.0
+        self._param_warned: set[tuple[str, str]] = set()
         self.connect_times: dict[str, float] = {}
         from transformars.grid import components
 
@@ -930,6 +933,62 @@ class CflibTransport(BufferedTransport):
         x, y, z = (float(v) for v in goal)
         self._hl_command(units, lambda hlc, g: hlc.go_to(
             x, y, z, float(yaw), float(duration_s), relative=bool(relative), group_mask=g))
+
+    def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
+        """Stream one setpoint through cflib's commander (the firmware's generic commander:
+        it outranks the high-level commander until :meth:`notify_setpoints_stop`). Returns
+        once sent."""
+        us, lost = self._check([unit])
+        self._raise_lost(lost, us)
+        cmd = self._links[unit].cf.commander
+        sp = setpoint
+        deg = math.degrees
+        if sp.kind is SetpointKind.POSITION:
+            cmd.send_position_setpoint(*sp.position, deg(sp.yaw))
+        elif sp.kind is SetpointKind.VELOCITY_WORLD:
+            cmd.send_velocity_world_setpoint(*sp.velocity, deg(sp.yaw_rate))
+        elif sp.kind is SetpointKind.HOVER:
+            cmd.send_hover_setpoint(sp.velocity[0], sp.velocity[1], deg(sp.yaw_rate), sp.z)
+        else:
+            # a yaw-only attitude (the thrust direction follows from the acceleration); the
+            # firmware reads the rates as milliradians/s after cflib's x1000: pass rad/s
+            q = (0.0, 0.0, math.sin(sp.yaw / 2.0), math.cos(sp.yaw / 2.0))
+            cmd.send_full_state_setpoint(sp.position, sp.velocity, sp.acceleration, q,
+                                         *sp.omega)
+
+    def notify_setpoints_stop(self, units: Sequence[str], remain_valid_ms: int = 100) -> None:
+        """``notifySetpointsStop`` to each unit: its high-level commander flies again."""
+        us, lost = self._check(units)
+        for u in us:
+            self._links[u].cf.commander.send_notify_setpoint_stop(int(remain_valid_ms))
+        self._raise_lost(lost, us)
+
+    def set_param(self, unit: str, name: str, value: float) -> None:
+        """Set the firmware parameter ``name`` of ``unit`` (cflib's ``Param.set_value``); a
+        name its TOC lacks warns once. Returns once sent."""
+        us, lost = self._check([unit])
+        self._raise_lost(lost, us)
+        try:
+            self._links[unit].cf.param.set_value(name, value)
+        except KeyError:
+            self._warn_param(unit, name)
+
+    def get_param(self, unit: str, name: str) -> float | None:
+        """The firmware parameter ``name`` of ``unit`` (read over the link; None, with a
+        warning once, when its TOC lacks it). Blocks until read."""
+        us, lost = self._check([unit])
+        self._raise_lost(lost, us)
+        try:
+            value = self._links[unit].cf.param.get_value(name)
+        except KeyError:
+            self._warn_param(unit, name)
+            return None
+        return float(value)
+
+    def _warn_param(self, unit: str, name: str) -> None:
+        if (unit, name) not in self._param_warned:
+            self._param_warned.add((unit, name))
+            log.warning("%s: no parameter %s in its firmware (ignored)", unit, name)
 
     def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
                           byte_offset: int = 0) -> None:

@@ -14,6 +14,7 @@ docs/flight.md and docs/protocol.md have the details.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import threading
 import time as _time
@@ -27,12 +28,16 @@ from flight.transport import (
     BufferedTransport,
     EventKind,
     LinkStatus,
+    SetpointKind,
+    StreamedSetpoint,
     TransportEvent,
     UnitState,
 )
 from sim_backend import protocol as P
 from sim_backend.launch import ChildProcess, start_server
 from transformars.vehicle_links.crtp import TRAJECTORY_MEMORY_BYTES
+
+log = logging.getLogger("flight.backends.zenoh_sim")
 
 __all__ = [
     "ZenohSimTransport",
@@ -162,6 +167,7 @@ class ZenohSimTransport(BufferedTransport):
     scheduled_start = True
     docking = True
     injects_faults = True
+    streaming_setpoints = True
     trajectory_memory_bytes = TRAJECTORY_MEMORY_BYTES  # as on a Crazyflie (31 pieces)
 
     def __init__(
@@ -202,6 +208,9 @@ class ZenohSimTransport(BufferedTransport):
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
         self._failsafe_status = 0
+        self._streamed: set[str] = set()  # units whose streamed setpoints have priority
+        # unit -> (position reference m, yaw rad, SITL time s) of its last streamed setpoint
+        self._stream_ref: dict[str, tuple[np.ndarray, float, float]] = {}
         self._session: Any = None
         self._pubs: dict[str, Any] = {}
         self._subs: list[Any] = []
@@ -486,12 +495,10 @@ class ZenohSimTransport(BufferedTransport):
         return seq
 
     def _send(self, units: Sequence[str], msg: Any) -> None:
-        us = self._known(units)
-        if len(us) == len(self._ids) and set(us) == self._id_set and len(us) > 1:
-            self._put("all", msg)
-        else:
-            for u in us:
-                self._put("cmd/" + u, msg)
+        # one key per unit, always: Zenoh orders the messages of one key, not of two, so a
+        # command to everyone must not overtake (or be overtaken by) one to a single unit
+        for u in self._known(units):
+            self._put("cmd/" + u, msg)
 
     def set_failsafe_status(self, active: bool) -> None:
         """Report in the heartbeat that the flight side is in fail-safe (status 1)."""
@@ -501,13 +508,74 @@ class ZenohSimTransport(BufferedTransport):
         """Arm or disarm ``units``. Returns at once."""
         self._send(units, P.Arm(armed))
 
+    def _high_level(self, units: Sequence[str]) -> tuple[str, ...]:
+        """The units a high-level command reaches: streamed setpoints outrank it until
+        :meth:`notify_setpoints_stop`, as on a Crazyflie (a warning names the others)."""
+        us = self._known(units)
+        with self._lock:
+            held = [u for u in us if u in self._streamed]
+        if held:
+            log.warning("high-level command to %s ignored: streamed setpoints have priority "
+                        "until notify_setpoints_stop", ", ".join(held))
+            return tuple(u for u in us if u not in held)
+        return tuple(us)
+
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """Take off to ``height_m`` (m, world z) in ``duration_s`` (s). Returns at once."""
-        self._send(units, P.Takeoff(float(height_m), float(duration_s)))
+        us = self._high_level(units)
+        if us:
+            self._send(us, P.Takeoff(float(height_m), float(duration_s)))
 
     def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """Land to ``height_m`` (m) in ``duration_s`` (s), then motors off. Returns at once."""
-        self._send(units, P.Land(float(duration_s), float(height_m)))
+        us = self._high_level(units)
+        if us:
+            self._send(us, P.Land(float(duration_s), float(height_m)))
+
+    def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
+        """Stream one setpoint to ``unit`` (a full-state setpoint of the SITL). The velocity
+        kinds advance their position reference on the SITL clock from one setpoint to the
+        next (from the measured position at the first). Returns at once."""
+        (u,) = self._known([unit])
+        now = self.time()
+        sp = setpoint
+        with self._lock:
+            ref = self._stream_ref.get(u)
+            st = self._states.get(u)
+        if sp.kind in (SetpointKind.POSITION, SetpointKind.FULL_STATE):
+            pos, vel, acc, yaw = sp.position, sp.velocity, sp.acceleration, sp.yaw
+            if sp.kind is SetpointKind.POSITION:
+                vel = acc = (0.0, 0.0, 0.0)
+        else:
+            if ref is None:
+                p0 = st.position if st is not None else np.zeros(3)
+                ref = (np.array(p0, float), float(st.yaw if st is not None else 0.0), now)
+            p_ref, yaw_ref, t_ref = ref
+            dt = max(0.0, now - t_ref)
+            yaw = yaw_ref + sp.yaw_rate * dt
+            if sp.kind is SetpointKind.HOVER:
+                c, s_ = math.cos(yaw), math.sin(yaw)
+                vx, vy = sp.velocity[0], sp.velocity[1]
+                v = np.array([c * vx - s_ * vy, s_ * vx + c * vy, 0.0])
+            else:
+                v = np.array(sp.velocity, float)
+            p = p_ref + v * dt
+            if sp.kind is SetpointKind.HOVER:
+                p[2] = sp.z
+            pos, vel, acc = tuple(p), tuple(v), (0.0, 0.0, 0.0)
+        with self._lock:
+            self._streamed.add(u)
+            self._stream_ref[u] = (np.array(pos, float), float(yaw), now)
+        self._put("cmd/" + u, P.Setpoint(tuple(map(float, pos)), tuple(map(float, vel)),
+                                         tuple(map(float, acc)), float(yaw)))
+
+    def notify_setpoints_stop(self, units: Sequence[str], remain_valid_ms: int = 100) -> None:
+        """High-level commands reach ``units`` again. Returns at once."""
+        us = self._known(units)
+        with self._lock:
+            for u in us:
+                self._streamed.discard(u)
+                self._stream_ref.pop(u, None)
 
     def go_to(
         self,
@@ -520,7 +588,9 @@ class ZenohSimTransport(BufferedTransport):
     ) -> None:
         """Go to ``goal`` (m) with ``yaw`` (rad) in ``duration_s`` (s). Returns at once."""
         x, y, z = (float(v) for v in goal)
-        self._send(units, P.GoTo(x, y, z, float(yaw), float(duration_s), bool(relative)))
+        us = self._high_level(units)
+        if us:
+            self._send(us, P.GoTo(x, y, z, float(yaw), float(duration_s), bool(relative)))
 
     def upload_trajectory(
         self, unit: str, trajectory_id: int, pieces: Sequence[Any], byte_offset: int = 0
@@ -552,7 +622,7 @@ class ZenohSimTransport(BufferedTransport):
         the same reliable channel, so it can never overtake the upload it starts (the SITL
         applies messages in arrival order).
         """
-        us = self._known(units)
+        us = self._high_level(units)
         t0 = -1.0 if start_time is None else float(start_time)
         msg = P.StartTrajectory(int(trajectory_id), float(time_scale), bool(relative), t0,
                                 bool(reverse))
