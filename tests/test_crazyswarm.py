@@ -165,6 +165,24 @@ def test_body_rates_turn_the_thrust_axis_as_the_trajectory_does() -> None:
         assert dz == pytest.approx(np.cross(w_world, r[:, 2]), abs=1e-6)
 
 
+def test_the_dry_run_of_a_start_finds_the_closest_approach() -> None:
+    from flight.crazyswarm.separation import closest_approach
+    from trajectories.pieces import Piece, PiecewisePolynomial
+
+    def line(x0: float, vx: float) -> PiecewisePolynomial:  # x = x0 + vx t for 2 s
+        c = np.zeros((4, 8))
+        c[0, :2] = (x0, vx)
+        return PiecewisePolynomial((Piece(2.0, c),))
+
+    trajs = {"a": line(0.0, 0.5), "b": line(1.0, -0.5)}
+    offsets = {"a": np.zeros(3), "b": np.array([0.0, 0.1, 0.0])}
+    near = closest_approach(trajs, offsets, time_scale=2.0)
+    # they meet at t = 1 s of trajectory time, 0.1 m apart (y offset); 2 s at time scale 2
+    assert near.units == ("a", "b") and near.distance == pytest.approx(0.1, abs=1e-9)
+    assert near.t == pytest.approx(2.0, abs=0.05)
+    assert closest_approach({"a": trajs["a"]}, offsets) is None
+
+
 # ------------------------------------------------------------------ the examples
 
 

@@ -18,8 +18,10 @@ from typing import Any
 import numpy as np
 
 from flight.api import TimeHelper as _Clock
+from flight.crazyswarm.separation import Approach, closest_approach
 from flight.errors import CommandRejectedError
 from flight.transport import LinkStatus, Transport
+from trajectories.pieces import PiecewisePolynomial
 from transformars.errors import UnsupportedError
 from transformars.vehicle_links.crtp import PIECE_BYTES
 
@@ -123,6 +125,7 @@ class Crazyflie:
         self.initialPosition = np.array(initial_position, dtype=float)
         self.groupMask = 0
         self._params = ParamTable()
+        self.uploaded: dict[int, PiecewisePolynomial] = {}  # trajectory id -> what was sent
 
     def __repr__(self) -> str:
         return f"Crazyflie({self.name!r})"
@@ -165,6 +168,7 @@ class Crazyflie:
         ``trajectoryId``. Blocks until written where the link is slow (a radio)."""
         self._transport.upload_trajectory(self.name, int(trajectoryId), list(trajectory.pieces),
                                           int(pieceOffset) * PIECE_BYTES)
+        self.uploaded[int(trajectoryId)] = PiecewisePolynomial.from_pieces(trajectory.pieces)
         if self._transport.slow_uploads:
             self._transport.wait_uploads()
 
@@ -290,12 +294,17 @@ class CrazyflieServer:
     crazyfliesById : dict of int to Crazyflie
         Keyed by the number in the robot's name (``cf231`` -> 231).
     crazyfliesByName : dict of str to Crazyflie
+    near_misses : list of flight.crazyswarm.separation.Approach
+        What the dry runs of the broadcast ``startTrajectory`` calls found: robots that would
+        come closer than the unit type's spacing (each also logged as a warning).
     """
 
     def __init__(self, transport: Transport, crazyflies: Sequence[Crazyflie], *,
-                 rearm: bool = False) -> None:
+                 rearm: bool = False, spacing_m: float = 0.3) -> None:
         self._transport = transport
         self._rearm = rearm
+        self.spacing_m = float(spacing_m)
+        self.near_misses: list[Approach] = []  # what the dry runs of broadcast starts found
         self.crazyflies = list(crazyflies)
         self.crazyfliesById = {cf.id: cf for cf in self.crazyflies if cf.id is not None}
         self.crazyfliesByName = {cf.name: cf for cf in self.crazyflies}
@@ -337,9 +346,32 @@ class CrazyflieServer:
         """Every robot of the group starts its uploaded trajectory ``trajectoryId`` at the
         same time. Returns at once."""
         ids = self._group(groupMask)
-        if ids:
-            self._transport.start_trajectory(ids, int(trajectoryId), time_scale=float(timescale),
-                                             relative=bool(relative), reverse=bool(reverse))
+        if not ids:
+            return
+        if not reverse:
+            self._check_separation(ids, int(trajectoryId), bool(relative), float(timescale))
+        self._transport.start_trajectory(ids, int(trajectoryId), time_scale=float(timescale),
+                                         relative=bool(relative), reverse=bool(reverse))
+
+    def _check_separation(self, ids: Sequence[str], trajectory_id: int, relative: bool,
+                          timescale: float) -> None:
+        """The dry run of a broadcast start: warn when the robots would come closer than
+        the unit type's spacing (a near miss is an event only, never refused)."""
+        states = self._transport.states()
+        trajs, offsets = {}, {}
+        for u in ids:
+            traj = self.crazyfliesByName[u].uploaded.get(trajectory_id)
+            if traj is None or u not in states:
+                continue
+            trajs[u] = traj
+            offsets[u] = (states[u].position - traj.evaluate(0.0)[:3] if relative
+                          else np.zeros(3))
+        near = closest_approach(trajs, offsets, time_scale=timescale)
+        if near is not None and near.distance < self.spacing_m:
+            log.warning("trajectory %d: %s and %s come within %.3f m of each other %.2f s after "
+                        "the start (closer than the %.2f m spacing): a near miss", trajectory_id,
+                        *near.units, near.distance, near.t, self.spacing_m)
+            self.near_misses.append(near)
 
     def arm(self, arm: bool = True) -> None:
         """Arm (or disarm) every robot (see :meth:`Crazyflie.arm`). Returns at once."""

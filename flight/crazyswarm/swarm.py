@@ -173,7 +173,8 @@ class Crazyswarm:
             rearm = s.backend == "sim"  # the SITL plays Crazyflie 2.1s: this layer re-arms
             cfs = [Crazyflie(self.transport, r.name, r.initial_position, r.uri,
                              robot_number(r.name), rearm=rearm) for r in self.config.robots]
-            self.allcfs = CrazyflieServer(self.transport, cfs, rearm=rearm)
+            self.allcfs = CrazyflieServer(self.transport, cfs, rearm=rearm,
+                                          spacing_m=self.config.swarm.unit_type.spacing)
             self.timeHelper = TimeHelper(self.transport)
             self.input = Input(simulated)
             self.transport.arm(self.transport.unit_ids, True)
