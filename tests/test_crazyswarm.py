@@ -210,7 +210,6 @@ def test_example_flies_on_the_sitl(example: str, tmp_path: object) -> None:
 
 
 @pytest.mark.integration
-@pytest.mark.xdist_group("crazyswarm_cflib")
 @pytest.mark.parametrize("example", EXAMPLES)
 def test_example_flies_through_cflib_on_emulated_crazyflies(example: str,
                                                            tmp_path: object) -> None:
