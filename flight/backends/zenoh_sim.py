@@ -14,6 +14,7 @@ docs/flight.md and docs/protocol.md have the details.
 from __future__ import annotations
 
 import json
+import logging
 import math
 import threading
 import time as _time
@@ -22,17 +23,22 @@ from typing import Any
 
 import numpy as np
 
+from flight.detection import DetectionParams, MotorSaturationWatch
 from flight.errors import CommandRejectedError, LinkLostError
 from flight.transport import (
     BufferedTransport,
     EventKind,
     LinkStatus,
+    SetpointKind,
+    StreamedSetpoint,
     TransportEvent,
     UnitState,
 )
 from sim_backend import protocol as P
 from sim_backend.launch import ChildProcess, start_server
 from transformars.vehicle_links.crtp import TRAJECTORY_MEMORY_BYTES
+
+log = logging.getLogger("flight.backends.zenoh_sim")
 
 __all__ = [
     "ZenohSimTransport",
@@ -123,6 +129,9 @@ def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
     return rows
 
 
+_AIRBORNE, _FAULTY = int(P.StateFlags.AIRBORNE), int(P.StateFlags.FAULTY)
+_MODE_NAMES = {int(m): m.name.lower() for m in P.Mode}
+
 LOCKSTEP_LINK_TIMEOUT_S = 5.0
 """Lock-step: wall s of silence from the SITL before the link counts as lost."""
 
@@ -149,7 +158,7 @@ class ZenohSimTransport(BufferedTransport):
         is lost after at least :data:`LOCKSTEP_LINK_TIMEOUT_S` (the SITL clock waits for the
         flight side, so a SITL process the machine did not schedule for a while has not let
         anything fly on); a unit whose states stop while the clock moves on is still
-        reported after ``link_timeout_s``.
+        reported after ``link_timeout_s``, of SITL time (the transport clock).
     heartbeat_hz : float
         Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
     lockstep : bool
@@ -157,11 +166,19 @@ class ZenohSimTransport(BufferedTransport):
     stall_timeout_s : float
         Lock-step: wall seconds a SITL that is heard but does not step may take before the
         wait gives up.
+    motor_watch : DetectionParams or None
+        Read rotor faults from the allocated rotor commands in the states (rigid physics), as
+        the cflib backend reads the Crazyflie's motor log: a ``fault`` event with the
+        ``motor_saturation`` signature (for a SITL that does not declare its faults,
+        ``--fault-declare-delay inf``; the flight driver then declares them,
+        :meth:`declare_fault`). None: the SITL's own FAULT events only.
     """
 
     scheduled_start = True
     docking = True
     injects_faults = True
+    declares_faults = True
+    streaming_setpoints = True
     trajectory_memory_bytes = TRAJECTORY_MEMORY_BYTES  # as on a Crazyflie (31 pieces)
 
     def __init__(
@@ -176,6 +193,7 @@ class ZenohSimTransport(BufferedTransport):
         heartbeat_hz: float = 20.0,
         lockstep: bool = False,
         stall_timeout_s: float = 30.0,
+        motor_watch: DetectionParams | None = None,
     ) -> None:
         self._swarm = P.validate_name(swarm_key, "swarm name")
         self._ids = tuple(P.validate_name(u, "unit id") for u in unit_ids)
@@ -191,6 +209,10 @@ class ZenohSimTransport(BufferedTransport):
         self.max_extrapolation_s = 0.02  # one state period of the SITL (50 Hz), s
 
         self._init_buffers(threading.Lock())
+        # faults read from the allocated rotor commands (a SITL that does not declare them)
+        self._motor_watch = ({} if motor_watch is None else
+                             {u: MotorSaturationWatch(u, 4, motor_watch)  # State.rotor_cmd: 4
+                              for u in self._ids})
         self._clock_t = -1.0  # latest SITL time heard, s
         self._clock_wall = 0.0  # monotonic wall time when it was heard
         self._speed = 1.0
@@ -202,6 +224,9 @@ class ZenohSimTransport(BufferedTransport):
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
         self._failsafe_status = 0
+        self._streamed: set[str] = set()  # units whose streamed setpoints have priority
+        # unit -> (position reference m, yaw rad, SITL time s) of its last streamed setpoint
+        self._stream_ref: dict[str, tuple[np.ndarray, float, float]] = {}
         self._session: Any = None
         self._pubs: dict[str, Any] = {}
         self._subs: list[Any] = []
@@ -384,6 +409,11 @@ class ZenohSimTransport(BufferedTransport):
             for st in new_states:
                 self._unit_heard[st.unit] = now
                 self._unit_silent.discard(st.unit)
+                watch = self._motor_watch.get(st.unit)
+                if watch is not None and len(st.rotor_cmd) == watch.n_rotors:
+                    found = watch.update(st.t, st.rotor_cmd, st.flying)
+                    if found is not None:
+                        self._events.append(found.event())
             listeners = self._store_states(new_states)
         for st in new_states:
             for fn in listeners:
@@ -396,20 +426,24 @@ class ZenohSimTransport(BufferedTransport):
 
     @staticmethod
     def _convert(s: P.State) -> UnitState:
-        f = P.StateFlags(s.flags)
+        # plain ints, not enum arithmetic: this runs for every unit of every state batch
+        f = int(s.flags)
+        mode = _MODE_NAMES.get(int(s.mode))
         return UnitState(
             unit=s.unit,
             t=float(s.t),
             position=np.array(s.pos, dtype=float),
             velocity=np.array(s.vel, dtype=float),
             yaw=float(s.yaw),
-            flying=bool(f & P.StateFlags.AIRBORNE),
+            flying=bool(f & _AIRBORNE),
             body=int(s.body),
-            faulty=bool(f & P.StateFlags.FAULTY),
+            faulty=bool(f & _FAULTY),
             cm=float(s.cm),
-            mode=P.Mode(s.mode).name.lower(),
+            mode=P.Mode(s.mode).name.lower() if mode is None else mode,
             roll=float(s.roll),
             pitch=float(s.pitch),
+            rotor_cmd=(tuple(float(c) for c in s.rotor_cmd)
+                       if f & P.StateFlags.ROTOR_COMMANDS else ()),
         )
 
     def _heartbeat_loop(self) -> None:
@@ -438,27 +472,34 @@ class ZenohSimTransport(BufferedTransport):
                         )
                     )
                     self._cond.notify_all()
-                elif self._status is LinkStatus.UP:
+                elif self._status is LinkStatus.UP and not self.lockstep:
                     self._check_units_heard(now)
 
     def _check_units_heard(self, now: float) -> None:
-        """A unit silent for ``link_timeout_s`` of wall clock while the SITL's clock moved on
-        without it (its states no longer come) is reported once as a ``link_lost`` event
-        naming it. Called with the lock held."""
+        """A unit whose states no longer come while the SITL's clock moves on is reported once
+        as a ``link_lost`` event naming it: free-running, once silent for ``link_timeout_s``
+        of wall clock (checked by the watchdog thread); in lock-step, once the SITL's clock
+        has run ``link_timeout_s`` past its last state (checked as each tick is reached, so
+        at the same SITL time on any machine). Called with the lock held."""
         for u in self._ids:
             st = self._states.get(u)
             heard = self._unit_heard.get(u)
             if st is None or heard is None or u in self._unit_silent:
                 continue
-            if now - heard > self.link_timeout_s and self._clock_t - st.t > 0.1:
+            lag = self._clock_t - st.t
+            if self.lockstep:
+                silence, clock = lag, "SITL time"
+            else:
+                silence, clock = (now - heard if lag > 0.1 else 0.0), "wall clock"
+            if silence > self.link_timeout_s:
                 self._unit_silent.add(u)
                 self._events.append(
                     TransportEvent(
                         EventKind.LINK_LOST,
                         self._clock_t,
                         (u,),
-                        f"unit {u} silent for {now - heard:.2f} s of wall clock",
-                        {"silence_s": round(now - heard, 3)},
+                        f"unit {u} silent for {silence:.2f} s of {clock}",
+                        {"silence_s": round(silence, 3)},
                     )
                 )
 
@@ -486,12 +527,10 @@ class ZenohSimTransport(BufferedTransport):
         return seq
 
     def _send(self, units: Sequence[str], msg: Any) -> None:
-        us = self._known(units)
-        if len(us) == len(self._ids) and set(us) == self._id_set and len(us) > 1:
-            self._put("all", msg)
-        else:
-            for u in us:
-                self._put("cmd/" + u, msg)
+        # one key per unit, always: Zenoh orders the messages of one key, not of two, so a
+        # command to everyone must not overtake (or be overtaken by) one to a single unit
+        for u in self._known(units):
+            self._put("cmd/" + u, msg)
 
     def set_failsafe_status(self, active: bool) -> None:
         """Report in the heartbeat that the flight side is in fail-safe (status 1)."""
@@ -501,13 +540,74 @@ class ZenohSimTransport(BufferedTransport):
         """Arm or disarm ``units``. Returns at once."""
         self._send(units, P.Arm(armed))
 
+    def _high_level(self, units: Sequence[str]) -> tuple[str, ...]:
+        """The units a high-level command reaches: streamed setpoints outrank it until
+        :meth:`notify_setpoints_stop`, as on a Crazyflie (a warning names the others)."""
+        us = self._known(units)
+        with self._lock:
+            held = [u for u in us if u in self._streamed]
+        if held:
+            log.warning("high-level command to %s ignored: streamed setpoints have priority "
+                        "until notify_setpoints_stop", ", ".join(held))
+            return tuple(u for u in us if u not in held)
+        return tuple(us)
+
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """Take off to ``height_m`` (m, world z) in ``duration_s`` (s). Returns at once."""
-        self._send(units, P.Takeoff(float(height_m), float(duration_s)))
+        us = self._high_level(units)
+        if us:
+            self._send(us, P.Takeoff(float(height_m), float(duration_s)))
 
     def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
         """Land to ``height_m`` (m) in ``duration_s`` (s), then motors off. Returns at once."""
-        self._send(units, P.Land(float(duration_s), float(height_m)))
+        us = self._high_level(units)
+        if us:
+            self._send(us, P.Land(float(duration_s), float(height_m)))
+
+    def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
+        """Stream one setpoint to ``unit`` (a full-state setpoint of the SITL). The velocity
+        kinds advance their position reference on the SITL clock from one setpoint to the
+        next (from the measured position at the first). Returns at once."""
+        (u,) = self._known([unit])
+        now = self.time()
+        sp = setpoint
+        with self._lock:
+            ref = self._stream_ref.get(u)
+            st = self._states.get(u)
+        if sp.kind in (SetpointKind.POSITION, SetpointKind.FULL_STATE):
+            pos, vel, acc, yaw = sp.position, sp.velocity, sp.acceleration, sp.yaw
+            if sp.kind is SetpointKind.POSITION:
+                vel = acc = (0.0, 0.0, 0.0)
+        else:
+            if ref is None:
+                p0 = st.position if st is not None else np.zeros(3)
+                ref = (np.array(p0, float), float(st.yaw if st is not None else 0.0), now)
+            p_ref, yaw_ref, t_ref = ref
+            dt = max(0.0, now - t_ref)
+            yaw = yaw_ref + sp.yaw_rate * dt
+            if sp.kind is SetpointKind.HOVER:
+                c, s_ = math.cos(yaw), math.sin(yaw)
+                vx, vy = sp.velocity[0], sp.velocity[1]
+                v = np.array([c * vx - s_ * vy, s_ * vx + c * vy, 0.0])
+            else:
+                v = np.array(sp.velocity, float)
+            p = p_ref + v * dt
+            if sp.kind is SetpointKind.HOVER:
+                p[2] = sp.z
+            pos, vel, acc = tuple(p), tuple(v), (0.0, 0.0, 0.0)
+        with self._lock:
+            self._streamed.add(u)
+            self._stream_ref[u] = (np.array(pos, float), float(yaw), now)
+        self._put("cmd/" + u, P.Setpoint(tuple(map(float, pos)), tuple(map(float, vel)),
+                                         tuple(map(float, acc)), float(yaw)))
+
+    def notify_setpoints_stop(self, units: Sequence[str], remain_valid_ms: int = 100) -> None:
+        """High-level commands reach ``units`` again. Returns at once."""
+        us = self._known(units)
+        with self._lock:
+            for u in us:
+                self._streamed.discard(u)
+                self._stream_ref.pop(u, None)
 
     def go_to(
         self,
@@ -520,7 +620,9 @@ class ZenohSimTransport(BufferedTransport):
     ) -> None:
         """Go to ``goal`` (m) with ``yaw`` (rad) in ``duration_s`` (s). Returns at once."""
         x, y, z = (float(v) for v in goal)
-        self._send(units, P.GoTo(x, y, z, float(yaw), float(duration_s), bool(relative)))
+        us = self._high_level(units)
+        if us:
+            self._send(us, P.GoTo(x, y, z, float(yaw), float(duration_s), bool(relative)))
 
     def upload_trajectory(
         self, unit: str, trajectory_id: int, pieces: Sequence[Any], byte_offset: int = 0
@@ -552,7 +654,7 @@ class ZenohSimTransport(BufferedTransport):
         the same reliable channel, so it can never overtake the upload it starts (the SITL
         applies messages in arrival order).
         """
-        us = self._known(units)
+        us = self._high_level(units)
         t0 = -1.0 if start_time is None else float(start_time)
         msg = P.StartTrajectory(int(trajectory_id), float(time_scale), bool(relative), t0,
                                 bool(reverse))
@@ -592,6 +694,20 @@ class ZenohSimTransport(BufferedTransport):
                 mask |= 1 << int(k)
             msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
         self._put("control", msg, counted=False)
+
+    def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
+        """Tell ``unit``'s controller that ``rotors`` (model indices; None: every rotor) have
+        failed (a DeclareFault on its command key): its allocation leaves them out from when
+        the SITL applies it. Returns at once."""
+        (u,) = self._known([unit])
+        if rotors is None:
+            msg = P.DeclareFault(P.FaultKind.UNIT)
+        else:
+            mask = 0
+            for k in rotors:
+                mask |= 1 << int(k)
+            msg = P.DeclareFault(P.FaultKind.ROTORS, mask)
+        self._put("cmd/" + u, msg)
 
     def silence_unit(self, unit: str, *, at_time: float | None = None,
                      duration_s: float = 0.0) -> None:
@@ -675,6 +791,8 @@ class ZenohSimTransport(BufferedTransport):
                         f"the lock-step SITL did not reach t = {t:.3f} s within "
                         f"{self.stall_timeout_s:g} s of wall clock"
                     )
+                if self._status is LinkStatus.UP:
+                    self._check_units_heard(_time.monotonic())
             return
         self._sleep_until(t, lambda: self._speed, lambda: (
             f"link to the SITL lost (silent for {_time.monotonic() - self._last_heard:.2f} s)"))
