@@ -6,7 +6,7 @@ Two tiers. The whole suite (``python -m pytest``) is the README's test command a
 (registered in pyproject.toml) is on every test that starts a process (a SITL server, its
 protocol endpoints, a ``transformars`` subprocess). The marker is kept honest here: a test
 without it that starts a child process fails, naming the marker. The ``lockstep`` marker is on
-the tests whose flights run lock-step only. On a busy machine (pytest-xdist runs four workers
+the tests whose flights run lock-step only. On a busy machine (pytest-xdist runs three workers
 on two cores) the processes that must keep up with the wall clock (free-running SITLs,
 Crazyflie and MAVLink endpoints and their flight sides) get the CPU first; a lock-step flight's
 clock waits for it, so it only takes longer. Where priorities can be raised (root, as CI runs;

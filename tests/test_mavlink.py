@@ -134,6 +134,12 @@ def hop_set(swarm: object, dx: float = 0.3, height: float = 0.5) -> TrajectorySe
     return TrajectorySet(trajs, {})
 
 
+TOLERANT_LINK = {"link_timeout_s": 5.0}
+"""For flights whose subject is not the link's loss: ten times the transport's 0.5 s, a hang
+guard, so that a test process the loaded machine holds back for a moment does not end them
+(the tests of a lost or silent unit keep the default)."""
+
+
 def _connect(swarm: object, base: int, **kw: object) -> MavlinkTransport:
     tr = create_transport(swarm, base_port=base, **kw)
     tr.connect(timeout_s=10.0)
@@ -269,7 +275,7 @@ def test_arm_takeoff_setpoints_land_with_acks() -> None:
     with sitl(tcp=True, remote_base_port=remote) as (swarm, bridge, obs, base):
         # unit a over TCP, unit b with this side listening (udpin:), as a PX4 SITL talks
         uris = {"a": f"tcp:127.0.0.1:{base}", "b": f"udpin:127.0.0.1:{remote + 1}"}
-        tr = _connect(swarm, base, uris=uris)
+        tr = _connect(swarm, base, uris=uris, **TOLERANT_LINK)
         assert tr.uris == uris
         try:
             with pytest.raises(CommandRejectedError, match=r"a \(MAV_RESULT_DENIED\)"):
@@ -392,7 +398,7 @@ def test_endpoint_command_line_rejects_bad_options() -> None:
 
 
 def _fly_hop(swarm: object, base: int, **params: object) -> tuple:
-    tr = _connect(swarm, base)
+    tr = _connect(swarm, base, **TOLERANT_LINK)
     try:
         report = execute(tr, hop_set(swarm), DriverParams(**params))
         return report, tr.round_trip_s(), tr
@@ -535,7 +541,7 @@ def _stray_mavlink_flood(ports: list, stop: threading.Event, counts: dict) -> No
 @pytest.mark.integration
 def test_a_stray_flood_leaves_the_flight_and_its_telemetry_alone() -> None:
     with sitl() as (swarm, bridge, obs, base):
-        tr = _connect(swarm, base)  # the owner: it spoke first
+        tr = _connect(swarm, base, **TOLERANT_LINK)  # the owner: it spoke first
         counts = {"sent": 0, "replies": 0}
         stop = threading.Event()
         ports = [base + k for k in range(len(swarm.units))]
