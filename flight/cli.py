@@ -74,6 +74,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                         help="longest wait for every unit to answer before take-off, wall s "
                              "(default 30; a unit still silent is named)")
+    parser.add_argument("--link-timeout", type=float, default=None, metavar="S",
+                        help="silence after which a unit's link counts as lost and the "
+                             "fail-safe starts, wall s (defaults: sim 0.75, cflib 0.9, "
+                             "mavlink 0.5; a loaded or lossy link may need more)")
     parser.add_argument("--upload-timeout", type=float, default=None, metavar="S",
                         help="cflib: longest wait for one trajectory-memory write, wall s "
                              "(default 10; a slow radio link needs more)")
@@ -249,6 +253,8 @@ def _transport_options(args: argparse.Namespace) -> dict:
     out: dict = {}
     if args.upload_timeout is not None:
         out["upload_timeout_s"] = float(args.upload_timeout)
+    if getattr(args, "link_timeout", None) is not None:
+        out["link_timeout_s"] = float(args.link_timeout)
     if getattr(args, "mavlink_signing_key", None) is not None:
         out["signing_key_file"] = args.mavlink_signing_key
     return out

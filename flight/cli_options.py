@@ -22,6 +22,7 @@ FLY_RANGES: dict[str, tuple[float, float, bool]] = {
     "tracking_bound": (0.0, 100.0, True),
     "connect_timeout": (0.0, 3600.0, True),
     "upload_timeout": (0.0, 3600.0, True),
+    "link_timeout": (0.0, 3600.0, True),
 }
 """Option (argparse dest) -> (low, high, low excluded): m, s or a speed factor."""
 

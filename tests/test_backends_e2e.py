@@ -107,7 +107,10 @@ def _fly_against_sitl(tmp, backend: str, uri: str, protocol: str, *sim_args: str
                    f"--{protocol}-base-port", str(base), *sim_args],
                   (SitlKind.SERVER, SitlKind[protocol.upper()]))
     try:
-        rep = _fly(swarm, backend, str(tmp / f"{backend}.json"), "--no-sim")
+        # the subject is the fault, not the link: a link timeout of 10x the transports'
+        # 0.5-0.9 s, so that a machine holding the flight side back loses no link
+        rep = _fly(swarm, backend, str(tmp / f"{backend}.json"), "--no-sim",
+                   "--link-timeout", "5")
     finally:
         rep["_sim_exit"] = srv.stop(timeout_s=20.0)
     return rep
