@@ -392,6 +392,10 @@ class CflibTransport(BufferedTransport):
                 f"flight refused, nothing took off: could not reach {', '.join(bad)} within "
                 f"{timeout_s:g} s")
         try:
+            # the high-level commander flies again: a streamed setpoint outranks it until
+            # notifySetpointsStop, and the last link's close_link sent one (zero thrust)
+            for lk in self._links.values():
+                lk.cf.commander.send_notify_setpoint_stop()
             self._start_logs(deadline)
             if self.broadcast_uri:
                 self._open_broadcast()
