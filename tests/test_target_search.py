@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import textwrap
@@ -136,8 +137,11 @@ _BIG = textwrap.dedent("""
 def test_ten_by_ten_with_nine_dead_units_returns_within_its_budget_and_memory():
     # C(100, 9) = 1.9e12 placements: the old enumeration grew past 24 GB. The memory check
     # runs in its own process, so its peak is this search's; 600 s is a hang guard (>= 10x
-    # the 20 s budget plus start-up), not a timing assertion.
-    out = subprocess.run([sys.executable, "-c", _BIG, "10", "20"], capture_output=True,
+    # the budget plus start-up), not a timing assertion. A budget of 5 s, not the CLI's 30 s:
+    # the search proves the optimum in about 2 s of it here (the rest of a longer budget goes
+    # to the tie-break towards the current cells), and a search cut short by a slower machine
+    # must still return a true bound, a gap and an answer at least as good as the corner block
+    out = subprocess.run([sys.executable, "-c", _BIG, "10", "5"], capture_output=True,
                          text=True, timeout=600, check=True)
     doc = json.loads(out.stdout)
     assert doc["status"] in ("optimal", "time-limit")
@@ -160,3 +164,18 @@ def test_a_search_over_its_memory_bound_stops_with_its_status():
                            limits=SearchLimits(time_limit_s=None, memory_limit_bytes=1))
         assert p.status == "memory-limit" and p.rounds == 1
         assert p.bound >= brute(HEART, pat.tolist()) - 1e-6 * 10
+
+
+def test_a_plan_past_its_time_limit_says_so_and_returns_no_plan():
+    # the reconfiguration search after the target search is bounded too; past the limit it
+    # refuses (exit 1 from the CLI) instead of returning a plan that depends on the clock.
+    # A limit of 0 s has passed before the first CM of the search is computed.
+    from transformars.errors import PlanTimeLimitError
+    from transformars.planner import plan_swarm
+    from transformars.swarmfile import load_swarm
+
+    swarm = load_swarm(os.path.join(os.path.dirname(__file__), "..", "swarm_configs",
+                                    "3x3_fault_pos8_unit.yaml"))
+    with pytest.raises(PlanTimeLimitError, match="planning time limit"):
+        plan_swarm(swarm, plan_time_limit_s=0.0)
+    assert plan_swarm(swarm, plan_time_limit_s=None).verified

@@ -44,12 +44,14 @@ from transformars.model import (
     BUILTIN_UNIT_TYPES,
     GRAVITY,
     FlightParams,
+    MavlinkParams,
     PlannerParams,
     Swarm,
     Unit,
     UnitType,
     effective_efficiency,
 )
+from transformars.vehicle_links.geodetic import home_problem
 
 __all__ = [
     "load_swarm",
@@ -62,6 +64,7 @@ __all__ = [
     "FLIGHT_KEYS",
     "MISSION_KEYS",
     "MISSION_FAULT_KEYS",
+    "MAVLINK_KEYS",
     "TARGET_MODES",
     "Range",
     "RANGES",
@@ -74,7 +77,6 @@ __all__ = [
     "MAX_ROTORS",
     "MAX_CELL",
     "MAX_TARGET_DISTANCE",
-    "MAX_PLACEMENTS",
     "MAX_FREE_UNITS",
     "MAX_WAYPOINTS",
     "MAX_MISSION_FAULTS",
@@ -89,7 +91,7 @@ __all__ = [
 
 TOP_LEVEL_KEYS: tuple[str, ...] = (
     "name", "unit_type", "unit_types", "origin", "units", "target", "planner", "flight",
-    "mission",
+    "mission", "mavlink",
 )
 """Keys allowed at the top level of a swarm file."""
 
@@ -116,6 +118,9 @@ MISSION_KEYS: tuple[str, ...] = ("hover", "waypoints", "speed", "faults")
 
 MISSION_FAULT_KEYS: tuple[str, ...] = ("t", "unit", "fault")
 """Keys of one entry of ``mission.faults``."""
+
+MAVLINK_KEYS: tuple[str, ...] = ("home", "signing_key_file")
+"""Keys of the ``mavlink`` section."""
 
 TARGET_MODES: tuple[str, ...] = ("same_shape", "free")
 """The scalar forms of ``target`` (the other form is ``{cells: [[i, j], ...]}``)."""
@@ -190,13 +195,13 @@ RANGES: dict[str, Range] = {
 geofence corners and waypoints; ``rotor_angle``: each entry of ``rotor_angles_deg``)."""
 
 MAX_FILE_BYTES = 256 * 1024
-"""Largest swarm file read, bytes (a 50-unit file with comments is about 10 KiB)."""
+"""Largest swarm file read, bytes (a 225-unit file with a comment per unit is about 45 KiB)."""
 
 MAX_DEPTH = 16
 """Deepest nesting of lists and mappings, counted through aliases (the schema needs 6)."""
 
 MAX_NODES = 20_000
-"""Most YAML nodes in the document with every alias expanded (a 50-unit file has ~1,000)."""
+"""Most YAML nodes in the document with every alias expanded (a 225-unit file has ~2,000)."""
 
 MAX_TEXT_CHARS = 256
 """Longest scalar (text or number), characters."""
@@ -204,11 +209,13 @@ MAX_TEXT_CHARS = 256
 MAX_NUMBER_CHARS = 40
 """Longest number as written, characters (so no integer of thousands of digits is parsed)."""
 
-MAX_UNITS = 50
-"""Most units in a swarm (the planner's benchmarked size, docs/planner.md)."""
+MAX_UNITS = 225
+"""Most units in a swarm: a 15x15, the largest the anytime target search is benchmarked on
+(README performance table); ``plan`` beyond a 10x10 is bounded by its time limit."""
 
-MAX_FAULTY_UNITS = 8
-"""Most faulty units (each needs its own VMCS of normal units)."""
+MAX_FAULTY_UNITS = 9
+"""Most faulty units: a 10x10's dead 3x3 corner block, the largest fault set benchmarked (each
+faulty unit needs its own VMCS of normal units)."""
 
 MAX_ROTORS = 12
 """Most rotors of a unit type (a dodecacopter)."""
@@ -218,9 +225,6 @@ MAX_CELL = 1000
 
 MAX_TARGET_DISTANCE = 20
 """Largest grid distance (cells, per axis) of a target cell from the box of the start cells."""
-
-MAX_PLACEMENTS = 250_000
-"""Most placements of the faulty units the exact target search may have to bound."""
 
 MAX_FREE_UNITS = 30
 """Most units for ``target: free`` (shape search on top of the placement search)."""
@@ -804,11 +808,7 @@ def target_size_problem(units: Sequence[Unit], spec: object) -> str | None:
     if spec == "free" and n > MAX_FREE_UNITS:
         return (f"target free searches shapes too: at most {MAX_FREE_UNITS} units, got {n} "
                 "(give same_shape or the cells)")
-    count = placement_count(n, [u.efficiency for u in units if u.faulty])
-    if count > MAX_PLACEMENTS:
-        return (f"{count} placements of the faulty units are more than the {MAX_PLACEMENTS} "
-                "the exact target search may bound (fewer faulty units, or identical faults)")
-    return None
+    return None  # any number of placements: the anytime search is bounded in time and memory
 
 
 def _planner(rd: _Reader, node: Node | None) -> PlannerParams:
@@ -856,6 +856,29 @@ def _flight(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
                             "altitude) lies outside the geofence")
         kw["geofence"] = (lo, hi)
     return FlightParams(**{**{f: getattr(d, f) for f in FLIGHT_KEYS}, **kw})
+
+
+def _mavlink(rd: _Reader, node: Node | None, path: str) -> MavlinkParams:
+    if _is_null(node):
+        return MavlinkParams()
+    m = rd.mapping(node, "mavlink", MAVLINK_KEYS)
+    kw: dict[str, Any] = {}
+    if not _is_null(m.get("home")):
+        items = rd.seq(m["home"], "mavlink.home", length=3,
+                       what="a home [latitude deg, longitude deg, altitude m]")
+        home = tuple(rd.number(v, f"mavlink.home[{k}]") for k, v in enumerate(items))
+        problem = home_problem(home)
+        if problem:
+            rd.fail(m["home"], "mavlink.home", problem)
+        kw["home"] = home
+    if not _is_null(m.get("signing_key_file")):
+        key = rd.string(m["signing_key_file"], "mavlink.signing_key_file")
+        if not key.strip():
+            rd.fail(m["signing_key_file"], "mavlink.signing_key_file", "an empty path")
+        if not os.path.isabs(key) and not path.startswith("<"):
+            key = os.path.join(os.path.dirname(os.path.abspath(path)), key)
+        kw["signing_key_file"] = key
+    return MavlinkParams(**kw)
 
 
 def _mission(rd: _Reader, node: Node | None, units: list[Unit], ut: UnitType,
@@ -1052,12 +1075,13 @@ def loads_swarm(text: str, path: str = "<string>") -> Swarm:
     planner = _planner(rd, top.get("planner"))
     flight = _flight(rd, top.get("flight"), units, ut, origin)
     mission = _mission(rd, top.get("mission"), units, ut, flight.geofence)
+    mavlink = _mavlink(rd, top.get("mavlink"), path)
     if not _is_null(top.get("name")):
         name = rd.text_like(top["name"], "name")
     else:
         name = Path(path).stem if not path.startswith("<") else "unnamed"
     return Swarm(name=name, unit_type=ut, units=tuple(units), origin=origin, target=target,
-                 planner=planner, flight=flight, mission=mission, path=path)
+                 planner=planner, flight=flight, mission=mission, path=path, mavlink=mavlink)
 
 
 def load_swarm(path: str | os.PathLike) -> Swarm:
@@ -1205,4 +1229,8 @@ def swarm_to_dict(swarm: Swarm) -> dict:
             mission["faults"] = [{"t": x["t"], "unit": x["unit"],
                                   "fault": _fault_to_data(x["fault"])} for x in ms["faults"]]
         out["mission"] = mission
+    mav: dict[str, Any] = {"home": list(swarm.mavlink.home)}
+    if swarm.mavlink.signing_key_file is not None:
+        mav["signing_key_file"] = os.path.abspath(swarm.mavlink.signing_key_file)
+    out["mavlink"] = mav
     return out

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from flight.detection import DetectionParams, MotorSaturationWatch
 from flight.errors import CommandRejectedError, LinkLostError
 from flight.transport import (
     BufferedTransport,
@@ -128,6 +129,9 @@ def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
     return rows
 
 
+_AIRBORNE, _FAULTY = int(P.StateFlags.AIRBORNE), int(P.StateFlags.FAULTY)
+_MODE_NAMES = {int(m): m.name.lower() for m in P.Mode}
+
 LOCKSTEP_LINK_TIMEOUT_S = 5.0
 """Lock-step: wall s of silence from the SITL before the link counts as lost."""
 
@@ -154,7 +158,7 @@ class ZenohSimTransport(BufferedTransport):
         is lost after at least :data:`LOCKSTEP_LINK_TIMEOUT_S` (the SITL clock waits for the
         flight side, so a SITL process the machine did not schedule for a while has not let
         anything fly on); a unit whose states stop while the clock moves on is still
-        reported after ``link_timeout_s``.
+        reported after ``link_timeout_s``, of SITL time (the transport clock).
     heartbeat_hz : float
         Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
     lockstep : bool
@@ -162,11 +166,18 @@ class ZenohSimTransport(BufferedTransport):
     stall_timeout_s : float
         Lock-step: wall seconds a SITL that is heard but does not step may take before the
         wait gives up.
+    motor_watch : DetectionParams or None
+        Read rotor faults from the allocated rotor commands in the states (rigid physics), as
+        the cflib backend reads the Crazyflie's motor log: a ``fault`` event with the
+        ``motor_saturation`` signature (for a SITL that does not declare its faults,
+        ``--fault-declare-delay inf``; the flight driver then declares them,
+        :meth:`declare_fault`). None: the SITL's own FAULT events only.
     """
 
     scheduled_start = True
     docking = True
     injects_faults = True
+    declares_faults = True
     streaming_setpoints = True
     trajectory_memory_bytes = TRAJECTORY_MEMORY_BYTES  # as on a Crazyflie (31 pieces)
 
@@ -182,6 +193,7 @@ class ZenohSimTransport(BufferedTransport):
         heartbeat_hz: float = 20.0,
         lockstep: bool = False,
         stall_timeout_s: float = 30.0,
+        motor_watch: DetectionParams | None = None,
     ) -> None:
         self._swarm = P.validate_name(swarm_key, "swarm name")
         self._ids = tuple(P.validate_name(u, "unit id") for u in unit_ids)
@@ -197,6 +209,10 @@ class ZenohSimTransport(BufferedTransport):
         self.max_extrapolation_s = 0.02  # one state period of the SITL (50 Hz), s
 
         self._init_buffers(threading.Lock())
+        # faults read from the allocated rotor commands (a SITL that does not declare them)
+        self._motor_watch = ({} if motor_watch is None else
+                             {u: MotorSaturationWatch(u, 4, motor_watch)  # State.rotor_cmd: 4
+                              for u in self._ids})
         self._clock_t = -1.0  # latest SITL time heard, s
         self._clock_wall = 0.0  # monotonic wall time when it was heard
         self._speed = 1.0
@@ -393,6 +409,11 @@ class ZenohSimTransport(BufferedTransport):
             for st in new_states:
                 self._unit_heard[st.unit] = now
                 self._unit_silent.discard(st.unit)
+                watch = self._motor_watch.get(st.unit)
+                if watch is not None and len(st.rotor_cmd) == watch.n_rotors:
+                    found = watch.update(st.t, st.rotor_cmd, st.flying)
+                    if found is not None:
+                        self._events.append(found.event())
             listeners = self._store_states(new_states)
         for st in new_states:
             for fn in listeners:
@@ -405,20 +426,24 @@ class ZenohSimTransport(BufferedTransport):
 
     @staticmethod
     def _convert(s: P.State) -> UnitState:
-        f = P.StateFlags(s.flags)
+        # plain ints, not enum arithmetic: this runs for every unit of every state batch
+        f = int(s.flags)
+        mode = _MODE_NAMES.get(int(s.mode))
         return UnitState(
             unit=s.unit,
             t=float(s.t),
             position=np.array(s.pos, dtype=float),
             velocity=np.array(s.vel, dtype=float),
             yaw=float(s.yaw),
-            flying=bool(f & P.StateFlags.AIRBORNE),
+            flying=bool(f & _AIRBORNE),
             body=int(s.body),
-            faulty=bool(f & P.StateFlags.FAULTY),
+            faulty=bool(f & _FAULTY),
             cm=float(s.cm),
-            mode=P.Mode(s.mode).name.lower(),
+            mode=P.Mode(s.mode).name.lower() if mode is None else mode,
             roll=float(s.roll),
             pitch=float(s.pitch),
+            rotor_cmd=(tuple(float(c) for c in s.rotor_cmd)
+                       if f & P.StateFlags.ROTOR_COMMANDS else ()),
         )
 
     def _heartbeat_loop(self) -> None:
@@ -447,27 +472,34 @@ class ZenohSimTransport(BufferedTransport):
                         )
                     )
                     self._cond.notify_all()
-                elif self._status is LinkStatus.UP:
+                elif self._status is LinkStatus.UP and not self.lockstep:
                     self._check_units_heard(now)
 
     def _check_units_heard(self, now: float) -> None:
-        """A unit silent for ``link_timeout_s`` of wall clock while the SITL's clock moved on
-        without it (its states no longer come) is reported once as a ``link_lost`` event
-        naming it. Called with the lock held."""
+        """A unit whose states no longer come while the SITL's clock moves on is reported once
+        as a ``link_lost`` event naming it: free-running, once silent for ``link_timeout_s``
+        of wall clock (checked by the watchdog thread); in lock-step, once the SITL's clock
+        has run ``link_timeout_s`` past its last state (checked as each tick is reached, so
+        at the same SITL time on any machine). Called with the lock held."""
         for u in self._ids:
             st = self._states.get(u)
             heard = self._unit_heard.get(u)
             if st is None or heard is None or u in self._unit_silent:
                 continue
-            if now - heard > self.link_timeout_s and self._clock_t - st.t > 0.1:
+            lag = self._clock_t - st.t
+            if self.lockstep:
+                silence, clock = lag, "SITL time"
+            else:
+                silence, clock = (now - heard if lag > 0.1 else 0.0), "wall clock"
+            if silence > self.link_timeout_s:
                 self._unit_silent.add(u)
                 self._events.append(
                     TransportEvent(
                         EventKind.LINK_LOST,
                         self._clock_t,
                         (u,),
-                        f"unit {u} silent for {now - heard:.2f} s of wall clock",
-                        {"silence_s": round(now - heard, 3)},
+                        f"unit {u} silent for {silence:.2f} s of {clock}",
+                        {"silence_s": round(silence, 3)},
                     )
                 )
 
@@ -663,6 +695,20 @@ class ZenohSimTransport(BufferedTransport):
             msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
         self._put("control", msg, counted=False)
 
+    def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
+        """Tell ``unit``'s controller that ``rotors`` (model indices; None: every rotor) have
+        failed (a DeclareFault on its command key): its allocation leaves them out from when
+        the SITL applies it. Returns at once."""
+        (u,) = self._known([unit])
+        if rotors is None:
+            msg = P.DeclareFault(P.FaultKind.UNIT)
+        else:
+            mask = 0
+            for k in rotors:
+                mask |= 1 << int(k)
+            msg = P.DeclareFault(P.FaultKind.ROTORS, mask)
+        self._put("cmd/" + u, msg)
+
     def silence_unit(self, unit: str, *, at_time: float | None = None,
                      duration_s: float = 0.0) -> None:
         """Simulation only: cut ``unit``'s link at SITL time ``at_time`` (s; None: at once) for
@@ -745,6 +791,8 @@ class ZenohSimTransport(BufferedTransport):
                         f"the lock-step SITL did not reach t = {t:.3f} s within "
                         f"{self.stall_timeout_s:g} s of wall clock"
                     )
+                if self._status is LinkStatus.UP:
+                    self._check_units_heard(_time.monotonic())
             return
         self._sleep_until(t, lambda: self._speed, lambda: (
             f"link to the SITL lost (silent for {_time.monotonic() - self._last_heard:.2f} s)"))
