@@ -46,7 +46,7 @@ def test_a_fault_read_from_telemetry_is_declared_and_the_rotor_left_out(tmp_path
             tr.inject_fault("u0", rotors=[0], at_time=t_fault)
             faults, before, after = [], [], []
             t = t_fault
-            while t < t_fault + 1.0 and len(after) < 5:
+            while t < t_fault + 1.0 and len(after) < 10:
                 t += 0.02
                 tr.wait_until(t)
                 for ev in tr.poll_events():
@@ -64,7 +64,9 @@ def test_a_fault_read_from_telemetry_is_declared_and_the_rotor_left_out(tmp_path
     assert ev.t >= t_fault and ev.data["confirmed_t"] - ev.t >= 0.25
     # before the declaration the controller drove the failed rotor to full command ...
     assert max(c[0] for c in before) > 0.97
-    # ... after it (sent as the event was dispatched, applied before the SITL's next step) the
-    # allocation leaves it out: from the second state on (states come every 0.02 s)
+    # ... after it (sent as the event was dispatched) the allocation leaves it out for good.
+    # The declaration and the lock-step ticks travel on different Zenoh keys, which Zenoh does
+    # not order against each other, so it may take effect a few 0.02 s steps later under load
     assert lines and "declared to u0: rotor 0 failed" in lines[-1]
-    assert [c[0] for c in after[1:]] == [0.0] * 4
+    first = next((k for k, c in enumerate(after) if c[0] == 0.0), len(after))
+    assert first <= 5 and all(c[0] == 0.0 for c in after[first:]), after
