@@ -416,11 +416,8 @@ class Transport(abc.ABC):
         UnsupportedError
             On a transport that cannot inject faults (the default).
         """
-        from transformars.errors import UnsupportedError
-
-        raise UnsupportedError(f"this transport ({type(self).__name__}) cannot inject faults "
-                               "(--inject needs a simulated vehicle or a backend that plays "
-                               "faults)")
+        raise self._unsupported("cannot inject faults (--inject needs a simulated vehicle or "
+                                "a backend that plays faults)")
 
     def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
         """Tell ``unit``'s controller that the given model rotors (None: every rotor) have
@@ -432,10 +429,7 @@ class Transport(abc.ABC):
         UnsupportedError
             On a transport whose vehicles cannot be told (the default).
         """
-        from transformars.errors import UnsupportedError
-
-        raise UnsupportedError(f"this transport ({type(self).__name__}) cannot declare a "
-                               "fault to its vehicles")
+        raise self._unsupported("cannot declare a fault to its vehicles")
 
     def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
         """Stream one setpoint to ``unit`` (only where :attr:`streaming_setpoints`). Streamed
@@ -448,10 +442,7 @@ class Transport(abc.ABC):
         UnsupportedError
             On a transport without streamed setpoints (the default).
         """
-        from transformars.errors import UnsupportedError
-
-        raise UnsupportedError(f"this transport ({type(self).__name__}) cannot stream "
-                               "setpoints")
+        raise self._unsupported("cannot stream setpoints")
 
     def notify_setpoints_stop(self, units: Sequence[str], remain_valid_ms: int = 100) -> None:
         """Hand ``units`` back to the high-level commands after streamed setpoints (the last
@@ -469,10 +460,7 @@ class Transport(abc.ABC):
         UnsupportedError
             On a transport without vehicle parameters (the default).
         """
-        from transformars.errors import UnsupportedError
-
-        raise UnsupportedError(f"this transport ({type(self).__name__}) has no vehicle "
-                               "parameters")
+        raise self._unsupported("has no vehicle parameters")
 
     def get_param(self, unit: str, name: str) -> float | None:
         """The vehicle parameter ``name`` of ``unit`` (None, with a warning once, when the
@@ -483,10 +471,13 @@ class Transport(abc.ABC):
         UnsupportedError
             On a transport without vehicle parameters (the default).
         """
+        raise self._unsupported("has no vehicle parameters")
+
+    def _unsupported(self, what: str) -> Exception:
+        """The UnsupportedError of a capability this transport lacks (``what`` it cannot do)."""
         from transformars.errors import UnsupportedError
 
-        raise UnsupportedError(f"this transport ({type(self).__name__}) has no vehicle "
-                               "parameters")
+        return UnsupportedError(f"this transport ({type(self).__name__}) {what}")
 
     def lost_units(self) -> tuple[str, ...]:
         """Units silent for longer than the link timeout (they fail safe on their own; nobody
