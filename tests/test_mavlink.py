@@ -134,10 +134,11 @@ def hop_set(swarm: object, dx: float = 0.3, height: float = 0.5) -> TrajectorySe
     return TrajectorySet(trajs, {})
 
 
-TOLERANT_LINK = {"link_timeout_s": 5.0}
-"""For flights whose subject is not the link's loss: ten times the transport's 0.5 s, a hang
-guard, so that a test process the loaded machine holds back for a moment does not end them
-(the tests of a lost or silent unit keep the default)."""
+TOLERANT_LINK = {"link_timeout_s": 5.0, "ack_timeout_s": 1.0}
+"""For flights whose subject is not the link's loss: ten times the transport's 0.5 s lost-link
+silence and four times its 0.25 s wait for an acknowledgement, hang guards, so that a test
+process the loaded machine holds back for a moment does not end them (the tests of a lost or
+silent unit keep the defaults)."""
 
 
 def _connect(swarm: object, base: int, **kw: object) -> MavlinkTransport:
@@ -267,6 +268,16 @@ def test_endpoint_speaks_px4_mavlink_to_plain_pymavlink() -> None:
             assert bridge.stats["b"].duplicates == 1
             assert sum(1 for u, m in obs.commands if u == "b" and isinstance(m, P.Arm)) == 1
             assert not [m for u, m in obs.commands if u == "a"]  # nothing for the other unit
+            # a temporary refusal is decided anew on retransmission: once a setpoint came,
+            # the same offboard request (confirmation 1) is accepted
+            assert ack(R.MAV_CMD_DO_SET_MODE, 1, 6, 0, 0, 0, 0, 0) == \
+                R.MAV_RESULT_TEMPORARILY_REJECTED
+            conn.mav.set_position_target_local_ned_send(0, 2, 1, 1, 2048, 0, 0, -0.5, 0, 0, 0,
+                                                        0, 0, 0, 0, 0)
+            assert poll_until(lambda: bridge.stats["b"].setpoints >= 1)
+            conn.mav.command_long_send(2, 1, R.MAV_CMD_DO_SET_MODE, 1, 1, 6, 0, 0, 0, 0, 0)
+            m = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0)
+            assert m is not None and m.result == R.MAV_RESULT_ACCEPTED
         finally:
             conn.close()
 

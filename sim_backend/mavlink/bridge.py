@@ -885,8 +885,9 @@ class MavlinkBridge:
                       msg.param7)
             last = v.last_cmds.get(key)
             if msg.confirmation > 0 and last is not None and now - last[0] < 3.0 and \
-                    _same(last[1], params):
-                # a retransmission (its ack was lost or is still coming): answer, do not redo
+                    _same(last[1], params) and last[2] != M.MAV_RESULT_TEMPORARILY_REJECTED:
+                # a retransmission (its ack was lost or is still coming): answer, do not redo;
+                # a temporary refusal is decided anew (retrying later is what it asks for)
                 v.stats.duplicates += 1
                 if last[2] is not None:
                     self._ack(v, key[2], last[2], msg, record=False)
