@@ -271,9 +271,15 @@ class SimServer:
                           for u in self.sim.ids}
         self._pub_ack = {u: s.declare_publisher(p.unit_ack_key(name, u), **ih)
                          for u in self.sim.ids}
-        self._pub_states = s.declare_publisher(p.states_key(name), **rt)
-        self._pub_clock = s.declare_publisher(p.clock_key(name), **rt)
-        self._pub_hb = s.declare_publisher(p.sim_heartbeat_key(name), **rt)
+        # the batch, clock and heartbeat tell the flight side where the SITL is: free-running,
+        # a late one is worth less than the next (dropped when the queue is full); in
+        # lock-step, where the flight side paces the clock, none may be lost (a loaded
+        # receiver that fell behind saw the clock move on without a unit's states)
+        clock_qos = dict(rt, congestion_control=Z.CongestionControl.BLOCK,
+                         reliability=Z.Reliability.RELIABLE) if o.lockstep else rt
+        self._pub_states = s.declare_publisher(p.states_key(name), **clock_qos)
+        self._pub_clock = s.declare_publisher(p.clock_key(name), **clock_qos)
+        self._pub_hb = s.declare_publisher(p.sim_heartbeat_key(name), **clock_qos)
         self._pub_events = s.declare_publisher(p.events_key(name), **ih)
         self._subs = []
         for key, kind in (
