@@ -24,6 +24,7 @@ import numpy as np
 
 from sim_backend import protocol as p
 from sim_backend import world as W
+from sim_backend.brake import AT_REST, BRAKE_ACCELERATION, BRAKE_JERK, brake_piece
 from sim_backend.protocol import EventKind, Mode, StateFlags
 from transformars.model import Swarm, effective_efficiency
 
@@ -56,6 +57,9 @@ class SimOptions:
         (point physics has no allocation: the event comes at once). ``inf``: the SITL never
         declares a fault (nor sends its FAULT event), as a real vehicle that does not detect
         it; only the flight side's :class:`~sim_backend.protocol.DeclareFault` does.
+    brake_acceleration, brake_jerk : float
+        Limits of the hold's stop (a Stop command, the link watchdog's hold) for a unit whose
+        setpoint moves, m/s^2 and m/s^3 (:mod:`sim_backend.brake`).
     """
 
     latency: float = 0.0
@@ -65,6 +69,8 @@ class SimOptions:
     mission_faults: bool = True
     event_log_size: int = 10000
     fault_declare_delay: float = 0.1
+    brake_acceleration: float = BRAKE_ACCELERATION
+    brake_jerk: float = BRAKE_JERK
 
     def __post_init__(self) -> None:
         if self.latency < 0 or not math.isfinite(self.latency):
@@ -76,6 +82,9 @@ class SimOptions:
                              f"{self.fault_declare_delay}")
         if self.failsafe_land_speed <= 0:
             raise ValueError("failsafe_land_speed must be > 0 m/s")
+        if not (self.brake_acceleration > 0 and self.brake_jerk > 0
+                and math.isfinite(self.brake_acceleration) and math.isfinite(self.brake_jerk)):
+            raise ValueError("brake_acceleration and brake_jerk must be finite and > 0")
 
 
 @dataclass(frozen=True)
@@ -583,9 +592,19 @@ class Sim:
         return CommandResult(True)
 
     def _hold_here(self, k: int) -> None:
+        """Hold: where the unit is measured if its setpoint is at rest, else brake from the
+        setpoint along a smooth, limited stop and hold where it ends (:mod:`sim_backend.brake`;
+        a velocity step would ask for the whole tilt at once)."""
         w = self.world
-        pos = w.meas_pos[k]
-        self.world = W.set_hold(w, [k], np.r_[pos, w.byaw[w.ubody[k]]])
+        p0, v0, a0 = self._setpoint4(k)
+        if max(np.abs(v0[:3]).max(), np.abs(a0[:3]).max()) < AT_REST:
+            pos = w.meas_pos[k]
+            self.world = W.set_hold(w, [k], np.r_[pos, w.byaw[w.ubody[k]]])
+            return
+        o = self.options
+        _, duration, coef = brake_piece(p0, v0, a0, o.brake_acceleration, o.brake_jerk)
+        self.world = W.start_plan(self.world, [k], coef[None], np.array([duration]),
+                                  Mode.GO_TO)
 
     # convenience wrappers (immediate) ------------------------------------
 

@@ -123,6 +123,43 @@ def test_a_piece_with_positive_cm_takes_off_and_flies_a_move():
     assert tilt < 0.6
 
 
+def test_a_stop_at_speed_brakes_smoothly_where_a_velocity_step_would_tumble_the_piece():
+    # a 3x2 with a dead corner (CM 3.43) at the peak of a 2 m go-to, 1.09 m/s: the hold
+    # brakes along the limited smooth stop (sim_backend.brake) and the piece stays level
+    # enough; the same hold as a velocity step (the setpoint at rest where it is measured)
+    # asks kd * 1.09 = 10.9 m/s^2, the whole 0.35 rad tilt at once, which this piece, short
+    # of torque on its dead side, overshoots: it tumbles and crashes
+    cells = [(i, j) for i in range(3) for j in range(2)]
+    worst = {}
+    for hold in ("brake", "step"):
+        sim = Sim(_swarm(cells, dead=(0,)), RIGID)
+        for u in sim.ids:
+            assert sim.arm(u).ok and sim.takeoff(u, 1.0, 2.0).ok
+        sim.run_until(4.0)
+        for u in sim.ids:
+            assert sim.go_to(u, (2.0, 0.0, 0.0), 0.0, 4.0, relative=True).ok
+        sim.run_until(6.0)
+        assert sim.world.sp[0, 3] == pytest.approx(1.09375, abs=1e-3)
+        if hold == "brake":
+            for u in sim.ids:
+                assert sim.execute(u, p.Stop()).ok
+        else:
+            w = sim.world
+            sim.world = W.set_hold(w, np.arange(w.n_units),
+                                   np.c_[w.meas_pos, np.zeros(w.n_units)])
+        tilt = 0.0
+        for _ in range(600):  # 3 s
+            sim.advance()
+            tilt = max(tilt, float(np.abs(W.attitudes(sim.world)[:, :2]).sum(axis=1).max()))
+        worst[hold] = tilt, sim.world
+    tilt, w = worst["brake"]
+    # the stop asks at most 2 m/s^2, atan(2 / 9.81) = 0.20 rad of tilt
+    assert tilt < 0.25 and (w.mode == Mode.HOVER).all()
+    assert abs(w.bpos[0, 2] - 1.0) < 0.01 and np.linalg.norm(w.bvel[0]) < 0.01
+    tilt, w = worst["step"]
+    assert tilt > 1.0 and (w.mode == Mode.CRASHED).all()
+
+
 def test_an_undeclared_failed_rotor_is_driven_up_and_the_rest_of_its_unit_compensates():
     fmax = MARS_QUAD.max_rotor_thrust
     hover = MARS_QUAD.weight / 4

@@ -7,6 +7,7 @@ import pytest
 
 from sim_backend import protocol as p
 from sim_backend import world as W
+from sim_backend.brake import brake_piece
 from sim_backend.protocol import EventKind, Mode
 from sim_backend.sim import Sim, SimOptions
 from transformars.cm import controllability_margin
@@ -353,17 +354,46 @@ def test_emergency_stop_drops_the_body():
     assert EventKind.CRASH in kinds(sim.pop_events())
 
 
-def test_stop_holds_the_current_position():
+def test_stop_at_rest_holds_the_measured_position():
+    sim = Sim(make_swarm([(0, 0)]))
+    fly_up(sim)
+    assert sim.execute("u1", p.Stop()).ok
+    # the setpoint was at rest: the hold is where the unit is measured, at once
+    assert sim.world.mode[0] == Mode.HOVER
+    np.testing.assert_array_equal(sim.world.plans.hold[0, :3], sim.world.meas_pos[0])
+
+
+def test_stop_in_motion_brakes_along_a_limited_smooth_stop_and_holds_where_it_ends():
     sim = Sim(make_swarm([(0, 0)]))
     fly_up(sim)
     sim.go_to("u1", (2.0, 0.0, 1.0), 0.0, 4.0)
     sim.run_until(sim.t + 2.0)
+    sp = sim.world.sp[0].copy()  # the go-to's peak: 2.1875 * 2 m / 4 s along x
+    assert sp[3] == pytest.approx(1.09375, abs=1e-3)
     assert sim.execute("u1", p.Stop()).ok
-    x = sim.positions()[0, 0]
-    sim.run_until(sim.t + 2.0)
-    assert 0.5 < sim.positions()[0, 0] < 1.5
-    assert sim.positions()[0, 0] == pytest.approx(x, abs=0.1)
+    o = sim.options
+    goal, T, _ = brake_piece(np.r_[sp[0:3], sp[9]], np.r_[sp[3:6], 0.0], np.r_[sp[6:9], 0.0],
+                             o.brake_acceleration, o.brake_jerk)
+    # the stop of 1.09 m/s takes sqrt(5.774 v / j_max) = 1.12 s (jerk-bound; a 1 % step more
+    # for the setpoint's small acceleration one step before the go-to's peak) and v T / 2
+    T_jerk = np.sqrt(10 / np.sqrt(3) * sp[3] / o.brake_jerk)
+    assert T_jerk - 1e-9 <= T <= 1.0101 * T_jerk
+    assert goal[0] == pytest.approx(sp[0] + sp[3] * T / 2 + sp[6] * T * T / 10, rel=1e-9)
+    xs, acc = [], []
+    while sim.t < sim.world.plans.t0[0] + T - 1e-9:
+        sim.advance()
+        xs.append(sim.world.sp[0, 0])
+        acc.append(np.linalg.norm(sim.world.sp[0, 6:9]))
+        assert sim.world.mode[0] == Mode.GO_TO
+    # no velocity step: the setpoint slows monotonically (never back), within the limit (1 %:
+    # the piece's peaks are checked on 65 samples, these are the world's 0.01 s steps)
+    assert np.all(np.diff(xs) >= 0.0)
+    assert max(acc) <= 1.01 * o.brake_acceleration and max(acc) > 0.9 * o.brake_acceleration
+    sim.run_until(sim.t + 1.5)
     assert sim.world.mode[0] == Mode.HOVER
+    np.testing.assert_allclose(sim.world.plans.hold[0, :3], goal[:3], atol=1e-9)
+    # the point mass has settled on it (its PD loop, no noise: well within a millimetre)
+    assert np.linalg.norm(sim.positions()[0] - goal[:3]) < 1e-3
 
 
 def test_heartbeat_loss_holds_then_lands_and_disarms():
@@ -376,10 +406,12 @@ def test_heartbeat_loss_holds_then_lands_and_disarms():
     sim.heartbeat(10.0)
     sim.check_link(10.4)
     assert not sim.link_lost.any()
-    sim.check_link(10.6)  # 0.6 s silence: hold
-    assert sim.link_lost.all() and (sim.world.mode == Mode.HOVER).all()
+    sim.check_link(10.6)  # 0.6 s silence: hold (they were moving: a smooth stop first)
+    assert sim.link_lost.all() and (sim.world.mode == Mode.GO_TO).all()
     assert not sim.go_to("u1", (0, 0, 1), 0.0, 1.0).ok  # no motion while the link is lost
-    sim.run_until(sim.t + 0.5)
+    sim.run_until(sim.t + 0.6)
+    # the stop from 0.14 m/s (climbing too), accelerating at 0.33 m/s^2, lasts 0.55 s
+    assert (sim.world.mode == Mode.HOVER).all()
     sim.check_link(11.2)  # hold time over: land
     assert (sim.world.mode == Mode.LANDING).all()
     sim.run_until(sim.t + 5.0)

@@ -34,6 +34,8 @@ from collections import defaultdict
 import numpy as np
 import pytest
 
+from sim_backend.sim import SimOptions
+
 pytestmark = pytest.mark.lockstep  # lock-step flights only
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -53,7 +55,7 @@ NOMINAL = [p for p in SWARMS if not _mission_faults(p)]
 FAULTED = [p for p in SWARMS if _mission_faults(p)]
 
 
-def _heart_on_waypoints(rep: dict) -> None:
+def _heart_on_waypoints(rep: dict, declare_delay: float) -> None:
     # a whole unit, then a rotor: the rotor fails once the first recovery is over, and both
     # resume the mission
     first, second = rep["faults"]
@@ -68,24 +70,25 @@ def _heart_on_waypoints(rep: dict) -> None:
     assert sum(ys) / len(ys) == pytest.approx(1.6, abs=0.03)
 
 
-def _hover_3x3(rep: dict) -> None:
+def _hover_3x3(rep: dict, declare_delay: float) -> None:
     (f,) = rep["faults"]
     assert (f["unit"], f["fault"], f["phase"]) == ("u8", "unit", "mission")
     # the swarm file's t = 6 s from the take-off, on the SITL clock (which hears the take-off
-    # command the SITL's 0.01 s of link latency after the flight side sent it)
-    assert f["mission_t"] == pytest.approx(6.01, abs=0.02)
+    # command the SITL's 0.01 s of link latency after the flight side sent it), seen when the
+    # SITL declares it
+    assert f["mission_t"] == pytest.approx(6.01 + declare_delay, abs=0.02)
     # the hover resumed after the recovery: the mission lasted the hover plus the recovery
     assert rep["duration"] > 8.0 + f["flight_time_s"]
     assert rep["steps_total"] == rep["steps_done"] == f["steps"]
 
 
-def _rotor_3x2(rep: dict) -> None:
+def _rotor_3x2(rep: dict, declare_delay: float) -> None:
     (f,) = rep["faults"]
     # Algorithm 1 as written recovers the 3x2 from rotor 0 of u1 in 2 steps
     assert (f["unit"], f["fault"]) == ("u1", [0]) and f["steps"] == 2
 
 
-def _shape_after_fault(rep: dict) -> None:
+def _shape_after_fault(rep: dict, declare_delay: float) -> None:
     # the shape change goes on toward the requested square after rotor 0 of u2 fails (the
     # landed cells are judged from LOG.csv in tests/test_fly_one_set.py)
     (f,) = rep["faults"]
@@ -179,18 +182,34 @@ def test_swarm_file_flies_to_its_target_in_the_sitl(path, tmp_path):
 
 
 @pytest.mark.integration
-@pytest.mark.parametrize("path", NOMINAL, ids=[os.path.basename(p)[:-5] for p in NOMINAL])
+@pytest.mark.parametrize("path", SWARMS, ids=[os.path.basename(p)[:-5] for p in SWARMS])
 def test_swarm_file_flies_its_reconfiguration_with_rigid_body_physics(path, tmp_path):
     # the same flight, every piece a 6-DoF rigid body under its SE(3) controller: the faulty
-    # pieces hold because their CM is positive, not because a rule says so
+    # pieces hold because their CM is positive, not because a rule says so. The missions
+    # with faults in flight fly too: the fault, the hold (a smooth stop from the moving
+    # setpoint, sim_backend.brake), the recovery and the rest of the mission
     rep = _fly_here(path, tmp_path, "rigid")
+    expected = _mission_faults(path)
     assert rep["ok"] is True and rep["outcome"] == "completed", rep["reason"]
-    assert [e for e in rep["events"] if e["kind"] in BAD_KINDS] == []
+    bad = BAD_KINDS - {"fault"} if expected else BAD_KINDS
+    assert [e for e in rep["events"] if e["kind"] in bad] == []
+    # every unit landed within 2 cm of where it was to land (the recovered missions: the
+    # recovery's target, under the mission's last offset), measured
+    assert set(rep["final"]) == set(rep["landing_target"])
     for u, p in rep["final"].items():
-        assert np.linalg.norm(np.subtract(p, rep["target"][u])) <= 0.02, u
-    if rep["steps_total"]:
+        assert np.linalg.norm(np.subtract(p, rep["landing_target"][u])) <= 0.02, u
+    assert rep["target_error"] <= 0.02
+    if rep["steps_total"] and not expected:  # (a recovery replaces the steps left)
         kinds = {e["kind"] for e in rep["events"]}
         assert rep["steps_done"] == rep["steps_total"] and {"dock", "undock"} <= kinds
+    if expected:  # every fault recovered, the mission resumed, what the file is for
+        assert [f["unit"] for f in rep["faults"]] == [f["unit"] for f in expected]
+        for f in rep["faults"]:
+            assert f["decision"] == "recover" and f["resumed"], f
+            assert f["steps"] >= 1 and f["measured_min_cm"] > 0 and f["planned_min_cm"] > 0
+        assert rep["min_faulty_cm"] > 0
+        # the rigid SITL declares a fault (its FAULT event) SimOptions' 0.1 s after it
+        SCENARIO_CHECKS[os.path.basename(path)[:-5]](rep, SimOptions().fault_declare_delay)
     # attitude from LOG.csv: never more than 0.6 rad of |roll| + |pitch|, and it did tilt
     # (the columns carry the rigid bodies' attitude, not the point model's zeros)
     rows = [line.split(",") for line in (tmp_path / "LOG.csv").read_text().splitlines()[1:]]
@@ -220,7 +239,7 @@ def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
     assert rep["min_faulty_cm"] > 0
     assert rep["target_error"] <= 0.02
     assert all(p[2] < 0.05 for p in rep["final"].values())
-    SCENARIO_CHECKS[os.path.basename(path)[:-5]](rep)
+    SCENARIO_CHECKS[os.path.basename(path)[:-5]](rep, 0.0)  # point physics: declared at once
     assert plot.stat().st_size > 10_000  # the CM over mission time, faults marked
 
 
