@@ -5,7 +5,8 @@ only over Zenoh on a loopback port. The missions with faults in flight run ``tra
 FILE --lockstep`` as a process of its own (exit status, ``--plot``, ``--no-recover``); the
 plain files fly through the function that command runs (:func:`flight.pipeline.fly_prepared`,
 with the same SITL options and LOG.csv writer), in this process, each file planned once for
-both of its flights (point-mass and rigid-body physics). Lock-step (the
+both of its flights (point-mass and rigid-body physics); every file, the missions with faults
+in flight too, flies with rigid-body physics that way. Lock-step (the
 flight side's clock drives the SITL) keeps each run repeatable and independent of the load on
 the machine; the SITL adds measurement noise and link latency so that the checks are not
 trivially exact. Each run must land every unit within 2 cm of its target, with no crash,
