@@ -16,9 +16,10 @@ smoothstep) and ``g = x - 6 x^3 + 8 x^4 - 3 x^5`` (``g(0) = 0, g'(0) = 1``, at r
 velocity falls monotonically along ``v0`` when ``a0 = 0``. Its peak deceleration is
 ``1.875 |v0| / T`` and its peak jerk ``5.774 |v0| / T^2`` (the maxima of ``s'`` and ``|s''|``),
 so ``T = max(1.875 |v0| / a_max, sqrt(5.774 |v0| / j_max))`` meets both limits; with
-``a0 != 0`` the duration grows in 1 % steps until the piece, sampled at 65 points, does. That
+``a0 != 0`` the duration grows in 1 % steps until the piece, sampled at 65 points, does. Below
+``5.774 a_max^2 / (1.875^2 j_max)`` (1.3 m/s with the defaults) the jerk bound decides, and the
 stop is 1.2 times as long (in time and distance) as the time-optimal jerk-limited one with the
-same limits.
+same limits (``2 sqrt(v / j_max)``).
 """
 
 from __future__ import annotations
@@ -32,11 +33,12 @@ from sim_backend.world import smooth_piece
 __all__ = ["BRAKE_ACCELERATION", "BRAKE_JERK", "AT_REST", "brake_piece", "piece_peaks"]
 
 BRAKE_ACCELERATION = 2.0
-"""Largest acceleration of the braking setpoint, m/s^2 (PX4's MPC_ACC_HOR is 3; the flight
-side's trajectories use 1: the hold stops any of them sooner than they would)."""
+"""Largest acceleration of the braking setpoint, m/s^2 (PX4's MPC_ACC_HOR defaults to 3; the
+shipped swarm files fly their trajectories at 1 m/s^2 and 2 m/s^3 at most)."""
 
 BRAKE_JERK = 5.0
-"""Largest jerk of the braking setpoint, m/s^3 (PX4's MPC_JERK_AUTO is 4)."""
+"""Largest jerk of the braking setpoint, m/s^3 (PX4's MPC_JERK_AUTO defaults to 4,
+ArduPilot's horizontal position controller to 5)."""
 
 AT_REST = 1e-3
 """A setpoint slower than this (m/s) and accelerating less (m/s^2) is at rest: it holds at
