@@ -75,6 +75,10 @@ class TimeHelper:
         self._transport.wait_until(self._rate_next)
         self._rate_next += period
 
+    def restart_rate(self) -> None:
+        """Forget the ticks of :meth:`sleep_for_rate`: the next call fixes them anew."""
+        self._rate_next = None
+
 
 class _Commands:
     """Commands shared by a unit and a group (``self._ids``)."""

@@ -133,6 +133,15 @@ class UnitState:
     rotor_cmd : tuple of float
         The rotor commands the unit's controller allocated, as fractions of full thrust, in
         model rotor order; empty where the vehicle does not report them (point physics).
+    supervisor : int or None
+        The Crazyflie supervisor's ``supervisor.info`` bit field
+        (:class:`transformars.vehicle_links.crtp.SupervisorInfo`): logged by a Crazyflie,
+        derived from the SITL's flags and mode; None where there is none (MAVLink).
+    battery_v : float or None
+        Battery voltage, V (``pm.vbat``; MAVLink ``SYS_STATUS``); None where not reported.
+    pm_state : int or None
+        The power manager's state (``pm.state``,
+        :class:`transformars.vehicle_links.crtp.PmState`); None where there is none.
     """
 
     unit: str
@@ -148,6 +157,9 @@ class UnitState:
     roll: float = 0.0
     pitch: float = 0.0
     rotor_cmd: tuple[float, ...] = ()
+    supervisor: int | None = None
+    battery_v: float | None = None
+    pm_state: int | None = None
 
 
 @dataclass(frozen=True)
@@ -390,8 +402,9 @@ class Transport(abc.ABC):
         """
 
     @abc.abstractmethod
-    def emergency_stop(self) -> None:
-        """Cut every motor of every unit now (latched until reconnect). Returns at once."""
+    def emergency_stop(self, units: Sequence[str] | None = None) -> None:
+        """Cut the motors of ``units`` now (None: every unit), latched until reconnect (a
+        Crazyflie: until reboot). The others fly on. Returns at once."""
 
     # --- optional capabilities (declared by the flags above; the defaults do nothing) ----
     def wait_uploads(self, timeout_s: float | None = None) -> None:

@@ -22,6 +22,7 @@ from flight.crazyswarm.uav_trajectory import Trajectory, body_rates
 from trajectories.csv_format import read_csv
 from transformars.errors import SwarmFileError, UnsupportedError
 from transformars.swarmfile import load_swarm, swarm_to_dict
+from transformars.vehicle_links.crtp import PmState, SupervisorInfo
 
 HERE = os.path.dirname(__file__)
 DATA = os.path.join(HERE, "data")
@@ -125,6 +126,36 @@ def test_settings_come_from_the_environment() -> None:
                 {"TRANSFORMARS_CRAZYFLIES": PAIR, "TRANSFORMARS_SPEED": "-1"}):
         with pytest.raises(SwarmFileError):
             settings_from_env(bad)
+
+
+def test_firmware_params_merge_all_then_the_type_then_the_robot(tmp_path: object) -> None:
+    path = write(tmp_path, "params.yaml", """\
+        fileversion: 3
+        robots:
+          cf1: {enabled: true, initial_position: [0, 0, 0], type: cf21,
+                firmware_params: {ring: {effect: 16}}}
+          cf2: {enabled: true, initial_position: [0.5, 0, 0], type: other}
+        robot_types:
+          cf21: {firmware_params: {ring: {effect: 7, solidRed: 255}}}
+          other: {big_quad: false}
+        all:
+          firmware_params:
+            ring: {effect: 6}
+            stabilizer: {estimator: 2}
+            locSrv: {extPosStdDev: 1e-3}
+        """)
+    cf1, cf2 = load_config(path).robots
+    # 1e-3 is a string to YAML 1.1 and a number to Crazyswarm2's reader (yaml-cpp)
+    assert cf1.firmware_params == {"ring.effect": 16.0, "ring.solidRed": 255.0,
+                                   "stabilizer.estimator": 2.0, "locSrv.extPosStdDev": 1e-3}
+    assert cf2.firmware_params == {"ring.effect": 6.0, "stabilizer.estimator": 2.0,
+                                   "locSrv.extPosStdDev": 1e-3}
+    bad = write(tmp_path, "bad.yaml", """\
+        fileversion: 3
+        robots: {cf1: {initial_position: [0, 0, 0], firmware_params: {ring: {effect: red}}}}
+        """)
+    with pytest.raises(SwarmFileError, match="robots.cf1.firmware_params.ring.effect"):
+        load_config(bad)
 
 
 # ------------------------------------------------------------------ uav_trajectory
@@ -262,3 +293,93 @@ def test_transformars_run_refuses_a_bad_configuration(tmp_path: object) -> None:
     proc = run_example("hello_world", bad, os.path.join(str(tmp_path), "LOG.csv"))
     assert proc.returncode == 2 and "bad.yaml" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------ status, emergency, params
+
+LAB = """\
+    fileversion: 3
+    robots:
+      cf1: {enabled: true, uri: URI1, initial_position: [0.0, 0.0, 0.0], type: cf21,
+            firmware_params: {ring: {effect: 16}}}
+      cf2: {enabled: true, uri: URI2, initial_position: [0.0, -0.5, 0.0], type: cf21}
+    robot_types:
+      cf21: {firmware_params: {ring: {solidRed: 100}}}
+    all:
+      firmware_params:
+        ring: {effect: 7}
+        nosuch: {param: 1}
+    """
+S = SupervisorInfo
+READY = S.CAN_BE_ARMED | S.IS_ARMED | S.IS_AUTO_ARMED | S.CAN_FLY  # a 2.1 armed by itself
+
+
+def fly_then_stop_one(swarm: object) -> None:
+    """Both robots take off; cf1's emergency() stops cf1 only (Crazyswarm2: per robot)."""
+    cf1, cf2 = swarm.allcfs.crazyflies
+    th = swarm.timeHelper
+    th.sleep(0.1)  # the arming at connection takes effect (lock-step: on the next steps)
+    for cf in (cf1, cf2):
+        st = cf.get_status()
+        assert st["id"] == cf.name and st["supervisor"] & READY == READY, st
+        assert not st["supervisor"] & (S.IS_FLYING | S.IS_LOCKED), st
+        assert st["battery"] == pytest.approx(4.1, abs=1e-5)  # float32 on the link
+        assert st["pm_state"] == PmState.BATTERY
+    swarm.allcfs.takeoff(targetHeight=0.5, duration=1.5)
+    th.sleep(3.0)
+    assert cf1.get_status()["supervisor"] & S.IS_FLYING
+    cf1.emergency()
+    th.sleep(2.0)
+    st1, st2 = cf1.get_status(), cf2.get_status()
+    assert st1["supervisor"] & S.IS_LOCKED and not st1["supervisor"] & S.CAN_BE_ARMED, st1
+    assert cf1.position()[2] < 0.05  # fell
+    # cf2 flies on, where it was told (5 cm: hover tracking of the SITL's controller)
+    assert st2["supervisor"] & S.IS_FLYING and not st2["supervisor"] & S.IS_LOCKED, st2
+    assert cf2.position()[2] == pytest.approx(0.5, abs=0.05)
+    cf2.land(targetHeight=0.02, duration=1.5)
+    th.sleep(2.5)
+    assert cf2.position()[2] < 0.05
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
+def test_status_emergency_of_one_and_firmware_params_on_the_sitl(
+        tmp_path: object, caplog: pytest.LogCaptureFixture) -> None:
+    from flight.crazyswarm import Crazyswarm
+
+    path = write(tmp_path, "lab.yaml", LAB.replace("URI1", "radio://0/80/2M/E7E7E7E701")
+                 .replace("URI2", "radio://0/80/2M/E7E7E7E702"))
+    swarm = Crazyswarm(path, backend="sim", lockstep=True)
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        # all, then the type, then the robot (no vehicle parameters on the SITL: read back)
+        assert cf1.getParam("ring.effect") == 16 and cf2.getParam("ring.effect") == 7
+        assert cf1.getParam("ring.solidRed") == 100 == cf2.getParam("ring.solidRed")
+        fly_then_stop_one(swarm)
+    finally:
+        swarm.close()
+
+
+@pytest.mark.integration
+def test_status_emergency_of_one_and_firmware_params_through_cflib(
+        tmp_path: object, caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    from flight.crazyswarm import Crazyswarm
+
+    caplog.set_level(logging.WARNING, logger="flight.cflib")
+    path = write(tmp_path, "lab.yaml", LAB.replace("URI1", "udp://127.0.0.1:19850")
+                 .replace("URI2", "udp://127.0.0.1:19851"))
+    # 2x real time: the emulated Crazyflies' clock, which cflib's follows
+    swarm = Crazyswarm(path, backend="cflib", speed=2.0)
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        # set in the emulated firmware at connection, read back through its parameter TOC
+        assert cf1.getParam("ring.effect") == 16 and cf2.getParam("ring.effect") == 7
+        assert cf1.getParam("ring.solidRed") == 100 == cf2.getParam("ring.solidRed")
+        unknown = [r for r in caplog.records
+                   if r.name == "flight.cflib" and "nosuch.param" in r.getMessage()]
+        assert len(unknown) == 2  # once per robot that lacks it
+        fly_then_stop_one(swarm)
+    finally:
+        swarm.close()

@@ -88,6 +88,9 @@ def supervisor_states(bits: int) -> list[str]:
     return [name for k, name in enumerate(Supervisor.STATES) if bits & (1 << k)]
 
 
+PARAM_ANSWER_S = 2.0
+"""Wall s :meth:`CflibTransport.set_param` waits for the firmware's answer to a write."""
+
 _drivers_lock = threading.Lock()
 
 
@@ -156,6 +159,7 @@ class _Link:
     yaw: float = 0.0
     bits: int = 0
     vbat: float | None = None
+    pm_state: int | None = None
     var: list[tuple[float, float, float, float]] = field(default_factory=list)
     group_mask: int = 0
     uploads: dict[int, _Upload] = field(default_factory=dict)
@@ -466,6 +470,7 @@ class CflibTransport(BufferedTransport):
             for name in ("pm.vbat", "stateEstimate.yaw", "kalman.varPX", "kalman.varPY",
                          "kalman.varPZ"):
                 slow.add_variable(name, "float")
+            slow.add_variable("pm.state", "int8_t")
             try:
                 lk.cf.log.add_config(fast)
                 lk.cf.log.add_config(slow)
@@ -704,7 +709,8 @@ class CflibTransport(BufferedTransport):
             st = UnitState(
                 unit=lk.uid, t=t, position=lk.pos.copy(), velocity=lk.vel.copy(), yaw=lk.yaw,
                 flying=bool(bits & _S.IS_FLYING), body=self._bodies.get(lk.uid, -1),
-                faulty=lk.faulty, cm=None, mode=self._mode(bits),
+                faulty=lk.faulty, cm=None, mode=self._mode(bits), supervisor=bits,
+                battery_v=lk.vbat, pm_state=lk.pm_state,
             )
             listeners = self._store_states([st])
         for fn in listeners:
@@ -713,6 +719,7 @@ class CflibTransport(BufferedTransport):
     def _on_status(self, lk: _Link, ts: int, d: dict[str, float]) -> None:
         with self._cond:
             lk.vbat = float(d["pm.vbat"])
+            lk.pm_state = int(d["pm.state"])
             lk.yaw = math.radians(float(d["stateEstimate.yaw"]))
             lk.var.append((_time.monotonic(), float(d["kalman.varPX"]),
                            float(d["kalman.varPY"]), float(d["kalman.varPZ"])))
@@ -968,18 +975,39 @@ class CflibTransport(BufferedTransport):
         self._raise_lost(lost, us)
 
     def set_param(self, unit: str, name: str, value: float) -> None:
-        """Set the firmware parameter ``name`` of ``unit`` (cflib's ``Param.set_value``); a
-        name its TOC lacks warns once. Returns once sent."""
+        """Set the firmware parameter ``name`` of ``unit`` (cflib's ``Param.set_value``) and
+        wait for the firmware's answer (at most ``PARAM_ANSWER_S`` wall s; then a warning):
+        a :meth:`get_param` afterwards reads the new value. A name its TOC lacks, or a
+        read-only one, warns once and is ignored."""
         us, lost = self._check([unit])
         self._raise_lost(lost, us)
+        param = self._links[unit].cf.param
+        group, _, short = name.partition(".")
+        answered = threading.Event()
+
+        def on_answer(_name: str, _value: str) -> None:
+            answered.set()
+
+        param.add_update_callback(group=group, name=short or None, cb=on_answer)
         try:
-            self._links[unit].cf.param.set_value(name, value)
+            param.set_value(name, value)
         except KeyError:
             self._warn_param(unit, name)
+            return
+        except AttributeError:
+            self._warn_param(unit, name, "is read-only")
+            return
+        else:
+            if not answered.wait(PARAM_ANSWER_S):
+                log.warning("%s: no answer to setting %s within %g s", unit, name,
+                            PARAM_ANSWER_S)
+        finally:
+            param.remove_update_callback(group, short or None, on_answer)
 
     def get_param(self, unit: str, name: str) -> float | None:
-        """The firmware parameter ``name`` of ``unit`` (read over the link; None, with a
-        warning once, when its TOC lacks it). Blocks until read."""
+        """The firmware parameter ``name`` of ``unit`` (cflib's copy: read at connection,
+        kept by the answers to each write; None, with a warning once, when its TOC lacks
+        it)."""
         us, lost = self._check([unit])
         self._raise_lost(lost, us)
         try:
@@ -989,10 +1017,10 @@ class CflibTransport(BufferedTransport):
             return None
         return float(value)
 
-    def _warn_param(self, unit: str, name: str) -> None:
+    def _warn_param(self, unit: str, name: str, why: str = "is not in its firmware") -> None:
         if (unit, name) not in self._param_warned:
             self._param_warned.add((unit, name))
-            log.warning("%s: no parameter %s in its firmware (ignored)", unit, name)
+            log.warning("%s: parameter %s %s (ignored)", unit, name, why)
 
     def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
                           byte_offset: int = 0) -> None:
@@ -1251,10 +1279,13 @@ class CflibTransport(BufferedTransport):
         self._hold_now(us)
         self._raise_lost(lost, us)
 
-    def emergency_stop(self) -> None:
-        """Supervisor emergency stop to every unit still reachable (motors off, locked until
-        reboot). Never raises."""
-        for lk in self._links.values():
+    def emergency_stop(self, units: Sequence[str] | None = None) -> None:
+        """Supervisor emergency stop to ``units`` (None: every unit) still reachable (motors
+        off, locked until reboot). A link that fails is logged, never raised (an unknown unit id
+        is a CommandRejectedError, before anything is sent)."""
+        links = (list(self._links.values()) if units is None
+                 else [self._links[u] for u in self._known(units)])
+        for lk in links:
             try:
                 if lk.cf is not None and lk.cf.link is not None:
                     lk.cf.supervisor.send_emergency_stop()

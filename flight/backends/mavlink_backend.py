@@ -222,6 +222,7 @@ class _Link:
     setpoints_sent: int = 0
     esc: EscFailureWatch | None = None
     propulsion_ok: bool | None = None
+    battery_v: float | None = None  # SYS_STATUS voltage_battery, V (None: not reported)
     esc_reports: int = 0
     amsl_offset: float | None = None  # AMSL altitude minus world z, m (GLOBAL_POSITION_INT)
 
@@ -449,6 +450,8 @@ class MavlinkTransport(BufferedTransport):
             elif ty == "ESC_INFO":
                 event = self._on_esc_info(lk, msg, now)
             elif ty == "SYS_STATUS":
+                mv = int(msg.voltage_battery)  # UINT16_MAX: not known
+                lk.battery_v = None if mv == 0xFFFF else mv / 1000.0
                 prop = 1 << 30  # MAV_SYS_STATUS_SENSOR_PROPULSION
                 if msg.onboard_control_sensors_present & prop and \
                         msg.onboard_control_sensors_enabled & prop:
@@ -575,7 +578,7 @@ class MavlinkTransport(BufferedTransport):
         return UnitState(
             unit=lk.uid, t=t, position=lk.pos.copy(),
             velocity=lk.vel.copy(), yaw=lk.yaw, flying=flying, body=lk.body, faulty=faulty,
-            cm=lk.cm, mode=lk.mode)
+            cm=lk.cm, mode=lk.mode, battery_v=lk.battery_v)
 
     def _now(self, mono: float) -> float:
         return mono - self._origin
@@ -961,13 +964,16 @@ class MavlinkTransport(BufferedTransport):
         srcs = {lk.uid: hold_source(lk.pos, lk.yaw) for lk in links}
         self._fly(links, srcs)
 
-    def emergency_stop(self) -> None:
-        """Kill every motor now (forced disarm, param2 = 21196), sent three times, not awaited."""
+    def emergency_stop(self, units: Sequence[str] | None = None) -> None:
+        """Kill the motors of ``units`` (None: every unit) now (forced disarm, param2 =
+        21196), sent three times, not awaited."""
+        links = (list(self._links.values()) if units is None
+                 else [self._links[u] for u in self._known(units)])
         with self._lock:
-            for lk in self._links.values():
+            for lk in links:
                 lk.source, lk.want_offboard = None, False
         for _ in range(3):
-            for lk in self._links.values():
+            for lk in links:
                 self._send(lk, "command_long_send", lk.sysid or 1, lk.compid, 400, 0,
                            0.0, 21196.0, 0, 0, 0, 0, 0)
 

@@ -13,6 +13,7 @@ docs/flight.md and docs/protocol.md have the details.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -36,7 +37,12 @@ from flight.transport import (
 )
 from sim_backend import protocol as P
 from sim_backend.launch import ChildProcess, start_server
-from transformars.vehicle_links.crtp import TRAJECTORY_MEMORY_BYTES
+from transformars.vehicle_links.crtp import (
+    NOMINAL_VBAT_V,
+    TRAJECTORY_MEMORY_BYTES,
+    PmState,
+    SupervisorInfo,
+)
 
 log = logging.getLogger("flight.backends.zenoh_sim")
 
@@ -49,6 +55,7 @@ __all__ = [
     "swarm_key_name",
     "create_transport",
     "piece_rows",
+    "supervisor_info",
 ]
 
 
@@ -131,6 +138,48 @@ def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
 
 _AIRBORNE, _FAULTY = int(P.StateFlags.AIRBORNE), int(P.StateFlags.FAULTY)
 _MODE_NAMES = {int(m): m.name.lower() for m in P.Mode}
+_SUPERVISOR_FLAGS = int(P.StateFlags.ARMED | P.StateFlags.AIRBORNE | P.StateFlags.CRASHED
+                        | P.StateFlags.EMERGENCY_STOPPED)
+_HL_ACTIVE_MODES = frozenset(int(m) for m in (P.Mode.TAKEOFF, P.Mode.HOVER, P.Mode.GO_TO,
+                                              P.Mode.TRAJECTORY, P.Mode.STREAM, P.Mode.LANDING))
+_HL_DISABLED_MODES = frozenset(int(m) for m in (P.Mode.IDLE, P.Mode.LANDED, P.Mode.FALLING,
+                                                P.Mode.CRASHED))
+
+
+def supervisor_info(flags: int, mode: int) -> int:
+    """The Crazyflie supervisor's ``supervisor.info`` bits of a SITL unit with State
+    ``flags`` and ``mode``, as the emulated Crazyflies report them: can be armed (not
+    emergency-stopped, not crashed), armed, can fly, flying (airborne), tumbled and crashed,
+    locked (emergency-stopped), high-level control active (a flight mode) or disabled (on
+    the ground, falling). Not set here: auto-armed (the SITL arms on request only) and
+    trajectory finished (the SITL does not tell)."""
+    return _supervisor_info(int(flags) & _SUPERVISOR_FLAGS, int(mode))
+
+
+@functools.cache
+def _supervisor_info(flags: int, mode: int) -> int:
+    F, S = P.StateFlags, SupervisorInfo
+    crashed = bool(flags & F.CRASHED) or mode == P.Mode.CRASHED
+    locked = bool(flags & F.EMERGENCY_STOPPED)
+    armed = bool(flags & F.ARMED)
+    bits = S(0)
+    if not (crashed or locked):
+        bits |= S.CAN_BE_ARMED
+        if armed:
+            bits |= S.CAN_FLY
+    if armed:
+        bits |= S.IS_ARMED
+    if flags & F.AIRBORNE:
+        bits |= S.IS_FLYING
+    if crashed:
+        bits |= S.IS_TUMBLED | S.IS_CRASHED
+    if locked:
+        bits |= S.IS_LOCKED
+    if mode in _HL_ACTIVE_MODES:
+        bits |= S.HL_CONTROL_ACTIVE
+    if mode in _HL_DISABLED_MODES:
+        bits |= S.HL_CONTROL_DISABLED
+    return int(bits)
 
 LOCKSTEP_LINK_TIMEOUT_S = 5.0
 """Lock-step: wall s of silence from the SITL before the link counts as lost."""
@@ -444,6 +493,9 @@ class ZenohSimTransport(BufferedTransport):
             pitch=float(s.pitch),
             rotor_cmd=(tuple(float(c) for c in s.rotor_cmd)
                        if f & P.StateFlags.ROTOR_COMMANDS else ()),
+            # the SITL models no battery: a charged Crazyflie battery, on battery power
+            supervisor=_supervisor_info(f & _SUPERVISOR_FLAGS, int(s.mode)),
+            battery_v=NOMINAL_VBAT_V, pm_state=int(PmState.BATTERY),
         )
 
     def _heartbeat_loop(self) -> None:
@@ -676,9 +728,13 @@ class ZenohSimTransport(BufferedTransport):
         """Abandon the current motion and hover in place. Returns at once."""
         self._send(units, P.Stop())
 
-    def emergency_stop(self) -> None:
-        """Motors off for every unit (airborne bodies fall). Returns at once."""
-        self._put("all", P.EmergencyStop())
+    def emergency_stop(self, units: Sequence[str] | None = None) -> None:
+        """Motors off for ``units`` (None: every unit, on the key to all; airborne bodies
+        fall). Returns at once."""
+        if units is None:
+            self._put("all", P.EmergencyStop())
+        else:
+            self._send(units, P.EmergencyStop())
 
     def inject_fault(
         self, unit: str, *, rotors: Sequence[int] | None = None, at_time: float | None = None

@@ -22,9 +22,13 @@ Crazyswarm v1 (``ros_ws/src/crazyswarm/launch/crazyflies.yaml``)::
 Robots that are not ``enabled`` are left out; the others keep their file order. Every robot
 becomes an independent vehicle of unit type ``cf21`` at its initial position (x, y; the
 vehicles start on the ground), named by its robot name; a v1 robot ``id: 7, channel: 100`` is
-``cf7`` at ``radio://0/100/2M/E7E7E7E707``. Only the keys above are read; the others
-(``robot_types`` details, ``firmware_params``, ``firmware_logging``, ``motion_capture``,
-``reference_frame``, ``all``) are accepted and ignored.
+``cf7`` at ``radio://0/100/2M/E7E7E7E707``. The ``firmware_params`` (``group: {name:
+value}``) of ``all``, of the robot's type (``robot_types.<type>``) and of the robot itself
+are merged in that order, the later winning (as Crazyswarm2's ``crazyflie_server`` does), into
+each robot's :attr:`Robot.firmware_params`, which :class:`~flight.crazyswarm.Crazyswarm` sets
+once connected. Only these keys are read; the others (``robot_types`` details,
+``firmware_logging``, ``motion_capture``, ``reference_frame``, ``broadcasts``) are accepted
+and ignored.
 
 A swarm file (``unit_type`` and ``units``) is read by :func:`transformars.swarmfile.load_swarm`
 as it is: its units are the robots, a MARS's units at their cells' centres.
@@ -60,13 +64,17 @@ class Robot:
     initial_position : ndarray, shape (3,)
         m, world frame.
     type : str
-        Its robot type in the file (``cf21``), informative.
+        Its robot type in the file (``cf21``).
+    firmware_params : dict of str to float
+        Parameters to set once connected (``group.name`` -> value), merged from ``all``,
+        the robot's type and the robot (fileversion 3; empty otherwise).
     """
 
     name: str
     uri: str | None
     initial_position: np.ndarray
     type: str = "cf21"
+    firmware_params: Mapping[str, float] = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,10 +114,53 @@ def _position(path: str, field: str, value: Any) -> np.ndarray:
     return p
 
 
+def _number(path: str, field: str, value: Any) -> float:
+    """A parameter value: a number, a boolean (1/0) or a string YAML 1.1 leaves unparsed
+    (``1e-3``, which Crazyswarm2's YAML reader takes as a number)."""
+    if isinstance(value, bool):
+        return float(value)
+    if isinstance(value, (int, float)):
+        v = float(value)
+    elif isinstance(value, str):
+        try:
+            v = float(value)
+        except ValueError:
+            raise _fail(path, field, f"expected a number, got {value!r}") from None
+    else:
+        raise _fail(path, field, f"expected a number, got {value!r}")
+    if not np.isfinite(v):
+        raise _fail(path, field, f"expected a finite number, got {value!r}")
+    return v
+
+
+def _firmware_params(path: str, field: str, section: Any) -> dict[str, float]:
+    """The ``firmware_params`` of one section (``group: {name: value}``), flattened to
+    ``group.name`` -> value; {} when the section has none."""
+    if not isinstance(section, Mapping) or section.get("firmware_params") is None:
+        return {}
+    groups = section["firmware_params"]
+    field = f"{field}.firmware_params" if field else "firmware_params"
+    if not isinstance(groups, Mapping):
+        raise _fail(path, field, "expected a mapping of parameter groups ({group: {name: "
+                    "value}})")
+    out: dict[str, float] = {}
+    for group, names in groups.items():
+        if not isinstance(names, Mapping):
+            raise _fail(path, f"{field}.{group}", "expected a mapping of parameter names to "
+                        "values")
+        for name, value in names.items():
+            out[f"{group}.{name}"] = _number(path, f"{field}.{group}.{name}", value)
+    return out
+
+
 def _v3(path: str, doc: Mapping[str, Any]) -> list[Robot]:
     robots = doc.get("robots")
     if not isinstance(robots, Mapping):
         raise _fail(path, "robots", "expected a mapping of robot names to robots")
+    types = doc.get("robot_types") or {}
+    if not isinstance(types, Mapping):
+        raise _fail(path, "robot_types", "expected a mapping of type names to robot types")
+    common = _firmware_params(path, "all", doc.get("all"))
     out = []
     for name, r in robots.items():
         field = f"robots.{name}"
@@ -120,9 +171,13 @@ def _v3(path: str, doc: Mapping[str, Any]) -> list[Robot]:
         if "initial_position" not in r:
             raise _fail(path, f"{field}.initial_position", "missing")
         uri = r.get("uri")
+        kind = str(r.get("type", "cf21"))
+        params = {**common,
+                  **_firmware_params(path, f"robot_types.{kind}", types.get(kind)),
+                  **_firmware_params(path, field, r)}
         out.append(Robot(str(name), None if uri is None else str(uri),
                          _position(path, f"{field}.initial_position", r["initial_position"]),
-                         str(r.get("type", "cf21"))))
+                         kind, params))
     return out
 
 

@@ -12,26 +12,28 @@ masks filter (mask 0 addresses everyone, else a robot acts when its mask shares 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from flight.api import TimeHelper as _Clock
+from flight import api as _api
 from flight.crazyswarm.separation import Approach, closest_approach
 from flight.errors import CommandRejectedError
 from flight.transport import LinkStatus, Transport
 from trajectories.pieces import PiecewisePolynomial
 from transformars.errors import UnsupportedError
-from transformars.vehicle_links.crtp import PIECE_BYTES
+from transformars.vehicle_links.crtp import PIECE_BYTES, SupervisorInfo
 
 __all__ = ["TimeHelper", "Crazyflie", "CrazyflieServer", "ParamTable"]
 
 log = logging.getLogger("flight.crazyswarm")
 
 
-class TimeHelper:
-    """Time on the transport clock (Crazyswarm's ``timeHelper``).
+class TimeHelper(_api.TimeHelper):
+    """Time on the transport clock (Crazyswarm's ``timeHelper``): :class:`flight.api.TimeHelper`
+    with Crazyswarm's names.
 
     Parameters
     ----------
@@ -39,25 +41,20 @@ class TimeHelper:
     """
 
     def __init__(self, transport: Transport) -> None:
-        self._transport = transport
-        self._clock = _Clock(transport)
+        super().__init__(transport)
         self._rate_hz: float | None = None
-
-    def time(self) -> float:
-        """The transport clock now, s. Returns at once."""
-        return self._clock.time()
 
     def sleep(self, duration: float) -> None:
         """Block for ``duration`` s of transport clock (lock-step: advance the SITL)."""
-        self._clock.sleep(duration)
+        super().sleep(duration)
 
     def sleepForRate(self, rateHz: float) -> None:
         """Block until the next tick of a ``rateHz`` loop (Hz) on the transport clock; the
         ticks are fixed from the first call (a new rate starts them anew)."""
         if rateHz != self._rate_hz:
-            self._clock = _Clock(self._transport)
+            self.restart_rate()
             self._rate_hz = rateHz
-        self._clock.sleep_for_rate(rateHz)
+        self.sleep_for_rate(rateHz)
 
     def isShutdown(self) -> bool:
         """True once the script should stop: the link to the vehicles is lost."""
@@ -191,10 +188,9 @@ class Crazyflie:
             self._transport.arm(self._ids, True)
 
     def emergency(self) -> None:
-        """Cut the motors and latch (future commands have no effect). The transports stop
-        every vehicle at once (:meth:`flight.transport.Transport.emergency_stop`), stricter
-        than Crazyswarm's per-robot call. Returns at once."""
-        self._transport.emergency_stop()
+        """Cut this robot's motors and latch (its future commands have no effect; a
+        Crazyflie needs a reboot); the others fly on. Returns at once."""
+        self._transport.emergency_stop(self._ids)
 
     # --- streamed setpoints -----------------------------------------------------------------
     def _stream(self, setpoint: Any) -> None:
@@ -273,15 +269,35 @@ class Crazyflie:
         return self.position()
 
     def get_status(self) -> dict[str, Any]:
-        """What the transport knows of the robot: ``id``, ``timestamp_sec`` (transport
-        clock), ``flying``, ``mode``, and ``supervisor``, ``battery`` (V), ``pm_state`` where
-        the transport reports them (None otherwise)."""
+        """The robot's status, as Crazyswarm2's (its ``Status`` message; {} before the robot
+        was heard):
+
+        - ``id``: the robot's name; ``timestamp_sec``, ``timestamp_nsec``: the transport
+          clock of the state it comes from (whole s, and the ns past them);
+        - ``supervisor``: the supervisor's ``supervisor.info`` bits (``SupervisorInfo``:
+          1 can be armed, 2 armed, 4 auto-armed, 8 can fly, 16 flying, 32 tumbled, 64
+          locked, ...): a Crazyflie's log; on the SITL derived from its state;
+        - ``battery``: battery voltage, V (``pm.vbat``; the SITL models no battery: 4.1);
+        - ``pm_state``: the power manager's state (0 on battery, 1 charging, 2 charged,
+          3 low power, 4 shutdown);
+        - ``rssi`` and the radio packet counts (``num_rx_broadcast``, ...): None (not
+          logged);
+        - beyond Crazyswarm2's: ``flying`` and ``mode``.
+
+        Where the transport does not report a value (MAVLink: no supervisor), it is None.
+        """
         st = self._transport.states().get(self.name)
-        out: dict[str, Any] = {"id": self.name, "supervisor": None, "battery": None,
-                               "pm_state": None}
-        if st is not None:
-            out.update(timestamp_sec=float(st.t), flying=st.flying, mode=st.mode)
-        return out
+        if st is None:
+            return {}
+        sec = math.floor(st.t)
+        supervisor = st.supervisor
+        if supervisor is not None and self._rearm:
+            supervisor |= int(SupervisorInfo.IS_AUTO_ARMED)  # this layer arms, as 2.1s do
+        return {"id": self.name, "timestamp_sec": int(sec),
+                "timestamp_nsec": int(round((st.t - sec) * 1e9)), "supervisor": supervisor,
+                "battery": st.battery_v, "pm_state": st.pm_state, "rssi": None,
+                "num_rx_broadcast": None, "num_tx_broadcast": None, "num_rx_unicast": None,
+                "num_tx_unicast": None, "flying": st.flying, "mode": st.mode}
 
 
 class CrazyflieServer:
@@ -313,7 +329,7 @@ class CrazyflieServer:
         return tuple(cf.name for cf in self.crazyflies if _in_group(cf.groupMask, groupMask))
 
     def emergency(self) -> None:
-        """Cut every motor now and latch. Returns at once."""
+        """Cut every robot's motors now and latch. Returns at once."""
         self._transport.emergency_stop()
 
     def takeoff(self, targetHeight: float, duration: float, groupMask: int = 0) -> None:

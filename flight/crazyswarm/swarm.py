@@ -14,8 +14,10 @@ Settings (environment variables; :func:`settings_from_env`), which ``transformar
   transport clock in s, ``unit`` the robot's name), streamed as the states arrive and written
   sorted when the script ends.
 
-The robots are armed once connected (a Crazyflie 2.1 with default settings arms by itself;
-the SITL's vehicles are armed for it). The swarm closes by itself when the script's process
+Once connected, each robot's ``firmware_params`` (``all``, its robot type, its own; see
+:mod:`flight.crazyswarm.config`) are set with :meth:`Crazyflie.setParam`, and the robots are
+armed (a Crazyflie 2.1 with default settings arms by itself; the SITL's vehicles are armed for
+it). The swarm closes by itself when the script's process
 ends (``atexit``): the log is written, the links closed, the SITL stopped.
 """
 
@@ -177,6 +179,9 @@ class Crazyswarm:
                                           spacing_m=self.config.swarm.unit_type.spacing)
             self.timeHelper = TimeHelper(self.transport)
             self.input = Input(simulated)
+            for cf, robot in zip(cfs, self.config.robots, strict=True):
+                for name, value in robot.firmware_params.items():
+                    cf.setParam(name, value)  # as setParam: an unknown name warns once
             self.transport.arm(self.transport.unit_ids, True)
         except BaseException:
             self.close()

@@ -81,8 +81,12 @@ from sim_backend.crtp import setpoints as SP
 from transformars.rotor_numbering import CRAZYFLIE_MOTOR_OF_ROTOR, rotor_of_motor
 from transformars.vehicle_links.crtp import (
     MOTOR_FULL_SCALE,
+    NOMINAL_VBAT_V,
     PIECE_BYTES,
+    PM_BAT_LOW_TIMEOUT_S,
+    PM_BAT_LOW_VOLTAGE_V,
     TRAJECTORY_MEMORY_BYTES,
+    PmState,
     SupervisorInfo,
 )
 
@@ -253,7 +257,7 @@ _BASE_LOG_TOC: tuple[LogVar, ...] = (
     LogVar("stateEstimate", "vz", 7, _vel(2)),
     LogVar("stateEstimate", "yaw", 7, lambda fw: _deg(fw.yaw)),
     LogVar("pm", "vbat", 7, lambda fw: fw.vbat),
-    LogVar("pm", "state", 4, lambda fw: 0),
+    LogVar("pm", "state", 4, lambda fw: int(fw.pm_state())),
     LogVar("pm", "batteryLevel", 1, lambda fw: fw.battery_level()),
     LogVar("supervisor", "info", 2, lambda fw: fw.supervisor_bits()),
     LogVar("sys", "canfly", 1, lambda fw: int(fw.can_fly)),
@@ -379,7 +383,8 @@ class CrazyflieFirmware:
     send_command : callable
         Receives each :mod:`sim_backend.protocol` command for this unit's SITL body.
     vbat : float
-        Battery voltage reported in ``pm.vbat``, V.
+        Battery voltage reported in ``pm.vbat``, V (a value, not a battery model: set it to
+        play a draining battery; below 3.2 V for 5 s, ``pm.state`` reads LOW_POWER).
     sitl_trajectory_ids : int
         Trajectory ids used on the SITL side (``cf id % this``).
     hover_ratio : float
@@ -412,7 +417,7 @@ class CrazyflieFirmware:
     """
 
     def __init__(self, unit: str, send_command: Callable[[P.Command], None], *,
-                 vbat: float = 4.1, sitl_trajectory_ids: int = P.MAX_TRAJECTORIES,
+                 vbat: float = NOMINAL_VBAT_V, sitl_trajectory_ids: int = P.MAX_TRAJECTORIES,
                  hover_ratio: float | None = None, motor_log: bool = True,
                  arming: str = "auto") -> None:
         if arming not in ARMING_MODES:
@@ -458,6 +463,7 @@ class CrazyflieFirmware:
         self._was_flying = False
         self._estop_watchdog: float | None = None
         self._reset_at = -1e9  # SITL time of the last estimator reset
+        self._vbat_low_since: float | None = None  # SITL time vbat fell below 3.2 V, s
         self._hl_started = False
         self.emergency_stops = 0
         # commander: whose setpoints fly (commander.c priorities) and the streamed setpoint
@@ -497,6 +503,14 @@ class CrazyflieFirmware:
     @property
     def can_fly(self) -> bool:
         return self.arming and self.can_arm
+
+    def pm_state(self) -> PmState:
+        """``pm.state``: LOW_POWER once ``vbat`` has been below 3.2 V for 5 s of SITL time
+        (``pmUpdateState``; no USB, so never charging), else BATTERY."""
+        since = self._vbat_low_since
+        if since is not None and self.t - since > PM_BAT_LOW_TIMEOUT_S:
+            return PmState.LOW_POWER
+        return PmState.BATTERY
 
     def battery_level(self) -> int:
         """Battery level 0..100 % from the voltage (3.0 V empty, 4.2 V full)."""
@@ -568,6 +582,10 @@ class CrazyflieFirmware:
         """Run the supervisor's timers at SITL time ``t`` (preflight and landed timeouts,
         emergency-stop watchdog)."""
         self.t = max(self.t, float(t))
+        if self.vbat > PM_BAT_LOW_VOLTAGE_V:
+            self._vbat_low_since = None
+        elif self._vbat_low_since is None:
+            self._vbat_low_since = self.t
         if self._estop_watchdog is not None and self.t > self._estop_watchdog + ESTOP_WATCHDOG_S:
             self._estop_watchdog = None
             self._emergency_stop("emergency-stop watchdog not refreshed for 1 s")

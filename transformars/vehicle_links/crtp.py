@@ -1,9 +1,9 @@
 """What a Crazyflie and its ground station agree on, beyond cflib's own protocol code.
 
 Imported by the SITL's emulated firmware (:mod:`sim_backend.crtp.firmware`) and by the flight
-side's cflib backend (:mod:`flight.backends.cflib_backend`), which also flies real Crazyflies,
-so it lives in neither. Values are those of bitcraze/crazyflie-firmware (``mem.c``,
-``motors.c``, ``supervisor.h``).
+side's backends (:mod:`flight.backends.cflib_backend`, which also flies real Crazyflies, and
+the SITL backend, which reports its vehicles as Crazyflies), so it lives in neither. Values are
+those of bitcraze/crazyflie-firmware (``mem.c``, ``motors.c``, ``supervisor.h``, ``pm.h``).
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ from __future__ import annotations
 import enum
 
 __all__ = ["TRAJECTORY_MEMORY_BYTES", "PIECE_BYTES", "MOTOR_LOG_VARIABLES", "MOTOR_FULL_SCALE",
-           "SupervisorInfo"]
+           "SupervisorInfo", "PmState", "NOMINAL_VBAT_V", "PM_BAT_LOW_VOLTAGE_V",
+           "PM_BAT_LOW_TIMEOUT_S"]
 
 TRAJECTORY_MEMORY_BYTES = 4096
 """Bytes of the high-level commander's trajectory memory (``TRAJECTORY_MEMORY_SIZE``)."""
@@ -40,3 +41,26 @@ class SupervisorInfo(enum.IntFlag):
     HL_CONTROL_ACTIVE = 0x0100
     HL_TRAJECTORY_FINISHED = 0x0200
     HL_CONTROL_DISABLED = 0x0400
+
+
+class PmState(enum.IntEnum):
+    """The power manager's state, the ``pm.state`` log variable (``pm.h``; Crazyswarm2's
+    ``Status.PM_STATE_*``)."""
+
+    BATTERY = 0
+    CHARGING = 1
+    CHARGED = 2
+    LOW_POWER = 3
+    SHUTDOWN = 4
+
+
+NOMINAL_VBAT_V = 4.1
+"""Battery voltage of a charged single-cell Crazyflie battery at rest, V: what the emulated
+Crazyflies report by default, and the SITL's vehicles (the SITL models no battery)."""
+
+PM_BAT_LOW_VOLTAGE_V = 3.2
+"""``PM_BAT_LOW_VOLTAGE``: below it for :data:`PM_BAT_LOW_TIMEOUT_S`, ``pm.state`` is
+LOW_POWER."""
+
+PM_BAT_LOW_TIMEOUT_S = 5.0
+"""``PM_BAT_LOW_TIMEOUT``, s."""
