@@ -74,6 +74,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "declaration (its FAULT event; till then the controller keeps "
                              "allocating to the failed rotor); inf: never, only the flight "
                              "side's DeclareFault (default 0.1)")
+    parser.add_argument("--stream-watchdog", action="store_true",
+                        help="the Crazyflie's commander watchdog on streamed setpoints: a "
+                             "flying unit without one for 0.5 s holds, for 2 s stops its "
+                             "motors (WATCHDOG events)")
     parser.add_argument("--state-rate", type=number(0.1, 1000.0, unit="Hz"), default=50.0,
                         metavar="HZ",
                         help="states published per SITL second (default 50)")
@@ -121,6 +125,7 @@ def options_from_args(args: argparse.Namespace) -> object:
         latency=args.latency, noise=args.noise, dt=args.dt, state_rate=args.state_rate,
         physics=args.physics, wind=tuple(args.wind), gust=args.gust,
         fault_declare_delay=args.fault_declare_delay, unit_states=not args.no_unit_states,
+        stream_watchdog=args.stream_watchdog,
         duration=args.duration, exit_on_idle=args.exit_on_idle, log_file=args.log,
     )
 

@@ -221,6 +221,7 @@ class EventKind(IntEnum):
     REJECTED = 10  # a well-formed command that cannot be carried out (text says why)
     FAILSAFE_LAND = 11  # a unit began landing by itself after link loss
     LANDED = 12
+    WATCHDOG = 13  # the commander watchdog acted: streamed setpoints stopped coming
 
 
 class AckStatus(IntEnum):

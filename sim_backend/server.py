@@ -120,6 +120,9 @@ class ServerOptions:
     fault_declare_delay : float
         SITL seconds from a fault to the SITL's own declaration (rigid physics; inf: never;
         see :class:`~sim_backend.sim.SimOptions`).
+    stream_watchdog : bool
+        The Crazyflie's commander watchdog on streamed setpoints (see
+        :class:`~sim_backend.sim.SimOptions`).
     world : WorldConfig or None
         Full physics configuration (overrides ``dt``, ``noise``, ``seed``, ``physics``,
         ``wind`` and ``gust`` when given).
@@ -148,6 +151,7 @@ class ServerOptions:
     wind: tuple[float, float, float] = (0.0, 0.0, 0.0)
     gust: float = 0.0
     fault_declare_delay: float = 0.1
+    stream_watchdog: bool = False
     world: WorldConfig | None = field(default=None)
 
     def __post_init__(self) -> None:
@@ -237,7 +241,8 @@ class SimServer:
                       else o.heartbeat_timeout)
         self.sim = Sim(swarm, wc, SimOptions(latency=o.latency, heartbeat_timeout=hb_timeout,
                                              failsafe_hold=o.failsafe_hold,
-                                             fault_declare_delay=o.fault_declare_delay))
+                                             fault_declare_delay=o.fault_declare_delay,
+                                             stream_watchdog=o.stream_watchdog))
         self.name = p.validate_name(swarm.name, "swarm name")
         self._own_session = session is None
         self._listen, self._connect = list(o.listen), list(o.connect)

@@ -50,6 +50,14 @@ class SimOptions:
         Inject the swarm file's ``mission.faults`` (times from the first take-off).
     event_log_size : int
         Events kept in :attr:`Sim.event_log`.
+    stream_watchdog : bool
+        The Crazyflie's commander watchdog on streamed setpoints (:class:`~sim_backend.
+        protocol.Setpoint`): a flying unit whose latest one is older than
+        :data:`STREAM_LEVEL_OUT_S` (SITL s) holds where it is (a Crazyflie levels out and
+        sinks), older than :data:`STREAM_SHUTDOWN_S` its motors stop (emergency-stopped: it
+        falls), each with a WATCHDOG event; a high-level command ends the watch. Off: the
+        latest setpoint holds (PX4-like vehicles of the MAVLink endpoints have their own
+        offboard rules).
     fault_declare_delay : float
         Rigid physics: SITL seconds from a fault to its declaration (the FAULT event), before
         which the body's controller does not know it and keeps allocating to the failed rotors
@@ -65,6 +73,7 @@ class SimOptions:
     mission_faults: bool = True
     event_log_size: int = 10000
     fault_declare_delay: float = 0.1
+    stream_watchdog: bool = False
 
     def __post_init__(self) -> None:
         if self.latency < 0 or not math.isfinite(self.latency):
@@ -108,6 +117,14 @@ class _Memory:
 
 
 _FLYING = W.FLYING_MODES
+
+STREAM_LEVEL_OUT_S = 0.5
+"""``COMMANDER_WDT_TIMEOUT_STABILIZE``: SITL s without a streamed setpoint before the
+watchdog holds the unit (:attr:`SimOptions.stream_watchdog`)."""
+STREAM_SHUTDOWN_S = 2.0
+"""``COMMANDER_WDT_TIMEOUT_SHUTDOWN``: SITL s without one before its motors stop."""
+_HIGH_LEVEL = (p.Takeoff, p.Land, p.GoTo, p.StartTrajectory, p.Stop, p.EmergencyStop)
+"""Commands after which the unit's setpoints are no longer streamed (the watch ends)."""
 
 _STATE_DTYPE = np.dtype([("pos", "<f4", (3,)), ("vel", "<f4", (3,)), ("yaw", "<f4"),
                          ("cm", "<f4"), ("body", "<u4"), ("flags", "<u2"), ("mode", "u1"),
@@ -161,6 +178,10 @@ class Sim:
         self._failsafe_since = np.full(n, np.nan)  # wall time the hold began
         self._failsafe_landing = np.zeros(n, dtype=bool)
         self.silenced = np.zeros(n, dtype=bool)
+        # commander watchdog: SITL time of each unit's latest streamed setpoint (NaN: none
+        # streamed since the last high-level command), and whether it holds for lack of one
+        self._stream_rx = np.full(n, np.nan)
+        self._stream_held = np.zeros(n, dtype=bool)
         self._took_off = False
         self._history: deque[tuple] = deque(
             maxlen=max(1, int(math.ceil(self.options.latency / self.world.config.dt)) + 1)
@@ -415,6 +436,11 @@ class Sim:
         if not res.ok:
             self.rejected += 1
             self._emit(EventKind.REJECTED, [k], f"{type(msg).__name__} refused: {res.text}")
+        elif isinstance(msg, p.Setpoint):
+            self._stream_rx[k] = self.t
+            self._stream_held[k] = False
+        elif isinstance(msg, _HIGH_LEVEL):
+            self._stream_rx[k] = np.nan
         return res
 
     def _execute(self, k: int, msg: p.Command) -> CommandResult:
@@ -662,6 +688,7 @@ class Sim:
             hold = [int(k) for k in idx if self._flying(k)]
             for k in hold:
                 self._hold_here(k)
+                self._stream_rx[k] = np.nan  # the link fail-safe flies it now
                 self.failsafe[k] = True
                 self._failsafe_since[k] = wall_now
                 self._failsafe_landing[k] = False
@@ -700,8 +727,37 @@ class Sim:
                 self.world = W.set_mode(self.world, np.nonzero(done)[0], Mode.LANDED,
                                         armed=False)
                 self.failsafe[done] = False
+            if self.options.stream_watchdog:
+                self._stream_watchdog()
             if self.options.latency > 0:
                 self._snapshot()
+
+    def _stream_watchdog(self) -> None:
+        """The commander watchdog (``supervisor.c``): hold a flying unit whose streamed
+        setpoints stopped 0.5 s ago, stop its motors after 2 s."""
+        age = self.t - self._stream_rx  # NaN where nothing is streamed
+        if not (age > STREAM_LEVEL_OUT_S).any():
+            return
+        w = self.world
+        for k in np.nonzero(age > STREAM_SHUTDOWN_S)[0]:
+            k = int(k)
+            self._stream_rx[k] = np.nan
+            if self._flying(k):
+                b = w.ubody[k]
+                mode = Mode.FALLING if w.airborne[b] else Mode.IDLE
+                self.world = w = W.set_mode(w, [k], mode, armed=False, estop=True)
+                self._emit(EventKind.WATCHDOG, [k], f"no streamed setpoint for "
+                           f"{STREAM_SHUTDOWN_S:g} s: motors off (emergency stop)")
+        for k in np.nonzero((age > STREAM_LEVEL_OUT_S) & ~self._stream_held)[0]:
+            k = int(k)
+            if np.isnan(self._stream_rx[k]):
+                continue
+            self._stream_held[k] = True
+            if self._flying(k):
+                self._hold_here(k)
+                self._emit(EventKind.WATCHDOG, [k], f"no streamed setpoint for "
+                           f"{STREAM_LEVEL_OUT_S:g} s: holding where it is (a Crazyflie "
+                           "levels out)")
 
     def run_until(self, t: float) -> int:
         """Step until the SITL time reaches ``t`` s (never beyond); returns the steps done."""

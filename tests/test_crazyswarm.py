@@ -383,3 +383,68 @@ def test_status_emergency_of_one_and_firmware_params_through_cflib(
         fly_then_stop_one(swarm)
     finally:
         swarm.close()
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
+def test_streamed_setpoints_on_the_sitl_have_the_commander_watchdog() -> None:
+    from flight.crazyswarm import Crazyswarm
+
+    swarm = Crazyswarm(PAIR, backend="sim", lockstep=True)
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        th = swarm.timeHelper
+        swarm.allcfs.takeoff(targetHeight=0.5, duration=1.5)
+        th.sleep(2.5)
+        goal = cf1.initialPosition + np.array([0.2, 0.0, 0.6])
+        for _ in range(60):  # 2 s at 30 Hz
+            cf1.cmdPosition(goal)
+            th.sleepForRate(30.0)
+        th.sleep(0.3)  # streamed setpoints stop: the last holds for now
+        there = cf1.position()
+        # 5 cm: the SITL's position tracking, settled (2 s at the goal)
+        assert there == pytest.approx(goal, abs=0.05)
+        th.sleep(1.0)  # 1.3 s without one: held where it was (a Crazyflie levels out)
+        assert cf1.get_status()["mode"] == "hover"
+        assert cf1.position() == pytest.approx(there, abs=0.05)
+        th.sleep(1.5)  # 2.8 s: motors off at 2 s, locked, fallen (1.1 m take 0.5 s)
+        st = cf1.get_status()
+        assert st["supervisor"] & S.IS_LOCKED and cf1.position()[2] < 0.05, st
+        events = [e for e in swarm.transport.poll_events() if "streamed setpoint" in e.detail]
+        assert [e.units for e in events] == [("cf231",), ("cf231",)]
+        # the other robot flies on
+        assert cf2.position()[2] == pytest.approx(0.5, abs=0.05)
+    finally:
+        swarm.close()
+
+
+@pytest.mark.integration
+def test_emergency_of_one_robot_over_mavlink(tmp_path: object) -> None:
+    from flight.crazyswarm import Crazyswarm
+
+    # no uri: the SITL and its MAVLink endpoints start by themselves (PX4-like vehicles)
+    path = write(tmp_path, "mav.yaml", """\
+        fileversion: 3
+        robots:
+          cf1: {enabled: true, initial_position: [0.0, 0.0, 0.0], type: cf21}
+          cf2: {enabled: true, initial_position: [0.0, -0.5, 0.0], type: cf21}
+        """)
+    swarm = Crazyswarm(path, backend="mavlink")
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        th = swarm.timeHelper
+        swarm.allcfs.takeoff(targetHeight=0.5, duration=1.5)
+        th.sleep(3.0)
+        assert cf1.position()[2] == pytest.approx(0.5, abs=0.05)
+        cf1.emergency()
+        th.sleep(2.0)
+        assert cf1.position()[2] < 0.05  # killed: it fell
+        # cf2 flies on (5 cm: the SITL's hover tracking)
+        assert cf2.position()[2] == pytest.approx(0.5, abs=0.05)
+        st = cf2.get_status()
+        # SYS_STATUS voltage_battery (the endpoints' nominal pack); no Crazyflie supervisor
+        assert st["battery"] > 3.0 and st["supervisor"] is None and st["pm_state"] is None
+        cf2.land(targetHeight=0.02, duration=1.5)
+        th.sleep(2.5)
+    finally:
+        swarm.close()

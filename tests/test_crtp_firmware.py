@@ -169,3 +169,18 @@ def test_emergency_stop_locks_and_unknown_ports_are_ignored() -> None:
     assert fw.handle(pk(0x1, 0, b"\x00")) == []
     assert fw.unsupported
     assert fw.handle(b"\xff") == [b"\xff"]  # null packet answered (cflib's UDP scan)
+
+
+def test_pm_state_reads_low_power_after_five_seconds_below_3_2_volts() -> None:
+    from transformars.vehicle_links.crtp import PmState
+
+    fw, _ = make_fw(vbat=3.1)
+    pm = next(v for v in fw.log_toc if (v.group, v.name) == ("pm", "state"))
+    fw.tick(1.0)  # below 3.2 V from here (SITL time, s)
+    fw.tick(5.9)
+    assert pm.get(fw) == PmState.BATTERY  # not yet 5 s (pmUpdateState's timeout)
+    fw.tick(6.1)
+    assert pm.get(fw) == PmState.LOW_POWER
+    fw.vbat = 3.9  # a fresh battery
+    fw.tick(6.2)
+    assert pm.get(fw) == PmState.BATTERY

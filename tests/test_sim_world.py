@@ -521,3 +521,42 @@ def test_step_does_not_modify_the_world_it_is_given():
     w1b, _ = W.step(w0)
     np.testing.assert_array_equal(w1.bpos, w1b.bpos)
     np.testing.assert_array_equal(w1.meas_pos, w1b.meas_pos)
+
+
+@pytest.mark.parametrize("watchdog", [True, False])
+def test_the_commander_watchdog_holds_then_stops_a_unit_whose_stream_stopped(watchdog):
+    sim = Sim(make_swarm([(0, 0), (3, 0)]), options=SimOptions(stream_watchdog=watchdog))
+    fly_up(sim, 0.5, 1.5)
+    sim.pop_events()
+    goal = np.array([0.2, 0.0, 0.8])
+    for _ in range(100):  # 1 s of a 50 Hz position stream to u1
+        assert sim.execute("u1", p.Setpoint(tuple(goal))).ok
+        sim.run_until(sim.t + 0.02)
+    last = sim.t
+    sim.run_until(last + 0.45)
+    assert sim.world.mode[0] == Mode.STREAM  # 0.45 s: nothing yet
+    sim.run_until(last + 0.6)
+    held = sim.positions()[0].copy()
+    if not watchdog:  # the latest setpoint holds, for good
+        sim.run_until(last + 3.0)
+        assert sim.world.mode[0] == Mode.STREAM and not sim.world.estop[0]
+        assert EventKind.WATCHDOG not in kinds(sim.pop_events())
+        return
+    # past 0.5 s: a hold where it is (the Crazyflie levels out); past 2 s: motors off
+    assert sim.world.mode[0] == Mode.HOVER
+    sim.run_until(last + 1.9)
+    # 1 cm: it held where it was (point physics tracks a hold setpoint to the mm)
+    np.testing.assert_allclose(sim.positions()[0], held, atol=0.01)
+    sim.run_until(last + 2.1)
+    assert sim.world.estop[0] and sim.world.mode[0] == Mode.FALLING
+    evs = [e for e in sim.pop_events() if e.kind == EventKind.WATCHDOG]
+    assert [e.units for e in evs] == [("u1",), ("u1",)]
+    # the other unit, which streamed nothing, hovers on
+    assert sim.world.mode[1] == Mode.HOVER and not sim.world.estop[1]
+    # a high-level command ends the watch: a take-off after a stream, no watchdog
+    sim2 = Sim(make_swarm([(0, 0)]), options=SimOptions(stream_watchdog=True))
+    fly_up(sim2, 0.5, 1.5)
+    assert sim2.execute("u1", p.Setpoint((0.0, 0.0, 0.7))).ok
+    assert sim2.go_to("u1", (0.0, 0.0, 0.6), 0.0, 1.0).ok
+    sim2.run_until(sim2.t + 3.0)
+    assert not sim2.world.estop[0] and sim2.positions()[0][2] == pytest.approx(0.6, abs=0.02)

@@ -162,10 +162,13 @@ class Crazyswarm:
             # LOG.csv at 50 samples per second or more: an embedded SITL publishes its
             # states at 100 Hz (best effort: one may drop), cflib logs at 100 Hz (10 ms)
             options = {"log_period_ms": 10} if s.backend == "cflib" else {}
+            # the SITL's vehicles play Crazyflies: their commander watchdog on streamed
+            # setpoints (the emulated Crazyflies of the cflib backend have their own)
+            watchdog = ("--stream-watchdog",) if s.backend == "sim" else ()
             self.transport = self._stack.enter_context(open_flight(
                 self.config.swarm, backend=s.backend, speed=s.speed, lockstep=s.lockstep,
                 connect_timeout_s=connect_timeout_s, transport_options=options,
-                sitl_args=("--state-rate", "100")))
+                sitl_args=("--state-rate", "100", *watchdog)))
             if s.log:
                 self._recorder = StateRecorder(stream_to=s.log)
                 self.transport.add_state_listener(self._recorder)
