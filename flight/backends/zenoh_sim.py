@@ -494,7 +494,7 @@ class ZenohSimTransport(BufferedTransport):
             rotor_cmd=(tuple(float(c) for c in s.rotor_cmd)
                        if f & P.StateFlags.ROTOR_COMMANDS else ()),
             # the SITL models no battery: a charged Crazyflie battery, on battery power
-            supervisor=_supervisor_info(f & _SUPERVISOR_FLAGS, int(s.mode)),
+            supervisor=supervisor_info(f, int(s.mode)),
             battery_v=NOMINAL_VBAT_V, pm_state=int(PmState.BATTERY),
         )
 

@@ -294,7 +294,7 @@ class Crazyflie:
         if supervisor is not None and self._rearm:
             supervisor |= int(SupervisorInfo.IS_AUTO_ARMED)  # this layer arms, as 2.1s do
         return {"id": self.name, "timestamp_sec": int(sec),
-                "timestamp_nsec": int(round((st.t - sec) * 1e9)), "supervisor": supervisor,
+                "timestamp_nsec": int((st.t - sec) * 1e9), "supervisor": supervisor,
                 "battery": st.battery_v, "pm_state": st.pm_state, "rssi": None,
                 "num_rx_broadcast": None, "num_tx_broadcast": None, "num_rx_unicast": None,
                 "num_tx_unicast": None, "flying": st.flying, "mode": st.mode}
