@@ -338,7 +338,14 @@ def fly_then_stop_one(swarm: object) -> None:
     assert cf2.position()[2] == pytest.approx(0.5, abs=0.05)
     cf2.land(targetHeight=0.02, duration=1.5)
     th.sleep(2.5)
-    assert cf2.position()[2] < 0.05
+    # and it lands (a hang guard of 10 s past the landing's end: a machine under load once
+    # saw it still coming down here)
+    for _ in range(40):
+        if cf2.position()[2] < 0.05:
+            break
+        th.sleep(0.25)
+    events = [e.to_dict() for e in swarm.transport.poll_events()]
+    assert cf2.position()[2] < 0.05, (cf2.get_status(), events)
 
 
 @pytest.mark.integration
