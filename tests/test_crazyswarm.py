@@ -22,6 +22,7 @@ from flight.crazyswarm.uav_trajectory import Trajectory, body_rates
 from trajectories.csv_format import read_csv
 from transformars.errors import SwarmFileError, UnsupportedError
 from transformars.swarmfile import load_swarm, swarm_to_dict
+from transformars.vehicle_links.crtp import PmState, SupervisorInfo
 
 HERE = os.path.dirname(__file__)
 DATA = os.path.join(HERE, "data")
@@ -125,6 +126,36 @@ def test_settings_come_from_the_environment() -> None:
                 {"TRANSFORMARS_CRAZYFLIES": PAIR, "TRANSFORMARS_SPEED": "-1"}):
         with pytest.raises(SwarmFileError):
             settings_from_env(bad)
+
+
+def test_firmware_params_merge_all_then_the_type_then_the_robot(tmp_path: object) -> None:
+    path = write(tmp_path, "params.yaml", """\
+        fileversion: 3
+        robots:
+          cf1: {enabled: true, initial_position: [0, 0, 0], type: cf21,
+                firmware_params: {ring: {effect: 16}}}
+          cf2: {enabled: true, initial_position: [0.5, 0, 0], type: other}
+        robot_types:
+          cf21: {firmware_params: {ring: {effect: 7, solidRed: 255}}}
+          other: {big_quad: false}
+        all:
+          firmware_params:
+            ring: {effect: 6}
+            stabilizer: {estimator: 2}
+            locSrv: {extPosStdDev: 1e-3}
+        """)
+    cf1, cf2 = load_config(path).robots
+    # 1e-3 is a string to YAML 1.1 and a number to Crazyswarm2's reader (yaml-cpp)
+    assert cf1.firmware_params == {"ring.effect": 16.0, "ring.solidRed": 255.0,
+                                   "stabilizer.estimator": 2.0, "locSrv.extPosStdDev": 1e-3}
+    assert cf2.firmware_params == {"ring.effect": 6.0, "stabilizer.estimator": 2.0,
+                                   "locSrv.extPosStdDev": 1e-3}
+    bad = write(tmp_path, "bad.yaml", """\
+        fileversion: 3
+        robots: {cf1: {initial_position: [0, 0, 0], firmware_params: {ring: {effect: red}}}}
+        """)
+    with pytest.raises(SwarmFileError, match="robots.cf1.firmware_params.ring.effect"):
+        load_config(bad)
 
 
 # ------------------------------------------------------------------ uav_trajectory
@@ -262,3 +293,165 @@ def test_transformars_run_refuses_a_bad_configuration(tmp_path: object) -> None:
     proc = run_example("hello_world", bad, os.path.join(str(tmp_path), "LOG.csv"))
     assert proc.returncode == 2 and "bad.yaml" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------ status, emergency, params
+
+LAB = """\
+    fileversion: 3
+    robots:
+      cf1: {enabled: true, uri: URI1, initial_position: [0.0, 0.0, 0.0], type: cf21,
+            firmware_params: {ring: {effect: 16}}}
+      cf2: {enabled: true, uri: URI2, initial_position: [0.0, -0.5, 0.0], type: cf21}
+    robot_types:
+      cf21: {firmware_params: {ring: {solidRed: 100}}}
+    all:
+      firmware_params:
+        ring: {effect: 7}
+        nosuch: {param: 1}
+    """
+S = SupervisorInfo
+READY = S.CAN_BE_ARMED | S.IS_ARMED | S.IS_AUTO_ARMED | S.CAN_FLY  # a 2.1 armed by itself
+
+
+def fly_then_stop_one(swarm: object) -> None:
+    """Both robots take off; cf1's emergency() stops cf1 only (Crazyswarm2: per robot)."""
+    cf1, cf2 = swarm.allcfs.crazyflies
+    th = swarm.timeHelper
+    th.sleep(0.1)  # the arming at connection takes effect (lock-step: on the next steps)
+    for cf in (cf1, cf2):
+        st = cf.get_status()
+        assert st["id"] == cf.name and st["supervisor"] & READY == READY, st
+        assert not st["supervisor"] & (S.IS_FLYING | S.IS_LOCKED), st
+        assert st["battery"] == pytest.approx(4.1, abs=1e-5)  # float32 on the link
+        assert st["pm_state"] == PmState.BATTERY
+    swarm.allcfs.takeoff(targetHeight=0.5, duration=1.5)
+    th.sleep(3.0)
+    assert cf1.get_status()["supervisor"] & S.IS_FLYING
+    cf1.emergency()
+    th.sleep(2.0)
+    st1, st2 = cf1.get_status(), cf2.get_status()
+    assert st1["supervisor"] & S.IS_LOCKED and not st1["supervisor"] & S.CAN_BE_ARMED, st1
+    assert cf1.position()[2] < 0.05  # fell
+    # cf2 flies on, where it was told (5 cm: hover tracking of the SITL's controller)
+    assert st2["supervisor"] & S.IS_FLYING and not st2["supervisor"] & S.IS_LOCKED, st2
+    assert cf2.position()[2] == pytest.approx(0.5, abs=0.05)
+    cf2.land(targetHeight=0.02, duration=1.5)
+    th.sleep(2.5)
+    # and it lands (a hang guard of 10 s past the landing's end: a machine under load once
+    # saw it still coming down here)
+    for _ in range(40):
+        if cf2.position()[2] < 0.05:
+            break
+        th.sleep(0.25)
+    events = [e.to_dict() for e in swarm.transport.poll_events()]
+    assert cf2.position()[2] < 0.05, (cf2.get_status(), events)
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
+def test_status_emergency_of_one_and_firmware_params_on_the_sitl(
+        tmp_path: object, caplog: pytest.LogCaptureFixture) -> None:
+    from flight.crazyswarm import Crazyswarm
+
+    path = write(tmp_path, "lab.yaml", LAB.replace("URI1", "radio://0/80/2M/E7E7E7E701")
+                 .replace("URI2", "radio://0/80/2M/E7E7E7E702"))
+    swarm = Crazyswarm(path, backend="sim", lockstep=True)
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        # all, then the type, then the robot (no vehicle parameters on the SITL: read back)
+        assert cf1.getParam("ring.effect") == 16 and cf2.getParam("ring.effect") == 7
+        assert cf1.getParam("ring.solidRed") == 100 == cf2.getParam("ring.solidRed")
+        fly_then_stop_one(swarm)
+    finally:
+        swarm.close()
+
+
+@pytest.mark.integration
+def test_status_emergency_of_one_and_firmware_params_through_cflib(
+        tmp_path: object, caplog: pytest.LogCaptureFixture) -> None:
+    import logging
+
+    from flight.crazyswarm import Crazyswarm
+
+    caplog.set_level(logging.WARNING, logger="flight.cflib")
+    path = write(tmp_path, "lab.yaml", LAB.replace("URI1", "udp://127.0.0.1:19850")
+                 .replace("URI2", "udp://127.0.0.1:19851"))
+    # 2x real time: the emulated Crazyflies' clock, which cflib's follows
+    swarm = Crazyswarm(path, backend="cflib", speed=2.0)
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        # set in the emulated firmware at connection, read back through its parameter TOC
+        assert cf1.getParam("ring.effect") == 16 and cf2.getParam("ring.effect") == 7
+        assert cf1.getParam("ring.solidRed") == 100 == cf2.getParam("ring.solidRed")
+        unknown = [r for r in caplog.records
+                   if r.name == "flight.cflib" and "nosuch.param" in r.getMessage()]
+        assert len(unknown) == 2  # once per robot that lacks it
+        fly_then_stop_one(swarm)
+    finally:
+        swarm.close()
+
+
+@pytest.mark.integration
+@pytest.mark.lockstep
+def test_streamed_setpoints_on_the_sitl_have_the_commander_watchdog() -> None:
+    from flight.crazyswarm import Crazyswarm
+
+    swarm = Crazyswarm(PAIR, backend="sim", lockstep=True)
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        th = swarm.timeHelper
+        swarm.allcfs.takeoff(targetHeight=0.5, duration=1.5)
+        th.sleep(2.5)
+        goal = cf1.initialPosition + np.array([0.2, 0.0, 0.6])
+        for _ in range(60):  # 2 s at 30 Hz
+            cf1.cmdPosition(goal)
+            th.sleepForRate(30.0)
+        th.sleep(0.3)  # streamed setpoints stop: the last holds for now
+        there = cf1.position()
+        # 5 cm: the SITL's position tracking, settled (2 s at the goal)
+        assert there == pytest.approx(goal, abs=0.05)
+        th.sleep(1.0)  # 1.3 s without one: held where it was (a Crazyflie levels out)
+        assert cf1.get_status()["mode"] == "hover"
+        assert cf1.position() == pytest.approx(there, abs=0.05)
+        th.sleep(1.5)  # 2.8 s: motors off at 2 s, locked, fallen (1.1 m take 0.5 s)
+        st = cf1.get_status()
+        assert st["supervisor"] & S.IS_LOCKED and cf1.position()[2] < 0.05, st
+        events = [e for e in swarm.transport.poll_events() if "streamed setpoint" in e.detail]
+        assert [e.units for e in events] == [("cf231",), ("cf231",)]
+        # the other robot flies on
+        assert cf2.position()[2] == pytest.approx(0.5, abs=0.05)
+    finally:
+        swarm.close()
+
+
+@pytest.mark.integration
+def test_emergency_of_one_robot_over_mavlink(tmp_path: object) -> None:
+    from flight.crazyswarm import Crazyswarm
+
+    # no uri: the SITL and its MAVLink endpoints start by themselves (PX4-like vehicles)
+    path = write(tmp_path, "mav.yaml", """\
+        fileversion: 3
+        robots:
+          cf1: {enabled: true, initial_position: [0.0, 0.0, 0.0], type: cf21}
+          cf2: {enabled: true, initial_position: [0.0, -0.5, 0.0], type: cf21}
+        """)
+    swarm = Crazyswarm(path, backend="mavlink")
+    try:
+        cf1, cf2 = swarm.allcfs.crazyflies
+        th = swarm.timeHelper
+        swarm.allcfs.takeoff(targetHeight=0.5, duration=1.5)
+        th.sleep(3.0)
+        assert cf1.position()[2] == pytest.approx(0.5, abs=0.05)
+        cf1.emergency()
+        th.sleep(2.0)
+        assert cf1.position()[2] < 0.05  # killed: it fell
+        # cf2 flies on (5 cm: the SITL's hover tracking)
+        assert cf2.position()[2] == pytest.approx(0.5, abs=0.05)
+        st = cf2.get_status()
+        # SYS_STATUS voltage_battery (the endpoints' nominal pack); no Crazyflie supervisor
+        assert st["battery"] > 3.0 and st["supervisor"] is None and st["pm_state"] is None
+        cf2.land(targetHeight=0.02, duration=1.5)
+        th.sleep(2.5)
+    finally:
+        swarm.close()
