@@ -280,8 +280,11 @@ class SimServer:
         # a late one is worth less than the next (dropped when the queue is full); in
         # lock-step, where the flight side paces the clock, none may be lost (a loaded
         # receiver that fell behind saw the clock move on without a unit's states)
+        # (and batched: express costs a write of its own per sample; a lock-step heart_11
+        # flight took 5.5 s of the SITL's CPU batched, 6.0-7.1 s express)
         clock_qos = dict(rt, congestion_control=Z.CongestionControl.BLOCK,
-                         reliability=Z.Reliability.RELIABLE) if o.lockstep else rt
+                         reliability=Z.Reliability.RELIABLE,
+                         express=False) if o.lockstep else rt
         self._pub_states = s.declare_publisher(p.states_key(name), **clock_qos)
         self._pub_clock = s.declare_publisher(p.clock_key(name), **clock_qos)
         self._pub_hb = s.declare_publisher(p.sim_heartbeat_key(name), **clock_qos)
