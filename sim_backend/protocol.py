@@ -97,10 +97,11 @@ __all__ = [
     "decode_control",
 ]
 
-PROTOCOL_VERSION = 5
+PROTOCOL_VERSION = 6
 """Version byte of every message; a receiver rejects any other value (2: Dock and Undock
 carry ``at_time``; 3: Event carries ``rotor_mask``; 4: State carries ``roll``, ``pitch`` and
-``rotor_cmd``; 5: the DeclareFault command)."""
+``rotor_cmd``; 5: the DeclareFault command; 6: StateBatch carries ``events``, Tick
+``control``, so that lock-step ordering across keys holds by construction)."""
 
 WHOLE_UNIT_MASK = 0xFFFF
 """``Event.rotor_mask`` of a whole-unit FAULT event."""
@@ -792,23 +793,26 @@ class Tick:
     """Lock-step: advance the SITL clock to ``until`` s of SITL time (idempotent).
 
     ``sent`` counts every message the flight side has published so far on the command,
-    trajectory and broadcast keys; the SITL applies at least that many before stepping, so
-    a run repeats exactly. Payload: ``until f64, sent u64``.
+    trajectory and broadcast keys, ``control`` those on the sim-control key (InjectFault,
+    SilenceUnit); the SITL applies at least that many of each before stepping, so a run
+    repeats exactly (Zenoh orders the samples of one key, not those of two). Payload:
+    ``until f64, sent u64, control u64``.
     """
 
     until: float
     sent: int = 0
+    control: int = 0
     TYPE = MsgType.TICK
-    _S = struct.Struct("<dQ")
+    _S = struct.Struct("<dQQ")
 
     def _pack(self) -> bytes:
-        return self._S.pack(self.until, self.sent)
+        return self._S.pack(self.until, self.sent, self.control)
 
     @classmethod
     def _unpack(cls, r: _Reader) -> Tick:
-        t, n = r.take(cls._S)
+        t, n, c = r.take(cls._S)
         _finite("tick", t)
-        return cls(t, n)
+        return cls(t, n, c)
 
 
 @dataclass(frozen=True)
@@ -970,25 +974,32 @@ class State:
 class StateBatch:
     """Every unit's state at one SITL time, in one message (cheap fan-out).
 
-    Payload: ``t f64, n u16`` then ``n`` records ``unit str`` + the State fields after ``t``.
+    ``events`` counts the Event messages the SITL published on the events key before this
+    batch (since it started): a lock-step receiver that holds this batch until it has heard
+    that many events sees every event emitted up to ``t`` with the states of ``t``, whatever
+    order Zenoh delivered the two keys in.
+
+    Payload: ``t f64, n u16, events u64`` then ``n`` records ``unit str`` + the State fields
+    after ``t``.
     """
 
     t: float
     states: tuple[State, ...]
+    events: int = 0
     TYPE = MsgType.STATE_BATCH
-    _S = struct.Struct("<dH")
+    _S = struct.Struct("<dHQ")
 
     def _pack(self) -> bytes:
         if len(self.states) > 65535:
             raise ProtocolError("value", "at most 65535 states in a batch")
-        return self._S.pack(self.t, len(self.states)) + b"".join(
+        return self._S.pack(self.t, len(self.states), self.events) + b"".join(
             _str(s.unit) + s._pack_body() for s in self.states
         )
 
     @classmethod
     def _unpack(cls, r: _Reader) -> StateBatch:
-        t, n = r.take(cls._S)
-        return cls(t, tuple(State._unpack_body(r, r.name(), t) for _ in range(n)))
+        t, n, ev = r.take(cls._S)
+        return cls(t, tuple(State._unpack_body(r, r.name(), t) for _ in range(n)), ev)
 
 
 @dataclass(frozen=True)

@@ -257,15 +257,19 @@ class SimServer:
         self._complaints = Complaints(burst=COMPLAINTS_PER_S, period_s=1.0)
         self._stop = threading.Event()
         self.received_cmds = 0
+        self.received_control = 0  # well-formed InjectFault / SilenceUnit (against Tick.control)
+        self.events_published = 0  # Event messages put on the events key (StateBatch.events)
         self.tick_until = 0.0
         self.tick_sent = 0
+        self.tick_control = 0
         self.lockstep = o.lockstep
         self._seq = 0
         Z = zenoh
         rt = dict(priority=Z.Priority.REAL_TIME, express=True,
                   congestion_control=Z.CongestionControl.DROP)
         ih = dict(priority=Z.Priority.INTERACTIVE_HIGH,
-                  congestion_control=Z.CongestionControl.BLOCK)
+                  congestion_control=Z.CongestionControl.BLOCK,
+                  reliability=Z.Reliability.RELIABLE)
         s = self.session
         name = self.name
         self._pub_state = {}
@@ -357,11 +361,15 @@ class SimServer:
                     log.info("shutdown requested on %s", key)
                     self._stop.set()
                 else:
+                    # counted before it is applied, as commands are: one that is refused
+                    # (an unknown unit) arrived all the same
+                    self.received_control += 1
                     sim.control(msg)
             elif kind == "tick":
                 tick = p.decode(data, (p.MsgType.TICK,))
                 self.tick_until = max(self.tick_until, tick.until)
                 self.tick_sent = max(self.tick_sent, tick.sent)
+                self.tick_control = max(self.tick_control, tick.control)
         except p.ProtocolError as exc:
             self._malformed(key, exc)
         except (KeyError, ValueError) as exc:  # e.g. a fault for an unknown unit
@@ -393,8 +401,10 @@ class SimServer:
         pub.put(p.encode(msg, self._seq))
 
     def publish_states(self) -> None:
-        """Publish every unit's measured state (per unit and as one batch) and the clock."""
-        batch, singles = self.sim.encode_states(self._seq + 1)
+        """Publish the events and acks not yet published, then every unit's measured state (per
+        unit and as one batch, which counts the events published before it) and the clock."""
+        self._publish_events()
+        batch, singles = self.sim.encode_states(self._seq + 1, self.events_published)
         self._seq += 1 + len(singles)
         for uid, data in singles:
             pub = self._pub_state.get(uid)
@@ -414,6 +424,7 @@ class SimServer:
         for ev in self.sim.pop_events():
             log.info("t=%.3f %s %s: %s", ev.t, ev.kind.name, ",".join(ev.units) or "-", ev.text)
             self._put(self._pub_events, ev)
+            self.events_published += 1
         for ack in self.sim.pop_acks():
             pub = self._pub_ack.get(ack.unit)
             if pub is not None:
@@ -428,6 +439,11 @@ class SimServer:
     def _publish_links(self) -> None:
         for ul in self.sim.unit_links(time.monotonic()):
             self._put(self._pub_link[ul.unit], ul)
+
+    def _behind_ticks(self) -> bool:
+        """Lock-step: the last Tick counts commands or control messages not yet arrived."""
+        return (self.received_cmds < self.tick_sent
+                or self.received_control < self.tick_control)
 
     # ------------------------------------------------------------------ loop
 
@@ -478,13 +494,15 @@ class SimServer:
             # how far to step
             if self.lockstep:
                 target = self.tick_until
-                if self.received_cmds < self.tick_sent:
+                if self._behind_ticks():
                     waiting_since = waiting_since or now
                     if now - waiting_since < 2.0:
-                        target = sim.t  # wait for the commands the tick says were sent
+                        target = sim.t  # wait for the messages the tick says were sent
                     else:
-                        log.warning("tick says %d commands were sent, %d arrived; stepping on",
-                                    self.tick_sent, self.received_cmds)
+                        log.warning("tick says %d commands and %d control messages were sent, "
+                                    "%d and %d arrived; stepping on", self.tick_sent,
+                                    self.tick_control, self.received_cmds,
+                                    self.received_control)
                 else:
                     waiting_since = None
             elif o.speed == 0:
@@ -532,7 +550,7 @@ class SimServer:
             # sleep until the next step is due, waking for messages
             if self.lockstep:
                 wait = 0.005 if sim.t + dt > self.tick_until + 1e-9 or \
-                    self.received_cmds < self.tick_sent else 0.0
+                    self._behind_ticks() else 0.0
             elif o.speed == 0:
                 wait = 0.0
             else:

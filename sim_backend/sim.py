@@ -854,11 +854,13 @@ class Sim:
             ))
         return out
 
-    def encode_states(self, seq: int = 0) -> tuple[bytes, list[tuple[str, bytes]]]:
+    def encode_states(self, seq: int = 0, events: int = 0
+                      ) -> tuple[bytes, list[tuple[str, bytes]]]:
         """The measured states, encoded at once: (StateBatch bytes, [(unit, State bytes)]).
 
         Byte for byte what ``protocol.encode`` gives for :meth:`states` (silenced units left
-        out), built with numpy for large swarms. The batch has header ``seq``, unit k of the
+        out), built with numpy for large swarms. The batch has header ``seq`` and
+        ``StateBatch.events`` ``events`` (the events published before it), unit k of the
         list ``seq + 1 + k``.
         """
         t, pos, vel, yaw, cm, bid, flags, mode, rp, rc = self.measured()
@@ -881,7 +883,7 @@ class Sim:
         batch = b"".join([
             p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, int(p.MsgType.STATE_BATCH),
                           seq & 0xFFFFFFFF),
-            p.StateBatch._S.pack(t, len(keep)),
+            p.StateBatch._S.pack(t, len(keep), events),
             *(x for i, k in enumerate(keep) for x in (prefix[k], bodies[i])),
         ])
         tb = p.State._T.pack(t)

@@ -64,9 +64,10 @@ def test_a_fault_read_from_telemetry_is_declared_and_the_rotor_left_out(tmp_path
     assert ev.t >= t_fault and ev.data["confirmed_t"] - ev.t >= 0.25
     # before the declaration the controller drove the failed rotor to full command ...
     assert max(c[0] for c in before) > 0.97
-    # ... after it (sent as the event was dispatched) the allocation leaves it out for good.
-    # The declaration and the lock-step ticks travel on different Zenoh keys, which Zenoh does
-    # not order against each other, so it may take effect a few 0.02 s steps later under load
+    # ... after it (sent as the event was dispatched) the allocation leaves it out for good,
+    # from the very next step on: the states read with the event are those of its own step
+    # (before the declaration), and the tick that follows counts the declaration (Tick.sent),
+    # so the SITL applies it before stepping, and the states of that step come with the clock
     assert lines and "declared to u0: rotor 0 failed" in lines[-1]
-    first = next((k for k, c in enumerate(after) if c[0] == 0.0), len(after))
-    assert first <= 5 and all(c[0] == 0.0 for c in after[first:]), after
+    assert len(after) == 10 and after[0][0] > 0.97, after
+    assert all(c[0] == 0.0 for c in after[1:]), after

@@ -36,6 +36,7 @@ SAMPLES = [
     p.DeclareFault(p.FaultKind.UNIT),
     p.FlightHeartbeat(1.7e9 + 0.25, 1),
     p.Tick(10.0, 1234),
+    p.Tick(10.0, 1234, 5),
     p.InjectFault("u3", p.FaultKind.ROTORS, 0b0101, 4.0),
     p.InjectFault("u3", p.FaultKind.UNIT),
     p.SilenceUnit("u5", 3.0, 2.0),
@@ -43,7 +44,7 @@ SAMPLES = [
     STATE,
     p.StateBatch(3.25, (p.State("a", 3.25, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0),
                         p.State("b", 3.25, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), 1,
-                                p.StateFlags.CRASHED, mode=p.Mode.CRASHED))),
+                                p.StateFlags.CRASHED, mode=p.Mode.CRASHED)), 3),
     p.Clock(3.25, 1.7e9, 10.0, False, 325),
     p.Event(p.EventKind.COLLISION, 2.0, ("u1", "u2"), "footprints overlap by 3 cm"),
     p.Event(p.EventKind.FAULT, 4.0, ("u4",), "u4: rotors 0, 1 failed; body CM 1 -> 0", 0b0011),
@@ -197,9 +198,24 @@ def test_module_does_not_import_zenoh():
     assert out.stdout.strip() == "False"
 
 
-def test_protocol_version_is_5():
-    assert p.PROTOCOL_VERSION == 5
-    assert p.encode(p.Stop())[2] == 5
+def test_protocol_version_is_6():
+    assert p.PROTOCOL_VERSION == 6
+    assert p.encode(p.Stop())[2] == 6
+
+
+def test_batch_counts_events_and_tick_counts_control_messages():
+    """Version 6: a StateBatch says how many events the SITL published before it, a Tick how
+    many control messages the flight side sent (lock-step ordering across keys)."""
+    batch = p.StateBatch(1.5, (p.State("a", 1.5, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0),), 7)
+    data = p.encode(batch)
+    assert p.decode(data) == batch
+    assert struct.unpack_from("<dHQ", data, p.HEADER.size) == (1.5, 1, 7)
+    tick = p.Tick(2.0, 11, 3)
+    data = p.encode(tick)
+    assert p.decode(data) == tick and len(data) == p.HEADER.size + 24
+    with pytest.raises(p.ProtocolError) as err:  # a version-5 tick (no control count) is short
+        p.decode(data[:-8])
+    assert err.value.reason == "length"
 
 
 def test_declare_fault_is_a_unit_command_naming_its_rotors():

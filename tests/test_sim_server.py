@@ -388,7 +388,8 @@ def test_a_garbage_flood_leaves_a_lockstep_flight_unchanged(tmp_path):
     print(f"flood: {counts['sent']} messages in {time.monotonic() - t0:.1f} s, "
           f"{flooded.malformed} counted malformed")
     assert counts["sent"] >= 2000, counts  # the flood ran alongside the whole flight
-    assert flooded.batch == clean
+    # the same time and states; the batch's event count holds the flood's MALFORMED events
+    assert (flooded.batch.t, flooded.batch.states) == (clean.t, clean.states)
     assert flooded.malformed >= 0.1 * counts["sent"]  # zenoh may drop some on its way
     lines = log_path.read_text().count("\n")
     # at most COMPLAINTS_PER_S lines per complaint kind and second, plus the normal ones

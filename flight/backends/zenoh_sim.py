@@ -19,6 +19,7 @@ import logging
 import math
 import threading
 import time as _time
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -272,6 +273,14 @@ class ZenohSimTransport(BufferedTransport):
         self._unit_silent: set[str] = set()  # units reported silent (until heard again)
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
+        self._control_sent = 0  # messages published on the sim-control key (Tick.control)
+        # lock-step: the SITL's events and batches travel on two keys, which Zenoh does not
+        # order against each other; a batch is taken once every event it counts is heard
+        self.events_wait_s = 2.0  # wall s a batch may wait for its events before it is taken
+        self._batches: deque[tuple[P.StateBatch, float]] = deque()  # (batch, arrival)
+        self._held: list[TransportEvent] = []  # SITL events heard, not yet counted by a batch
+        self._events_heard = 0  # SITL event number of the next event to arrive
+        self._batch_taken = False
         self._failsafe_status = 0
         self._streamed: set[str] = set()  # units whose streamed setpoints have priority
         # unit -> (position reference m, yaw rad, SITL time s) of its last streamed setpoint
@@ -435,38 +444,107 @@ class ZenohSimTransport(BufferedTransport):
             return  # not ours to count: the SITL counts the garbage on its key space
         now = _time.monotonic()
         new_states: list[UnitState] = []
+        # lock-step: only a batch moves the clock, once its events are in (_take_batches);
+        # free-running: whatever comes first
+        free = not self.lockstep
         with self._cond:
             self._last_heard = now
             if isinstance(msg, P.StateBatch):
-                new_states = [self._convert(s) for s in msg.states if s.unit in self._id_set]
-                self._advance_clock(msg.t, now)
+                if free:
+                    new_states = self._take_states(msg.states, now)
+                    self._advance_clock(msg.t, now)
+                else:
+                    self._batches.append((msg, now))
+                    new_states = self._take_batches(now)
             elif isinstance(msg, P.State):
-                if msg.unit in self._id_set:
-                    new_states = [self._convert(msg)]
-                self._advance_clock(msg.t, now)
+                if msg.unit in self._id_set and free:
+                    new_states = self._take_states((msg,), now)
+                    self._advance_clock(msg.t, now)
             elif isinstance(msg, P.Clock):
                 self._speed = float(msg.speed) if msg.speed > 0 else self._speed
                 if msg.step > 0 and msg.t > 0:
                     # rounded, so that every tick target lands on the same step grid
                     self._dt = round(float(msg.t) / float(msg.step), 9)
-                self._advance_clock(msg.t, now)
+                if free:
+                    self._advance_clock(msg.t, now)
             elif isinstance(msg, P.SimHeartbeat):
                 self.sim_status = msg
-                self._advance_clock(msg.t, now)
+                if free:
+                    self._advance_clock(msg.t, now)
             elif isinstance(msg, P.Event):
-                self._events.append(event_from_sitl(msg))
-            for st in new_states:
-                self._unit_heard[st.unit] = now
-                self._unit_silent.discard(st.unit)
-                watch = self._motor_watch.get(st.unit)
-                if watch is not None and len(st.rotor_cmd) == watch.n_rotors:
-                    found = watch.update(st.t, st.rotor_cmd, st.flying)
-                    if found is not None:
-                        self._events.append(found.event())
+                if free:
+                    self._events.append(event_from_sitl(msg))
+                else:
+                    self._held.append(event_from_sitl(msg))
+                    self._events_heard += 1
+                    new_states = self._take_batches(now)
             listeners = self._store_states(new_states)
         for st in new_states:
             for fn in listeners:
                 fn(st)
+
+    def _take_states(self, states: Sequence[P.State], now: float) -> list[UnitState]:
+        """The UnitStates of ``states`` (ours only), noted as heard and read by the motor
+        watch (its fault events queued). Called with the lock held."""
+        out = [self._convert(s) for s in states if s.unit in self._id_set]
+        for st in out:
+            self._unit_heard[st.unit] = now
+            self._unit_silent.discard(st.unit)
+            watch = self._motor_watch.get(st.unit)
+            if watch is not None and len(st.rotor_cmd) == watch.n_rotors:
+                found = watch.update(st.t, st.rotor_cmd, st.flying)
+                if found is not None:
+                    self._events.append(found.event())
+        return out
+
+    def _take_batches(self, now: float, *, force: bool = False) -> list[UnitState]:
+        """Lock-step: take the waiting batches, oldest first, each once every event it counts
+        (``StateBatch.events``) has been heard (``force``: at once): its events become
+        pollable, then its states, then the clock moves to its time. So when the clock reads
+        t the flight side holds exactly what the SITL published up to t, in the SITL's
+        order, whatever order Zenoh delivered the keys in. A batch no later than the clock (the
+        SITL repeats its last one while it waits for a tick) is dropped: the events it counts
+        beyond the clock's batch belong to the next step. Called with the lock held; returns
+        the states taken."""
+        out: list[UnitState] = []
+        while self._batches:
+            batch, _ = self._batches[0]
+            if not self._batch_taken:
+                # events published before this side subscribed are never heard
+                self._events_heard += max(0, batch.events - self._events_heard)
+                self._batch_taken = True
+            if batch.events > self._events_heard and not force:
+                break
+            self._batches.popleft()
+            if batch.t <= self._clock_t:
+                continue
+            n = max(0, len(self._held) - max(0, self._events_heard - batch.events))
+            self._events.extend(self._held[:n])
+            del self._held[:n]
+            out += self._take_states(batch.states, now)
+            self._advance_clock(batch.t, now)
+        return out
+
+    def _take_late_batches(self, now: float) -> None:
+        """Lock-step hang guard: a batch that has waited ``events_wait_s`` for the events it
+        counts is taken without them, with a warning. Called with the lock held."""
+        if not self._batches or now - self._batches[0][1] < self.events_wait_s:
+            return
+        batch = self._batches[0][0]
+        log.warning("the SITL's states at t = %.3f s count %d events, %d arrived within "
+                    "%.1f s of wall clock; going on without the others (lock-step runs may "
+                    "no longer repeat)", batch.t, batch.events, self._events_heard,
+                    self.events_wait_s)
+        states = self._take_batches(now, force=True)
+        listeners = self._store_states(states)
+        if listeners:
+            self._cond.release()
+            try:
+                for st in states:
+                    for fn in listeners:
+                        fn(st)
+            finally:
+                self._cond.acquire()
 
     def _advance_clock(self, t: float, now: float) -> None:
         if t > self._clock_t:
@@ -569,7 +647,9 @@ class ZenohSimTransport(BufferedTransport):
         with self._lock:
             self._seq += 1
             seq = self._seq
-            if counted:
+            if counted and key == "control":
+                self._control_sent += 1
+            elif counted:
                 self._sent += 1
         try:
             data = P.encode(msg, seq)
@@ -749,7 +829,7 @@ class ZenohSimTransport(BufferedTransport):
             for k in rotors:
                 mask |= 1 << int(k)
             msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
-        self._put("control", msg, counted=False)
+        self._put("control", msg)
 
     def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
         """Tell ``unit``'s controller that ``rotors`` (model indices; None: every rotor) have
@@ -771,7 +851,7 @@ class ZenohSimTransport(BufferedTransport):
         ``duration_s`` (0: for good). Returns at once."""
         (u,) = self._known([unit])
         self._put("control", P.SilenceUnit(u, -1.0 if at_time is None else float(at_time),
-                                           float(duration_s)), counted=False)
+                                           float(duration_s)))
 
     # ------------------------------------------------------------------ state, link, time
     def silence_s(self) -> float:
@@ -799,8 +879,8 @@ class ZenohSimTransport(BufferedTransport):
 
     def _tick(self, until: float) -> None:
         with self._lock:
-            sent = self._sent
-        self._put("tick", P.Tick(float(until), sent), counted=False)
+            sent, control = self._sent, self._control_sent
+        self._put("tick", P.Tick(float(until), sent, control), counted=False)
 
     def wait_until(self, t: float) -> None:
         """Block until the SITL clock reaches ``t`` (s).
@@ -831,6 +911,10 @@ class ZenohSimTransport(BufferedTransport):
                                              give_up - _time.monotonic())),
                     )
                     if ok or _time.monotonic() >= give_up:
+                        break
+                    self._take_late_batches(_time.monotonic())
+                    if self._clock_t >= tq - 1e-7:
+                        ok = True
                         break
                     self._cond.release()
                     try:
