@@ -100,8 +100,9 @@ __all__ = [
 PROTOCOL_VERSION = 6
 """Version byte of every message; a receiver rejects any other value (2: Dock and Undock
 carry ``at_time``; 3: Event carries ``rotor_mask``; 4: State carries ``roll``, ``pitch`` and
-``rotor_cmd``; 5: the DeclareFault command; 6: StateBatch carries ``events``, Tick
-``control``, so that lock-step ordering across keys holds by construction)."""
+``rotor_cmd``; 5: the DeclareFault command; 6: StateBatch carries ``last_event``, Clock
+``last_batch`` and ``last_event``, Tick ``control``, so that lock-step ordering across keys holds by
+construction)."""
 
 WHOLE_UNIT_MASK = 0xFFFF
 """``Event.rotor_mask`` of a whole-unit FAULT event."""
@@ -974,25 +975,25 @@ class State:
 class StateBatch:
     """Every unit's state at one SITL time, in one message (cheap fan-out).
 
-    ``events`` counts the Event messages the SITL published on the events key before this
-    batch (since it started): a lock-step receiver that holds this batch until it has heard
-    that many events sees every event emitted up to ``t`` with the states of ``t``, whatever
-    order Zenoh delivered the two keys in.
+    ``last_event`` is the header ``seq`` of the last Event the SITL published (on the events
+    key) before this batch, 0 if none: a lock-step receiver that holds the batch until it has
+    heard that event sees every event published before these states with them, whatever
+    order Zenoh delivered the two keys in (the SITL numbers all its messages from one counter).
 
-    Payload: ``t f64, n u16, events u64`` then ``n`` records ``unit str`` + the State fields
-    after ``t``.
+    Payload: ``t f64, n u16, last_event u32`` then ``n`` records ``unit str`` + the State
+    fields after ``t``.
     """
 
     t: float
     states: tuple[State, ...]
-    events: int = 0
+    last_event: int = 0
     TYPE = MsgType.STATE_BATCH
-    _S = struct.Struct("<dHQ")
+    _S = struct.Struct("<dHI")
 
     def _pack(self) -> bytes:
         if len(self.states) > 65535:
             raise ProtocolError("value", "at most 65535 states in a batch")
-        return self._S.pack(self.t, len(self.states), self.events) + b"".join(
+        return self._S.pack(self.t, len(self.states), self.last_event & 0xFFFFFFFF) + b"".join(
             _str(s.unit) + s._pack_body() for s in self.states
         )
 
@@ -1006,9 +1007,14 @@ class StateBatch:
 class Clock:
     """The SITL clock.
 
+    ``last_batch`` and ``last_event`` are the header ``seq`` of the last StateBatch and of the
+    last Event the SITL published before this clock (0: none): a lock-step receiver that
+    holds the clock until it has both holds, when its clock reads ``t``, every state and
+    event the SITL published up to ``t``, whatever order Zenoh delivered the three keys in.
+
     Payload: ``t f64`` (SITL s), ``wall_time f64`` (sender's epoch s), ``speed f32``
     (SITL seconds per wall second; 0 in lock-step), ``lockstep u8``, ``step u64`` (integration
-    steps done).
+    steps done), ``last_batch u32``, ``last_event u32``.
     """
 
     t: float
@@ -1016,16 +1022,19 @@ class Clock:
     speed: float
     lockstep: bool
     step: int
+    last_batch: int = 0
+    last_event: int = 0
     TYPE = MsgType.CLOCK
-    _S = struct.Struct("<ddfBQ")
+    _S = struct.Struct("<ddfBQII")
 
     def _pack(self) -> bytes:
-        return self._S.pack(self.t, self.wall_time, self.speed, int(self.lockstep), self.step)
+        return self._S.pack(self.t, self.wall_time, self.speed, int(self.lockstep), self.step,
+                            self.last_batch & 0xFFFFFFFF, self.last_event & 0xFFFFFFFF)
 
     @classmethod
     def _unpack(cls, r: _Reader) -> Clock:
-        t, w, s, ls, st = r.take(cls._S)
-        return cls(t, w, s, bool(ls), st)
+        t, w, s, ls, st, nb, ne = r.take(cls._S)
+        return cls(t, w, s, bool(ls), st, nb, ne)
 
 
 @dataclass(frozen=True)

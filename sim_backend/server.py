@@ -258,7 +258,10 @@ class SimServer:
         self._stop = threading.Event()
         self.received_cmds = 0
         self.received_control = 0  # well-formed InjectFault / SilenceUnit (against Tick.control)
-        self.events_published = 0  # Event messages put on the events key (StateBatch.events)
+        # header seq of the last Event and StateBatch published (StateBatch.last_event,
+        # Clock.last_batch, Clock.last_event)
+        self.last_event = 0
+        self.last_batch = 0
         self.tick_until = 0.0
         self.tick_sent = 0
         self.tick_control = 0
@@ -404,7 +407,8 @@ class SimServer:
         """Publish the events and acks not yet published, then every unit's measured state (per
         unit and as one batch, which counts the events published before it) and the clock."""
         self._publish_events()
-        batch, singles = self.sim.encode_states(self._seq + 1, self.events_published)
+        self.last_batch = self._seq + 1
+        batch, singles = self.sim.encode_states(self.last_batch, self.last_event)
         self._seq += 1 + len(singles)
         for uid, data in singles:
             pub = self._pub_state.get(uid)
@@ -414,17 +418,18 @@ class SimServer:
         self.publish_clock()
 
     def publish_clock(self) -> None:
-        """Publish the SITL clock."""
+        """Publish the SITL clock (with the batches and events published before it)."""
         o = self.options
         self._put(self._pub_clock, p.Clock(self.sim.t, time.time(),
                                            0.0 if self.lockstep else o.speed, self.lockstep,
-                                           self.sim.world.n_steps))
+                                           self.sim.world.n_steps, self.last_batch,
+                                           self.last_event))
 
     def _publish_events(self) -> None:
         for ev in self.sim.pop_events():
             log.info("t=%.3f %s %s: %s", ev.t, ev.kind.name, ",".join(ev.units) or "-", ev.text)
             self._put(self._pub_events, ev)
-            self.events_published += 1
+            self.last_event = self._seq
         for ack in self.sim.pop_acks():
             pub = self._pub_ack.get(ack.unit)
             if pub is not None:

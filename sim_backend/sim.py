@@ -854,14 +854,14 @@ class Sim:
             ))
         return out
 
-    def encode_states(self, seq: int = 0, events: int = 0
+    def encode_states(self, seq: int = 0, last_event: int = 0
                       ) -> tuple[bytes, list[tuple[str, bytes]]]:
         """The measured states, encoded at once: (StateBatch bytes, [(unit, State bytes)]).
 
         Byte for byte what ``protocol.encode`` gives for :meth:`states` (silenced units left
         out), built with numpy for large swarms. The batch has header ``seq`` and
-        ``StateBatch.events`` ``events`` (the events published before it), unit k of the
-        list ``seq + 1 + k``.
+        ``StateBatch.last_event`` ``last_event`` (the seq of the last event published before
+        it), unit k of the list ``seq + 1 + k``.
         """
         t, pos, vel, yaw, cm, bid, flags, mode, rp, rc = self.measured()
         keep = np.nonzero(~self.silenced)[0]
@@ -883,7 +883,7 @@ class Sim:
         batch = b"".join([
             p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, int(p.MsgType.STATE_BATCH),
                           seq & 0xFFFFFFFF),
-            p.StateBatch._S.pack(t, len(keep), events),
+            p.StateBatch._S.pack(t, len(keep), last_event & 0xFFFFFFFF),
             *(x for i, k in enumerate(keep) for x in (prefix[k], bodies[i])),
         ])
         tb = p.State._T.pack(t)

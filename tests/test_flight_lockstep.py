@@ -58,3 +58,46 @@ def test_two_lockstep_runs_fly_the_same_states():
     assert len(both) > 1000 and len(both) >= 0.95 * max(len(by_a), len(by_b))
     worst = max(max(abs(x - y) for x, y in zip(by_a[k][2:5], by_b[k][2:5])) for k in both)
     assert worst < 0.01, f"lock-step runs differ by {worst:.4f} m"
+
+
+HOVER_3X3 = os.path.join(ROOT, "swarm_configs", "mission_3x3_hover.yaml")
+
+# the FaultRecord fields on the SITL clock (the others, plan_s ... compute_wall_s, are wall s)
+_SITL_TIME_FIELDS = ("unit", "fault", "t_fault", "t_detected", "mission_t", "phase",
+                     "decision", "steps", "planned_min_cm", "measured_min_cm", "t_first_move",
+                     "t_end", "flight_time_s", "resumed")
+
+
+def test_two_lockstep_runs_of_a_faulted_mission_repeat_exactly():
+    """The fault is seen at the same SITL step, the same events come at the same SITL times,
+    the same states are measured and the flight ends in the same place, in two runs: exact
+    equality, since both runs compute the same floating-point operations in the same order in
+    one process (one numpy build) and lock-step leaves nothing to the wall clock. The SITL
+    publishes its events on one key and its states on another, which Zenoh does not order
+    against each other; each batch counts the events before it (StateBatch.events) and the
+    flight side takes it only once it has them, so a fault or a landing can no longer be seen
+    one step late under load, nor a fault injected on the control key applied late."""
+    from flight.mission import mission_from_swarm
+
+    prep = prepare(HOVER_3X3)
+    mission = mission_from_swarm(prep.swarm)
+    runs = []
+    for _ in range(2):
+        rec = StateRecorder()
+        rep = fly_prepared(prep, mission=mission, lockstep=True, seed=7, recorder=rec,
+                           sitl_args=("--no-unit-states", "--noise", "0.002",
+                                      "--latency", "0.01"))
+        assert rep.ok, rep.reason
+        runs.append((rep, rec.rows()))
+    (a, rows_a), (b, rows_b) = runs
+    (fa,), (fb,) = a.faults, b.faults
+    assert fa.unit == "u8" and fa.phase == "mission"
+    assert [getattr(fa, k) for k in _SITL_TIME_FIELDS] == \
+        [getattr(fb, k) for k in _SITL_TIME_FIELDS]
+    assert [(e.kind, e.t, e.units, e.detail) for e in a.events] == \
+        [(e.kind, e.t, e.units, e.detail) for e in b.events]
+    assert any(e.kind is EventKind.FAULT for e in a.events)
+    assert any(e.kind is EventKind.LANDED for e in a.events)
+    assert a.final == b.final and a.duration == b.duration
+    assert a.recoveries == b.recoveries and a.cm_trace == b.cm_trace
+    assert rows_a == rows_b

@@ -274,13 +274,17 @@ class ZenohSimTransport(BufferedTransport):
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
         self._control_sent = 0  # messages published on the sim-control key (Tick.control)
-        # lock-step: the SITL's events and batches travel on two keys, which Zenoh does not
-        # order against each other; a batch is taken once every event it counts is heard
-        self.events_wait_s = 2.0  # wall s a batch may wait for its events before it is taken
-        self._batches: deque[tuple[P.StateBatch, float]] = deque()  # (batch, arrival)
-        self._held: list[TransportEvent] = []  # SITL events heard, not yet counted by a batch
-        self._events_heard = 0  # SITL event number of the next event to arrive
-        self._batch_taken = False
+        # lock-step: the SITL's events, batches and clock travel on three keys, which Zenoh
+        # does not order against each other; a batch is taken once the last event before it
+        # is heard, a clock once that event and the last batch before it are (_take_ready)
+        self.events_wait_s = 2.0  # wall s a batch or clock may wait for what it names
+        self._batches: deque[tuple[int, P.StateBatch, float]] = deque()  # (seq, batch, arrival)
+        self._clocks: deque[tuple[int, P.Clock, float]] = deque()  # (seq, clock, arrival)
+        self._held: deque[tuple[int, TransportEvent]] = deque()  # SITL events not yet taken
+        self._event_seq = 0  # header seq of the last SITL event heard
+        self._batch_seq = 0  # header seq of the last batch taken
+        self._batch_t = -1.0  # time of the latest batch taken, SITL s
+        self._counted = False  # the first batch or clock seen: where this side starts counting
         self._failsafe_status = 0
         self._streamed: set[str] = set()  # units whose streamed setpoints have priority
         # unit -> (position reference m, yaw rad, SITL time s) of its last streamed setpoint
@@ -439,9 +443,11 @@ class ZenohSimTransport(BufferedTransport):
     # ------------------------------------------------------------------ receiving
     def _on_sample(self, sample: Any) -> None:
         try:
-            msg = P.decode(sample.payload.to_bytes())
+            data = sample.payload.to_bytes()
+            msg = P.decode(data)
         except P.ProtocolError:
             return  # not ours to count: the SITL counts the garbage on its key space
+        seq = P.HEADER.unpack_from(data)[3]
         now = _time.monotonic()
         new_states: list[UnitState] = []
         # lock-step: only a batch moves the clock, once its events are in (_take_batches);
@@ -454,8 +460,8 @@ class ZenohSimTransport(BufferedTransport):
                     new_states = self._take_states(msg.states, now)
                     self._advance_clock(msg.t, now)
                 else:
-                    self._batches.append((msg, now))
-                    new_states = self._take_batches(now)
+                    self._batches.append((seq, msg, now))
+                    new_states = self._take_ready(now)
             elif isinstance(msg, P.State):
                 if msg.unit in self._id_set and free:
                     new_states = self._take_states((msg,), now)
@@ -467,6 +473,9 @@ class ZenohSimTransport(BufferedTransport):
                     self._dt = round(float(msg.t) / float(msg.step), 9)
                 if free:
                     self._advance_clock(msg.t, now)
+                else:
+                    self._clocks.append((seq, msg, now))
+                    new_states = self._take_ready(now)
             elif isinstance(msg, P.SimHeartbeat):
                 self.sim_status = msg
                 if free:
@@ -475,9 +484,9 @@ class ZenohSimTransport(BufferedTransport):
                 if free:
                     self._events.append(event_from_sitl(msg))
                 else:
-                    self._held.append(event_from_sitl(msg))
-                    self._events_heard += 1
-                    new_states = self._take_batches(now)
+                    self._held.append((seq, event_from_sitl(msg)))
+                    self._event_seq = max(self._event_seq, seq)
+                    new_states = self._take_ready(now)
             listeners = self._store_states(new_states)
         for st in new_states:
             for fn in listeners:
@@ -497,45 +506,70 @@ class ZenohSimTransport(BufferedTransport):
                     self._events.append(found.event())
         return out
 
-    def _take_batches(self, now: float, *, force: bool = False) -> list[UnitState]:
-        """Lock-step: take the waiting batches, oldest first, each once every event it counts
-        (``StateBatch.events``) has been heard (``force``: at once): its events become
-        pollable, then its states, then the clock moves to its time. So when the clock reads
-        t the flight side holds exactly what the SITL published up to t, in the SITL's
-        order, whatever order Zenoh delivered the keys in. A batch no later than the clock (the
-        SITL repeats its last one while it waits for a tick) is dropped: the events it counts
-        beyond the clock's batch belong to the next step. Called with the lock held; returns
-        the states taken."""
-        out: list[UnitState] = []
-        while self._batches:
-            batch, _ = self._batches[0]
-            if not self._batch_taken:
-                # events published before this side subscribed are never heard
-                self._events_heard += max(0, batch.events - self._events_heard)
-                self._batch_taken = True
-            if batch.events > self._events_heard and not force:
-                break
-            self._batches.popleft()
-            if batch.t <= self._clock_t:
-                continue
-            n = max(0, len(self._held) - max(0, self._events_heard - batch.events))
-            self._events.extend(self._held[:n])
-            del self._held[:n]
-            out += self._take_states(batch.states, now)
-            self._advance_clock(batch.t, now)
-        return out
+    def _take_ready(self, now: float, *, force: bool = False) -> list[UnitState]:
+        """Lock-step: take what has all it names, in the SITL's order.
 
-    def _take_late_batches(self, now: float) -> None:
-        """Lock-step hang guard: a batch that has waited ``events_wait_s`` for the events it
-        counts is taken without them, with a warning. Called with the lock held."""
-        if not self._batches or now - self._batches[0][1] < self.events_wait_s:
+        The SITL numbers all its messages from one counter (the header ``seq``). A batch is
+        taken (oldest first) once the last event published before it
+        (``StateBatch.last_event``) has been heard: the events up to that one become
+        pollable, then its states are stored. A clock is taken once that event and the last
+        batch before it (``Clock.last_event``, ``Clock.last_batch``) have been: the transport
+        clock moves to its time. So when the clock reads t the flight side holds exactly what
+        the SITL published up to t, whatever order Zenoh delivered the keys in. A batch or
+        clock no later than the last one taken (the SITL repeats its last ones while it waits
+        for a tick) is dropped, and the events it names stay held for the next step.
+        ``force``: take everything waiting (the hang guard). Called with the lock held;
+        returns the states taken, oldest first.
+        """
+        out: list[UnitState] = []
+        if not self._counted and (self._batches or self._clocks):
+            # what the SITL published before this side subscribed is never heard: count it
+            # as heard from the first batch or clock on
+            first = [q[0][1] for q in (self._batches, self._clocks) if q]
+            self._event_seq = max([self._event_seq, *(m.last_event for m in first)])
+            if self._clocks:
+                self._batch_seq = self._clocks[0][1].last_batch
+            self._counted = True
+        while True:
+            if self._batches and (force or self._batches[0][1].last_event <= self._event_seq):
+                seq, batch, _ = self._batches.popleft()
+                self._batch_seq = max(self._batch_seq, seq)
+                if batch.t > self._batch_t:
+                    self._release_events(batch.last_event)
+                    out += self._take_states(batch.states, now)
+                    self._batch_t = batch.t
+                continue
+            if self._clocks:
+                _, clock, _ = self._clocks[0]
+                if force or (clock.last_batch <= self._batch_seq
+                             and clock.last_event <= self._event_seq):
+                    self._clocks.popleft()
+                    if clock.t > self._clock_t:
+                        self._release_events(clock.last_event)
+                        self._advance_clock(clock.t, now)
+                    continue
+            return out
+
+    def _release_events(self, last: int) -> None:
+        """Make the held SITL events up to header seq ``last`` pollable (lock held)."""
+        while self._held and self._held[0][0] <= last:
+            self._events.append(self._held.popleft()[1])
+
+    def _take_late(self, now: float) -> None:
+        """Lock-step hang guard: once a batch or clock has waited ``events_wait_s`` for what it
+        names, take everything waiting, with a warning. Called with the lock held."""
+        waiting = [q[0] for q in (self._batches, self._clocks) if q]
+        if not waiting or now - min(a for _, _, a in waiting) < self.events_wait_s:
             return
-        batch = self._batches[0][0]
-        log.warning("the SITL's states at t = %.3f s count %d events, %d arrived within "
-                    "%.1f s of wall clock; going on without the others (lock-step runs may "
-                    "no longer repeat)", batch.t, batch.events, self._events_heard,
-                    self.events_wait_s)
-        states = self._take_batches(now, force=True)
+        log.warning("lock-step: the SITL's %s waited %.1f s of wall clock for the messages "
+                    "published before it (last event heard %d, last batch taken %d); going on "
+                    "without them, so this run may not repeat", ", ".join(
+                        f"{type(m).__name__} at t = {m.t:.3f} s" for _, m, _ in waiting),
+                    self.events_wait_s, self._event_seq, self._batch_seq)
+        held = [ev for _, ev in self._held]
+        self._held.clear()
+        states = self._take_ready(now, force=True)
+        self._events.extend(held)
         listeners = self._store_states(states)
         if listeners:
             self._cond.release()
@@ -912,7 +946,7 @@ class ZenohSimTransport(BufferedTransport):
                     )
                     if ok or _time.monotonic() >= give_up:
                         break
-                    self._take_late_batches(_time.monotonic())
+                    self._take_late(_time.monotonic())
                     if self._clock_t >= tq - 1e-7:
                         ok = True
                         break
