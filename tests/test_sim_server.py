@@ -268,9 +268,78 @@ def test_lockstep_run_repeats_exactly_for_a_seed():
     a = _lockstep_run(7)
     b = _lockstep_run(7)
     assert a.t == pytest.approx(4.0)
-    assert a == b
+    # the same time and states (last_event is a header seq, which heartbeats also advance)
+    assert (a.t, a.states) == (b.t, b.states)
     z = [s.pos[2] for s in a.states]
     assert min(z) > 0.9
+
+
+class _Numbered:
+    """Every batch, clock and event a SITL publishes, with its header seq (a test's own
+    subscriber: the probe keeps the latest only)."""
+
+    def __init__(self, session, name):
+        self.lock = threading.Lock()
+        self.heard: list[tuple[int, object]] = []
+        self.subs = [session.declare_subscriber(k, self._on) for k in (
+            p.states_key(name), p.clock_key(name), p.events_key(name))]
+
+    def _on(self, sample):
+        data = sample.payload.to_bytes()
+        with self.lock:
+            self.heard.append((p.decode_header(data)[1], p.decode(data)))
+
+    def of(self, cls):
+        with self.lock:
+            return sorted((seq, m) for seq, m in self.heard if isinstance(m, cls))
+
+
+@pytest.mark.lockstep
+@pytest.mark.integration
+def test_lockstep_outputs_name_what_came_before_them_and_ticks_count_control_messages():
+    """The SITL's batches, clock and events travel on three keys, which Zenoh does not order
+    against each other: each batch names the last event published before it, each clock the
+    last batch and event, so that a lock-step receiver can wait for them. A fault injected on
+    the control key is counted by the next Tick (``control``), so the SITL applies it before
+    it steps, at the same SITL time however late the message arrives."""
+    sitl = start_server(SWARM, ["--lockstep"])
+    c = Client(sitl.endpoint, NAME)
+    rec = _Numbered(c.session, NAME)
+    stop = threading.Event()
+    beat = threading.Thread(target=_heartbeats, args=(c, stop), daemon=True)
+    try:
+        c.wait(lambda c: c.heartbeat is not None, what="the SITL heartbeat")
+        beat.start()
+        c.command(None, p.Arm())
+        c.command(None, p.Takeoff(1.0, 1.0))
+        _tick(c, 1.0)
+        c.put(p.sim_control_key(NAME), p.encode(p.InjectFault("u2", p.FaultKind.UNIT)))
+        c.put(p.sim_tick_key(NAME), p.encode(p.Tick(1.5, c.sent, 1)))
+        c.wait(lambda c: c.clock is not None and c.clock.t >= 1.5 - 1e-9, what="the clock at 1.5 s")
+        _tick(c, 2.0)
+    finally:
+        stop.set()
+        if beat.is_alive():
+            beat.join()
+        c.close()
+        assert sitl.stop(timeout_s=20.0) == 0
+    events, batches, clocks = rec.of(p.Event), rec.of(p.StateBatch), rec.of(p.Clock)
+    faults = [e for _, e in events if e.kind is p.EventKind.FAULT and e.units == ("u2",)]
+    # applied at the step boundary where the SITL stood when the tick came: the 100th
+    # (1.0 s = 100 steps of 0.01 s, summed, so within rounding of 1.0)
+    assert len(faults) == 1 and faults[0].t == pytest.approx(1.0, abs=1e-9), faults
+    event_seqs = [seq for seq, _ in events]
+    batch_seqs = [seq for seq, _ in batches]
+    assert len(batches) > 50 and len(clocks) > 50
+
+    def last_before(seqs, seq):
+        return max((s for s in seqs if s < seq), default=0)
+
+    for seq, b in batches:
+        assert b.last_event == last_before(event_seqs, seq), (seq, b.t)
+    for seq, clk in clocks:
+        assert clk.last_batch == last_before(batch_seqs, seq), (seq, clk.t)
+        assert clk.last_event == last_before(event_seqs, seq), (seq, clk.t)
 
 
 @pytest.mark.integration
