@@ -2,12 +2,12 @@
 swarm file fly the same motion at the same SITL times.
 
 The SITL alone repeats bit for bit under lock-step (tests/test_sim_server.py). A whole flight
-through the flight driver repeats to within a step: the driver reacts to the states it receives
-(docks confirmed, landings seen), the SITL publishes them best-effort (congestion control DROP)
-and a state that arrives one tick later shifts a reaction by one 10 ms step. So the two runs
-must reach the same final positions, report the same events at times within a few steps (a
-last touch-down may come after one run's report closed), and fly states that agree within
-1 cm wherever both logs have a row.
+through the flight driver repeats exactly too: the driver reacts to the states and events it
+receives, and the transport's clock reaches t only once it holds everything the SITL published
+up to t (each StateBatch and Clock names the last event and batch before it), so a dock
+confirmed, a landing or a fault seen cannot shift by a step with the load on the machine. Both
+runs compute the same floating-point operations in the same order, in one process (one numpy
+build), so the comparisons are exact.
 """
 
 from __future__ import annotations
@@ -36,28 +36,12 @@ def test_two_lockstep_runs_fly_the_same_states():
         assert rep.ok, rep.reason
         runs.append((rep, rec.rows()))
     (a, rows_a), (b, rows_b) = runs
-    for uid, pos in a.final.items():
-        assert max(abs(x - y) for x, y in zip(pos, b.final[uid])) < 1e-3, uid
-    assert abs(a.max_tracking_error - b.max_tracking_error) < 5e-3
-    # the same events at the same times, except that a touch-down reported as the report
-    # closes may miss it in one run: the landings of one run start the other's
-    ea = [e for e in a.events if e.kind is not EventKind.LANDED]
-    eb = [e for e in b.events if e.kind is not EventKind.LANDED]
-    assert [(e.kind, e.units) for e in ea] == [(e.kind, e.units) for e in eb], (ea, eb)
-    assert all(abs(x.t - y.t) < 0.1 for x, y in zip(ea, eb))
-    la = [e.units for e in a.events if e.kind is EventKind.LANDED]
-    lb = [e.units for e in b.events if e.kind is EventKind.LANDED]
-    short, long_ = sorted((la, lb), key=len)
-    assert short and long_[:len(short)] == short, (la, lb)
-    # the recorders start and stop at slightly different moments; in between, the same rows
-    t0 = max(rows_a[0][0], rows_b[0][0])
-    t1 = min(rows_a[-1][0], rows_b[-1][0])
-    by_a = {(r[0], r[1]): r for r in rows_a if t0 <= r[0] <= t1}
-    by_b = {(r[0], r[1]): r for r in rows_b if t0 <= r[0] <= t1}
-    both = by_a.keys() & by_b.keys()
-    assert len(both) > 1000 and len(both) >= 0.95 * max(len(by_a), len(by_b))
-    worst = max(max(abs(x - y) for x, y in zip(by_a[k][2:5], by_b[k][2:5])) for k in both)
-    assert worst < 0.01, f"lock-step runs differ by {worst:.4f} m"
+    assert a.final == b.final
+    assert a.max_tracking_error == b.max_tracking_error
+    assert [(e.kind, e.t, e.units, e.detail) for e in a.events] == \
+        [(e.kind, e.t, e.units, e.detail) for e in b.events]
+    assert any(e.kind is EventKind.LANDED for e in a.events)
+    assert len(rows_a) > 1000 and rows_a == rows_b
 
 
 HOVER_3X3 = os.path.join(ROOT, "swarm_configs", "mission_3x3_hover.yaml")
