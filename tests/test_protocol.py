@@ -203,13 +203,17 @@ def test_protocol_version_is_6():
     assert p.encode(p.Stop())[2] == 6
 
 
-def test_batch_counts_events_and_tick_counts_control_messages():
-    """Version 6: a StateBatch says how many events the SITL published before it, a Tick how
-    many control messages the flight side sent (lock-step ordering across keys)."""
+def test_batch_and_clock_name_what_came_before_and_tick_counts_control_messages():
+    """Version 6: a StateBatch names the seq of the last event the SITL published before it,
+    a Clock the last batch and event, a Tick counts the control messages the flight side sent
+    (lock-step ordering across keys, docs/protocol.md)."""
     batch = p.StateBatch(1.5, (p.State("a", 1.5, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0),), 7)
     data = p.encode(batch)
     assert p.decode(data) == batch
-    assert struct.unpack_from("<dHQ", data, p.HEADER.size) == (1.5, 1, 7)
+    assert struct.unpack_from("<dHI", data, p.HEADER.size) == (1.5, 1, 7)
+    clock = p.Clock(1.5, 1.7e9, 0.0, True, 150, 41, 7)
+    data = p.encode(clock)
+    assert p.decode(data) == clock and data[-8:] == struct.pack("<II", 41, 7)
     tick = p.Tick(2.0, 11, 3)
     data = p.encode(tick)
     assert p.decode(data) == tick and len(data) == p.HEADER.size + 24
