@@ -72,3 +72,20 @@ def test_free_running_takes_every_message_as_it_comes():
     assert tr._clock_t == 0.02  # no waiting for what the clock names (free-running)
     tr._on_sample(_sample(P.Event(P.EventKind.LANDED, 0.015, ("u1",), "landed"), 14))
     assert [e.kind for e in tr.poll_events()] == [EventKind.LANDED]
+
+
+def test_a_batch_whose_event_never_comes_is_taken_after_the_hang_guard_with_a_warning(caplog):
+    tr = ZenohSimTransport("sw", ["u1"], lockstep=True)
+    tr._on_sample(_sample(P.StateBatch(0.0, (_state(0.0, 0.0),)), 10))
+    tr._on_sample(_sample(_clock(0.0, 10, 0), 11))
+    # the event (seq 12) the batch and clock name is lost on the way
+    tr._on_sample(_sample(P.StateBatch(0.01, (_state(0.01),), 12), 13))
+    tr._on_sample(_sample(_clock(0.01, 13, 12), 14))
+    assert tr.time() == 0.0
+    with tr._cond:  # as wait_until does between its tick resends, lock held
+        tr._take_late(0.0)  # not waited long enough (arrival times are monotonic s)
+        assert tr._clock_t == 0.0
+        with caplog.at_level("WARNING", logger="flight.backends.zenoh_sim"):
+            tr._take_late(1e9)
+    assert tr.time() == 0.01 and tr.states()["u1"].t == 0.01
+    assert "may not repeat" in caplog.text
