@@ -450,8 +450,8 @@ class ZenohSimTransport(BufferedTransport):
         seq = P.HEADER.unpack_from(data)[3]
         now = _time.monotonic()
         new_states: list[UnitState] = []
-        # lock-step: only a batch moves the clock, once its events are in (_take_batches);
-        # free-running: whatever comes first
+        # lock-step: only a Clock moves the clock, once the batch and event it names are in
+        # (_take_ready); free-running: whatever comes first
         free = not self.lockstep
         with self._cond:
             self._last_heard = now
