@@ -19,6 +19,7 @@ import logging
 import math
 import threading
 import time as _time
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
@@ -272,6 +273,18 @@ class ZenohSimTransport(BufferedTransport):
         self._unit_silent: set[str] = set()  # units reported silent (until heard again)
         self._seq = 0
         self._sent = 0  # messages published on cmd, traj and broadcast keys (for Tick)
+        self._control_sent = 0  # messages published on the sim-control key (Tick.control)
+        # lock-step: the SITL's events, batches and clock travel on three keys, which Zenoh
+        # does not order against each other; a batch is taken once the last event before it
+        # is heard, a clock once that event and the last batch before it are (_take_ready)
+        self.events_wait_s = 2.0  # wall s a batch or clock may wait for what it names
+        self._batches: deque[tuple[int, P.StateBatch, float]] = deque()  # (seq, batch, arrival)
+        self._clocks: deque[tuple[int, P.Clock, float]] = deque()  # (seq, clock, arrival)
+        self._held: deque[tuple[int, TransportEvent]] = deque()  # SITL events not yet taken
+        self._event_seq = 0  # header seq of the last SITL event heard
+        self._batch_seq = 0  # header seq of the last batch taken
+        self._batch_t = -1.0  # time of the latest batch taken, SITL s
+        self._counted = False  # the first batch or clock seen: where this side starts counting
         self._failsafe_status = 0
         self._streamed: set[str] = set()  # units whose streamed setpoints have priority
         # unit -> (position reference m, yaw rad, SITL time s) of its last streamed setpoint
@@ -430,43 +443,142 @@ class ZenohSimTransport(BufferedTransport):
     # ------------------------------------------------------------------ receiving
     def _on_sample(self, sample: Any) -> None:
         try:
-            msg = P.decode(sample.payload.to_bytes())
+            data = sample.payload.to_bytes()
+            msg = P.decode(data)
         except P.ProtocolError:
             return  # not ours to count: the SITL counts the garbage on its key space
+        seq = P.HEADER.unpack_from(data)[3]
         now = _time.monotonic()
         new_states: list[UnitState] = []
+        # lock-step: only a Clock moves the clock, once the batch and event it names are in
+        # (_take_ready); free-running: whatever comes first
+        free = not self.lockstep
         with self._cond:
             self._last_heard = now
             if isinstance(msg, P.StateBatch):
-                new_states = [self._convert(s) for s in msg.states if s.unit in self._id_set]
-                self._advance_clock(msg.t, now)
+                if free:
+                    new_states = self._take_states(msg.states, now)
+                    self._advance_clock(msg.t, now)
+                else:
+                    self._batches.append((seq, msg, now))
+                    new_states = self._take_ready(now)
             elif isinstance(msg, P.State):
-                if msg.unit in self._id_set:
-                    new_states = [self._convert(msg)]
-                self._advance_clock(msg.t, now)
+                if msg.unit in self._id_set and free:
+                    new_states = self._take_states((msg,), now)
+                    self._advance_clock(msg.t, now)
             elif isinstance(msg, P.Clock):
                 self._speed = float(msg.speed) if msg.speed > 0 else self._speed
                 if msg.step > 0 and msg.t > 0:
                     # rounded, so that every tick target lands on the same step grid
                     self._dt = round(float(msg.t) / float(msg.step), 9)
-                self._advance_clock(msg.t, now)
+                if free:
+                    self._advance_clock(msg.t, now)
+                else:
+                    self._clocks.append((seq, msg, now))
+                    new_states = self._take_ready(now)
             elif isinstance(msg, P.SimHeartbeat):
                 self.sim_status = msg
-                self._advance_clock(msg.t, now)
+                if free:
+                    self._advance_clock(msg.t, now)
             elif isinstance(msg, P.Event):
-                self._events.append(event_from_sitl(msg))
-            for st in new_states:
-                self._unit_heard[st.unit] = now
-                self._unit_silent.discard(st.unit)
-                watch = self._motor_watch.get(st.unit)
-                if watch is not None and len(st.rotor_cmd) == watch.n_rotors:
-                    found = watch.update(st.t, st.rotor_cmd, st.flying)
-                    if found is not None:
-                        self._events.append(found.event())
+                if free:
+                    self._events.append(event_from_sitl(msg))
+                else:
+                    self._held.append((seq, event_from_sitl(msg)))
+                    self._event_seq = max(self._event_seq, seq)
+                    new_states = self._take_ready(now)
             listeners = self._store_states(new_states)
         for st in new_states:
             for fn in listeners:
                 fn(st)
+
+    def _take_states(self, states: Sequence[P.State], now: float) -> list[UnitState]:
+        """The UnitStates of ``states`` (ours only), noted as heard and read by the motor
+        watch (its fault events queued). Called with the lock held."""
+        out = [self._convert(s) for s in states if s.unit in self._id_set]
+        for st in out:
+            self._unit_heard[st.unit] = now
+            self._unit_silent.discard(st.unit)
+            watch = self._motor_watch.get(st.unit)
+            if watch is not None and len(st.rotor_cmd) == watch.n_rotors:
+                found = watch.update(st.t, st.rotor_cmd, st.flying)
+                if found is not None:
+                    self._events.append(found.event())
+        return out
+
+    def _take_ready(self, now: float, *, force: bool = False) -> list[UnitState]:
+        """Lock-step: take what has all it names, in the SITL's order.
+
+        The SITL numbers all its messages from one counter (the header ``seq``). A batch is
+        taken (oldest first) once the last event published before it
+        (``StateBatch.last_event``) has been heard: the events up to that one become
+        pollable, then its states are stored. A clock is taken once that event and the last
+        batch before it (``Clock.last_event``, ``Clock.last_batch``) have been: the transport
+        clock moves to its time. So when the clock reads t the flight side holds exactly what
+        the SITL published up to t, whatever order Zenoh delivered the keys in. A batch or
+        clock no later than the last one taken (the SITL repeats its last ones while it waits
+        for a tick) is dropped, and the events it names stay held for the next step.
+        ``force``: take everything waiting (the hang guard). Called with the lock held;
+        returns the states taken, oldest first.
+        """
+        out: list[UnitState] = []
+        if not self._counted and (self._batches or self._clocks):
+            # what the SITL published before this side subscribed is never heard: count it
+            # as heard from the first batch or clock on
+            first = [q[0][1] for q in (self._batches, self._clocks) if q]
+            self._event_seq = max([self._event_seq, *(m.last_event for m in first)])
+            if self._clocks:
+                self._batch_seq = self._clocks[0][1].last_batch
+            self._counted = True
+        while True:
+            if self._batches and (force or self._batches[0][1].last_event <= self._event_seq):
+                seq, batch, _ = self._batches.popleft()
+                self._batch_seq = max(self._batch_seq, seq)
+                if batch.t > self._batch_t:
+                    self._release_events(batch.last_event)
+                    out += self._take_states(batch.states, now)
+                    self._batch_t = batch.t
+                continue
+            if self._clocks:
+                _, clock, _ = self._clocks[0]
+                if force or (clock.last_batch <= self._batch_seq
+                             and clock.last_event <= self._event_seq):
+                    self._clocks.popleft()
+                    if clock.t > self._clock_t:
+                        self._release_events(clock.last_event)
+                        self._advance_clock(clock.t, now)
+                    continue
+            return out
+
+    def _release_events(self, last: int) -> None:
+        """Make the held SITL events up to header seq ``last`` pollable (lock held)."""
+        while self._held and self._held[0][0] <= last:
+            self._events.append(self._held.popleft()[1])
+
+    def _take_late(self, now: float) -> None:
+        """Lock-step hang guard: once a batch or clock has waited ``events_wait_s`` for what it
+        names, take everything waiting, with a warning. Called with the lock held."""
+        waiting = [q[0] for q in (self._batches, self._clocks) if q]
+        if not waiting or now - min(a for _, _, a in waiting) < self.events_wait_s:
+            return
+        log.warning("lock-step: the SITL's %s waited %.1f s of wall clock for the messages "
+                    "published before it (last event heard %d, last batch taken %d); going on "
+                    "without them, so this run may not repeat", ", ".join(
+                        f"{type(m).__name__} at t = {m.t:.3f} s" for _, m, _ in waiting),
+                    self.events_wait_s, self._event_seq, self._batch_seq)
+        held = [ev for _, ev in self._held]
+        self._held.clear()
+        states = self._take_ready(now, force=True)
+        self._events.extend(held)
+        listeners = self._store_states(states)
+        if listeners:
+            self._cond.release()
+            try:
+                for st in states:
+                    for fn in listeners:
+                        fn(st)
+            finally:
+                self._cond.acquire()
 
     def _advance_clock(self, t: float, now: float) -> None:
         if t > self._clock_t:
@@ -569,7 +681,9 @@ class ZenohSimTransport(BufferedTransport):
         with self._lock:
             self._seq += 1
             seq = self._seq
-            if counted:
+            if counted and key == "control":
+                self._control_sent += 1
+            elif counted:
                 self._sent += 1
         try:
             data = P.encode(msg, seq)
@@ -749,7 +863,7 @@ class ZenohSimTransport(BufferedTransport):
             for k in rotors:
                 mask |= 1 << int(k)
             msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
-        self._put("control", msg, counted=False)
+        self._put("control", msg)
 
     def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
         """Tell ``unit``'s controller that ``rotors`` (model indices; None: every rotor) have
@@ -771,7 +885,7 @@ class ZenohSimTransport(BufferedTransport):
         ``duration_s`` (0: for good). Returns at once."""
         (u,) = self._known([unit])
         self._put("control", P.SilenceUnit(u, -1.0 if at_time is None else float(at_time),
-                                           float(duration_s)), counted=False)
+                                           float(duration_s)))
 
     # ------------------------------------------------------------------ state, link, time
     def silence_s(self) -> float:
@@ -799,8 +913,8 @@ class ZenohSimTransport(BufferedTransport):
 
     def _tick(self, until: float) -> None:
         with self._lock:
-            sent = self._sent
-        self._put("tick", P.Tick(float(until), sent), counted=False)
+            sent, control = self._sent, self._control_sent
+        self._put("tick", P.Tick(float(until), sent, control), counted=False)
 
     def wait_until(self, t: float) -> None:
         """Block until the SITL clock reaches ``t`` (s).
@@ -831,6 +945,10 @@ class ZenohSimTransport(BufferedTransport):
                                              give_up - _time.monotonic())),
                     )
                     if ok or _time.monotonic() >= give_up:
+                        break
+                    self._take_late(_time.monotonic())
+                    if self._clock_t >= tq - 1e-7:
+                        ok = True
                         break
                     self._cond.release()
                     try:
