@@ -19,7 +19,9 @@ report's ``flown``.
 On a fault, :meth:`FlightDriver.recover` runs the steps of a recovery, each a method:
 **record** (what failed, merged into the known faults), **triage** (land a unit that cannot
 hold its setpoint and every piece whose CM is not positive), **hold** (stop, settle, let the
-starts already sent pass, take the faults that came meanwhile, snap bodies onto grid cells),
+starts already sent pass, take the faults that came meanwhile, fail safe when a unit still
+counted on came down without being told to (:meth:`FlightDriver.check_down`: nothing is
+planned from a piece on the ground), snap bodies onto grid cells),
 **re-plan** (:func:`flight.recovery.plan_recovery` toward the requested shape), **validate**,
 **fly** (a fault during it starts the steps again from where the swarm is). The policy
 ``recover=False`` (``--no-recover``) holds and lands at the first fault instead.
@@ -62,7 +64,11 @@ from flight.session import FlightAborted, Session, Watch
 from flight.transport import EventKind, Transport, TransportEvent
 from transformars.errors import InfeasibleError, TransforMARSError
 
-__all__ = ["GroundSet", "FlightDriver", "fly", "execute", "Unrecoverable"]
+__all__ = ["GroundSet", "FlightDriver", "fly", "execute", "Unrecoverable", "DOWN_MODES"]
+
+DOWN_MODES = frozenset({"falling", "crashed"})
+"""Modes (:attr:`flight.transport.UnitState.mode`) of a unit that is coming or came down
+against its commands (the SITL's; a vehicle reporting neither is judged by ``flying``)."""
 
 
 @dataclass(frozen=True)
@@ -239,6 +245,7 @@ class FlightDriver:
                 continue
             if self.mission is None or (not self.waypoints_left and self.hover_left <= 1e-3):
                 return
+            self.check_down(())
             self._measure_origin()
             fl = self.swarm.flight
             tset = generate_mission_legs(
@@ -385,6 +392,7 @@ class FlightDriver:
                 r.decision, r.reason = "landed", r.reason or "no controllable piece left"
             raise Unrecoverable(f"uncontrollable after the fault of {recs[-1].unit}: "
                                 f"{recs[-1].reason or 'no piece left'}")
+        self.check_down(recs)
         self.snap()
 
     def replan(self, recs: Sequence[FaultRecord], wall0: float) -> Any:
@@ -449,6 +457,27 @@ class FlightDriver:
     # ------------------------------------------------------------------ where the fleet is
     def _flying(self) -> list[str]:
         return [u for u in self.session.transport.unit_ids if u in self.state.cells]
+
+    def check_down(self, recs: Sequence[FaultRecord]) -> None:
+        """Before anything is planned from the measured states: fail safe when a unit the
+        plan counts on came down without being told to (not flying any more, or in a mode of
+        :data:`DOWN_MODES`: it crashed, tumbled or fell, reported or not; a real vehicle
+        reports no crash). No set is made from a piece on the ground: the rest hold and
+        land, and ``recs`` and the report say why. Raises FlightAborted."""
+        st = self.session.transport.states()
+        down = [u for u in self._flying() if u in st and u not in self.session.gone()
+                and (not st[u].flying or st[u].mode in DOWN_MODES)]
+        if not down:
+            return
+        how = ", ".join(f"{u} ({st[u].mode or 'down'}, z = {float(st[u].position[2]):.2f} m)"
+                        for u in down)
+        why = (f"{how} came down without being told to (crashed, tumbled or fell): nothing is "
+               f"re-planned from a piece on the ground; the rest hold and land")
+        for r in recs:
+            r.decision, r.reason = "failsafe", why
+        self.session.record(EventKind.CRASH, why, down, source="flight side")
+        self.say(f"  {why}")
+        raise FlightAborted(why)
 
     def _measure_origin(self) -> None:
         """Re-estimate the grid origin and hover height from the measured positions."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 
+from sim_backend.brake import BRAKE_ACCELERATION, BRAKE_JERK
 from transformars.cli_args import (
     check_endpoints,
     check_input_file,
@@ -74,6 +75,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
                              "declaration (its FAULT event; till then the controller keeps "
                              "allocating to the failed rotor); inf: never, only the flight "
                              "side's DeclareFault (default 0.1)")
+    parser.add_argument("--brake-acceleration", type=number(0.0, 1e9, lo_open=True,
+                                                             unit="m/s^2"),
+                        default=BRAKE_ACCELERATION, metavar="A",
+                        help="largest acceleration of a holding unit's braking setpoint, "
+                             f"m/s^2 (default {BRAKE_ACCELERATION:g}; very large with "
+                             "--brake-jerk: the hold steps the velocity to 0)")
+    parser.add_argument("--brake-jerk", type=number(0.0, 1e12, lo_open=True, unit="m/s^3"),
+                        default=BRAKE_JERK, metavar="J",
+                        help="largest jerk of a holding unit's braking setpoint, m/s^3 "
+                             f"(default {BRAKE_JERK:g})")
     parser.add_argument("--stream-watchdog", action="store_true",
                         help="the Crazyflie's commander watchdog on streamed setpoints: a "
                              "flying unit without one for 0.5 s holds, for 2 s stops its "
@@ -125,7 +136,8 @@ def options_from_args(args: argparse.Namespace) -> object:
         latency=args.latency, noise=args.noise, dt=args.dt, state_rate=args.state_rate,
         physics=args.physics, wind=tuple(args.wind), gust=args.gust,
         fault_declare_delay=args.fault_declare_delay, unit_states=not args.no_unit_states,
-        stream_watchdog=args.stream_watchdog,
+        stream_watchdog=args.stream_watchdog, brake_acceleration=args.brake_acceleration,
+        brake_jerk=args.brake_jerk,
         duration=args.duration, exit_on_idle=args.exit_on_idle, log_file=args.log,
     )
 

@@ -32,6 +32,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 from sim_backend import protocol as p
+from sim_backend.brake import BRAKE_ACCELERATION, BRAKE_JERK
 from sim_backend.complaints import Complaints
 from sim_backend.dynamics import PHYSICS
 from sim_backend.ready import SitlKind
@@ -123,6 +124,9 @@ class ServerOptions:
     stream_watchdog : bool
         The Crazyflie's commander watchdog on streamed setpoints (see
         :class:`~sim_backend.sim.SimOptions`).
+    brake_acceleration, brake_jerk : float
+        Limits of the hold's braking setpoint, m/s^2 and m/s^3 (see
+        :class:`~sim_backend.sim.SimOptions`; very large: the hold steps the velocity to 0).
     world : WorldConfig or None
         Full physics configuration (overrides ``dt``, ``noise``, ``seed``, ``physics``,
         ``wind`` and ``gust`` when given).
@@ -152,6 +156,8 @@ class ServerOptions:
     gust: float = 0.0
     fault_declare_delay: float = 0.1
     stream_watchdog: bool = False
+    brake_acceleration: float = BRAKE_ACCELERATION
+    brake_jerk: float = BRAKE_JERK
     world: WorldConfig | None = field(default=None)
 
     def __post_init__(self) -> None:
@@ -242,7 +248,9 @@ class SimServer:
         self.sim = Sim(swarm, wc, SimOptions(latency=o.latency, heartbeat_timeout=hb_timeout,
                                              failsafe_hold=o.failsafe_hold,
                                              fault_declare_delay=o.fault_declare_delay,
-                                             stream_watchdog=o.stream_watchdog))
+                                             stream_watchdog=o.stream_watchdog,
+                                             brake_acceleration=o.brake_acceleration,
+                                             brake_jerk=o.brake_jerk))
         self.name = p.validate_name(swarm.name, "swarm name")
         self._own_session = session is None
         self._listen, self._connect = list(o.listen), list(o.connect)

@@ -179,3 +179,30 @@ def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp
     # the eight others landed on the re-planned cells; No. 9 came down on its own
     assert d["target_error"] <= 0.02 and "u9" not in d["landing_target"]
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())
+
+
+@pytest.mark.lockstep
+@pytest.mark.integration
+def test_a_piece_that_falls_during_a_recovery_fails_safe_with_the_reason(tmp_path):
+    # The heart of Fig. 5 loses No. 4 on its first leg (rigid bodies). This SITL's hold steps
+    # the velocity setpoint to zero (--brake-* very large: a vehicle without a braking
+    # profile), which tumbles the heart short of one unit: its motors stop and it comes down
+    # on its edge too slowly for the SITL to report a crash. The flight side must see from
+    # the states that the piece it would re-plan is on the ground, fail safe and say so,
+    # never plan from it (that raised ValueError in trajectories.generate before).
+    text = scenario_path("mission_heart_waypoints").read_text()
+    path = tmp_path / "heart.yaml"
+    path.write_text(text.replace("  hover: 45.0\n", "  hover: 5.0\n").replace(
+        "    - {t: 90.0, unit: u9, fault: [1]}\n", ""))
+    rep = fly_mission(str(path), sitl_args=("--no-unit-states", "--physics", "rigid",
+                                            "--brake-acceleration", "1e6",
+                                            "--brake-jerk", "1e9"))
+    d = rep.to_dict()
+    assert not d["ok"] and d["outcome"] == "failsafe"
+    assert "came down without being told to" in d["reason"] and "u4" in d["reason"]
+    (f,) = d["faults"]
+    assert (f["unit"], f["fault"], f["decision"]) == ("u4", "unit", "failsafe")
+    assert "came down" in f["reason"]
+    assert [s["phase"] for s in d["flown"]] == ["ground", "mission"]  # no recovery set flown
+    assert "failsafe" in _kinds(d)
+    assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down
