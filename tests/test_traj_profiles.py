@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from trajectories.pieces import PiecewisePolynomial
 from trajectories.profiles import (
     Limits,
+    brake_to_rest,
     fit_pieces,
     max_deviation,
     rest_to_rest,
@@ -129,3 +130,70 @@ def test_route_shifts_stay_inside_the_geofence():
     for leg in legs:
         assert leg.start[1] <= W + 1e-9 and leg.end[1] <= W + 1e-9
     assert all(leg.contact for leg in legs)  # it must graze the wall, and says so
+
+
+# ---------------------------------------------------------------------------- the braking stop
+
+A_MAX, J_MAX = 2.0, 5.0
+# ruckig solves its profiles in float64 to well under 1e-9 of the limits; 1e-6 relative
+# leaves room for the cubic coefficients rebuilt from its samples
+REL = 1e-6
+
+
+def _check_stop(p, v, a, pieces):
+    pp = PiecewisePolynomial(pieces)
+    start = pp.evaluate(0.0, 0)[:3], pp.evaluate(0.0, 1)[:3], pp.evaluate(0.0, 2)[:3]
+    for got, want in zip(start, (p, v, a)):  # continuous with the moving setpoint
+        assert np.allclose(got, want, atol=1e-9)
+    T = pp.duration
+    assert np.linalg.norm(pp.evaluate(T, 1)[:3]) < 1e-6  # ends at rest
+    assert np.linalg.norm(pp.evaluate(T, 2)[:3]) < 1e-6
+    for piece in pieces:  # cubics: constant jerk, acceleration linear (extremes at the ends)
+        c = piece.coeffs
+        assert not np.any(c[:3, 4:])
+        assert np.linalg.norm(6.0 * c[:3, 3]) <= J_MAX * (1 + REL)
+        for tau in (0.0, piece.duration):
+            assert np.linalg.norm(piece.evaluate(tau, 2)[:3]) <= A_MAX * (1 + REL)
+    return pp
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(-2, 2), min_size=3, max_size=3),
+       st.lists(st.floats(-1, 1), min_size=3, max_size=3), st.floats(0.0, 1.0))
+def test_a_stop_brakes_within_the_limits_and_ends_at_rest(v, a_dir, a_frac):
+    v = np.array(v)
+    a = np.array(a_dir)
+    n = np.linalg.norm(a)
+    a = a / n * a_frac * A_MAX / 2 if n > 1e-9 else np.zeros(3)  # at most half the limit
+    p = np.array([0.5, -1.0, 1.0])
+    pieces = brake_to_rest(p, v, a, A_MAX, J_MAX, yaw=0.4)
+    if np.linalg.norm(v) < 1e-6 and np.linalg.norm(a) < 1e-6:
+        assert pieces == ()
+        return
+    pp = _check_stop(p, v, a, pieces)
+    assert np.allclose(pp.evaluate(pp.duration / 2)[3], 0.4)  # yaw held
+
+
+@pytest.mark.parametrize("speed", [0.1, 0.3, 0.8, 2.0])
+def test_a_straight_stop_is_time_optimal_and_stays_on_its_line(speed):
+    d = np.array([3.0, -4.0, 0.0]) / 5.0
+    v, a = speed * d, 0.5 * A_MAX * d  # accelerating along a straight leg
+    pieces = brake_to_rest([0, 0, 1], v, a, A_MAX, J_MAX)
+    pp = _check_stop(np.array([0, 0, 1.0]), v, a, pieces)
+    ts = np.linspace(0.0, pp.duration, 200)
+    off = pp.evaluate(ts)[:, :3] - np.array([0, 0, 1.0])
+    assert np.max(np.abs(off @ np.array([4.0, 3.0, 0.0]) / 5.0)) < 1e-9  # on the line
+    # from rest acceleration, the time-optimal stop at the jerk limit: 2 sqrt(v / j) below
+    # the speed a^2 / j where the acceleration limit is reached
+    rest = brake_to_rest([0, 0, 1], v, np.zeros(3), A_MAX, J_MAX)
+    T = PiecewisePolynomial(rest).duration
+    if speed < A_MAX**2 / J_MAX:
+        assert T == pytest.approx(2 * np.sqrt(speed / J_MAX), rel=1e-9)
+    else:
+        assert T == pytest.approx(speed / A_MAX + A_MAX / J_MAX, rel=1e-9)
+
+
+def test_a_setpoint_at_rest_needs_no_stop_and_bad_limits_are_refused():
+    assert brake_to_rest([0, 0, 1], [0, 0, 0], [0, 0, 0], A_MAX, J_MAX) == ()
+    with pytest.raises(ValueError, match="max_jerk"):
+        brake_to_rest([0, 0, 1], [1, 0, 0], [0, 0, 0], A_MAX, 0.0)

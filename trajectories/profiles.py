@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from ruckig import InputParameter, Result, Ruckig, Synchronization, Trajectory
+from ruckig import ControlInterface, InputParameter, Result, Ruckig, Synchronization, Trajectory
 
 from trajectories.pieces import N_COEFFS, Piece
 from transformars.errors import InfeasibleError
@@ -28,6 +28,7 @@ __all__ = [
     "Limits",
     "ruckig_trajectory",
     "rest_to_rest",
+    "brake_to_rest",
     "fit_pieces",
     "max_deviation",
     "FIT_TOLERANCE",
@@ -125,11 +126,18 @@ def rest_to_rest(start: Sequence[float], goal: Sequence[float], limits: Limits,
     goal = np.asarray(goal, dtype=float).reshape(3)
     if np.max(np.abs(goal - start)) < 1e-12:
         return ()
-    traj = ruckig_trajectory(start, goal, limits)
+    return _exact_pieces(ruckig_trajectory(start, goal, limits), yaw)
+
+
+def _exact_pieces(traj: Trajectory, yaw: float) -> tuple[Piece, ...]:
+    """A ruckig trajectory as one cubic piece per interval between the phase boundaries of
+    its three axes (constant jerk within each: exact to rounding), at constant ``yaw``."""
     total = float(traj.duration)
     bounds = {0.0, total}
-    for prof in traj.profiles[0]:
-        t = float(prof.brake.duration) + np.cumsum(np.asarray(prof.t, dtype=float))
+    for axis in traj.profiles[0]:  # one section; the profile of every axis
+        brake = float(axis.brake.duration)  # ruckig's phase bringing a start within limits
+        t = np.r_[np.cumsum(np.asarray(axis.brake.t, dtype=float)) if brake > 0 else [],
+                  brake + np.cumsum(np.asarray(axis.t, dtype=float))]
         bounds.update(float(x) for x in t if 0.0 < x < total)
     kept = [0.0]
     for b in sorted(bounds)[1:-1]:
@@ -147,6 +155,81 @@ def rest_to_rest(start: Sequence[float], goal: Sequence[float], limits: Limits,
         c[3, 0] = yaw
         pieces.append(Piece(dt, c))
     return tuple(pieces)
+
+
+def brake_to_rest(position: Sequence[float], velocity: Sequence[float],
+                  acceleration: Sequence[float], max_acceleration: float, max_jerk: float, *,
+                  yaw: float = 0.0, at_rest: float = 1e-6) -> tuple[Piece, ...]:
+    """Exact pieces of ruckig's time-optimal, jerk-limited stop of a moving setpoint.
+
+    From ``position`` (m), ``velocity`` (m/s) and ``acceleration`` (m/s^2) to rest (velocity
+    and acceleration 0) wherever that is, as a vehicle's hold brakes (ruckig's velocity
+    interface, phase-synchronized: the setpoint decelerates along its velocity when its
+    acceleration is parallel to it, as on a straight leg or at rest).
+
+    Limits (of the norms over x, y, z): along the stop the acceleration stays within
+    ``max_acceleration`` and the jerk within ``max_jerk``. They are met per axis with
+    per-axis limits ``max * w`` for a unit weight vector ``w`` (``w_i`` grows with the axis's
+    share of the velocity and of the acceleration), so the norms cannot exceed them. Every
+    start whose acceleration is at most half ``max_acceleration``, or along its velocity and
+    within it, lies within those per-axis limits; another is first brought within them at
+    the jerk limit (ruckig's brake phase), the acceleration never above its start.
+
+    Parameters
+    ----------
+    position, velocity, acceleration : sequence of 3 float
+        The setpoint now.
+    max_acceleration, max_jerk : float
+        m/s^2 and m/s^3, positive.
+    yaw : float
+        Held yaw, rad.
+    at_rest : float
+        Velocity (m/s) and acceleration (m/s^2) norms below which the setpoint is at rest:
+        no piece.
+
+    Returns
+    -------
+    tuple of Piece
+        Empty at rest; the last piece ends at rest.
+
+    Raises
+    ------
+    ValueError
+        For limits that are not positive and finite.
+    InfeasibleError
+        When ruckig rejects the input (non-finite states).
+    """
+    for name, v in (("max_acceleration", max_acceleration), ("max_jerk", max_jerk)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be positive, got {v}")
+    p = np.asarray(position, dtype=float).reshape(3)
+    v = np.asarray(velocity, dtype=float).reshape(3)
+    a = np.asarray(acceleration, dtype=float).reshape(3)
+    nv, na = float(np.linalg.norm(v)), float(np.linalg.norm(a))
+    if nv < at_rest and na < at_rest:
+        return ()
+    share = np.full(3, 1e-9)  # no axis without a (tiny) limit: ruckig wants positive ones
+    if nv >= at_rest:
+        share += np.abs(v) / nv
+    if na >= at_rest:
+        share += np.abs(a) / na
+    w = share / np.linalg.norm(share)
+    inp = InputParameter(3)
+    inp.control_interface = ControlInterface.Velocity
+    inp.synchronization = Synchronization.Phase
+    inp.current_position, inp.current_velocity = p.tolist(), v.tolist()
+    inp.current_acceleration = a.tolist()
+    inp.target_velocity = [0.0] * 3
+    inp.target_acceleration = [0.0] * 3
+    inp.max_velocity = [max(1.0, 2.0 * nv)] * 3  # not a bound of the velocity interface
+    inp.max_acceleration = (float(max_acceleration) * w).tolist()
+    inp.max_jerk = (float(max_jerk) * w).tolist()
+    traj = Trajectory(3)
+    res = Ruckig(3).calculate(inp, traj)
+    if res not in (Result.Working, Result.Finished):
+        raise InfeasibleError(f"ruckig could not plan a stop from velocity {v.tolist()}, "
+                              f"acceleration {a.tolist()}: {res}")
+    return _exact_pieces(traj, yaw)
 
 
 def _samples(pieces: Sequence[Piece], per_piece: int) -> tuple[np.ndarray, np.ndarray]:

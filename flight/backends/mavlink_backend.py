@@ -43,11 +43,13 @@ from flight.transport import (
     UnitState,
 )
 from trajectories.pieces import Piece, PiecewisePolynomial, hold_piece
+from trajectories.profiles import brake_to_rest
 from transformars.rotor_numbering import PX4_QUAD_X_MOTOR_OF_ROTOR
 from transformars.vehicle_links import mavlink as C
 
 __all__ = ["MavlinkTransport", "create_transport", "default_uri", "check_uri", "Setpoint",
-           "TrajectorySource", "hold_source", "goto_source"]
+           "TrajectorySource", "hold_source", "goto_source", "brake_source",
+           "HOLD_ACCELERATION", "HOLD_JERK"]
 
 _MAVLINK_PREFIXES = ("udpout:", "udpin:", "udp:", "udpbcast:", "tcp:", "tcpin:", "serial:")
 _GCS_SYSID, _GCS_COMPID = 255, 190
@@ -172,6 +174,36 @@ def hold_source(pos: Sequence[float], yaw: float) -> TrajectorySource:
     return TrajectorySource(PiecewisePolynomial((hold_piece(pose, 1.0),)), 0.0)
 
 
+HOLD_ACCELERATION = 2.0
+"""Largest acceleration of the hold's braking setpoint, m/s^2 (PX4's MPC_ACC_HOR defaults to 3;
+the SITL's own hold brakes within the same 2 m/s^2, docs/sim.md "The hold brakes")."""
+
+HOLD_JERK = 5.0
+"""Largest jerk of the hold's braking setpoint, m/s^3 (PX4's MPC_JERK_AUTO defaults to 4,
+ArduPilot's horizontal position controller to 5; the SITL's hold uses 5)."""
+
+
+def brake_source(sp: Setpoint, t0: float, max_acceleration: float = HOLD_ACCELERATION,
+                 max_jerk: float = HOLD_JERK) -> TrajectorySource:
+    """A hold that brakes: from the setpoint ``sp`` at transport time ``t0`` (s) to rest along
+    ruckig's time-optimal jerk-limited stop (:func:`trajectories.profiles.brake_to_rest`),
+    then holding where it stopped, at ``sp``'s yaw.
+
+    Limits: the streamed acceleration stays within ``max_acceleration`` (m/s^2) and its jerk
+    within ``max_jerk`` (m/s^3), norms over x, y, z, from a setpoint whose acceleration is at
+    most half the limit (the shipped swarm files fly at 1 m/s^2) or along its velocity
+    (a straight leg); position, velocity and
+    acceleration are continuous at ``t0``: no velocity step for the vehicle's position loop
+    to turn into a tilt (what tumbles a piece short of torque). From 0.3 m/s it takes
+    0.49 s and 7.3 cm with the defaults (time-optimal: ``2 sqrt(v / j)`` below
+    ``a^2 / j``). A setpoint at rest holds at once.
+    """
+    pieces = brake_to_rest(sp.pos, sp.vel, sp.acc, max_acceleration, max_jerk, yaw=sp.yaw)
+    if not pieces:
+        return hold_source(sp.pos, sp.yaw)
+    return TrajectorySource(PiecewisePolynomial(pieces), t0)
+
+
 def goto_source(start: Sequence[float], start_yaw: float, goal: Sequence[float], goal_yaw: float,
                 duration: float, t0: float) -> TrajectorySource:
     """A rest-to-rest 7th-order path from ``start`` to ``goal`` (m) in ``duration`` s from
@@ -256,6 +288,9 @@ class MavlinkTransport(BufferedTransport):
     signing_key : bytes or None
         The swarm's 32-byte MAVLink 2 signing key: everything sent is signed, unsigned or
         wrongly signed messages received are dropped (None: unsigned links).
+    brake_acceleration, brake_jerk : float
+        Limits of the braking setpoint of :meth:`stop`, m/s^2 and m/s^3 (default
+        :data:`HOLD_ACCELERATION`, :data:`HOLD_JERK`).
     """
 
     scheduled_start = True
@@ -268,9 +303,16 @@ class MavlinkTransport(BufferedTransport):
                  setpoint_hz: float = 50.0, ack_timeout_s: float = 0.25, retries: int = 6,
                  timesync: bool = True, n_rotors: int = 4,
                  known_faults: Mapping[str, object] | None = None,
-                 signing_key: bytes | None = None) -> None:
+                 signing_key: bytes | None = None,
+                 brake_acceleration: float = HOLD_ACCELERATION,
+                 brake_jerk: float = HOLD_JERK) -> None:
         if len(unit_ids) != len(uris):
             raise ValueError("one URI per unit")
+        if not (brake_acceleration > 0 and brake_jerk > 0
+                and math.isfinite(brake_acceleration) and math.isfinite(brake_jerk)):
+            raise ValueError(f"brake limits must be positive and finite, got "
+                             f"{brake_acceleration:g} m/s^2, {brake_jerk:g} m/s^3")
+        self.brake_acceleration, self.brake_jerk = float(brake_acceleration), float(brake_jerk)
         if setpoint_hz < 20:
             raise ValueError(f"setpoint_hz must be >= 20 Hz, got {setpoint_hz:g}")
         if signing_key is not None and len(signing_key) != 32:
@@ -959,9 +1001,22 @@ class MavlinkTransport(BufferedTransport):
         return max(float(t) - lk.boot_offset + lk.rtt / 2.0, 0.0)
 
     def stop(self, units: Sequence[str]) -> None:
-        """Hold the measured position in offboard (units whose link is lost are skipped)."""
+        """Hold in offboard, braking (units whose link is lost are skipped).
+
+        Each unit brakes from the setpoint it is streamed now (half a round trip ahead, as
+        the stream samples; without one, from its measured position and velocity) to rest
+        along a smooth, limited stop (:func:`brake_source`: acceleration within
+        ``brake_acceleration``, jerk within ``brake_jerk``), then holds where it stopped.
+        """
         links = [lk for lk in self._check_units(units) if not lk.lost]
-        srcs = {lk.uid: hold_source(lk.pos, lk.yaw) for lk in links}
+        now = self.time()
+        srcs = {}
+        for lk in links:
+            t = now + lk.rtt / 2.0
+            src = lk.source
+            sp = (src.sample(t) if src is not None
+                  else Setpoint(lk.pos.copy(), lk.vel.copy(), np.zeros(3), lk.yaw))
+            srcs[lk.uid] = brake_source(sp, t, self.brake_acceleration, self.brake_jerk)
         self._fly(links, srcs)
 
     def emergency_stop(self, units: Sequence[str] | None = None) -> None:
