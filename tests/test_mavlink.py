@@ -23,7 +23,11 @@ import pytest
 from conftest import poll_until, zenoh_sitl
 
 from flight.backends.mavlink_backend import (
+    HOLD_ACCELERATION,
+    HOLD_JERK,
     MavlinkTransport,
+    Setpoint,
+    brake_source,
     check_uri,
     create_transport,
     goto_source,
@@ -200,6 +204,29 @@ def test_goto_source_is_rest_to_rest() -> None:
     assert np.allclose(src.sample(10.7).vel, fd, atol=1e-6)
 
 
+def test_brake_source_stops_a_moving_setpoint_smoothly_within_its_limits() -> None:
+    # a setpoint at 0.8 m/s, accelerating at 1 m/s^2 (the swarm limits) half along it
+    sp = Setpoint(np.array([1.0, 2.0, 1.0]), np.array([0.8, 0.0, 0.0]),
+                  np.array([0.5, 0.5, 0.0]), 0.3)
+    src = brake_source(sp, t0=10.0)
+    a = src.sample(10.0)  # continuous with the setpoint: no velocity step
+    assert np.allclose(a.pos, sp.pos) and np.allclose(a.vel, sp.vel)
+    assert np.allclose(a.acc, sp.acc)
+    ts = np.linspace(10.0, src.end_time, 400)
+    acc = np.array([src.sample(t).acc for t in ts])
+    # sampled at 400 points the limits hold to ruckig's float rounding (1e-6 relative)
+    assert np.max(np.linalg.norm(acc, axis=1)) <= HOLD_ACCELERATION * (1 + 1e-6)
+    # the acceleration is piecewise linear: a difference quotient is a mean of the jerks
+    jerk = np.diff(acc, axis=0) / np.diff(ts)[:, None]
+    assert np.max(np.linalg.norm(jerk, axis=1)) <= HOLD_JERK * (1 + 1e-6)
+    end = src.sample(src.end_time + 1.0)  # then it holds where it stopped, at rest
+    assert np.allclose(end.vel, 0) and np.allclose(end.acc, 0)
+    assert np.allclose(end.pos, src.sample(src.end_time).pos) and end.yaw == pytest.approx(0.3)
+    assert 0.0 < end.pos[0] - 1.0 < 0.8  # it went on, and stopped within a metre
+    rest = brake_source(Setpoint(np.zeros(3), np.zeros(3), np.zeros(3), 0.0), t0=3.0)
+    assert np.allclose(rest.sample(3.5).pos, 0) and np.allclose(rest.sample(3.5).vel, 0)
+
+
 # ---------------------------------------------------------------------- endpoints
 
 
@@ -334,6 +361,54 @@ def test_arm_takeoff_setpoints_land_with_acks() -> None:
                 EventKind.CRASH, EventKind.COLLISION, EventKind.LINK_LOST)]
         finally:
             tr.close()
+
+
+@pytest.mark.integration
+def test_a_stop_at_speed_brakes_the_streamed_setpoints_smoothly_to_rest() -> None:
+    # the pair (one docked body, rigid physics) is stopped in the middle of a 1 m go-to
+    # (about 1 m/s): the setpoints the SITL receives brake from that speed within the hold's
+    # limits and end at rest, ahead of where the stop was called; the body stays level
+    with zenoh_sitl(PAIR, exit_on_idle_s=None, extra_args=("--physics", "rigid")) as sim:
+        swarm = load_swarm(PAIR)
+        base = free_udp_ports(len(swarm.units))
+        bridge = run_mavlink_bridge(swarm, sim.endpoint, base_port=base)
+        obs = Observer(sim.endpoint, swarm.name)
+        tr = _connect(swarm, base, **TOLERANT_LINK)
+        try:
+            tr.arm(["a", "b"])
+            tr.takeoff(["a", "b"], 0.6, 1.5)
+            tr.wait_until(tr.time() + 2.5)
+            st = tr.states()
+            for u in "ab":
+                tr.go_to([u], st[u].position + np.array([1.0, 0.0, 0.0]), 0.0, 2.0)
+            tr.wait_until(tr.time() + 1.0)  # mid-way: the go-to's top speed
+            with obs.lock:
+                n0 = len(obs.commands)
+            x_stop = tr.states()["a"].position[0]
+            tr.stop(["a", "b"])
+            tr.wait_until(tr.time() + 2.5)
+            assert poll_until(lambda: float(np.linalg.norm(tr.states()["a"].velocity)) < 0.05)
+            st = tr.states()
+            assert all(st[u].flying for u in "ab")
+            assert max(abs(st[u].roll) + abs(st[u].pitch) for u in "ab") < 0.05
+            with obs.lock:
+                sps = [m for u, m in obs.commands[n0:] if u == "a" and isinstance(m, P.Setpoint)]
+            assert not [e for e in tr.poll_events() if e.kind in (
+                EventKind.CRASH, EventKind.COLLISION, EventKind.LINK_LOST)]
+        finally:
+            tr.close()
+            obs.close()
+            bridge.stop()
+    assert len(sps) > 20
+    speed = np.array([np.linalg.norm(m.vel) for m in sps])
+    # no velocity step: the first setpoints after the stop still carry the go-to's speed
+    assert speed[0] > 0.5
+    # then they only slow down (float32 on the wire: 1e-5), within the hold's acceleration
+    assert np.all(np.diff(speed) <= 1e-5)
+    assert max(np.linalg.norm(m.acc) for m in sps) <= HOLD_ACCELERATION + 1e-5
+    last = sps[-1]
+    assert np.allclose(last.vel, 0, atol=1e-5) and np.allclose(last.acc, 0, atol=1e-5)
+    assert last.pos[0] > x_stop + 0.05  # braked ahead of where the stop was called
 
 
 @pytest.mark.integration
