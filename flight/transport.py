@@ -394,7 +394,8 @@ class Transport(abc.ABC):
 
     @abc.abstractmethod
     def stop(self, units: Sequence[str]) -> None:
-        """Abandon the current motion and hover where the unit is now (hold).
+        """Abandon the current motion, come to rest and hover there (hold); a backend that
+        streams setpoints brakes them along a limited stop, never a velocity step.
 
         Not the Crazyflie high-level ``stop``, which cuts the motors: a Crazyflie backend
         implements this as a short go-to to the current position. Motors off is
