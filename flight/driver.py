@@ -469,10 +469,14 @@ class FlightDriver:
                 and (not st[u].flying or st[u].mode in DOWN_MODES)]
         if not down:
             return
-        how = ", ".join(f"{u} ({st[u].mode or 'down'}, z = {float(st[u].position[2]):.2f} m)"
-                        for u in down)
-        why = (f"{how} came down without being told to (crashed, tumbled or fell): nothing is "
-               f"re-planned from a piece on the ground; the rest hold and land")
+        by_mode: dict[str, list[str]] = {}
+        for u in down:
+            by_mode.setdefault(st[u].mode or "not flying", []).append(u)
+        how = "; ".join(f"{', '.join(us)} ({m})" for m, us in by_mode.items())
+        top = max(float(st[u].position[2]) for u in down)
+        why = (f"{how} came down without being told to (crashed, tumbled or fell; highest at "
+               f"z = {top:.2f} m): nothing is re-planned from a piece on the ground; the rest "
+               f"hold and land")
         for r in recs:
             r.decision, r.reason = "failsafe", why
         self.session.record(EventKind.CRASH, why, down, source="flight side")

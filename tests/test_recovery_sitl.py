@@ -186,10 +186,11 @@ def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp
 def test_a_piece_that_falls_during_a_recovery_fails_safe_with_the_reason(tmp_path):
     # The heart of Fig. 5 loses No. 4 on its first leg (rigid bodies). This SITL's hold steps
     # the velocity setpoint to zero (--brake-* very large: a vehicle without a braking
-    # profile), which tumbles the heart short of one unit: its motors stop and it comes down
-    # on its edge too slowly for the SITL to report a crash. The flight side must see from
-    # the states that the piece it would re-plan is on the ground, fail safe and say so,
-    # never plan from it (that raised ValueError in trajectories.generate before).
+    # profile), which tumbles the heart short of one unit: its motors stop and it crashes.
+    # The hold's settle ends as soon as the heart is at rest, on the ground, before the
+    # crash event is read; the flight side must see from the states that the piece it would
+    # re-plan is down, fail safe and say so, never plan from it (that raised ValueError in
+    # trajectories.generate before).
     text = scenario_path("mission_heart_waypoints").read_text()
     path = tmp_path / "heart.yaml"
     path.write_text(text.replace("  hover: 45.0\n", "  hover: 5.0\n").replace(
