@@ -243,7 +243,8 @@ def fault_lines(report: Any) -> list[str]:
         out.append(f"fault {f.unit} ({d['fault']}) at mission t = {f.mission_t:.2f} s: "
                    f"{f.decision}{' (' + f.reason + ')' if f.reason else ''}; detected after "
                    f"{fmt(d['detection_latency_s'])} s, first recovery move after "
-                   f"{fmt(d['first_move_latency_s'])} s, {f.steps} steps, min CM "
+                   f"{fmt(d['first_move_latency_s'])} s, "
+                   f"{'no' if f.steps is None else f.steps} steps, min CM "
                    f"{fmt(d['measured_min_cm'], 4)}")
     return out
 
