@@ -324,8 +324,15 @@ def plan_recovery(swarm: Any, state: FleetState, *, min_cm: float | None = None,
     ------
     InfeasibleError
         No controllable plan (too few normal units for the VMCS, a target that cannot
-        hover, no safe sequence): the message says why.
+        hover, no safe sequence), or a hover height not above the ground (a fleet measured
+        on the ground: nothing to re-plan from in the air): the message says why.
     """
+    from transformars.errors import InfeasibleError
+
+    if not state.altitude > state.origin[2]:
+        raise InfeasibleError(f"the units are measured at z = {state.altitude:.3f} m, not above "
+                              f"the ground at z = {state.origin[2]:.3f} m: no re-plan in the "
+                              "air from there")
     from trajectories.generate import generate
     from transformars.geofence import GridFence
     from transformars.grid import is_connected

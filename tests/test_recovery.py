@@ -80,6 +80,18 @@ def test_too_few_normal_units_is_a_clear_infeasibility():
         plan_recovery(sw, st)
 
 
+def test_no_recovery_is_planned_from_a_fleet_measured_on_the_ground():
+    # what the driver would measure after its assembly came down: a clear infeasibility
+    # (the driver lands and says why), not the generator's ValueError
+    sw = load_swarm(scenario_path("mission_3x3_hover"))
+    faults = {u.id: u.fault for u in sw.units}
+    faults["u8"] = "unit"
+    for z in (0.0, -0.00047):
+        st = FleetState({u.id: u.cell for u in sw.units}, faults, (0.0, 0.0, 0.0), z)
+        with pytest.raises(InfeasibleError, match="not above the ground"):
+            plan_recovery(sw, st)
+
+
 def test_recovery_plans_from_a_moved_split_assembly_and_flies_from_the_air():
     sw = load_swarm(scenario_path("mission_3x3_hover"))
     faults = {u.id: u.fault for u in sw.units}
