@@ -295,7 +295,13 @@ class FlightDriver:
                 for r in recs:
                     r.decision, r.reason = "failsafe", "recovery disabled (--no-recover)"
                 raise FlightAborted(f"fault {recs[-1].unit} with --no-recover")
-            self.hold_fleet(res, recs, chain)
+            try:
+                self.hold_fleet(res, recs, chain)
+            except FlightAborted as exc:  # e.g. a crash read while holding: the fail-safe
+                for r in recs:
+                    if r.decision != "failsafe":
+                        r.decision, r.reason = "failsafe", exc.reason
+                raise
             rp = self.replan(recs, wall0)
             if rp.tset is None:
                 self._recovered(recs, chain, self.session.now(), self.session.now())

@@ -187,9 +187,9 @@ def test_a_piece_that_falls_during_a_recovery_fails_safe_with_the_reason(tmp_pat
     # The heart of Fig. 5 loses No. 4 on its first leg (rigid bodies). This SITL's hold steps
     # the velocity setpoint to zero (--brake-* very large: a vehicle without a braking
     # profile), which tumbles the heart short of one unit: its motors stop and it crashes.
-    # The hold's settle ends as soon as the heart is at rest, on the ground, before the
-    # crash event is read; the flight side must see from the states that the piece it would
-    # re-plan is down, fail safe and say so, never plan from it (that raised ValueError in
+    # Whichever the flight side reads first, the crash event or the states of a heart lying
+    # on the ground (the hold's settle ends once it is at rest: FlightDriver.check_down), it
+    # must fail safe and say why, and never plan from the ground (that raised ValueError in
     # trajectories.generate before).
     text = scenario_path("mission_heart_waypoints").read_text()
     path = tmp_path / "heart.yaml"
@@ -200,10 +200,11 @@ def test_a_piece_that_falls_during_a_recovery_fails_safe_with_the_reason(tmp_pat
                                             "--brake-jerk", "1e9"))
     d = rep.to_dict()
     assert not d["ok"] and d["outcome"] == "failsafe"
-    assert "came down without being told to" in d["reason"] and "u4" in d["reason"]
+    said = ("came down without being told to", "crash (")
+    assert any(w in d["reason"] for w in said) and "u4" in d["reason"], d["reason"]
     (f,) = d["faults"]
     assert (f["unit"], f["fault"], f["decision"]) == ("u4", "unit", "failsafe")
-    assert "came down" in f["reason"]
+    assert f["reason"] == d["reason"]
     assert [s["phase"] for s in d["flown"]] == ["ground", "mission"]  # no recovery set flown
     assert "failsafe" in _kinds(d)
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down
