@@ -208,3 +208,33 @@ def test_a_piece_that_falls_during_a_recovery_fails_safe_with_the_reason(tmp_pat
     assert [s["phase"] for s in d["flown"]] == ["ground", "mission"]  # no recovery set flown
     assert "failsafe" in _kinds(d)
     assert all(abs(p[2]) < 0.05 for p in d["final"].values())  # every unit down
+
+
+@pytest.mark.lockstep
+@pytest.mark.integration
+def test_a_fleet_landed_behind_the_flight_sides_back_is_not_planned_from(tmp_path):
+    # After the ground set, before the mission's hover leg, the assembly is landed by someone
+    # else (a pilot, a vehicle's own fail-safe): no event ends the flight (a touch-down is
+    # harmless), so the driver must see from the states that the units it would plan the
+    # leg for are down, and fail safe saying so, never generate from the ground.
+    from flight.driver import FlightDriver
+    from flight.mission import Mission
+    from flight.pipeline import open_flight, prepare
+    from flight.session import FlightAborted
+
+    text = scenario_path("mission_3x3_hover").read_text()
+    path = tmp_path / "hover.yaml"
+    path.write_text(text[:text.index("mission:")] + "mission: {hover: 5.0}\n")
+    prep = prepare(str(path))
+    with open_flight(prep.swarm, lockstep=True, sitl_args=("--no-unit-states",)) as tr:
+        runner = FlightDriver(tr, prep.ground, mission=Mission(hover_s=5.0))
+        runner.fly_ground()
+        ids = list(tr.unit_ids)
+        tr.land(ids, 0.0, 2.0)
+        tr.wait_until(tr.time() + 3.0)
+        assert not any(s.flying for s in tr.states().values())
+        with pytest.raises(FlightAborted, match="came down without being told to") as exc:
+            runner.fly_mission()
+        assert "u1" in exc.value.reason and "mission" not in [f.phase for f in runner.flown]
+        d = runner.report(exc.value.outcome, exc.value.reason, 0.0, 0.0).to_dict()
+    assert not d["ok"] and d["outcome"] == "failsafe" and "came down" in d["reason"]
