@@ -126,8 +126,13 @@ def runs(tmp_path_factory) -> dict[str, dict]:
         # flight side the machine holds back 0.1 s starts it 0.1 s of wall clock late, which
         # is speed x 0.1 s of SITL time behind its plan (the tracking signature's business)
         "cflib": _fly_against_sitl(tmp, "cflib", "udp://127.0.0.1:{}", "crtp", "--speed", "2"),
+        # the vehicles' own link fail-safes at 5x PX4's (offboard setpoint loss 1 s, ground
+        # station loss 3 s), as the flight side's --link-timeout above: the subject is the
+        # fault, and a loaded machine can hold the setpoint stream back past 1 s
         "mavlink": _fly_against_sitl(tmp, "mavlink", "udpout:127.0.0.1:{}", "mavlink",
-                                     "--mavlink-fault-telemetry", "esc"),
+                                     "--mavlink-fault-telemetry", "esc",
+                                     "--mavlink-param", "COM_OF_LOSS_T=5",
+                                     "--mavlink-param", "COM_DL_LOSS_T=15"),
     }
 
 

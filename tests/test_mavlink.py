@@ -477,12 +477,41 @@ def test_vehicles_land_on_their_own_when_the_flight_side_goes_away() -> None:
 
 @pytest.mark.integration
 def test_endpoint_command_line_rejects_bad_options() -> None:
-    for args, text in ((["--silence", "nobody@1"], "nobody"), (["--loss", "1.5"], "loss")):
+    for args, text in ((["--silence", "nobody@1"], "nobody"), (["--loss", "1.5"], "loss"),
+                       (["--param", "NO_SUCH_PARAM=1"], "NO_SUCH_PARAM"),
+                       (["--param", "COM_OF_LOSS_T"], "NAME=VALUE"),
+                       (["--param", "COM_OF_LOSS_T=nan"], "finite")):
         res = subprocess.run([sys.executable, "-m", "sim_backend.mavlink", PAIR, "--connect",
                               "tcp/127.0.0.1:9", *args], capture_output=True, text=True,
                              timeout=60)
         assert res.returncode == 2, res.stderr
         assert text in res.stderr and "Traceback" not in res.stderr
+
+
+def test_param_option_sets_vehicle_parameters_at_start() -> None:
+    import argparse
+
+    from sim_backend.mavlink.cli import add_options
+
+    parser = argparse.ArgumentParser()
+    add_options(parser, prefix="mavlink-")
+    args = parser.parse_args(["--mavlink-param", "com_of_loss_t=5",
+                              "--mavlink-param", "COM_DL_LOSS_T=15"])
+    assert dict(args.mav_params) == {"COM_OF_LOSS_T": 5.0, "COM_DL_LOSS_T": 15.0}
+
+
+@pytest.mark.integration
+def test_a_parameter_set_at_start_is_what_the_vehicle_reports() -> None:
+    with sitl(params={"COM_OF_LOSS_T": 5.0}) as (swarm, bridge, obs, base):
+        conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{base}", source_system=255)
+        try:
+            conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+            conn.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+            pv = conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=5.0)
+            assert pv is not None and pv.param_id == "COM_OF_LOSS_T"
+            assert pv.param_value == pytest.approx(5.0)
+        finally:
+            conn.close()
 
 
 def _fly_hop(swarm: object, base: int, **params: object) -> tuple:

@@ -7,6 +7,7 @@ Only argparse at module level; :func:`bridge_from_args` does the heavy imports.
 from __future__ import annotations
 
 import argparse
+import math
 from typing import Any
 
 __all__ = ["add_options", "configure", "parse_silence", "bridge_from_args", "run",
@@ -37,6 +38,21 @@ def parse_silence(text: str) -> tuple[str, float]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected UNIT@T with T in s, got {text!r}") from None
     return unit, at
+
+
+def parse_param(text: str) -> tuple[str, float]:
+    """``NAME=VALUE`` -> (name, value): a vehicle parameter set at start, as a PX4 SITL
+    startup file sets it (the name is checked against the vehicles' table when the
+    endpoints open)."""
+    name, sep, value = text.partition("=")
+    try:
+        v = float(value)
+    except ValueError:
+        v = math.nan
+    if not sep or not name or not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with a finite number, got "
+                                         f"{text!r}")
+    return name.strip().upper(), v
 
 
 def _probability(text: str) -> float:
@@ -79,6 +95,10 @@ def add_options(parser: argparse.ArgumentParser, *, prefix: str = "") -> None:
                    help="seed of the packet-loss draws")
     g.add_argument(f"--{prefix}telemetry-hz", dest="mav_telemetry_hz", type=float,
                    default=50.0, metavar="HZ", help="LOCAL_POSITION_NED rate (default 50)")
+    g.add_argument(f"--{prefix}param", dest="mav_params", type=parse_param, action="append",
+                   default=[], metavar="NAME=VALUE",
+                   help="set a vehicle parameter at start, e.g. COM_OF_LOSS_T=5 (repeatable; "
+                        "the table is in docs/mavlink.md)")
     g.add_argument(f"--{prefix}tcp", dest="mav_tcp", action="store_true",
                    help="also listen on TCP HOST:PORT+k for tcp: ground stations")
     g.add_argument(f"--{prefix}fault-telemetry", dest="mav_fault_telemetry",
@@ -135,7 +155,7 @@ def bridge_from_args(args: argparse.Namespace, swarm: Any, zenoh_endpoints: Any,
             tcp=bool(getattr(args, "mav_tcp", False)),
             fault_telemetry=getattr(args, "mav_fault_telemetry", "both"),
             fault_injection=bool(getattr(args, "mav_fault_injection", True)),
-            signing_key=key,
+            signing_key=key, params=dict(getattr(args, "mav_params", None) or ()),
         )
         bridge = MavlinkBridge(swarm, zenoh_endpoints, opts, swarm_key=swarm_key,
                                zenoh_config=getattr(args, "zenoh_config", None))
