@@ -573,8 +573,7 @@ class SimServer:
                 due = anchor_wall + (sim.t + dt - anchor_t) / o.speed
                 wait = min(due - time.monotonic(), hb_period / 2)
             self._drain(wait)
-        self.publish_states()
-        self._publish_events()
+        self.publish_states()  # the events and acks still pending go first
         self.publish_heartbeat(status=1)
         log.info("stopped at t=%.3f s after %d steps; %d malformed, %d rejected messages",
                  sim.t, sim.world.n_steps, sim.malformed, sim.rejected)
