@@ -1,10 +1,10 @@
 """The transport abstraction: what the flight side needs from a set of vehicles.
 
-A :class:`Transport` connects to the units of one swarm (a SITL over Zenoh today; Crazyflie
-radios through cflib and MAVLink vehicles come in later backends), sends them high-level
-commands shaped after the Crazyflie high-level commander (take-off, land, go-to, upload and
-start a polynomial trajectory, dock, undock, stop (hold in place), emergency stop), and hands
-back their measured states, the events they report, the link status and the transport's clock.
+A :class:`Transport` connects to the units of one swarm (a SITL over Zenoh, Crazyflie radios
+through cflib, MAVLink vehicles through pymavlink), sends them high-level commands shaped after
+the Crazyflie high-level commander (take-off, land, go-to, upload and start a polynomial
+trajectory, dock, undock, stop (hold in place), emergency stop), and hands back their measured
+states, the events they report, the link status and the transport's clock.
 
 Every command returns at once (it is *sent*, not *completed*): the caller waits on the
 transport's clock with :meth:`Transport.wait_until`, which is also what drives a lock-step SITL.
@@ -37,6 +37,8 @@ __all__ = [
     "FAILSAFE_EVENTS",
     "SetpointKind",
     "StreamedSetpoint",
+    "SITL_EVENT_KINDS",
+    "close_quietly",
 ]
 
 
@@ -538,17 +540,37 @@ class Transport(abc.ABC):
         """
 
 
+SITL_EVENT_KINDS: Mapping[str, EventKind] = {
+    "collision": EventKind.COLLISION,
+    "crash": EventKind.CRASH,
+    "dock": EventKind.DOCK,
+    "undock": EventKind.UNDOCK,
+    "geofence": EventKind.GEOFENCE,
+    "link_loss": EventKind.HEARTBEAT_LOST,
+    "fault": EventKind.FAULT,
+    "rejected": EventKind.REJECTED,
+    "failsafe_land": EventKind.HEARTBEAT_LOST,
+    "landed": EventKind.LANDED,
+}
+"""The transport event kind of each SITL event kind (its lower-case name); others are OTHER."""
+
+
+def close_quietly(close: Callable[[], object]) -> None:
+    """Call ``close`` (a link's or session's close) and ignore what it raises: closing anyway."""
+    try:
+        close()
+    except Exception:  # noqa: BLE001 - closing anyway
+        pass
+
+
 class BufferedTransport(Transport):
-    """A Transport that keeps the latest states, the listeners, the pending events and the
-    link status under one lock, for backends whose receive threads fill them.
+    """A Transport whose receive threads fill the latest states, the pending events and the
+    link status, under one lock; subclasses call :meth:`_init_buffers` in their constructor."""
 
-    Subclasses call :meth:`_init_buffers` in their constructor; the bookkeeping below (events,
-    states, unit and upload checks, the wall-clock wait, the worker threads) is theirs to use.
-    """
-
-    def _init_buffers(self, lock: threading.Lock | threading.RLock) -> None:
-        """The lock and its condition, the states, events and listeners, the status
-        (DISCONNECTED), the closing flag and the worker threads of a transport not connected."""
+    def _init_buffers(self, lock: threading.Lock | threading.RLock, ids: Sequence[str]) -> None:
+        """The lock, its condition and the buffers of a transport of units ``ids`` (swarm-file
+        order), not connected yet."""
+        self._ids = tuple(ids)
         self._lock = lock
         self._cond = threading.Condition(lock)
         self._states: dict[str, UnitState] = {}
@@ -558,26 +580,44 @@ class BufferedTransport(Transport):
         self._closing = threading.Event()
         self._threads: list[threading.Thread] = []
 
+    @property
+    def unit_ids(self) -> tuple[str, ...]:
+        return self._ids
+
     def states(self) -> dict[str, UnitState]:
-        """The latest state of every unit heard so far (a copy)."""
         with self._lock:
             return dict(self._states)
 
     def add_state_listener(self, listener: StateListener) -> None:
-        """Call ``listener(state)`` for every state received from now on (receive thread)."""
         with self._lock:
             self._listeners.append(listener)
 
     def poll_events(self) -> list[TransportEvent]:
-        """Events received since the previous call, oldest first."""
         with self._lock:
             out, self._events = self._events, []
         return out
 
     def link_status(self) -> LinkStatus:
-        """UP, LOST (silent for longer than the backend's link timeout) or DISCONNECTED."""
         with self._lock:
             return self._status
+
+    def _set_closed(self) -> None:
+        """The status after :meth:`close`: DISCONNECTED, unless the link was LOST."""
+        with self._lock:
+            if self._status is not LinkStatus.LOST:
+                self._status = LinkStatus.DISCONNECTED
+
+    def _wait_all(self, pending: Callable[[], list], deadline: float,
+                  slice_s: float = 0.05) -> list:
+        """Wait on the condition until ``pending()`` (called with the lock held) is empty or
+        the monotonic ``deadline`` passed (s); what is still pending."""
+        with self._cond:
+            while True:
+                left = deadline - _time.monotonic()
+                waiting = pending()
+                if not waiting or left <= 0:
+                    return waiting
+                self._cond.wait(min(left, slice_s))
 
     def _emit(self, kind: EventKind, units: Sequence[str], detail: str,
               data: Mapping[str, object] | None = None, *, t: float | None = None) -> None:

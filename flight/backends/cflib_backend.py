@@ -2,22 +2,14 @@
 
 Every unit is a Crazyflie addressed by its swarm-file ``uri`` (``radio://...``, ``usb://0`` or
 ``udp://127.0.0.1:PORT`` for the SITL's CRTP endpoints), driven through cflib's own
-:class:`cflib.crazyflie.Crazyflie` objects; only the optional broadcast link uses cflib's link
-driver directly, with cflib's ``HighLevelCommander`` packing its packets.
-
-:meth:`CflibTransport.connect` opens every link at once (TOC cache), starts the log blocks
-(state, status and, where the firmware has them, the motors) and runs the pre-flight checks
-(supervisor, battery, estimator, position near the unit's cell): a unit that cannot be reached
-or fails a check is named and nothing takes off. Commands go through the supervisor and the
-high-level commander (one broadcast with a group mask when a broadcast link is given);
-trajectories are written in the background into the 4096-byte trajectory memory at the byte
-offsets the driver gives. Link loss marks the silent units (and lands the others after a
-grace time if nobody commands them); docking is emulated (Crazyflies have none); faults come
+:class:`cflib.crazyflie.Crazyflie`; only the optional broadcast link uses cflib's link driver
+directly. :meth:`CflibTransport.connect` opens every link at once, starts the log blocks and runs
+the pre-flight checks; commands go through the supervisor and the high-level commander; trajectories
+are written in the background into the 4096-byte trajectory memory. Link loss marks the silent units
+(and lands the others after a grace time if nobody commands them); docking is emulated; faults come
 from the motor-saturation signature (:mod:`flight.detection`) or are played by
-:meth:`CflibTransport.inject_fault`. The clock is the wall clock or the vehicles' log
-timestamps. The details, with their figures, are in docs/crtp.md ("Architecture" and
-"Faults of Crazyflies").
-"""
+:meth:`CflibTransport.inject_fault`. The clock is the wall clock or the vehicles' log timestamps.
+Details: docs/crtp.md ("Architecture", "Faults of Crazyflies")."""
 
 from __future__ import annotations
 
@@ -51,6 +43,7 @@ from flight.transport import (
     StreamedSetpoint,
     TransportEvent,
     UnitState,
+    close_quietly,
 )
 from transformars.vehicle_links.crtp import (
     MOTOR_FULL_SCALE,
@@ -204,10 +197,9 @@ class CflibTransport(BufferedTransport):
     cache_dir : str or None
         TOC cache directory (None: :func:`default_cache_dir`; ``""``: no cache).
     link_timeout_s : float
-        Wall s without any packet from a unit before its link counts as lost (0.9 s: a
-        silent unit is noticed within 1 s).
-    log_period_ms : int
-        Period of the position log block, ms (10 ms steps).
+        Wall s without any packet from a unit before its link counts as lost.
+    log_period_ms, motor_log_period_ms : int
+        Periods of the position and motor log blocks, ms (10 ms steps).
     preflight : bool
         Run the pre-flight checks in :meth:`connect`.
     battery_min_v : float
@@ -215,36 +207,30 @@ class CflibTransport(BufferedTransport):
     position_tolerance_m : float
         Largest distance between a unit's position estimate and its cell, m.
     reset_estimator : bool
-        Reset the Kalman estimator at pre-flight and wait until it settles.
+        Reset the Kalman estimator at pre-flight and wait (``estimator_timeout_s`` wall s at
+        most) until it settles.
     estimator_timeout_s : float
-        Wall s allowed for the estimator to settle.
     clock : str
-        ``auto``, ``wall`` or ``vehicle`` (see the module docstring).
+        ``auto`` (vehicle on udp:// links, else wall), ``wall`` or ``vehicle``.
     broadcast_uri : str or None
-        A CRTP link whose packets reach every unit (the SITL bridge's broadcast endpoint,
-        ``udp://127.0.0.1:19849``); moves are then started on one packet with a group mask.
+        A CRTP link whose packets reach every unit (the SITL bridge's broadcast endpoint); moves
+        then start on one packet with a group mask.
     latency_compensation : bool
-        Send timed starts half the measured round trip early (cflib's link latency).
+        Send timed starts half the measured round trip early.
     upload_timeout_s : float
         Wall s a start waits for its trajectory upload.
     hold_s, land_speed_mps : float
-        The transport's own fail-safe after a link loss: hold this long, then land at this
-        speed.
+        The transport's own fail-safe after a link loss: hold s, then land at m/s.
     failsafe_on_link_loss : bool
-        Land the units still reachable when a link is lost.
+        Land the units still reachable when a link is lost, unless the caller commands them
+        within ``failsafe_grace_s`` wall s.
     failsafe_grace_s : float
-        After a unit's link is lost, wall s to wait for the caller to command the others
-        before the transport holds and lands them itself.
     link_quality_warn : float
-        Radio link quality (%, cflib's link statistics) below which an ``other`` event warns
-        once per unit.
+        Radio link quality (%) below which an ``other`` event warns once per unit.
     detection : flight.detection.DetectionParams or None
-        Thresholds of the motor-saturation signature (None: the defaults, 0.97 of full scale
-        held 0.25 s).
-    motor_log_period_ms : int
-        Period of the motor log block, ms (10 ms steps).
+        Thresholds of the motor-saturation signature (None: the defaults).
     motor_signature : bool
-        Log the motors and detect saturated rotors (off: no motor log block at all).
+        Log the motors and detect saturated rotors.
     """
 
     trajectory_memory_bytes = TRAJECTORY_MEMORY_BYTES
@@ -284,7 +270,7 @@ class CflibTransport(BufferedTransport):
         if ignored:
             log.info("cflib backend: options %s are not used", ", ".join(sorted(ignored)))
         self.swarm = swarm
-        self._ids = tuple(u.id for u in swarm.units)
+        self._init_buffers(threading.RLock(), [u.id for u in swarm.units])
         missing = [u.id for u in swarm.units if not u.uri]
         if missing:
             raise CommandRejectedError(
@@ -324,9 +310,7 @@ class CflibTransport(BufferedTransport):
         self._init_state()
 
     def _init_state(self) -> None:
-        """The locks, buffers, threads' bookkeeping and bodies of a transport not connected
-        yet (the units' grid-adjacent cells form its first bodies)."""
-        self._init_buffers(threading.RLock())
+        """The locks, scheduler and bodies (grid-adjacent cells) of a transport not connected."""
         self._origin = _time.monotonic()
         self._vclock = _VehicleClock()
         self._sched: list[tuple[float, int, Callable[[], None]]] = []
@@ -351,18 +335,13 @@ class CflibTransport(BufferedTransport):
             self._next_body += 1
 
     # ------------------------------------------------------------------ life cycle
-    @property
-    def unit_ids(self) -> tuple[str, ...]:
-        """Unit ids in swarm-file order."""
-        return self._ids
-
     def connect(self, timeout_s: float = 30.0) -> None:
         """Open every link at once, start the logs, run the pre-flight checks; blocks.
 
         Raises
         ------
         LinkLostError
-            Naming the units that could not be reached within ``timeout_s`` wall s.
+            Naming the units not reached within ``timeout_s`` wall s.
         PreflightError
             Naming the units that failed a pre-flight check and why.
         """
@@ -483,21 +462,14 @@ class CflibTransport(BufferedTransport):
             slow.start()
             if self.motor_signature:
                 self._start_motor_log(lk)
-        with self._cond:
-            while True:
-                waiting = [lk.uid for lk in self._links.values()
-                           if lk.pos is None or lk.vbat is None]
-                left = deadline - _time.monotonic()
-                if not waiting or left <= 0:
-                    break
-                self._cond.wait(min(left, 0.05))
+        waiting = self._wait_all(lambda: [lk.uid for lk in self._links.values()
+                                          if lk.pos is None or lk.vbat is None], deadline)
         if waiting:
             raise LinkLostError(f"flight refused, nothing took off: no position log from "
                                 f"{', '.join(waiting)}")
 
     def _start_motor_log(self, lk: _Link) -> None:
-        """The motor log block and the unit's saturation watch, if its firmware logs the
-        motors; else the signature is off for that unit (a note, no error)."""
+        """Start the motor log and saturation watch of ``lk``, or note why the signature is off."""
         from cflib.crazyflie.log import LogConfig
 
         from transformars.rotor_numbering import CRAZYFLIE_MOTOR_OF_ROTOR
@@ -572,11 +544,8 @@ class CflibTransport(BufferedTransport):
         self._bcast_hlc = HighLevelCommander(self._bcast)
 
     def close(self) -> None:
-        """Land the units still flying (bounded wait), then close every link (idempotent).
-
-        cflib's ``close_link`` sends a zero-thrust setpoint, which stops the motors of a flying
-        Crazyflie: so the reachable airborne units are landed first.
-        """
+        """Land the reachable airborne units (bounded wait: cflib's ``close_link`` sends zero
+        thrust), then close every link (idempotent)."""
         if self._closing.is_set():
             return
         try:
@@ -599,9 +568,7 @@ class CflibTransport(BufferedTransport):
                 lk.jobs.put(None)
             self._join_threads()
             self._close_links()
-            with self._lock:
-                if self._status is not LinkStatus.LOST:
-                    self._status = LinkStatus.DISCONNECTED
+            self._set_closed()
 
     def _close_links(self) -> None:
         def close_one(lk: _Link) -> None:
@@ -618,10 +585,7 @@ class CflibTransport(BufferedTransport):
         for th in ths:
             th.join(timeout=3.0)
         if self._bcast is not None:
-            try:
-                self._bcast.link.close()
-            except Exception:  # noqa: BLE001 - closing anyway
-                pass
+            close_quietly(self._bcast.link.close)
             self._bcast = None
 
     # ------------------------------------------------------------------ pre-flight
@@ -767,9 +731,8 @@ class CflibTransport(BufferedTransport):
 
     # ------------------------------------------------------------------ link watchdog
     def _mark_lost(self, links: Sequence[_Link], reason: str) -> None:
-        """Links of some units are lost: a ``link_lost`` event naming them; once every link
-        is lost the transport's status is LOST and the event names no unit (nothing can be
-        commanded any more)."""
+        """A ``link_lost`` event naming ``links``' units; once every link is lost the status is LOST
+        and the event names no unit."""
         fresh = []
         with self._cond:
             for lk in links:
@@ -814,8 +777,8 @@ class CflibTransport(BufferedTransport):
                                         f"{self.link_timeout_s:g} s)")
 
     def _link_failsafe(self) -> None:
-        """Hold, then land, every airborne unit still reachable, unless the caller (the
-        flight driver's fail-safe) commands them within ``failsafe_grace_s`` of the loss."""
+        """Hold, then land, the reachable airborne units unless the caller commands them within
+        ``failsafe_grace_s`` of the loss."""
         lost_at = self._lost_at
         _time.sleep(self.failsafe_grace_s)
         if self._last_command > lost_at or self._closing.is_set():
@@ -914,16 +877,14 @@ class CflibTransport(BufferedTransport):
 
     # ------------------------------------------------------------------ commands
     def arm(self, units: Sequence[str], armed: bool = True) -> None:
-        """Arming (or disarming) request to each unit's supervisor. Returns at once; a
-        refusal comes back as a ``rejected`` event."""
+        """Arming request to each supervisor; a refusal comes back as a ``rejected`` event."""
         us, lost = self._check(units)
         for u in us:
             self._links[u].cf.supervisor.send_arming_request(bool(armed))
         self._raise_lost(lost, us)
 
     def _hl_command(self, units: Sequence[str], fn: Callable[[Any, int], None]) -> None:
-        """``fn(high_level_commander, group_mask)`` to the reachable ``units``; LinkLostError
-        afterwards naming the lost ones."""
+        """``fn(hlc, group_mask)`` to the reachable ``units``, then raise for the lost ones."""
         us, lost = self._check(units)
         self._hl_send(us, fn)
         self._raise_lost(lost, us)
@@ -946,9 +907,7 @@ class CflibTransport(BufferedTransport):
             x, y, z, float(yaw), float(duration_s), relative=bool(relative), group_mask=g))
 
     def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
-        """Stream one setpoint through cflib's commander (the firmware's generic commander:
-        it outranks the high-level commander until :meth:`notify_setpoints_stop`). Returns
-        once sent."""
+        """Stream one setpoint through cflib's commander (outranks the high-level commander)."""
         us, lost = self._check([unit])
         self._raise_lost(lost, us)
         cmd = self._links[unit].cf.commander
@@ -975,10 +934,9 @@ class CflibTransport(BufferedTransport):
         self._raise_lost(lost, us)
 
     def set_param(self, unit: str, name: str, value: float) -> None:
-        """Set the firmware parameter ``name`` of ``unit`` (cflib's ``Param.set_value``) and
-        wait for the firmware's answer (at most ``PARAM_ANSWER_S`` wall s; then a warning):
-        a :meth:`get_param` afterwards reads the new value. A name its TOC lacks, or a
-        read-only one, warns once and is ignored."""
+        """Set firmware parameter ``name`` and wait (``PARAM_ANSWER_S`` wall s at most, then a
+        warning) for the answer; a name the TOC lacks, or a read-only one, warns once and is
+        ignored."""
         us, lost = self._check([unit])
         self._raise_lost(lost, us)
         param = self._links[unit].cf.param
@@ -1005,9 +963,7 @@ class CflibTransport(BufferedTransport):
             param.remove_update_callback(group, short or None, on_answer)
 
     def get_param(self, unit: str, name: str) -> float | None:
-        """The firmware parameter ``name`` of ``unit`` (cflib's copy: read at connection,
-        kept by the answers to each write; None, with a warning once, when its TOC lacks
-        it)."""
+        """cflib's copy of firmware parameter ``name`` (None, warned once, if the TOC lacks it)."""
         us, lost = self._check([unit])
         self._raise_lost(lost, us)
         try:
@@ -1024,15 +980,8 @@ class CflibTransport(BufferedTransport):
 
     def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
                           byte_offset: int = 0) -> None:
-        """Queue the pieces for the unit's trajectory memory at ``byte_offset`` (bytes) and
-        their definition as trajectory ``trajectory_id``; returns at once (a start waits for
-        it, :meth:`wait_uploads` too).
-
-        Raises
-        ------
-        CommandRejectedError
-            When the pieces do not fit the 4096-byte memory from ``byte_offset``.
-        """
+        """Queue ``pieces`` for the memory at ``byte_offset`` (bytes) as trajectory
+        ``trajectory_id``; returns at once (starts and :meth:`wait_uploads` wait for it)."""
         live, lost = self._check([unit])
         self._raise_lost(lost, ())
         (u,) = live
@@ -1078,8 +1027,7 @@ class CflibTransport(BufferedTransport):
             job.done.set()
 
     def _write_memory(self, lk: _Link, traj: list[Any], offset: int) -> bool | None:
-        """Write Poly4D records through cflib's TrajectoryMemory; True written, False refused,
-        None no answer in time."""
+        """Write Poly4D records: True written, False refused, None no answer in time."""
         done = threading.Event()
         result: list[bool] = []
 
@@ -1098,14 +1046,6 @@ class CflibTransport(BufferedTransport):
         return result[0]
 
     def wait_uploads(self, timeout_s: float | None = None) -> None:
-        """Block until every queued upload is written and defined.
-
-        Raises
-        ------
-        CommandRejectedError
-            When one failed or did not finish within ``timeout_s`` (default the upload
-            timeout).
-        """
         end = _time.monotonic() + (self.upload_timeout_s if timeout_s is None else timeout_s)
         with self._lock:
             jobs = [(lk.uid, j) for lk in self._links.values() for j in lk.uploads.values()]
@@ -1113,8 +1053,8 @@ class CflibTransport(BufferedTransport):
             self._wait_job(uid, j, end)
 
     def _wait_job(self, uid: str, job: _Upload, end: float) -> None:
-        """Wait until monotonic time ``end`` for one upload; CommandRejectedError when it did
-        not finish or failed."""
+        """Wait until monotonic ``end`` for ``job``; CommandRejectedError if unfinished or
+        failed."""
         if not job.done.wait(max(0.0, end - _time.monotonic())):
             raise CommandRejectedError(f"upload of trajectory {job.trajectory_id} to {uid} not "
                                        "finished in time")
@@ -1125,17 +1065,9 @@ class CflibTransport(BufferedTransport):
     def start_trajectory(self, units: Sequence[str], trajectory_id: int, *,
                          start_time: float | None = None, time_scale: float = 1.0,
                          relative: bool = False, reverse: bool = False) -> None:
-        """Start trajectory ``trajectory_id`` at transport time ``start_time`` (None: now).
-
-        Waits (bounded) for the units' uploads of that trajectory; the start packets are then
-        sent at ``start_time`` (half a measured round trip early with latency compensation),
-        on one broadcast when possible.
-
-        Raises
-        ------
-        CommandRejectedError
-            When an upload failed or did not finish within the upload timeout.
-        """
+        """Start trajectory ``trajectory_id`` at transport time ``start_time`` (s; None: now), once
+        its uploads are written (bounded: CommandRejectedError), half a round trip early with
+        latency compensation, on one broadcast when possible."""
         us, lost = self._check(units)
         tid = int(trajectory_id)
         for u in us:
@@ -1167,8 +1099,7 @@ class CflibTransport(BufferedTransport):
             self._sched_cond.notify_all()
 
     def _half_rtt(self, units: Sequence[str]) -> float:
-        """Half the largest cflib latency (p95 round trip, ms) of ``units``, in s, on the
-        transport clock."""
+        """Half the largest cflib latency of ``units``, transport s."""
         worst = 0.0
         for u in units:
             cf = self._links[u].cf
@@ -1197,13 +1128,9 @@ class CflibTransport(BufferedTransport):
 
     def inject_fault(self, unit: str, *, rotors: Sequence[int] | None = None,
                      at_time: float | None = None) -> None:
-        """Play a fault on the flight side: fail ``unit`` entirely (``rotors=None``) or the
-        given model rotors, at transport time ``at_time`` (s; None: now). Returns at once.
-
-        The vehicle is not touched (a Crazyflie playing a MARS unit flies on): at that time
-        the transport queues the ``fault`` event itself (data ``fault``, ``signature``
-        ``played``) and the unit's state says ``faulty`` from then on. A pending fault is
-        dropped by :meth:`close`.
+        """Play a fault on the flight side (the Crazyflie flies on): at transport time ``at_time``
+        (s; None: now) the unit's ``fault`` event (signature ``played``) is queued and it is
+        ``faulty`` from then on; dropped by :meth:`close` while pending.
 
         Raises
         ------
@@ -1273,16 +1200,14 @@ class CflibTransport(BufferedTransport):
                    "group flies on alone")
 
     def stop(self, units: Sequence[str]) -> None:
-        """Hold where each unit is now: a 1 s high-level go-to to its measured position (the
-        high-level ``stop`` would cut the motors)."""
+        """Hold: a 1 s go-to to each unit's measured position (high-level ``stop`` cuts motors)."""
         us, lost = self._check(units)
         self._hold_now(us)
         self._raise_lost(lost, us)
 
     def emergency_stop(self, units: Sequence[str] | None = None) -> None:
-        """Supervisor emergency stop to ``units`` (None: every unit) still reachable (motors
-        off, locked until reboot). A link that fails is logged, never raised (an unknown unit id
-        is a CommandRejectedError, before anything is sent)."""
+        """Supervisor emergency stop to the reachable ``units`` (None: all; locked until reboot); a
+        failing link is logged, not raised."""
         links = (list(self._links.values()) if units is None
                  else [self._links[u] for u in self._known(units)])
         for lk in links:
@@ -1299,15 +1224,13 @@ class CflibTransport(BufferedTransport):
         return max((now - lk.last_heard for lk in self._links.values()), default=0.0)
 
     def time(self) -> float:
-        """The transport clock, s (wall or the vehicles' clock, see ``clock``)."""
+        """The transport clock, s (wall or the vehicles', see ``clock``)."""
         if self.clock == "vehicle":
             with self._lock:
                 return self._vclock.now(_time.monotonic())
         return _time.monotonic() - self._origin
 
     def wait_until(self, t: float) -> None:
-        """Block until the transport clock reaches ``t`` s; LinkLostError once the link is
-        lost."""
         self._sleep_until(t, self._rate, lambda: "the links to every unit are lost")
 
     def _rate(self) -> float:
@@ -1324,14 +1247,12 @@ class CflibTransport(BufferedTransport):
         return self._links[unit].bits
 
     def motor_commands(self, unit: str) -> tuple[float, ...] | None:
-        """The unit's latest motor commands per model rotor, fractions of full scale (None
-        before the first motor log sample, or without the motor log)."""
+        """Latest motor commands per model rotor, 0..1 of full scale (None: no motor log yet)."""
         with self._lock:
             return self._links[unit].motors
 
     def motor_detection(self, unit: str) -> bool:
-        """True when the motor-saturation signature watches ``unit`` (its firmware logs the
-        motors)."""
+        """True when the motor-saturation signature watches ``unit``."""
         return self._links[unit].motor_watch is not None
 
     def motor_note(self, unit: str) -> str:
@@ -1340,8 +1261,5 @@ class CflibTransport(BufferedTransport):
 
 
 def create_transport(swarm: Any, **options: Any) -> CflibTransport:
-    """Registry entry: a cflib transport for ``swarm`` (units addressed by their ``uri``).
-
-    Options are the keyword arguments of :class:`CflibTransport`.
-    """
+    """Registry entry: :class:`CflibTransport` for ``swarm`` with ``options``."""
     return CflibTransport(swarm, **options)

@@ -1,23 +1,18 @@
 """The MAVLink backend: a :class:`flight.transport.Transport` over pymavlink.
 
-One pymavlink connection (MAVLink 2, system 255, component 190) per unit, addressed by the
-unit's ``uri`` (``udpout:``, ``udpin:``, ``udp:``, ``tcp:``, ``tcpin:``, ``serial:DEV[:BAUD]``,
-``/dev/...``, ``COMn``; none: ``udpout:127.0.0.1:(14560 + k)``, the SITL endpoints' default).
-PX4 conventions: heartbeats both ways, every message a sign of life (a silent unit is lost,
-all silent is LOST); arming, take-off, landing, offboard and the simulator's dock and fault
-commands as ``COMMAND_LONG`` with their ``COMMAND_ACK`` awaited and retried; trajectories kept
-in this process and streamed by one thread on one clock as ``SET_POSITION_TARGET_LOCAL_NED``
-(ENU converted to NED, sampled half a round trip ahead); telemetry time-stamped on the
-transport clock through ``TIMESYNC``; faults from ``ESC_INFO`` failure flags and the SITL's own
-report, through one :class:`~flight.detection.EscFailureWatch` per unit. The transport clock
-is the wall clock. With the swarm's signing key (``signing_key``; ``create_transport`` reads
-the swarm file's ``mavlink.signing_key_file``) every message sent is MAVLink 2 signed and an
-unsigned or wrongly signed one received is dropped (counted by pymavlink's ``signing``).
-Take-off and landing heights go out as PX4 reads them: NAV_TAKEOFF / NAV_LAND param7 an AMSL
-altitude, from the vehicle's GLOBAL_POSITION_INT (NaN and MIS_TAKEOFF_ALT above home for a
-vehicle that sent none yet). docs/mavlink.md ("Architecture", "Fault telemetry", "Signing")
-has the details.
-"""
+One pymavlink connection (MAVLink 2, system 255, component 190) per unit, addressed by its ``uri``
+(``udpout:``, ``udpin:``, ``udp:``, ``tcp:``, ``tcpin:``, ``serial:DEV[:BAUD]``, ``/dev/...``,
+``COMn``; none: ``udpout:127.0.0.1:(14560 + k)``, the SITL endpoints' default), with PX4
+conventions: heartbeats both ways (a silent unit is lost, all silent is LOST); arming, take-off,
+landing, offboard and the simulator's dock and fault commands as ``COMMAND_LONG`` with their
+``COMMAND_ACK`` awaited and retried; trajectories kept in this process and streamed by one thread as
+``SET_POSITION_TARGET_LOCAL_NED`` (ENU to NED, sampled half a round trip ahead); telemetry stamped
+on the transport clock (the wall clock) through ``TIMESYNC``; faults from ``ESC_INFO`` failure flags
+and the SITL's report, through one :class:`~flight.detection.EscFailureWatch` per unit. With a
+signing key every message sent is MAVLink 2 signed and unsigned ones received are dropped.
+NAV_TAKEOFF / NAV_LAND param7 is an AMSL altitude from the vehicle's GLOBAL_POSITION_INT (NaN and
+MIS_TAKEOFF_ALT before one came). docs/mavlink.md ("Architecture", "Fault telemetry", "Signing") has
+the details."""
 
 from __future__ import annotations
 
@@ -35,12 +30,14 @@ import numpy as np
 from flight.detection import EscFailureWatch
 from flight.errors import CommandRejectedError, LinkLostError
 from flight.transport import (
+    SITL_EVENT_KINDS,
     BufferedTransport,
     EventKind,
     LinkStatus,
     StateListener,
     TransportEvent,
     UnitState,
+    close_quietly,
 )
 from trajectories.pieces import Piece, PiecewisePolynomial, hold_piece
 from trajectories.profiles import brake_to_rest
@@ -53,20 +50,6 @@ __all__ = ["MavlinkTransport", "create_transport", "default_uri", "check_uri", "
 
 _MAVLINK_PREFIXES = ("udpout:", "udpin:", "udp:", "udpbcast:", "tcp:", "tcpin:", "serial:")
 _GCS_SYSID, _GCS_COMPID = 255, 190
-
-_SIM_EVENTS: dict[str, EventKind] = {
-    "collision": EventKind.COLLISION,
-    "crash": EventKind.CRASH,
-    "dock": EventKind.DOCK,
-    "undock": EventKind.UNDOCK,
-    "geofence": EventKind.GEOFENCE,
-    "link_loss": EventKind.HEARTBEAT_LOST,
-    "fault": EventKind.FAULT,
-    "rejected": EventKind.REJECTED,
-    "failsafe_land": EventKind.HEARTBEAT_LOST,
-    "landed": EventKind.LANDED,
-}
-
 
 def default_uri(index: int, base_port: int = C.DEFAULT_BASE_PORT,
                 host: str = "127.0.0.1") -> str:
@@ -123,7 +106,8 @@ class Setpoint:
 
 
 class TrajectorySource:
-    """Samples a piecewise polynomial on the transport clock.
+    """Samples a piecewise polynomial on the transport clock; holds its start before ``t0`` and its
+    end after.
 
     Parameters
     ----------
@@ -137,8 +121,6 @@ class TrajectorySource:
         Added to the positions (relative trajectories), m.
     reverse : bool
         Flown backwards.
-
-    Before ``t0`` the start is held, after the end the end.
     """
 
     def __init__(self, poly: PiecewisePolynomial, t0: float, time_scale: float = 1.0,
@@ -185,19 +167,14 @@ ArduPilot's horizontal position controller to 5; the SITL's hold uses 5)."""
 
 def brake_source(sp: Setpoint, t0: float, max_acceleration: float = HOLD_ACCELERATION,
                  max_jerk: float = HOLD_JERK) -> TrajectorySource:
-    """A hold that brakes: from the setpoint ``sp`` at transport time ``t0`` (s) to rest along
-    ruckig's time-optimal jerk-limited stop (:func:`trajectories.profiles.brake_to_rest`),
-    then holding where it stopped, at ``sp``'s yaw.
+    """A hold that brakes from ``sp`` at transport time ``t0`` (s) to rest along ruckig's
+    time-optimal jerk-limited stop (:func:`trajectories.profiles.brake_to_rest`), then holds there
+    at ``sp``'s yaw.
 
-    Limits: the streamed acceleration stays within ``max_acceleration`` (m/s^2) and its jerk
-    within ``max_jerk`` (m/s^3), norms over x, y, z, from a setpoint whose acceleration is at
-    most half the limit (the shipped swarm files fly at 1 m/s^2) or along its velocity
-    (a straight leg); position, velocity and
-    acceleration are continuous at ``t0``: no velocity step for the vehicle's position loop
-    to turn into a tilt (what tumbles a piece short of torque). From 0.3 m/s it takes
-    0.49 s and 7.3 cm with the defaults (time-optimal: ``2 sqrt(v / j)`` below
-    ``a^2 / j``). A setpoint at rest holds at once.
-    """
+    Acceleration stays within ``max_acceleration`` (m/s^2) and jerk within ``max_jerk`` (m/s^3)
+    (norms over x, y, z) from a setpoint whose acceleration is at most half the limit or along its
+    velocity; position, velocity and acceleration are continuous at ``t0`` (no velocity step to tilt
+    a piece short of torque). From 0.3 m/s: 0.49 s and 7.3 cm with the defaults."""
     pieces = brake_to_rest(sp.pos, sp.vel, sp.acc, max_acceleration, max_jerk, yaw=sp.yaw)
     if not pieces:
         return hold_source(sp.pos, sp.yaw)
@@ -206,8 +183,8 @@ def brake_source(sp: Setpoint, t0: float, max_acceleration: float = HOLD_ACCELER
 
 def goto_source(start: Sequence[float], start_yaw: float, goal: Sequence[float], goal_yaw: float,
                 duration: float, t0: float) -> TrajectorySource:
-    """A rest-to-rest 7th-order path from ``start`` to ``goal`` (m) in ``duration`` s from
-    transport time ``t0``; yaw turns the short way."""
+    """A rest-to-rest 7th-order path from ``start`` to ``goal`` (m) in ``duration`` s from transport
+    time ``t0``; yaw turns the short way."""
     T = max(float(duration), 1e-3)
     p0 = np.r_[np.asarray(start, dtype=float), float(start_yaw)]
     d = np.r_[np.asarray(goal, dtype=float), float(goal_yaw)] - p0
@@ -264,10 +241,8 @@ class MavlinkTransport(BufferedTransport):
 
     Parameters
     ----------
-    unit_ids : sequence of str
-        In swarm-file order.
-    uris : sequence of str
-        One MAVLink address per unit.
+    unit_ids, uris : sequence of str
+        The units in swarm-file order and one MAVLink address each.
     link_timeout_s : float
         Wall-clock silence after which a unit is lost, s.
     heartbeat_hz : float
@@ -275,22 +250,20 @@ class MavlinkTransport(BufferedTransport):
     setpoint_hz : float
         Setpoint streaming rate, Hz (>= 20; PX4 needs > 2).
     ack_timeout_s : float
-        Base wait for one acknowledgement, s (twice the measured round trip is added).
+        Base wait for one acknowledgement, s (plus twice the measured round trip).
     retries : int
         Attempts per command before a unit is declared silent.
     timesync : bool
-        Measure the round trip with TIMESYNC (1 Hz) to time-stamp states and lead setpoints.
+        Measure the round trip with TIMESYNC (1 Hz) to stamp states and lead setpoints.
     n_rotors : int
         Rotors per unit (ESC numbering: PX4 quad X for 4, else ESC ``k + 1`` for rotor k).
     known_faults : mapping of str to fault, optional
-        Unit -> ``"unit"`` or failed rotor indices already known (the swarm file's declared
-        faults): not reported as new faults when the vehicle's ESCs report them.
+        Unit -> ``"unit"`` or failed rotor indices already known (the swarm file's): not
+        reported again when the ESCs report them.
     signing_key : bytes or None
-        The swarm's 32-byte MAVLink 2 signing key: everything sent is signed, unsigned or
-        wrongly signed messages received are dropped (None: unsigned links).
+        The swarm's 32-byte MAVLink 2 signing key (None: unsigned links).
     brake_acceleration, brake_jerk : float
-        Limits of the braking setpoint of :meth:`stop`, m/s^2 and m/s^3 (default
-        :data:`HOLD_ACCELERATION`, :data:`HOLD_JERK`).
+        Limits of the braking setpoint of :meth:`stop`, m/s^2 and m/s^3.
     """
 
     scheduled_start = True
@@ -318,7 +291,6 @@ class MavlinkTransport(BufferedTransport):
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"a signing key is 32 bytes, got {len(signing_key)}")
         self._signing_key = None if signing_key is None else bytes(signing_key)
-        self._ids = tuple(unit_ids)
         self._links = {u: _Link(u, k, check_uri(uri)) for k, (u, uri) in
                        enumerate(zip(unit_ids, uris, strict=True))}
         self.link_timeout_s = float(link_timeout_s)
@@ -327,7 +299,7 @@ class MavlinkTransport(BufferedTransport):
         self.ack_timeout_s = float(ack_timeout_s)
         self.retries = max(1, int(retries))
         self._timesync = bool(timesync)
-        self._init_buffers(threading.Lock())
+        self._init_buffers(threading.Lock(), unit_ids)
         self._origin = _time.monotonic()
         self.texts: list[tuple[str, int, str]] = []
         """(unit, severity, text) of every STATUSTEXT received."""
@@ -355,24 +327,18 @@ class MavlinkTransport(BufferedTransport):
 
     # ------------------------------------------------------------------ life cycle
     @property
-    def unit_ids(self) -> tuple[str, ...]:
-        """Unit ids in swarm-file order."""
-        return self._ids
-
-    @property
     def uris(self) -> dict[str, str]:
         """The MAVLink address of each unit."""
         return {u: lk.uri for u, lk in self._links.items()}
 
     def connect(self, timeout_s: float = 10.0) -> None:
-        """Open every connection, send heartbeats and wait until each unit sent a HEARTBEAT and
-        a LOCAL_POSITION_NED; blocks.
+        """Open every connection, send heartbeats and wait until each unit sent a HEARTBEAT and a
+        LOCAL_POSITION_NED; blocks.
 
         Raises
         ------
         LinkLostError
-            Naming (with their URIs) the units not heard within ``timeout_s``; everything is
-            closed again and nothing was commanded.
+            Naming (with URIs) the units not heard within ``timeout_s``; all is closed again.
         """
         if self._status is not LinkStatus.DISCONNECTED:
             return
@@ -388,14 +354,8 @@ class MavlinkTransport(BufferedTransport):
         self._start_thread(self._receive_loop, "mavlink-rx")
         self._start_thread(self._stream_loop, "mavlink-stream")
         deadline = _time.monotonic() + timeout_s
-        with self._cond:
-            while True:
-                missing = [lk for lk in self._links.values()
-                           if lk.sysid is None or not lk.heard_position]
-                left = deadline - _time.monotonic()
-                if not missing or left <= 0:
-                    break
-                self._cond.wait(min(left, 0.05))
+        missing = self._wait_all(lambda: [lk for lk in self._links.values()
+                                          if lk.sysid is None or not lk.heard_position], deadline)
         if missing:
             self.close()
             raise LinkLostError(
@@ -404,19 +364,14 @@ class MavlinkTransport(BufferedTransport):
                 + ": nothing was armed or flown")
 
     def close(self) -> None:
-        """Stop streaming and heartbeats and close the connections (idempotent)."""
+        """Stop streaming and heartbeats, close the connections (idempotent)."""
         self._closing.set()
         self._join_threads()
         for lk in self._links.values():
             if lk.conn is not None:
-                try:
-                    lk.conn.close()
-                except Exception:  # noqa: BLE001 - closing anyway
-                    pass
+                close_quietly(lk.conn.close)
                 lk.conn = None
-        with self._lock:
-            if self._status is not LinkStatus.LOST:
-                self._status = LinkStatus.DISCONNECTED
+        self._set_closed()
 
     # ------------------------------------------------------------------ receiving
     def _receive_loop(self) -> None:
@@ -514,7 +469,7 @@ class MavlinkTransport(BufferedTransport):
                 sim = C.parse_sim_event(text)
                 if sim is not None:
                     kind, units, detail = sim
-                    event = TransportEvent(_SIM_EVENTS.get(kind, EventKind.OTHER),
+                    event = TransportEvent(SITL_EVENT_KINDS.get(kind, EventKind.OTHER),
                                            self._now(now), units or (lk.uid,), detail,
                                            {"sitl_kind": kind})
                     if event.kind is EventKind.FAULT:
@@ -528,8 +483,7 @@ class MavlinkTransport(BufferedTransport):
 
     def _heard(self, lk: _Link, now: float, event: TransportEvent | None,
                state: UnitState | None) -> list[StateListener]:
-        """Book a message of ``lk`` (lock held): heard now, its event and state kept; the
-        listeners to call with the state (none without one)."""
+        """Book a message of ``lk`` (lock held); the listeners to call with ``state``."""
         lk.last_heard = now
         if lk.lost:
             lk.lost = False
@@ -540,7 +494,7 @@ class MavlinkTransport(BufferedTransport):
         return self._store_states([] if state is None else [state])
 
     def _on_esc_info(self, lk: _Link, msg: Any, now: float) -> TransportEvent | None:
-        """An ESC_INFO: its failed ESCs' rotors through the unit's watch (lock held)."""
+        """An ESC_INFO's failed rotors through the unit's watch (lock held)."""
         lk.esc_reports += 1
         try:
             failed = C.rotors_of_esc_flags(int(msg.index), int(msg.count),
@@ -555,8 +509,8 @@ class MavlinkTransport(BufferedTransport):
         return found.event() if found is not None else None
 
     def _sim_fault(self, event: TransportEvent) -> TransportEvent | None:
-        """The SITL's fault report through the unit's watch: None when the unit's ESCs
-        reported those rotors already (lock held)."""
+        """The SITL's fault report through the unit's watch; None when the ESCs reported those
+        rotors already (lock held)."""
         uid = event.units[0] if event.units else ""
         lk = self._links.get(uid)
         fault = C.parse_fault_text(event.detail, self.n_rotors)
@@ -595,12 +549,9 @@ class MavlinkTransport(BufferedTransport):
         return "".join(got[k] for k in range(last + 1)).strip()
 
     def _stamp(self, lk: _Link, boot_ms: int, now: float) -> float:
-        """Transport time of a measurement stamped ``boot_ms`` on the vehicle's clock.
-
-        The offset between the two clocks is the smallest ``arrival - boot`` seen (the
-        freshest message), less half the round trip; it follows a slowly drifting vehicle
-        clock and restarts when the vehicle's clock jumps (a reboot).
-        """
+        """Transport time of a measurement stamped ``boot_ms`` on the vehicle's clock: the offset is
+        the smallest ``arrival - boot`` (less half the round trip), drifting slowly, reset on a
+        clock jump (a reboot)."""
         boot = boot_ms / 1000.0
         v = self._now(now) - boot
         if lk.boot_offset is None or v < lk.boot_offset or v - lk.boot_offset > 1.0:
@@ -726,8 +677,8 @@ class MavlinkTransport(BufferedTransport):
     def _await(self, links: Sequence[_Link], send: Callable[[_Link, int], None],
                answered: Callable[[_Link], int | None], what: str,
                retry_results: tuple[int, ...] = (1,)) -> None:
-        """Send to every link, wait for the answers, retry the silent ones; raise on refusal
-        (CommandRejectedError) or silence (LinkLostError)."""
+        """Send to every link, wait for the answers, retry the silent ones; raise
+        CommandRejectedError on refusal, LinkLostError on silence."""
         pending = {lk.uid: lk for lk in links if not lk.lost}
         refused: dict[str, int] = {}
         for attempt in range(self.retries):
@@ -811,7 +762,7 @@ class MavlinkTransport(BufferedTransport):
         return Setpoint(lk.pos.copy(), np.zeros(3), np.zeros(3), lk.yaw)
 
     def _fly(self, links: Sequence[_Link], sources: Mapping[str, TrajectorySource]) -> None:
-        """Give each link its source, then put those not yet in offboard into offboard."""
+        """Give each link its source; switch those not in offboard yet to offboard."""
         with self._lock:
             for lk in links:
                 lk.source = sources[lk.uid]
@@ -828,11 +779,8 @@ class MavlinkTransport(BufferedTransport):
 
     # ------------------------------------------------------------------ commands
     def arm(self, units: Sequence[str], armed: bool = True) -> None:
-        """Arm (or disarm) ``units``; blocks until every unit acknowledged.
-
-        If a unit refuses or stays silent, the units armed by this call are disarmed again and
-        the error names the culprit.
-        """
+        """Arm (or disarm) ``units``; blocks until acknowledged. On a refusal or silence the units
+        armed by this call are disarmed again and the error names the culprit."""
         links = self._check_units(units)
         if armed:
             self._refuse_lost(links, "arming")
@@ -848,26 +796,23 @@ class MavlinkTransport(BufferedTransport):
             raise
 
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
-        """Take off to ``height_m`` (m, world z) in about ``duration_s`` s (NAV_TAKEOFF with
-        MPC_TKO_SPEED set to match); blocks until acknowledged."""
+        """Take off to ``height_m`` (m, world z) in about ``duration_s`` s (NAV_TAKEOFF,
+        MPC_TKO_SPEED to match); blocks until acknowledged."""
         links = self._check_units(units)
         self._refuse_lost(links, "take-off")
         self._vertical(links, height_m, duration_s, "MPC_TKO_SPEED", 22, "take-off")
 
     def land(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
-        """Land to ``height_m`` (m) in about ``duration_s`` s (NAV_LAND, MPC_LAND_SPEED set to
-        match); units whose link is lost are skipped (they land on their own)."""
+        """Land to ``height_m`` (m) in about ``duration_s`` s (NAV_LAND, MPC_LAND_SPEED to match);
+        lost units are skipped (they land on their own)."""
         links = [lk for lk in self._check_units(units) if not lk.lost]
         self._vertical(links, height_m, duration_s, "MPC_LAND_SPEED", 21, "landing")
 
     def _vertical(self, links: Sequence[_Link], height_m: float, duration_s: float,
                   speed_param: str, cmd: int, what: str) -> None:
-        """A take-off or landing (``cmd``) to ``height_m`` (m, world z) in about
-        ``duration_s`` s: the vertical speed ``speed_param`` set to match, the setpoint
-        streams stopped. param7 is the AMSL altitude of ``height_m`` as PX4 reads it (the
-        vehicle's GLOBAL_POSITION_INT gives the offset); a vehicle that sent none yet gets
-        NaN, with MIS_TAKEOFF_ALT set to the climb for a take-off (PX4: above home, where the
-        vehicle stands) and its home ground for a landing."""
+        """Take-off or landing ``cmd`` to ``height_m`` (m, world z) in about ``duration_s`` s:
+        ``speed_param`` set to match, streams stopped, param7 the AMSL altitude (NaN, with
+        MIS_TAKEOFF_ALT for a take-off, when no GLOBAL_POSITION_INT came yet)."""
         dur = max(float(duration_s), 1e-3)
         speeds = {lk.uid: max(abs(float(height_m) - float(lk.pos[2])) / dur, 0.05)
                   for lk in links}
@@ -902,8 +847,8 @@ class MavlinkTransport(BufferedTransport):
 
     def upload_trajectory(self, unit: str, trajectory_id: int, pieces: Sequence[Any],
                           byte_offset: int = 0) -> None:
-        """Keep ``pieces`` as trajectory ``trajectory_id`` of ``unit`` (in this process: a
-        MAVLink vehicle has no trajectory memory; the pieces are streamed when started)."""
+        """Keep ``pieces`` in this process as trajectory ``trajectory_id`` of ``unit`` (streamed
+        when started)."""
         (lk,) = self._check_units([unit])
         self._check_fit(unit, len(pieces), byte_offset)
         try:
@@ -919,8 +864,8 @@ class MavlinkTransport(BufferedTransport):
     def start_trajectory(self, units: Sequence[str], trajectory_id: int, *,
                          start_time: float | None = None, time_scale: float = 1.0,
                          relative: bool = False, reverse: bool = False) -> None:
-        """Stream trajectory ``trajectory_id`` from transport time ``start_time`` (s; None:
-        now) in offboard; before its start the units hold its first point."""
+        """Stream trajectory ``trajectory_id`` from transport time ``start_time`` (s; None: now) in
+        offboard, holding its first point before."""
         links = [lk for lk in self._check_units(units) if not lk.lost]
         t0 = self.time() if start_time is None else float(start_time)
         srcs = {}
@@ -937,8 +882,8 @@ class MavlinkTransport(BufferedTransport):
         self._fly(links, srcs)
 
     def dock(self, units: Sequence[str]) -> None:
-        """Ask the first unit to dock with the others (the simulator's extension command; a
-        real vehicle refuses it, which is recorded as a ``rejected`` event)."""
+        """Ask the first unit to dock with the others (simulator extension; a real vehicle's refusal
+        is a ``rejected`` event)."""
         self._contact(self._check_units(self._contact_units(units, dock=True)), C.DOCK, "dock")
 
     def undock(self, units: Sequence[str]) -> None:
@@ -957,21 +902,15 @@ class MavlinkTransport(BufferedTransport):
 
     def inject_fault(self, unit: str, *, rotors: Sequence[int] | None = None,
                      at_time: float | None = None) -> None:
-        """Simulation only: fail ``unit`` entirely (``rotors=None``) or the given model rotors,
-        at transport time ``at_time`` (s; None: now).
-
-        Sends the simulator's :data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT` (``param1``
-        the rotor bit mask, 0 for the whole unit; ``param2`` the SITL time, the transport time
-        mapped onto the vehicle's clock through the offset the states are stamped with) and
-        waits for the acknowledgement (bounded: ``retries`` tries of ``ack_timeout_s`` plus
-        twice the round trip). The fault itself is reported later, as any fault, by the
-        vehicle's telemetry.
+        """Simulation only: fail ``unit`` (``rotors=None``) or model ``rotors`` at transport time
+        ``at_time`` (s; None: now) with the simulator's
+        :data:`~transformars.vehicle_links.mavlink.CMD_SIM_FAULT` (param1 the rotor mask, param2 the
+        time on the vehicle's clock), acknowledged (bounded); telemetry reports the fault later.
 
         Raises
         ------
         CommandRejectedError
-            For an unknown unit or rotor, or when the vehicle refuses (a real vehicle answers
-            MAV_RESULT_UNSUPPORTED); the message names the unit.
+            For an unknown unit or rotor, or a refusal (a real vehicle: MAV_RESULT_UNSUPPORTED).
         LinkLostError
             When the unit's link is lost or it does not answer.
         """
@@ -994,20 +933,15 @@ class MavlinkTransport(BufferedTransport):
                       f"fault injection ({what}) on {unit}")
 
     def _vehicle_time(self, lk: _Link, t: float) -> float:
-        """Transport time ``t`` (s) on the vehicle's clock (its ``time_boot_ms``, the SITL
-        clock for the SITL endpoints), the inverse of :meth:`_stamp` (lock held)."""
+        """Transport time ``t`` (s) on the vehicle's clock, the inverse of :meth:`_stamp` (lock
+        held)."""
         if lk.boot_offset is None:
             return math.nan  # nothing stamped yet: no mapping, fail now
         return max(float(t) - lk.boot_offset + lk.rtt / 2.0, 0.0)
 
     def stop(self, units: Sequence[str]) -> None:
-        """Hold in offboard, braking (units whose link is lost are skipped).
-
-        Each unit brakes from the setpoint it is streamed now (half a round trip ahead, as
-        the stream samples; without one, from its measured position and velocity) to rest
-        along a smooth, limited stop (:func:`brake_source`: acceleration within
-        ``brake_acceleration``, jerk within ``brake_jerk``), then holds where it stopped.
-        """
+        """Hold in offboard (lost units skipped): each unit brakes from its current setpoint (or
+        measured state) to rest along :func:`brake_source`, then holds."""
         links = [lk for lk in self._check_units(units) if not lk.lost]
         now = self.time()
         srcs = {}
@@ -1020,8 +954,8 @@ class MavlinkTransport(BufferedTransport):
         self._fly(links, srcs)
 
     def emergency_stop(self, units: Sequence[str] | None = None) -> None:
-        """Kill the motors of ``units`` (None: every unit) now (forced disarm, param2 =
-        21196), sent three times, not awaited."""
+        """Forced disarm (param2 21196) of ``units`` (None: all) now, sent three times, not awaited.
+        """
         links = (list(self._links.values()) if units is None
                  else [self._links[u] for u in self._known(units)])
         with self._lock:
@@ -1034,12 +968,10 @@ class MavlinkTransport(BufferedTransport):
 
     # ------------------------------------------------------------------ state, link, time
     def lost_units(self) -> tuple[str, ...]:
-        """Units silent for longer than the link timeout."""
         with self._lock:
             return tuple(u for u, lk in self._links.items() if lk.lost)
 
     def silence_s(self) -> float:
-        """Wall seconds since the most recently heard unit was heard."""
         with self._lock:
             heard = [lk.last_heard for lk in self._links.values() if lk.last_heard is not None]
             return _time.monotonic() - max(heard) if heard else _time.monotonic() - self._origin
@@ -1053,11 +985,10 @@ class MavlinkTransport(BufferedTransport):
         return {u: lk.setpoints_sent for u, lk in self._links.items()}
 
     def time(self) -> float:
-        """The transport clock: wall seconds since :meth:`connect`."""
+        """Wall s since :meth:`connect`."""
         return _time.monotonic() - self._origin
 
     def wait_until(self, t: float) -> None:
-        """Sleep until the transport clock reaches ``t`` (s); LinkLostError once lost."""
         self._sleep_until(t, lambda: 1.0,
                           lambda: f"MAVLink link lost (silent for {self.silence_s():.2f} s)")
 
@@ -1070,17 +1001,13 @@ def _text(raw: Any, strip: bool = True) -> str:
 
 
 def create_transport(swarm: Any, **options: Any) -> MavlinkTransport:
-    """Registry entry: a MAVLink transport for ``swarm`` (a transformars.model.Swarm).
+    """Registry entry: a MAVLink transport for ``swarm``.
 
-    Options: ``uris`` (a mapping unit -> URI overriding the swarm file), ``base_port`` and
-    ``host`` (defaults for units without a URI: ``udpout:127.0.0.1:14560 + k``), and the
-    keyword arguments of :class:`MavlinkTransport` (``n_rotors`` and ``known_faults``
-    default to the swarm's unit type and declared faults; ``signing_key`` to the key of
-    ``signing_key_file``, an option, or of the swarm file's ``mavlink.signing_key_file``).
-    Other options of the flight pipeline (``connect``, ``config_file``, ``lockstep``,
-    ``swarm_key``) are ignored. A unit whose URI is not a MAVLink address raises
-    SwarmFileError naming it.
-    """
+    Options: ``uris`` (unit -> URI, over the swarm file), ``base_port`` and ``host`` (for units
+    without one: ``udpout:127.0.0.1:14560 + k``), ``signing_key_file`` (default the swarm file's
+    ``mavlink.signing_key_file``) and :class:`MavlinkTransport`'s keywords (``n_rotors`` and
+    ``known_faults`` default to the swarm's); ``connect``, ``config_file``, ``lockstep`` and
+    ``swarm_key`` are ignored. A URI that is not a MAVLink address raises SwarmFileError."""
     from transformars.errors import SwarmFileError
 
     for k in ("connect", "config_file", "lockstep", "swarm_key"):

@@ -28,6 +28,7 @@ import numpy as np
 from flight.detection import DetectionParams, MotorSaturationWatch
 from flight.errors import CommandRejectedError, LinkLostError
 from flight.transport import (
+    SITL_EVENT_KINDS,
     BufferedTransport,
     EventKind,
     LinkStatus,
@@ -35,6 +36,7 @@ from flight.transport import (
     StreamedSetpoint,
     TransportEvent,
     UnitState,
+    close_quietly,
 )
 from sim_backend import protocol as P
 from sim_backend.launch import ChildProcess, start_server
@@ -61,28 +63,14 @@ __all__ = [
 
 
 _EVENT_MAP: dict[int, EventKind] = {
-    P.EventKind.COLLISION: EventKind.COLLISION,
-    P.EventKind.CRASH: EventKind.CRASH,
-    P.EventKind.DOCK: EventKind.DOCK,
-    P.EventKind.UNDOCK: EventKind.UNDOCK,
-    P.EventKind.GEOFENCE: EventKind.GEOFENCE,
-    P.EventKind.LINK_LOSS: EventKind.HEARTBEAT_LOST,
-    P.EventKind.FAULT: EventKind.FAULT,
-    P.EventKind.REJECTED: EventKind.REJECTED,
-    P.EventKind.FAILSAFE_LAND: EventKind.HEARTBEAT_LOST,
-    P.EventKind.LANDED: EventKind.LANDED,
-}
+    int(k): SITL_EVENT_KINDS[k.name.lower()] for k in P.EventKind
+    if k.name.lower() in SITL_EVENT_KINDS}
 
 
 def event_from_sitl(ev: P.Event) -> TransportEvent:
-    """The transport event of a SITL event.
-
-    ``data`` holds ``sitl_kind`` (the SITL's event kind, lower case) and, for a FAULT event
-    whose ``rotor_mask`` names failed rotors, ``fault``: ``"unit"`` for a whole-unit fault,
-    else the sorted model rotor indices (a list). A FAULT event that failed no rotor (a link
-    cut by fault injection) has no ``fault`` key. No ``signature``: the fault is the
-    simulator's own report.
-    """
+    """The transport event of a SITL event: ``data`` has ``sitl_kind`` (lower case) and, for a FAULT
+    that failed rotors, ``fault`` (``"unit"`` or the sorted model rotor indices); no ``signature``
+    (the simulator's own report)."""
     kind = _EVENT_MAP.get(int(ev.kind), EventKind.OTHER)
     data: dict[str, object] = {"sitl_kind": P.EventKind(ev.kind).name.lower()}
     fault = ev.failed_rotors()
@@ -103,16 +91,9 @@ def zenoh_config(
     listen: Sequence[str] = (),
     config_file: str | None = None,
 ) -> Any:
-    """A Zenoh peer configuration: multicast scouting off, explicit endpoints.
-
-    Parameters
-    ----------
-    connect, listen : sequence of str
-        Endpoints such as ``tcp/127.0.0.1:7447``.
-    config_file : str or None
-        A Zenoh JSON5 configuration to start from (TLS, access control, ...); the endpoints
-        given here are set on top of it.
-    """
+    """A Zenoh peer configuration: multicast scouting off, explicit ``connect`` and ``listen``
+    endpoints (``tcp/127.0.0.1:7447``), set on top of ``config_file`` (a Zenoh JSON5 configuration:
+    TLS, access control) if given."""
     import zenoh
 
     conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
@@ -126,15 +107,18 @@ def zenoh_config(
 
 
 def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
-    """Poly4D rows of pieces, shape (n, 33): x0..x7, y0..y7, z0..z7, yaw0..yaw7, duration.
-
-    ``pieces`` are :class:`trajectories.pieces.Piece` (``duration`` s, ``coeffs`` (4, 8)).
-    """
+    """Poly4D rows, shape (n, 33) (x0..x7, y0..y7, z0..z7, yaw0..yaw7, duration s), of
+    :class:`trajectories.pieces.Piece` ``pieces``."""
     rows = np.empty((len(pieces), P.PIECE_FLOATS))
     for k, p in enumerate(pieces):
         rows[k, :32] = np.asarray(p.coeffs, dtype=float).reshape(32)
         rows[k, 32] = float(p.duration)
     return rows
+
+
+def _rotor_mask(rotors: Sequence[int] | None) -> int:
+    """The bit mask of model ``rotors`` (None: 0, the whole unit)."""
+    return sum({1 << int(k) for k in rotors or ()})
 
 
 _AIRBORNE, _FAULTY = int(P.StateFlags.AIRBORNE), int(P.StateFlags.FAULTY)
@@ -148,12 +132,8 @@ _HL_DISABLED_MODES = frozenset(int(m) for m in (P.Mode.IDLE, P.Mode.LANDED, P.Mo
 
 
 def supervisor_info(flags: int, mode: int) -> int:
-    """The Crazyflie supervisor's ``supervisor.info`` bits of a SITL unit with State
-    ``flags`` and ``mode``, as the emulated Crazyflies report them: can be armed (not
-    emergency-stopped, not crashed), armed, can fly, flying (airborne), tumbled and crashed,
-    locked (emergency-stopped), high-level control active (a flight mode) or disabled (on
-    the ground, falling). Not set here: auto-armed (the SITL arms on request only) and
-    trajectory finished (the SITL does not tell)."""
+    """The Crazyflie ``supervisor.info`` bits of a SITL unit with State ``flags`` and ``mode``, as
+    the emulated Crazyflies report them (never auto-armed nor trajectory finished)."""
     return _supervisor_info(int(flags) & _SUPERVISOR_FLAGS, int(mode))
 
 
@@ -195,33 +175,25 @@ class ZenohSimTransport(BufferedTransport):
         The swarm's chunk in the key expressions (what the SITL serves).
     unit_ids : sequence of str
         The units, in swarm-file order.
-    connect : sequence of str
-        Zenoh endpoints to connect to, e.g. ``["tcp/127.0.0.1:7447"]``.
-    listen : sequence of str
-        Endpoints to listen on (none by default).
+    connect, listen : sequence of str
+        Zenoh endpoints to connect to (``tcp/127.0.0.1:7447``) and listen on.
     config_file : str or None
         Zenoh configuration file to start from.
     link_timeout_s : float
-        Wall-clock silence after which the link counts as lost, s (0.75 by default: the SITL
-        heartbeats at 10 Hz, and a dead SITL is reported within 0.8 s, inside the promised
-        1 s, with room for a loaded machine's scheduling stalls). In lock-step the whole link
-        is lost after at least :data:`LOCKSTEP_LINK_TIMEOUT_S` (the SITL clock waits for the
-        flight side, so a SITL process the machine did not schedule for a while has not let
-        anything fly on); a unit whose states stop while the clock moves on is still
-        reported after ``link_timeout_s``, of SITL time (the transport clock).
+        Wall-clock silence after which the link counts as lost, s (0.75: the SITL heartbeats at
+        10 Hz). In lock-step the whole link is lost after at least
+        :data:`LOCKSTEP_LINK_TIMEOUT_S`, and a unit whose states stop while the clock moves on
+        after ``link_timeout_s`` of SITL time.
     heartbeat_hz : float
         Rate of the flight heartbeat, Hz (the SITL's units hold after 0.5 s without one).
     lockstep : bool
         Drive the SITL clock from :meth:`wait_until` (the SITL must run with ``--lockstep``).
     stall_timeout_s : float
-        Lock-step: wall seconds a SITL that is heard but does not step may take before the
-        wait gives up.
+        Lock-step: wall s a SITL that is heard but does not step may take before a wait fails.
     motor_watch : DetectionParams or None
-        Read rotor faults from the allocated rotor commands in the states (rigid physics), as
-        the cflib backend reads the Crazyflie's motor log: a ``fault`` event with the
-        ``motor_saturation`` signature (for a SITL that does not declare its faults,
-        ``--fault-declare-delay inf``; the flight driver then declares them,
-        :meth:`declare_fault`). None: the SITL's own FAULT events only.
+        Read rotor faults from the allocated rotor commands in the states (a ``fault`` event
+        with the ``motor_saturation`` signature, for a SITL that does not declare its faults);
+        None: the SITL's own FAULT events only.
     """
 
     scheduled_start = True
@@ -246,7 +218,7 @@ class ZenohSimTransport(BufferedTransport):
         motor_watch: DetectionParams | None = None,
     ) -> None:
         self._swarm = P.validate_name(swarm_key, "swarm name")
-        self._ids = tuple(P.validate_name(u, "unit id") for u in unit_ids)
+        self._init_buffers(threading.Lock(), [P.validate_name(u, "unit id") for u in unit_ids])
         self._id_set = frozenset(self._ids)
         self._connect_eps = tuple(connect)
         self._listen_eps = tuple(listen)
@@ -258,7 +230,6 @@ class ZenohSimTransport(BufferedTransport):
         self.tick_resend_s = 0.3  # lock-step: a tick not answered within this is sent again
         self.max_extrapolation_s = 0.02  # one state period of the SITL (50 Hz), s
 
-        self._init_buffers(threading.Lock())
         # faults read from the allocated rotor commands (a SITL that does not declare them)
         self._motor_watch = ({} if motor_watch is None else
                              {u: MotorSaturationWatch(u, 4, motor_watch)  # State.rotor_cmd: 4
@@ -296,18 +267,12 @@ class ZenohSimTransport(BufferedTransport):
 
     # ------------------------------------------------------------------ life cycle
     @property
-    def unit_ids(self) -> tuple[str, ...]:
-        """Unit ids in swarm-file order."""
-        return self._ids
-
-    @property
     def swarm_key(self) -> str:
         """The swarm's chunk in the key expressions."""
         return self._swarm
 
     def _declare_keys(self) -> None:
-        """The publishers of the commands, uploads, heartbeat and ticks, and the subscribers
-        of the batch states, clock, events and SITL heartbeat, with their QoS."""
+        """The publishers and subscribers of the swarm's keys, with their QoS."""
         import zenoh
 
         s, sw = self._session, self._swarm
@@ -349,17 +314,14 @@ class ZenohSimTransport(BufferedTransport):
             self._subs.append(s.declare_subscriber(key, self._on_sample))
 
     def connect(self, timeout_s: float = 10.0) -> None:
-        """Open the Zenoh session, start the heartbeat and wait for every unit's state and for
-        the SITL's subscribers to match every command publisher (so that no first command is
-        lost to a route not yet established); blocks.
-
-        In lock-step mode the SITL publishes states only when it steps, so this ticks it one
-        integration step (repeating the same tick until the states come).
+        """Open the session, start the heartbeat and wait for every unit's state and for the SITL's
+        subscribers to match every publisher (no first command lost); blocks. In lock-step, ticks
+        the SITL one step until the states come.
 
         Raises
         ------
         LinkLostError
-            Naming the units not heard within ``timeout_s`` of wall clock.
+            Naming the units not heard within ``timeout_s`` wall s.
         """
         import zenoh
 
@@ -426,19 +388,11 @@ class ZenohSimTransport(BufferedTransport):
         session, self._session = self._session, None
         if session is not None:
             for sub in self._subs:
-                try:
-                    sub.undeclare()
-                except Exception:  # noqa: BLE001 - closing anyway
-                    pass
+                close_quietly(sub.undeclare)
             self._subs.clear()
             self._pubs.clear()
-            try:
-                session.close()
-            except Exception:  # noqa: BLE001 - closing anyway
-                pass
-        with self._lock:
-            if self._status is not LinkStatus.LOST:
-                self._status = LinkStatus.DISCONNECTED
+            close_quietly(session.close)
+        self._set_closed()
 
     # ------------------------------------------------------------------ receiving
     def _on_sample(self, sample: Any) -> None:
@@ -703,12 +657,11 @@ class ZenohSimTransport(BufferedTransport):
         self._failsafe_status = 1 if active else 0
 
     def arm(self, units: Sequence[str], armed: bool = True) -> None:
-        """Arm or disarm ``units``. Returns at once."""
         self._send(units, P.Arm(armed))
 
     def _high_level(self, units: Sequence[str]) -> tuple[str, ...]:
-        """The units a high-level command reaches: streamed setpoints outrank it until
-        :meth:`notify_setpoints_stop`, as on a Crazyflie (a warning names the others)."""
+        """The ``units`` a high-level command reaches: streamed setpoints outrank it until
+        :meth:`notify_setpoints_stop` (a warning names the others)."""
         us = self._known(units)
         with self._lock:
             held = [u for u in us if u in self._streamed]
@@ -731,9 +684,8 @@ class ZenohSimTransport(BufferedTransport):
             self._send(us, P.Land(float(duration_s), float(height_m)))
 
     def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
-        """Stream one setpoint to ``unit`` (a full-state setpoint of the SITL). The velocity
-        kinds advance their position reference on the SITL clock from one setpoint to the
-        next (from the measured position at the first). Returns at once."""
+        """Stream one setpoint to ``unit`` as a SITL full-state setpoint; the velocity kinds
+        integrate their position reference on the SITL clock."""
         (u,) = self._known([unit])
         now = self.time()
         sp = setpoint
@@ -793,13 +745,8 @@ class ZenohSimTransport(BufferedTransport):
     def upload_trajectory(
         self, unit: str, trajectory_id: int, pieces: Sequence[Any], byte_offset: int = 0
     ) -> None:
-        """Upload pieces as trajectory ``trajectory_id`` of ``unit``. Returns once sent.
-
-        A refusal comes back as a REJECTED event.
-
-        ``byte_offset`` places the pieces in the unit's 4096-byte memory (as on a Crazyflie);
-        the SITL stores each id separately, so it is only checked against the memory size.
-        """
+        """Upload ``pieces`` as trajectory ``trajectory_id``; returns once sent (a refusal is a
+        REJECTED event). ``byte_offset`` is only checked against the 4096-byte memory."""
         (u,) = self._known([unit])
         self._check_fit(u, len(pieces), byte_offset, P.MAX_PIECES)
         self._put("traj/" + u, P.UploadTrajectory(int(trajectory_id), 0, piece_rows(pieces)))
@@ -814,12 +761,8 @@ class ZenohSimTransport(BufferedTransport):
         relative: bool = False,
         reverse: bool = False,
     ) -> None:
-        """Start trajectory ``trajectory_id`` at SITL time ``start_time`` (s; None: now).
-
-        Returns at once. The start goes on each unit's trajectory key, behind the uploads on
-        the same reliable channel, so it can never overtake the upload it starts (the SITL
-        applies messages in arrival order).
-        """
+        """Start trajectory ``trajectory_id`` at SITL time ``start_time`` (s; None: now), on the
+        unit's trajectory key behind its uploads (never overtakes them). Returns at once."""
         us = self._high_level(units)
         t0 = -1.0 if start_time is None else float(start_time)
         msg = P.StartTrajectory(int(trajectory_id), float(time_scale), bool(relative), t0,
@@ -828,23 +771,21 @@ class ZenohSimTransport(BufferedTransport):
             self._put("traj/" + u, msg)
 
     def dock(self, units: Sequence[str]) -> None:
-        """Dock the bodies of ``units`` together (the SITL checks adjacency and relative speed).
-        Returns at once; a DOCK event (or a REJECTED one) follows."""
+        """Dock the bodies of ``units`` (the SITL checks adjacency and speed); a DOCK or REJECTED
+        event follows."""
         us = self._known(self._contact_units(units, dock=True))
         self._put("cmd/" + us[0], P.Dock(tuple(us[1:])))
 
     def undock(self, units: Sequence[str]) -> None:
-        """Split ``units`` off the body they belong to. Returns at once; an UNDOCK event follows."""
+        """Split ``units`` off their body; an UNDOCK event follows."""
         us = self._known(self._contact_units(units, dock=False))
         self._put("cmd/" + us[0], P.Undock(tuple(us[1:])))
 
     def stop(self, units: Sequence[str]) -> None:
-        """Abandon the current motion and hover in place. Returns at once."""
         self._send(units, P.Stop())
 
     def emergency_stop(self, units: Sequence[str] | None = None) -> None:
-        """Motors off for ``units`` (None: every unit, on the key to all; airborne bodies
-        fall). Returns at once."""
+        """Motors off for ``units`` (None: all, on the key to all); airborne bodies fall."""
         if units is None:
             self._put("all", P.EmergencyStop())
         else:
@@ -853,50 +794,36 @@ class ZenohSimTransport(BufferedTransport):
     def inject_fault(
         self, unit: str, *, rotors: Sequence[int] | None = None, at_time: float | None = None
     ) -> None:
-        """Simulation only: fail ``unit`` entirely (``rotors=None``) or the given rotors, at SITL
-        time ``at_time`` (s; None: at once). Returns at once."""
+        """Simulation only: fail ``unit`` (``rotors=None``) or model ``rotors`` at SITL time
+        ``at_time`` (s; None: now)."""
         (u,) = self._known([unit])
-        if rotors is None:
-            msg = P.InjectFault(u, P.FaultKind.UNIT, 0, -1.0 if at_time is None else at_time)
-        else:
-            mask = 0
-            for k in rotors:
-                mask |= 1 << int(k)
-            msg = P.InjectFault(u, P.FaultKind.ROTORS, mask, -1.0 if at_time is None else at_time)
-        self._put("control", msg)
+        kind = P.FaultKind.UNIT if rotors is None else P.FaultKind.ROTORS
+        t = -1.0 if at_time is None else at_time
+        self._put("control", P.InjectFault(u, kind, _rotor_mask(rotors), t))
 
     def declare_fault(self, unit: str, rotors: Sequence[int] | None = None) -> None:
-        """Tell ``unit``'s controller that ``rotors`` (model indices; None: every rotor) have
-        failed (a DeclareFault on its command key): its allocation leaves them out from when
-        the SITL applies it. Returns at once."""
+        """A DeclareFault to ``unit``: its allocation leaves model ``rotors`` (None: all) out from
+        when the SITL applies it."""
         (u,) = self._known([unit])
-        if rotors is None:
-            msg = P.DeclareFault(P.FaultKind.UNIT)
-        else:
-            mask = 0
-            for k in rotors:
-                mask |= 1 << int(k)
-            msg = P.DeclareFault(P.FaultKind.ROTORS, mask)
-        self._put("cmd/" + u, msg)
+        kind = P.FaultKind.UNIT if rotors is None else P.FaultKind.ROTORS
+        self._put("cmd/" + u, P.DeclareFault(kind, _rotor_mask(rotors)))
 
     def silence_unit(self, unit: str, *, at_time: float | None = None,
                      duration_s: float = 0.0) -> None:
-        """Simulation only: cut ``unit``'s link at SITL time ``at_time`` (s; None: at once) for
-        ``duration_s`` (0: for good). Returns at once."""
+        """Simulation only: cut ``unit``'s link at SITL time ``at_time`` (s; None: now) for
+        ``duration_s`` (0: for good)."""
         (u,) = self._known([unit])
         self._put("control", P.SilenceUnit(u, -1.0 if at_time is None else float(at_time),
                                            float(duration_s)))
 
     # ------------------------------------------------------------------ state, link, time
     def silence_s(self) -> float:
-        """Wall seconds since the SITL was last heard."""
         with self._lock:
             return _time.monotonic() - self._last_heard
 
     def time(self) -> float:
-        """The SITL clock now, s: the latest time heard (exact in lock-step); free-running,
-        extrapolated at the SITL's speed by at most ``max_extrapolation_s``, so that a SITL
-        that falls behind its nominal speed (a loaded machine) is never run ahead of."""
+        """The SITL clock, s: the latest time heard (exact in lock-step); free-running, extrapolated
+        by at most ``max_extrapolation_s`` (never ahead of a SITL that falls behind)."""
         with self._lock:
             return self._now_locked()
 
@@ -917,11 +844,8 @@ class ZenohSimTransport(BufferedTransport):
         self._put("tick", P.Tick(float(until), sent, control), counted=False)
 
     def wait_until(self, t: float) -> None:
-        """Block until the SITL clock reaches ``t`` (s).
-
-        Free-running: sleeps in short wall-clock slices. Lock-step: sends a tick to ``t`` and
-        waits for the SITL to report that time. Raises LinkLostError once the link is lost.
-        """
+        """Block until the SITL clock reaches ``t`` (s): free-running in short sleeps, lock-step by
+        ticking the SITL to ``t``; LinkLostError once the link is lost."""
         if self.lockstep:
             # the SITL steps whole integration steps: tick to the first step at or after t
             dt = self._dt
@@ -986,11 +910,8 @@ def start_sitl(
     attempts: int = 3,
     exit_on_idle_s: float | None = 5.0,
 ) -> ChildProcess:
-    """Start ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free port>`` and wait until
-    it prints its readiness line (``READY transformars-sim swarm=... listen=...``); blocks.
-
-    Through the SITL's launcher (:func:`sim_backend.launch.start_server`); the returned
-    process has ``.endpoint`` (where it listens), ``.swarm_key`` and a bounded ``.stop()``.
+    """Start ``python -m sim_backend SWARM --listen tcp/127.0.0.1:<free port>`` through
+    :func:`sim_backend.launch.start_server` and wait for its READY line; blocks.
 
     Parameters
     ----------
@@ -999,23 +920,28 @@ def start_sitl(
     speed : float
         SITL seconds per wall second (ignored in lock-step).
     lockstep : bool
-        Run the SITL in lock-step (its clock advances only on the flight side's ticks).
+        Run the SITL in lock-step (its clock advances on the flight side's ticks).
     seed : int or None
         Noise seed.
     extra_args : sequence of str
         More ``sim`` options.
     ready_timeout_s : float
-        Wall-clock seconds to wait for the readiness line.
+        Wall s to wait for the READY line.
     attempts : int
         Tries with a new port if the chosen one was taken meanwhile.
     exit_on_idle_s : float or None
-        The SITL exits by itself once the flight side has been silent this long (wall s) and
-        every unit is on the ground, so a killed flight process leaves no SITL behind.
+        The SITL exits once the flight side is silent this long (wall s) with every unit
+        down: a killed flight process leaves no SITL behind.
+
+    Returns
+    -------
+    sim_backend.launch.ChildProcess
+        With ``.endpoint``, ``.swarm_key`` and a bounded ``.stop()``.
 
     Raises
     ------
     SitlStartError
-        If the process exits or stays silent; the message quotes its last stderr line.
+        If the process exits or stays silent (quoting its last stderr line).
     """
     args = ["--lockstep"] if lockstep else ["--speed", repr(float(speed))]
     if seed is not None:
@@ -1027,10 +953,7 @@ def start_sitl(
 
 
 def create_transport(swarm: Any, **options: Any) -> ZenohSimTransport:
-    """Registry entry: a SITL transport for ``swarm`` (a transformars.model.Swarm).
-
-    Options: ``swarm_key`` (default from the swarm's name), ``connect`` (endpoints), and the
-    keyword arguments of :class:`ZenohSimTransport`.
-    """
+    """Registry entry: a SITL transport for ``swarm``; ``swarm_key`` defaults to the swarm's name,
+    the rest are :class:`ZenohSimTransport`'s keywords."""
     key = options.pop("swarm_key", None) or swarm_key_name(swarm.name)
     return ZenohSimTransport(key, swarm.ids, **options)
