@@ -196,7 +196,8 @@ def _fly(args: argparse.Namespace, extra_sitl_args: tuple[str, ...]) -> int:
 
 
 def _check_options(args: argparse.Namespace) -> None:
-    """Refuse option combinations that cannot fly (UnsupportedError), before any planning."""
+    """Refuse option combinations that cannot fly (UnsupportedError), before any planning
+    (:func:`flight.cli_options.check_fly_options` has checked the ranges)."""
     from transformars.errors import UnsupportedError
 
     if args.backend == "cflib":
@@ -209,15 +210,11 @@ def _check_options(args: argparse.Namespace) -> None:
         raise UnsupportedError("--telemetry-faults applies to the vehicle protocols' endpoints "
                                "(--backend cflib or mavlink); the Zenoh SITL reports faults "
                                "as events")
-    if getattr(args, "mavlink_signing_key", None) is not None and args.backend != "mavlink":
+    if args.mavlink_signing_key is not None and args.backend != "mavlink":
         raise UnsupportedError("--mavlink-signing-key signs MAVLink links: --backend mavlink")
-    if args.upload_timeout is not None and (args.backend != "cflib" or args.upload_timeout <= 0):
+    if args.upload_timeout is not None and args.backend != "cflib":
         raise UnsupportedError("--upload-timeout is for --backend cflib (the Crazyflie's "
-                               "trajectory memory is written over the radio), and positive")
-    if args.connect_timeout <= 0:
-        raise UnsupportedError(f"--connect-timeout must be positive, got {args.connect_timeout:g}")
-    if args.speed <= 0:
-        raise UnsupportedError(f"--speed must be positive, got {args.speed:g}")
+                               "trajectory memory is written over the radio)")
 
 
 def _sitl_args(args: argparse.Namespace) -> tuple[str, ...]:
@@ -254,15 +251,15 @@ def _transport_options(args: argparse.Namespace) -> dict:
     out: dict = {}
     if args.upload_timeout is not None:
         out["upload_timeout_s"] = float(args.upload_timeout)
-    if getattr(args, "link_timeout", None) is not None:
+    if args.link_timeout is not None:
         out["link_timeout_s"] = float(args.link_timeout)
-    if getattr(args, "mavlink_signing_key", None) is not None:
+    if args.mavlink_signing_key is not None:
         out["signing_key_file"] = args.mavlink_signing_key
     return out
 
 
 def _endpoint_args(args: argparse.Namespace) -> tuple[str, ...]:
     """Options of the embedded SITL's vehicle endpoints from the command line."""
-    if getattr(args, "mavlink_signing_key", None) is not None:
+    if args.mavlink_signing_key is not None:
         return ("--signing-key", args.mavlink_signing_key)
     return ()

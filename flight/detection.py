@@ -1,25 +1,21 @@
 """Fault detection from telemetry signatures, for vehicles that do not announce their faults.
 
-The SITL reports a fault as an event. A real vehicle does not: the flight side has to read it
-from what the vehicle streams. This module holds the signatures, as small persistence filters
-over plain samples, each turning a telemetry pattern into a :class:`DetectedFault` (and that
-into the same ``fault`` :class:`~flight.transport.TransportEvent` the SITL sends, so the
-flight driver handles every source alike):
+The SITL reports a fault as an event; a real vehicle does not, so the flight side reads it from what
+the vehicle streams. Each signature is a small persistence filter over plain samples that turns a
+telemetry pattern into a :class:`DetectedFault` (and that into the same ``fault``
+:class:`~flight.transport.TransportEvent` the SITL sends):
 
 * **Motor saturation** (:class:`MotorSaturationWatch`): a rotor whose command stays at full
-  scale while the unit flies has lost thrust (a broken propeller or a dead motor: the
-  attitude loop pushes that motor to its limit and the thrust does not follow). Every rotor
-  of a unit saturated is a whole-unit fault. Crazyflie: ``motor.m1..m4``.
-* **ESC failure** (:class:`EscFailureWatch`): the ESC itself reports a failure (MAVLink
-  ``ESC_INFO.failure_flags``); immediate, no persistence.
-* **Tracking** (:class:`TrackingWatch`): a unit that cannot hold its setpoint: its position
-  error stays above a bound while most of the fleet holds theirs. When most units stray at
-  once the cause is common (wind, latency, a bad plan), not a unit, and nothing is attributed:
-  the driver's fail-safe handles it.
+  scale while the unit flies has lost thrust; every rotor saturated is a whole-unit fault
+  (Crazyflie: ``motor.m1..m4``).
+* **ESC failure** (:class:`EscFailureWatch`): the ESC reports it (MAVLink
+  ``ESC_INFO.failure_flags``); immediate.
+* **Tracking** (:class:`TrackingWatch`): a unit whose position error stays above a bound
+  while most of the fleet holds theirs (when most stray at once the cause is common and
+  nothing is attributed: the fail-safe handles it).
 
-Rotor indices are the unit model's (see :mod:`transformars.rotor_numbering` for the motor
-numbers of each autopilot). Times are seconds on the transport clock.
-"""
+Rotor indices are the unit model's (:mod:`transformars.rotor_numbering`); times are seconds on the
+transport clock."""
 
 from __future__ import annotations
 
@@ -230,15 +226,12 @@ _DECLARED_TO_VEHICLE = frozenset((Signature.MOTOR_SATURATION.value, Signature.ES
 
 
 def vehicle_declaration(event: TransportEvent) -> tuple[str, tuple[int, ...] | None] | None:
-    """What the flight side must tell the vehicle after the ``fault`` event ``event``: the
-    unit and its failed model rotors (None: every rotor), or None when there is nothing to
-    tell.
+    """What to tell the vehicle after the ``fault`` event ``event``: the unit and its failed model
+    rotors (None: every rotor), or None when there is nothing to tell.
 
-    Only faults read from telemetry that name rotors are declared (motor saturation, an ESC
-    failure): the vehicle's controller has not excluded those rotors yet. The simulator's own
-    events are its declaration already; a played fault is on a healthy vehicle; a tracking
-    fault names no rotor, and the unit it names is landed on its own rotors.
-    """
+    Only telemetry faults that name rotors (motor saturation, ESC failure) are declared: the
+    simulator's own events are its declaration already, a played fault is on a healthy vehicle, and
+    a tracking fault names no rotor."""
     data = event.data or {}
     if event.kind is not EventKind.FAULT or data.get("signature") not in _DECLARED_TO_VEHICLE:
         return None

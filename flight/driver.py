@@ -1,36 +1,19 @@
 """The flight driver: one flight as a phase machine, with recovery split into its steps.
 
-:func:`fly` (and :class:`FlightDriver`) flies one validated ground set (what ``transformars
-fly`` was given or generated: take-off, the reconfiguration toward the requested target,
-landing) on a connected transport, then the mission, then the ground set's landing:
+:func:`fly` (and :class:`FlightDriver`) flies one validated ground set (take-off, the
+reconfiguration toward the requested target, landing) on a connected transport, then the mission
+legs, then the ground set's landing. Every set generated in the air is dry-run first
+(:meth:`FlightDriver.vet`); one that fails is never sent: the fleet holds and lands. Each set sent
+is in the report's ``flown``.
 
-1. **ground**: the ground set from the ground (:func:`flight.segment.fly_segment`), its
-   faults ending it once the moves in progress are over;
-2. **mission**: the mission legs (:func:`trajectories.generate.generate_mission_legs`), a
-   fault ending a leg at once; the waypoints not reached and the hover left are flown after
-   the recovery;
-3. **landing**: the ground set's landing (its duration), every unit, then disarm.
-
-Every set is validated before its first command (:meth:`FlightDriver.vet`: the dry run of
-:func:`trajectories.validate.validate`, and its SHA-256 as written); a set that fails is
-never sent: the fleet holds and lands, and the report says why. Each set sent is in the
-report's ``flown``.
-
-On a fault, :meth:`FlightDriver.recover` runs the steps of a recovery, each a method:
-**record** (what failed, merged into the known faults), **triage** (land a unit that cannot
-hold its setpoint and every piece whose CM is not positive), **hold** (stop, settle, let the
-starts already sent pass, take the faults that came meanwhile, fail safe when a unit still
-counted on came down without being told to (:meth:`FlightDriver.check_down`: nothing is
-planned from a piece on the ground), snap bodies onto grid cells),
-**re-plan** (:func:`flight.recovery.plan_recovery` toward the requested shape), **validate**,
-**fly** (a fault during it starts the steps again from where the swarm is). The policy
-``recover=False`` (``--no-recover``) holds and lands at the first fault instead.
-
-Anything that ends the flight otherwise (a crash, a collision, the geofence, the tracking
-bound, a dock that did not happen, a refused command) is the fail-safe
-(:func:`flight.failsafe.hold_and_land`); a lost link leaves the vehicles to land on their own.
-A flight problem never raises: it is in the :class:`flight.report.FlightReport`.
-"""
+On a fault, :meth:`FlightDriver.recover` runs the steps of a recovery, each a method: **record**,
+**triage** (land what cannot hold or whose piece has CM <= 0), **hold** (settle, take the faults
+that came meanwhile, :meth:`FlightDriver.check_down`, snap to the grid), **re-plan**
+(:func:`flight.recovery.plan_recovery` toward the requested shape), **validate**, **fly**;
+``recover=False`` (``--no-recover``) holds and lands at the first fault instead. Anything else that
+ends a flight is the fail-safe (:func:`flight.failsafe.hold_and_land`). A flight problem never
+raises: it is in the :class:`flight.report.FlightReport`. docs/flight.md ("The flight driver") and
+docs/recovery.md have the details."""
 
 from __future__ import annotations
 

@@ -1,18 +1,14 @@
 """One input, one set, one flight: what ``transformars fly`` runs (tests and benchmarks call it
 directly).
 
-* :func:`prepare` takes a swarm file, a PLAN.json or a trajectory directory written by
-  ``transformars trajectories``. A swarm file is planned (:func:`transformars.planner.
-  plan_swarm`), a plan generated (:func:`trajectories.generate.generate`, the defaults of
-  ``transformars trajectories``) and either dry-run (:func:`trajectories.validate.validate`);
-  a directory is dry-run as it is on disk (:func:`trajectories.validate.validate_directory`:
-  every unit file must match the manifest's sha256). Each is done once; the set and its
-  SHA-256 are what flies. A failed dry run raises
-  :class:`transformars.errors.VerificationError` naming the failed checks: nothing flies.
+* :func:`prepare` plans a swarm file, generates a plan (the defaults of ``transformars
+  trajectories``) and dry-runs the set (:func:`trajectories.validate.validate`), or dry-runs
+  a trajectory directory as it is on disk (every unit file must match the manifest's
+  sha256); once each. The set and its SHA-256 are what flies; a failed dry run raises
+  :class:`transformars.errors.VerificationError` naming the failed checks.
 * :func:`open_flight` opens the transport of a backend with the SITL it needs.
 * :func:`fly_prepared` flies exactly the prepared set with :func:`flight.driver.fly` (and the
-  swarm file's mission), and closes everything, also on errors.
-"""
+  swarm file's mission), and closes everything, also on errors."""
 
 from __future__ import annotations
 
@@ -299,18 +295,15 @@ def open_flight(
     connect_timeout_s: float = 30.0,
     transport_options: Mapping[str, Any] | None = None,
 ) -> Iterator[Any]:
-    """The connected transport of ``backend`` for ``swarm``, with the SITL it needs started.
+    """The connected transport of ``backend`` for ``swarm``, with the SITL it needs started; on exit
+    the transport is closed and the processes stopped, also on errors.
 
-    For ``sim``, the Zenoh SITL as a child process on a free loopback port unless ``connect``
-    names a running one; for ``cflib`` / ``mavlink`` the SITL and its endpoints when the swarm
-    file's addresses are simulated (``no_sim``: fly the addresses as written). Opens and
-    connects the transport (at most ``connect_timeout_s`` wall s), and on exit closes it and
-    stops the processes, also on errors. ``endpoint_args`` are extra options of the CRTP or
-    MAVLink endpoint process; ``vehicle_faults`` has the endpoints report faults only as real
-    vehicles do; ``transport_options`` are more keyword options of the backend's transport
-    (e.g. cflib's ``upload_timeout_s``). ``speed`` (SITL s per wall s), ``lockstep`` (the
-    flight side drives the SITL clock), ``seed`` (noise) and ``sitl_args`` are for the
-    embedded SITL; ``zenoh_config`` is a Zenoh configuration file.
+    For ``sim``, the Zenoh SITL as a child process on a free loopback port unless ``connect`` names
+    a running one (``speed``: SITL s per wall s, ``lockstep``, ``seed`` and ``sitl_args`` are for
+    it; ``zenoh_config`` a Zenoh configuration file); for ``cflib`` / ``mavlink`` the SITL and its
+    endpoints (``endpoint_args``; ``vehicle_faults``: faults reported only as real vehicles do) when
+    the addresses are simulated (``no_sim``: fly them as written). ``transport_options`` go to the
+    backend's transport; ``connect_timeout_s`` bounds the connection, wall s.
 
     Raises
     ------

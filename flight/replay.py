@@ -1,19 +1,12 @@
 """What a replay shows: the units' positions, faults, docked pieces, CMs and step over time.
 
-:func:`load_track` reads a PLAN.json (its trajectories are generated on the fly, as
-``transformars trajectories`` would), a trajectory folder (``manifest.json`` and one CSV per
-unit) or a flight's LOG.csv (with the swarm file for the unit type and the declared faults,
-and optionally the flight's REPORT.json for the faults and events in flight) into a
-:class:`Track`, plain arrays. :func:`frame_at` turns a track and a time into a :class:`Frame`:
-positions, faults, the docked pieces with their CM, and the step or event line, which
-:mod:`flight.replay_draw` draws. Both are pure functions of their inputs.
-
-Pieces: for a plan or a trajectory folder they are the manifest's bodies over time; for a
-LOG.csv they are the units touching a neighbour (centre distance within ``DOCK_TOL_M`` of the
-grid spacing along one axis, level within ``DOCK_TOL_M``), the rule the SITL docks by. The CM
-of a piece is :func:`transformars.cm.controllability_margin` of its grid cells (positions
-relative to its first unit, rounded to the spacing) under the faults known at that time.
-"""
+:func:`load_track` reads a PLAN.json (its trajectories generated on the fly), a trajectory folder or
+a flight's LOG.csv (with the swarm file, and optionally the flight's REPORT.json for the faults and
+events in flight) into a :class:`Track`, plain arrays; :func:`frame_at` turns a track and a time
+into a :class:`Frame`, which :mod:`flight.replay_draw` draws. Both are pure. Pieces are the
+manifest's bodies for a plan or a folder; for a LOG.csv, the units touching a neighbour (within
+``DOCK_TOL_M``, the rule the SITL docks by). A piece's CM is
+:func:`transformars.cm.controllability_margin` of its cells under the faults known then."""
 
 from __future__ import annotations
 

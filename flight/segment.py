@@ -1,35 +1,13 @@
 """Flying one trajectory set (a segment of a flight), from the ground or from the air.
 
-:func:`fly_segment` sends one validated :class:`trajectories.trajectory_set.TrajectorySet`
-and watches it on the session's clock:
-
-1. **Pre-flight** (from the ground): every unit is on the transport and was heard, and stands
-   within ``start_tolerance_m`` (horizontally) of its trajectory's start; else
-   :class:`flight.session.FlightAborted` with ``REFUSED``. From the air: the units hover at
-   the start of their trajectories.
-2. **Uploads within the memory**: each unit's trajectory between take-off and landing is cut
-   by :func:`trajectories.uploads.split_uploads` into uploads that fit one part of its
-   memory; upload ``k`` goes to trajectory id ``k % halves`` once upload ``k - 1`` has begun
-   (:class:`UploadTable`). On a transport with ``slow_uploads`` the first two are written and
-   waited for before the clock starts.
-3. **Clock**: from the ground, the manifest's take-off window is flown with the take-off
-   command (mission time 0); without one the units rise first. From the air the set starts
-   ``air_start_lead_s`` from now. Every upload starts at ``t0 + start_time``, sent
-   ``start_lead_s`` ahead.
-4. **Contacts**: undocks and docks at the manifest's instants (:func:`contact_actions`),
-   checked by the transport's dock/undock event or the bodies in the states.
-5. **Watch**: the session's events; the tracking bound (a unit farther than
-   ``tracking_bound_m`` from its plan ends the flight in the fail-safe) and the tracking
-   signature (:class:`flight.detection.TrackingWatch`, a unit that cannot hold its setpoint
-   is a fault).
-6. **Fault policy** (:class:`FaultPolicy`): a fault ends the set at once (mission legs, or
-   no recovery), or once the moves in progress have ended (reconfigurations: they end on
-   grid cells, docked as planned), unless a faulty body can no longer fly; no new move
-   starts meanwhile. The set ends with a :class:`SegmentResult` naming the faults.
-
-The manifest's landing is not flown here: the driver lands when the flight is over
-(:func:`flight.failsafe.land_all`).
-"""
+:func:`fly_segment` sends one validated :class:`trajectories.trajectory_set.TrajectorySet` and
+watches it on the session's clock: the pre-flight checks (from the ground: every unit heard, within
+``start_tolerance_m`` of its start; else ``REFUSED``), the uploads cut to fit the trajectory memory
+and double-buffered (:class:`UploadTable`), the take-off and the uploads' starts on one clock, the
+docks and undocks of the manifest (:func:`contact_actions`), the tracking bound and signature, and a
+stated :class:`FaultPolicy` (a fault ends the set at once, or once the moves in progress have
+ended). It ends with a :class:`SegmentResult`. The manifest's landing is flown by the driver
+(:func:`flight.failsafe.land_all`). docs/flight.md ("The flight driver") has the figures."""
 
 from __future__ import annotations
 

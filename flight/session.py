@@ -1,25 +1,14 @@
 """The clock and the events of one flight: one wait loop, one event dispatch.
 
-A :class:`Session` wraps a connected transport for the flight driver. Every wait of a flight
-(a segment's ticks, a hold, a landing) is :meth:`Session.wait`, and every event read goes
-through :meth:`Session.dispatch`, which records it and decides what it means:
-
-* a lost link (every unit) ends the flight: :class:`FlightAborted` with ``LINK_LOST``;
-* a unit gone silent is left out of every wait (it lands on its own); while flying, the
-  rest fail safe;
-* a ``fault`` is queued in :attr:`Session.faults` for the driver's policy (recover, or hold
-  and land); the segment flier decides when it ends the set; one read from telemetry
-  that names rotors is declared to the vehicle at once, where its protocol can
-  (:meth:`Transport.declare_fault`), so its controller stops allocating to them;
-* a crash, collision, geofence breach, heartbeat loss or refused command ends the flight
-  in the fail-safe (:class:`FlightAborted` with ``FAILSAFE``), except a crash or a refusal
-  of units already given up (landed apart: an uncontrollable piece, a straying unit);
-* while landing (:attr:`Watch.LANDING`) only a lost link stops the wait: the rest is
-  recorded.
-
-Each tick also reads the states (with the model CM where the vehicles report none,
-:class:`flight.cm_watch.ModelCm`), keeps the lowest CM of a faulty body, and prints a progress
-line whenever the phase or the step changes.
+A :class:`Session` wraps a connected transport for the flight driver. Every wait of a flight is
+:meth:`Session.wait`, and every event read goes through :meth:`Session.dispatch`, which records it
+and decides what it means: a lost link ends the flight (``LINK_LOST``); a unit gone silent is left
+out of the waits (while flying, the rest fail safe); a ``fault`` is queued in :attr:`Session.faults`
+for the driver (and, read from telemetry with rotors named, declared to the vehicle where it can be:
+:meth:`Transport.declare_fault`); a crash, collision, geofence breach, heartbeat loss or refused
+command is the fail-safe (``FAILSAFE``), except for units already given up; while landing
+(:attr:`Watch.LANDING`) only a lost link stops the wait. Each tick also reads the states (with the
+model CM where the vehicles report none), keeps the lowest CM of a faulty body and prints progress.
 """
 
 from __future__ import annotations

@@ -26,6 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from flight.errors import CommandRejectedError, LinkLostError
+from transformars.errors import UnsupportedError
+from transformars.vehicle_links.crtp import PIECE_BYTES
+
 __all__ = [
     "LinkStatus",
     "EventKind",
@@ -286,12 +290,8 @@ class Transport(abc.ABC):
 
     @abc.abstractmethod
     def connect(self, timeout_s: float = 10.0) -> None:
-        """Open the link and wait until every unit reported a state; blocks.
-
-        Parameters
-        ----------
-        timeout_s : float
-            Wall-clock seconds to wait for every unit.
+        """Open the link and wait (``timeout_s`` wall s at most) until every unit reported a state;
+        blocks.
 
         Raises
         ------
@@ -396,13 +396,10 @@ class Transport(abc.ABC):
 
     @abc.abstractmethod
     def stop(self, units: Sequence[str]) -> None:
-        """Abandon the current motion, come to rest and hover there (hold); a backend that
-        streams setpoints brakes them along a limited stop, never a velocity step.
-
-        Not the Crazyflie high-level ``stop``, which cuts the motors: a Crazyflie backend
-        implements this as a short go-to to the current position. Motors off is
-        ``arm(units, armed=False)`` on the ground, or :meth:`emergency_stop`.
-        """
+        """Abandon the current motion, come to rest and hover there (hold); a backend that streams
+        setpoints brakes along a limited stop, never a velocity step. Not the Crazyflie high-level
+        ``stop`` (motors off): that is ``arm(units, armed=False)`` on the ground, or
+        :meth:`emergency_stop`."""
 
     @abc.abstractmethod
     def emergency_stop(self, units: Sequence[str] | None = None) -> None:
@@ -411,9 +408,8 @@ class Transport(abc.ABC):
 
     # --- optional capabilities (declared by the flags above; the defaults do nothing) ----
     def wait_uploads(self, timeout_s: float | None = None) -> None:
-        """Block until every queued upload is written (wall s at most ``timeout_s``; None:
-        the backend's own timeout). Transports with :attr:`slow_uploads` implement it; the
-        default returns at once (the uploads were written when sent).
+        """Block until every queued upload is written (at most ``timeout_s`` wall s; None: the
+        backend's timeout); at once unless :attr:`slow_uploads`.
 
         Raises
         ------
@@ -448,10 +444,9 @@ class Transport(abc.ABC):
         raise self._unsupported("cannot declare a fault to its vehicles")
 
     def send_setpoint(self, unit: str, setpoint: StreamedSetpoint) -> None:
-        """Stream one setpoint to ``unit`` (only where :attr:`streaming_setpoints`). Streamed
-        setpoints outrank the high-level commands (take-off, land, go-to, trajectories)
-        until :meth:`notify_setpoints_stop`; a vehicle that gets none for 0.5 s levels out,
-        after 2 s it stops its motors (the Crazyflie's commander watchdog). Returns at once.
+        """Stream one setpoint to ``unit`` (only where :attr:`streaming_setpoints`); streamed
+        setpoints outrank the high-level commands until :meth:`notify_setpoints_stop` (a Crazyflie
+        levels out after 0.5 s without one, stops its motors after 2 s). Returns at once.
 
         Raises
         ------
@@ -461,15 +456,13 @@ class Transport(abc.ABC):
         raise self._unsupported("cannot stream setpoints")
 
     def notify_setpoints_stop(self, units: Sequence[str], remain_valid_ms: int = 100) -> None:
-        """Hand ``units`` back to the high-level commands after streamed setpoints (the last
-        one stays valid ``remain_valid_ms`` ms where the vehicle honours it). Returns at once.
-        Default: nothing to hand back (no streamed setpoints)."""
+        """Hand ``units`` back to the high-level commands (the last setpoint stays valid
+        ``remain_valid_ms`` ms where honoured). Returns at once; the default does nothing."""
         return None
 
     def set_param(self, unit: str, name: str, value: float) -> None:
-        """Set the vehicle parameter ``name`` (``group.name``) of ``unit``; a name the
-        vehicle lacks warns once and is ignored. Only where :attr:`parameters`. Returns once
-        sent.
+        """Set vehicle parameter ``name`` (``group.name``) of ``unit``; a name the vehicle lacks
+        warns once and is ignored. Only where :attr:`parameters`; returns once sent.
 
         Raises
         ------
@@ -491,13 +484,10 @@ class Transport(abc.ABC):
 
     def _unsupported(self, what: str) -> Exception:
         """The UnsupportedError of a capability this transport lacks (``what`` it cannot do)."""
-        from transformars.errors import UnsupportedError
-
         return UnsupportedError(f"this transport ({type(self).__name__}) {what}")
 
     def lost_units(self) -> tuple[str, ...]:
-        """Units silent for longer than the link timeout (they fail safe on their own; nobody
-        waits for them). Default: none (a transport that watches each unit overrides it)."""
+        """Units silent past the link timeout (they fail safe on their own); default none."""
         return ()
 
     def set_failsafe_status(self, active: bool) -> None:
@@ -533,11 +523,8 @@ class Transport(abc.ABC):
 
     @abc.abstractmethod
     def wait_until(self, t: float) -> None:
-        """Block until the transport clock reaches ``t`` (s).
-
-        In lock-step mode this is what advances the SITL. Raises LinkLostError when the link is
-        lost while waiting (never waits forever).
-        """
+        """Block until the transport clock reaches ``t`` (s); in lock-step this advances the SITL.
+        LinkLostError once the link is lost (never waits forever)."""
 
 
 SITL_EVENT_KINDS: Mapping[str, EventKind] = {
@@ -638,8 +625,6 @@ class BufferedTransport(Transport):
 
     def _known(self, units: Sequence[str]) -> list[str]:
         """``units`` as a list; CommandRejectedError naming those that are not ours."""
-        from flight.errors import CommandRejectedError
-
         us = list(units)
         ids = set(self.unit_ids)
         bad = [u for u in us if u not in ids]
@@ -651,9 +636,6 @@ class BufferedTransport(Transport):
                    max_pieces: int | None = None) -> None:
         """CommandRejectedError unless ``n_pieces`` Poly4D pieces (1..``max_pieces``) fit the
         unit's trajectory memory from ``byte_offset`` (bytes)."""
-        from flight.errors import CommandRejectedError
-        from transformars.vehicle_links.crtp import PIECE_BYTES
-
         if n_pieces < 1 or (max_pieces is not None and n_pieces > max_pieces):
             most = "" if max_pieces is None else f" and at most {max_pieces}"
             raise CommandRejectedError(f"an upload to {unit} holds at least one piece{most}, "
@@ -668,8 +650,6 @@ class BufferedTransport(Transport):
     def _contact_units(units: Sequence[str], dock: bool) -> list[str]:
         """The units of a dock (at least two) or an undock (at least one), else
         CommandRejectedError."""
-        from flight.errors import CommandRejectedError
-
         us = list(units)
         if len(us) < (2 if dock else 1):
             raise CommandRejectedError("a dock needs at least two units" if dock
@@ -681,8 +661,6 @@ class BufferedTransport(Transport):
         """Sleep in wall-clock slices of at most 10 ms until :meth:`time` reaches ``t`` (s),
         the clock running ``rate()`` transport seconds per wall second; LinkLostError with
         the message ``lost()`` once the status is LOST."""
-        from flight.errors import LinkLostError
-
         while True:
             if self._status is LinkStatus.LOST:
                 raise LinkLostError(lost())

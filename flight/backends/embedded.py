@@ -1,22 +1,12 @@
 """Which vehicles a hardware backend flies, and the SITL ``fly`` starts for it when simulated.
 
-``transformars fly SWARM --backend cflib|mavlink`` flies real vehicles or the SITL's protocol
-endpoints, decided by the swarm file's transport fields (each unit's ``uri``):
-
-* ``cflib``: every unit without a ``uri`` or with ``udp://127.0.0.1:PORT`` (or ``localhost``)
-  is simulated; ``radio://``, ``usb://`` or ``udp://`` to another host are real Crazyflies.
-* ``mavlink``: every unit without a ``uri`` or with a UDP/TCP address on loopback
-  (``udpout:127.0.0.1:14560``, ``udp:localhost:...``, ``tcp:127.0.0.1:...``) is simulated;
-  serial devices and other hosts are real vehicles.
-
-A swarm file that mixes both is refused (naming the units). For a simulated swarm,
-:func:`start_embedded` starts the SITL (``python -m sim_backend``) and the matching endpoints
-(``python -m sim_backend.crtp`` or ``python -m sim_backend.mavlink``) as child processes on
-free loopback ports, and gives the transport its options and the swarm with the endpoints'
-addresses (the file's loopback ports are not used, so runs never collide). ``fly --no-sim``
-skips all this and flies the file's addresses as they are (e.g. against a running
-``transformars sim SWARM --crtp``).
-"""
+The swarm file's ``uri`` fields decide: for ``cflib`` a unit without one or with
+``udp://127.0.0.1:PORT`` (or ``localhost``) is simulated, ``radio://``, ``usb://`` or another host
+is a real Crazyflie; for ``mavlink`` no ``uri`` or a UDP/TCP loopback address is simulated, serial
+devices and other hosts are real. A file that mixes both is refused. For a simulated swarm,
+:func:`start_embedded` starts the SITL and the matching endpoints as child processes on free
+loopback ports; ``fly --no-sim`` flies the file's addresses as they are. docs/backends.md has the
+details."""
 
 from __future__ import annotations
 

@@ -1,38 +1,12 @@
 """Crazyswarm configuration without ROS: ``crazyflies.yaml`` (Crazyswarm2 fileversion 3, and
 Crazyswarm v1) or a swarm file, read into robots and a swarm model the transports fly.
 
-Crazyswarm2 (``crazyflie/config/crazyflies.yaml``, ``fileversion: 3``)::
-
-    fileversion: 3
-    robots:
-      cf231:
-        enabled: true
-        uri: radio://0/80/2M/E7E7E7E7E7
-        initial_position: [0.0, 0.0, 0.0]
-        type: cf21
-    robot_types:
-      cf21: {...}
-    all: {...}
-
-Crazyswarm v1 (``ros_ws/src/crazyswarm/launch/crazyflies.yaml``)::
-
-    crazyflies:
-      - {id: 1, channel: 100, initialPosition: [1.5, 1.5, 0.0], type: default}
-
-Robots that are not ``enabled`` are left out; the others keep their file order. Every robot
-becomes an independent vehicle of unit type ``cf21`` at its initial position (x, y; the
-vehicles start on the ground), named by its robot name; a v1 robot ``id: 7, channel: 100`` is
-``cf7`` at ``radio://0/100/2M/E7E7E7E707``. The ``firmware_params`` (``group: {name:
-value}``) of ``all``, of the robot's type (``robot_types.<type>``) and of the robot itself
-are merged in that order, the later winning (as Crazyswarm2's ``crazyflie_server`` does), into
-each robot's :attr:`Robot.firmware_params`, which :class:`~flight.crazyswarm.Crazyswarm` sets
-once connected. Only these keys are read; the others (``robot_types`` details,
-``firmware_logging``, ``motion_capture``, ``reference_frame``, ``broadcasts``) are accepted
-and ignored.
-
-A swarm file (``unit_type`` and ``units``) is read by :func:`transformars.swarmfile.load_swarm`
-as it is: its units are the robots, a MARS's units at their cells' centres.
-"""
+Enabled robots keep their file order; each becomes an independent ``cf21`` vehicle at its initial
+position, named by its robot name (a v1 robot ``id: 7, channel: 100`` is ``cf7`` at
+``radio://0/100/2M/E7E7E7E707``). The ``firmware_params`` of ``all``, the robot's type and the robot
+are merged in that order, the later winning (as Crazyswarm2's ``crazyflie_server``), into
+:attr:`Robot.firmware_params`; other keys are accepted and ignored. A swarm file is read by
+:func:`transformars.swarmfile.load_swarm` as it is. docs/crazyswarm.md shows both file formats."""
 
 from __future__ import annotations
 

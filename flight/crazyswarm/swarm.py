@@ -1,25 +1,13 @@
-"""``Crazyswarm()``: the robots of a ``crazyflies.yaml`` (or a swarm file) connected through
-one transport, with the time helper and the input, configured from the environment.
+"""``Crazyswarm()``: the robots of a ``crazyflies.yaml`` (or a swarm file) connected through one
+transport, with the time helper and the input, configured from the environment.
 
-Settings (environment variables; :func:`settings_from_env`), which ``transformars run`` sets:
-
-- ``TRANSFORMARS_CRAZYFLIES``: the ``crazyflies.yaml`` (Crazyswarm2 fileversion 3 or v1) or
-  swarm file (required);
-- ``TRANSFORMARS_BACKEND``: ``sim`` (default; the embedded SITL starts by itself), ``cflib``
-  (loopback ``udp://`` URIs start the SITL's emulated Crazyflies, ``radio://`` ones fly the
-  Crazyflies) or ``mavlink``;
-- ``TRANSFORMARS_SPEED``: SITL seconds per wall second (default 1);
-- ``TRANSFORMARS_LOCKSTEP=1``: the script's sleeps drive the SITL clock (sim backend);
-- ``TRANSFORMARS_LOG``: LOG.csv of the measured states (``t,unit,x,y,...``: ``t`` the
-  transport clock in s, ``unit`` the robot's name), streamed as the states arrive and written
-  sorted when the script ends.
-
-Once connected, each robot's ``firmware_params`` (``all``, its robot type, its own; see
-:mod:`flight.crazyswarm.config`) are set with :meth:`Crazyflie.setParam`, and the robots are
-armed (a Crazyflie 2.1 with default settings arms by itself; the SITL's vehicles are armed for
-it). The swarm closes by itself when the script's process
-ends (``atexit``): the log is written, the links closed, the SITL stopped.
-"""
+Settings (:func:`settings_from_env`, set by ``transformars run``; docs/crazyswarm.md):
+``TRANSFORMARS_CRAZYFLIES`` (the configuration, required), ``TRANSFORMARS_BACKEND`` (``sim``,
+``cflib`` or ``mavlink``), ``TRANSFORMARS_SPEED`` (SITL s per wall s), ``TRANSFORMARS_LOCKSTEP=1``
+and ``TRANSFORMARS_LOG`` (LOG.csv, ``t`` the transport clock in s, ``unit`` the robot's name). Once
+connected, each robot's ``firmware_params`` are set and the robots armed (a Crazyflie 2.1 arms by
+itself); the swarm closes at process exit (``atexit``): the log is written, the links closed, the
+SITL stopped."""
 
 from __future__ import annotations
 
