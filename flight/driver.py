@@ -33,6 +33,7 @@ from flight.params import DriverParams
 from flight.recovery import (
     FaultRecord,
     FleetState,
+    as_fault,
     assess_pieces,
     fault_from_event,
     fault_signature,
@@ -119,8 +120,7 @@ class FlightDriver:
         self.inject = list(inject)
         self.say = on_progress or (lambda _line: None)
         m = ground.tset.manifest
-        faults = {u: (e.get("fault", "none") if isinstance(e.get("fault", "none"), str)
-                      else tuple(e["fault"])) for u, e in (m.get("units") or {}).items()}
+        faults = {u: as_fault(e.get("fault")) for u, e in (m.get("units") or {}).items()}
         origin = tuple(float(v) for v in m.get("origin", (0.0, 0.0, 0.0)))
         self.w = float(m.get("spacing", 1.0))
         model_cm = None

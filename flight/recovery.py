@@ -36,6 +36,7 @@ __all__ = [
     "fault_from_event",
     "fault_signature",
     "merge_fault",
+    "as_fault",
     "unit_efficiency",
     "assess_pieces",
     "plan_recovery",
@@ -200,12 +201,19 @@ def fault_signature(ev: TransportEvent) -> str:
     return str((ev.data or {}).get("signature", Signature.SIMULATOR.value))
 
 
+def as_fault(value: object) -> object:
+    """A fault as ``"none"``, ``"unit"`` or a tuple of rotor indices (from None, a list or a
+    tuple)."""
+    if value in (None, "none", "unit"):
+        return value or "none"
+    return tuple(int(k) for k in value)
+
+
 def merge_fault(old: object, new: object) -> object:
     """The fault of a unit after another one: a whole-unit fault wins, rotors add up."""
-    if old == "unit" or new == "unit":
-        return "unit"
-    rot = set(() if old == "none" else tuple(old)) | set(() if new == "none" else tuple(new))
-    return tuple(sorted(rot)) if rot else "none"
+    from transformars.model import combine_faults
+
+    return combine_faults(as_fault(old), as_fault(new))
 
 
 def unit_efficiency(fault: object, base: Sequence[float] | None, n_rotors: int

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from flight.recovery import as_fault
 from transformars.errors import SwarmFileError
 from transformars.model import UnitType, combine_faults, effective_efficiency
 
@@ -122,13 +123,6 @@ class Frame:
     event: str = ""
 
 
-def _fault(value: object) -> object:
-    """A fault as ``"none"``, ``"unit"`` or a tuple of rotor indices."""
-    if value in (None, "none", "unit"):
-        return value or "none"
-    return tuple(int(k) for k in value)
-
-
 def track_from_trajectories(tset: object, *, name: str, unit_type: UnitType,
                             efficiency: Mapping[str, Sequence[float] | None] | None = None,
                             rate_hz: float = SAMPLE_HZ) -> Track:
@@ -154,8 +148,8 @@ def track_from_trajectories(tset: object, *, name: str, unit_type: UnitType,
     eff = dict(efficiency or {})
     base = {u: tuple(eff.get(u) or (1.0,) * n) for u in ids}
     units = man.get("units", {})
-    faults = tuple((-np.inf, u, _fault(units[u].get("fault")))
-                   for u in ids if _fault(units.get(u, {}).get("fault")) != "none")
+    faults = tuple((-np.inf, u, as_fault(units[u].get("fault")))
+                   for u in ids if as_fault(units.get(u, {}).get("fault")) != "none")
     bodies = tuple((float(b["t0"]), float(b["t1"]), tuple(tuple(g) for g in b["bodies"]))
                    for b in man.get("bodies", []))
     steps = man.get("steps", [])
@@ -238,11 +232,11 @@ def _report_parts(report: Mapping, faults: list) -> tuple[list, list, list]:
     # a mission report lists its faults; every report has the fault events
     for f in report.get("faults", []):
         faults.append((float(f.get("t_fault", f.get("t", 0.0))), str(f["unit"]),
-                       _fault(f["fault"])))
+                       as_fault(f["fault"])))
     for e in report.get("events", []):
         fault = (e.get("data") or {}).get("fault")
         if e.get("kind") == "fault" and fault is not None:
-            faults += [(float(e["t"]), str(u), _fault(fault)) for u in e.get("units", [])]
+            faults += [(float(e["t"]), str(u), as_fault(fault)) for u in e.get("units", [])]
     phases = [(float(a), float(b), f"recovery {k + 1}")
               for k, (a, b) in enumerate(report.get("recoveries", []) or [])]
     events = sorted(((float(e["t"]), f"{e.get('kind', '')}: {e.get('detail') or e.get('kind', '')}")

@@ -954,8 +954,7 @@ class MavlinkTransport(BufferedTransport):
         self._fly(links, srcs)
 
     def emergency_stop(self, units: Sequence[str] | None = None) -> None:
-        """Forced disarm (param2 21196) of ``units`` (None: all) now, sent three times, not awaited.
-        """
+        """Forced disarm (param2 21196) of ``units`` (None: all), sent three times, not awaited."""
         links = (list(self._links.values()) if units is None
                  else [self._links[u] for u in self._known(units)])
         with self._lock:

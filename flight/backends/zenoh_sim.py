@@ -672,7 +672,6 @@ class ZenohSimTransport(BufferedTransport):
         return tuple(us)
 
     def takeoff(self, units: Sequence[str], height_m: float, duration_s: float) -> None:
-        """Take off to ``height_m`` (m, world z) in ``duration_s`` (s). Returns at once."""
         us = self._high_level(units)
         if us:
             self._send(us, P.Takeoff(float(height_m), float(duration_s)))
@@ -720,7 +719,6 @@ class ZenohSimTransport(BufferedTransport):
                                          tuple(map(float, acc)), float(yaw)))
 
     def notify_setpoints_stop(self, units: Sequence[str], remain_valid_ms: int = 100) -> None:
-        """High-level commands reach ``units`` again. Returns at once."""
         us = self._known(units)
         with self._lock:
             for u in us:
@@ -736,7 +734,6 @@ class ZenohSimTransport(BufferedTransport):
         *,
         relative: bool = False,
     ) -> None:
-        """Go to ``goal`` (m) with ``yaw`` (rad) in ``duration_s`` (s). Returns at once."""
         x, y, z = (float(v) for v in goal)
         us = self._high_level(units)
         if us:
