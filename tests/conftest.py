@@ -26,6 +26,15 @@ No helper here decides pass or fail by the wall clock. :func:`poll_until` bounds
 a test that would hang fails instead; its bounds are hang guards (at least ten times the
 nominal duration), never timing assertions. Timing figures live in ``bench/``.
 
+Scheduling: the longest work starts first. With pytest-xdist's ``--dist loadgroup`` (and
+``--no-loadscope-reorder``, pyproject.toml) the workers take the tests (an ``xdist_group``'s
+all at once) in collection order, so :func:`pytest_collection_modifyitems` orders the blocks
+(every test of one ``xdist_group``; the other tests of one module, kept together for their
+module fixtures) longest first, by the wall seconds of their tests in
+``schedule_weights.json`` (per test, measured once on the 2-core machine; tests under 1 s are
+left out). The figures only order the tests: a stale one costs some wall time, never a
+result.
+
 The SITL fixtures are thin: each calls one launcher of ``sim_backend`` or ``flight`` (so that
 the launchers can change behind them) and stops what it started when the test ends.
 """
@@ -33,10 +42,12 @@ the launchers can change behind them) and stops what it started when the test en
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import subprocess
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any, TypeVar
 
 import pytest
@@ -141,6 +152,41 @@ def mavlink_sitl(swarm_path: str, n_units: int, **options: Any) -> Iterator[Any]
 
     with start_mavlink_sitl(swarm_path, n_units, **options) as sim:
         yield sim
+
+
+# ---------------------------------------------------------------- scheduling
+
+_WEIGHTS = Path(__file__).with_name("schedule_weights.json")
+
+
+def _group(item: pytest.Item) -> str | None:
+    """The item's xdist_group name (as pytest-xdist joins several), or None."""
+    names = sorted({str(m.args[0] if m.args else m.kwargs.get("name", "default"))
+                    for m in item.iter_markers("xdist_group")})
+    return "_".join(names) or None
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Longest indivisible work first: an xdist_group runs on one worker, so its length is the
+    sum of its tests' wall seconds (``schedule_weights.json``); the other tests of a module
+    spread over the workers, so that block's length is its longest test's. Blocks in
+    decreasing length (ties: the larger sum first, then the collection order); the tests
+    within a block keep their order."""
+    weights = json.loads(_WEIGHTS.read_text())
+    units: dict[str, list[int]] = {}
+    for k, item in enumerate(items):
+        group = _group(item)
+        key = f"group {group}" if group else f"module {item.nodeid.split('::')[0]}"
+        units.setdefault(key, []).append(k)
+
+    def rank(key: str) -> tuple[float, float, int]:
+        w = [weights.get(items[k].nodeid, 0.0) for k in units[key]]
+        length = sum(w) if key.startswith("group ") else max(w)
+        return (-length, -sum(w), units[key][0])
+
+    order = sorted(units, key=rank)
+    items[:] = [items[k] for key in order for k in units[key]]
 
 
 # ---------------------------------------------------------------- target-search references

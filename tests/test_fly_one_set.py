@@ -24,11 +24,16 @@ import pytest
 
 from flight.log import read_log
 from swarm_configs import scenario_path
+from transformars.cli import main
 from transformars.swarmfile import load_swarm
 
 pytestmark = pytest.mark.integration  # every test here starts processes
 
 FLY = [sys.executable, "-m", "transformars.cli", "fly"]
+HEALTHY = "shape_healthy"
+# the flight of shape_healthy is flown once (module fixture ``flown``) for the two tests that
+# read it; with pytest-xdist they run on one worker
+ONE_HEALTHY_FLIGHT = pytest.mark.xdist_group("fly_one_set_healthy")
 
 
 def _fly(source: str, tmp_path: Path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
@@ -38,6 +43,29 @@ def _fly(source: str, tmp_path: Path, *extra: str) -> tuple[subprocess.Completed
                           timeout=600)
     rep = json.loads(report.read_text()) if report.exists() else {}
     return proc, rep
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory) -> object:
+    """``fly(name)``: ``transformars fly`` on the shipped scenario ``name`` (``_fly``), each
+    flown once per module; (the process, REPORT.json, its folder with LOG.csv)."""
+    done: dict[str, tuple[subprocess.CompletedProcess, dict, Path]] = {}
+
+    def fly(name: str) -> tuple[subprocess.CompletedProcess, dict, Path]:
+        if name not in done:
+            d = tmp_path_factory.mktemp(name)
+            done[name] = (*_fly(str(scenario_path(name)), d), d)
+        return done[name]
+
+    return fly
+
+
+def _cli(capsys: pytest.CaptureFixture, *argv: str) -> tuple[int, str, str]:
+    """``transformars ARGV`` in this process: (exit status, stdout, stderr)."""
+    capsys.readouterr()
+    status = main(list(argv))
+    out, err = capsys.readouterr()
+    return status, out, err
 
 
 def _final_from_log(path: Path) -> dict[str, np.ndarray]:
@@ -79,10 +107,11 @@ def _judge_shape(swarm_path: Path, log: Path, faults: dict[str, object]) -> None
     assert landed_cm >= best - 1e-9, (landed_cm, best)
 
 
-@pytest.mark.parametrize("name", ["shape_dead_unit", "shape_healthy"])
-def test_a_shape_target_is_flown_from_the_ground_to_the_requested_cells(name, tmp_path):
+@pytest.mark.parametrize("name", ["shape_dead_unit",
+                                  pytest.param(HEALTHY, marks=ONE_HEALTHY_FLIGHT)])
+def test_a_shape_target_is_flown_from_the_ground_to_the_requested_cells(name, flown):
     path = scenario_path(name)
-    proc, rep = _fly(str(path), tmp_path)
+    proc, rep, folder = flown(name)
     assert proc.returncode == 0, proc.stderr[-2000:]
     sw = load_swarm(str(path))
     (ground,) = rep["flown"]
@@ -92,7 +121,7 @@ def test_a_shape_target_is_flown_from_the_ground_to_the_requested_cells(name, tm
     w = sw.unit_type.spacing
     assert sorted((round(p[0] / w), round(p[1] / w)) for p in rep["target"].values()) == \
         sorted(tuple(c) for c in sw.target)
-    _judge_shape(path, tmp_path / "LOG.csv", {u.id: u.fault for u in sw.units})
+    _judge_shape(path, folder / "LOG.csv", {u.id: u.fault for u in sw.units})
     # one progress line per step of the ground set
     for k in range(1, ground["steps"] + 1):
         assert f"ground    step {k} of {ground['steps']}" in proc.stdout
@@ -125,24 +154,25 @@ def _dir_sha256(d: Path) -> str:
     return h.hexdigest()
 
 
-def test_trajectories_validate_fly_flies_the_directory_and_refuses_an_edited_one(tmp_path):
-    swarm = str(scenario_path("shape_healthy"))
+@ONE_HEALTHY_FLIGHT
+def test_trajectories_validate_fly_flies_the_directory_and_refuses_an_edited_one(
+        tmp_path, flown, capsys):
+    swarm = str(scenario_path(HEALTHY))
     d = tmp_path / "D"
-    cli = [sys.executable, "-m", "transformars.cli"]
-    subprocess.run([*cli, "trajectories", swarm, "--out", str(d)], check=True,
-                   capture_output=True, timeout=300)
+    # trajectories and validate run in this process (transformars.cli.main, as the command
+    # does); the flights are processes of their own
+    assert _cli(capsys, "trajectories", swarm, "--out", str(d))[0] == 0
     manifest = json.loads((d / "manifest.json").read_text())
     for uid, e in manifest["units"].items():
         assert e["sha256"] == hashlib.sha256((d / e["file"]).read_bytes()).hexdigest(), uid
-    assert subprocess.run([*cli, "validate", str(d)], capture_output=True,
-                          timeout=300).returncode == 0
+    assert _cli(capsys, "validate", str(d))[0] == 0
     proc, rep = _fly(str(d), tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert rep["flown"][0]["phase"] == "ground"
     assert rep["flown"][0]["sha256"] == _dir_sha256(d)
-    # the same set as `fly SWARM` flies (plan, generate and validate once, as trajectories)
-    assert f"set sha256 {_dir_sha256(d)}" in subprocess.run(
-        [*FLY, swarm, "--lockstep"], capture_output=True, text=True, timeout=600).stdout
+    # the same set as `fly SWARM` flies (plan, generate and validate once, as trajectories):
+    # the flight of the swarm file the test above judges
+    assert f"set sha256 {_dir_sha256(d)}" in flown(HEALTHY)[0].stdout
 
     # one coefficient of one CSV changed after generation: refused before take-off
     csv = d / "u1.csv"
@@ -150,8 +180,8 @@ def test_trajectories_validate_fly_flies_the_directory_and_refuses_an_edited_one
     cols = rows[1].split(",")
     cols[1] = repr(float(cols[1]) + 1e-4)  # x^0 of the first piece, +0.1 mm
     csv.write_text("\n".join([rows[0], ",".join(cols), *rows[2:]]) + "\n")
-    val = subprocess.run([*cli, "validate", str(d)], capture_output=True, text=True, timeout=300)
-    assert val.returncode == 1 and "files" in val.stdout.splitlines()[-1]
+    status, out, _ = _cli(capsys, "validate", str(d))
+    assert status == 1 and "files" in out.splitlines()[-1]
     (tmp_path / "REPORT.json").unlink()
     proc, rep = _fly(str(d), tmp_path)
     assert proc.returncode == 1 and rep == {}  # nothing flew, nothing written
@@ -165,13 +195,11 @@ def test_trajectories_validate_fly_flies_the_directory_and_refuses_an_edited_one
     assert proc.returncode == 1 and "files: u1.csv changed" in proc.stderr
 
 
-def test_a_plan_file_is_generated_once_and_flown_as_trajectories_would_write_it(tmp_path):
-    cli = [sys.executable, "-m", "transformars.cli"]
+def test_a_plan_file_is_generated_once_and_flown_as_trajectories_would_write_it(tmp_path,
+                                                                              capsys):
     plan, d = tmp_path / "PLAN.json", tmp_path / "D"
-    subprocess.run([*cli, "plan", str(scenario_path("shape_healthy")), "--json", str(plan)],
-                   check=True, capture_output=True, timeout=300)
-    subprocess.run([*cli, "trajectories", str(plan), "--out", str(d)], check=True,
-                   capture_output=True, timeout=300)
+    assert _cli(capsys, "plan", str(scenario_path(HEALTHY)), "--json", str(plan))[0] == 0
+    assert _cli(capsys, "trajectories", str(plan), "--out", str(d))[0] == 0
     proc, rep = _fly(str(plan), tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert [s["phase"] for s in rep["flown"]] == ["ground"]

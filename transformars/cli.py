@@ -2,7 +2,9 @@
 
 Each subcommand lives in a small module that imports only ``argparse`` at module level and
 defines ``configure(parser)`` and ``run(args) -> int``; its heavy imports (zenoh, cflib,
-matplotlib, ...) happen inside ``run``, so ``transformars cm`` starts fast. Errors of the
+matplotlib, ...) happen inside ``run``. Only the subcommand named on the command line is
+imported and configured (the others are listed with their one-line help), so ``transformars
+cm`` starts fast and a program calling :func:`main` many times pays for one parser. Errors of the
 project (:class:`transformars.errors.TransforMARSError`) become one line on stderr and an exit
 status: 2 for bad input (swarm file, arguments), 1 for anything else that failed. An unexpected
 internal error prints one line naming the command and the input, writes the traceback to a
@@ -14,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 from collections.abc import Sequence
 
@@ -43,8 +46,28 @@ def _load(module: str) -> object | None:
         raise
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
-    """The argument parser and the module of each available subcommand."""
+def _installed(module: str) -> bool:
+    """Whether the package holding ``module`` is installed, found without importing it (the
+    packages are installed whole, so the package stands for its modules)."""
+    return importlib.util.find_spec(module.split(".")[0]) is not None
+
+
+def _chosen(argv: Sequence[str]) -> str | None:
+    """The subcommand ``argv`` names: its first argument that is not an option (the top level
+    has no option but ``--help``)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
+def build_parser(command: str | None = None) -> tuple[argparse.ArgumentParser,
+                                                      dict[str, object]]:
+    """The argument parser and the module of each configured subcommand.
+
+    Parameters
+    ----------
+    command : str or None
+        Configure (import and add the options of) only this subcommand; the others are listed
+        with their one-line help. None configures every subcommand.
+    """
     parser = argparse.ArgumentParser(
         prog="transformars",
         description="Fault-tolerant self-reconfiguration of modular aerial robot systems: "
@@ -53,6 +76,10 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     modules: dict[str, object] = {}
     for name, module, helptext in COMMANDS:
+        if command is not None and name != command:
+            if _installed(module):
+                sub.add_parser(name, help=helptext)
+            continue
         mod = _load(module)
         if mod is None:
             continue
@@ -66,8 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit status."""
     from transformars.errors import SwarmFileError, TransforMARSError
 
-    parser, modules = build_parser()
-    args = parser.parse_args(argv)
+    given = sys.argv[1:] if argv is None else argv
+    parser, modules = build_parser(_chosen(given))
+    args = parser.parse_args(given)
     if args.command is None:
         parser.print_help()
         return 2
@@ -85,7 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         return _closed_pipe()
     except Exception as exc:  # noqa: BLE001 - the one place an unexpected error is reported
-        return _internal_error(args.command, argv if argv is not None else sys.argv[1:], exc)
+        return _internal_error(args.command, given, exc)
 
 
 EXIT_INTERNAL = 3
