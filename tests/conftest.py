@@ -45,8 +45,10 @@ import contextlib
 import json
 import os
 import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -152,6 +154,45 @@ def mavlink_sitl(swarm_path: str, n_units: int, **options: Any) -> Iterator[Any]
 
     with start_mavlink_sitl(swarm_path, n_units, **options) as sim:
         yield sim
+
+
+# ---------------------------------------------------------------- flights shared by tests
+
+ROTOR_FAULT_SWARM = Path(__file__).resolve().parents[1] / "swarm_configs" / \
+    "mission_3x2_rotor_fault.yaml"
+ROTOR_FAULT_FLIGHT = pytest.mark.xdist_group("rotor_fault_flight")
+"""Mark of the tests reading :func:`rotor_fault_flight` (pytest-xdist: one worker flies it)."""
+
+
+@dataclass(frozen=True)
+class Flown:
+    """A finished ``transformars fly`` process and the files it wrote."""
+
+    proc: subprocess.CompletedProcess
+    swarm: Path
+    log: Path
+    report: Path
+    record: Path | None
+
+
+@pytest.fixture(scope="session")
+def rotor_fault_flight(tmp_path_factory: pytest.TempPathFactory) -> Flown:
+    """``transformars fly swarm_configs/mission_3x2_rotor_fault.yaml --lockstep --quiet --log
+    LOG.csv --report REPORT.json --record flight.mcap``, flown once for every test that only
+    reads what it wrote (mark them :data:`ROTOR_FAULT_FLIGHT`). Lock-step with the default
+    seed: the same flight as each output option alone would fly. ``record`` is None without
+    the view extra's mcap (the recording's test is skipped then)."""
+    import importlib.util
+
+    d = tmp_path_factory.mktemp("rotor_fault_flight")
+    log, report = d / "LOG.csv", d / "REPORT.json"
+    record = d / "flight.mcap" if importlib.util.find_spec("mcap") is not None else None
+    proc = subprocess.run(
+        [sys.executable, "-m", "transformars.cli", "fly", str(ROTOR_FAULT_SWARM), "--lockstep",
+         "--quiet", "--log", str(log), "--report", str(report),
+         *(("--record", str(record)) if record is not None else ())],
+        capture_output=True, text=True, timeout=300, cwd=d)  # hang guard: 5-15 s nominal
+    return Flown(proc, ROTOR_FAULT_SWARM, log, report, record)
 
 
 # ---------------------------------------------------------------- scheduling

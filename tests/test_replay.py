@@ -5,14 +5,13 @@ from __future__ import annotations
 import base64
 import io
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("matplotlib")
+from conftest import ROTOR_FAULT_FLIGHT  # noqa: E402
 from PIL import Image  # noqa: E402  (matplotlib brings Pillow)
 
 from flight.replay import frame_at, frame_times, load_track, touching_pieces  # noqa: E402
@@ -113,15 +112,13 @@ def test_touching_pieces():
 
 
 @pytest.mark.integration
-def test_a_flight_log_with_its_report(tmp_path):
+@ROTOR_FAULT_FLIGHT
+def test_a_flight_log_with_its_report(tmp_path, rotor_fault_flight):
     """A lock-step flight's LOG.csv and REPORT.json: the rotor fault in flight appears at its
     time, the pieces follow the docking, the page renders."""
-    swarm = CONFIGS / "mission_3x2_rotor_fault.yaml"
-    log, report = tmp_path / "LOG.csv", tmp_path / "REPORT.json"
-    r = subprocess.run([sys.executable, "-m", "transformars.cli", "fly", str(swarm),
-                        "--lockstep", "--quiet", "--log", str(log), "--report", str(report)],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    flown = rotor_fault_flight  # `fly mission_3x2_rotor_fault.yaml --lockstep --log --report`
+    swarm, log, report = flown.swarm, flown.log, flown.report
+    assert flown.proc.returncode == 0, flown.proc.stderr
     track = load_track(log, swarm=swarm, report=report)
     assert frame_at(track, 23.0).faults["u1"] == "none"
     assert frame_at(track, 25.0).faults["u1"] == (0,)

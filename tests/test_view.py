@@ -23,6 +23,8 @@ import pytest
 pytest.importorskip("viser", reason='the live view needs the view extra: pip install ".[view]"')
 pytest.importorskip("mcap", reason='recording needs the view extra: pip install ".[view]"')
 
+from conftest import ROTOR_FAULT_FLIGHT  # noqa: E402
+
 from sim_backend.launch import free_tcp_port  # noqa: E402
 
 pytestmark = pytest.mark.integration  # every test here starts processes
@@ -192,13 +194,14 @@ def test_sim_view_serves_its_page(tmp_path):
         _stop(proc)
 
 
-def test_fly_record_writes_an_mcap_with_states_setpoints_events_and_cms(tmp_path):
+@ROTOR_FAULT_FLIGHT
+def test_fly_record_writes_an_mcap_with_states_setpoints_events_and_cms(rotor_fault_flight):
     from mcap.reader import make_reader
 
-    rec = tmp_path / "flight.mcap"
-    r = subprocess.run([sys.executable, "-m", "transformars.cli", "fly", str(SWARM),
-                        "--lockstep", "--quiet", "--record", str(rec)],
-                       capture_output=True, text=True, timeout=HANG_S)
+    # `fly mission_3x2_rotor_fault.yaml --lockstep --quiet --record flight.mcap` (with --log
+    # and --report, which tests/test_replay.py reads)
+    rec = rotor_fault_flight.record
+    r = rotor_fault_flight.proc
     assert r.returncode == 0, r.stderr
     topics: dict[str, list] = {}
     with open(rec, "rb") as fh:
