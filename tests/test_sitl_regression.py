@@ -2,10 +2,12 @@
 
 The SITL runs as its own process (``python -m sim_backend``) and the flight side talks to it
 only over Zenoh on a loopback port. The missions with faults in flight run ``transformars fly
-FILE --lockstep`` as a process of its own (exit status, ``--plot``, ``--no-recover``); the
-plain files fly through the function that command runs (:func:`flight.pipeline.fly_prepared`,
-with the same SITL options and LOG.csv writer), in this process, each file planned once for
-both of its flights (point-mass and rigid-body physics); every file, the missions with faults
+FILE --lockstep`` through the command's entry point (:func:`transformars.cli.main`, its exit
+status, ``--plot``, ``--no-recover``) in this process (``fly`` as a process of its own is
+tests/test_backends_e2e.py's, tests/test_replay.py's and others'); the plain files fly
+through the function that command runs (:func:`flight.pipeline.fly_prepared`, with the same
+SITL options and LOG.csv writer), in this process, each file planned once for both of its
+flights (point-mass and rigid-body physics); every file, the missions with faults
 in flight too, flies with rigid-body physics that way. Lock-step (the
 flight side's clock drives the SITL) keeps each run repeatable and independent of the load on
 the machine; the SITL adds measurement noise and link latency so that the checks are not
@@ -25,11 +27,12 @@ ends) and draw the CM plot (``--plot``).
 
 from __future__ import annotations
 
+import contextlib
 import glob
+import io
 import json
 import os
 import subprocess
-import sys
 from collections import defaultdict
 
 import numpy as np
@@ -104,13 +107,22 @@ SCENARIO_CHECKS = {"mission_heart_waypoints": _heart_on_waypoints,
 SEED, NOISE, LATENCY = 7, 0.002, 0.01  # the SITL's seed, noise (m) and latency (s)
 
 
-def _fly(path: str, tmp_path, *extra: str) -> tuple[subprocess.CompletedProcess, dict]:
-    """``transformars fly PATH --lockstep`` with the SITL's noise and latency, as a process."""
+def _fly(path: str, tmp_path, monkeypatch, *extra: str) -> tuple[subprocess.CompletedProcess,
+                                                                  dict]:
+    """``transformars fly PATH --lockstep`` with the SITL's noise and latency, run by the
+    command's entry point in this process (working folder ``tmp_path``): what its process
+    would give (exit status, stdout, stderr) and REPORT.json."""
+    from transformars.cli import main
+
     report, log = tmp_path / "REPORT.json", tmp_path / "LOG.csv"
-    cmd = [sys.executable, "-m", "transformars.cli", "fly", path, "--lockstep",
-           "--sim-noise", str(NOISE), "--sim-latency", str(LATENCY), "--seed", str(SEED),
-           "--report", str(report), "--log", str(log), "--quiet", *extra]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=240, cwd=tmp_path)
+    cmd = ["fly", path, "--lockstep", "--sim-noise", str(NOISE), "--sim-latency", str(LATENCY),
+           "--seed", str(SEED), "--report", str(report), "--log", str(log), "--quiet", *extra]
+    monkeypatch.chdir(tmp_path)
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = main(cmd)
+    proc = subprocess.CompletedProcess(["transformars", *cmd], status, out.getvalue(),
+                                       err.getvalue())
     assert report.exists(), proc.stderr[-2000:]
     return proc, json.loads(report.read_text())
 
@@ -220,9 +232,9 @@ def test_swarm_file_flies_its_reconfiguration_with_rigid_body_physics(path, tmp_
 
 @pytest.mark.integration
 @pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
-def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
+def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path, monkeypatch):
     plot = tmp_path / "cm.png"
-    proc, rep = _fly(path, tmp_path, "--plot", str(plot))
+    proc, rep = _fly(path, tmp_path, monkeypatch, "--plot", str(plot))
     assert proc.returncode == 0, (rep["reason"], proc.stderr[-2000:])
     assert rep["ok"] is True and rep["outcome"] == "completed"
     assert "Traceback" not in proc.stderr
@@ -246,8 +258,8 @@ def test_fault_in_flight_is_recovered_and_the_mission_resumed(path, tmp_path):
 
 @pytest.mark.integration
 @pytest.mark.parametrize("path", FAULTED, ids=[os.path.basename(p)[:-5] for p in FAULTED])
-def test_fault_in_flight_without_recovery_stops_safely(path, tmp_path):
-    proc, rep = _fly(path, tmp_path, "--no-recover")
+def test_fault_in_flight_without_recovery_stops_safely(path, tmp_path, monkeypatch):
+    proc, rep = _fly(path, tmp_path, monkeypatch, "--no-recover")
     assert proc.returncode == 1 and rep["ok"] is False
     assert rep["outcome"] == "failsafe"
     kinds = [e["kind"] for e in rep["events"]]
