@@ -1,5 +1,6 @@
-"""Shared test helpers and fixtures: polling with a clock bound, free loopback ports, and the
-SITLs of each kind (Zenoh, Crazyflie/CRTP, MAVLink).
+"""Shared test helpers and fixtures: polling with a clock bound, free loopback ports, the
+SITLs of each kind (Zenoh, Crazyflie/CRTP, MAVLink), a lock-step flight that several tests
+read (:func:`rotor_fault_flight`), and the order in which the tests start.
 
 Two tiers. The whole suite (``python -m pytest``) is the README's test command and CI's.
 ``python -m pytest -m "not integration"`` is the inner loop: the ``integration`` marker
