@@ -22,10 +22,24 @@ __all__ = ["LOG_HEADER", "StateRecorder", "read_log", "write_outputs", "verdict_
 
 LOG_HEADER = ("t", "unit", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")
 """Columns of LOG.csv."""
+_HEADER_LINE = ",".join(LOG_HEADER) + "\r\n"
 
 
-def _format_row(r: tuple) -> list[str]:
-    return [f"{r[0]:.4f}", r[1], *(f"{x:.5f}" for x in r[2:])]
+_ROW = "{:.4f},{},{:.5f},{:.5f},{:.5f},{:.5f},{:.5f},{:.5f},{:.5f},{:.5f},{:.5f}\r\n"
+"""One LOG.csv line (what ``csv.writer`` writes for the row's formatted fields)."""
+
+
+def _csv_field(text: str) -> str:
+    """``text`` as ``csv.writer`` writes a field (quoted only when it must be)."""
+    if any(c in text for c in ',"\r\n'):
+        return '"' + text.replace('"', '""') + '"'
+    return text
+
+
+def _format_row(r: tuple) -> str:
+    # one format call per row: LOG.csv gets a row per unit per state (50 Hz), formatted
+    # field by field through csv.writer this cost a tenth of a lock-step flight's CPU
+    return _ROW.format(r[0], _csv_field(r[1]), *r[2:])
 
 
 class StateRecorder:
@@ -42,13 +56,12 @@ class StateRecorder:
     def __init__(self, stream_to: str | os.PathLike | None = None) -> None:
         self._lock = threading.Lock()
         self._rows: list[tuple] = []
+        self._lines: list[str] = []  # streaming: each row's formatted line, for write_csv
         self._last_t: dict[str, float] = {}
         self._fh = None
-        self._writer = None
         if stream_to is not None:
             self._fh = open(stream_to, "w", newline="")  # noqa: SIM115 - closed by close()
-            self._writer = csv.writer(self._fh)
-            self._writer.writerow(LOG_HEADER)
+            self._fh.write(_HEADER_LINE)
             self._fh.flush()
 
     def close(self) -> None:
@@ -56,7 +69,7 @@ class StateRecorder:
         with self._lock:
             if self._fh is not None:
                 self._fh.close()
-                self._fh = self._writer = None
+                self._fh = None
 
     def __call__(self, state: UnitState) -> None:
         """Record one state (a repeat of the unit's last measurement time is skipped)."""
@@ -69,8 +82,10 @@ class StateRecorder:
                 return
             self._last_t[state.unit] = row[0]
             self._rows.append(row)
-            if self._writer is not None:
-                self._writer.writerow(_format_row(row))
+            if self._fh is not None:
+                line = _format_row(row)
+                self._lines.append(line)
+                self._fh.write(line)
                 self._fh.flush()
 
     def __len__(self) -> int:
@@ -88,13 +103,16 @@ class StateRecorder:
     def write_csv(self, path: str | os.PathLike) -> int:
         """Write LOG.csv; returns the number of rows written."""
         self.close()
-        rows = self.rows()
+        with self._lock:
+            rows = list(self._rows)
+            lines = list(self._lines)
+        if len(lines) != len(rows):  # not streamed: format them now
+            lines = [_format_row(r) for r in rows]
+        order = sorted(range(len(rows)), key=lambda i: (rows[i][0], rows[i][1]))
         tmp = f"{os.fspath(path)}.tmp"
         with open(tmp, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(LOG_HEADER)
-            for r in rows:
-                w.writerow(_format_row(r))
+            fh.write(_HEADER_LINE)
+            fh.writelines(lines[i] for i in order)
         os.replace(tmp, path)
         return len(rows)
 

@@ -419,8 +419,11 @@ class SimServer:
         unit and as one batch, which counts the events published before it) and the clock."""
         self._publish_events()
         self.last_batch = self._seq + 1
-        batch, singles = self.sim.encode_states(self.last_batch, self.last_event)
-        self._seq += 1 + len(singles)
+        batch, singles = self.sim.encode_states(self.last_batch, self.last_event,
+                                                singles=self.options.unit_states)
+        # the per-unit states are numbered whether published or not (Clock.last_batch and the
+        # flight side's counting of the SITL's messages rely on one numbering)
+        self._seq += 1 + self.sim.n_reporting
         for uid, data in singles:
             pub = self._pub_state.get(uid)
             if pub is not None:

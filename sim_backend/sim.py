@@ -126,6 +126,12 @@ class _Memory:
 
 
 _FLYING = W.FLYING_MODES
+_CRASHED, _LANDED = int(Mode.CRASHED), int(Mode.LANDED)
+_FLAG_BITS = np.array([int(f) for f in (
+    StateFlags.ARMED, StateFlags.AIRBORNE, StateFlags.CRASHED, StateFlags.CM_NONPOSITIVE,
+    StateFlags.FAULTY, StateFlags.LINK_LOST, StateFlags.FAILSAFE, StateFlags.GEOFENCE,
+    StateFlags.EMERGENCY_STOPPED, StateFlags.SILENCED, StateFlags.DOCKED)], dtype=np.int64)
+"""The flag of each row of the boolean table ``Sim._flags`` builds, in its order."""
 
 STREAM_LEVEL_OUT_S = 0.5
 """``COMMANDER_WDT_TIMEOUT_STABILIZE``: SITL s without a streamed setpoint before the
@@ -741,8 +747,8 @@ class Sim:
             self._run_due()
             self.world, evs = W.step(self.world)
             self._world_events(evs)
-            done = self.failsafe & (self.world.mode == Mode.LANDED)
-            if done.any():
+            done = self.failsafe & (self.world.mode == _LANDED) if self.failsafe.any() else None
+            if done is not None and done.any():
                 self.world = W.set_mode(self.world, np.nonzero(done)[0], Mode.LANDED,
                                         armed=False)
                 self.failsafe[done] = False
@@ -791,52 +797,64 @@ class Sim:
 
     # -------------------------------------------------------------- states
 
-    def _flags(self) -> np.ndarray:
-        w = self.world
+    def _flags(self, w: W.World, link_lost: np.ndarray, failsafe: np.ndarray,
+               silenced: np.ndarray) -> np.ndarray:
+        """The StateFlags of every unit of world ``w`` with the link flags given, (n,)."""
         ub = w.ubody
-        f = np.zeros(w.n_units, dtype=np.int64)
-        f |= np.where(w.armed, int(StateFlags.ARMED), 0)
-        f |= np.where(w.airborne[ub], int(StateFlags.AIRBORNE), 0)
-        f |= np.where(w.mode == Mode.CRASHED, int(StateFlags.CRASHED), 0)
-        f |= np.where(w.bcm[ub] <= 0, int(StateFlags.CM_NONPOSITIVE), 0)
-        f |= np.where(self.faulty(), int(StateFlags.FAULTY), 0)
-        f |= np.where(self.link_lost, int(StateFlags.LINK_LOST), 0)
-        f |= np.where(self.failsafe, int(StateFlags.FAILSAFE), 0)
-        f |= np.where(w.outside, int(StateFlags.GEOFENCE), 0)
-        f |= np.where(w.estop, int(StateFlags.EMERGENCY_STOPPED), 0)
-        f |= np.where(self.silenced, int(StateFlags.SILENCED), 0)
-        f |= np.where(w.bcount[ub] > 1, int(StateFlags.DOCKED), 0)
+        bits = np.empty((len(_FLAG_BITS), w.n_units), dtype=bool)
+        bits[0] = w.armed
+        bits[1] = w.airborne[ub]
+        bits[2] = w.mode == _CRASHED
+        bits[3] = w.bcm[ub] <= 0
+        bits[4] = self._declared_faulty | (w.known < 1.0).any(axis=1)
+        bits[5] = link_lost
+        bits[6] = failsafe
+        bits[7] = w.outside
+        bits[8] = w.estop
+        bits[9] = silenced
+        bits[10] = w.bcount[ub] > 1
+        f = _FLAG_BITS @ bits
         if w.config.physics == "rigid":
             f |= int(StateFlags.ROTOR_COMMANDS)
         return f
 
     def _snapshot(self) -> None:
-        w = self.world
-        ub = w.ubody
-        rigid = w.config.physics == "rigid"
-        rp = W.attitudes(w)[:, :2] if rigid else np.zeros((w.n_units, 2))
-        rc = np.zeros((w.n_units, 4))
-        if rigid:  # the first four rotors' allocated commands, as fractions of full thrust
-            k = min(4, w.cmd.shape[1])
-            rc[:, :k] = w.cmd[:, :k] / w.unit_type.max_rotor_thrust
-        self._history.append((w.t, w.meas_pos.copy(), w.meas_vel.copy(), w.byaw[ub].copy(),
-                              w.bcm[ub].copy(), w.bid[ub].copy(), self._flags(),
-                              w.mode.copy(), rp, rc))
+        # what the link will deliver ``latency`` s from now: the world (never modified once
+        # stepped) and copies of the link flags; made into arrays only if it is delivered
+        # (measured(): the states are published at a fraction of the step rate)
+        self._history.append([self.world, self.link_lost.copy(), self.failsafe.copy(),
+                              self.silenced.copy(), None])
+
+    def _measure(self, snap: list) -> tuple:
+        """The arrays of a snapshot (computed once, on first use)."""
+        if snap[4] is None:
+            w, link_lost, failsafe, silenced, _ = snap
+            ub = w.ubody
+            rigid = w.config.physics == "rigid"
+            rp = W.attitudes(w)[:, :2] if rigid else np.zeros((w.n_units, 2))
+            rc = np.zeros((w.n_units, 4))
+            if rigid:  # the first four rotors' allocated commands, as fractions of full thrust
+                k = min(4, w.cmd.shape[1])
+                rc[:, :k] = w.cmd[:, :k] / w.unit_type.max_rotor_thrust
+            snap[4] = (w.t, w.meas_pos, w.meas_vel, w.byaw[ub], w.bcm[ub], w.bid[ub],
+                       self._flags(w, link_lost, failsafe, silenced), w.mode, rp, rc)
+        return snap[4]
 
     def measured(self) -> tuple:
         """The measured snapshot the link delivers now (``latency`` s old).
 
         Returns ``(t, pos (n, 3), vel (n, 3), yaw (n,), cm (n,), body id (n,), flags (n,),
-        mode (n,), roll and pitch (n, 2), rotor commands (n, 4) as fractions of full thrust)``.
+        mode (n,), roll and pitch (n, 2), rotor commands (n, 4) as fractions of full thrust)``
+        (not to be written to).
         """
         if self.options.latency == 0:
             self._snapshot()
-            return self._history[-1]
+            return self._measure(self._history[-1])
         target = self.t - self.options.latency
         for snap in self._history:
-            if snap[0] >= target - 1e-9:
-                return snap
-        return self._history[-1]
+            if snap[0].t >= target - 1e-9:
+                return self._measure(snap)
+        return self._measure(self._history[-1])
 
     def states(self, include_silenced: bool = False) -> list[p.State]:
         """Measured states of every unit as protocol messages (silenced units left out)."""
@@ -854,28 +872,30 @@ class Sim:
             ))
         return out
 
-    def encode_states(self, seq: int = 0, last_event: int = 0
+    def encode_states(self, seq: int = 0, last_event: int = 0, *, singles: bool = True
                       ) -> tuple[bytes, list[tuple[str, bytes]]]:
         """The measured states, encoded at once: (StateBatch bytes, [(unit, State bytes)]).
 
         Byte for byte what ``protocol.encode`` gives for :meth:`states` (silenced units left
         out), built with numpy for large swarms. The batch has header ``seq`` and
         ``StateBatch.last_event`` ``last_event`` (the seq of the last event published before
-        it), unit k of the list ``seq + 1 + k``.
+        it), unit k of the list ``seq + 1 + k``. ``singles=False``: the batch only (the list
+        empty), for a server that publishes no per-unit states.
         """
         t, pos, vel, yaw, cm, bid, flags, mode, rp, rc = self.measured()
         keep = np.nonzero(~self.silenced)[0]
-        rec = np.zeros(len(keep), dtype=_STATE_DTYPE)
-        rec["pos"] = pos[keep]
-        rec["vel"] = vel[keep]
-        rec["yaw"] = yaw[keep]
-        rec["cm"] = cm[keep]
-        rec["body"] = bid[keep] & 0xFFFFFFFF
-        rec["flags"] = flags[keep] & 0xFFFF
-        rec["mode"] = mode[keep]
-        rec["roll"] = rp[keep, 0]
-        rec["pitch"] = rp[keep, 1]
-        rec["rotor_cmd"] = np.rint(np.clip(rc[keep], 0.0, 1.0) * p.ROTOR_CMD_SCALE)
+        sel = keep if len(keep) < self.n_units else slice(None)  # no copies when all report
+        rec = np.empty(len(keep), dtype=_STATE_DTYPE)
+        rec["pos"] = pos[sel]
+        rec["vel"] = vel[sel]
+        rec["yaw"] = yaw[sel]
+        rec["cm"] = cm[sel]
+        rec["body"] = bid[sel] & 0xFFFFFFFF
+        rec["flags"] = flags[sel] & 0xFFFF
+        rec["mode"] = mode[sel]
+        rec["roll"] = rp[sel, 0]
+        rec["pitch"] = rp[sel, 1]
+        rec["rotor_cmd"] = np.rint(np.clip(rc[sel], 0.0, 1.0) * p.ROTOR_CMD_SCALE)
         raw = rec.tobytes()
         size = _STATE_DTYPE.itemsize
         bodies = [raw[i * size:(i + 1) * size] for i in range(len(keep))]
@@ -886,14 +906,20 @@ class Sim:
             p.StateBatch._S.pack(t, len(keep), last_event & 0xFFFFFFFF),
             *(x for i, k in enumerate(keep) for x in (prefix[k], bodies[i])),
         ])
+        if not singles:
+            return batch, []
         tb = p.State._T.pack(t)
-        singles = [
+        return batch, [
             (self.ids[k], p.HEADER.pack(p.MAGIC, p.PROTOCOL_VERSION, int(p.MsgType.STATE),
                                         (seq + 1 + i) & 0xFFFFFFFF) + prefix[k] + tb
              + bodies[i])
             for i, k in enumerate(keep)
         ]
-        return batch, singles
+
+    @property
+    def n_reporting(self) -> int:
+        """Units whose states are published (the silenced ones are not)."""
+        return self.n_units - int(np.count_nonzero(self.silenced))
 
     def unit_links(self, wall_now: float) -> list[p.UnitLink]:
         """Per-unit link status (silenced units left out)."""

@@ -103,8 +103,12 @@ def _wrap(a: np.ndarray | float) -> np.ndarray | float:
 
 def _unit_arms(world: World) -> np.ndarray:
     """Unit centres relative to their body's centre of mass, world frame, shape (n, 3), m."""
-    R = world.brot[world.ubody]
-    return R[:, :, 0] * world.offset[:, 0:1] + R[:, :, 1] * world.offset[:, 1:2]
+    return _arms(world.brot[world.ubody], world.offset)
+
+
+def _arms(R: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """``R @ (offset, 0)`` row by row: R (n, 3, 3), offset (n, 2) -> (n, 3)."""
+    return R[:, :, 0] * offset[:, 0:1] + R[:, :, 1] * offset[:, 1:2]
 
 
 def unit_positions(world: World) -> np.ndarray:
@@ -472,6 +476,12 @@ def set_mode(world: World, units: np.ndarray | list[int], mode: Mode, *,
     return w
 
 
+# the modes the step compares with, as plain ints (an IntEnum member costs an attribute
+# lookup and a conversion in every numpy comparison, and the step makes a dozen per call)
+_HOVER, _STREAM, _LANDING, _LANDED = int(Mode.HOVER), int(Mode.STREAM), int(Mode.LANDING), \
+    int(Mode.LANDED)
+_CRASHED, _FALLING, _IDLE = int(Mode.CRASHED), int(Mode.FALLING), int(Mode.IDLE)
+
 _D1 = np.arange(1, 8, dtype=float)
 _D2 = np.arange(2, 8, dtype=float) * np.arange(1, 7, dtype=float)
 
@@ -519,7 +529,10 @@ def _noise(world: World, n: int) -> tuple[np.ndarray, np.ndarray]:
     if cfg.noise == 0.0 and cfg.vel_noise == 0.0:
         return np.zeros((n, 3)), np.zeros((n, 3))
     rng = np.random.default_rng((cfg.seed, world.n_steps))
-    return rng.normal(0.0, cfg.noise, (n, 3)), rng.normal(0.0, cfg.vel_noise, (n, 3))
+    pos = rng.normal(0.0, cfg.noise, (n, 3))
+    # the velocity noise is drawn after the position noise: without it, nothing to draw
+    vel = rng.normal(0.0, cfg.vel_noise, (n, 3)) if cfg.vel_noise > 0 else np.zeros((n, 3))
+    return pos, vel
 
 
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -594,21 +607,21 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
         sp[plan_units] = vals
         fin = plan_units[done]
         if len(fin):
-            landing = fin[mode[fin] == Mode.LANDING]
-            moving = fin[mode[fin] != Mode.LANDING]
+            landing = fin[mode[fin] == _LANDING]
+            moving = fin[mode[fin] != _LANDING]
             world.plans.hold[moving, :3] = sp[moving, 0:3]
             world.plans.hold[moving, 3] = sp[moving, 9]
-            mode[moving] = int(Mode.HOVER)
+            mode[moving] = _HOVER
             if len(landing):
-                mode[landing] = int(Mode.LANDED)
+                mode[landing] = _LANDED
                 events.append(WorldEvent(EventKind.LANDED, t, tuple(int(u) for u in landing),
                                          "landing finished, motors off"))
-    hov = np.nonzero(mode == Mode.HOVER)[0]
+    hov = np.nonzero(mode == _HOVER)[0]
     if len(hov):
         sp[hov, 0:3] = world.plans.hold[hov, :3]
         sp[hov, 3:9] = 0.0
         sp[hov, 9] = world.plans.hold[hov, 3]
-    st = np.nonzero(mode == Mode.STREAM)[0]
+    st = np.nonzero(mode == _STREAM)[0]
     if len(st):
         sp[st] = world.plans.stream[st]
 
@@ -675,7 +688,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
         crash = below & (impact > cfg.crash_speed)
         for b in np.nonzero(crash)[0]:
             members = np.nonzero(ub == b)[0]
-            mode[members] = int(Mode.CRASHED)
+            mode[members] = _CRASHED
             events.append(WorldEvent(
                 EventKind.CRASH, t + h, tuple(int(u) for u in members),
                 f"body {int(world.bid[b])} hit the ground at {impact[b]:.2f} m/s"
@@ -690,30 +703,25 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
             bomega[below] = 0.0
         # an unpowered body that came down softly rests there, motors off
         rest = below & ~crash
-        fall_units = rest[ub] & (mode == Mode.FALLING)
-        mode[fall_units] = int(Mode.IDLE)
+        fall_units = rest[ub] & (mode == _FALLING)
+        mode[fall_units] = _IDLE
     # units of an airborne body that cannot fly are falling
     air = bpos[:, 2] > cfg.ground_z + AIRBORNE_HEIGHT
     lost = ~flying
     if rigid:  # tumbled: the firmware stops the motors (as the Crazyflie supervisor does)
         lost = lost | (brot[:, 2, 2] < math.cos(cfg.tumble_angle))
-    falling = (air & lost)[ub] & (mode != Mode.CRASHED)
-    mode[falling] = int(Mode.FALLING)
-
-    new = replace(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
-                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw,
-                  brot=brot, bomega=bomega, motor=motion.motor, cmd=motion.cmd,
-                  wind=motion.wind, binteg=motion.att_integral)
+    falling = (air & lost)[ub] & (mode != _CRASHED)
+    mode[falling] = _FALLING
 
     # 6. collisions and the geofence, on the new positions
-    pos = unit_positions(new)
+    pos = bpos[ub] + _arms(brot[ub], world.offset)
     if B > 1 and air.any():
         pairs = _pairs_within(pos, ut.spacing - cfg.collision_tolerance, cfg.collision_height)
     else:  # units of one body never collide, nor do bodies resting on the ground
         pairs = np.zeros((0, 2), dtype=int)
     now: set[tuple[int, int]] = set()
     if len(pairs):
-        nub = new.ubody
+        nub = ub
         diff = nub[pairs[:, 0]] != nub[pairs[:, 1]]
         pairs = pairs[diff]
         up = air[nub[pairs[:, 0]]] | air[nub[pairs[:, 1]]]
@@ -738,8 +746,22 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
                     f"{world.ids[u]} at ({pos[u, 0]:.2f}, {pos[u, 1]:.2f}, {pos[u, 2]:.2f})"
                     for u in fresh[:8]),
             ))
-    new = replace(new, outside=outside, colliding=frozenset(now))
+    new = _evolve(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
+                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw,
+                  brot=brot, bomega=bomega, motor=motion.motor, cmd=motion.cmd,
+                  wind=motion.wind, binteg=motion.att_integral, outside=outside,
+                  colliding=world.colliding if now == world.colliding else frozenset(now))
     return new, events
+
+
+def _evolve(world: World, **changes: object) -> World:
+    """``dataclasses.replace(world, **changes)`` without running ``World.__init__`` (which
+    checks nothing): :func:`step` makes a new world every step, and ``replace`` of its 37
+    fields cost about a tenth of a lock-step flight's step."""
+    new = object.__new__(World)
+    new.__dict__.update(world.__dict__)  # a frozen dataclass keeps its fields in __dict__
+    new.__dict__.update(changes)
+    return new
 
 
 # ------------------------------------------------------------------------------ topology
