@@ -349,6 +349,10 @@ def unit_id_from_key(key: str) -> str | None:
 # --------------------------------------------------------------------------- primitives
 
 
+_VALID_NAMES: dict[bytes, str] = {}
+"""Length-prefixed unit ids already decoded and validated by :meth:`_Reader.name`."""
+
+
 class _Reader:
     __slots__ = ("buf", "pos")
 
@@ -379,8 +383,20 @@ class _Reader:
             raise ProtocolError("string", f"string is not UTF-8: {exc}") from None
 
     def name(self) -> str:
+        # a receiver decodes the same few unit ids in every state batch: those already found
+        # valid are looked up by their bytes (the length byte included) instead of decoded and
+        # checked again
+        end = self.pos + 1 + (self.buf[self.pos] if self.pos < len(self.buf) else 0)
+        raw = self.buf[self.pos:end]
+        s = _VALID_NAMES.get(raw)
+        if s is not None:
+            self.pos = end
+            return s
         s = self.string()
         validate_name(s, "unit id")
+        if len(_VALID_NAMES) >= 4096:
+            _VALID_NAMES.clear()
+        _VALID_NAMES[raw] = s
         return s
 
     def names(self) -> tuple[str, ...]:
@@ -894,6 +910,8 @@ class Shutdown:
 
 
 _STATE_BODY = struct.Struct("<3f3fffIHBff4H")
+_MODES = {int(m): m for m in Mode}
+_STATE_FLAGS: dict[int, StateFlags] = {}
 ROTOR_CMD_SCALE = 65535
 """``State.rotor_cmd`` on the wire: u16, command / max rotor thrust times this."""
 
@@ -957,12 +975,17 @@ class State:
     @classmethod
     def _unpack_body(cls, r: _Reader, unit: str, t: float) -> State:
         v = r.take(_STATE_BODY)
-        try:
-            mode = Mode(v[10])
-        except ValueError:
-            raise ProtocolError("value", f"unknown mode {v[10]}") from None
-        return cls(unit, t, tuple(v[0:3]), tuple(v[3:6]), v[8], StateFlags(v[9]), v[6], v[7],
-                   mode, v[11], v[12], tuple(c / ROTOR_CMD_SCALE for c in v[13:17]))
+        mode = _MODES.get(v[10])
+        if mode is None:
+            raise ProtocolError("value", f"unknown mode {v[10]}")
+        flags = _STATE_FLAGS.get(v[9])
+        if flags is None:  # an IntFlag call costs microseconds; the values seen are few
+            if len(_STATE_FLAGS) >= 4096:
+                _STATE_FLAGS.clear()
+            flags = _STATE_FLAGS[v[9]] = StateFlags(v[9])
+        k = ROTOR_CMD_SCALE
+        return cls(unit, t, v[0:3], v[3:6], v[8], flags, v[6], v[7], mode, v[11], v[12],
+                   (v[13] / k, v[14] / k, v[15] / k, v[16] / k))
 
     @classmethod
     def _unpack(cls, r: _Reader) -> State:

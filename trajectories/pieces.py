@@ -7,6 +7,7 @@ layout of the uav_trajectories CSV files and of the Crazyflie's Poly4D pieces.
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
@@ -171,6 +172,8 @@ class PiecewisePolynomial:
         ndarray, shape (4,) or (m, 4)
         """
         scalar = np.ndim(t) == 0
+        if scalar and derivative in (0, 1, 2, 3) and float(t) == float(t):  # not NaN
+            return self._evaluate_at(float(t), derivative)
         ts = np.atleast_1d(np.asarray(t, dtype=float))
         starts = self.start_times
         idx = np.clip(np.searchsorted(starts, ts, side="right") - 1, 0, len(starts) - 1)
@@ -181,6 +184,33 @@ class PiecewisePolynomial:
             outside = (ts < 0.0) | (ts > self.duration)
             out[outside] = 0.0
         return out[0] if scalar else out
+
+    @cached_property
+    def _scalar_tables(self) -> tuple[list[float], list[float], float, list[list]]:
+        """Start times, durations, total duration and the coefficient rows of every piece
+        for derivatives 0..3, as Python floats (for :meth:`_evaluate_at`)."""
+        c = self.coeff_array
+        return (self.start_times.tolist(), self.durations.tolist(), self.duration,
+                [derivative_coeffs(c, d).tolist() for d in range(4)])
+
+    def _evaluate_at(self, t: float, derivative: int) -> np.ndarray:
+        """:meth:`evaluate` at one time, in Python floats: the flight side evaluates every
+        unit's plan every tick, and a dozen numpy calls on (4,) arrays cost ten times more.
+        The same operations in the same order as :func:`_horner` (no fused multiply-add
+        there either), so the same result to the bit."""
+        starts, durations, total, coeffs = self._scalar_tables
+        k = min(max(bisect_right(starts, t) - 1, 0), len(starts) - 1)
+        tau = t - starts[k]
+        tau = 0.0 if tau <= 0.0 else min(tau, durations[k])  # as np.clip: -0.0 becomes 0.0
+        out = []
+        for row in coeffs[derivative][k]:
+            v = row[7]
+            for j in range(6, -1, -1):
+                v = v * tau + row[j]
+            out.append(v)
+        if derivative > 0 and (t < 0.0 or t > total):
+            return np.zeros(4)
+        return np.array(out)
 
     def sample(self, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
         """Poses at ``rate_hz`` from 0 to the end (the end included).

@@ -138,6 +138,7 @@ def piece_rows(pieces: Sequence[Any]) -> np.ndarray:
 
 
 _AIRBORNE, _FAULTY = int(P.StateFlags.AIRBORNE), int(P.StateFlags.FAULTY)
+_ROTOR_COMMANDS = int(P.StateFlags.ROTOR_COMMANDS)
 _MODE_NAMES = {int(m): m.name.lower() for m in P.Mode}
 _SUPERVISOR_FLAGS = int(P.StateFlags.ARMED | P.StateFlags.AIRBORNE | P.StateFlags.CRASHED
                         | P.StateFlags.EMERGENCY_STOPPED)
@@ -603,8 +604,7 @@ class ZenohSimTransport(BufferedTransport):
             mode=P.Mode(s.mode).name.lower() if mode is None else mode,
             roll=float(s.roll),
             pitch=float(s.pitch),
-            rotor_cmd=(tuple(float(c) for c in s.rotor_cmd)
-                       if f & P.StateFlags.ROTOR_COMMANDS else ()),
+            rotor_cmd=tuple(map(float, s.rotor_cmd)) if f & _ROTOR_COMMANDS else (),
             # the SITL models no battery: a charged Crazyflie battery, on battery power
             supervisor=supervisor_info(f, int(s.mode)),
             battery_v=NOMINAL_VBAT_V, pm_state=int(PmState.BATTERY),
