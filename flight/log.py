@@ -48,9 +48,10 @@ class StateRecorder:
     Parameters
     ----------
     stream_to : str or os.PathLike, optional
-        LOG.csv to append every row to as it arrives, flushed at once, so that a killed
-        process (``kill -9``) leaves a parseable log of the flight so far; :meth:`write_csv`
-        at the end rewrites it sorted.
+        LOG.csv to append every row to as it arrives, flushed once the rows of a measurement
+        time are in (when the first row of a later time comes), so that a killed process
+        (``kill -9``) leaves a parseable log of the flight so far (but for its last state
+        batch); :meth:`write_csv` at the end rewrites it sorted.
     """
 
     def __init__(self, stream_to: str | os.PathLike | None = None) -> None:
@@ -58,6 +59,7 @@ class StateRecorder:
         self._rows: list[tuple] = []
         self._lines: list[str] = []  # streaming: each row's formatted line, for write_csv
         self._last_t: dict[str, float] = {}
+        self._written_t = float("nan")  # time of the rows written since the last flush
         self._fh = None
         if stream_to is not None:
             self._fh = open(stream_to, "w", newline="")  # noqa: SIM115 - closed by close()
@@ -85,8 +87,10 @@ class StateRecorder:
             if self._fh is not None:
                 line = _format_row(row)
                 self._lines.append(line)
+                if row[0] != self._written_t:  # a flush (a write call) per time, not per row
+                    self._fh.flush()
+                    self._written_t = row[0]
                 self._fh.write(line)
-                self._fh.flush()
 
     def __len__(self) -> int:
         with self._lock:

@@ -94,7 +94,10 @@ _DYNAMICS: dict[str, Dynamics] = {"point": dynamics_point.advance, "rigid": dyna
 
 def _rot(yaw: np.ndarray, xy: np.ndarray) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
+    out = np.empty((len(xy), 2))
+    out[:, 0] = c * xy[:, 0] - s * xy[:, 1]
+    out[:, 1] = s * xy[:, 0] + c * xy[:, 1]
+    return out
 
 
 def _wrap(a: np.ndarray | float) -> np.ndarray | float:
@@ -563,10 +566,22 @@ def _pairs_within(pos: np.ndarray, r: float, h: float) -> np.ndarray:
     return np.sort(cand[ok], axis=1)
 
 
+_SUM_INDEX: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
 def _body_sums(ub: np.ndarray, X: np.ndarray, B: int) -> np.ndarray:
     """Per-body column sums of X (n, C): one bincount over (body, column) pairs, (B, C)."""
     C = X.shape[1]
-    idx = (ub[:, None] * C + np.arange(C)[None, :]).ravel()
+    # the (body, column) index stays the same while the bodies do: remembered for the
+    # array ``ub`` (a world's ubody or uctl, replaced, never written, on every topology change)
+    hit = _SUM_INDEX.get((id(ub), C))
+    if hit is not None and hit[0] is ub:
+        idx = hit[1]
+    else:
+        idx = (ub[:, None] * C + np.arange(C)[None, :]).ravel()
+        if len(_SUM_INDEX) >= 16:
+            _SUM_INDEX.clear()
+        _SUM_INDEX[(id(ub), C)] = (ub, idx)
     return np.bincount(idx, weights=X.ravel(), minlength=B * C).reshape(B, C)
 
 
@@ -736,7 +751,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
             ))
     outside = world.outside
     if cfg.geofence is not None:
-        lo, hi = np.asarray(cfg.geofence[0]), np.asarray(cfg.geofence[1])
+        lo, hi = cfg.geofence
         outside = ((pos < lo) | (pos > hi)).any(axis=1)
         fresh = np.nonzero(outside & ~world.outside)[0]
         if len(fresh):

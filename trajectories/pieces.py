@@ -171,7 +171,7 @@ class PiecewisePolynomial:
         -------
         ndarray, shape (4,) or (m, 4)
         """
-        scalar = np.ndim(t) == 0
+        scalar = isinstance(t, (float, int, np.floating, np.integer)) or np.ndim(t) == 0
         if scalar and derivative in (0, 1, 2, 3) and float(t) == float(t):  # not NaN
             return self._evaluate_at(float(t), derivative)
         ts = np.atleast_1d(np.asarray(t, dtype=float))
