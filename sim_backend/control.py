@@ -27,8 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["AttitudeGains", "cross_rows", "se3_wrench", "physical_columns", "gram_inverse",
-           "allocate", "vee_error"]
+__all__ = ["AttitudeGains", "cross_rows", "norm_rows", "se3_wrench", "physical_columns",
+           "gram_inverse", "allocate", "vee_error"]
 
 _E3 = np.array([0.0, 0.0, 1.0])
 
@@ -68,18 +68,28 @@ class AttitudeGains:
 
 def cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise cross product of (B, 3) arrays (np.cross is slow on short rows)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     return out
 
 
+def norm_rows(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm of every row of ``x`` (B, k): what ``np.linalg.norm(x, axis=1)``
+    computes, the same operations, without its argument handling (a tenth of the cost on
+    a few rows)."""
+    return np.sqrt(np.add.reduce(x * x, axis=1))
+
+
 def vee_error(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
     """Attitude error ``e_R = vee(R_d^T R - R^T R_d) / 2``, shape (B, 3)."""
     E = np.einsum("bji,bjk->bik", Rd, R)  # Rd^T R
-    return 0.5 * np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0],
-                           E[:, 1, 0] - E[:, 0, 1]], axis=1)
+    out = np.empty((len(E), 3))
+    out[:, 0] = E[:, 2, 1] - E[:, 1, 2]
+    out[:, 1] = E[:, 0, 2] - E[:, 2, 0]
+    out[:, 2] = E[:, 1, 0] - E[:, 0, 1]
+    return 0.5 * out
 
 
 def se3_wrench(
@@ -130,13 +140,18 @@ def se3_wrench(
     fh = np.hypot(F[:, 0], F[:, 1])
     lim = np.tan(g.max_tilt) * fz
     k = np.where(fh > lim, lim / np.maximum(fh, 1e-12), 1.0)
-    F = np.stack([F[:, 0] * k, F[:, 1] * k, fz], axis=1)
-    b3 = F / np.linalg.norm(F, axis=1)[:, None]
-    b1c = np.stack([np.cos(yaw_d), np.sin(yaw_d), np.zeros_like(yaw_d)], axis=1)
+    F[:, 0] *= k
+    F[:, 1] *= k
+    F[:, 2] = fz
+    b3 = F / norm_rows(F)[:, None]
+    b1c = np.zeros((len(F), 3))
+    b1c[:, 0] = np.cos(yaw_d)
+    b1c[:, 1] = np.sin(yaw_d)
     b2 = cross_rows(b3, b1c)
-    b2 /= np.maximum(np.linalg.norm(b2, axis=1), 1e-12)[:, None]
+    b2 /= np.maximum(norm_rows(b2), 1e-12)[:, None]
     b1 = cross_rows(b2, b3)
-    Rd = np.stack([b1, b2, b3], axis=2)
+    Rd = np.empty((len(F), 3, 3))  # columns b1, b2, b3
+    Rd[:, :, 0], Rd[:, :, 1], Rd[:, :, 2] = b1, b2, b3
     thrust = np.einsum("bi,bi->b", F, R[:, :, 2])
     eR = vee_error(R, Rd)
     Jw = np.einsum("bij,bj->bi", J, omega)

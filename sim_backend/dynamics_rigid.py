@@ -23,11 +23,19 @@ tumbled (the world stops its motors, as the Crazyflie supervisor does).
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim_backend.control import AttitudeGains, allocate, cross_rows, gram_inverse, se3_wrench
+from sim_backend.control import (
+    AttitudeGains,
+    allocate,
+    cross_rows,
+    gram_inverse,
+    norm_rows,
+    se3_wrench,
+)
 from sim_backend.dynamics import BodyMotion, BodyTargets
 
 if TYPE_CHECKING:
@@ -62,7 +70,7 @@ def body_inertia(offsets: np.ndarray, unit_mass: float, unit_inertia: np.ndarray
 
 def rodrigues(phi: np.ndarray) -> np.ndarray:
     """Rotation matrices of the rotation vectors ``phi`` (B, 3), rad: exp([phi]x)."""
-    th = np.linalg.norm(phi, axis=1)
+    th = norm_rows(phi)
     small = th < 1e-9
     ts = np.where(small, 1.0, th)
     a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ts) / ts)
@@ -141,6 +149,14 @@ def group_frames(world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
     return body, count * ut.mass, inertia, world.rcol + shift * world.rcol[:, :, :1]
 
 
+@functools.lru_cache(maxsize=16)
+def _gains(kp: float, kd: float, att_freq: float, att_damping: float,
+           max_tilt: float) -> AttitudeGains:
+    """The controller gains of a configuration (frozen: made once, not every step)."""
+    return AttitudeGains(kp=kp, kd=kd, att_freq=att_freq, att_damping=att_damping,
+                         max_tilt=max_tilt)
+
+
 def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     """One step of ``h`` s of every body (pure; see the module docstring)."""
     cfg = world.config
@@ -165,8 +181,7 @@ def advance(world: World, targets: BodyTargets, h: float) -> BodyMotion:
     uc, G = world.uctl, world.n_groups
     Rg, Wg = Rm[gbody], Wm[gbody]
     yaw = np.arctan2(Rg[:, 1, 0], Rg[:, 0, 0])
-    gains = AttitudeGains(kp=cfg.kp, kd=cfg.kd, att_freq=cfg.att_freq,
-                          att_damping=cfg.att_damping, max_tilt=cfg.max_tilt)
+    gains = _gains(cfg.kp, cfg.kd, cfg.att_freq, cfg.att_damping, cfg.max_tilt)
     integ = np.where(targets.powered[:, None], world.binteg, 0.0)
     thrust, torque, integ = se3_wrench(
         Rg, Wg, ginertia, gmass, targets.meas_pos, targets.meas_vel, targets.pos,
