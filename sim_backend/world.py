@@ -493,16 +493,18 @@ def _eval_plans(world: World, idx: np.ndarray, t: float) -> tuple[np.ndarray, np
     """Setpoints (len(idx), 10) of the plan units ``idx`` at time t, and which have ended."""
     P = world.plans
     scale = P.scale[idx]
-    total = P.end[idx, np.maximum(P.n[idx] - 1, 0)]
+    last = np.maximum(P.n[idx] - 1, 0)  # the last piece
+    end = P.end[idx]
+    rows = np.arange(len(idx))
+    total = end[rows, last]
     tau = (t - P.t0[idx]) / scale
     done = tau >= total
     tau = np.clip(tau, 0.0, total)
     rev = P.reverse[idx]
-    tau = np.where(rev, total - tau, tau)
-    end = P.end[idx]
-    k = np.minimum((end <= tau[:, None]).sum(axis=1), P.n[idx] - 1)
-    k = np.maximum(k, 0)
-    rows = np.arange(len(idx))
+    backwards = rev.any()
+    if backwards:
+        tau = np.where(rev, total - tau, tau)
+    k = np.minimum((end <= tau[:, None]).sum(axis=1), last)
     start = np.where(k > 0, end[rows, np.maximum(k - 1, 0)], 0.0)
     s = tau - start
     c = P.coef[idx, k]  # (m, 4, 8)
@@ -511,8 +513,10 @@ def _eval_plans(world: World, idx: np.ndarray, t: float) -> tuple[np.ndarray, np
     pw[:, 1:] = s[:, None]
     np.cumprod(pw, axis=1, out=pw)  # s^0 .. s^7
     pos = np.einsum("mak,mk->ma", c, pw) + P.shift[idx]
-    sign = np.where(rev, -1.0, 1.0)[:, None]
-    vel = np.einsum("mak,mk->ma", c[:, :, 1:] * _D1, pw[:, :7]) * sign / scale[:, None]
+    vel = np.einsum("mak,mk->ma", c[:, :, 1:] * _D1, pw[:, :7])
+    if backwards:
+        vel *= np.where(rev, -1.0, 1.0)[:, None]
+    vel /= scale[:, None]
     acc = np.einsum("mak,mk->ma", c[:, :, 2:] * _D2, pw[:, :6]) / (scale[:, None] ** 2)
     out = np.empty((len(idx), 10))
     out[:, 0:3] = pos[:, :3]
@@ -553,6 +557,8 @@ def _pairs_within(pos: np.ndarray, r: float, h: float) -> np.ndarray:
         i, j = ij
         d = pos[j] - pos[i]
         ok = (d[:, 0] ** 2 + d[:, 1] ** 2 < r * r) & (np.abs(d[:, 2]) < h)
+        if not ok.any():  # the common case: nothing near
+            return np.zeros((0, 2), dtype=int)
         return np.stack([i[ok], j[ok]], axis=1)
     from scipy.spatial import cKDTree
 
