@@ -16,6 +16,8 @@ import os
 import threading
 from typing import Any
 
+import numpy as np
+
 from flight.transport import UnitState
 
 __all__ = ["LOG_HEADER", "StateRecorder", "read_log", "write_outputs", "verdict_line"]
@@ -75,10 +77,10 @@ class StateRecorder:
 
     def __call__(self, state: UnitState) -> None:
         """Record one state (a repeat of the unit's last measurement time is skipped)."""
-        p, v = state.position, state.velocity
-        row = (float(state.t), state.unit, float(p[0]), float(p[1]), float(p[2]),
-               float(v[0]), float(v[1]), float(v[2]), float(state.roll), float(state.pitch),
-               float(state.yaw))
+        x, y, z = np.asarray(state.position, dtype=float).tolist()
+        vx, vy, vz = np.asarray(state.velocity, dtype=float).tolist()
+        row = (float(state.t), state.unit, x, y, z, vx, vy, vz, float(state.roll),
+               float(state.pitch), float(state.yaw))
         with self._lock:
             if self._last_t.get(state.unit) == row[0]:
                 return

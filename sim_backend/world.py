@@ -126,9 +126,9 @@ def unit_velocities(world: World) -> np.ndarray:
 
 
 def _unit_velocities(world: World, arms: np.ndarray) -> np.ndarray:
-    v = world.bvel[world.ubody]
+    v = world.bvel[world.ubody]  # a new array (fancy indexing)
     if world.config.physics == "point":
-        return v.copy()
+        return v
     b = world.ubody
     w = np.einsum("nij,nj->ni", world.brot[b], world.bomega[b])
     return v + cross_rows(w, arms)
