@@ -94,7 +94,10 @@ _DYNAMICS: dict[str, Dynamics] = {"point": dynamics_point.advance, "rigid": dyna
 
 def _rot(yaw: np.ndarray, xy: np.ndarray) -> np.ndarray:
     c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([c * xy[:, 0] - s * xy[:, 1], s * xy[:, 0] + c * xy[:, 1]], axis=1)
+    out = np.empty((len(xy), 2))
+    out[:, 0] = c * xy[:, 0] - s * xy[:, 1]
+    out[:, 1] = s * xy[:, 0] + c * xy[:, 1]
+    return out
 
 
 def _wrap(a: np.ndarray | float) -> np.ndarray | float:
@@ -103,8 +106,12 @@ def _wrap(a: np.ndarray | float) -> np.ndarray | float:
 
 def _unit_arms(world: World) -> np.ndarray:
     """Unit centres relative to their body's centre of mass, world frame, shape (n, 3), m."""
-    R = world.brot[world.ubody]
-    return R[:, :, 0] * world.offset[:, 0:1] + R[:, :, 1] * world.offset[:, 1:2]
+    return _arms(world.brot[world.ubody], world.offset)
+
+
+def _arms(R: np.ndarray, offset: np.ndarray) -> np.ndarray:
+    """``R @ (offset, 0)`` row by row: R (n, 3, 3), offset (n, 2) -> (n, 3)."""
+    return R[:, :, 0] * offset[:, 0:1] + R[:, :, 1] * offset[:, 1:2]
 
 
 def unit_positions(world: World) -> np.ndarray:
@@ -119,9 +126,9 @@ def unit_velocities(world: World) -> np.ndarray:
 
 
 def _unit_velocities(world: World, arms: np.ndarray) -> np.ndarray:
-    v = world.bvel[world.ubody]
+    v = world.bvel[world.ubody]  # a new array (fancy indexing)
     if world.config.physics == "point":
-        return v.copy()
+        return v
     b = world.ubody
     w = np.einsum("nij,nj->ni", world.brot[b], world.bomega[b])
     return v + cross_rows(w, arms)
@@ -472,6 +479,12 @@ def set_mode(world: World, units: np.ndarray | list[int], mode: Mode, *,
     return w
 
 
+# the modes the step compares with, as plain ints (an IntEnum member costs an attribute
+# lookup and a conversion in every numpy comparison, and the step makes a dozen per call)
+_HOVER, _STREAM, _LANDING, _LANDED = int(Mode.HOVER), int(Mode.STREAM), int(Mode.LANDING), \
+    int(Mode.LANDED)
+_CRASHED, _FALLING, _IDLE = int(Mode.CRASHED), int(Mode.FALLING), int(Mode.IDLE)
+
 _D1 = np.arange(1, 8, dtype=float)
 _D2 = np.arange(2, 8, dtype=float) * np.arange(1, 7, dtype=float)
 
@@ -480,16 +493,18 @@ def _eval_plans(world: World, idx: np.ndarray, t: float) -> tuple[np.ndarray, np
     """Setpoints (len(idx), 10) of the plan units ``idx`` at time t, and which have ended."""
     P = world.plans
     scale = P.scale[idx]
-    total = P.end[idx, np.maximum(P.n[idx] - 1, 0)]
+    last = np.maximum(P.n[idx] - 1, 0)  # the last piece
+    end = P.end[idx]
+    rows = np.arange(len(idx))
+    total = end[rows, last]
     tau = (t - P.t0[idx]) / scale
     done = tau >= total
     tau = np.clip(tau, 0.0, total)
     rev = P.reverse[idx]
-    tau = np.where(rev, total - tau, tau)
-    end = P.end[idx]
-    k = np.minimum((end <= tau[:, None]).sum(axis=1), P.n[idx] - 1)
-    k = np.maximum(k, 0)
-    rows = np.arange(len(idx))
+    backwards = rev.any()
+    if backwards:
+        tau = np.where(rev, total - tau, tau)
+    k = np.minimum((end <= tau[:, None]).sum(axis=1), last)
     start = np.where(k > 0, end[rows, np.maximum(k - 1, 0)], 0.0)
     s = tau - start
     c = P.coef[idx, k]  # (m, 4, 8)
@@ -498,8 +513,10 @@ def _eval_plans(world: World, idx: np.ndarray, t: float) -> tuple[np.ndarray, np
     pw[:, 1:] = s[:, None]
     np.cumprod(pw, axis=1, out=pw)  # s^0 .. s^7
     pos = np.einsum("mak,mk->ma", c, pw) + P.shift[idx]
-    sign = np.where(rev, -1.0, 1.0)[:, None]
-    vel = np.einsum("mak,mk->ma", c[:, :, 1:] * _D1, pw[:, :7]) * sign / scale[:, None]
+    vel = np.einsum("mak,mk->ma", c[:, :, 1:] * _D1, pw[:, :7])
+    if backwards:
+        vel *= np.where(rev, -1.0, 1.0)[:, None]
+    vel /= scale[:, None]
     acc = np.einsum("mak,mk->ma", c[:, :, 2:] * _D2, pw[:, :6]) / (scale[:, None] ** 2)
     out = np.empty((len(idx), 10))
     out[:, 0:3] = pos[:, :3]
@@ -519,7 +536,10 @@ def _noise(world: World, n: int) -> tuple[np.ndarray, np.ndarray]:
     if cfg.noise == 0.0 and cfg.vel_noise == 0.0:
         return np.zeros((n, 3)), np.zeros((n, 3))
     rng = np.random.default_rng((cfg.seed, world.n_steps))
-    return rng.normal(0.0, cfg.noise, (n, 3)), rng.normal(0.0, cfg.vel_noise, (n, 3))
+    pos = rng.normal(0.0, cfg.noise, (n, 3))
+    # the velocity noise is drawn after the position noise: without it, nothing to draw
+    vel = rng.normal(0.0, cfg.vel_noise, (n, 3)) if cfg.vel_noise > 0 else np.zeros((n, 3))
+    return pos, vel
 
 
 _TRIU: dict[int, tuple[np.ndarray, np.ndarray]] = {}
@@ -537,6 +557,8 @@ def _pairs_within(pos: np.ndarray, r: float, h: float) -> np.ndarray:
         i, j = ij
         d = pos[j] - pos[i]
         ok = (d[:, 0] ** 2 + d[:, 1] ** 2 < r * r) & (np.abs(d[:, 2]) < h)
+        if not ok.any():  # the common case: nothing near
+            return np.zeros((0, 2), dtype=int)
         return np.stack([i[ok], j[ok]], axis=1)
     from scipy.spatial import cKDTree
 
@@ -550,10 +572,22 @@ def _pairs_within(pos: np.ndarray, r: float, h: float) -> np.ndarray:
     return np.sort(cand[ok], axis=1)
 
 
+_SUM_INDEX: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
 def _body_sums(ub: np.ndarray, X: np.ndarray, B: int) -> np.ndarray:
     """Per-body column sums of X (n, C): one bincount over (body, column) pairs, (B, C)."""
     C = X.shape[1]
-    idx = (ub[:, None] * C + np.arange(C)[None, :]).ravel()
+    # the (body, column) index stays the same while the bodies do: remembered for the
+    # array ``ub`` (a world's ubody or uctl, replaced, never written, on every topology change)
+    hit = _SUM_INDEX.get((id(ub), C))
+    if hit is not None and hit[0] is ub:
+        idx = hit[1]
+    else:
+        idx = (ub[:, None] * C + np.arange(C)[None, :]).ravel()
+        if len(_SUM_INDEX) >= 16:
+            _SUM_INDEX.clear()
+        _SUM_INDEX[(id(ub), C)] = (ub, idx)
     return np.bincount(idx, weights=X.ravel(), minlength=B * C).reshape(B, C)
 
 
@@ -594,21 +628,21 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
         sp[plan_units] = vals
         fin = plan_units[done]
         if len(fin):
-            landing = fin[mode[fin] == Mode.LANDING]
-            moving = fin[mode[fin] != Mode.LANDING]
+            landing = fin[mode[fin] == _LANDING]
+            moving = fin[mode[fin] != _LANDING]
             world.plans.hold[moving, :3] = sp[moving, 0:3]
             world.plans.hold[moving, 3] = sp[moving, 9]
-            mode[moving] = int(Mode.HOVER)
+            mode[moving] = _HOVER
             if len(landing):
-                mode[landing] = int(Mode.LANDED)
+                mode[landing] = _LANDED
                 events.append(WorldEvent(EventKind.LANDED, t, tuple(int(u) for u in landing),
                                          "landing finished, motors off"))
-    hov = np.nonzero(mode == Mode.HOVER)[0]
+    hov = np.nonzero(mode == _HOVER)[0]
     if len(hov):
         sp[hov, 0:3] = world.plans.hold[hov, :3]
         sp[hov, 3:9] = 0.0
         sp[hov, 9] = world.plans.hold[hov, 3]
-    st = np.nonzero(mode == Mode.STREAM)[0]
+    st = np.nonzero(mode == _STREAM)[0]
     if len(st):
         sp[st] = world.plans.stream[st]
 
@@ -675,7 +709,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
         crash = below & (impact > cfg.crash_speed)
         for b in np.nonzero(crash)[0]:
             members = np.nonzero(ub == b)[0]
-            mode[members] = int(Mode.CRASHED)
+            mode[members] = _CRASHED
             events.append(WorldEvent(
                 EventKind.CRASH, t + h, tuple(int(u) for u in members),
                 f"body {int(world.bid[b])} hit the ground at {impact[b]:.2f} m/s"
@@ -690,30 +724,25 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
             bomega[below] = 0.0
         # an unpowered body that came down softly rests there, motors off
         rest = below & ~crash
-        fall_units = rest[ub] & (mode == Mode.FALLING)
-        mode[fall_units] = int(Mode.IDLE)
+        fall_units = rest[ub] & (mode == _FALLING)
+        mode[fall_units] = _IDLE
     # units of an airborne body that cannot fly are falling
     air = bpos[:, 2] > cfg.ground_z + AIRBORNE_HEIGHT
     lost = ~flying
     if rigid:  # tumbled: the firmware stops the motors (as the Crazyflie supervisor does)
         lost = lost | (brot[:, 2, 2] < math.cos(cfg.tumble_angle))
-    falling = (air & lost)[ub] & (mode != Mode.CRASHED)
-    mode[falling] = int(Mode.FALLING)
-
-    new = replace(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
-                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw,
-                  brot=brot, bomega=bomega, motor=motion.motor, cmd=motion.cmd,
-                  wind=motion.wind, binteg=motion.att_integral)
+    falling = (air & lost)[ub] & (mode != _CRASHED)
+    mode[falling] = _FALLING
 
     # 6. collisions and the geofence, on the new positions
-    pos = unit_positions(new)
+    pos = bpos[ub] + _arms(brot[ub], world.offset)
     if B > 1 and air.any():
         pairs = _pairs_within(pos, ut.spacing - cfg.collision_tolerance, cfg.collision_height)
     else:  # units of one body never collide, nor do bodies resting on the ground
         pairs = np.zeros((0, 2), dtype=int)
     now: set[tuple[int, int]] = set()
     if len(pairs):
-        nub = new.ubody
+        nub = ub
         diff = nub[pairs[:, 0]] != nub[pairs[:, 1]]
         pairs = pairs[diff]
         up = air[nub[pairs[:, 0]]] | air[nub[pairs[:, 1]]]
@@ -728,7 +757,7 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
             ))
     outside = world.outside
     if cfg.geofence is not None:
-        lo, hi = np.asarray(cfg.geofence[0]), np.asarray(cfg.geofence[1])
+        lo, hi = cfg.geofence
         outside = ((pos < lo) | (pos > hi)).any(axis=1)
         fresh = np.nonzero(outside & ~world.outside)[0]
         if len(fresh):
@@ -738,8 +767,22 @@ def step(world: World, dt: float | None = None) -> tuple[World, list[WorldEvent]
                     f"{world.ids[u]} at ({pos[u, 0]:.2f}, {pos[u, 1]:.2f}, {pos[u, 2]:.2f})"
                     for u in fresh[:8]),
             ))
-    new = replace(new, outside=outside, colliding=frozenset(now))
+    new = _evolve(world, t=t + h, n_steps=world.n_steps + 1, mode=mode, sp=sp,
+                  meas_pos=meas_pos, meas_vel=meas_vel, bpos=bpos, bvel=bvel, byaw=byaw,
+                  brot=brot, bomega=bomega, motor=motion.motor, cmd=motion.cmd,
+                  wind=motion.wind, binteg=motion.att_integral, outside=outside,
+                  colliding=world.colliding if now == world.colliding else frozenset(now))
     return new, events
+
+
+def _evolve(world: World, **changes: object) -> World:
+    """``dataclasses.replace(world, **changes)`` without running ``World.__init__`` (which
+    checks nothing): :func:`step` makes a new world every step, and ``replace`` of its 37
+    fields cost about a tenth of a lock-step flight's step."""
+    new = object.__new__(World)
+    new.__dict__.update(world.__dict__)  # a frozen dataclass keeps its fields in __dict__
+    new.__dict__.update(changes)
+    return new
 
 
 # ------------------------------------------------------------------------------ topology
