@@ -32,17 +32,45 @@ from sim_backend.ready import SitlKind, ready_fields
 from transformars.errors import SitlStartError
 
 __all__ = ["ChildProcess", "start_child", "start_server", "start_endpoints", "start_watcher",
-           "module_command", "free_tcp_port", "free_udp_ports"]
+           "module_command", "free_tcp_port", "free_udp_ports", "ephemeral_low"]
 
 OUTPUT_LINES = 1000
 """Lines of a child's stdout kept (the last ones) for :meth:`ChildProcess.output_lines`."""
 
 
-def free_tcp_port(host: str = "127.0.0.1") -> int:
-    """A TCP port on ``host`` that was free a moment ago (the kernel's choice)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+def ephemeral_low() -> int:
+    """Lowest port of the kernel's ephemeral range (Linux's ``ip_local_port_range``; 32768
+    where it cannot be read): outgoing connections take their local ports from that range."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
+def free_tcp_port(host: str = "127.0.0.1", attempts: int = 200) -> int:
+    """A TCP port on ``host`` that was free a moment ago, drawn at random from 10000 up to the
+    kernel's ephemeral range (a port the kernel hands out by itself can be taken as the local
+    port of any outgoing connection before the caller's child binds it, which happens on a
+    busy machine with many Zenoh links); checked free on the wildcard address too.
+
+    Raises
+    ------
+    OSError
+        When no free port is found in ``attempts`` random tries.
+    """
+    rng = random.Random()  # seeded from the OS: concurrent runs pick different ports
+    top = max(ephemeral_low(), 10001)
+    for _ in range(attempts):
+        port = rng.randrange(10000, top)
+        try:
+            for addr in (host, "0.0.0.0"):
+                with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                    s.bind((addr, port))
+        except OSError:
+            continue
+        return port
+    raise OSError(f"no free TCP port on {host} in {attempts} tries below {top}")
 
 
 def free_udp_ports(n: int, *, broadcast: bool = False, host: str = "127.0.0.1",
@@ -53,12 +81,14 @@ def free_udp_ports(n: int, *, broadcast: bool = False, host: str = "127.0.0.1",
     Raises
     ------
     OSError
-        When no such range is found in ``attempts`` random tries in 20000..59999.
+        When no such range is found in ``attempts`` random tries from 10000 up to the kernel's
+        ephemeral range (whose ports client sockets take by themselves, as with TCP).
     """
     rng = random.Random()  # seeded from the OS: concurrent runs pick different ranges
     first = 1 if broadcast else 0
+    top = max(ephemeral_low(), 10000 + first + n + 1)
     for _ in range(attempts):
-        base = rng.randrange(20000 + first, 60000 - n)
+        base = rng.randrange(10000 + first, top - n)
         socks = []
         try:
             for port in range(base - first, base + n):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import asyncio
 import math
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Coroutine, Iterator
 from pathlib import Path
 
 import pytest
@@ -80,6 +80,33 @@ async def first(stream: object, cond: Callable[[object], bool], timeout_s: float
     return await asyncio.wait_for(run(), timeout_s)
 
 
+CONNECT_GUARD_S, SESSION_GUARD_S = 60.0, 300.0
+"""Hang guards, wall s: mavsdk_server answering (nominal under 1 s) and one whole MAVSDK
+session (nominal 10-15 s). MAVSDK waits for its server's gRPC channel without a time limit,
+so a server that exited (its port taken) would otherwise hang the test."""
+
+
+async def connect(drone: System, address: str) -> None:
+    """``drone.connect(address)`` within ``CONNECT_GUARD_S``."""
+    try:
+        await asyncio.wait_for(drone.connect(system_address=address), CONNECT_GUARD_S)
+    except asyncio.TimeoutError:
+        raise AssertionError(f"hang guard: mavsdk_server did not answer within "
+                             f"{CONNECT_GUARD_S:g} s") from None
+
+
+def run_session(fly: Callable[[], Coroutine[object, object, None]]) -> None:
+    """Run one MAVSDK session to its end within ``SESSION_GUARD_S``."""
+    async def guarded() -> None:
+        try:
+            await asyncio.wait_for(fly(), SESSION_GUARD_S)
+        except asyncio.TimeoutError:
+            raise AssertionError(f"hang guard: the MAVSDK session did not end within "
+                                 f"{SESSION_GUARD_S:g} s") from None
+
+    asyncio.run(guarded())
+
+
 def test_mavsdk_connects_checks_health_and_flies_offboard_hold_land_disarm(vehicle):
     bridge, obs, remote = vehicle
 
@@ -89,7 +116,7 @@ def test_mavsdk_connects_checks_health_and_flies_offboard_hold_land_disarm(vehic
     async def fly() -> None:
         drone = System(port=free_tcp_port())
         try:
-            await drone.connect(system_address=f"udpin://127.0.0.1:{remote}")
+            await connect(drone, f"udpin://127.0.0.1:{remote}")
             await first(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
             await first(drone.telemetry.health_all_ok(), bool, 30.0)
             health = await first(drone.telemetry.health(), lambda h: True, 10.0)
@@ -137,7 +164,7 @@ def test_mavsdk_connects_checks_health_and_flies_offboard_hold_land_disarm(vehic
         finally:
             drone._stop_mavsdk_server()
 
-    asyncio.run(fly())
+    run_session(fly)
 
 
 def test_mavsdk_uploads_downloads_flies_a_mission_returns_home_and_clears_it(vehicle):
@@ -151,7 +178,7 @@ def test_mavsdk_uploads_downloads_flies_a_mission_returns_home_and_clears_it(veh
         drone = System(port=free_tcp_port())
         try:
             # the other convention: the ground station speaks first, to the vehicle's port
-            await drone.connect(system_address=f"udpout://127.0.0.1:{base}")
+            await connect(drone, f"udpout://127.0.0.1:{base}")
             await first(drone.core.connection_state(), lambda s: s.is_connected, 30.0)
             await first(drone.telemetry.health_all_ok(), bool, 30.0)
             here = await first(drone.telemetry.position(), lambda h: True, 10.0)
@@ -194,4 +221,4 @@ def test_mavsdk_uploads_downloads_flies_a_mission_returns_home_and_clears_it(veh
         finally:
             drone._stop_mavsdk_server()
 
-    asyncio.run(fly())
+    run_session(fly)
