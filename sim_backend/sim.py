@@ -231,9 +231,11 @@ class Sim:
         """True unit positions, shape (n, 3), m."""
         return W.unit_positions(self.world)
 
-    def faulty(self) -> np.ndarray:
-        """Units with a declared or injected fault, shape (n,)."""
-        return self._declared_faulty | (self.world.known < 1.0).any(axis=1)
+    def faulty(self, world: W.World | None = None) -> np.ndarray:
+        """Units with a declared or injected fault, shape (n,), by the rotors ``world`` (None:
+        the current one) knows failed."""
+        w = self.world if world is None else world
+        return self._declared_faulty | (w.known < 1.0).any(axis=1)
 
     def unit_cm(self) -> np.ndarray:
         """CM of each unit's body, shape (n,) (NaN: large healthy body, not computed)."""
@@ -806,7 +808,7 @@ class Sim:
         bits[1] = w.airborne[ub]
         bits[2] = w.mode == _CRASHED
         bits[3] = w.bcm[ub] <= 0
-        bits[4] = self._declared_faulty | (w.known < 1.0).any(axis=1)
+        bits[4] = self.faulty(w)
         bits[5] = link_lost
         bits[6] = failsafe
         bits[7] = w.outside

@@ -134,6 +134,14 @@ def test_a_piece_uncontrollable_after_the_fault_is_landed_at_once_and_said_so(tm
     assert "crash" in _kinds(d)
 
 
+def _hover_only(tmp_path, hover_s: float):
+    """A copy of mission_3x3_hover whose mission is a hover of ``hover_s`` s (no faults)."""
+    text = scenario_path("mission_3x3_hover").read_text()
+    path = tmp_path / "hover.yaml"
+    path.write_text(text[:text.index("mission:")] + f"mission: {{hover: {hover_s}}}\n")
+    return path
+
+
 @pytest.mark.lockstep
 @pytest.mark.integration
 def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp_path):
@@ -146,10 +154,7 @@ def test_a_unit_that_cannot_hold_its_setpoint_is_landed_and_the_rest_recover(tmp
     from flight.mission import Mission
     from flight.pipeline import open_flight, prepare
 
-    text = scenario_path("mission_3x3_hover").read_text()
-    path = tmp_path / "hover.yaml"
-    path.write_text(text[:text.index("mission:")] + "mission: {hover: 10.0}\n")
-    prep = prepare(str(path))
+    prep = prepare(str(_hover_only(tmp_path, 10.0)))
     with open_flight(prep.swarm, lockstep=True, seed=5, sitl_args=("--no-unit-states",)) as tr:
         runner = FlightDriver(tr, prep.ground, mission=Mission(hover_s=10.0))
         pushed: list[float] = []
@@ -222,10 +227,7 @@ def test_a_fleet_landed_behind_the_flight_sides_back_is_not_planned_from(tmp_pat
     from flight.pipeline import open_flight, prepare
     from flight.session import FlightAborted
 
-    text = scenario_path("mission_3x3_hover").read_text()
-    path = tmp_path / "hover.yaml"
-    path.write_text(text[:text.index("mission:")] + "mission: {hover: 5.0}\n")
-    prep = prepare(str(path))
+    prep = prepare(str(_hover_only(tmp_path, 5.0)))
     with open_flight(prep.swarm, lockstep=True, sitl_args=("--no-unit-states",)) as tr:
         runner = FlightDriver(tr, prep.ground, mission=Mission(hover_s=5.0))
         runner.fly_ground()
